@@ -1,0 +1,18 @@
+# The radiosity engine: scenes, ray casting, walks, estimators. No gRPC or protobuf here.
+add_library(radiosity_engine STATIC
+  engine/accumulator.cc
+  engine/bench.cc
+  engine/builtin_scenes.cc
+  engine/embree_ray_caster.cc
+  engine/obj_loader.cc
+  engine/output.cc
+  engine/scene.cc
+  engine/solver.cc
+  engine/survival.cc
+  engine/walk.cc
+)
+target_include_directories(radiosity_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_features(radiosity_engine PUBLIC cxx_std_20)
+target_link_libraries(radiosity_engine
+  PUBLIC TBB::tbb
+  PRIVATE embree tinyobjloader::tinyobjloader spdlog::spdlog PkgConfig::STB radiosity_warnings)

@@ -1,0 +1,185 @@
+#include "engine/builtin_scenes.h"
+
+#include <charconv>
+#include <cmath>
+#include <map>
+#include <vector>
+
+#include "engine/error.h"
+
+namespace rad {
+namespace {
+
+using Quad = std::vector<Vec3>;
+
+// Parses "key=value,key=value" into numbers, rejecting unknown keys.
+std::map<std::string, double> ParseParams(std::string_view name, std::string_view params,
+                                          const std::vector<std::string>& allowed) {
+    std::map<std::string, double> out;
+    while (!params.empty()) {
+        size_t comma = params.find(',');
+        std::string_view item = params.substr(0, comma);
+        params = comma == std::string_view::npos ? "" : params.substr(comma + 1);
+        size_t eq = item.find('=');
+        std::string key(item.substr(0, eq));
+        bool known = false;
+        for (const auto& a : allowed) known |= a == key;
+        if (eq == std::string_view::npos || !known) {
+            std::string list;
+            for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
+            ThrowInvalid("builtin:" + std::string(name) + ": bad parameter '" +
+                         std::string(item) + "' (expected key=value with key one of: " +
+                         (list.empty() ? "none" : list) + ")");
+        }
+        std::string_view value = item.substr(eq + 1);
+        double v = 0;
+        auto [ptr, ec] = std::from_chars(value.data(), value.data() + value.size(), v);
+        if (ec != std::errc() || ptr != value.data() + value.size() || !std::isfinite(v)) {
+            ThrowInvalid("builtin:" + std::string(name) + ": parameter " + key +
+                         " is not a number: '" + std::string(value) + "'");
+        }
+        out[key] = v;
+    }
+    return out;
+}
+
+void AddQuads(SceneBuilder& b, const std::vector<Quad>& quads, uint32_t material,
+              const std::string& where) {
+    for (const Quad& q : quads) b.AddFace(q, material, where);
+}
+
+Scene Cornell(const BuildOptions& options) {
+    // Published Cornell box data (graphics.cornell.edu), converted from mm to m. Every
+    // face is listed counter-clockwise as seen from the inside of the box.
+    auto v = [](float x, float y, float z) { return Vec3(x * 1e-3f, y * 1e-3f, z * 1e-3f); };
+    SceneBuilder b("builtin:cornell");
+    const std::string w = "builtin:cornell";
+    // Reflectances: the usual RGB reductions of the measured spectra. The light's E is
+    // chosen so that the lit walls come out near B ~ 1 W/m^2 per channel.
+    uint32_t white = b.AddMaterial({"white", Rgb(0.725f, 0.71f, 0.68f), Rgb(0)}, w);
+    uint32_t red = b.AddMaterial({"red", Rgb(0.63f, 0.065f, 0.05f), Rgb(0)}, w);
+    uint32_t green = b.AddMaterial({"green", Rgb(0.14f, 0.45f, 0.091f), Rgb(0)}, w);
+    uint32_t light = b.AddMaterial({"light", Rgb(0.78f), Rgb(17.0f, 12.0f, 4.0f)}, w);
+
+    AddQuads(b,
+             {// floor
+              {v(552.8f, 0, 0), v(0, 0, 0), v(0, 0, 559.2f), v(549.6f, 0, 559.2f)},
+              // ceiling, with the light's square cut out as four quads around it
+              {v(556, 548.8f, 0), v(556, 548.8f, 559.2f), v(343, 548.8f, 332),
+               v(343, 548.8f, 227)},
+              {v(556, 548.8f, 559.2f), v(0, 548.8f, 559.2f), v(213, 548.8f, 332),
+               v(343, 548.8f, 332)},
+              {v(0, 548.8f, 559.2f), v(0, 548.8f, 0), v(213, 548.8f, 227),
+               v(213, 548.8f, 332)},
+              {v(0, 548.8f, 0), v(556, 548.8f, 0), v(343, 548.8f, 227),
+               v(213, 548.8f, 227)},
+              // back wall
+              {v(549.6f, 0, 559.2f), v(0, 0, 559.2f), v(0, 548.8f, 559.2f),
+               v(556, 548.8f, 559.2f)}},
+             white, w);
+    // right wall (x = 0, green) and left wall (x ~ 550, red), as seen by the camera
+    b.AddFace(std::vector<Vec3>{v(0, 0, 559.2f), v(0, 0, 0), v(0, 548.8f, 0),
+                                v(0, 548.8f, 559.2f)},
+              green, w);
+    b.AddFace(std::vector<Vec3>{v(552.8f, 0, 0), v(549.6f, 0, 559.2f),
+                                v(556, 548.8f, 559.2f), v(556, 548.8f, 0)},
+              red, w);
+    AddQuads(b,
+             {// short block: top and four sides
+              {v(130, 165, 65), v(82, 165, 225), v(240, 165, 272), v(290, 165, 114)},
+              {v(290, 0, 114), v(290, 165, 114), v(240, 165, 272), v(240, 0, 272)},
+              {v(130, 0, 65), v(130, 165, 65), v(290, 165, 114), v(290, 0, 114)},
+              {v(82, 0, 225), v(82, 165, 225), v(130, 165, 65), v(130, 0, 65)},
+              {v(240, 0, 272), v(240, 165, 272), v(82, 165, 225), v(82, 0, 225)},
+              // tall block: top and four sides
+              {v(423, 330, 247), v(265, 330, 296), v(314, 330, 456), v(472, 330, 406)},
+              {v(423, 0, 247), v(423, 330, 247), v(472, 330, 406), v(472, 0, 406)},
+              {v(472, 0, 406), v(472, 330, 406), v(314, 330, 456), v(314, 0, 456)},
+              {v(314, 0, 456), v(314, 330, 456), v(265, 330, 296), v(265, 0, 296)},
+              {v(265, 0, 296), v(265, 330, 296), v(423, 330, 247), v(423, 0, 247)}},
+             white, w);
+    // The light fills the hole in the ceiling, facing down; shared edges keep it watertight.
+    b.AddFace(std::vector<Vec3>{v(343, 548.8f, 227), v(343, 548.8f, 332), v(213, 548.8f, 332),
+                                v(213, 548.8f, 227)},
+              light, w);
+    // Published camera: 35 mm focal length, 25 mm film, at (278, 273, -800) looking +z.
+    b.SetCamera({v(278, 273, -800), v(278, 273, 0), Vec3(0, 1, 0),
+                 float(2 * std::atan(12.5 / 35.0) * 180 / M_PI)});
+    return std::move(b).Build(options);
+}
+
+// Faces of the box [0,w]x[0,h]x[0,d] facing inwards, in the documented order.
+std::vector<Quad> BoxQuads(float w, float h, float d, bool open) {
+    std::vector<Quad> q = {
+        {{0, 0, 0}, {0, 0, d}, {w, 0, d}, {w, 0, 0}},  // floor, normal +y
+        {{0, h, 0}, {w, h, 0}, {w, h, d}, {0, h, d}},  // ceiling, normal -y
+        {{0, 0, 0}, {w, 0, 0}, {w, h, 0}, {0, h, 0}},  // back z=0, normal +z
+        {{0, 0, d}, {0, h, d}, {w, h, d}, {w, 0, d}},  // front z=d, normal -z
+        {{0, 0, 0}, {0, h, 0}, {0, h, d}, {0, 0, d}},  // left x=0, normal +x
+        {{w, 0, 0}, {w, 0, d}, {w, h, d}, {w, h, 0}},  // right x=w, normal -x
+    };
+    if (open) q.erase(q.begin() + 3);
+    return q;
+}
+
+Scene Furnace(std::string_view params, const BuildOptions& options) {
+    ParseParams("furnace", params, {});
+    SceneBuilder b("builtin:furnace");
+    uint32_t m = b.AddMaterial({"furnace", Rgb(0.5f), Rgb(1.0f)}, "builtin:furnace");
+    AddQuads(b, BoxQuads(1, 1, 1, false), m, "builtin:furnace");
+    b.SetCamera({{0.5f, 0.5f, 2.2f}, {0.5f, 0.5f, 0.5f}, {0, 1, 0}, 40});
+    return std::move(b).Build(options);
+}
+
+Scene Box(std::string_view params, const BuildOptions& options) {
+    auto p = ParseParams("box", params, {"w", "h", "d", "open"});
+    auto get = [&](const char* k, double def) { return p.count(k) ? p[k] : def; };
+    float w = float(get("w", 1)), h = float(get("h", 1)), d = float(get("d", 1));
+    if (!(w > 0 && h > 0 && d > 0)) ThrowInvalid("builtin:box: sizes w, h, d must be > 0");
+    bool open = get("open", 0) != 0;
+    SceneBuilder b("builtin:box");
+    const std::string where = "builtin:box";
+    // One material per face, so that every patch differs and the exact solution is a
+    // non-trivial 6x6 system per channel.
+    std::vector<Material> mats = {
+        {"floor", Rgb(0.7f, 0.5f, 0.3f), Rgb(0)},
+        {"ceiling", Rgb(0.2f, 0.25f, 0.3f), Rgb(1.0f, 0.8f, 0.6f)},
+        {"back", Rgb(0.6f, 0.6f, 0.6f), Rgb(0)},
+        {"front", Rgb(0.4f, 0.45f, 0.5f), Rgb(0)},
+        {"left", Rgb(0.6f, 0.1f, 0.1f), Rgb(0)},
+        {"right", Rgb(0.1f, 0.6f, 0.1f), Rgb(0)},
+    };
+    if (open) mats.erase(mats.begin() + 3);
+    auto quads = BoxQuads(w, h, d, open);
+    for (size_t i = 0; i < quads.size(); ++i) {
+        b.AddFace(quads[i], b.AddMaterial(mats[i], where), where);
+    }
+    float size = std::max(w, std::max(h, d));
+    b.SetCamera({{w / 2, h / 2, open ? d + 2.2f * size : d * 0.999f},
+                 {w / 2, h / 2, 0},
+                 {0, 1, 0},
+                 open ? 40.0f : 90.0f});
+    return std::move(b).Build(options);
+}
+
+}  // namespace
+
+bool IsBuiltinSpec(std::string_view spec) { return spec.starts_with("builtin:"); }
+
+Scene MakeBuiltinScene(std::string_view spec, const BuildOptions& options) {
+    std::string_view rest = spec.substr(std::string_view("builtin:").size());
+    size_t colon = rest.find(':');
+    std::string_view name = rest.substr(0, colon);
+    std::string_view params = colon == std::string_view::npos ? "" : rest.substr(colon + 1);
+    if (name == "cornell") {
+        if (!params.empty()) ParseParams("cornell", params, {});
+        return Cornell(options);
+    }
+    if (name == "furnace") return Furnace(params, options);
+    if (name == "box") return Box(params, options);
+    throw Error(ErrorCode::kNotFound, "unknown built-in scene '" + std::string(spec) +
+                                          "' (known: builtin:cornell, builtin:furnace, "
+                                          "builtin:box[:w=..,h=..,d=..,open=1])");
+}
+
+}  // namespace rad

@@ -1,0 +1,26 @@
+// File: builtin_scenes.h
+// Scenes that need no files, selected as `builtin:NAME[:key=value,...]`:
+//   cornell  the Cornell box from the published Cornell University measurements (in metres;
+//            open at the front, z = 0, as the real box is), white/red/green/light materials,
+//            diffuse white blocks, and the published camera.
+//   furnace  a closed unit cube, every patch R = 0.5 and E = 1, so B = 2 exactly.
+//   box      an empty axis-aligned box [0,w]x[0,h]x[0,d] of six one-sided rectangles facing
+//            inwards, in the order floor, ceiling, back (z=0), front (z=d), left (x=0),
+//            right (x=w). Keys: w, h, d (sizes, default 1), open=1 (no front face, so rays
+//            escape through it). The ceiling is the light.
+#pragma once
+
+#include <string>
+#include <string_view>
+
+#include "engine/scene.h"
+
+namespace rad {
+
+// True when `spec` names a built-in scene (starts with "builtin:").
+bool IsBuiltinSpec(std::string_view spec);
+
+// Builds the named built-in scene; throws rad::Error naming the bad part of the spec.
+Scene MakeBuiltinScene(std::string_view spec, const BuildOptions& options);
+
+}  // namespace rad

@@ -1,0 +1,118 @@
+#include "engine/output.h"
+
+#include <stb_image_write.h>
+#include <tbb/parallel_for.h>
+
+#include <charconv>
+#include <cmath>
+#include <fstream>
+
+#include "engine/error.h"
+
+namespace rad {
+namespace {
+
+void Put(std::ostream& out, double v) {
+    char buf[32];
+    auto [end, ec] = std::to_chars(buf, buf + sizeof(buf), v);
+    out.write(buf, end - buf);
+}
+
+float ToSrgb(float v) {
+    v = std::clamp(v, 0.0f, 1.0f);
+    return v <= 0.0031308f ? 12.92f * v : 1.055f * std::pow(v, 1 / 2.4f) - 0.055f;
+}
+
+}  // namespace
+
+void WriteCsv(std::ostream& out, const Scene& scene, const std::vector<PatchResult>& results) {
+    out << "patch,face,area,B_r,B_g,B_b,var_r,var_g,var_b\n";
+    for (size_t i = 0; i < results.size(); ++i) {
+        out << i << ',' << scene.patch(i).face << ',';
+        Put(out, scene.area(i));
+        for (int c = 0; c < 3; ++c) out << ',', Put(out, results[i].radiosity[c]);
+        for (int c = 0; c < 3; ++c) out << ',', Put(out, results[i].variance[c]);
+        out << '\n';
+    }
+}
+
+void WriteCsvFile(const std::string& path, const Scene& scene,
+                  const std::vector<PatchResult>& results) {
+    std::ofstream out(path, std::ios::binary);
+    if (!out) ThrowInvalid("cannot write " + path);
+    WriteCsv(out, scene, results);
+    if (!out.flush()) ThrowInvalid("cannot write " + path);
+}
+
+Camera DefaultCamera(const Scene& scene) {
+    Vec3 lo = scene.bounds_min(), hi = scene.bounds_max();
+    Vec3 center = (lo + hi) * 0.5f;
+    Vec3 ext = hi - lo;
+    float fov = 40;
+    float half = 0.5f * std::max(ext.x, ext.y) * 1.1f;
+    float dist = half / std::tan(fov * 0.5f * float(M_PI) / 180) + 0.5f * ext.z;
+    return {center + Vec3(0, 0, dist), center, Vec3(0, 1, 0), fov};
+}
+
+std::vector<unsigned char> RenderRgb8(const Scene& scene, const RayCaster& caster,
+                                      const std::vector<PatchResult>& results,
+                                      const RenderOptions& options) {
+    const Camera cam = scene.camera().value_or(DefaultCamera(scene));
+    const Vec3 forward = Normalize(cam.look_at - cam.eye);
+    const Vec3 right = Normalize(Cross(forward, cam.up));
+    const Vec3 up = Cross(right, forward);
+    const float tan_half = std::tan(cam.vertical_fov_degrees * 0.5f * float(M_PI) / 180);
+    const float aspect = float(options.width) / float(options.height);
+
+    double lum = 0, area = 0;
+    for (size_t i = 0; i < scene.num_patches(); ++i) {
+        if (!scene.emission(i).IsZero()) continue;
+        const RgbD& b = results[i].radiosity;
+        lum += scene.area(i) * (0.2126 * b[0] + 0.7152 * b[1] + 0.0722 * b[2]);
+        area += scene.area(i);
+    }
+    const float exposure = lum > 0 ? float(0.25 * area / lum) : 1.0f;
+
+    std::vector<unsigned char> image(size_t(options.width) * options.height * 3);
+    const int spa = std::max(1, options.samples_per_axis);
+    tbb::parallel_for(0, options.height, [&](int y) {
+        for (int x = 0; x < options.width; ++x) {
+            Rgb sum;
+            for (int sy = 0; sy < spa; ++sy) {
+                for (int sx = 0; sx < spa; ++sx) {
+                    float px = (x + (sx + 0.5f) / spa) / options.width * 2 - 1;
+                    float py = 1 - (y + (sy + 0.5f) / spa) / options.height * 2;
+                    Ray ray{cam.eye, forward + right * (px * tan_half * aspect) +
+                                         up * (py * tan_half)};
+                    // Skip back faces: step past them and look again.
+                    for (int k = 0; k < 16; ++k) {
+                        Hit hit = caster.Intersect(ray);
+                        if (hit.miss()) break;
+                        const Triangle& t = scene.triangles()[hit.triangle];
+                        if (Dot(ray.direction, t.normal) < 0) {
+                            sum += Rgb(results[t.patch].radiosity);
+                            break;
+                        }
+                        ray.origin = ray.origin + ray.direction * hit.t +
+                                     Normalize(ray.direction) * scene.ray_offset();
+                    }
+                }
+            }
+            Rgb c = sum * (exposure / float(spa * spa));
+            unsigned char* p = &image[(size_t(y) * options.width + x) * 3];
+            for (int k = 0; k < 3; ++k) p[k] = (unsigned char)std::lround(255 * ToSrgb(c[k]));
+        }
+    });
+    return image;
+}
+
+void WritePng(const std::string& path, const Scene& scene, const RayCaster& caster,
+              const std::vector<PatchResult>& results, const RenderOptions& options) {
+    auto image = RenderRgb8(scene, caster, results, options);
+    if (!stbi_write_png(path.c_str(), options.width, options.height, 3, image.data(),
+                        options.width * 3)) {
+        ThrowInvalid("cannot write " + path);
+    }
+}
+
+}  // namespace rad

@@ -1,0 +1,43 @@
+// File: output.h
+// What a solve writes: the per-patch CSV and a picture of the solution.
+//
+// CSV: a header line, then one row per patch in patch order:
+//   patch,face,area,B_r,B_g,B_b,var_r,var_g,var_b
+// `face` is the 0-based source face in input order, `area` in scene units squared, B the
+// radiosity (W/m^2) and var the estimated variance of that B. Numbers are written in the
+// shortest form that reads back to the same double, so equal results give equal bytes.
+#pragma once
+
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include "engine/ray_caster.h"
+#include "engine/scene.h"
+#include "engine/solver.h"
+
+namespace rad {
+
+void WriteCsv(std::ostream& out, const Scene& scene, const std::vector<PatchResult>& results);
+// Writes the CSV to a file; throws rad::Error if it cannot be written.
+void WriteCsvFile(const std::string& path, const Scene& scene,
+                  const std::vector<PatchResult>& results);
+
+struct RenderOptions {
+    int width = 512, height = 512;
+    int samples_per_axis = 2;  // supersampling: samples_per_axis^2 rays per pixel
+};
+
+// A camera that frames the whole scene from its +z side (used when the scene has none).
+Camera DefaultCamera(const Scene& scene);
+
+// Renders patches flat-shaded with their radiosity B from the scene's camera (or the
+// default one). Back faces are see-through, so a closed box shows its inside. Exposure
+// maps the area-weighted mean B of the non-emitting patches to mid grey; sRGB encoded.
+std::vector<unsigned char> RenderRgb8(const Scene& scene, const RayCaster& caster,
+                                      const std::vector<PatchResult>& results,
+                                      const RenderOptions& options);
+void WritePng(const std::string& path, const Scene& scene, const RayCaster& caster,
+              const std::vector<PatchResult>& results, const RenderOptions& options = {});
+
+}  // namespace rad

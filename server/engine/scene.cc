@@ -1,0 +1,327 @@
+#include "engine/scene.h"
+
+#include <cmath>
+#include <numeric>
+#include <sstream>
+
+#include "engine/error.h"
+
+namespace rad {
+namespace {
+
+struct DVec {
+    double x, y, z;
+};
+DVec ToD(const Vec3& v) { return {v.x, v.y, v.z}; }
+Vec3 ToF(const DVec& v) { return Vec3(float(v.x), float(v.y), float(v.z)); }
+DVec Lerp(const DVec& a, const DVec& b, double t) {
+    return {a.x + (b.x - a.x) * t, a.y + (b.y - a.y) * t, a.z + (b.z - a.z) * t};
+}
+double Dist(const Vec3& a, const Vec3& b) {
+    DVec d{double(a.x) - b.x, double(a.y) - b.y, double(a.z) - b.z};
+    return std::sqrt(d.x * d.x + d.y * d.y + d.z * d.z);
+}
+
+// Newell's method: twice the vector area of a (possibly slightly warped) polygon.
+DVec NewellNormal(std::span<const Vec3> p) {
+    DVec n{0, 0, 0};
+    for (size_t i = 0; i < p.size(); ++i) {
+        const Vec3& a = p[i];
+        const Vec3& b = p[(i + 1) % p.size()];
+        n.x += (double(a.y) - b.y) * (double(a.z) + b.z);
+        n.y += (double(a.z) - b.z) * (double(a.x) + b.x);
+        n.z += (double(a.x) - b.x) * (double(a.y) + b.y);
+    }
+    return n;
+}
+double Norm(const DVec& v) { return std::sqrt(v.x * v.x + v.y * v.y + v.z * v.z); }
+
+double MaxEdge(std::span<const Vec3> p) {
+    double m = 0;
+    for (size_t i = 0; i < p.size(); ++i) m = std::max(m, Dist(p[i], p[(i + 1) % p.size()]));
+    return m;
+}
+
+std::string Format(double v) {
+    std::ostringstream s;
+    s << v;
+    return s.str();
+}
+
+bool InUnitInterval(float v) { return std::isfinite(v) && v >= 0 && v < 1; }
+
+// Splits counts for subdivision so that no edge exceeds max_edge (see Build()).
+int Splits(double length, double max_edge) {
+    return max_edge > 0 ? std::max(1, int(std::ceil(length / max_edge - 1e-9))) : 1;
+}
+
+}  // namespace
+
+size_t Scene::MemoryBytes() const {
+    return patches_.capacity() * sizeof(Patch) + triangles_.capacity() * sizeof(Triangle) +
+           vertices_.capacity() * sizeof(Vec3) +
+           (reflectance_.capacity() + emission_.capacity()) * sizeof(Rgb) +
+           emitters_.capacity() * sizeof(uint32_t);
+}
+
+uint32_t SceneBuilder::AddMaterial(const Material& m, const std::string& where) {
+    for (int c = 0; c < 3; ++c) {
+        if (!InUnitInterval(m.reflectance[c])) {
+            ThrowInvalid(where + ": material '" + m.name + "' has reflectance (Kd) " +
+                         Format(m.reflectance[c]) + " in channel " + "RGB"[c] +
+                         "; it must be in [0, 1) (R >= 1 has no radiosity solution)");
+        }
+        if (!std::isfinite(m.emission[c]) || m.emission[c] < 0) {
+            ThrowInvalid(where + ": material '" + m.name + "' has emission (Ke) " +
+                         Format(m.emission[c]) + " in channel " + "RGB"[c] +
+                         "; it must be finite and >= 0");
+        }
+    }
+    materials_.push_back(m);
+    return uint32_t(materials_.size() - 1);
+}
+
+void SceneBuilder::AddFace(std::span<const Vec3> polygon, uint32_t material,
+                           const std::string& where) {
+    if (polygon.size() < 3) {
+        ThrowInvalid(where + ": face has " + std::to_string(polygon.size()) +
+                     " vertices; a face needs at least 3");
+    }
+    if (material >= materials_.size()) {
+        ThrowInvalid(where + ": face refers to an unknown material");
+    }
+    for (const Vec3& v : polygon) {
+        if (!IsFinite(v)) ThrowInvalid(where + ": face has a vertex that is not finite");
+    }
+    // Convexity: every turn must agree with the face normal. Collinear vertices (zero
+    // turns) are allowed; a fold is not, because the fan split and the sampling assume it.
+    DVec n = NewellNormal(polygon);
+    double len = Norm(n);
+    if (len > 0) {
+        const size_t k = polygon.size();
+        const double scale = MaxEdge(polygon);
+        for (size_t i = 0; i < k; ++i) {
+            Vec3 a = polygon[(i + 1) % k] - polygon[i];
+            Vec3 b = polygon[(i + 2) % k] - polygon[(i + 1) % k];
+            Vec3 c = Cross(a, b);
+            double turn = (c.x * n.x + c.y * n.y + c.z * n.z) / len;
+            if (turn < -1e-6 * scale * scale) {
+                ThrowInvalid(where + ": face is not convex (vertex " + std::to_string(i + 2) +
+                             " of " + std::to_string(k) +
+                             " turns the wrong way); split it into convex faces");
+            }
+        }
+    }
+    PendingFace f{uint32_t(vertices_.size()), uint32_t(polygon.size()), material, where};
+    vertices_.insert(vertices_.end(), polygon.begin(), polygon.end());
+    faces_.push_back(std::move(f));
+}
+
+Scene SceneBuilder::Build(const BuildOptions& options) && {
+    if (!(options.max_edge >= 0) || !std::isfinite(options.max_edge)) {
+        ThrowInvalid("max edge length must be a finite number > 0, got " +
+                     Format(options.max_edge));
+    }
+    if (faces_.empty()) ThrowInvalid(name_ + ": scene has no faces");
+
+    Scene s;
+    s.name_ = name_;
+    s.camera_ = camera_;
+    s.num_faces_ = faces_.size();
+    s.materials_ = materials_;
+
+    Vec3 lo = vertices_[0], hi = vertices_[0];
+    for (const Vec3& v : vertices_) lo = Min(lo, v), hi = Max(hi, v);
+    const double diagonal = Length(hi - lo);
+    // A face whose area is below this is treated as degenerate: it has no well-defined
+    // normal and its form factors are zero to working precision.
+    const double min_area = 1e-10 * diagonal * diagonal;
+
+    auto face_polygon = [&](const PendingFace& f) {
+        return std::span<const Vec3>(vertices_.data() + f.first_vertex, f.vertex_count);
+    };
+
+    // First pass: decide which faces are kept and how many patches each becomes, so that
+    // an oversized request is refused before anything is allocated.
+    std::vector<char> keep(faces_.size(), 0);
+    size_t patch_count = 0, warped = 0;
+    bool has_emitter = false;
+    auto patches_of = [&](std::span<const Vec3> p) -> size_t {
+        if (options.max_edge <= 0) return 1;
+        if (p.size() == 4) {
+            int nu = Splits(std::max(Dist(p[0], p[1]), Dist(p[3], p[2])), options.max_edge);
+            int nv = Splits(std::max(Dist(p[0], p[3]), Dist(p[1], p[2])), options.max_edge);
+            return size_t(nu) * nv;
+        }
+        size_t total = 0;
+        for (size_t i = 1; i + 1 < p.size(); ++i) {
+            Vec3 t[3] = {p[0], p[i], p[i + 1]};
+            size_t m = Splits(MaxEdge(t), options.max_edge);
+            total += m * m;
+        }
+        return total;
+    };
+    for (size_t f = 0; f < faces_.size(); ++f) {
+        auto p = face_polygon(faces_[f]);
+        DVec n = NewellNormal(p);
+        double area = 0.5 * Norm(n);
+        if (!(area > min_area)) {
+            ++s.dropped_faces_;
+            continue;
+        }
+        keep[f] = 1;
+        DVec u{n.x / (2 * area), n.y / (2 * area), n.z / (2 * area)};
+        double off = 0;
+        for (const Vec3& v : p) {
+            off = std::max(off, std::abs((double(v.x) - p[0].x) * u.x +
+                                         (double(v.y) - p[0].y) * u.y +
+                                         (double(v.z) - p[0].z) * u.z));
+        }
+        if (off > 1e-2 * MaxEdge(p)) ++warped;
+        patch_count += patches_of(p);
+        if (patch_count > options.max_patches) {
+            throw Error(ErrorCode::kResourceExhausted,
+                        name_ + ": subdivision would make more than " +
+                            std::to_string(options.max_patches) +
+                            " patches (the limit); use a larger max edge length");
+        }
+        if (!materials_[faces_[f].material].emission.IsZero()) has_emitter = true;
+    }
+    if (patch_count == 0) ThrowInvalid(name_ + ": every face has zero area");
+    if (!has_emitter) {
+        ThrowInvalid(name_ + ": scene has no emitter (no face with emission Ke > 0)");
+    }
+    if (s.dropped_faces_ > 0) {
+        s.warnings_.push_back(std::to_string(s.dropped_faces_) +
+                              " face(s) with (near-)zero area dropped");
+    }
+    if (warped > 0) {
+        s.warnings_.push_back(std::to_string(warped) +
+                              " face(s) are not planar within 1% of their size; each is "
+                              "used as its triangle fan");
+    }
+
+    s.patches_.reserve(patch_count);
+    s.reflectance_.reserve(patch_count);
+    s.emission_.reserve(patch_count);
+
+    // Adds one patch from a convex polygon given in double precision.
+    auto add_patch = [&](const std::vector<DVec>& poly, uint32_t face, uint32_t material) {
+        Patch patch;
+        patch.face = face;
+        patch.material = material;
+        patch.first_vertex = uint32_t(s.vertices_.size());
+        patch.vertex_count = uint32_t(poly.size());
+        patch.first_triangle = uint32_t(s.triangles_.size());
+        DVec c{0, 0, 0};
+        for (const DVec& v : poly) {
+            s.vertices_.push_back(ToF(v));
+            c.x += v.x, c.y += v.y, c.z += v.z;
+        }
+        patch.centroid = ToF({c.x / poly.size(), c.y / poly.size(), c.z / poly.size()});
+        std::span<const Vec3> fp(s.vertices_.data() + patch.first_vertex, poly.size());
+        DVec n = NewellNormal(fp);
+        patch.normal = ToF({n.x / Norm(n), n.y / Norm(n), n.z / Norm(n)});
+
+        double area = 0;
+        std::vector<double> tri_area;
+        for (size_t i = 1; i + 1 < poly.size(); ++i) {
+            DVec a = poly[0], b = poly[i], d = poly[i + 1];
+            DVec e1{b.x - a.x, b.y - a.y, b.z - a.z}, e2{d.x - a.x, d.y - a.y, d.z - a.z};
+            DVec cr{e1.y * e2.z - e1.z * e2.y, e1.z * e2.x - e1.x * e2.z,
+                    e1.x * e2.y - e1.y * e2.x};
+            double ta = 0.5 * Norm(cr);
+            if (!(ta > 0)) continue;  // collinear fan vertices add nothing
+            Triangle t;
+            const Vec3* fv = s.vertices_.data() + patch.first_vertex;
+            t.p0 = fv[0];
+            t.e1 = fv[i] - fv[0];
+            t.e2 = fv[i + 1] - fv[0];
+            t.normal = ToF({cr.x / (2 * ta), cr.y / (2 * ta), cr.z / (2 * ta)});
+            t.tangent = Normalize(t.e1);
+            t.bitangent = Cross(t.normal, t.tangent);
+            t.patch = uint32_t(s.patches_.size());
+            t.vertex[0] = patch.first_vertex;
+            t.vertex[1] = patch.first_vertex + uint32_t(i);
+            t.vertex[2] = patch.first_vertex + uint32_t(i) + 1;
+            s.triangles_.push_back(t);
+            tri_area.push_back(ta);
+            area += ta;
+        }
+        patch.triangle_count = uint32_t(s.triangles_.size() - patch.first_triangle);
+        double acc = 0;
+        for (uint32_t k = 0; k < patch.triangle_count; ++k) {
+            acc += tri_area[k];
+            s.triangles_[patch.first_triangle + k].cdf =
+                k + 1 == patch.triangle_count ? 1.0f : float(acc / area);
+        }
+        patch.area = float(area);
+        s.patches_.push_back(patch);
+        s.reflectance_.push_back(materials_[material].reflectance);
+        s.emission_.push_back(materials_[material].emission);
+    };
+
+    for (size_t f = 0; f < faces_.size(); ++f) {
+        if (!keep[f]) continue;
+        const PendingFace& pf = faces_[f];
+        auto p = face_polygon(pf);
+        std::vector<DVec> poly;
+        for (const Vec3& v : p) poly.push_back(ToD(v));
+        const uint32_t face = uint32_t(f);
+        if (options.max_edge <= 0) {
+            add_patch(poly, face, pf.material);
+        } else if (p.size() == 4) {
+            // A bilinear grid: sub-edges interpolate opposite edges, so none is longer than
+            // the longer of the two divided by the split count.
+            int nu = Splits(std::max(Dist(p[0], p[1]), Dist(p[3], p[2])), options.max_edge);
+            int nv = Splits(std::max(Dist(p[0], p[3]), Dist(p[1], p[2])), options.max_edge);
+            auto at = [&](int i, int j) {
+                DVec a = Lerp(poly[0], poly[1], double(i) / nu);
+                DVec b = Lerp(poly[3], poly[2], double(i) / nu);
+                return Lerp(a, b, double(j) / nv);
+            };
+            for (int j = 0; j < nv; ++j) {
+                for (int i = 0; i < nu; ++i) {
+                    add_patch({at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)}, face,
+                              pf.material);
+                }
+            }
+        } else {
+            // Triangles (and the fan of a larger polygon) split into m^2 similar triangles.
+            for (size_t k = 1; k + 1 < poly.size(); ++k) {
+                DVec a = poly[0], b = poly[k], c = poly[k + 1];
+                Vec3 t[3] = {ToF(a), ToF(b), ToF(c)};
+                int m = Splits(MaxEdge(t), options.max_edge);
+                auto at = [&](int i, int j) {
+                    double u = double(i) / m, v = double(j) / m;
+                    return DVec{a.x + u * (b.x - a.x) + v * (c.x - a.x),
+                                a.y + u * (b.y - a.y) + v * (c.y - a.y),
+                                a.z + u * (b.z - a.z) + v * (c.z - a.z)};
+                };
+                for (int j = 0; j < m; ++j) {
+                    for (int i = 0; i + j < m; ++i) {
+                        add_patch({at(i, j), at(i + 1, j), at(i, j + 1)}, face, pf.material);
+                        if (i + j + 1 < m) {
+                            add_patch({at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)}, face,
+                                      pf.material);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    s.bounds_min_ = lo;
+    s.bounds_max_ = hi;
+    s.ray_offset_ = float(1e-5 * diagonal);
+    for (size_t i = 0; i < s.patches_.size(); ++i) {
+        s.total_area_ += s.patches_[i].area;
+        if (!s.emission_[i].IsZero()) {
+            s.emitters_.push_back(uint32_t(i));
+            s.total_power_ += RgbD(s.power(i));
+        }
+    }
+    return s;
+}
+
+}  // namespace rad

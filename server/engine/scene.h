@@ -1,0 +1,150 @@
+// File: scene.h
+// The scene as the walks see it: patches (planar convex polygons, each split into a triangle
+// fan for sampling and ray casting), their reflectance R and emitted radiosity E, and what is
+// derived from them once (areas, powers, bounds). A Scene is immutable after SceneBuilder
+// builds it, so any number of concurrent solves may share one instance read-only.
+//
+// Sidedness: patches are one-sided. A patch emits and reflects only into the hemisphere its
+// normal points to; the normal follows the right-hand rule over the vertex order
+// (counter-clockwise seen from the front). A ray that reaches a patch from behind is
+// absorbed there: the path ends and the hit is counted as a back-face hit.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "engine/vec.h"
+
+namespace rad {
+
+struct Material {
+    std::string name;
+    Rgb reflectance;  // R per channel, in [0, 1)
+    Rgb emission;     // E per channel, emitted radiosity in W/m^2, >= 0
+};
+
+// One triangle of a patch's fan, with what sampling needs precomputed.
+struct Triangle {
+    Vec3 p0, e1, e2;            // point = p0 + u e1 + v e2, u, v >= 0, u + v <= 1
+    Vec3 normal;                // unit normal of the front side
+    Vec3 tangent, bitangent;    // with normal, an orthonormal frame for cosine sampling
+    float cdf = 1;              // cumulative area fraction within the patch, ends at 1
+    uint32_t patch = 0;
+    uint32_t vertex[3] = {0, 0, 0};  // indices into Scene::vertices(), shared with
+                                     // neighbours so that the ray caster's mesh is watertight
+};
+
+struct Patch {
+    uint32_t face = 0;       // index of the source face, 0-based, in input order
+    uint32_t material = 0;   // index into Scene::materials()
+    uint32_t first_triangle = 0, triangle_count = 0;
+    uint32_t first_vertex = 0, vertex_count = 0;  // polygon outline in Scene::vertices()
+    float area = 0;          // m^2 (scene units squared)
+    Vec3 normal;             // unit normal of the front side (Newell's method)
+    Vec3 centroid;
+};
+
+// A pinhole camera for pictures of the solution.
+struct Camera {
+    Vec3 eye, look_at, up{0, 1, 0};
+    float vertical_fov_degrees = 40;
+};
+
+class Scene {
+public:
+    const std::string& name() const { return name_; }
+    size_t num_patches() const { return patches_.size(); }
+    size_t num_faces() const { return num_faces_; }
+    const std::vector<Patch>& patches() const { return patches_; }
+    const Patch& patch(size_t i) const { return patches_[i]; }
+    const std::vector<Triangle>& triangles() const { return triangles_; }
+    const std::vector<Vec3>& vertices() const { return vertices_; }
+    const std::vector<Material>& materials() const { return materials_; }
+
+    // Per-patch copies of the material data, laid out for the walk's inner loop.
+    const Rgb& reflectance(size_t i) const { return reflectance_[i]; }
+    const Rgb& emission(size_t i) const { return emission_[i]; }
+    float area(size_t i) const { return patches_[i].area; }
+    // Emitted power Phi_i = E_i A_i per channel, in W.
+    Rgb power(size_t i) const { return emission_[i] * patches_[i].area; }
+    // Indices of the patches with non-zero emission.
+    const std::vector<uint32_t>& emitters() const { return emitters_; }
+    RgbD total_power() const { return total_power_; }
+    double total_area() const { return total_area_; }
+
+    Vec3 bounds_min() const { return bounds_min_; }
+    Vec3 bounds_max() const { return bounds_max_; }
+    float diagonal() const { return Length(bounds_max_ - bounds_min_); }
+    // Distance to move a ray origin off its patch, along the normal, so that the ray
+    // cannot hit the surface it leaves (a fixed fraction of the scene's size).
+    float ray_offset() const { return ray_offset_; }
+
+    const std::optional<Camera>& camera() const { return camera_; }
+    // Input faces dropped for (near-)zero area, and other non-fatal findings.
+    size_t dropped_faces() const { return dropped_faces_; }
+    const std::vector<std::string>& warnings() const { return warnings_; }
+
+    // Approximate resident bytes of this scene's own arrays (not counting the ray caster).
+    size_t MemoryBytes() const;
+
+private:
+    friend class SceneBuilder;
+    Scene() = default;
+
+    std::string name_;
+    std::vector<Patch> patches_;
+    std::vector<Triangle> triangles_;
+    std::vector<Vec3> vertices_;
+    std::vector<Material> materials_;
+    std::vector<Rgb> reflectance_, emission_;
+    std::vector<uint32_t> emitters_;
+    RgbD total_power_;
+    double total_area_ = 0;
+    Vec3 bounds_min_, bounds_max_;
+    float ray_offset_ = 0;
+    std::optional<Camera> camera_;
+    size_t num_faces_ = 0;
+    size_t dropped_faces_ = 0;
+    std::vector<std::string> warnings_;
+};
+
+struct BuildOptions {
+    // Split faces until no patch edge is longer than this (scene units); 0 = no subdivision.
+    double max_edge = 0;
+    // Refuse to build scenes with more patches than this.
+    size_t max_patches = 20'000'000;
+};
+
+// Collects validated materials and faces, then builds a Scene or throws rad::Error. Errors
+// name the place they come from (`where`, e.g. "box.obj:12") and what is wrong; nothing is
+// built until every face has been checked, so a bad input never yields a partial scene.
+class SceneBuilder {
+public:
+    explicit SceneBuilder(std::string name) : name_(std::move(name)) {}
+
+    // Returns the material's index. Throws if R is outside [0,1) or E is negative or not
+    // finite, naming `where`.
+    uint32_t AddMaterial(const Material& m, const std::string& where);
+    // Adds one input face (a convex planar polygon, vertices counter-clockwise seen from
+    // its front). The face index is the number of faces added before it.
+    void AddFace(std::span<const Vec3> polygon, uint32_t material, const std::string& where);
+    void SetCamera(const Camera& camera) { camera_ = camera; }
+
+    Scene Build(const BuildOptions& options) &&;
+
+private:
+    struct PendingFace {
+        uint32_t first_vertex, vertex_count, material;
+        std::string where;
+    };
+    std::string name_;
+    std::vector<Material> materials_;
+    std::vector<Vec3> vertices_;
+    std::vector<PendingFace> faces_;
+    std::optional<Camera> camera_;
+};
+
+}  // namespace rad

@@ -1,0 +1,50 @@
+#include "engine/solver.h"
+
+#include <cmath>
+
+namespace rad {
+
+Solver::Solver(const Scene& scene, const RayCaster& caster, const WalkOptions& options,
+               SurvivalPolicy policy)
+    : scene_(scene),
+      walker_(scene, caster, options),
+      policy_(std::move(policy)),
+      acc_(scene.num_patches()) {}
+
+uint64_t Solver::RunBatch(uint64_t paths, std::stop_token stop,
+                          const std::function<void(uint64_t)>& on_chunk) {
+    uint64_t done = walker_.Run(policy_, next_path_, paths, &acc_, &stats_, stop, on_chunk);
+    next_path_ += done;
+    return done;
+}
+
+void Solver::SetPolicy(SurvivalPolicy policy) {
+    policy_ = std::move(policy);
+    ++epoch_;
+}
+
+PatchResult Solver::Result(size_t i) const {
+    PatchEstimate e = acc_.Estimate(i);
+    return {RgbD(scene_.emission(i)) + e.mean, e.variance};
+}
+
+std::vector<PatchResult> Solver::Results() const {
+    std::vector<PatchResult> out(scene_.num_patches());
+    for (size_t i = 0; i < out.size(); ++i) out[i] = Result(i);
+    return out;
+}
+
+double Solver::RelativeStandardError() const {
+    double err = 0, total = 0;
+    for (size_t i = 0; i < scene_.num_patches(); ++i) {
+        PatchResult r = Result(i);
+        const double a = scene_.area(i);
+        for (int c = 0; c < 3; ++c) {
+            err += a * std::sqrt(r.variance[c]);
+            total += a * r.radiosity[c];
+        }
+    }
+    return total > 0 ? err / total : 0;
+}
+
+}  // namespace rad

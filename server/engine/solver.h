@@ -1,0 +1,64 @@
+// File: solver.h
+// A progressive solve: one scene, one estimator, batches of paths played one after the
+// other into one accumulator, with a survival policy that may change between batches. The
+// offline command runs it to a path budget; the service runs it batch by batch, streaming
+// estimates and applying refinements at batch boundaries.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <stop_token>
+#include <vector>
+
+#include "engine/accumulator.h"
+#include "engine/ray_caster.h"
+#include "engine/scene.h"
+#include "engine/survival.h"
+#include "engine/walk.h"
+
+namespace rad {
+
+struct PatchResult {
+    RgbD radiosity;  // B = E + mean b, W/m^2
+    RgbD variance;   // estimated variance of B (of the mean over paths)
+};
+
+class Solver {
+public:
+    Solver(const Scene& scene, const RayCaster& caster, const WalkOptions& options,
+           SurvivalPolicy policy);
+
+    // Plays the next `paths` paths (path indices continue from the previous batch). Returns
+    // the number played, fewer only if `stop` was requested.
+    uint64_t RunBatch(uint64_t paths, std::stop_token stop = {},
+                      const std::function<void(uint64_t)>& on_chunk = {});
+
+    // Replaces the survival policy from the next batch on. Samples already taken are kept:
+    // every policy's paths are unbiased for the same b, so they pool (accumulator.h).
+    void SetPolicy(SurvivalPolicy policy);
+    const SurvivalPolicy& policy() const { return policy_; }
+    int policy_epoch() const { return epoch_; }
+
+    const Scene& scene() const { return scene_; }
+    const Walker& walker() const { return walker_; }
+    const Accumulator& accumulator() const { return acc_; }
+    const WalkStats& stats() const { return stats_; }
+    uint64_t paths_done() const { return next_path_; }
+
+    PatchResult Result(size_t patch) const;
+    std::vector<PatchResult> Results() const;
+    // Area-weighted relative standard error of B over the scene:
+    // sum_i A_i sum_c sqrt(Var B_ic) / sum_i A_i sum_c B_ic.
+    double RelativeStandardError() const;
+
+private:
+    const Scene& scene_;
+    Walker walker_;
+    SurvivalPolicy policy_;
+    Accumulator acc_;
+    WalkStats stats_;
+    uint64_t next_path_ = 0;
+    int epoch_ = 0;
+};
+
+}  // namespace rad

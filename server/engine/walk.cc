@@ -1,0 +1,338 @@
+#include "engine/walk.h"
+
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_pipeline.h>
+#include <tbb/task_arena.h>
+#include <xmmintrin.h>
+#include <pmmintrin.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include "engine/error.h"
+#include "engine/rng.h"
+#include "engine/sampling.h"
+
+namespace rad {
+
+void WalkStats::Merge(const WalkStats& o) {
+    paths += o.paths;
+    rays += o.rays;
+    escaped += o.escaped;
+    back_faces += o.back_faces;
+    truncated += o.truncated;
+    escaped_power += o.escaped_power;
+}
+
+namespace {
+
+// Flush-to-zero and denormals-are-zero while tracing (Embree's advice for speed), restoring
+// the thread's previous mode afterwards so that nothing else on a pool thread changes.
+class FlushDenormals {
+public:
+    FlushDenormals() : saved_(_mm_getcsr()) {
+        _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
+        _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
+    }
+    ~FlushDenormals() { _mm_setcsr(saved_); }
+
+private:
+    unsigned saved_;
+};
+
+// The sums one chunk adds to one patch.
+struct ChunkEntry {
+    uint32_t patch;
+    uint32_t paths;  // gathering: paths of this chunk that started at the patch
+    RgbD sum, sum_sq;
+};
+
+struct ChunkResult {
+    std::vector<ChunkEntry> entries;  // in order of first score within the chunk
+    WalkStats stats;
+};
+
+// Dense per-thread scratch, reused across chunks: a path's score per patch (so that a
+// path's visits to one patch add up to one score) and the chunk's entry index per patch.
+// Marks tell which slots belong to the current path or chunk, so nothing is cleared.
+struct Scratch {
+    explicit Scratch(size_t n) : path_score(n), path_mark(n, 0), chunk_slot(n), chunk_mark(n, 0) {}
+    std::vector<RgbD> path_score;
+    std::vector<uint32_t> path_mark;
+    std::vector<uint32_t> path_touched;
+    std::vector<uint32_t> chunk_slot;
+    std::vector<uint32_t> chunk_mark;
+    uint32_t path_serial = 0, chunk_serial = 0;
+
+    size_t Bytes() const {
+        return path_score.size() * sizeof(RgbD) +
+               (path_mark.size() + chunk_slot.size() + chunk_mark.size()) * sizeof(uint32_t);
+    }
+    void BeginChunk() {
+        if (++chunk_serial == 0) {  // wrapped: forget all marks
+            std::fill(chunk_mark.begin(), chunk_mark.end(), 0);
+            chunk_serial = 1;
+        }
+    }
+    void BeginPath() {
+        path_touched.clear();
+        if (++path_serial == 0) {
+            std::fill(path_mark.begin(), path_mark.end(), 0);
+            path_serial = 1;
+        }
+    }
+    void Score(uint32_t patch, const RgbD& s) {
+        if (path_mark[patch] != path_serial) {
+            path_mark[patch] = path_serial;
+            path_score[patch] = s;
+            path_touched.push_back(patch);
+        } else {
+            path_score[patch] += s;
+        }
+    }
+    ChunkEntry& Entry(uint32_t patch, ChunkResult* out) {
+        if (chunk_mark[patch] != chunk_serial) {
+            chunk_mark[patch] = chunk_serial;
+            chunk_slot[patch] = uint32_t(out->entries.size());
+            out->entries.push_back({patch, 0, RgbD(), RgbD()});
+        }
+        return out->entries[chunk_slot[patch]];
+    }
+    // Moves the finished path's per-patch totals into the chunk's sums.
+    void EndPath(ChunkResult* out) {
+        for (uint32_t patch : path_touched) {
+            const RgbD& s = path_score[patch];
+            ChunkEntry& e = Entry(patch, out);
+            e.sum += s;
+            e.sum_sq += s * s;
+        }
+    }
+};
+
+}  // namespace
+
+struct Walker::Impl {
+    // Shooting: sources by power, as a CDF over the emitters, and each one's start weight.
+    std::vector<double> source_cdf;
+    std::vector<RgbD> source_weight;  // Phi_s / p_s per channel
+    std::vector<Rgb> reflectance_over_area;  // R_i / A_i
+    tbb::enumerable_thread_specific<Scratch> scratch;
+    explicit Impl(size_t n) : scratch([n] { return Scratch(n); }) {}
+};
+
+Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& options)
+    : scene_(scene), caster_(caster), options_(options),
+      impl_(std::make_unique<Impl>(scene.num_patches())) {
+    const size_t n = scene.num_patches();
+    if (options.estimator == Estimator::kShooting) {
+        // p_s = Phi_s / Phi_T with the channels' powers summed: one path carries all three
+        // channels, and its start weight Phi_s / p_s makes every channel unbiased.
+        double total = 0;
+        for (uint32_t s : scene.emitters()) total += scene.power(s).Sum();
+        double acc = 0;
+        for (uint32_t s : scene.emitters()) {
+            double p = scene.power(s).Sum() / total;
+            acc += p;
+            impl_->source_cdf.push_back(acc);
+            impl_->source_weight.push_back(RgbD(scene.power(s)) / p);
+        }
+        impl_->source_cdf.back() = 1.0;
+        impl_->reflectance_over_area.resize(n);
+        for (size_t i = 0; i < n; ++i) {
+            const Rgb r = scene.reflectance(i);
+            const float a = scene.area(i);
+            impl_->reflectance_over_area[i] = Rgb(r[0] / a, r[1] / a, r[2] / a);
+        }
+    } else {
+        sweep_offsets_.resize(n + 1, 0);
+        const double mean_area = scene.total_area() / n;
+        for (size_t i = 0; i < n; ++i) {
+            uint64_t c = 1;
+            if (options.starts == Starts::kArea) {
+                c = std::max<uint64_t>(1, uint64_t(std::llround(scene.area(i) / mean_area)));
+            }
+            sweep_offsets_[i + 1] = sweep_offsets_[i] + c;
+        }
+    }
+}
+
+Walker::~Walker() = default;
+
+uint64_t Walker::starts_per_sweep(size_t patch) const {
+    return sweep_offsets_.empty() ? 0 : sweep_offsets_[patch + 1] - sweep_offsets_[patch];
+}
+
+uint32_t Walker::start_patch(uint64_t path) const {
+    uint64_t o = path % sweep_paths();
+    auto it = std::upper_bound(sweep_offsets_.begin(), sweep_offsets_.end(), o);
+    return uint32_t(it - sweep_offsets_.begin() - 1);
+}
+
+size_t Walker::ScratchBytes() const {
+    size_t b = 0;
+    for (const Scratch& s : impl_->scratch) b += s.Bytes();
+    return b;
+}
+
+namespace {
+
+// One path's random choices and its walk through the scene. `Score(patch, w)` is called
+// at each hit with the weight on arrival; returns when the path ends.
+template <Transition kTransition, typename ScoreFn>
+inline void Walk(const Scene& scene, const RayCaster& caster, const SurvivalPolicy& policy,
+                 Pcg32& rng, const Triangle* tri, Vec3 origin, RgbD w, WalkStats& stats,
+                 ScoreFn&& score) {
+    const Triangle* triangles = scene.triangles().data();
+    const float offset = scene.ray_offset();
+    for (uint32_t length = 1;; ++length) {
+        float u1 = rng.Uniform(), u2 = rng.Uniform();
+        Ray ray{origin + tri->normal * offset, CosineDirection(*tri, u1, u2)};
+        Hit hit = caster.Intersect(ray);
+        ++stats.rays;
+        if (hit.miss()) {
+            ++stats.escaped;
+            stats.escaped_power += w;
+            return;
+        }
+        const Triangle& ht = triangles[hit.triangle];
+        if (Dot(ray.direction, ht.normal) >= 0) {
+            ++stats.back_faces;
+            return;
+        }
+        const uint32_t j = ht.patch;
+        score(j, w);
+        if (policy.max_length != 0 && length >= policy.max_length) {
+            ++stats.truncated;
+            return;
+        }
+        // Survival test at j; on survival the weight is corrected by R_j / alpha_j.
+        if (rng.Uniform() >= policy.alpha[j]) return;
+        w *= RgbD(policy.weight_factor[j]);
+        if constexpr (kTransition == Transition::kContinuous) {
+            origin = ray.origin + ray.direction * hit.t;
+            tri = &ht;
+        } else {
+            const Patch& p = scene.patch(j);
+            tri = &PickTriangle(scene, p, rng.Uniform());
+            float a = rng.Uniform(), b = rng.Uniform();
+            origin = UniformPointOnTriangle(*tri, a, b);
+        }
+    }
+}
+
+}  // namespace
+
+uint64_t Walker::Run(const SurvivalPolicy& policy, uint64_t first, uint64_t count,
+                     Accumulator* acc, WalkStats* stats, std::stop_token stop,
+                     const std::function<void(uint64_t)>& on_chunk) {
+    if (policy.alpha.size() != scene_.num_patches() || acc->size() != scene_.num_patches()) {
+        throw Error(ErrorCode::kInternal, "walker: policy or accumulator does not fit the scene");
+    }
+    const uint64_t end = first + count;
+    uint64_t next = first;
+    uint64_t done = 0;
+    const bool shooting = options_.estimator == Estimator::kShooting;
+    const bool continuous = options_.transition == Transition::kContinuous;
+    const Scene& scene = scene_;
+    const RayCaster& caster = caster_;
+    Impl& impl = *impl_;
+
+    auto play_chunk = [&](uint64_t c0, uint64_t c1) {
+        FlushDenormals ftz;
+        auto result = std::make_unique<ChunkResult>();
+        Scratch& sc = impl.scratch.local();
+        sc.BeginChunk();
+        WalkStats& st = result->stats;
+        for (uint64_t path = c0; path < c1; ++path) {
+            Pcg32 rng = Pcg32::ForPath(options_.seed, path);
+            ++st.paths;
+            if (shooting) {
+                float u = rng.Uniform();
+                size_t k = std::upper_bound(impl.source_cdf.begin(), impl.source_cdf.end(),
+                                            double(u)) - impl.source_cdf.begin();
+                k = std::min(k, impl.source_cdf.size() - 1);
+                const uint32_t s = scene.emitters()[k];
+                const Triangle* tri = &PickTriangle(scene, scene.patch(s), rng.Uniform());
+                float a = rng.Uniform(), b = rng.Uniform();
+                Vec3 origin = UniformPointOnTriangle(*tri, a, b);
+                sc.BeginPath();
+                auto score = [&](uint32_t j, const RgbD& w) {
+                    sc.Score(j, w * RgbD(impl.reflectance_over_area[j]));
+                };
+                if (continuous) {
+                    Walk<Transition::kContinuous>(scene, caster, policy, rng, tri, origin,
+                                                  impl.source_weight[k], st, score);
+                } else {
+                    Walk<Transition::kDiscrete>(scene, caster, policy, rng, tri, origin,
+                                                impl.source_weight[k], st, score);
+                }
+                sc.EndPath(result.get());
+            } else {
+                const uint32_t i = start_patch(path);
+                ChunkEntry& e = sc.Entry(i, result.get());
+                ++e.paths;
+                const Rgb r = scene.reflectance(i);
+                if (r.IsZero()) continue;  // b_i = 0 exactly: nothing to trace
+                const Triangle* tri = &PickTriangle(scene, scene.patch(i), rng.Uniform());
+                float a = rng.Uniform(), b = rng.Uniform();
+                Vec3 origin = UniformPointOnTriangle(*tri, a, b);
+                RgbD x;
+                auto score = [&](uint32_t j, const RgbD& w) {
+                    x += w * RgbD(scene.emission(j));
+                };
+                if (continuous) {
+                    Walk<Transition::kContinuous>(scene, caster, policy, rng, tri, origin,
+                                                  RgbD(r), st, score);
+                } else {
+                    Walk<Transition::kDiscrete>(scene, caster, policy, rng, tri, origin,
+                                                RgbD(r), st, score);
+                }
+                // Gathering scores touch no other entry, so `e` is still valid.
+                e.sum += x;
+                e.sum_sq += x * x;
+            }
+        }
+        return result;
+    };
+
+    auto merge_chunk = [&](std::unique_ptr<ChunkResult> r) {
+        for (const ChunkEntry& e : r->entries) {
+            acc->AddSums(e.patch, e.sum, e.sum_sq);
+            if (!shooting) acc->CountPath(e.patch, e.paths);
+        }
+        if (shooting) acc->CountPaths(r->stats.paths);
+        stats->Merge(r->stats);
+        done += r->stats.paths;
+        if (on_chunk) on_chunk(done);
+    };
+
+    struct Range {
+        uint64_t begin = 0, end = 0;
+    };
+    const size_t tokens = size_t(4 * tbb::this_task_arena::max_concurrency());
+    tbb::parallel_pipeline(
+        tokens,
+        tbb::make_filter<void, Range>(
+            tbb::filter_mode::serial_in_order,
+            [&](tbb::flow_control& fc) -> Range {
+                if (next >= end || stop.stop_requested()) {
+                    fc.stop();
+                    return {};
+                }
+                // Chunks are aligned to multiples of kChunkPaths in the global path index,
+                // so how a run is cut into batches does not change the chunks either.
+                uint64_t c1 = std::min(end, (next / kChunkPaths + 1) * kChunkPaths);
+                Range r{next, c1};
+                next = c1;
+                return r;
+            }) &
+            tbb::make_filter<Range, std::unique_ptr<ChunkResult>>(
+                tbb::filter_mode::parallel,
+                [&](Range r) { return play_chunk(r.begin, r.end); }) &
+            tbb::make_filter<std::unique_ptr<ChunkResult>, void>(
+                tbb::filter_mode::serial_in_order,
+                [&](std::unique_ptr<ChunkResult> r) { merge_chunk(std::move(r)); }));
+    return done;
+}
+
+}  // namespace rad

@@ -1,0 +1,89 @@
+// File: walk.h
+// The random walks of PAPER.md and the parallel batch runner that plays them.
+//
+// Shooting (collision estimator): a path leaves a source s drawn with probability p_s
+// proportional to its power (summed over the channels) with weight w = Phi_s / p_s, and at
+// every hit of patch i scores w R_i / A_i to b_i before the survival test at i.
+// Gathering: a path for patch i leaves i with weight w = R_i, scores w E_j at every hit of
+// patch j, then plays the survival test at j; its total is an estimate of b_i.
+//
+// Paths run in chunks of kChunkPaths consecutive path indices. A chunk is played by one
+// thread with its own scratch and yields that chunk's per-patch sums; chunks are merged into
+// the accumulator strictly in index order. With each path's random stream a function of
+// (seed, path index) only, the result is the same, bit for bit, for any thread count.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <stop_token>
+#include <vector>
+
+#include "engine/accumulator.h"
+#include "engine/ray_caster.h"
+#include "engine/scene.h"
+#include "engine/survival.h"
+
+namespace rad {
+
+enum class Estimator { kShooting, kGathering };
+enum class Starts { kUniform, kArea };
+enum class Transition { kDiscrete, kContinuous };
+
+struct WalkOptions {
+    Estimator estimator = Estimator::kShooting;
+    Starts starts = Starts::kUniform;          // gathering only
+    Transition transition = Transition::kDiscrete;
+    uint64_t seed = 1;
+};
+
+struct WalkStats {
+    uint64_t paths = 0;
+    uint64_t rays = 0;
+    uint64_t escaped = 0;      // rays that left the scene (open scenes)
+    uint64_t back_faces = 0;   // rays that reached a patch from behind (absorbed there)
+    uint64_t truncated = 0;    // paths cut by a length cap
+    RgbD escaped_power;        // shooting: mean over paths of the weight carried out, in W
+                               // (as a sum over paths; divide by paths)
+    void Merge(const WalkStats& o);
+    double mean_path_length() const { return paths ? double(rays) / paths : 0; }
+};
+
+inline constexpr uint64_t kChunkPaths = 256;
+
+class Walker {
+public:
+    Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& options);
+    ~Walker();
+    Walker(const Walker&) = delete;
+    Walker& operator=(const Walker&) = delete;
+
+    const WalkOptions& options() const { return options_; }
+    // Gathering plays sweeps: one sweep starts sweep_paths() paths, patch i getting
+    // starts_per_sweep(i) of them (1 each for uniform starts, about proportional to area,
+    // at least 1, for area starts). Path p starts at start_patch(p % sweep_paths()).
+    uint64_t sweep_paths() const { return sweep_offsets_.empty() ? 1 : sweep_offsets_.back(); }
+    uint64_t starts_per_sweep(size_t patch) const;
+    uint32_t start_patch(uint64_t path) const;
+
+    // Plays paths [first, first + count) under `policy`, adding to `acc` and `stats`.
+    // Returns the number of paths played: all of them, unless `stop` was requested, in
+    // which case it ends after the chunks in flight. `on_chunk(paths_done)` is called
+    // after each chunk is merged (from one thread at a time).
+    uint64_t Run(const SurvivalPolicy& policy, uint64_t first, uint64_t count,
+                 Accumulator* acc, WalkStats* stats, std::stop_token stop = {},
+                 const std::function<void(uint64_t)>& on_chunk = {});
+
+    // Per-thread scratch bytes currently held (for memory reports).
+    size_t ScratchBytes() const;
+
+private:
+    struct Impl;
+    const Scene& scene_;
+    const RayCaster& caster_;
+    WalkOptions options_;
+    std::vector<uint64_t> sweep_offsets_;  // gathering: prefix sums of starts per sweep
+    std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace rad
