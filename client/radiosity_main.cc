@@ -9,167 +9,16 @@
 #include <tbb/global_control.h>
 #include <tbb/info.h>
 #include <tbb/task_arena.h>
-#include <unistd.h>
 
-#include <chrono>
-#include <cstdio>
 #include <iostream>
-#include <optional>
 #include <string>
 
-#include "engine/bench.h"
+#include "client/local_commands.h"
 #include "engine/error.h"
-#include "engine/obj_loader.h"
-#include "engine/output.h"
-#include "engine/ray_caster.h"
-#include "engine/solver.h"
-#include "engine/survival.h"
 
-namespace {
-
-using Clock = std::chrono::steady_clock;
-
-struct SolveArgs {
-    std::string scene;
-    std::string estimator = "shooting";
-    std::string starts = "uniform";
-    std::string policy = "reflectance";
-    bool no_clamp = false;
-    std::string transition = "discrete";
-    uint64_t paths = 1'000'000;
-    uint64_t seed = 1;
-    int threads = 0;
-    double max_edge = 0;
-    std::string csv, png;
-};
-
-struct BenchArgs {
-    std::string scene;
-    double max_edge = 0;
-    uint64_t rays = 1u << 21;
-    int repetitions = 3;
-};
-
-double Seconds(Clock::time_point t0) {
-    return std::chrono::duration<double>(Clock::now() - t0).count();
-}
-
-std::string Human(double v) {
-    char buf[32];
-    if (v >= 1e9) std::snprintf(buf, sizeof buf, "%.2fG", v / 1e9);
-    else if (v >= 1e6) std::snprintf(buf, sizeof buf, "%.2fM", v / 1e6);
-    else if (v >= 1e3) std::snprintf(buf, sizeof buf, "%.1fk", v / 1e3);
-    else std::snprintf(buf, sizeof buf, "%.0f", v);
-    return buf;
-}
-
-void Warn(const std::string& message) { std::cerr << "radiosity: warning: " << message << "\n"; }
-
-rad::Scene Load(const std::string& spec, double max_edge) {
-    rad::BuildOptions build;
-    build.max_edge = max_edge;
-    rad::Scene scene = rad::LoadScene(spec, build);
-    for (const auto& w : scene.warnings()) Warn(scene.name() + ": " + w);
-    return scene;
-}
-
-int Solve(const SolveArgs& a) {
-    const auto t_start = Clock::now();
-    rad::Scene scene = Load(a.scene, a.max_edge);
-    rad::WalkOptions wo;
-    wo.estimator = a.estimator == "gathering" ? rad::Estimator::kGathering
-                                              : rad::Estimator::kShooting;
-    wo.starts = a.starts == "area" ? rad::Starts::kArea : rad::Starts::kUniform;
-    wo.transition = a.transition == "continuous" ? rad::Transition::kContinuous
-                                                 : rad::Transition::kDiscrete;
-    wo.seed = a.seed;
-    rad::SurvivalPolicy policy =
-        rad::MakeSurvivalPolicy(scene, rad::PolicySpec::Parse(a.policy), !a.no_clamp);
-    for (const auto& w : policy.Warnings()) Warn(w);
-    if (policy.clamped_patches > 0) {
-        std::cerr << "radiosity: note: the clamp alpha >= R^2 + " << rad::kClampEpsilon
-                  << " raised alpha on " << policy.clamped_patches << " patch(es)\n";
-    }
-
-    auto caster = rad::MakeEmbreeRayCaster(scene);
-    rad::Solver solver(scene, *caster, wo, std::move(policy));
-    if (wo.estimator == rad::Estimator::kGathering && a.paths < solver.walker().sweep_paths()) {
-        throw rad::Error(rad::ErrorCode::kInvalidArgument,
-                         "gathering with --starts " + a.starts + " on this scene needs at least " +
-                             std::to_string(solver.walker().sweep_paths()) +
-                             " paths (--paths), so that every patch gets a path");
-    }
-
-    const bool tty = isatty(STDERR_FILENO);
-    const auto t0 = Clock::now();
-    double last_report = 0;
-    bool reported = false;
-    auto progress = [&](uint64_t done) {
-        double t = Seconds(t0);
-        if (t < last_report + 1.0) return;
-        last_report = t;
-        reported = true;
-        std::fprintf(stderr, "%spaths %s/%s  rays %s  %s rays/s  elapsed %.1f s%s",
-                     tty ? "\r" : "", Human(double(done)).c_str(),
-                     Human(double(a.paths)).c_str(), Human(double(solver.stats().rays)).c_str(),
-                     Human(solver.stats().rays / t).c_str(), t, tty ? "" : "\n");
-    };
-    solver.RunBatch(a.paths, {}, progress);
-    const double wall = Seconds(t0);
-    if (reported && tty) std::fputc('\n', stderr);
-
-    const rad::WalkStats& st = solver.stats();
-    std::printf(
-        "scene %s: %zu patches from %zu faces, %zu emitters\n"
-        "estimator %s, transition %s, policy %s\n"
-        "paths %llu, rays %llu, mean path length %.4f rays, escaped rays %llu (%.3g), "
-        "back-face hits %llu, truncated paths %llu\n"
-        "(R^2/alpha)_ave %.4f, relative standard error %.4g\n"
-        "wall time %.3f s (walks), %.3f s (total), %s rays/s\n",
-        scene.name().c_str(), scene.num_patches(), scene.num_faces(), scene.emitters().size(),
-        a.estimator.c_str(), a.transition.c_str(), solver.policy().description.c_str(),
-        (unsigned long long)st.paths, (unsigned long long)st.rays, st.mean_path_length(),
-        (unsigned long long)st.escaped, st.rays ? double(st.escaped) / st.rays : 0.0,
-        (unsigned long long)st.back_faces, (unsigned long long)st.truncated,
-        solver.policy().ratio_ave, solver.RelativeStandardError(), wall, Seconds(t_start),
-        Human(st.rays / std::max(wall, 1e-9)).c_str());
-    if (solver.policy().biased()) Warn("the reported B is biased low by the length cap");
-
-    auto results = solver.Results();
-    if (!a.csv.empty()) rad::WriteCsvFile(a.csv, scene, results);
-    if (!a.png.empty()) rad::WritePng(a.png, scene, *caster, results);
-    return 0;
-}
-
-int Bench(const BenchArgs& a) {
-    rad::Scene scene = Load(a.scene, a.max_edge);
-    auto caster = rad::MakeEmbreeRayCaster(scene);
-    rad::BenchOptions bo;
-    bo.rays = a.rays;
-    bo.repetitions = a.repetitions;
-    auto rows = rad::RunBenchmark(scene, *caster, bo);
-    std::printf("scene %s: %zu patches, %zu triangles\n", scene.name().c_str(),
-                scene.num_patches(), scene.triangles().size());
-    std::printf("%8s %16s %16s %12s\n", "threads", "raw rays/s", "walk rays/s", "walk/raw");
-    for (const auto& r : rows) {
-        std::printf("%8d %16.0f %16.0f %12.3f\n", r.threads, r.raw_rays_per_second,
-                    r.walk_rays_per_second, r.walk_rays_per_second / r.raw_rays_per_second);
-    }
-    if (rows.size() == 2) {
-        double raw_scaling = rows[1].raw_rays_per_second / rows[0].raw_rays_per_second;
-        double walk_scaling = rows[1].walk_rays_per_second / rows[0].walk_rays_per_second;
-        std::printf("2-thread scaling: raw %.3f, walk %.3f, walk/raw %.3f\n", raw_scaling,
-                    walk_scaling, walk_scaling / raw_scaling);
-        std::printf("bench: raw_1t=%.0f walk_1t=%.0f raw_2t=%.0f walk_2t=%.0f\n",
-                    rows[0].raw_rays_per_second, rows[0].walk_rays_per_second,
-                    rows[1].raw_rays_per_second, rows[1].walk_rays_per_second);
-    }
-    return 0;
-}
-
-}  // namespace
 
 int main(int argc, char** argv) {
+    using namespace rad::cli;
     CLI::App app{"Progressive radiosity by random walks with generalized survival probabilities"};
     app.require_subcommand(1);
 
@@ -197,7 +46,6 @@ int main(int argc, char** argv) {
     solve->add_option("--png", s.png, "write a picture of the solution here");
 
     BenchArgs b;
-    int bench_threads = 0;
     CLI::App* bench = app.add_subcommand("bench", "Raw Embree vs walk throughput");
     bench->add_option("SCENE", b.scene, "an .obj file or builtin:NAME")->required();
     bench->add_option("--max-edge", b.max_edge, "subdivide faces to this edge length")
@@ -213,7 +61,6 @@ int main(int argc, char** argv) {
         std::cerr << "radiosity: error: " << e.what() << " (see radiosity --help)\n";
         return 2;
     }
-    (void)bench_threads;
 
     try {
         if (solve->parsed()) {
