@@ -1,6 +1,62 @@
 find_package(GTest CONFIG REQUIRED)
 include(GoogleTest)
 
+# One executable per unit; every TEST becomes its own ctest entry.
+function(radiosity_test name)
+  add_executable(${name} ${name}.cc)
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_compile_definitions(${name} PRIVATE RADIOSITY_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
+  target_link_libraries(${name} PRIVATE radiosity_engine GTest::gtest_main radiosity_warnings)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+endfunction()
+
+radiosity_test(exact_box_test)
+radiosity_test(scene_test)
+radiosity_test(survival_test)
+radiosity_test(estimator_test)
+radiosity_test(variance_test)
+radiosity_test(determinism_test)
+
+# The command line's contract: exit status 2 and one clear line for bad input, the
+# warnings a user must see, and byte-identical CSV for any thread count.
+set(RADIOSITY_BIN $<TARGET_FILE:radiosity>)
+add_test(NAME cli.bad_option COMMAND ${RADIOSITY_BIN} solve builtin:cornell --estimator foo)
+set_tests_properties(cli.bad_option PROPERTIES WILL_FAIL TRUE)
+add_test(NAME cli.bad_option_message COMMAND ${RADIOSITY_BIN} solve builtin:cornell --paths 0)
+set_tests_properties(cli.bad_option_message PROPERTIES
+  PASS_REGULAR_EXPRESSION "radiosity: error: --paths")
+add_test(NAME cli.missing_scene_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;no/such/scene.obj"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cli/expect_exit.cmake)
+add_test(NAME cli.bad_policy_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;builtin:furnace;--policy;constant:1.5"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cli/expect_exit.cmake)
+add_test(NAME cli.bad_scene_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;${CMAKE_CURRENT_SOURCE_DIR}/data/bad_reflectance.obj"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cli/expect_exit.cmake)
+add_test(NAME cli.no_clamp_warning
+  COMMAND ${RADIOSITY_BIN} solve builtin:furnace --policy constant:0.1 --no-clamp
+          --paths 20000)
+set_tests_properties(cli.no_clamp_warning PROPERTIES
+  PASS_REGULAR_EXPRESSION "warning: survival policy constant:0.1, unclamped: \\(R\\^2/alpha\\)_ave = 2.5")
+add_test(NAME cli.infinite_policy_biased_warning
+  COMMAND ${RADIOSITY_BIN} solve builtin:furnace --policy infinite:8 --paths 20000)
+set_tests_properties(cli.infinite_policy_biased_warning PROPERTIES
+  PASS_REGULAR_EXPRESSION "biased low")
+add_test(NAME cli.csv_same_for_any_thread_count
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_det
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cli/csv_determinism.cmake)
+add_test(NAME cli.cornell_writes_csv_and_png
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_cornell
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cli/cornell_outputs.cmake)
+add_test(NAME cli.bench_prints_machine_line
+  COMMAND ${RADIOSITY_BIN} bench builtin:furnace --rays 20000 --repetitions 1)
+set_tests_properties(cli.bench_prints_machine_line PROPERTIES
+  PASS_REGULAR_EXPRESSION "bench: raw_1t=[0-9]+ walk_1t=[0-9]+ raw_2t=[0-9]+ walk_2t=[0-9]+")
+
 # Service tests live in their own folder, owned by the service's build.
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/service/CMakeLists.txt AND TARGET radiosity_service)
   add_subdirectory(service)

@@ -6,7 +6,7 @@
 // (N = 6, or 5 with the front face open) whose form factors have closed forms. This
 // header gives those form factors, the exact radiosity, and the exact variance of one
 // path's score and the expected number of rays per path for the shooting and gathering
-// random walks of /work/shared/PAPER.md (section "Variances"). The estimators' tests
+// random walks of the paper (README.md, "The method": variances). The estimators' tests
 // compare their sample means, sample variances and ray counts against these numbers.
 //
 // Test-only code: dense matrices, explicit inverses, double precision, standard library
@@ -279,7 +279,7 @@ inline double NonNegativeSpectralRadius(const Matrix& m, int iterations = 20000)
 }
 
 // ---------------------------------------------------------------------------------------
-// Radiosity and the random walks of PAPER.md (one colour channel).
+// Radiosity and the random walks of the paper (README.md, "The method") (one colour channel).
 // ---------------------------------------------------------------------------------------
 
 namespace internal {
@@ -304,7 +304,7 @@ inline void CheckSurvival(const std::vector<double>& alpha) {
     }
 }
 
-// R'_k = R_k^2 / alpha_k, the reflectance of the "modified scene" of PAPER.md.
+// R'_k = R_k^2 / alpha_k, the reflectance of the "modified scene" of the paper (README.md, "The method").
 inline std::vector<double> ModifiedReflectance(const std::vector<double>& r,
                                                const std::vector<double>& alpha) {
     std::vector<double> rp(r.size());
@@ -366,7 +366,7 @@ inline std::vector<double> ReturnCount(const Matrix& f, const std::vector<double
 }
 
 // zeta[i][s] = [R'F (I - R'F)^-1]_is E_s with R' = R^2/alpha: the reflected radiosity at
-// i due to source s in the modified scene (PAPER.md, "Variances").
+// i due to source s in the modified scene (README.md, "The method").
 inline Matrix Zeta(const Matrix& f, const std::vector<double>& r,
                    const std::vector<double>& e, const std::vector<double>& alpha) {
     internal::CheckSizes(f, {r.size(), e.size(), alpha.size()});
@@ -395,7 +395,7 @@ inline double FourthMomentSpectralRadius(const Matrix& f, const std::vector<doub
     return NonNegativeSpectralRadius(ScaleRows(q, f));
 }
 
-// Variance of ONE shooting path's score for b_i (PAPER.md "Variances", shooting):
+// Variance of ONE shooting path's score for b_i (the paper's variances (README.md, "The method"), shooting):
 //   Var_i = alpha_i (1 + 2 R_i lambda_i) S_i - m_i^2,
 //   S_i = sum_{s: p_s > 0} Phi_s zeta_is / (A_i p_s),
 // for a path that picks source s with probability p_s and starts with weight
@@ -450,7 +450,7 @@ inline std::vector<double> ShootingVariance(const Matrix& f, const std::vector<d
 }
 
 // Variance of ONE gathering path's score X/p_i for b_i, for a path started at i with
-// probability p_i > 0 (PAPER.md "Variances", gathering):
+// probability p_i > 0 (the paper's variances (README.md, "The method"), gathering):
 //   Var_i = (alpha_i / p_i) sum_s (E_s + 2 b_s) zeta_is - b_i^2.
 // The path starts at i with weight R_i and no survival test at i, scores w E_j at every
 // hit of j, then plays the survival test at j. The leading alpha_i cancels against the
@@ -483,7 +483,7 @@ inline std::vector<double> GatheringVariance(const Matrix& f,
     return GatheringVariance(f, r, e, alpha, std::vector<double>(f.size(), 1.0));
 }
 
-// Expected number of rays cast by a path that leaves patch k (PAPER.md "Variances",
+// Expected number of rays cast by a path that leaves patch k (the paper's variances (README.md, "The method"),
 // expected cost):
 //   h = (I - F diag(alpha))^-1 1,  i.e.  h_k = 1 + sum_l F_kl alpha_l h_l:
 // the path casts one ray from k, lands on l with probability F_kl (or escapes), survives

@@ -2,7 +2,7 @@
 //
 // Tests of tests/exact_box.h, the exact answers the statistical tests of the estimators
 // rely on. The form factors are checked against closure, reciprocity, tabulated values
-// and quadrature; the variance and cost formulas of PAPER.md ("Variances") against a
+// and quadrature; the variance and cost formulas of README.md ("The method") against a
 // brute-force simulation of the DISCRETE walk written here, independently of the
 // project's engine.
 //
@@ -319,7 +319,7 @@ struct Simulation {
     Moments rays;                // rays cast per path
 };
 
-// Shooting (PAPER.md "The walks"): source s with probability p_s, weight Phi_s / p_s,
+// Shooting (README.md, "The method"): source s with probability p_s, weight Phi_s / p_s,
 // score w R_i / A_i at every hit of i with w the weight on arrival, then the survival
 // test at i (survive with alpha_i, w *= R_i / alpha_i). All hits of one path on a patch
 // add up to that path's single score for the patch.

@@ -1,7 +1,7 @@
 // File: sampling.h
 // Where a ray leaves a patch and in which direction. A uniform point on the patch and a
 // cosine-distributed direction about its normal make the probability that the ray first
-// hits patch j exactly the form factor F_ij (PAPER.md, "The walks").
+// hits patch j exactly the form factor F_ij (README.md, "The method").
 #pragma once
 
 #include <cmath>

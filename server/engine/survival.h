@@ -1,6 +1,6 @@
 // File: survival.h
-// Survival ("not absorption") probabilities alpha_i, one scalar per patch (PAPER.md, "The
-// walks"). After arriving at patch i a path goes on with probability alpha_i and its weight
+// Survival ("not absorption") probabilities alpha_i, one scalar per patch (README.md, "The
+// method"). After arriving at patch i a path goes on with probability alpha_i and its weight
 // is multiplied by R_i / alpha_i per channel.
 //
 // The scalar R used wherever a policy needs one (alpha = R, the clamp, R^2/alpha) is the
@@ -33,7 +33,7 @@ struct PolicySpec {
 
 // The clamp's epsilon: alpha_i >= R_i^2 + kClampEpsilon keeps the variance finite.
 inline constexpr float kClampEpsilon = 1e-3f;
-// (R^2/alpha)_ave at or above this draws a warning (PAPER.md: keep it below 0.8-0.9).
+// (R^2/alpha)_ave at or above this draws a warning (the paper: keep it below 0.8-0.9).
 inline constexpr double kRatioWarning = 0.9;
 
 struct SurvivalPolicy {

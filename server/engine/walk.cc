@@ -40,43 +40,37 @@ private:
     unsigned saved_;
 };
 
-// The sums one chunk adds to one patch.
-struct ChunkEntry {
+// One path's total score for one patch.
+struct PathScore {
     uint32_t patch;
-    uint32_t paths;  // gathering: paths of this chunk that started at the patch
-    RgbD sum, sum_sq;
+    RgbD score;
 };
 
+// What one chunk of paths produced: every path's per-patch totals, in path order. The
+// merge adds them to the accumulator one path at a time, so the sums are those of a
+// single thread playing all paths in index order, however the paths were cut into chunks,
+// batches or threads.
 struct ChunkResult {
-    std::vector<ChunkEntry> entries;  // in order of first score within the chunk
+    std::vector<PathScore> scores;
     WalkStats stats;
 };
 
-// Dense per-thread scratch, reused across chunks: a path's score per patch (so that a
-// path's visits to one patch add up to one score) and the chunk's entry index per patch.
-// Marks tell which slots belong to the current path or chunk, so nothing is cleared.
+// Dense per-thread scratch, reused across paths: a path's score per patch, so that the
+// path's visits to one patch add up to one score. Marks tell which slots belong to the
+// current path, so nothing needs clearing between paths.
 struct Scratch {
-    explicit Scratch(size_t n) : path_score(n), path_mark(n, 0), chunk_slot(n), chunk_mark(n, 0) {}
+    explicit Scratch(size_t n) : path_score(n), path_mark(n, 0) {}
     std::vector<RgbD> path_score;
     std::vector<uint32_t> path_mark;
     std::vector<uint32_t> path_touched;
-    std::vector<uint32_t> chunk_slot;
-    std::vector<uint32_t> chunk_mark;
-    uint32_t path_serial = 0, chunk_serial = 0;
+    uint32_t path_serial = 0;
 
     size_t Bytes() const {
-        return path_score.size() * sizeof(RgbD) +
-               (path_mark.size() + chunk_slot.size() + chunk_mark.size()) * sizeof(uint32_t);
-    }
-    void BeginChunk() {
-        if (++chunk_serial == 0) {  // wrapped: forget all marks
-            std::fill(chunk_mark.begin(), chunk_mark.end(), 0);
-            chunk_serial = 1;
-        }
+        return path_score.size() * sizeof(RgbD) + path_mark.size() * sizeof(uint32_t);
     }
     void BeginPath() {
         path_touched.clear();
-        if (++path_serial == 0) {
+        if (++path_serial == 0) {  // wrapped: forget all marks
             std::fill(path_mark.begin(), path_mark.end(), 0);
             path_serial = 1;
         }
@@ -90,22 +84,9 @@ struct Scratch {
             path_score[patch] += s;
         }
     }
-    ChunkEntry& Entry(uint32_t patch, ChunkResult* out) {
-        if (chunk_mark[patch] != chunk_serial) {
-            chunk_mark[patch] = chunk_serial;
-            chunk_slot[patch] = uint32_t(out->entries.size());
-            out->entries.push_back({patch, 0, RgbD(), RgbD()});
-        }
-        return out->entries[chunk_slot[patch]];
-    }
-    // Moves the finished path's per-patch totals into the chunk's sums.
-    void EndPath(ChunkResult* out) {
-        for (uint32_t patch : path_touched) {
-            const RgbD& s = path_score[patch];
-            ChunkEntry& e = Entry(patch, out);
-            e.sum += s;
-            e.sum_sq += s * s;
-        }
+    // Appends the finished path's per-patch totals to the chunk's list.
+    void EndPath(ChunkResult* out) const {
+        for (uint32_t patch : path_touched) out->scores.push_back({patch, path_score[patch]});
     }
 };
 
@@ -144,12 +125,14 @@ Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& o
             impl_->reflectance_over_area[i] = Rgb(r[0] / a, r[1] / a, r[2] / a);
         }
     } else {
+        // Area starts: a patch of mean area gets 4 starts per sweep, others in proportion
+        // to area, rounded, and at least 1 (so every patch gets an estimate).
         sweep_offsets_.resize(n + 1, 0);
-        const double mean_area = scene.total_area() / n;
+        const double unit = scene.total_area() / (4.0 * n);
         for (size_t i = 0; i < n; ++i) {
             uint64_t c = 1;
             if (options.starts == Starts::kArea) {
-                c = std::max<uint64_t>(1, uint64_t(std::llround(scene.area(i) / mean_area)));
+                c = std::max<uint64_t>(1, uint64_t(std::llround(scene.area(i) / unit)));
             }
             sweep_offsets_[i + 1] = sweep_offsets_[i] + c;
         }
@@ -241,7 +224,6 @@ uint64_t Walker::Run(const SurvivalPolicy& policy, uint64_t first, uint64_t coun
         FlushDenormals ftz;
         auto result = std::make_unique<ChunkResult>();
         Scratch& sc = impl.scratch.local();
-        sc.BeginChunk();
         WalkStats& st = result->stats;
         for (uint64_t path = c0; path < c1; ++path) {
             Pcg32 rng = Pcg32::ForPath(options_.seed, path);
@@ -269,36 +251,34 @@ uint64_t Walker::Run(const SurvivalPolicy& policy, uint64_t first, uint64_t coun
                 sc.EndPath(result.get());
             } else {
                 const uint32_t i = start_patch(path);
-                ChunkEntry& e = sc.Entry(i, result.get());
-                ++e.paths;
                 const Rgb r = scene.reflectance(i);
-                if (r.IsZero()) continue;  // b_i = 0 exactly: nothing to trace
-                const Triangle* tri = &PickTriangle(scene, scene.patch(i), rng.Uniform());
-                float a = rng.Uniform(), b = rng.Uniform();
-                Vec3 origin = UniformPointOnTriangle(*tri, a, b);
                 RgbD x;
-                auto score = [&](uint32_t j, const RgbD& w) {
-                    x += w * RgbD(scene.emission(j));
-                };
-                if (continuous) {
-                    Walk<Transition::kContinuous>(scene, caster, policy, rng, tri, origin,
-                                                  RgbD(r), st, score);
-                } else {
-                    Walk<Transition::kDiscrete>(scene, caster, policy, rng, tri, origin,
-                                                RgbD(r), st, score);
+                if (!r.IsZero()) {  // otherwise b_i = 0 exactly: nothing to trace
+                    const Triangle* tri = &PickTriangle(scene, scene.patch(i), rng.Uniform());
+                    float a = rng.Uniform(), b = rng.Uniform();
+                    Vec3 origin = UniformPointOnTriangle(*tri, a, b);
+                    auto score = [&](uint32_t j, const RgbD& w) {
+                        x += w * RgbD(scene.emission(j));
+                    };
+                    if (continuous) {
+                        Walk<Transition::kContinuous>(scene, caster, policy, rng, tri, origin,
+                                                      RgbD(r), st, score);
+                    } else {
+                        Walk<Transition::kDiscrete>(scene, caster, policy, rng, tri, origin,
+                                                    RgbD(r), st, score);
+                    }
                 }
-                // Gathering scores touch no other entry, so `e` is still valid.
-                e.sum += x;
-                e.sum_sq += x * x;
+                // Every gathering path counts for its start patch, zero score or not.
+                result->scores.push_back({i, x});
             }
         }
         return result;
     };
 
     auto merge_chunk = [&](std::unique_ptr<ChunkResult> r) {
-        for (const ChunkEntry& e : r->entries) {
-            acc->AddSums(e.patch, e.sum, e.sum_sq);
-            if (!shooting) acc->CountPath(e.patch, e.paths);
+        for (const PathScore& e : r->scores) {
+            acc->Add(e.patch, e.score);
+            if (!shooting) acc->CountPath(e.patch, 1);
         }
         if (shooting) acc->CountPaths(r->stats.paths);
         stats->Merge(r->stats);
@@ -319,8 +299,8 @@ uint64_t Walker::Run(const SurvivalPolicy& policy, uint64_t first, uint64_t coun
                     fc.stop();
                     return {};
                 }
-                // Chunks are aligned to multiples of kChunkPaths in the global path index,
-                // so how a run is cut into batches does not change the chunks either.
+                // Chunk ends fall on multiples of kChunkPaths (any cut would do: the merge
+                // is per path); aligned chunks keep paths of one sweep together.
                 uint64_t c1 = std::min(end, (next / kChunkPaths + 1) * kChunkPaths);
                 Range r{next, c1};
                 next = c1;

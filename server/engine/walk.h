@@ -1,5 +1,5 @@
 // File: walk.h
-// The random walks of PAPER.md and the parallel batch runner that plays them.
+// The random walks of the paper (README.md, "The method") and the parallel batch runner that plays them.
 //
 // Shooting (collision estimator): a path leaves a source s drawn with probability p_s
 // proportional to its power (summed over the channels) with weight w = Phi_s / p_s, and at
@@ -7,10 +7,11 @@
 // Gathering: a path for patch i leaves i with weight w = R_i, scores w E_j at every hit of
 // patch j, then plays the survival test at j; its total is an estimate of b_i.
 //
-// Paths run in chunks of kChunkPaths consecutive path indices. A chunk is played by one
-// thread with its own scratch and yields that chunk's per-patch sums; chunks are merged into
-// the accumulator strictly in index order. With each path's random stream a function of
-// (seed, path index) only, the result is the same, bit for bit, for any thread count.
+// Paths run in chunks of up to kChunkPaths consecutive path indices. A chunk is played by
+// one thread with its own scratch and yields each path's per-patch total scores; chunks are
+// merged into the accumulator strictly in path order. With each path's random stream a
+// function of (seed, path index) only, the sums are those of one thread playing every path
+// in order: the same, bit for bit, for any thread count and any split into batches.
 #pragma once
 
 #include <cstdint>
@@ -60,8 +61,9 @@ public:
 
     const WalkOptions& options() const { return options_; }
     // Gathering plays sweeps: one sweep starts sweep_paths() paths, patch i getting
-    // starts_per_sweep(i) of them (1 each for uniform starts, about proportional to area,
-    // at least 1, for area starts). Path p starts at start_patch(p % sweep_paths()).
+    // starts_per_sweep(i) of them (1 each for uniform starts; for area starts about
+    // proportional to area, 4 for a patch of mean area, at least 1). Path p starts at
+    // start_patch(p % sweep_paths()).
     uint64_t sweep_paths() const { return sweep_offsets_.empty() ? 1 : sweep_offsets_.back(); }
     uint64_t starts_per_sweep(size_t patch) const;
     uint32_t start_patch(uint64_t path) const;

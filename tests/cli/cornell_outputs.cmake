@@ -1,0 +1,21 @@
+# The README's main job: a Cornell box solve that writes the per-patch CSV and a PNG.
+file(MAKE_DIRECTORY ${OUT})
+execute_process(COMMAND ${BIN} solve builtin:cornell --paths 200000
+                        --csv ${OUT}/cornell.csv --png ${OUT}/cornell.png
+                RESULT_VARIABLE rc OUTPUT_VARIABLE out)
+if(NOT rc EQUAL 0)
+  message(FATAL_ERROR "solve failed with status ${rc}")
+endif()
+file(STRINGS ${OUT}/cornell.csv rows)
+list(LENGTH rows n)
+list(GET rows 0 header)
+if(NOT header STREQUAL "patch,face,area,B_r,B_g,B_b,var_r,var_g,var_b" OR NOT n EQUAL 20)
+  message(FATAL_ERROR "unexpected CSV: ${n} lines, header ${header}")
+endif()
+file(READ ${OUT}/cornell.png magic LIMIT 8 HEX)
+if(NOT magic STREQUAL "89504e470d0a1a0a")
+  message(FATAL_ERROR "not a PNG file")
+endif()
+if(NOT out MATCHES "paths 200000, rays [0-9]+, mean path length")
+  message(FATAL_ERROR "no summary: ${out}")
+endif()

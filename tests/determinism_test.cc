@@ -1,0 +1,116 @@
+// The same seed gives the same sums, bit for bit, for any thread count and any way of
+// cutting the paths into batches.
+#include <gtest/gtest.h>
+
+#include <cstring>
+#include <sstream>
+
+#include "engine/output.h"
+#include "test_util.h"
+
+namespace rad {
+// Short names in test listings instead of the enum's bytes (found by argument lookup).
+void PrintTo(Estimator e, std::ostream* os) {
+    *os << (e == Estimator::kShooting ? "shooting" : "gathering");
+}
+}  // namespace rad
+
+namespace rad::testing {
+namespace {
+
+std::string Csv(const Solver& s) {
+    std::ostringstream out;
+    WriteCsv(out, s.scene(), s.Results());
+    return out.str();
+}
+
+bool SameSums(const Accumulator& a, const Accumulator& b) {
+    if (a.size() != b.size()) return false;
+    for (size_t i = 0; i < a.size(); ++i) {
+        if (std::memcmp(&a.sum(i), &b.sum(i), sizeof(RgbD)) != 0 ||
+            std::memcmp(&a.sum_sq(i), &b.sum_sq(i), sizeof(RgbD)) != 0 ||
+            a.paths(i) != b.paths(i)) {
+            return false;
+        }
+    }
+    return true;
+}
+
+class DeterminismTest : public ::testing::TestWithParam<Estimator> {};
+
+TEST_P(DeterminismTest, SameResultForAnyThreadCount) {
+    Loaded l = LoadForTest("builtin:cornell", 0.1);
+    SolveSpec s;
+    s.walk.estimator = GetParam();
+    s.walk.seed = 99;
+    s.paths = 150000;
+    s.threads = 1;
+    auto one = SolveForTest(l, s);
+    for (int threads : {2, 3, 8}) {
+        s.threads = threads;
+        auto many = SolveForTest(l, s);
+        EXPECT_TRUE(SameSums(one->accumulator(), many->accumulator())) << threads << " threads";
+        EXPECT_EQ(Csv(*one), Csv(*many)) << threads << " threads";
+        EXPECT_EQ(one->stats().rays, many->stats().rays);
+    }
+}
+
+TEST_P(DeterminismTest, SameResultForAnyBatchSplit) {
+    Loaded l = LoadForTest("builtin:cornell", 0.1);
+    const uint64_t total = 100000;
+    WalkOptions wo;
+    wo.estimator = GetParam();
+    wo.seed = 4;
+    SurvivalPolicy p = MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("reflectance"), true);
+    Solver whole(*l.scene, *l.caster, wo, p);
+    Solver split(*l.scene, *l.caster, wo, p);
+    tbb::task_arena(2).execute([&] {
+        whole.RunBatch(total);
+        // Batches that do not fall on chunk boundaries.
+        for (uint64_t b : {1u, 999u, 33333u, 1000u}) split.RunBatch(b);
+        split.RunBatch(total - split.paths_done());
+    });
+    EXPECT_TRUE(SameSums(whole.accumulator(), split.accumulator()));
+    EXPECT_EQ(Csv(whole), Csv(split));
+}
+
+TEST_P(DeterminismTest, DifferentSeedsDiffer) {
+    Loaded l = LoadForTest("builtin:cornell");
+    SolveSpec s;
+    s.walk.estimator = GetParam();
+    s.paths = 20000;
+    auto a = SolveForTest(l, s);
+    s.walk.seed = 2;
+    auto b = SolveForTest(l, s);
+    EXPECT_NE(Csv(*a), Csv(*b));
+}
+
+INSTANTIATE_TEST_SUITE_P(Estimators, DeterminismTest,
+                         ::testing::Values(Estimator::kShooting, Estimator::kGathering),
+                         [](const auto& info) {
+                             return info.param == Estimator::kShooting ? "Shooting"
+                                                                       : "Gathering";
+                         });
+
+TEST(Cancellation, StopsBetweenChunks) {
+    Loaded l = LoadForTest("builtin:cornell");
+    WalkOptions wo;
+    Solver solver(*l.scene, *l.caster, wo,
+                  MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("reflectance"), true));
+    std::stop_source stop;
+    uint64_t done = 0;
+    tbb::task_arena(2).execute([&] {
+        done = solver.RunBatch(100'000'000, stop.get_token(), [&](uint64_t d) {
+            if (d >= 10 * kChunkPaths) stop.request_stop();
+        });
+    });
+    // Chunks already handed out finish; no new one starts. With 4 tokens per thread at most
+    // 2 x 4 chunks can be in flight when the stop is seen.
+    EXPECT_GE(done, 10 * kChunkPaths);
+    EXPECT_LE(done, 20 * kChunkPaths);
+    EXPECT_EQ(done % kChunkPaths, 0u);
+    EXPECT_EQ(solver.paths_done(), done);
+}
+
+}  // namespace
+}  // namespace rad::testing

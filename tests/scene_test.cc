@@ -1,0 +1,245 @@
+// Scene construction: built-ins, subdivision, and the loader's handling of bad input. Every
+// bad-input case must give rad::Error with the right code and a message that names the
+// place (file:line) and what is wrong.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <map>
+#include <string>
+
+#include "engine/builtin_scenes.h"
+#include "engine/error.h"
+#include "engine/obj_loader.h"
+
+namespace rad {
+namespace {
+
+// Loads an OBJ from text with the given MTL files.
+Scene LoadText(const std::string& obj, const std::map<std::string, std::string>& mtl = {},
+               double max_edge = 0) {
+    BuildOptions b;
+    b.max_edge = max_edge;
+    return LoadObjFromText(
+        "test.obj", obj,
+        [&](const std::string& name) -> std::optional<std::string> {
+            auto it = mtl.find(name);
+            if (it == mtl.end()) return std::nullopt;
+            return it->second;
+        },
+        b);
+}
+
+const std::map<std::string, std::string> kMtl = {
+    {"m.mtl", "newmtl white\nKd 0.5 0.5 0.5\nnewmtl lamp\nKd 0 0 0\nKe 4 4 4\n"}};
+const std::string kQuad =
+    "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 1 0 1\nv 0 0 1\nv 0 1 0\nv 1 1 0\nv 1 1 1\n"
+    "usemtl white\nf 1 4 3 2\nusemtl lamp\nf 5 6 7\n";
+
+// Expects loading to fail with `code` and a message containing every one of `parts`.
+void ExpectError(const std::function<void()>& load, ErrorCode code,
+                 std::initializer_list<std::string> parts) {
+    try {
+        load();
+        FAIL() << "no error";
+    } catch (const Error& e) {
+        EXPECT_EQ(int(e.code()), int(code)) << e.what();
+        for (const auto& p : parts) EXPECT_NE(std::string(e.what()).find(p), std::string::npos)
+                                        << "message '" << e.what() << "' lacks '" << p << "'";
+    }
+}
+
+TEST(Scene, LoadsPolygonsAsPatchesWithMaterials) {
+    Scene s = LoadText(kQuad, kMtl);
+    ASSERT_EQ(s.num_patches(), 2u);
+    EXPECT_EQ(s.patch(0).triangle_count, 2u);  // the quad is one patch, two triangles
+    EXPECT_FLOAT_EQ(s.area(0), 1.0f);
+    EXPECT_FLOAT_EQ(s.area(1), 0.5f);
+    EXPECT_FLOAT_EQ(s.reflectance(0)[1], 0.5f);
+    EXPECT_FLOAT_EQ(s.emission(1)[2], 4.0f);
+    EXPECT_EQ(s.emitters(), std::vector<uint32_t>{1});
+    // Counter-clockwise seen from above: the floor quad faces +y.
+    EXPECT_FLOAT_EQ(s.patch(0).normal.y, 1.0f);
+    EXPECT_EQ(s.patch(1).face, 1u);
+}
+
+TEST(Scene, SubdivisionRespectsMaxEdgeAndRemembersFaces) {
+    Scene s = LoadText(kQuad, kMtl, 0.3);
+    // Quad 1x1 -> 4x4 sub-quads; triangle with legs 1 (hypotenuse 1.414) -> 5^2 triangles.
+    EXPECT_EQ(s.num_patches(), 16u + 25u);
+    double quad_area = 0;
+    for (size_t i = 0; i < s.num_patches(); ++i) {
+        const Patch& p = s.patch(i);
+        for (uint32_t k = 0; k < p.vertex_count; ++k) {
+            Vec3 a = s.vertices()[p.first_vertex + k];
+            Vec3 b = s.vertices()[p.first_vertex + (k + 1) % p.vertex_count];
+            EXPECT_LE(Length(b - a), 0.3f * 1.0001f);
+        }
+        if (p.face == 0) quad_area += p.area;
+    }
+    EXPECT_NEAR(quad_area, 1.0, 1e-6);
+    EXPECT_EQ(s.patch(s.num_patches() - 1).face, 1u);
+}
+
+TEST(Scene, CornellBuiltinFacesInwardAndIsOpenAtTheFront) {
+    Scene s = MakeBuiltinScene("builtin:cornell", {});
+    EXPECT_EQ(s.num_patches(), 19u);
+    EXPECT_EQ(s.emitters().size(), 1u);
+    EXPECT_TRUE(s.camera().has_value());
+    const Vec3 room_center(0.278f, 0.274f, 0.28f);
+    for (size_t i = 0; i < s.num_patches(); ++i) {
+        const Patch& p = s.patch(i);
+        const std::string& m = s.materials()[p.material].name;
+        // Walls, floor, ceiling and light face the room; block faces point away from the
+        // block's own axis, which we check by requiring that they do not face the room
+        // centre's opposite side of their plane for the tops (which face up).
+        if (p.face < 8 || m == "light") {
+            EXPECT_GT(Dot(p.normal, room_center - p.centroid), 0) << "patch " << i;
+        }
+        if (p.face == 8 || p.face == 13) {
+            EXPECT_GT(p.normal.y, 0.99f) << "block top " << i;
+        }
+    }
+    // The box is the published one: 0.5592 m deep, open at z = 0.
+    EXPECT_NEAR(s.bounds_max().z, 0.5592f, 1e-6f);
+    EXPECT_NEAR(s.bounds_min().z, 0.0f, 1e-6f);
+}
+
+TEST(Scene, BuiltinBoxParameters) {
+    Scene closed = MakeBuiltinScene("builtin:box:w=2,h=1,d=3", {});
+    EXPECT_EQ(closed.num_patches(), 6u);
+    EXPECT_FLOAT_EQ(closed.area(0), 6.0f);  // floor w x d
+    EXPECT_FLOAT_EQ(closed.area(2), 2.0f);  // back w x h
+    EXPECT_FLOAT_EQ(closed.area(4), 3.0f);  // left d x h
+    Scene open = MakeBuiltinScene("builtin:box:open=1", {});
+    EXPECT_EQ(open.num_patches(), 5u);
+    Scene furnace = MakeBuiltinScene("builtin:furnace", {});
+    for (size_t i = 0; i < 6; ++i) {
+        EXPECT_FLOAT_EQ(furnace.reflectance(i)[0], 0.5f);
+        EXPECT_FLOAT_EQ(furnace.emission(i)[2], 1.0f);
+    }
+}
+
+TEST(Scene, BuiltinErrors) {
+    ExpectError([] { MakeBuiltinScene("builtin:teapot", {}); }, ErrorCode::kNotFound,
+                {"unknown built-in scene 'builtin:teapot'"});
+    ExpectError([] { MakeBuiltinScene("builtin:box:w=x", {}); }, ErrorCode::kInvalidArgument,
+                {"parameter w is not a number"});
+    ExpectError([] { MakeBuiltinScene("builtin:box:depth=2", {}); },
+                ErrorCode::kInvalidArgument, {"bad parameter 'depth=2'"});
+    ExpectError([] { MakeBuiltinScene("builtin:box:w=0", {}); }, ErrorCode::kInvalidArgument,
+                {"must be > 0"});
+}
+
+TEST(Scene, SubdivisionPastThePatchLimitIsRefused) {
+    BuildOptions b;
+    b.max_edge = 1e-4;
+    b.max_patches = 1'000'000;
+    ExpectError([&] { MakeBuiltinScene("builtin:furnace", b); },
+                ErrorCode::kResourceExhausted, {"more than 1000000 patches"});
+}
+
+TEST(Loader, MalformedNumber) {
+    ExpectError([] { LoadText("v 0 0 zero\n", kMtl); }, ErrorCode::kInvalidArgument,
+                {"test.obj:1", "vertex value 'zero' is not a finite number"});
+}
+
+TEST(Loader, NanCoordinate) {
+    ExpectError([] { LoadText("mtllib m.mtl\nv 0 0 0\nv nan 0 0\n", kMtl); },
+                ErrorCode::kInvalidArgument, {"test.obj:3", "'nan' is not a finite number"});
+}
+
+TEST(Loader, InfiniteCoordinate) {
+    ExpectError([] { LoadText("v 1e999 0 0\n", kMtl); }, ErrorCode::kInvalidArgument,
+                {"test.obj:1", "not a finite number"});
+}
+
+TEST(Loader, NegativeReflectance) {
+    std::map<std::string, std::string> m = {{"m.mtl", "newmtl lamp\nKd 0.5 -0.1 0.5\nKe 1 1 1\n"}};
+    ExpectError([&] { LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl lamp\nf 1 2 3\n", m); },
+                ErrorCode::kInvalidArgument,
+                {"m.mtl:1", "material 'lamp'", "reflectance (Kd) -0.1 in channel G",
+                 "[0, 1)"});
+}
+
+TEST(Loader, ReflectanceOfOneHasNoSolution) {
+    std::map<std::string, std::string> m = {{"m.mtl", "newmtl lamp\nKd 1 1 1\nKe 1 1 1\n"}};
+    ExpectError([&] { LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl lamp\nf 1 2 3\n", m); },
+                ErrorCode::kInvalidArgument, {"reflectance (Kd) 1 in channel R", "no radiosity solution"});
+}
+
+TEST(Loader, NegativeOrInfiniteEmission) {
+    std::map<std::string, std::string> neg = {{"m.mtl", "newmtl lamp\nKd 0.1 0.1 0.1\nKe 1 -2 1\n"}};
+    const std::string tri = "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl lamp\nf 1 2 3\n";
+    ExpectError([&] { LoadText(tri, neg); }, ErrorCode::kInvalidArgument,
+                {"emission (Ke) -2 in channel G", "finite and >= 0"});
+    std::map<std::string, std::string> inf = {{"m.mtl", "newmtl lamp\nKd 0.1 0.1 0.1\nKe inf 1 1\n"}};
+    ExpectError([&] { LoadText(tri, inf); }, ErrorCode::kInvalidArgument,
+                {"m.mtl:3", "Ke (emission) value 'inf' is not a finite number"});
+}
+
+TEST(Loader, ZeroAreaFacesAreDroppedWithAWarning) {
+    // Face 1 is degenerate (collinear vertices); face 0 and face 2 survive with their
+    // original face indices.
+    std::string obj = kQuad + "v 2 0 0\nv 3 0 0\nv 4 0 0\nusemtl white\nf 8 9 10\nf 1 2 3\n";
+    Scene s = LoadText(obj, kMtl);
+    EXPECT_EQ(s.num_faces(), 4u);
+    EXPECT_EQ(s.dropped_faces(), 1u);
+    ASSERT_EQ(s.num_patches(), 3u);
+    EXPECT_EQ(s.patch(2).face, 3u);
+    ASSERT_EQ(s.warnings().size(), 1u);
+    EXPECT_NE(s.warnings()[0].find("1 face(s) with (near-)zero area dropped"), std::string::npos);
+}
+
+TEST(Loader, NoEmitter) {
+    std::map<std::string, std::string> m = {{"m.mtl", "newmtl white\nKd 0.5 0.5 0.5\n"}};
+    ExpectError([&] { LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl white\nf 1 2 3\n", m); },
+                ErrorCode::kInvalidArgument, {"test.obj", "no emitter"});
+}
+
+TEST(Loader, VertexIndexOutOfRange) {
+    ExpectError([] { LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nusemtl white\nf 1 2 3\n", kMtl); },
+                ErrorCode::kInvalidArgument,
+                {"test.obj:5", "refers to vertex 3 but only 2 vertices are defined"});
+}
+
+TEST(Loader, FaceWithTwoVertices) {
+    ExpectError([] { LoadText("v 0 0 0\nv 1 0 0\nf 1 2\n", kMtl); }, ErrorCode::kInvalidArgument,
+                {"test.obj:3", "face has 2 vertices"});
+}
+
+TEST(Loader, MissingMaterialLibrary) {
+    ExpectError([] { LoadText("mtllib nowhere.mtl\nv 0 0 0\n", kMtl); }, ErrorCode::kNotFound,
+                {"material library 'nowhere.mtl'"});
+}
+
+TEST(Loader, FaceWithoutMaterial) {
+    ExpectError([] { LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\n\nf 1 2 3\n", kMtl); },
+                ErrorCode::kInvalidArgument, {"test.obj:6", "face has no material"});
+}
+
+TEST(Loader, NonConvexFace) {
+    const std::string obj =
+        "mtllib m.mtl\nv 0 0 0\nv 2 0 0\nv 2 2 0\nv 1 0.5 0\nv 0 2 0\nusemtl lamp\n"
+        "f 1 2 3 4 5\n";
+    ExpectError([&] { LoadText(obj, kMtl); }, ErrorCode::kInvalidArgument,
+                {"test.obj:8", "face is not convex"});
+}
+
+TEST(Loader, MissingFile) {
+    ExpectError([] { LoadObjFile("/nonexistent/scene.obj", {}); }, ErrorCode::kNotFound,
+                {"/nonexistent/scene.obj: cannot open scene file"});
+}
+
+TEST(Loader, ThirdPartyCornellBox) {
+    // The Williams College OBJ, kept as published (tests/data/README.md): its blocks have
+    // Kd 0 (they are specular only), so they are black here, and its quads are slightly
+    // warped, which draws a warning rather than an error.
+    Scene s = LoadObjFile(std::string(RADIOSITY_TEST_DATA) + "/CornellBox-Original.obj", {});
+    EXPECT_EQ(s.num_faces(), 18u);
+    EXPECT_EQ(s.num_patches(), 18u);
+    EXPECT_EQ(s.emitters().size(), 1u);
+    EXPECT_FLOAT_EQ(s.emission(s.emitters()[0])[0], 17.0f);
+}
+
+}  // namespace
+}  // namespace rad

@@ -1,0 +1,83 @@
+// File: tests/test_util.h
+// Shared set-up for the engine tests: load a scene, solve it with given options on a given
+// number of threads, and compare estimates with exact values by z-score.
+#pragma once
+
+#include <gtest/gtest.h>
+#include <tbb/task_arena.h>
+
+#include <cmath>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "engine/obj_loader.h"
+#include "engine/ray_caster.h"
+#include "engine/solver.h"
+#include "engine/survival.h"
+
+namespace rad::testing {
+
+// A loaded scene with its ray caster, as a solve needs them.
+struct Loaded {
+    std::unique_ptr<Scene> scene;
+    std::unique_ptr<RayCaster> caster;
+};
+
+inline Loaded LoadForTest(const std::string& spec, double max_edge = 0) {
+    BuildOptions build;
+    build.max_edge = max_edge;
+    Loaded l;
+    l.scene = std::make_unique<Scene>(LoadScene(spec, build));
+    l.caster = MakeEmbreeRayCaster(*l.scene);
+    return l;
+}
+
+struct SolveSpec {
+    WalkOptions walk;
+    std::string policy = "reflectance";
+    bool clamp = true;
+    uint64_t paths = 100000;
+    int threads = 2;
+};
+
+// Solves and returns the solver (for results and statistics).
+inline std::unique_ptr<Solver> SolveForTest(const Loaded& l, const SolveSpec& s) {
+    auto solver = std::make_unique<Solver>(
+        *l.scene, *l.caster, s.walk,
+        MakeSurvivalPolicy(*l.scene, PolicySpec::Parse(s.policy), s.clamp));
+    tbb::task_arena arena(s.threads);
+    arena.execute([&] { solver->RunBatch(s.paths); });
+    return solver;
+}
+
+// Largest |z| = |estimate - exact| / sqrt(reported variance) over patches and channels,
+// and the largest relative standard error seen (so a test can also demand power).
+struct ZStats {
+    double max_abs_z = 0;
+    double max_rel_se = 0;
+};
+
+inline ZStats CompareWithExact(const Solver& solver,
+                               const std::vector<std::vector<double>>& exact_by_channel) {
+    ZStats z;
+    for (size_t i = 0; i < solver.scene().num_patches(); ++i) {
+        PatchResult r = solver.Result(i);
+        for (int c = 0; c < 3; ++c) {
+            const double exact = exact_by_channel[c][i];
+            const double se = std::sqrt(r.variance[c]);
+            const double diff = r.radiosity[c] - exact;
+            if (se == 0) {
+                // Only an exactly known patch may have zero variance: demand exactness.
+                EXPECT_NEAR(r.radiosity[c], exact, 1e-12 * std::max(1.0, exact))
+                    << "patch " << i << " channel " << c;
+                continue;
+            }
+            z.max_abs_z = std::max(z.max_abs_z, std::abs(diff) / se);
+            z.max_rel_se = std::max(z.max_rel_se, se / std::abs(exact));
+        }
+    }
+    return z;
+}
+
+}  // namespace rad::testing
