@@ -29,9 +29,9 @@ std::vector<Ray> MakeRays(const Scene& scene, uint64_t count, uint64_t seed) {
         size_t i = std::min<size_t>(std::upper_bound(cdf.begin(), cdf.end(), u) - cdf.begin(),
                                     cdf.size() - 1);
         const Triangle& t = PickTriangle(scene, scene.patch(i), rng.Uniform());
-        float a = rng.Uniform(), b = rng.Uniform(), c = rng.Uniform(), d = rng.Uniform();
+        float a = rng.Uniform(), b = rng.Uniform();
         r.origin = UniformPointOnTriangle(t, a, b) + t.normal * scene.ray_offset();
-        r.direction = CosineDirection(t, c, d);
+        r.direction = CosineDirection(t, rng);
     }
     return rays;
 }

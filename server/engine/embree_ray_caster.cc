@@ -25,7 +25,9 @@ bool OnEmbreeMemory(void* user, ssize_t bytes, bool) {
 class EmbreeRayCaster final : public RayCaster {
 public:
     explicit EmbreeRayCaster(const Scene& scene) {
-        device_ = rtcNewDevice("verbose=0");
+        // Huge pages (transparent, where the kernel allows them) cut TLB misses in the
+        // BVH of large scenes.
+        device_ = rtcNewDevice("verbose=0,hugepages=1");
         if (!device_) {
             throw Error(ErrorCode::kInternal,
                         "embree: cannot create device (error " +
@@ -53,7 +55,7 @@ public:
             geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned),
             triangles.size()));
         for (size_t i = 0; i < triangles.size(); ++i) {
-            for (int k = 0; k < 3; ++k) idx[3 * i + k] = triangles[i].vertex[k];
+            for (int k = 0; k < 3; ++k) idx[3 * i + k] = scene.triangle_vertices(i)[k];
         }
         rtcCommitGeometry(geom);
         rtcAttachGeometry(scene_, geom);
@@ -115,7 +117,9 @@ private:
     }
     static Hit ToHit(const RTCRayHit& rh) {
         if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return Hit{};
-        return Hit{rh.hit.primID, rh.ray.tfar};
+        // Embree's Ng for vertices v0, v1, v2 is along (v1 - v0) x (v2 - v0), the same
+        // right-hand rule as Triangle::normal (checked by the ray caster test).
+        return Hit{rh.hit.primID, rh.ray.tfar, Vec3(rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z)};
     }
 
     RTCDevice device_ = nullptr;

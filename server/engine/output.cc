@@ -90,7 +90,7 @@ std::vector<unsigned char> RenderRgb8(const Scene& scene, const RayCaster& caste
                         if (hit.miss()) break;
                         const Triangle& t = scene.triangles()[hit.triangle];
                         if (Dot(ray.direction, t.normal) < 0) {
-                            sum += Rgb(results[t.patch].radiosity);
+                            sum += Rgb(results[scene.triangle_patch(hit.triangle)].radiosity);
                             break;
                         }
                         ray.origin = ray.origin + ray.direction * hit.t +

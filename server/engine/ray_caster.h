@@ -22,6 +22,8 @@ struct Hit {
     static constexpr uint32_t kMiss = std::numeric_limits<uint32_t>::max();
     uint32_t triangle = kMiss;  // index into Scene::triangles(), or kMiss
     float t = 0;                // distance along the direction, in direction lengths
+    Vec3 ng;                    // geometric normal of the hit triangle, unnormalised, on
+                                // its front side (right-hand rule over its vertices)
     bool miss() const { return triangle == kMiss; }
 };
 

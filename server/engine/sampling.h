@@ -11,12 +11,15 @@
 
 namespace rad {
 
-// Picks a triangle of `patch` with probability proportional to area.
+// Picks a triangle of a patch with probability proportional to area, given the patch's
+// first triangle. The last triangle's cdf is exactly 1 and u < 1, so the scan stops there.
+inline const Triangle& PickTriangle(const Triangle* first, float u) {
+    const Triangle* t = first;
+    while (u >= t->cdf) ++t;
+    return *t;
+}
 inline const Triangle& PickTriangle(const Scene& scene, const Patch& patch, float u) {
-    const Triangle* t = scene.triangles().data() + patch.first_triangle;
-    uint32_t k = 0;
-    while (k + 1 < patch.triangle_count && u >= t[k].cdf) ++k;
-    return t[k];
+    return PickTriangle(scene.triangles().data() + patch.first_triangle, u);
 }
 
 // A uniform point on a triangle (the square-root parameterisation).
@@ -26,12 +29,18 @@ inline Vec3 UniformPointOnTriangle(const Triangle& t, float u1, float u2) {
     return t.p0 + t.e1 * (s - b) + t.e2 * b;
 }
 
-// A direction about the triangle's normal with density cos(theta)/pi (Malley's method).
-inline Vec3 CosineDirection(const Triangle& t, float u1, float u2) {
-    float r = std::sqrt(u1);
-    float phi = 2 * float(M_PI) * u2;
-    float z = std::sqrt(std::max(0.0f, 1 - u1));
-    return t.tangent * (r * std::cos(phi)) + t.bitangent * (r * std::sin(phi)) + t.normal * z;
+// A direction about the triangle's normal with density cos(theta)/pi: a uniform point of
+// the unit disk, by rejection from its square (no trigonometry; 4/pi tries on average),
+// lifted onto the hemisphere (Malley's method).
+inline Vec3 CosineDirection(const Triangle& t, Pcg32& rng) {
+    float x, y, r2;
+    do {
+        x = 2 * rng.Uniform() - 1;
+        y = 2 * rng.Uniform() - 1;
+        r2 = x * x + y * y;
+    } while (r2 >= 1);
+    float z = std::sqrt(1 - r2);
+    return t.tangent * x + Cross(t.normal, t.tangent) * y + t.normal * z;
 }
 
 }  // namespace rad

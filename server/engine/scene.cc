@@ -59,6 +59,8 @@ int Splits(double length, double max_edge) {
 
 size_t Scene::MemoryBytes() const {
     return patches_.capacity() * sizeof(Patch) + triangles_.capacity() * sizeof(Triangle) +
+           triangle_patch_.capacity() * sizeof(uint32_t) +
+           triangle_vertices_.capacity() * sizeof(std::array<uint32_t, 3>) +
            vertices_.capacity() * sizeof(Vec3) +
            (reflectance_.capacity() + emission_.capacity()) * sizeof(Rgb) +
            emitters_.capacity() * sizeof(uint32_t);
@@ -239,11 +241,10 @@ Scene SceneBuilder::Build(const BuildOptions& options) && {
             t.e2 = fv[i + 1] - fv[0];
             t.normal = ToF({cr.x / (2 * ta), cr.y / (2 * ta), cr.z / (2 * ta)});
             t.tangent = Normalize(t.e1);
-            t.bitangent = Cross(t.normal, t.tangent);
-            t.patch = uint32_t(s.patches_.size());
-            t.vertex[0] = patch.first_vertex;
-            t.vertex[1] = patch.first_vertex + uint32_t(i);
-            t.vertex[2] = patch.first_vertex + uint32_t(i) + 1;
+            s.triangle_patch_.push_back(uint32_t(s.patches_.size()));
+            s.triangle_vertices_.push_back({patch.first_vertex,
+                                            patch.first_vertex + uint32_t(i),
+                                            patch.first_vertex + uint32_t(i) + 1});
             s.triangles_.push_back(t);
             tri_area.push_back(ta);
             area += ta;

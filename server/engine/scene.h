@@ -10,12 +10,14 @@
 // absorbed there: the path ends and the hit is counted as a back-face hit.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <optional>
 #include <span>
 #include <string>
 #include <vector>
 
+#include "engine/huge_pages.h"
 #include "engine/vec.h"
 
 namespace rad {
@@ -26,16 +28,16 @@ struct Material {
     Rgb emission;     // E per channel, emitted radiosity in W/m^2, >= 0
 };
 
-// One triangle of a patch's fan, with what sampling needs precomputed.
-struct Triangle {
+// One triangle of a patch's fan, with what sampling needs precomputed, in one cache line:
+// the walk reads it at every bounce. Which patch it belongs to and its vertex indices are
+// kept apart (Scene::triangle_patch, Scene::triangle_vertices).
+struct alignas(64) Triangle {
     Vec3 p0, e1, e2;            // point = p0 + u e1 + v e2, u, v >= 0, u + v <= 1
     Vec3 normal;                // unit normal of the front side
-    Vec3 tangent, bitangent;    // with normal, an orthonormal frame for cosine sampling
+    Vec3 tangent;               // unit, in the plane; bitangent = normal x tangent
     float cdf = 1;              // cumulative area fraction within the patch, ends at 1
-    uint32_t patch = 0;
-    uint32_t vertex[3] = {0, 0, 0};  // indices into Scene::vertices(), shared with
-                                     // neighbours so that the ray caster's mesh is watertight
 };
+static_assert(sizeof(Triangle) == 64);
 
 struct Patch {
     uint32_t face = 0;       // index of the source face, 0-based, in input order
@@ -60,7 +62,14 @@ public:
     size_t num_faces() const { return num_faces_; }
     const std::vector<Patch>& patches() const { return patches_; }
     const Patch& patch(size_t i) const { return patches_[i]; }
-    const std::vector<Triangle>& triangles() const { return triangles_; }
+    const HugeVector<Triangle>& triangles() const { return triangles_; }
+    // Patch of each triangle, and its vertices (indices into vertices(); a patch's
+    // triangles share its outline's vertices, so the ray caster's mesh is watertight).
+    const HugeVector<uint32_t>& triangle_patches() const { return triangle_patch_; }
+    uint32_t triangle_patch(size_t t) const { return triangle_patch_[t]; }
+    const std::array<uint32_t, 3>& triangle_vertices(size_t t) const {
+        return triangle_vertices_[t];
+    }
     const std::vector<Vec3>& vertices() const { return vertices_; }
     const std::vector<Material>& materials() const { return materials_; }
 
@@ -96,7 +105,9 @@ private:
 
     std::string name_;
     std::vector<Patch> patches_;
-    std::vector<Triangle> triangles_;
+    HugeVector<Triangle> triangles_;
+    HugeVector<uint32_t> triangle_patch_;
+    std::vector<std::array<uint32_t, 3>> triangle_vertices_;
     std::vector<Vec3> vertices_;
     std::vector<Material> materials_;
     std::vector<Rgb> reflectance_, emission_;

@@ -9,16 +9,19 @@ Solver::Solver(const Scene& scene, const RayCaster& caster, const WalkOptions& o
     : scene_(scene),
       walker_(scene, caster, options),
       policy_(std::move(policy)),
-      acc_(scene.num_patches()) {}
+      acc_(scene.num_patches()) {
+    walker_.SetPolicy(policy_);
+}
 
 uint64_t Solver::RunBatch(uint64_t paths, std::stop_token stop,
                           const std::function<void(uint64_t)>& on_chunk) {
-    uint64_t done = walker_.Run(policy_, next_path_, paths, &acc_, &stats_, stop, on_chunk);
+    uint64_t done = walker_.Run(next_path_, paths, &acc_, &stats_, stop, on_chunk);
     next_path_ += done;
     return done;
 }
 
 void Solver::SetPolicy(SurvivalPolicy policy) {
+    walker_.SetPolicy(policy);
     policy_ = std::move(policy);
     ++epoch_;
 }

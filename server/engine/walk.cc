@@ -55,40 +55,75 @@ struct ChunkResult {
     WalkStats stats;
 };
 
-// Dense per-thread scratch, reused across paths: a path's score per patch, so that the
-// path's visits to one patch add up to one score. Marks tell which slots belong to the
-// current path, so nothing needs clearing between paths.
-struct Scratch {
-    explicit Scratch(size_t n) : path_score(n), path_mark(n, 0) {}
-    std::vector<RgbD> path_score;
-    std::vector<uint32_t> path_mark;
-    std::vector<uint32_t> path_touched;
-    uint32_t path_serial = 0;
-
-    size_t Bytes() const {
-        return path_score.size() * sizeof(RgbD) + path_mark.size() * sizeof(uint32_t);
+// A path's per-patch scores, so that its visits to one patch add up to one score. Paths
+// are short (a few rays), so a list searched linearly is fastest and touches no per-patch
+// memory; a path that scores on many patches switches to a dense index, allocated per
+// thread the first time it is needed.
+class PathScores {
+public:
+    void Begin() {
+        list_.clear();
+        dense_ = false;
     }
-    void BeginPath() {
-        path_touched.clear();
-        if (++path_serial == 0) {  // wrapped: forget all marks
-            std::fill(path_mark.begin(), path_mark.end(), 0);
-            path_serial = 1;
+    void Add(uint32_t patch, const RgbD& s) {
+        if (!dense_) {
+            for (PathScore& e : list_) {
+                if (e.patch == patch) {
+                    e.score += s;
+                    return;
+                }
+            }
+            list_.push_back({patch, s});
+            if (list_.size() > kListLimit) GoDense();
+            return;
         }
-    }
-    void Score(uint32_t patch, const RgbD& s) {
-        if (path_mark[patch] != path_serial) {
-            path_mark[patch] = path_serial;
-            path_score[patch] = s;
-            path_touched.push_back(patch);
+        if (mark_[patch] == serial_) {
+            list_[slot_[patch]].score += s;
         } else {
-            path_score[patch] += s;
+            mark_[patch] = serial_;
+            slot_[patch] = uint32_t(list_.size());
+            list_.push_back({patch, s});
         }
     }
-    // Appends the finished path's per-patch totals to the chunk's list.
-    void EndPath(ChunkResult* out) const {
-        for (uint32_t patch : path_touched) out->scores.push_back({patch, path_score[patch]});
+    void End(ChunkResult* out) const {
+        out->scores.insert(out->scores.end(), list_.begin(), list_.end());
     }
+    void Resize(size_t num_patches) { num_patches_ = num_patches; }
+    size_t Bytes() const { return (mark_.capacity() + slot_.capacity()) * sizeof(uint32_t); }
+
+private:
+    static constexpr size_t kListLimit = 24;
+    void GoDense() {
+        if (mark_.empty()) {
+            mark_.assign(num_patches_, 0);
+            slot_.assign(num_patches_, 0);
+        }
+        if (++serial_ == 0) {  // wrapped: forget all marks
+            std::fill(mark_.begin(), mark_.end(), 0);
+            serial_ = 1;
+        }
+        for (uint32_t k = 0; k < list_.size(); ++k) {
+            mark_[list_[k].patch] = serial_;
+            slot_[list_[k].patch] = k;
+        }
+        dense_ = true;
+    }
+    std::vector<PathScore> list_;
+    bool dense_ = false;
+    size_t num_patches_ = 0;
+    std::vector<uint32_t> mark_, slot_;
+    uint32_t serial_ = 0;
 };
+
+// What the walk reads at every hit, packed into one 32-byte record per patch so that a hit
+// costs one cache line beyond the ray caster's own memory.
+struct alignas(32) WalkPatch {
+    float alpha;          // survival probability
+    Rgb weight_factor;    // R / alpha
+    Rgb score_factor;     // shooting: R / A (score = w R / A); gathering: E (score = w E)
+    uint32_t first_triangle;
+};
+static_assert(sizeof(WalkPatch) == 32);
 
 }  // namespace
 
@@ -96,15 +131,25 @@ struct Walker::Impl {
     // Shooting: sources by power, as a CDF over the emitters, and each one's start weight.
     std::vector<double> source_cdf;
     std::vector<RgbD> source_weight;  // Phi_s / p_s per channel
-    std::vector<Rgb> reflectance_over_area;  // R_i / A_i
-    tbb::enumerable_thread_specific<Scratch> scratch;
-    explicit Impl(size_t n) : scratch([n] { return Scratch(n); }) {}
+    HugeVector<WalkPatch> patches;
+    tbb::enumerable_thread_specific<PathScores> scores;
 };
 
 Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& options)
-    : scene_(scene), caster_(caster), options_(options),
-      impl_(std::make_unique<Impl>(scene.num_patches())) {
+    : scene_(scene), caster_(caster), options_(options), impl_(std::make_unique<Impl>()) {
     const size_t n = scene.num_patches();
+    impl_->patches.resize(n);
+    for (size_t i = 0; i < n; ++i) {
+        WalkPatch& wp = impl_->patches[i];
+        const Rgb r = scene.reflectance(i);
+        const float a = scene.area(i);
+        wp.score_factor = options.estimator == Estimator::kShooting
+                              ? Rgb(r[0] / a, r[1] / a, r[2] / a)
+                              : scene.emission(i);
+        wp.first_triangle = scene.patch(i).first_triangle;
+        wp.alpha = 0;
+    }
+
     if (options.estimator == Estimator::kShooting) {
         // p_s = Phi_s / Phi_T with the channels' powers summed: one path carries all three
         // channels, and its start weight Phi_s / p_s makes every channel unbiased.
@@ -118,12 +163,6 @@ Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& o
             impl_->source_weight.push_back(RgbD(scene.power(s)) / p);
         }
         impl_->source_cdf.back() = 1.0;
-        impl_->reflectance_over_area.resize(n);
-        for (size_t i = 0; i < n; ++i) {
-            const Rgb r = scene.reflectance(i);
-            const float a = scene.area(i);
-            impl_->reflectance_over_area[i] = Rgb(r[0] / a, r[1] / a, r[2] / a);
-        }
     } else {
         // Area starts: a patch of mean area gets 4 starts per sweep, others in proportion
         // to area, rounded, and at least 1 (so every patch gets an estimate).
@@ -141,6 +180,17 @@ Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& o
 
 Walker::~Walker() = default;
 
+void Walker::SetPolicy(const SurvivalPolicy& policy) {
+    if (policy.alpha.size() != scene_.num_patches()) {
+        throw Error(ErrorCode::kInternal, "walker: the policy does not fit the scene");
+    }
+    for (size_t i = 0; i < policy.alpha.size(); ++i) {
+        impl_->patches[i].alpha = policy.alpha[i];
+        impl_->patches[i].weight_factor = policy.weight_factor[i];
+    }
+    max_length_ = policy.max_length;
+}
+
 uint64_t Walker::starts_per_sweep(size_t patch) const {
     return sweep_offsets_.empty() ? 0 : sweep_offsets_[patch + 1] - sweep_offsets_[patch];
 }
@@ -153,23 +203,23 @@ uint32_t Walker::start_patch(uint64_t path) const {
 
 size_t Walker::ScratchBytes() const {
     size_t b = 0;
-    for (const Scratch& s : impl_->scratch) b += s.Bytes();
+    for (const PathScores& s : impl_->scores) b += s.Bytes();
     return b;
 }
 
 namespace {
 
-// One path's random choices and its walk through the scene. `Score(patch, w)` is called
-// at each hit with the weight on arrival; returns when the path ends.
+// One path's walk through the scene from `origin` on triangle `tri` with weight `w`.
+// `score(patch, w, factor)` is called at each hit with the weight on arrival (before the
+// survival test). Returns when the path ends.
 template <Transition kTransition, typename ScoreFn>
-inline void Walk(const Scene& scene, const RayCaster& caster, const SurvivalPolicy& policy,
-                 Pcg32& rng, const Triangle* tri, Vec3 origin, RgbD w, WalkStats& stats,
-                 ScoreFn&& score) {
+inline void Walk(const Scene& scene, const RayCaster& caster, const WalkPatch* patches,
+                 const uint32_t* triangle_patch, uint32_t max_length, Pcg32& rng,
+                 const Triangle* tri, Vec3 origin, RgbD w, WalkStats& stats, ScoreFn&& score) {
     const Triangle* triangles = scene.triangles().data();
     const float offset = scene.ray_offset();
     for (uint32_t length = 1;; ++length) {
-        float u1 = rng.Uniform(), u2 = rng.Uniform();
-        Ray ray{origin + tri->normal * offset, CosineDirection(*tri, u1, u2)};
+        Ray ray{origin + tri->normal * offset, CosineDirection(*tri, rng)};
         Hit hit = caster.Intersect(ray);
         ++stats.rays;
         if (hit.miss()) {
@@ -177,26 +227,32 @@ inline void Walk(const Scene& scene, const RayCaster& caster, const SurvivalPoli
             stats.escaped_power += w;
             return;
         }
-        const Triangle& ht = triangles[hit.triangle];
-        if (Dot(ray.direction, ht.normal) >= 0) {
+        if (Dot(ray.direction, hit.ng) >= 0) {
             ++stats.back_faces;
             return;
         }
-        const uint32_t j = ht.patch;
-        score(j, w);
-        if (policy.max_length != 0 && length >= policy.max_length) {
+        // The next bounce leaves from this patch's triangles, which are stored next to
+        // the hit one: start fetching them now, so that the miss overlaps the one on the
+        // patch record below instead of following it.
+        __builtin_prefetch(triangles + hit.triangle);
+        if constexpr (kTransition == Transition::kDiscrete) {
+            __builtin_prefetch(triangles + (hit.triangle > 0 ? hit.triangle - 1 : 0));
+        }
+        const uint32_t j = triangle_patch[hit.triangle];
+        const WalkPatch& p = patches[j];
+        score(j, w, p.score_factor);
+        if (max_length != 0 && length >= max_length) {
             ++stats.truncated;
             return;
         }
         // Survival test at j; on survival the weight is corrected by R_j / alpha_j.
-        if (rng.Uniform() >= policy.alpha[j]) return;
-        w *= RgbD(policy.weight_factor[j]);
+        if (rng.Uniform() >= p.alpha) return;
+        w *= RgbD(p.weight_factor);
         if constexpr (kTransition == Transition::kContinuous) {
             origin = ray.origin + ray.direction * hit.t;
-            tri = &ht;
+            tri = &triangles[hit.triangle];
         } else {
-            const Patch& p = scene.patch(j);
-            tri = &PickTriangle(scene, p, rng.Uniform());
+            tri = &PickTriangle(triangles + p.first_triangle, rng.Uniform());
             float a = rng.Uniform(), b = rng.Uniform();
             origin = UniformPointOnTriangle(*tri, a, b);
         }
@@ -205,11 +261,10 @@ inline void Walk(const Scene& scene, const RayCaster& caster, const SurvivalPoli
 
 }  // namespace
 
-uint64_t Walker::Run(const SurvivalPolicy& policy, uint64_t first, uint64_t count,
-                     Accumulator* acc, WalkStats* stats, std::stop_token stop,
-                     const std::function<void(uint64_t)>& on_chunk) {
-    if (policy.alpha.size() != scene_.num_patches() || acc->size() != scene_.num_patches()) {
-        throw Error(ErrorCode::kInternal, "walker: policy or accumulator does not fit the scene");
+uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats* stats,
+                     std::stop_token stop, const std::function<void(uint64_t)>& on_chunk) {
+    if (acc->size() != scene_.num_patches()) {
+        throw Error(ErrorCode::kInternal, "walker: the accumulator does not fit the scene");
     }
     const uint64_t end = first + count;
     uint64_t next = first;
@@ -219,11 +274,30 @@ uint64_t Walker::Run(const SurvivalPolicy& policy, uint64_t first, uint64_t coun
     const Scene& scene = scene_;
     const RayCaster& caster = caster_;
     Impl& impl = *impl_;
+    const WalkPatch* patches = impl.patches.data();
+    const uint32_t* triangle_patch = scene.triangle_patches().data();
+    const uint32_t max_length = max_length_;
+    const Triangle* triangles = scene.triangles().data();
+
+    auto walk = [&](Pcg32& rng, const Triangle* tri, const RgbD& w, WalkStats& st,
+                    auto&& score) {
+        float a = rng.Uniform(), b = rng.Uniform();
+        Vec3 origin = UniformPointOnTriangle(*tri, a, b);
+        if (continuous) {
+            Walk<Transition::kContinuous>(scene, caster, patches, triangle_patch, max_length,
+                                          rng, tri, origin, w, st, score);
+        } else {
+            Walk<Transition::kDiscrete>(scene, caster, patches, triangle_patch, max_length,
+                                        rng, tri, origin, w, st, score);
+        }
+    };
 
     auto play_chunk = [&](uint64_t c0, uint64_t c1) {
         FlushDenormals ftz;
         auto result = std::make_unique<ChunkResult>();
-        Scratch& sc = impl.scratch.local();
+        result->scores.reserve(size_t(4 * (c1 - c0)));
+        PathScores& scores = impl.scores.local();
+        scores.Resize(scene.num_patches());
         WalkStats& st = result->stats;
         for (uint64_t path = c0; path < c1; ++path) {
             Pcg32 rng = Pcg32::ForPath(options_.seed, path);
@@ -234,39 +308,23 @@ uint64_t Walker::Run(const SurvivalPolicy& policy, uint64_t first, uint64_t coun
                                             double(u)) - impl.source_cdf.begin();
                 k = std::min(k, impl.source_cdf.size() - 1);
                 const uint32_t s = scene.emitters()[k];
-                const Triangle* tri = &PickTriangle(scene, scene.patch(s), rng.Uniform());
-                float a = rng.Uniform(), b = rng.Uniform();
-                Vec3 origin = UniformPointOnTriangle(*tri, a, b);
-                sc.BeginPath();
-                auto score = [&](uint32_t j, const RgbD& w) {
-                    sc.Score(j, w * RgbD(impl.reflectance_over_area[j]));
-                };
-                if (continuous) {
-                    Walk<Transition::kContinuous>(scene, caster, policy, rng, tri, origin,
-                                                  impl.source_weight[k], st, score);
-                } else {
-                    Walk<Transition::kDiscrete>(scene, caster, policy, rng, tri, origin,
-                                                impl.source_weight[k], st, score);
-                }
-                sc.EndPath(result.get());
+                const Triangle* tri =
+                    &PickTriangle(triangles + patches[s].first_triangle, rng.Uniform());
+                scores.Begin();
+                walk(rng, tri, impl.source_weight[k], st,
+                     [&](uint32_t j, const RgbD& w, const Rgb& r_over_a) {
+                         scores.Add(j, w * RgbD(r_over_a));
+                     });
+                scores.End(result.get());
             } else {
                 const uint32_t i = start_patch(path);
                 const Rgb r = scene.reflectance(i);
                 RgbD x;
                 if (!r.IsZero()) {  // otherwise b_i = 0 exactly: nothing to trace
-                    const Triangle* tri = &PickTriangle(scene, scene.patch(i), rng.Uniform());
-                    float a = rng.Uniform(), b = rng.Uniform();
-                    Vec3 origin = UniformPointOnTriangle(*tri, a, b);
-                    auto score = [&](uint32_t j, const RgbD& w) {
-                        x += w * RgbD(scene.emission(j));
-                    };
-                    if (continuous) {
-                        Walk<Transition::kContinuous>(scene, caster, policy, rng, tri, origin,
-                                                      RgbD(r), st, score);
-                    } else {
-                        Walk<Transition::kDiscrete>(scene, caster, policy, rng, tri, origin,
-                                                    RgbD(r), st, score);
-                    }
+                    const Triangle* tri =
+                        &PickTriangle(triangles + patches[i].first_triangle, rng.Uniform());
+                    walk(rng, tri, RgbD(r), st,
+                         [&](uint32_t, const RgbD& w, const Rgb& e) { x += w * RgbD(e); });
                 }
                 // Every gathering path counts for its start patch, zero score or not.
                 result->scores.push_back({i, x});

@@ -68,12 +68,15 @@ public:
     uint64_t starts_per_sweep(size_t patch) const;
     uint32_t start_patch(uint64_t path) const;
 
-    // Plays paths [first, first + count) under `policy`, adding to `acc` and `stats`.
-    // Returns the number of paths played: all of them, unless `stop` was requested, in
-    // which case it ends after the chunks in flight. `on_chunk(paths_done)` is called
-    // after each chunk is merged (from one thread at a time).
-    uint64_t Run(const SurvivalPolicy& policy, uint64_t first, uint64_t count,
-                 Accumulator* acc, WalkStats* stats, std::stop_token stop = {},
+    // Sets the survival policy for the following runs (it must fit the scene).
+    void SetPolicy(const SurvivalPolicy& policy);
+
+    // Plays paths [first, first + count), adding to `acc` and `stats`. Returns the number
+    // of paths played: all of them, unless `stop` was requested, in which case it ends
+    // after the chunks in flight. `on_chunk(paths_done)` is called after each chunk is
+    // merged (from one thread at a time).
+    uint64_t Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats* stats,
+                 std::stop_token stop = {},
                  const std::function<void(uint64_t)>& on_chunk = {});
 
     // Per-thread scratch bytes currently held (for memory reports).
@@ -84,6 +87,7 @@ private:
     const Scene& scene_;
     const RayCaster& caster_;
     WalkOptions options_;
+    uint32_t max_length_ = 0;
     std::vector<uint64_t> sweep_offsets_;  // gathering: prefix sums of starts per sweep
     std::unique_ptr<Impl> impl_;
 };
