@@ -115,15 +115,16 @@ private:
     uint32_t serial_ = 0;
 };
 
-// What the walk reads at every hit, packed into one 32-byte record per patch so that a hit
-// costs one cache line beyond the ray caster's own memory.
-struct alignas(32) WalkPatch {
-    float alpha;          // survival probability
+// What the walk reads at every hit of a triangle: its patch's data, copied into one
+// 32-byte record per triangle. Indexed by the hit triangle itself, it is fetched at the same
+// time as the triangles the next ray leaves from, rather than after a patch lookup.
+struct alignas(32) WalkTriangle {
+    float alpha;          // survival probability of the patch
     Rgb weight_factor;    // R / alpha
     Rgb score_factor;     // shooting: R / A (score = w R / A); gathering: E (score = w E)
-    uint32_t first_triangle;
+    uint32_t first_triangle;  // of the patch
 };
-static_assert(sizeof(WalkPatch) == 32);
+static_assert(sizeof(WalkTriangle) == 32);
 
 }  // namespace
 
@@ -131,23 +132,25 @@ struct Walker::Impl {
     // Shooting: sources by power, as a CDF over the emitters, and each one's start weight.
     std::vector<double> source_cdf;
     std::vector<RgbD> source_weight;  // Phi_s / p_s per channel
-    HugeVector<WalkPatch> patches;
+    HugeVector<WalkTriangle> records;  // per triangle
     tbb::enumerable_thread_specific<PathScores> scores;
 };
 
 Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& options)
     : scene_(scene), caster_(caster), options_(options), impl_(std::make_unique<Impl>()) {
     const size_t n = scene.num_patches();
-    impl_->patches.resize(n);
-    for (size_t i = 0; i < n; ++i) {
-        WalkPatch& wp = impl_->patches[i];
+    const auto& triangle_patch = scene.triangle_patches();
+    impl_->records.resize(triangle_patch.size());
+    for (size_t t = 0; t < triangle_patch.size(); ++t) {
+        const uint32_t i = triangle_patch[t];
+        WalkTriangle& rec = impl_->records[t];
         const Rgb r = scene.reflectance(i);
         const float a = scene.area(i);
-        wp.score_factor = options.estimator == Estimator::kShooting
-                              ? Rgb(r[0] / a, r[1] / a, r[2] / a)
-                              : scene.emission(i);
-        wp.first_triangle = scene.patch(i).first_triangle;
-        wp.alpha = 0;
+        rec.score_factor = options.estimator == Estimator::kShooting
+                               ? Rgb(r[0] / a, r[1] / a, r[2] / a)
+                               : scene.emission(i);
+        rec.first_triangle = scene.patch(i).first_triangle;
+        rec.alpha = 0;
     }
 
     if (options.estimator == Estimator::kShooting) {
@@ -184,9 +187,10 @@ void Walker::SetPolicy(const SurvivalPolicy& policy) {
     if (policy.alpha.size() != scene_.num_patches()) {
         throw Error(ErrorCode::kInternal, "walker: the policy does not fit the scene");
     }
-    for (size_t i = 0; i < policy.alpha.size(); ++i) {
-        impl_->patches[i].alpha = policy.alpha[i];
-        impl_->patches[i].weight_factor = policy.weight_factor[i];
+    const auto& triangle_patch = scene_.triangle_patches();
+    for (size_t t = 0; t < triangle_patch.size(); ++t) {
+        impl_->records[t].alpha = policy.alpha[triangle_patch[t]];
+        impl_->records[t].weight_factor = policy.weight_factor[triangle_patch[t]];
     }
     max_length_ = policy.max_length;
 }
@@ -213,7 +217,7 @@ namespace {
 // `score(patch, w, factor)` is called at each hit with the weight on arrival (before the
 // survival test). Returns when the path ends.
 template <Transition kTransition, typename ScoreFn>
-inline void Walk(const Scene& scene, const RayCaster& caster, const WalkPatch* patches,
+inline void Walk(const Scene& scene, const RayCaster& caster, const WalkTriangle* records,
                  const uint32_t* triangle_patch, uint32_t max_length, Pcg32& rng,
                  const Triangle* tri, Vec3 origin, RgbD w, WalkStats& stats, ScoreFn&& score) {
     const Triangle* triangles = scene.triangles().data();
@@ -239,7 +243,7 @@ inline void Walk(const Scene& scene, const RayCaster& caster, const WalkPatch* p
             __builtin_prefetch(triangles + (hit.triangle > 0 ? hit.triangle - 1 : 0));
         }
         const uint32_t j = triangle_patch[hit.triangle];
-        const WalkPatch& p = patches[j];
+        const WalkTriangle& p = records[hit.triangle];
         score(j, w, p.score_factor);
         if (max_length != 0 && length >= max_length) {
             ++stats.truncated;
@@ -274,7 +278,7 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
     const Scene& scene = scene_;
     const RayCaster& caster = caster_;
     Impl& impl = *impl_;
-    const WalkPatch* patches = impl.patches.data();
+    const WalkTriangle* records = impl.records.data();
     const uint32_t* triangle_patch = scene.triangle_patches().data();
     const uint32_t max_length = max_length_;
     const Triangle* triangles = scene.triangles().data();
@@ -284,10 +288,10 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
         float a = rng.Uniform(), b = rng.Uniform();
         Vec3 origin = UniformPointOnTriangle(*tri, a, b);
         if (continuous) {
-            Walk<Transition::kContinuous>(scene, caster, patches, triangle_patch, max_length,
+            Walk<Transition::kContinuous>(scene, caster, records, triangle_patch, max_length,
                                           rng, tri, origin, w, st, score);
         } else {
-            Walk<Transition::kDiscrete>(scene, caster, patches, triangle_patch, max_length,
+            Walk<Transition::kDiscrete>(scene, caster, records, triangle_patch, max_length,
                                         rng, tri, origin, w, st, score);
         }
     };
@@ -309,7 +313,7 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
                 k = std::min(k, impl.source_cdf.size() - 1);
                 const uint32_t s = scene.emitters()[k];
                 const Triangle* tri =
-                    &PickTriangle(triangles + patches[s].first_triangle, rng.Uniform());
+                    &PickTriangle(triangles + scene.patch(s).first_triangle, rng.Uniform());
                 scores.Begin();
                 walk(rng, tri, impl.source_weight[k], st,
                      [&](uint32_t j, const RgbD& w, const Rgb& r_over_a) {
@@ -322,7 +326,7 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
                 RgbD x;
                 if (!r.IsZero()) {  // otherwise b_i = 0 exactly: nothing to trace
                     const Triangle* tri =
-                        &PickTriangle(triangles + patches[i].first_triangle, rng.Uniform());
+                        &PickTriangle(triangles + scene.patch(i).first_triangle, rng.Uniform());
                     walk(rng, tri, RgbD(r), st,
                          [&](uint32_t, const RgbD& w, const Rgb& e) { x += w * RgbD(e); });
                 }
