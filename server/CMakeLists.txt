@@ -4,6 +4,7 @@ add_library(radiosity_engine STATIC
   engine/bench.cc
   engine/builtin_scenes.cc
   engine/embree_ray_caster.cc
+  engine/form_factors.cc
   engine/obj_loader.cc
   engine/output.cc
   engine/scene.cc
