@@ -7,6 +7,7 @@ add_library(radiosity_engine STATIC
   engine/form_factors.cc
   engine/obj_loader.cc
   engine/output.cc
+  engine/region.cc
   engine/scene.cc
   engine/solver.cc
   engine/survival.cc

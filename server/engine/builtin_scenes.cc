@@ -2,7 +2,9 @@
 
 #include <charconv>
 #include <cmath>
+#include <array>
 #include <map>
+#include <tuple>
 #include <vector>
 
 #include "engine/error.h"
@@ -162,6 +164,47 @@ Scene Box(std::string_view params, const BuildOptions& options) {
     return std::move(b).Build(options);
 }
 
+// Two 2 x 2 x 2 rooms side by side, a (x in [0,2]) and b (x in [2,4]), joined by a square
+// window of side `window` in the middle of the shared wall, a small light under each
+// ceiling. Room a is the "wasted" region when the far wall of b is the region of interest.
+Scene Rooms(std::string_view params, const BuildOptions& options) {
+    auto p = ParseParams("rooms", params, {"window", "ra", "rb"});
+    auto get = [&](const char* k, double def) { return p.count(k) ? p[k] : def; };
+    const float window = float(get("window", 0.4));
+    if (!(window > 0 && window < 2)) ThrowInvalid("builtin:rooms: window must be in (0, 2)");
+    const std::string where = "builtin:rooms";
+    SceneBuilder b(where);
+    uint32_t room_a = b.AddMaterial({"room_a", Rgb(float(get("ra", 0.9))), Rgb(0)}, where);
+    uint32_t room_b = b.AddMaterial({"room_b", Rgb(float(get("rb", 0.6))), Rgb(0)}, where);
+    uint32_t far_wall = b.AddMaterial({"far_wall", Rgb(float(get("rb", 0.6))), Rgb(0)}, where);
+    uint32_t light = b.AddMaterial({"light", Rgb(0), Rgb(10)}, where);
+    for (auto [x0, x1, m] : {std::tuple{0.0f, 2.0f, room_a}, std::tuple{2.0f, 4.0f, room_b}}) {
+        AddQuads(b,
+                 {{{x0, 0, 0}, {x0, 0, 2}, {x1, 0, 2}, {x1, 0, 0}},   // floor
+                  {{x0, 2, 0}, {x1, 2, 0}, {x1, 2, 2}, {x0, 2, 2}},   // ceiling
+                  {{x0, 0, 0}, {x1, 0, 0}, {x1, 2, 0}, {x0, 2, 0}},   // z = 0
+                  {{x0, 0, 2}, {x0, 2, 2}, {x1, 2, 2}, {x1, 0, 2}}},  // z = 2
+                 m, where);
+    }
+    AddQuads(b, {{{0, 0, 0}, {0, 2, 0}, {0, 2, 2}, {0, 0, 2}}}, room_a, where);
+    AddQuads(b, {{{4, 0, 0}, {4, 0, 2}, {4, 2, 2}, {4, 2, 0}}}, far_wall, where);
+    // The shared wall x = 2 around the window, once facing each room.
+    const float h0 = 1 - window / 2, h1 = 1 + window / 2;
+    for (auto [y0, y1, z0, z1] : {std::array<float, 4>{0, h0, 0, 2}, {h1, 2, 0, 2},
+                                  {h0, h1, 0, h0}, {h0, h1, h1, 2}}) {
+        AddQuads(b, {{{2, y0, z0}, {2, y0, z1}, {2, y1, z1}, {2, y1, z0}}}, room_a, where);
+        AddQuads(b, {{{2, y0, z0}, {2, y1, z0}, {2, y1, z1}, {2, y0, z1}}}, room_b, where);
+    }
+    for (float cx : {1.0f, 3.0f}) {
+        AddQuads(b,
+                 {{{cx - 0.2f, 1.99f, 0.8f}, {cx + 0.2f, 1.99f, 0.8f}, {cx + 0.2f, 1.99f, 1.2f},
+                   {cx - 0.2f, 1.99f, 1.2f}}},
+                 light, where);
+    }
+    b.SetCamera({{2, 1, 7.5f}, {2, 1, 1}, {0, 1, 0}, 40});
+    return std::move(b).Build(options);
+}
+
 }  // namespace
 
 bool IsBuiltinSpec(std::string_view spec) { return spec.starts_with("builtin:"); }
@@ -177,9 +220,10 @@ Scene MakeBuiltinScene(std::string_view spec, const BuildOptions& options) {
     }
     if (name == "furnace") return Furnace(params, options);
     if (name == "box") return Box(params, options);
+    if (name == "rooms") return Rooms(params, options);
     throw Error(ErrorCode::kNotFound, "unknown built-in scene '" + std::string(spec) +
                                           "' (known: builtin:cornell, builtin:furnace, "
-                                          "builtin:box[:w=..,h=..,d=..,open=1])");
+                                          "builtin:box[:w=..,h=..,d=..,open=1], builtin:rooms[:window=..,ra=..,rb=..])");
 }
 
 }  // namespace rad

@@ -8,6 +8,10 @@
 //            inwards, in the order floor, ceiling, back (z=0), front (z=d), left (x=0),
 //            right (x=w). Keys: w, h, d (sizes, default 1), open=1 (no front face, so rays
 //            escape through it). The ceiling is the light.
+//   rooms    two 2x2x2 rooms side by side joined by a square window (key window, default
+//            0.4), a light under each ceiling; room a has R = ra (0.9), room b and its far
+//            wall (material far_wall, x = 4) R = rb (0.6). A region of interest in room b
+//            makes room a a region where shooting paths are wasted.
 #pragma once
 
 #include <string>

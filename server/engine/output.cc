@@ -44,6 +44,41 @@ void WriteCsvFile(const std::string& path, const Scene& scene,
     if (!out.flush()) ThrowInvalid("cannot write " + path);
 }
 
+std::vector<PatchResult> ReadCsvFile(const std::string& path, const Scene& scene) {
+    std::ifstream in(path);
+    if (!in) throw Error(ErrorCode::kNotFound, "result file " + path + ": cannot open");
+    std::string line;
+    if (!std::getline(in, line) || line.rfind("patch,face,area,B_r,B_g,B_b", 0) != 0) {
+        ThrowInvalid("result file " + path + ":1: not a radiosity CSV (header " +
+                     "patch,face,area,B_r,B_g,B_b,... expected)");
+    }
+    std::vector<PatchResult> out;
+    for (int number = 2; std::getline(in, line); ++number) {
+        if (line.empty()) continue;
+        double v[9];
+        const char* p = line.data();
+        const char* end = line.data() + line.size();
+        for (int k = 0; k < 9; ++k) {
+            auto [next, ec] = std::from_chars(p, end, v[k]);
+            if (ec != std::errc() || (k < 8 && (next == end || *next != ','))) {
+                ThrowInvalid("result file " + path + ":" + std::to_string(number) +
+                             ": expected 9 comma-separated numbers");
+            }
+            p = next + (k < 8 ? 1 : 0);
+        }
+        if (size_t(v[0]) != out.size()) {
+            ThrowInvalid("result file " + path + ":" + std::to_string(number) +
+                         ": patches must be listed in order");
+        }
+        out.push_back({RgbD(v[3], v[4], v[5]), RgbD(v[6], v[7], v[8])});
+    }
+    if (out.size() != scene.num_patches()) {
+        ThrowInvalid("result file " + path + " has " + std::to_string(out.size()) +
+                     " patches; the scene has " + std::to_string(scene.num_patches()));
+    }
+    return out;
+}
+
 Camera DefaultCamera(const Scene& scene) {
     Vec3 lo = scene.bounds_min(), hi = scene.bounds_max();
     Vec3 center = (lo + hi) * 0.5f;

@@ -22,6 +22,9 @@ void WriteCsv(std::ostream& out, const Scene& scene, const std::vector<PatchResu
 // Writes the CSV to a file; throws rad::Error if it cannot be written.
 void WriteCsvFile(const std::string& path, const Scene& scene,
                   const std::vector<PatchResult>& results);
+// Reads a CSV written by WriteCsv for `scene` (one row per patch, in order); throws
+// rad::Error naming the line of anything malformed or a patch count that does not fit.
+std::vector<PatchResult> ReadCsvFile(const std::string& path, const Scene& scene);
 
 struct RenderOptions {
     int width = 512, height = 512;

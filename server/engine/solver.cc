@@ -7,21 +7,33 @@ namespace rad {
 Solver::Solver(const Scene& scene, const RayCaster& caster, const WalkOptions& options,
                SurvivalPolicy policy)
     : scene_(scene),
-      walker_(scene, caster, options),
+      caster_(caster),
+      walker_(std::make_unique<Walker>(scene, caster, options)),
       policy_(std::move(policy)),
       acc_(scene.num_patches()) {
-    walker_.SetPolicy(policy_);
+    walker_->SetPolicy(policy_);
+}
+
+void Solver::SetWalkOptions(const WalkOptions& options) {
+    walker_ = std::make_unique<Walker>(scene_, caster_, options);
+    walker_->SetPolicy(policy_);
+}
+
+std::vector<RgbD> Solver::ReflectedEstimate() const {
+    std::vector<RgbD> b(scene_.num_patches());
+    for (size_t i = 0; i < b.size(); ++i) b[i] = acc_.Estimate(i).mean;
+    return b;
 }
 
 uint64_t Solver::RunBatch(uint64_t paths, std::stop_token stop,
                           const std::function<void(uint64_t)>& on_chunk) {
-    uint64_t done = walker_.Run(next_path_, paths, &acc_, &stats_, stop, on_chunk);
+    uint64_t done = walker_->Run(next_path_, paths, &acc_, &stats_, stop, on_chunk);
     next_path_ += done;
     return done;
 }
 
 void Solver::SetPolicy(SurvivalPolicy policy) {
-    walker_.SetPolicy(policy);
+    walker_->SetPolicy(policy);
     policy_ = std::move(policy);
     ++epoch_;
 }

@@ -7,6 +7,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <stop_token>
 #include <vector>
 
@@ -36,16 +37,21 @@ public:
     // Replaces the survival policy from the next batch on. Samples already taken are kept:
     // every policy's paths are unbiased for the same b, so they pool (accumulator.h).
     void SetPolicy(SurvivalPolicy policy);
+    // Replaces the estimator (or its starts, region, transition) from the next batch on;
+    // the samples pool as above. Path indices go on from where they were.
+    void SetWalkOptions(const WalkOptions& options);
     const SurvivalPolicy& policy() const { return policy_; }
     int policy_epoch() const { return epoch_; }
 
     const Scene& scene() const { return scene_; }
-    const Walker& walker() const { return walker_; }
+    const Walker& walker() const { return *walker_; }
     const Accumulator& accumulator() const { return acc_; }
     const WalkStats& stats() const { return stats_; }
     uint64_t paths_done() const { return next_path_; }
 
     PatchResult Result(size_t patch) const;
+    // The running estimate of b = B - E (zero where a patch has no samples yet).
+    std::vector<RgbD> ReflectedEstimate() const;
     std::vector<PatchResult> Results() const;
     // Area-weighted relative standard error of B over the scene:
     // sum_i A_i sum_c sqrt(Var B_ic) / sum_i A_i sum_c B_ic.
@@ -53,7 +59,8 @@ public:
 
 private:
     const Scene& scene_;
-    Walker walker_;
+    const RayCaster& caster_;
+    std::unique_ptr<Walker> walker_;
     SurvivalPolicy policy_;
     Accumulator acc_;
     WalkStats stats_;

@@ -1,5 +1,6 @@
 #include "engine/survival.h"
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstdlib>
@@ -7,6 +8,9 @@
 #include <sstream>
 
 #include "engine/error.h"
+#include "engine/form_factors.h"
+#include "engine/output.h"
+#include "engine/region.h"
 
 namespace rad {
 namespace {
@@ -37,6 +41,90 @@ std::vector<float> ReadAlphaFile(const std::string& path) {
     return values;
 }
 
+// The lowest alpha an adaptive policy gives a patch: R^(4/3) + eps keeps R^4/alpha^3 < 1
+// patch by patch, which bounds the fourth moment as R^2/alpha < 1 bounds the second, so the
+// variance the solve reports stays trustworthy. (With only R^2 + eps, a nearly closed room
+// of high R can push rho(diag(R^4/alpha^3) F) past 1, and the sample variance then jumps
+// from seed to seed.)
+double AdaptiveFloor(double r) { return std::min(1.0, std::pow(r, 4.0 / 3.0) + kClampEpsilon); }
+
+// alpha_i = clamp(c q_i, AdaptiveFloor(R_i), 1), with the one free constant c chosen so
+// that the area-average alpha equals the area-average R: survival moves to where q is high
+// at the same mean cost per path as alpha = R (plain q / max q starves most of the scene).
+std::vector<float> ScaleToMeanReflectance(const Scene& scene, const std::vector<double>& q,
+                                          const PolicySpec& spec) {
+    const size_t n = scene.num_patches();
+    double top = 0, target = 0;
+    for (size_t i = 0; i < n; ++i) {
+        top = std::max(top, q[i]);
+        target += scene.area(i) * double(scene.reflectance(i).MaxComponent());
+    }
+    target /= scene.total_area();
+    if (!(top > 0)) {
+        throw Error(ErrorCode::kFailedPrecondition,
+                    "policy '" + spec.text + "': the coarse solution is zero everywhere");
+    }
+    auto alpha = [&](size_t i, double c) {
+        const double r = scene.reflectance(i).MaxComponent();
+        if (r == 0) return 0.0;
+        return std::clamp(c * std::max(0.0, q[i]), AdaptiveFloor(r), 1.0);
+    };
+    auto mean = [&](double c) {
+        double m = 0;
+        for (size_t i = 0; i < n; ++i) m += scene.area(i) * alpha(i, c);
+        return m / scene.total_area();
+    };
+    // mean(c) grows with c from mean(0) (everything at the floor) to mean(inf) (all 1).
+    double lo = 0, hi = 1 / top;
+    while (mean(hi) < target && hi < 1e30 / top) hi *= 2;
+    for (int it = 0; it < 100; ++it) {
+        double mid = 0.5 * (lo + hi);
+        (mean(mid) < target ? lo : hi) = mid;
+    }
+    std::vector<float> out(n);
+    for (size_t i = 0; i < n; ++i) out[i] = float(alpha(i, hi));
+    return out;
+}
+
+// q_i = largest channel of b_i = B_i - E_i, from a result CSV or the running estimate.
+std::vector<double> CoarseReflected(const Scene& scene, const PolicySpec& spec,
+                                    const PolicyContext& context) {
+    const size_t n = scene.num_patches();
+    std::vector<double> q(n);
+    if (!spec.path.empty()) {
+        std::vector<PatchResult> results = ReadCsvFile(spec.path, scene);
+        for (size_t i = 0; i < n; ++i) {
+            q[i] = (results[i].radiosity - RgbD(scene.emission(i))).MaxComponent();
+        }
+        return q;
+    }
+    if (!context.reflected || context.reflected->size() != n) {
+        throw Error(ErrorCode::kFailedPrecondition,
+                    "policy '" + spec.text +
+                        "' needs a coarse solution: give one as radiosity-driven:RESULT.csv, or "
+                        "switch to it during a solve that already has samples");
+    }
+    for (size_t i = 0; i < n; ++i) q[i] = (*context.reflected)[i].MaxComponent();
+    return q;
+}
+
+// q_i = I_i - V_i with I = V + diag(R) F I, V = 1 on the region (largest channel of R).
+std::vector<double> ReceivedImportance(const Scene& scene, const PolicySpec& spec,
+                                       const PolicyContext& context) {
+    if (!context.form_factors) {
+        throw Error(ErrorCode::kFailedPrecondition,
+                    "policy '" + spec.text + "' needs form factors to solve for importance");
+    }
+    const size_t n = scene.num_patches();
+    Region region = ParseRegion(scene, spec.region);
+    std::vector<double> v(n, 0.0), r(n);
+    for (uint32_t i : region.patches) v[i] = 1;
+    for (size_t i = 0; i < n; ++i) r[i] = scene.reflectance(i).MaxComponent();
+    std::vector<double> importance = SolveNeumann(*context.form_factors, r, v, 1e-10);
+    for (size_t i = 0; i < n; ++i) importance[i] -= v[i];
+    return importance;
+}
+
 }  // namespace
 
 PolicySpec PolicySpec::Parse(std::string_view text) {
@@ -46,8 +134,8 @@ PolicySpec PolicySpec::Parse(std::string_view text) {
     std::string_view name = text.substr(0, colon);
     std::string_view arg = colon == std::string_view::npos ? "" : text.substr(colon + 1);
     const std::string usage =
-        "; expected reflectance, constant:C (0 < C <= 1), infinite:L (L >= 1 rays) or "
-        "file:PATH";
+        "; expected reflectance, constant:C (0 < C <= 1), infinite:L (L >= 1 rays), "
+        "file:PATH, radiosity-driven[:RESULT.csv] or importance-driven:REGION";
     if (name == "reflectance" && colon == std::string_view::npos) {
         spec.kind = Kind::kReflectance;
     } else if (name == "constant") {
@@ -66,6 +154,12 @@ PolicySpec PolicySpec::Parse(std::string_view text) {
     } else if (name == "file" && !arg.empty()) {
         spec.kind = Kind::kFile;
         spec.path = std::string(arg);
+    } else if (name == "radiosity-driven") {
+        spec.kind = Kind::kRadiosityDriven;
+        spec.path = std::string(arg);
+    } else if (name == "importance-driven" && !arg.empty()) {
+        spec.kind = Kind::kImportanceDriven;
+        spec.region = std::string(arg);
     } else {
         ThrowInvalid("unknown survival policy '" + spec.text + "'" + usage);
     }
@@ -91,9 +185,11 @@ std::vector<std::string> SurvivalPolicy::Warnings() const {
     return w;
 }
 
-SurvivalPolicy MakeSurvivalPolicy(const Scene& scene, const PolicySpec& spec, bool clamp) {
+SurvivalPolicy MakeSurvivalPolicy(const Scene& scene, const PolicySpec& spec, bool clamp,
+                                  const PolicyContext& context) {
     const size_t n = scene.num_patches();
     std::vector<float> raw(n);
+    bool adaptive = false;
     switch (spec.kind) {
         case PolicySpec::Kind::kReflectance:
             for (size_t i = 0; i < n; ++i) raw[i] = scene.reflectance(i).MaxComponent();
@@ -127,6 +223,15 @@ SurvivalPolicy MakeSurvivalPolicy(const Scene& scene, const PolicySpec& spec, bo
             raw = std::move(values);
             break;
         }
+        case PolicySpec::Kind::kRadiosityDriven:
+        case PolicySpec::Kind::kImportanceDriven: {
+            std::vector<double> q = spec.kind == PolicySpec::Kind::kRadiosityDriven
+                                        ? CoarseReflected(scene, spec, context)
+                                        : ReceivedImportance(scene, spec, context);
+            raw = ScaleToMeanReflectance(scene, q, spec);
+            adaptive = true;
+            break;
+        }
     }
 
     SurvivalPolicy p;
@@ -142,7 +247,7 @@ SurvivalPolicy MakeSurvivalPolicy(const Scene& scene, const PolicySpec& spec, bo
         float a = raw[i];
         if (rmax == 0) {
             a = 0;
-        } else if (clamp) {
+        } else if (clamp || adaptive) {
             float floor = std::min(1.0f, rmax * rmax + kClampEpsilon);
             if (a < floor) {
                 a = floor;

@@ -19,16 +19,40 @@
 namespace rad {
 
 struct PolicySpec {
-    enum class Kind { kReflectance, kConstant, kInfinite, kFile, kArray };
+    enum class Kind {
+        kReflectance,
+        kConstant,
+        kInfinite,
+        kFile,
+        kArray,
+        kRadiosityDriven,   // alpha proportional to b from a coarse solution (gathering)
+        kImportanceDriven,  // alpha proportional to received importance (shooting)
+    };
     Kind kind = Kind::kReflectance;
     double constant = 0;          // kConstant
     uint32_t max_length = 0;      // kInfinite: rays per path at most
-    std::string path;             // kFile
+    std::string path;             // kFile; kRadiosityDriven: a result CSV (or empty)
+    std::string region;           // kImportanceDriven: the region of interest
     std::vector<float> values;    // kArray (and kFile once read): one alpha per patch
     std::string text;             // as the user wrote it, for messages
 
-    // Parses reflectance | constant:C | infinite:L | file:PATH; throws rad::Error.
+    // Parses reflectance | constant:C | infinite:L | file:PATH | radiosity-driven[:CSV] |
+    // importance-driven:REGION; throws rad::Error.
     static PolicySpec Parse(std::string_view text);
+    // Whether the policy needs form factors to be evaluated (see PolicyContext).
+    bool needs_form_factors() const { return kind == Kind::kImportanceDriven; }
+    // Whether it needs a coarse solution when no file is given.
+    bool needs_estimate() const { return kind == Kind::kRadiosityDriven && path.empty(); }
+};
+
+struct SparseRows;
+
+// What the adaptive policies are computed from.
+struct PolicyContext {
+    // b = B - E per patch from a coarse solution (radiosity-driven without a file).
+    const std::vector<RgbD>* reflected = nullptr;
+    // Sparse form factors (importance-driven: I = V + diag(R) F I).
+    const SparseRows* form_factors = nullptr;
 };
 
 // The clamp's epsilon: alpha_i >= R_i^2 + kClampEpsilon keeps the variance finite.
@@ -54,6 +78,13 @@ struct SurvivalPolicy {
 // Evaluates `spec` on `scene`. A patch with R = 0 always gets alpha = 0: its weight factor is
 // zero, so ending the path there changes no score. Throws rad::Error for values outside
 // (0, 1], a file that does not hold one value per patch, and the like.
-SurvivalPolicy MakeSurvivalPolicy(const Scene& scene, const PolicySpec& spec, bool clamp);
+//
+// The adaptive policies (radiosity-driven, importance-driven) set alpha_i proportional to
+// q_i, the coarse reflected radiosity or the received importance I - V (largest channel),
+// kept in [R_i^(4/3) + eps, 1] whatever `clamp` (so that both the variance and its estimate
+// exist), with the constant of proportionality chosen so that the area-average alpha equals
+// that of alpha = R (the same mean cost per path).
+SurvivalPolicy MakeSurvivalPolicy(const Scene& scene, const PolicySpec& spec, bool clamp,
+                                  const PolicyContext& context = {});
 
 }  // namespace rad

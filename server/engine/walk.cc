@@ -169,11 +169,16 @@ Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& o
     } else {
         // Area starts: a patch of mean area gets 4 starts per sweep, others in proportion
         // to area, rounded, and at least 1 (so every patch gets an estimate).
+        std::vector<char> starts(n, options.start_patches.empty() ? 1 : 0);
+        for (uint32_t i : options.start_patches) {
+            if (i >= n) throw Error(ErrorCode::kInvalidArgument, "start patch out of range");
+            starts[i] = 1;
+        }
         sweep_offsets_.resize(n + 1, 0);
         const double unit = scene.total_area() / (4.0 * n);
         for (size_t i = 0; i < n; ++i) {
-            uint64_t c = 1;
-            if (options.starts == Starts::kArea) {
+            uint64_t c = starts[i];
+            if (c && options.starts == Starts::kArea) {
                 c = std::max<uint64_t>(1, uint64_t(std::llround(scene.area(i) / unit)));
             }
             sweep_offsets_[i + 1] = sweep_offsets_[i] + c;

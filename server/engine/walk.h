@@ -36,6 +36,9 @@ struct WalkOptions {
     Starts starts = Starts::kUniform;          // gathering only
     Transition transition = Transition::kDiscrete;
     uint64_t seed = 1;
+    // Gathering: start paths only from these patches (a region of interest); empty = all.
+    // The others get no estimate of their own.
+    std::vector<uint32_t> start_patches;
 };
 
 struct WalkStats {
