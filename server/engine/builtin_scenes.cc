@@ -50,7 +50,14 @@ void AddQuads(SceneBuilder& b, const std::vector<Quad>& quads, uint32_t material
     for (const Quad& q : quads) b.AddFace(q, material, where);
 }
 
-Scene Cornell(const BuildOptions& options) {
+Scene Cornell(std::string_view params, const BuildOptions& options) {
+    // light=S scales the light's side by S about its centre at the same power (E / S^2):
+    // a small light is where gathering fails.
+    auto params_map = ParseParams("cornell", params, {"light"});
+    const float light_scale = float(params_map.count("light") ? params_map["light"] : 1.0);
+    if (!(light_scale > 0 && light_scale <= 1)) {
+        ThrowInvalid("builtin:cornell: light must be in (0, 1]");
+    }
     // Published Cornell box data (graphics.cornell.edu), converted from mm to m. Every
     // face is listed counter-clockwise as seen from the inside of the box.
     auto v = [](float x, float y, float z) { return Vec3(x * 1e-3f, y * 1e-3f, z * 1e-3f); };
@@ -61,20 +68,25 @@ Scene Cornell(const BuildOptions& options) {
     uint32_t white = b.AddMaterial({"white", Rgb(0.725f, 0.71f, 0.68f), Rgb(0)}, w);
     uint32_t red = b.AddMaterial({"red", Rgb(0.63f, 0.065f, 0.05f), Rgb(0)}, w);
     uint32_t green = b.AddMaterial({"green", Rgb(0.14f, 0.45f, 0.091f), Rgb(0)}, w);
-    uint32_t light = b.AddMaterial({"light", Rgb(0.78f), Rgb(17.0f, 12.0f, 4.0f)}, w);
+    const float s2 = light_scale * light_scale;
+    uint32_t light =
+        b.AddMaterial({"light", Rgb(0.78f), Rgb(17.0f / s2, 12.0f / s2, 4.0f / s2)}, w);
+    // Light square [213, 343] x [227, 332] (mm), scaled about its centre.
+    const float lx0 = 278 - 65 * light_scale, lx1 = 278 + 65 * light_scale;
+    const float lz0 = 279.5f - 52.5f * light_scale, lz1 = 279.5f + 52.5f * light_scale;
 
     AddQuads(b,
              {// floor
               {v(552.8f, 0, 0), v(0, 0, 0), v(0, 0, 559.2f), v(549.6f, 0, 559.2f)},
               // ceiling, with the light's square cut out as four quads around it
-              {v(556, 548.8f, 0), v(556, 548.8f, 559.2f), v(343, 548.8f, 332),
-               v(343, 548.8f, 227)},
-              {v(556, 548.8f, 559.2f), v(0, 548.8f, 559.2f), v(213, 548.8f, 332),
-               v(343, 548.8f, 332)},
-              {v(0, 548.8f, 559.2f), v(0, 548.8f, 0), v(213, 548.8f, 227),
-               v(213, 548.8f, 332)},
-              {v(0, 548.8f, 0), v(556, 548.8f, 0), v(343, 548.8f, 227),
-               v(213, 548.8f, 227)},
+              {v(556, 548.8f, 0), v(556, 548.8f, 559.2f), v(lx1, 548.8f, lz1),
+               v(lx1, 548.8f, lz0)},
+              {v(556, 548.8f, 559.2f), v(0, 548.8f, 559.2f), v(lx0, 548.8f, lz1),
+               v(lx1, 548.8f, lz1)},
+              {v(0, 548.8f, 559.2f), v(0, 548.8f, 0), v(lx0, 548.8f, lz0),
+               v(lx0, 548.8f, lz1)},
+              {v(0, 548.8f, 0), v(556, 548.8f, 0), v(lx1, 548.8f, lz0),
+               v(lx0, 548.8f, lz0)},
               // back wall
               {v(549.6f, 0, 559.2f), v(0, 0, 559.2f), v(0, 548.8f, 559.2f),
                v(556, 548.8f, 559.2f)}},
@@ -101,8 +113,8 @@ Scene Cornell(const BuildOptions& options) {
               {v(265, 0, 296), v(265, 330, 296), v(423, 330, 247), v(423, 0, 247)}},
              white, w);
     // The light fills the hole in the ceiling, facing down; shared edges keep it watertight.
-    b.AddFace(std::vector<Vec3>{v(343, 548.8f, 227), v(343, 548.8f, 332), v(213, 548.8f, 332),
-                                v(213, 548.8f, 227)},
+    b.AddFace(std::vector<Vec3>{v(lx1, 548.8f, lz0), v(lx1, 548.8f, lz1), v(lx0, 548.8f, lz1),
+                                v(lx0, 548.8f, lz0)},
               light, w);
     // Published camera: 35 mm focal length, 25 mm film, at (278, 273, -800) looking +z.
     b.SetCamera({v(278, 273, -800), v(278, 273, 0), Vec3(0, 1, 0),
@@ -125,9 +137,10 @@ std::vector<Quad> BoxQuads(float w, float h, float d, bool open) {
 }
 
 Scene Furnace(std::string_view params, const BuildOptions& options) {
-    ParseParams("furnace", params, {});
+    auto p = ParseParams("furnace", params, {"r"});
+    const float r = float(p.count("r") ? p["r"] : 0.5);
     SceneBuilder b("builtin:furnace");
-    uint32_t m = b.AddMaterial({"furnace", Rgb(0.5f), Rgb(1.0f)}, "builtin:furnace");
+    uint32_t m = b.AddMaterial({"furnace", Rgb(r), Rgb(1.0f)}, "builtin:furnace");
     AddQuads(b, BoxQuads(1, 1, 1, false), m, "builtin:furnace");
     b.SetCamera({{0.5f, 0.5f, 2.2f}, {0.5f, 0.5f, 0.5f}, {0, 1, 0}, 40});
     return std::move(b).Build(options);
@@ -214,10 +227,7 @@ Scene MakeBuiltinScene(std::string_view spec, const BuildOptions& options) {
     size_t colon = rest.find(':');
     std::string_view name = rest.substr(0, colon);
     std::string_view params = colon == std::string_view::npos ? "" : rest.substr(colon + 1);
-    if (name == "cornell") {
-        if (!params.empty()) ParseParams("cornell", params, {});
-        return Cornell(options);
-    }
+    if (name == "cornell") return Cornell(params, options);
     if (name == "furnace") return Furnace(params, options);
     if (name == "box") return Box(params, options);
     if (name == "rooms") return Rooms(params, options);

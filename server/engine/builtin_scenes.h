@@ -2,8 +2,9 @@
 // Scenes that need no files, selected as `builtin:NAME[:key=value,...]`:
 //   cornell  the Cornell box from the published Cornell University measurements (in metres;
 //            open at the front, z = 0, as the real box is), white/red/green/light materials,
-//            diffuse white blocks, and the published camera.
-//   furnace  a closed unit cube, every patch R = 0.5 and E = 1, so B = 2 exactly.
+//            diffuse white blocks, and the published camera. Key light=S (0 < S <= 1)
+//            shrinks the light's side by S at the same power.
+//   furnace  a closed unit cube, every patch R = 0.5 (key r) and E = 1, so B = 1/(1-R).
 //   box      an empty axis-aligned box [0,w]x[0,h]x[0,d] of six one-sided rectangles facing
 //            inwards, in the order floor, ceiling, back (z=0), front (z=d), left (x=0),
 //            right (x=w). Keys: w, h, d (sizes, default 1), open=1 (no front face, so rays

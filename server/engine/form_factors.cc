@@ -4,6 +4,7 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <cmath>
 #include <limits>
 
@@ -160,6 +161,49 @@ void SpectralRadii(const Scene& scene, const SparseRows& f, const SurvivalPolicy
         *rho = std::max(*rho, SpectralRadius(f, d2));
         *rho_fourth = std::max(*rho_fourth, SpectralRadius(f, d4));
     }
+}
+
+std::vector<std::string> VarianceCheck::Warnings() const {
+    std::vector<std::string> w;
+    char buf[320];
+    if (!variance_exists()) {
+        std::snprintf(buf, sizeof buf,
+                      "the variance of this policy is INFINITE: spectral radius of "
+                      "diag(R^2/alpha) F = %.4g >= 1; estimates converge slowly and erratically "
+                      "and the reported variance is meaningless",
+                      rho);
+        w.push_back(buf);
+    } else if (!variance_estimate_reliable()) {
+        std::snprintf(buf, sizeof buf,
+                      "the reported variance is UNRELIABLE: spectral radius of "
+                      "diag(R^4/alpha^3) F = %.4g >= 1 (the variance exists, rho = %.4g, but its "
+                      "estimate has infinite variance)",
+                      rho_fourth, rho);
+        w.push_back(buf);
+    }
+    return w;
+}
+
+VarianceCheck CheckVariance(const Scene& scene, const RayCaster& caster,
+                            const SurvivalPolicy& policy, uint32_t rays_per_patch) {
+    VarianceCheck check;
+    const size_t n = scene.num_patches();
+    for (size_t i = 0; i < n; ++i) {
+        const double a = policy.alpha[i];
+        if (a <= 0) continue;
+        const double r = scene.reflectance(i).MaxComponent();
+        check.rho = std::max(check.rho, r * r / a);
+        check.rho_fourth = std::max(check.rho_fourth, r * r * r * r / (a * a * a));
+    }
+    if (check.rho < 1 && check.rho_fourth < 1) return check;
+    FormFactorOptions o;
+    o.rays_per_patch = rays_per_patch > 0
+                           ? rays_per_patch
+                           : uint32_t(std::clamp<double>(4e6 / double(n), 16, 256));
+    SparseRows f = EstimateFormFactors(scene, caster, o);
+    SpectralRadii(scene, f, policy, &check.rho, &check.rho_fourth);
+    check.estimated = true;
+    return check;
 }
 
 namespace {

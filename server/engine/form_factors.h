@@ -12,6 +12,7 @@
 
 #include <cstdint>
 #include <span>
+#include <string>
 #include <stop_token>
 #include <vector>
 
@@ -93,8 +94,24 @@ Prediction Predict(const Scene& scene, const SparseRows& f, const ReferenceSolut
                    const SurvivalPolicy& policy, Estimator estimator,
                    const PredictOptions& options = {});
 
-// Only the two spectral radii (cheap enough to check every solve).
+// Only the two spectral radii.
 void SpectralRadii(const Scene& scene, const SparseRows& f, const SurvivalPolicy& policy,
                    double* rho, double* rho_fourth);
+
+// Whether a policy's variance, and the estimate of it, exist. Since the rows of F sum to at
+// most 1, rho(diag(d) F) <= max_i d_i: when max R^2/alpha and max R^4/alpha^3 are both below
+// 1 that settles it with no ray cast. Otherwise the radii are estimated on a sparse F of
+// `rays_per_patch` rays (0: about 4 million rays in all, 16 to 256 per patch).
+struct VarianceCheck {
+    double rho = 0;          // rho(diag(R^2/alpha) F), or the bound max R^2/alpha
+    double rho_fourth = 0;   // rho(diag(R^4/alpha^3) F), or its bound
+    bool estimated = false;  // radii estimated on a sparse F (else they are the bounds)
+    bool variance_exists() const { return rho < 1; }
+    bool variance_estimate_reliable() const { return rho_fourth < 1; }
+    // Empty when both hold; otherwise what a user must be told.
+    std::vector<std::string> Warnings() const;
+};
+VarianceCheck CheckVariance(const Scene& scene, const RayCaster& caster,
+                            const SurvivalPolicy& policy, uint32_t rays_per_patch = 0);
 
 }  // namespace rad
