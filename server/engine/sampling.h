@@ -43,4 +43,26 @@ inline Vec3 CosineDirection(const Triangle& t, Pcg32& rng) {
     return t.tangent * x + Cross(t.normal, t.tangent) * y + t.normal * z;
 }
 
+// The same density from two numbers without rejection (Shirley and Chiu's concentric map of
+// the square onto the disk, then lifted): for stratified or quasi-random samples, whose
+// structure rejection would scramble.
+inline Vec3 CosineDirection(const Triangle& t, float u1, float u2) {
+    float a = 2 * u1 - 1, b = 2 * u2 - 1;
+    float x = 0, y = 0;
+    if (a != 0 || b != 0) {
+        float r, phi;
+        if (std::abs(a) > std::abs(b)) {
+            r = a;
+            phi = float(M_PI / 4) * (b / a);
+        } else {
+            r = b;
+            phi = float(M_PI / 2) - float(M_PI / 4) * (a / b);
+        }
+        x = r * std::cos(phi);
+        y = r * std::sin(phi);
+    }
+    float z = std::sqrt(std::max(0.0f, 1 - x * x - y * y));
+    return t.tangent * x + Cross(t.normal, t.tangent) * y + t.normal * z;
+}
+
 }  // namespace rad
