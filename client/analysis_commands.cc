@@ -4,6 +4,7 @@
 #include <tbb/info.h>
 #include <tbb/task_arena.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -458,6 +459,7 @@ struct PredictArgs {
     double max_edge = 0;
     bool no_clamp = false;
     uint32_t rays = 0;
+    uint64_t measure = 0;  // paths of a solve to compare the prediction with
 };
 
 int PredictCommand(const PredictArgs& a) {
@@ -489,6 +491,37 @@ int PredictCommand(const PredictArgs& a) {
         Warn("the variance of this policy is INFINITE (rho >= 1)");
     } else if (!p.variance_estimate_reliable()) {
         Warn("a solve's reported variance would be UNRELIABLE (fourth-moment radius >= 1)");
+    }
+    if (a.measure > 0) {
+        // Measured variance of one path's score (reported variance x paths) over the
+        // predicted one, per patch and channel: area-weighted mean and the median.
+        WalkOptions wo;
+        wo.estimator = est;
+        Solver solver(l.scene, *l.caster, wo, policy);
+        auto t0 = Clock::now();
+        solver.RunBatch(a.measure);
+        std::vector<double> ratios;
+        double weighted = 0, area = 0;
+        for (size_t i = 0; i < l.scene.num_patches(); ++i) {
+            PatchResult r = solver.Result(i);
+            for (int c = 0; c < 3; ++c) {
+                if (!(p.variance[i][c] > 0) || !std::isfinite(p.variance[i][c])) continue;
+                double ratio = r.variance[c] * double(solver.accumulator().paths(i)) / p.variance[i][c];
+                ratios.push_back(ratio);
+                weighted += l.scene.area(i) * ratio;
+                area += l.scene.area(i);
+            }
+        }
+        std::sort(ratios.begin(), ratios.end());
+        std::printf("measured / predicted variance over %llu paths (%.2f s): area-weighted mean "
+                    "%.4f, median %.4f over %zu patch-channels; measured cost %.4f rays/path\n",
+                    (unsigned long long)a.measure, Seconds(t0), area > 0 ? weighted / area : 0.0,
+                    ratios.empty() ? 0.0 : ratios[ratios.size() / 2], ratios.size(),
+                    solver.stats().mean_path_length());
+        if (policy.biased()) {
+            Warn("the prediction is for the uncapped walk; the length cap lowers the measured "
+                 "variance and cost");
+        }
     }
     if (!a.csv.empty()) {
         std::ofstream out(a.csv);
@@ -751,6 +784,9 @@ AnalysisCommandsPtr AddAnalysisCommands(CLI::App& app) {
     c->predict->add_option("--rays-per-patch", c->predict_args.rays, "rays for the sparse F")
         ->check(CLI::Range(1, 100000000));
     c->predict->add_option("--csv", c->predict_args.csv, "write predicted variance per patch");
+    c->predict->add_option("--measure", c->predict_args.measure,
+                           "also solve with this many paths and compare the variances")
+        ->check(CLI::Range(1.0, 1e12));
 
     c->chart = app.add_subcommand(
         "chart", "Error against the reference over time for estimators x policies");
