@@ -4,13 +4,39 @@
 
 namespace rad {
 
-void Accumulator::Merge(const Accumulator& other) {
-    for (size_t i = 0; i < sum_.size(); ++i) {
-        sum_[i] += other.sum_[i];
-        sum_sq_[i] += other.sum_sq_[i];
+void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_block) {
+    for (const BlockEntry& e : entries) count_[e.patch] += e.paths;
+    if (closes_block) {
+        // Entries already hold the open sums of their patches; the open patches they do not
+        // mention close with their open sums as they are.
+        for (const BlockEntry& e : entries) {
+            sum_[e.patch] += e.sum;
+            sum_sq_[e.patch] += e.sum_sq;
+            if (open_mark_[e.patch]) {
+                open_sum_[e.patch] = RgbD();
+                open_sum_sq_[e.patch] = RgbD();
+            }
+        }
+        for (uint32_t p : open_patches_) {
+            if (!open_sum_[p].IsZero() || !open_sum_sq_[p].IsZero()) {
+                sum_[p] += open_sum_[p];
+                sum_sq_[p] += open_sum_sq_[p];
+            }
+            open_sum_[p] = RgbD();
+            open_sum_sq_[p] = RgbD();
+            open_mark_[p] = 0;
+        }
+        open_patches_.clear();
+        return;
     }
-    for (size_t i = 0; i < count_.size(); ++i) count_[i] += other.count_[i];
-    paths_ += other.paths_;
+    for (const BlockEntry& e : entries) {
+        open_sum_[e.patch] = e.sum;
+        open_sum_sq_[e.patch] = e.sum_sq;
+        if (!open_mark_[e.patch]) {
+            open_mark_[e.patch] = 1;
+            open_patches_.push_back(e.patch);
+        }
+    }
 }
 
 PatchEstimate Accumulator::Estimate(size_t i) const {
@@ -18,12 +44,13 @@ PatchEstimate Accumulator::Estimate(size_t i) const {
     e.paths = paths(i);
     if (e.paths == 0) return e;
     const double n = double(e.paths);
+    const RgbD s = sum(i), s2 = sum_sq(i);
     for (int c = 0; c < 3; ++c) {
-        double mean = sum_[i][c] / n;
+        double mean = s[c] / n;
         e.mean[c] = mean;
         // Unbiased sample variance of one path's score, divided by n for the mean.
         if (e.paths > 1) {
-            double ss = std::max(0.0, sum_sq_[i][c] - sum_[i][c] * mean);
+            double ss = std::max(0.0, s2[c] - s[c] * mean);
             e.variance[c] = ss / (n - 1) / n;
         }
     }

@@ -6,6 +6,12 @@
 // for the patch it started from. Mean and variance of the mean are then exact sample
 // statistics, with no assumption about the scores' distribution.
 //
+// Sums are formed in blocks of consecutive path indices (kBlockPaths, aligned to multiples
+// of it): within a block, path by path in index order; blocks are then added to the totals
+// in index order. A block cut by the end of a batch stays open, and the next batch carries
+// on summing into it. So the sums are the same, bit for bit, however the paths were cut into
+// batches or spread over threads.
+//
 // Samples of different survival policies, or of both estimators, may be pooled in one
 // accumulator: each path's score is unbiased for the same b_i, so the pooled mean is
 // unbiased, and the pooled sample variance over n paths estimates sum_e n_e Var_e / n, the
@@ -13,11 +19,14 @@
 #pragma once
 
 #include <cstdint>
+#include <span>
 #include <vector>
 
 #include "engine/vec.h"
 
 namespace rad {
+
+inline constexpr uint64_t kBlockPaths = 256;
 
 struct PatchEstimate {
     RgbD mean;          // mean score over paths: the estimate of the reflected radiosity b
@@ -25,10 +34,22 @@ struct PatchEstimate {
     uint64_t paths = 0; // paths the mean is over
 };
 
+// What part of one block of paths adds to one patch, summed in path order.
+struct BlockEntry {
+    uint32_t patch;
+    uint32_t paths;  // gathering paths of this part that started at the patch
+    RgbD sum, sum_sq;
+};
+
 class Accumulator {
 public:
     explicit Accumulator(size_t num_patches)
-        : sum_(num_patches), sum_sq_(num_patches), count_(num_patches) {}
+        : sum_(num_patches),
+          sum_sq_(num_patches),
+          open_sum_(num_patches),
+          open_sum_sq_(num_patches),
+          open_mark_(num_patches, 0),
+          count_(num_patches) {}
 
     size_t size() const { return sum_.size(); }
     // Paths that counted for every patch (shooting).
@@ -36,27 +57,24 @@ public:
     // Paths the estimate of patch i is over.
     uint64_t paths(size_t i) const { return paths_ + count_[i]; }
 
-    void Add(size_t i, const RgbD& score) {
-        sum_[i] += score;
-        sum_sq_[i] += score * score;
-    }
-    void AddSums(size_t i, const RgbD& sum, const RgbD& sum_sq) {
-        sum_[i] += sum;
-        sum_sq_[i] += sum_sq;
-    }
-    // Counts n paths for patch i alone (gathering).
-    void CountPath(size_t i, uint64_t n) { count_[i] += n; }
+    // The open block's sums so far: a part that continues the block starts from these.
+    const RgbD& open_sum(size_t i) const { return open_sum_[i]; }
+    const RgbD& open_sum_sq(size_t i) const { return open_sum_sq_[i]; }
+    // Adds one part of a block. A part that continues an open block must have started
+    // its sums from open_sum()/open_sum_sq(); `closes_block` when it reaches the block's end.
+    void AddBlockPart(std::span<const BlockEntry> entries, bool closes_block);
     // Counts n paths for every patch (shooting).
     void CountPaths(uint64_t n) { paths_ += n; }
-    // Adds another accumulator's samples (same scene, same kind).
-    void Merge(const Accumulator& other);
 
     PatchEstimate Estimate(size_t i) const;
-    const RgbD& sum(size_t i) const { return sum_[i]; }
-    const RgbD& sum_sq(size_t i) const { return sum_sq_[i]; }
+    RgbD sum(size_t i) const { return sum_[i] + open_sum_[i]; }
+    RgbD sum_sq(size_t i) const { return sum_sq_[i] + open_sum_sq_[i]; }
 
 private:
-    std::vector<RgbD> sum_, sum_sq_;
+    std::vector<RgbD> sum_, sum_sq_;            // closed blocks
+    std::vector<RgbD> open_sum_, open_sum_sq_;  // the open block
+    std::vector<char> open_mark_;
+    std::vector<uint32_t> open_patches_;
     std::vector<uint64_t> count_;
     uint64_t paths_ = 0;
 };

@@ -46,13 +46,44 @@ struct PathScore {
     RgbD score;
 };
 
-// What one chunk of paths produced: every path's per-patch totals, in path order. The
-// merge adds them to the accumulator one path at a time, so the sums are those of a
-// single thread playing all paths in index order, however the paths were cut into chunks,
-// batches or threads.
+// What one chunk of paths produced: per patch touched, the chunk's sums in path order
+// (starting from the accumulator's open sums when the chunk continues an open block).
 struct ChunkResult {
-    std::vector<PathScore> scores;
+    std::vector<BlockEntry> entries;
+    bool closes_block = false;
     WalkStats stats;
+};
+
+// The chunk's entry index per patch, per thread; marks tell which slots belong to the
+// current chunk, so nothing needs clearing between chunks.
+class ChunkSlots {
+public:
+    void Begin(size_t num_patches) {
+        if (mark_.size() != num_patches) {
+            mark_.assign(num_patches, 0);
+            slot_.assign(num_patches, 0);
+            serial_ = 0;
+        }
+        if (++serial_ == 0) {
+            std::fill(mark_.begin(), mark_.end(), 0);
+            serial_ = 1;
+        }
+    }
+    // The chunk's entry for `patch`, created on first use from `init` (the open sums).
+    BlockEntry& Entry(uint32_t patch, ChunkResult* out, const Accumulator* init) {
+        if (mark_[patch] != serial_) {
+            mark_[patch] = serial_;
+            slot_[patch] = uint32_t(out->entries.size());
+            out->entries.push_back({patch, 0, init ? init->open_sum(patch) : RgbD(),
+                                    init ? init->open_sum_sq(patch) : RgbD()});
+        }
+        return out->entries[slot_[patch]];
+    }
+    size_t Bytes() const { return (mark_.capacity() + slot_.capacity()) * sizeof(uint32_t); }
+
+private:
+    std::vector<uint32_t> mark_, slot_;
+    uint32_t serial_ = 0;
 };
 
 // A path's per-patch scores, so that its visits to one patch add up to one score. Paths
@@ -85,8 +116,13 @@ public:
             list_.push_back({patch, s});
         }
     }
-    void End(ChunkResult* out) const {
-        out->scores.insert(out->scores.end(), list_.begin(), list_.end());
+    // Adds the finished path's per-patch totals to the chunk's sums, in path order.
+    void End(ChunkSlots& slots, ChunkResult* out, const Accumulator* init) const {
+        for (const PathScore& e : list_) {
+            BlockEntry& b = slots.Entry(e.patch, out, init);
+            b.sum += e.score;
+            b.sum_sq += e.score * e.score;
+        }
     }
     void Resize(size_t num_patches) { num_patches_ = num_patches; }
     size_t Bytes() const { return (mark_.capacity() + slot_.capacity()) * sizeof(uint32_t); }
@@ -134,6 +170,7 @@ struct Walker::Impl {
     std::vector<RgbD> source_weight;  // Phi_s / p_s per channel
     HugeVector<WalkTriangle> records;  // per triangle
     tbb::enumerable_thread_specific<PathScores> scores;
+    tbb::enumerable_thread_specific<ChunkSlots> slots;
 };
 
 Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& options)
@@ -213,6 +250,7 @@ uint32_t Walker::start_patch(uint64_t path) const {
 size_t Walker::ScratchBytes() const {
     size_t b = 0;
     for (const PathScores& s : impl_->scores) b += s.Bytes();
+    for (const ChunkSlots& s : impl_->slots) b += s.Bytes();
     return b;
 }
 
@@ -304,9 +342,14 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
     auto play_chunk = [&](uint64_t c0, uint64_t c1) {
         FlushDenormals ftz;
         auto result = std::make_unique<ChunkResult>();
-        result->scores.reserve(size_t(4 * (c1 - c0)));
+        result->closes_block = c1 % kChunkPaths == 0;
+        // Only a batch's first chunk can continue a block; the accumulator's open sums are
+        // not touched until that chunk is merged, so reading them here is safe.
+        const Accumulator* init = c0 % kChunkPaths != 0 ? acc : nullptr;
         PathScores& scores = impl.scores.local();
         scores.Resize(scene.num_patches());
+        ChunkSlots& slots = impl.slots.local();
+        slots.Begin(scene.num_patches());
         WalkStats& st = result->stats;
         for (uint64_t path = c0; path < c1; ++path) {
             Pcg32 rng = Pcg32::ForPath(options_.seed, path);
@@ -324,7 +367,7 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
                      [&](uint32_t j, const RgbD& w, const Rgb& r_over_a) {
                          scores.Add(j, w * RgbD(r_over_a));
                      });
-                scores.End(result.get());
+                scores.End(slots, result.get(), init);
             } else {
                 const uint32_t i = start_patch(path);
                 const Rgb r = scene.reflectance(i);
@@ -336,17 +379,17 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
                          [&](uint32_t, const RgbD& w, const Rgb& e) { x += w * RgbD(e); });
                 }
                 // Every gathering path counts for its start patch, zero score or not.
-                result->scores.push_back({i, x});
+                BlockEntry& e = slots.Entry(i, result.get(), init);
+                ++e.paths;
+                e.sum += x;
+                e.sum_sq += x * x;
             }
         }
         return result;
     };
 
     auto merge_chunk = [&](std::unique_ptr<ChunkResult> r) {
-        for (const PathScore& e : r->scores) {
-            acc->Add(e.patch, e.score);
-            if (!shooting) acc->CountPath(e.patch, 1);
-        }
+        acc->AddBlockPart(r->entries, r->closes_block);
         if (shooting) acc->CountPaths(r->stats.paths);
         stats->Merge(r->stats);
         done += r->stats.paths;
@@ -366,8 +409,7 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
                     fc.stop();
                     return {};
                 }
-                // Chunk ends fall on multiples of kChunkPaths (any cut would do: the merge
-                // is per path); aligned chunks keep paths of one sweep together.
+                // A chunk never crosses a block boundary.
                 uint64_t c1 = std::min(end, (next / kChunkPaths + 1) * kChunkPaths);
                 Range r{next, c1};
                 next = c1;

@@ -7,11 +7,13 @@
 // Gathering: a path for patch i leaves i with weight w = R_i, scores w E_j at every hit of
 // patch j, then plays the survival test at j; its total is an estimate of b_i.
 //
-// Paths run in chunks of up to kChunkPaths consecutive path indices. A chunk is played by
-// one thread with its own scratch and yields each path's per-patch total scores; chunks are
-// merged into the accumulator strictly in path order. With each path's random stream a
-// function of (seed, path index) only, the sums are those of one thread playing every path
-// in order: the same, bit for bit, for any thread count and any split into batches.
+// Paths run in chunks: the accumulator's blocks of kChunkPaths consecutive path indices (or
+// the part of one that a batch covers). A chunk is played by one thread with its own
+// scratch and sums, path by path in index order, what its paths add to each patch; chunks
+// are merged into the accumulator strictly in index order, one entry per patch touched.
+// With each path's random stream a function of (seed, path index) only, the sums are those
+// of one thread playing every path in order: the same, bit for bit, for any thread count and
+// any split into batches.
 #pragma once
 
 #include <cstdint>
@@ -53,7 +55,7 @@ struct WalkStats {
     double mean_path_length() const { return paths ? double(rays) / paths : 0; }
 };
 
-inline constexpr uint64_t kChunkPaths = 256;
+inline constexpr uint64_t kChunkPaths = kBlockPaths;
 
 class Walker {
 public:
