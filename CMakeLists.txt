@@ -21,11 +21,14 @@ find_package(tinyobjloader CONFIG REQUIRED)
 find_package(CLI11 CONFIG REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(STB REQUIRED IMPORTED_TARGET stb)
+find_package(gRPC CONFIG REQUIRED)
+find_package(Protobuf REQUIRED)
 
 # Warnings for the project's own targets only.
 add_library(radiosity_warnings INTERFACE)
 target_compile_options(radiosity_warnings INTERFACE -Wall -Wextra -Wno-sign-compare)
 
+add_subdirectory(proto)
 add_subdirectory(server)
 add_subdirectory(client)
 

@@ -46,6 +46,29 @@ rad::Scene LoadWithWarnings(const std::string& spec, double max_edge) {
     return scene;
 }
 
+void AddSolveFlags(CLI::App* solve, SolveArgs* s, bool with_outputs) {
+    solve->add_option("--estimator", s->estimator, "shooting or gathering")
+        ->check(CLI::IsMember({"shooting", "gathering"}));
+    solve->add_option("--starts", s->starts,
+                      "gathering: paths per patch equal (uniform) or about proportional to area")
+        ->check(CLI::IsMember({"uniform", "area"}));
+    solve->add_option("--policy", s->policy,
+                      "survival: reflectance, constant:C, infinite:L or file:PATH");
+    solve->add_flag("--no-clamp", s->no_clamp, "do not raise alpha to R^2 + eps (experiments)");
+    solve->add_option("--transition", s->transition, "discrete or continuous")
+        ->check(CLI::IsMember({"discrete", "continuous"}));
+    solve->add_option("--paths", s->paths, "number of paths")->check(CLI::Range(1.0, 1e13));
+    solve->add_option("--seed", s->seed, "random seed");
+    solve->add_option("--threads", s->threads, "worker threads (default: all cores)")
+        ->check(CLI::Range(1, 1024));
+    solve->add_option("--max-edge", s->max_edge, "subdivide faces to this edge length")
+        ->check(CLI::PositiveNumber);
+    if (with_outputs) {
+        solve->add_option("--csv", s->csv, "write per-patch results here");
+        solve->add_option("--png", s->png, "write a picture of the solution here");
+    }
+}
+
 int Solve(const SolveArgs& a) {
     const auto t_start = Clock::now();
     rad::Scene scene = LoadWithWarnings(a.scene, a.max_edge);

@@ -3,6 +3,8 @@
 // arguments are plain structs so that other front ends (the remote client) share them.
 #pragma once
 
+#include <CLI/CLI.hpp>
+
 #include <cstdint>
 #include <string>
 
@@ -30,6 +32,10 @@ struct BenchArgs {
     uint64_t rays = 1u << 21;
     int repetitions = 3;
 };
+
+// Adds the solve flags (all of `radiosity solve`'s but SCENE; --csv and --png only when
+// `with_outputs`) to a subcommand, so that the local and remote solves take the same.
+void AddSolveFlags(CLI::App* app, SolveArgs* args, bool with_outputs);
 
 // Each returns the process exit status; rad::Error escapes for the caller to report.
 int Solve(const SolveArgs& args);

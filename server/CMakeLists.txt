@@ -18,3 +18,6 @@ target_compile_features(radiosity_engine PUBLIC cxx_std_20)
 target_link_libraries(radiosity_engine
   PUBLIC TBB::tbb
   PRIVATE embree tinyobjloader::tinyobjloader spdlog::spdlog PkgConfig::STB radiosity_warnings)
+
+# The gRPC service over the engine, and the radiosity-server binary.
+add_subdirectory(service)

@@ -1,0 +1,119 @@
+// File: remote_client.h
+// The client side of the radiosity.v1 API, for the `radiosity` command's remote
+// subcommands, the service tests and the service benchmark: a blocking wrapper over the
+// generated stub that uploads scenes with their MTL files, reassembles streamed snapshots
+// from their parts and writes exported files. Failed calls throw RemoteError with the
+// server's status.
+#pragma once
+
+#include <grpcpp/grpcpp.h>
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "engine/solver.h"
+#include "radiosity/v1/radiosity.grpc.pb.h"
+
+namespace rad::cli {
+
+namespace pb = ::radiosity::v1;
+
+class RemoteError : public std::runtime_error {
+public:
+    explicit RemoteError(const grpc::Status& status)
+        : std::runtime_error(status.error_message()), code_(status.error_code()) {}
+    grpc::StatusCode code() const { return code_; }
+
+private:
+    grpc::StatusCode code_;
+};
+
+// A channel to HOST:PORT that accepts messages up to 64 MiB (the API keeps its messages
+// under 4 MiB; the margin is for a server configured with larger parts).
+std::shared_ptr<grpc::Channel> MakeChannel(const std::string& server);
+
+// One snapshot of a solve as a watcher sees it, its parts put together.
+struct RemoteSnapshot {
+    pb::SolveUpdate head;  // part 0, without its per-patch arrays
+    bool has_patches = false;
+    // Per selected patch, in selection order: its scene index and B, variance (RGB).
+    std::vector<uint32_t> patches;
+    std::vector<double> radiosity, variance;  // 3 per patch
+};
+
+// Puts the parts of streamed snapshots together; throws RemoteError (DATA_LOSS) on a
+// stream that breaks the part protocol.
+class SnapshotAssembler {
+public:
+    // Returns true when `update` completed a snapshot; it is then in snapshot().
+    bool Add(const pb::SolveUpdate& update);
+    const RemoteSnapshot& snapshot() const { return done_; }
+
+private:
+    RemoteSnapshot building_, done_;
+    uint32_t next_part_ = 0;
+};
+
+class RemoteClient {
+public:
+    explicit RemoteClient(const std::string& server);
+    explicit RemoteClient(std::shared_ptr<grpc::Channel> channel);
+
+    // Uploads an OBJ file and the MTL files its mtllib statements name (looked up beside
+    // it), in chunks of `chunk_bytes`.
+    pb::SceneInfo UploadObj(const std::string& path, double max_edge,
+                            size_t chunk_bytes = 1 << 20);
+    // Uploads OBJ text and MTL texts given in memory (tests).
+    pb::SceneInfo UploadText(const std::string& obj_name, const std::string& obj_text,
+                             const std::vector<std::pair<std::string, std::string>>& mtls,
+                             double max_edge, size_t chunk_bytes = 1 << 20);
+    pb::SceneInfo LoadBuiltin(const std::string& spec, double max_edge);
+    // builtin:NAME or an OBJ path.
+    pb::SceneInfo LoadScene(const std::string& spec, double max_edge);
+    pb::SceneInfo GetScene(const std::string& id);
+    std::vector<pb::SceneInfo> ListScenes();
+    void DeleteScene(const std::string& id);
+
+    pb::SolveStatus StartSolve(const pb::StartSolveRequest& request);
+    pb::SolveStatus GetSolve(const std::string& id);
+    std::vector<pb::SolveStatus> ListSolves();
+    pb::SolveStatus UpdateSolve(const pb::UpdateSolveRequest& request);
+    pb::SolveStatus CancelSolve(const std::string& id);
+    void DeleteSolve(const std::string& id);
+
+    // Watches a solve; `on_snapshot` gets every complete snapshot and returns false to
+    // stop watching early. Returns the last snapshot seen.
+    RemoteSnapshot Watch(const pb::WatchSolveRequest& request,
+                         const std::function<bool(const RemoteSnapshot&)>& on_snapshot);
+    // The current estimate of every patch, with the snapshot's progress in *head.
+    std::vector<rad::PatchResult> GetResult(const std::string& id,
+                                            pb::SolveUpdate* head = nullptr);
+    // An exported file's bytes.
+    std::string Export(const std::string& id, pb::ExportFormat format, int width = 0,
+                       int height = 0);
+
+    // grpc.health.v1 Check of the whole server: true when SERVING.
+    bool Healthy(double timeout_seconds, std::string* status_text);
+
+    pb::RadiosityService::Stub& stub() { return *stub_; }
+    const std::shared_ptr<grpc::Channel>& channel() const { return channel_; }
+
+private:
+    std::shared_ptr<grpc::Channel> channel_;
+    std::unique_ptr<pb::RadiosityService::Stub> stub_;
+};
+
+// The alpha values of a `file:PATH` policy (whitespace-separated numbers, `#` starts a
+// comment), read on the client and sent as a per-patch policy; throws rad::Error naming
+// the file and line of a bad value.
+std::vector<float> ReadAlphaFile(const std::string& path);
+
+// Fills `policy` from a policy spec as the command line takes it (reflectance,
+// constant:C, infinite:L, file:PATH).
+void SetPolicy(const std::string& spec, bool no_clamp, pb::SurvivalPolicy* policy);
+
+}  // namespace rad::cli

@@ -1,0 +1,31 @@
+// File: exporters.h
+// A solve's estimate written as a file, in memory, for ExportResult: the CSV and the PNG
+// of `radiosity solve` (the engine's own writers, so the bytes are the same as offline),
+// and a PLY mesh with per-vertex colours.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "engine/ray_caster.h"
+#include "engine/scene.h"
+#include "engine/solver.h"
+
+namespace rad::service {
+
+std::string ExportCsv(const rad::Scene& scene,
+                      const std::vector<rad::PatchResult>& results);
+
+// Renders with rad::RenderRgb8 (the scene's camera, or the default one) and encodes PNG.
+std::string ExportPng(const rad::Scene& scene, const rad::RayCaster& caster,
+                      const std::vector<rad::PatchResult>& results, int width,
+                      int height);
+
+// Binary little-endian PLY. Every patch is one polygon with vertices of its own (patches
+// are flat-shaded, so neighbours do not share colours), each coloured with the patch's B
+// under the PNG's exposure and sRGB curve, so the mesh looks like the picture.
+std::string ExportPly(const rad::Scene& scene,
+                      const std::vector<rad::PatchResult>& results,
+                      const std::string& comment);
+
+}  // namespace rad::service

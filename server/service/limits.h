@@ -1,0 +1,21 @@
+// File: limits.h
+// What one server allows, set by radiosity-server's flags. Requests past a limit fail
+// with RESOURCE_EXHAUSTED and a message naming the limit and the flag that sets it.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+
+namespace rad::service {
+
+struct Limits {
+    uint64_t max_scene_bytes = 256ull << 20;    // OBJ + MTL bytes of one upload
+    size_t max_patches = 2'000'000;             // patches of one scene, after subdivision
+    size_t max_scenes = 64;                     // scenes loaded at once
+    size_t max_active_solves = 8;               // running or paused solves at once
+    size_t max_finished_solves = 32;            // finished solves kept (oldest dropped)
+    size_t max_form_factor_bytes = 1ull << 30;  // sparse form factors of one scene
+    int threads = 0;                            // worker threads for all solves; 0 = all
+};
+
+}  // namespace rad::service

@@ -1,0 +1,348 @@
+#include "service/proto_convert.h"
+
+#include <cmath>
+#include <sstream>
+
+#include "engine/error.h"
+#include "engine/region.h"
+
+namespace rad::service {
+namespace {
+
+std::string Number(double v) {
+    std::ostringstream s;
+    s << v;
+    return s.str();
+}
+
+void SetVec3(const rad::Vec3& v, pb::Vec3* out) {
+    out->set_x(v.x);
+    out->set_y(v.y);
+    out->set_z(v.z);
+}
+
+pb::EventKind ToProto(EventKind k) {
+    switch (k) {
+        case EventKind::kStarted:
+            return pb::EVENT_KIND_STARTED;
+        case EventKind::kPolicyChanged:
+            return pb::EVENT_KIND_POLICY_CHANGED;
+        case EventKind::kStoppingChanged:
+            return pb::EVENT_KIND_STOPPING_CHANGED;
+        case EventKind::kPaused:
+            return pb::EVENT_KIND_PAUSED;
+        case EventKind::kResumed:
+            return pb::EVENT_KIND_RESUMED;
+        case EventKind::kFinished:
+            return pb::EVENT_KIND_FINISHED;
+        case EventKind::kWarning:
+            return pb::EVENT_KIND_WARNING;
+    }
+    return pb::EVENT_KIND_UNSPECIFIED;
+}
+
+}  // namespace
+
+void CheckStoppingValue(const char* field, double value) {
+    if (!std::isfinite(value) || value < 0) {
+        ThrowInvalid(std::string(field) +
+                     " must be a finite number >= 0 (0 = none), got " + Number(value));
+    }
+}
+
+StoppingRule StoppingFromProto(const pb::StoppingRule& s) {
+    CheckStoppingValue("stopping.max_seconds", s.max_seconds());
+    CheckStoppingValue("stopping.target_relative_error", s.target_relative_error());
+    StoppingRule r;
+    r.max_paths = s.max_paths();
+    r.max_seconds = s.max_seconds();
+    r.target_relative_error = s.target_relative_error();
+    return r;
+}
+
+SolveSettings SettingsFromProto(const pb::SolveOptions& o,
+                                const pb::StoppingRule& stopping, bool start_paused) {
+    SolveSettings s;
+    switch (o.estimator()) {
+        case pb::ESTIMATOR_UNSPECIFIED:
+        case pb::ESTIMATOR_SHOOTING:
+            s.walk.estimator = rad::Estimator::kShooting;
+            break;
+        case pb::ESTIMATOR_GATHERING:
+            s.walk.estimator = rad::Estimator::kGathering;
+            break;
+        default:
+            ThrowInvalid("options.estimator: unknown value " +
+                         std::to_string(o.estimator()));
+    }
+    switch (o.starts()) {
+        case pb::STARTS_UNSPECIFIED:
+        case pb::STARTS_UNIFORM:
+            s.walk.starts = rad::Starts::kUniform;
+            break;
+        case pb::STARTS_AREA:
+            s.walk.starts = rad::Starts::kArea;
+            break;
+        default:
+            ThrowInvalid("options.starts: unknown value " + std::to_string(o.starts()));
+    }
+    switch (o.transition()) {
+        case pb::TRANSITION_UNSPECIFIED:
+        case pb::TRANSITION_DISCRETE:
+            s.walk.transition = rad::Transition::kDiscrete;
+            break;
+        case pb::TRANSITION_CONTINUOUS:
+            s.walk.transition = rad::Transition::kContinuous;
+            break;
+        default:
+            ThrowInvalid("options.transition: unknown value " +
+                         std::to_string(o.transition()));
+    }
+    s.walk.seed = o.has_seed() ? o.seed() : 1;
+    if (o.batch_paths() > kMaxBatchPaths) {
+        ThrowInvalid("options.batch_paths " + std::to_string(o.batch_paths()) +
+                     " is above the limit " + std::to_string(kMaxBatchPaths) +
+                     " (0 = automatic)");
+    }
+    s.batch_paths = o.batch_paths();
+    if (o.threads() > 1024) {
+        ThrowInvalid("options.threads " + std::to_string(o.threads()) +
+                     " is out of range (0 = fair share, at most 1024)");
+    }
+    s.threads = int(o.threads());
+    s.stopping = StoppingFromProto(stopping);
+    s.start_paused = start_paused;
+    const pb::SurvivalPolicy& p = o.policy();
+    s.policy_text = p.alpha_size() > 0
+                        ? (p.label().empty() ? "per-patch alpha" : p.label())
+                        : (p.spec().empty() ? "reflectance" : p.spec());
+    s.no_clamp = p.no_clamp();
+    return s;
+}
+
+PolicyRequest PolicyFromProto(const pb::SurvivalPolicy& p, const LoadedScene& loaded,
+                              size_t max_form_factor_bytes,
+                              std::vector<std::string>* warnings) {
+    const rad::Scene& scene = loaded.scene;
+    rad::PolicySpec spec;
+    if (p.alpha_size() > 0) {
+        if (!p.spec().empty()) {
+            ThrowInvalid("policy: give either spec ('" + p.spec() +
+                         "') or a per-patch alpha array, not both");
+        }
+        spec.kind = rad::PolicySpec::Kind::kArray;
+        spec.values.assign(p.alpha().begin(), p.alpha().end());
+        spec.text = p.label().empty() ? "per-patch alpha" : p.label();
+    } else {
+        spec = rad::PolicySpec::Parse(p.spec().empty() ? "reflectance" : p.spec());
+        if (spec.kind == rad::PolicySpec::Kind::kFile ||
+            (spec.kind == rad::PolicySpec::Kind::kRadiosityDriven &&
+             !spec.path.empty())) {
+            ThrowInvalid(
+                "policy '" + p.spec() +
+                "': the server reads no client files; send the values as the "
+                "policy's alpha array (`radiosity` does this for --policy file:PATH)");
+        }
+    }
+    PolicyRequest request;
+    request.clamp = !p.no_clamp();
+    if (spec.needs_estimate()) {
+        request.deferred = std::move(spec);
+        return request;
+    }
+    rad::PolicyContext context;
+    if (spec.needs_form_factors()) {
+        rad::ParseRegion(scene,
+                         spec.region);  // a bad region fails before the ray casting
+        context.form_factors = &loaded.FormFactors(max_form_factor_bytes);
+    }
+    request.policy = rad::MakeSurvivalPolicy(scene, spec, request.clamp, context);
+    if (warnings) {
+        for (std::string& w : request.policy->Warnings())
+            warnings->push_back(std::move(w));
+    }
+    return request;
+}
+
+void ToProto(const LoadedScene& loaded, pb::SceneInfo* out) {
+    const rad::Scene& s = loaded.scene;
+    out->set_scene_id(loaded.id);
+    out->set_name(s.name());
+    out->set_max_edge(loaded.max_edge);
+    out->set_patch_count(s.num_patches());
+    out->set_face_count(s.num_faces());
+    out->set_triangle_count(s.triangles().size());
+    out->set_emitter_count(s.emitters().size());
+    out->set_total_area(s.total_area());
+    SetVec3(s.bounds_min(), out->mutable_bounds_min());
+    SetVec3(s.bounds_max(), out->mutable_bounds_max());
+    const rad::RgbD power = s.total_power();
+    for (int c = 0; c < 3; ++c) out->add_total_power(power[c]);
+    out->set_memory_bytes(loaded.MemoryBytes());
+    out->set_dropped_faces(s.dropped_faces());
+    for (const std::string& w : s.warnings()) out->add_warnings(w);
+    out->set_solves(uint32_t(std::max(0, loaded.solves.load())));
+    out->set_load_seconds(loaded.load_seconds);
+}
+
+pb::SolveState ToProto(SolveState state) {
+    switch (state) {
+        case SolveState::kRunning:
+            return pb::SOLVE_STATE_RUNNING;
+        case SolveState::kPaused:
+            return pb::SOLVE_STATE_PAUSED;
+        case SolveState::kDone:
+            return pb::SOLVE_STATE_DONE;
+        case SolveState::kCancelled:
+            return pb::SOLVE_STATE_CANCELLED;
+        case SolveState::kFailed:
+            return pb::SOLVE_STATE_FAILED;
+    }
+    return pb::SOLVE_STATE_UNSPECIFIED;
+}
+
+void ToProto(const Progress& p, pb::Progress* out) {
+    out->set_batch_index(p.batch_index);
+    out->set_paths(p.paths);
+    out->set_rays(p.rays);
+    out->set_elapsed_seconds(p.elapsed_seconds);
+    const double t = p.elapsed_seconds;
+    out->set_rays_per_second(t > 0 ? p.rays / t : 0);
+    out->set_paths_per_second(t > 0 ? p.paths / t : 0);
+    out->set_mean_path_length(p.paths ? double(p.rays) / p.paths : 0);
+    out->set_escaped_rays(p.escaped_rays);
+    out->set_back_face_hits(p.back_face_hits);
+    out->set_truncated_paths(p.truncated_paths);
+    out->set_relative_standard_error(p.relative_standard_error);
+    out->set_eta_seconds(p.eta_seconds);
+    out->set_policy(p.policy);
+    out->set_ratio_ave(p.ratio_ave);
+    out->set_policy_epoch(p.policy_epoch);
+    out->set_threads(p.threads);
+    out->set_snapshot_unix_nanos(p.unix_nanos);
+}
+
+void ToProto(const SolveEvent& e, pb::SolveEvent* out) {
+    out->set_sequence(e.sequence);
+    out->set_kind(ToProto(e.kind));
+    out->set_batch_index(e.batch_index);
+    out->set_paths(e.paths);
+    out->set_policy_epoch(e.policy_epoch);
+    out->set_description(e.description);
+}
+
+void ToProto(const Solve& solve, bool with_events, pb::SolveStatus* out) {
+    const Solve::Status st = solve.GetStatus();
+    const SolveSettings& s = solve.settings();
+    out->set_solve_id(solve.id());
+    out->set_scene_id(solve.scene().id);
+    out->set_state(ToProto(st.state));
+    pb::SolveOptions* o = out->mutable_options();
+    o->set_estimator(s.walk.estimator == rad::Estimator::kShooting
+                         ? pb::ESTIMATOR_SHOOTING
+                         : pb::ESTIMATOR_GATHERING);
+    o->set_starts(s.walk.starts == rad::Starts::kUniform ? pb::STARTS_UNIFORM
+                                                         : pb::STARTS_AREA);
+    o->set_transition(s.walk.transition == rad::Transition::kDiscrete
+                          ? pb::TRANSITION_DISCRETE
+                          : pb::TRANSITION_CONTINUOUS);
+    o->mutable_policy()->set_spec(s.policy_text);
+    o->mutable_policy()->set_no_clamp(s.no_clamp);
+    o->set_seed(s.walk.seed);
+    o->set_batch_paths(s.batch_paths);
+    o->set_threads(uint32_t(s.threads));
+    out->mutable_stopping()->set_max_paths(st.stopping.max_paths);
+    out->mutable_stopping()->set_max_seconds(st.stopping.max_seconds);
+    out->mutable_stopping()->set_target_relative_error(st.stopping.target_relative_error);
+    if (st.latest) {
+        ToProto(st.latest->progress, out->mutable_progress());
+        out->set_stop_reason(st.latest->stop_reason);
+        if (with_events && st.latest->events) {
+            for (const SolveEvent& e : *st.latest->events) ToProto(e, out->add_events());
+        }
+    }
+    for (const std::string& w : st.warnings) out->add_warnings(w);
+    out->set_patch_count(solve.scene().scene.num_patches());
+}
+
+uint32_t Selection::parts(bool has_patches) const {
+    const uint64_t n = has_patches ? size() : 0;
+    return n == 0 ? 1 : uint32_t((n + per_message - 1) / per_message);
+}
+
+Selection SelectionFromProto(const pb::PatchSelection& p, uint32_t per_message,
+                             size_t num_patches) {
+    if (per_message > kMaxPatchesPerMessage) {
+        ThrowInvalid("max_patches_per_message " + std::to_string(per_message) +
+                     " is above the limit " + std::to_string(kMaxPatchesPerMessage));
+    }
+    Selection s;
+    s.per_message = per_message ? per_message : kDefaultPatchesPerMessage;
+    s.none = p.none();
+    if (s.none) return s;
+    if (p.indices_size() > 0) {
+        s.indices.assign(p.indices().begin(), p.indices().end());
+        for (uint32_t i : s.indices) {
+            if (i >= num_patches) {
+                ThrowInvalid("patches.indices: patch " + std::to_string(i) +
+                             " does not exist (the scene has " +
+                             std::to_string(num_patches) + " patches)");
+            }
+        }
+        return s;
+    }
+    if (p.first() >= num_patches ||
+        (p.count() > 0 && p.count() > num_patches - p.first())) {
+        ThrowInvalid("patches: range first " + std::to_string(p.first()) + ", count " +
+                     std::to_string(p.count()) + " is outside the scene's " +
+                     std::to_string(num_patches) + " patches");
+    }
+    s.first = p.first();
+    s.count = p.count() ? p.count() : num_patches - p.first();
+    return s;
+}
+
+void FillUpdate(const std::string& solve_id, const Snapshot& snap, const Selection& sel,
+                uint32_t part, uint32_t events_sent, pb::SolveUpdate* out) {
+    out->Clear();
+    out->set_solve_id(solve_id);
+    out->set_state(ToProto(snap.state));
+    out->set_snapshot(snap.sequence);
+    ToProto(snap.progress, out->mutable_progress());
+    out->set_stop_reason(snap.stop_reason);
+    if (part == 0 && snap.events) {
+        for (const SolveEvent& e : *snap.events) {
+            if (e.sequence > events_sent) ToProto(e, out->add_events());
+        }
+    }
+    const bool has_patches = snap.results && !sel.none;
+    out->set_part_index(part);
+    out->set_part_count(sel.parts(has_patches));
+    out->set_has_patches(has_patches);
+    if (!has_patches) return;
+    const std::vector<rad::PatchResult>& r = *snap.results;
+    const uint64_t begin = uint64_t(part) * sel.per_message;
+    const uint64_t end = std::min<uint64_t>(sel.size(), begin + sel.per_message);
+    out->set_selection_offset(begin);
+    auto* b = out->mutable_radiosity();
+    auto* v = out->mutable_variance();
+    b->Reserve(int(3 * (end - begin)));
+    v->Reserve(int(3 * (end - begin)));
+    auto add = [&](uint64_t patch) {
+        const rad::PatchResult& pr = r[patch];
+        for (int c = 0; c < 3; ++c) b->AddAlreadyReserved(pr.radiosity[c]);
+        for (int c = 0; c < 3; ++c) v->AddAlreadyReserved(pr.variance[c]);
+    };
+    if (sel.indices.empty()) {
+        out->set_first_patch(sel.first + begin);
+        for (uint64_t k = begin; k < end; ++k) add(sel.first + k);
+    } else {
+        out->mutable_patch_indices()->Reserve(int(end - begin));
+        for (uint64_t k = begin; k < end; ++k) {
+            out->add_patch_indices(sel.indices[k]);
+            add(sel.indices[k]);
+        }
+    }
+}
+
+}  // namespace rad::service

@@ -1,0 +1,66 @@
+// File: proto_convert.h
+// Between the API's messages and the service's own types. Conversions from requests
+// validate as they go and throw rad::Error (INVALID_ARGUMENT) naming the field that is
+// wrong, so that handlers only have to pass the error on.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "engine/scene.h"
+#include "engine/survival.h"
+#include "radiosity/v1/radiosity.pb.h"
+#include "service/scene_store.h"
+#include "service/snapshot.h"
+#include "service/solve.h"
+
+namespace rad::service {
+
+namespace pb = ::radiosity::v1;
+
+// Largest number of patches one SolveUpdate carries, and the default. At 48 bytes of
+// values (and up to 5 of index) per patch, 65536 patches stay below gRPC's default 4 MiB
+// message limit, so no client has to raise it, however large the scene.
+inline constexpr uint32_t kMaxPatchesPerMessage = 65536;
+inline constexpr uint32_t kDefaultPatchesPerMessage = 32768;
+// Largest batch a client may ask for (a batch is the unit of refinement and of updates).
+inline constexpr uint64_t kMaxBatchPaths = uint64_t(1) << 32;
+
+SolveSettings SettingsFromProto(const pb::SolveOptions& options,
+                                const pb::StoppingRule& stopping, bool start_paused);
+StoppingRule StoppingFromProto(const pb::StoppingRule& stopping);
+void CheckStoppingValue(const char* field, double value);
+// Evaluates a policy request on `scene` (importance-driven ones with the scene's form
+// factors, built here on first use); the warnings it draws are appended to `warnings`.
+PolicyRequest PolicyFromProto(const pb::SurvivalPolicy& policy, const LoadedScene& scene,
+                              size_t max_form_factor_bytes,
+                              std::vector<std::string>* warnings);
+
+void ToProto(const LoadedScene& scene, pb::SceneInfo* out);
+void ToProto(const Solve& solve, bool with_events, pb::SolveStatus* out);
+void ToProto(const Progress& progress, pb::Progress* out);
+void ToProto(const SolveEvent& event, pb::SolveEvent* out);
+pb::SolveState ToProto(SolveState state);
+
+// Which patches a stream carries, validated against the scene.
+struct Selection {
+    bool none = false;
+    uint64_t first = 0, count = 0;  // a range, when `indices` is empty
+    std::vector<uint32_t> indices;
+    uint32_t per_message = kDefaultPatchesPerMessage;
+
+    uint64_t size() const { return none ? 0 : indices.empty() ? count : indices.size(); }
+    // Messages one snapshot takes (at least one, for progress and events).
+    uint32_t parts(bool has_patches) const;
+};
+Selection SelectionFromProto(const pb::PatchSelection& patches, uint32_t per_message,
+                             size_t num_patches);
+
+// Part `part` of `snapshot` for a stream with `selection`: progress and state in every
+// part, events newer than `events_sent` in part 0 only.
+void FillUpdate(const std::string& solve_id, const Snapshot& snapshot,
+                const Selection& selection, uint32_t part, uint32_t events_sent,
+                pb::SolveUpdate* out);
+
+}  // namespace rad::service

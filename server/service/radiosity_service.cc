@@ -1,0 +1,398 @@
+#include "service/radiosity_service.h"
+
+#include <spdlog/spdlog.h>
+
+#include <cmath>
+#include <thread>
+
+#include "engine/error.h"
+#include "service/error_status.h"
+#include "service/proto_convert.h"
+#include "service/reactors.h"
+
+namespace rad::service {
+namespace {
+
+// Runs `fn` and finishes the call with OK, or with the status its exception maps to.
+template <typename Fn>
+void FinishWith(grpc::ServerUnaryReactor* reactor, const char* rpc, Fn&& fn) {
+    grpc::Status status;
+    try {
+        fn();
+    } catch (...) {
+        status = ToGrpcStatus(std::current_exception(), rpc);
+    }
+    reactor->Finish(status);
+}
+
+template <typename Message>
+grpc::ServerWriteReactor<Message>* FailStream(const char* rpc) {
+    return new FailedStream<Message>(ToGrpcStatus(std::current_exception(), rpc));
+}
+
+// Parses "solve-N"; 0 when `id` is not of that form.
+uint64_t SolveNumber(const std::string& id) {
+    constexpr std::string_view kPrefix = "solve-";
+    if (id.rfind(kPrefix, 0) != 0 || id.size() == kPrefix.size() || id.size() > 26)
+        return 0;
+    uint64_t n = 0;
+    for (size_t i = kPrefix.size(); i < id.size(); ++i) {
+        if (id[i] < '0' || id[i] > '9') return 0;
+        n = n * 10 + uint64_t(id[i] - '0');
+    }
+    return n;
+}
+
+int DefaultThreads(int threads) {
+    return threads > 0 ? threads : int(std::max(1u, std::thread::hardware_concurrency()));
+}
+
+}  // namespace
+
+RadiosityServiceImpl::RadiosityServiceImpl(const Limits& limits)
+    : limits_(limits), scenes_(limits), shares_(DefaultThreads(limits.threads)) {}
+
+RadiosityServiceImpl::~RadiosityServiceImpl() {
+    BeginShutdown();
+    Join();
+}
+
+void RadiosityServiceImpl::CheckServing() const {
+    if (shutting_down_)
+        throw rad::Error(ErrorCode::kCancelled, "the server is shutting down");
+}
+
+void RadiosityServiceImpl::BeginShutdown() {
+    if (shutting_down_.exchange(true)) return;
+    std::vector<std::shared_ptr<Solve>> active;
+    {
+        std::lock_guard lock(mu_);
+        for (const auto& [n, s] : solves_) active.push_back(s);
+    }
+    for (const auto& s : active) {
+        try {
+            s->Cancel("the server is shutting down");
+        } catch (const rad::Error&) {
+            // already final
+        }
+    }
+}
+
+void RadiosityServiceImpl::Join() {
+    jobs_.Join();
+    std::vector<std::shared_ptr<Solve>> all;
+    {
+        std::lock_guard lock(mu_);
+        for (const auto& [n, s] : solves_) all.push_back(s);
+    }
+    for (const auto& s : all) s->Join();
+}
+
+std::shared_ptr<Solve> RadiosityServiceImpl::FindSolve(const std::string& id) const {
+    std::lock_guard lock(mu_);
+    auto it = solves_.find(SolveNumber(id));
+    if (it == solves_.end()) {
+        throw rad::Error(ErrorCode::kNotFound, "no solve '" + id + "' on this server");
+    }
+    return it->second;
+}
+
+void RadiosityServiceImpl::PruneFinishedLocked() {
+    size_t finished = 0;
+    for (const auto& [n, s] : solves_) finished += s->IsFinal();
+    for (auto it = solves_.begin();
+         it != solves_.end() && finished > limits_.max_finished_solves;) {
+        if (it->second->IsFinal()) {
+            spdlog::info("solve forgotten id={} (--max-finished-solves)",
+                         it->second->id());
+            it = solves_.erase(it);
+            --finished;
+        } else {
+            ++it;
+        }
+    }
+}
+
+grpc::ServerReadReactor<pb::UploadSceneRequest>* RadiosityServiceImpl::UploadScene(
+    grpc::CallbackServerContext* context, pb::SceneInfo* response) {
+    return new UploadStream(this, context, response);
+}
+
+grpc::ServerUnaryReactor* RadiosityServiceImpl::LoadBuiltinScene(
+    grpc::CallbackServerContext* context, const pb::LoadBuiltinSceneRequest* request,
+    pb::SceneInfo* response) {
+    grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    jobs_.Run([this, reactor, request, response] {
+        FinishWith(reactor, "LoadBuiltinScene", [&] {
+            CheckServing();
+            ToProto(*scenes_.LoadBuiltin(request->spec(), request->max_edge()), response);
+        });
+    });
+    return reactor;
+}
+
+grpc::ServerUnaryReactor* RadiosityServiceImpl::ListScenes(
+    grpc::CallbackServerContext* context, const pb::ListScenesRequest*,
+    pb::ListScenesResponse* response) {
+    grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    FinishWith(reactor, "ListScenes", [&] {
+        for (const auto& s : scenes_.List()) ToProto(*s, response->add_scenes());
+    });
+    return reactor;
+}
+
+grpc::ServerUnaryReactor* RadiosityServiceImpl::GetScene(
+    grpc::CallbackServerContext* context, const pb::GetSceneRequest* request,
+    pb::SceneInfo* response) {
+    grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    FinishWith(reactor, "GetScene",
+               [&] { ToProto(*scenes_.Get(request->scene_id()), response); });
+    return reactor;
+}
+
+grpc::ServerUnaryReactor* RadiosityServiceImpl::DeleteScene(
+    grpc::CallbackServerContext* context, const pb::DeleteSceneRequest* request,
+    pb::DeleteSceneResponse*) {
+    grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    FinishWith(reactor, "DeleteScene", [&] { scenes_.Delete(request->scene_id()); });
+    return reactor;
+}
+
+grpc::ServerUnaryReactor* RadiosityServiceImpl::StartSolve(
+    grpc::CallbackServerContext* context, const pb::StartSolveRequest* request,
+    pb::SolveStatus* response) {
+    grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    std::shared_ptr<const LoadedScene> scene;
+    SolveSettings settings;
+    try {
+        CheckServing();
+        scene = scenes_.Get(request->scene_id());
+        settings = SettingsFromProto(request->options(), request->stopping(),
+                                     request->start_paused());
+        std::lock_guard lock(mu_);
+        PruneFinishedLocked();
+        size_t active = starting_;
+        for (const auto& [n, s] : solves_) active += !s->IsFinal();
+        if (active >= limits_.max_active_solves) {
+            throw rad::Error(ErrorCode::kResourceExhausted,
+                             std::to_string(active) +
+                                 " solves are active, the server's limit "
+                                 "(--max-solves); cancel one or wait for one to finish");
+        }
+        ++starting_;
+    } catch (...) {
+        reactor->Finish(ToGrpcStatus(std::current_exception(), "StartSolve"));
+        return reactor;
+    }
+    // Evaluating the policy and allocating the accumulators is O(patches): off the
+    // gRPC thread.
+    jobs_.Run([this, reactor, request, response, scene, settings] {
+        std::shared_ptr<Solve> solve;
+        FinishWith(reactor, "StartSolve", [&] {
+            struct Release {
+                RadiosityServiceImpl* self;
+                ~Release() {
+                    std::lock_guard lock(self->mu_);
+                    --self->starting_;
+                }
+            } release{this};
+            std::vector<std::string> warnings;
+            for (const std::string& w : scene->scene.warnings()) {
+                warnings.push_back(scene->scene.name() + ": " + w);
+            }
+            PolicyRequest policy =
+                PolicyFromProto(request->options().policy(), *scene,
+                                limits_.max_form_factor_bytes, &warnings);
+            if (!policy.policy) {
+                ThrowInvalid(
+                    "policy '" + policy.deferred.text +
+                    "' follows the solve's running estimate, which a new solve does "
+                    "not have: start with another policy and switch to it with "
+                    "UpdateSolve (radiosity refine --policy " +
+                    policy.deferred.text + ")");
+            }
+            uint64_t number;
+            {
+                std::lock_guard lock(mu_);
+                number = next_solve_++;
+            }
+            solve = std::make_shared<Solve>("solve-" + std::to_string(number), scene,
+                                            settings, std::move(*policy.policy),
+                                            std::move(warnings), &shares_);
+            {
+                std::lock_guard lock(mu_);
+                solves_.emplace(number, solve);
+            }
+            solve->Start();
+            if (shutting_down_) {  // BeginShutdown ran while this one was being set up
+                solve->Cancel("the server is shutting down");
+            }
+            ToProto(*solve, /*with_events=*/true, response);
+        });
+    });
+    return reactor;
+}
+
+grpc::ServerUnaryReactor* RadiosityServiceImpl::GetSolve(
+    grpc::CallbackServerContext* context, const pb::GetSolveRequest* request,
+    pb::SolveStatus* response) {
+    grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    FinishWith(reactor, "GetSolve", [&] {
+        ToProto(*FindSolve(request->solve_id()), /*with_events=*/true, response);
+    });
+    return reactor;
+}
+
+grpc::ServerUnaryReactor* RadiosityServiceImpl::ListSolves(
+    grpc::CallbackServerContext* context, const pb::ListSolvesRequest*,
+    pb::ListSolvesResponse* response) {
+    grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    FinishWith(reactor, "ListSolves", [&] {
+        std::vector<std::shared_ptr<Solve>> all;
+        {
+            std::lock_guard lock(mu_);
+            for (const auto& [n, s] : solves_) all.push_back(s);
+        }
+        for (const auto& s : all)
+            ToProto(*s, /*with_events=*/false, response->add_solves());
+    });
+    return reactor;
+}
+
+grpc::ServerUnaryReactor* RadiosityServiceImpl::UpdateSolve(
+    grpc::CallbackServerContext* context, const pb::UpdateSolveRequest* request,
+    pb::SolveStatus* response) {
+    grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    std::shared_ptr<Solve> solve;
+    try {
+        solve = FindSolve(request->solve_id());
+        const pb::UpdateSolveRequest& r = *request;
+        if (!r.has_policy() && !r.has_max_paths() && !r.has_max_seconds() &&
+            !r.has_target_relative_error() &&
+            r.action() == pb::UpdateSolveRequest::ACTION_UNSPECIFIED) {
+            ThrowInvalid(
+                "UpdateSolve: nothing to change (give a policy, a stopping rule "
+                "field or an action)");
+        }
+        if (r.action() != pb::UpdateSolveRequest::ACTION_UNSPECIFIED &&
+            r.action() != pb::UpdateSolveRequest::ACTION_PAUSE &&
+            r.action() != pb::UpdateSolveRequest::ACTION_RESUME) {
+            ThrowInvalid("action: unknown value " + std::to_string(r.action()));
+        }
+        if (r.has_policy_at_paths() && !r.has_policy()) {
+            ThrowInvalid("policy_at_paths needs a policy");
+        }
+        if (r.has_max_seconds()) CheckStoppingValue("max_seconds", r.max_seconds());
+        if (r.has_target_relative_error()) {
+            CheckStoppingValue("target_relative_error", r.target_relative_error());
+        }
+    } catch (...) {
+        reactor->Finish(ToGrpcStatus(std::current_exception(), "UpdateSolve"));
+        return reactor;
+    }
+    // A new policy is evaluated over all patches: off the gRPC thread.
+    jobs_.Run([this, reactor, request, response, solve] {
+        FinishWith(reactor, "UpdateSolve", [&] {
+            const pb::UpdateSolveRequest& r = *request;
+            std::optional<PolicyRequest> policy;
+            if (r.has_policy()) {
+                policy = PolicyFromProto(r.policy(), solve->scene(),
+                                         limits_.max_form_factor_bytes, nullptr);
+            }
+            // The action first: if the state forbids it, nothing else changes either.
+            if (r.action() == pb::UpdateSolveRequest::ACTION_PAUSE) solve->Pause();
+            if (r.action() == pb::UpdateSolveRequest::ACTION_RESUME) solve->Resume();
+            if (r.has_max_paths() || r.has_max_seconds() ||
+                r.has_target_relative_error()) {
+                solve->ChangeStopping(
+                    r.has_max_paths() ? std::optional(r.max_paths()) : std::nullopt,
+                    r.has_max_seconds() ? std::optional(r.max_seconds()) : std::nullopt,
+                    r.has_target_relative_error()
+                        ? std::optional(r.target_relative_error())
+                        : std::nullopt);
+            }
+            if (policy) {
+                solve->ChangePolicy(std::move(*policy),
+                                    r.has_policy_at_paths()
+                                        ? std::optional(r.policy_at_paths())
+                                        : std::nullopt);
+            }
+            ToProto(*solve, /*with_events=*/true, response);
+        });
+    });
+    return reactor;
+}
+
+grpc::ServerUnaryReactor* RadiosityServiceImpl::CancelSolve(
+    grpc::CallbackServerContext* context, const pb::CancelSolveRequest* request,
+    pb::SolveStatus* response) {
+    grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    FinishWith(reactor, "CancelSolve", [&] {
+        std::shared_ptr<Solve> solve = FindSolve(request->solve_id());
+        solve->Cancel("cancelled by a client");
+        spdlog::info("solve cancel requested id={} peer={}", solve->id(),
+                     context->peer());
+        ToProto(*solve, /*with_events=*/true, response);
+    });
+    return reactor;
+}
+
+grpc::ServerUnaryReactor* RadiosityServiceImpl::DeleteSolve(
+    grpc::CallbackServerContext* context, const pb::DeleteSolveRequest* request,
+    pb::DeleteSolveResponse*) {
+    grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    FinishWith(reactor, "DeleteSolve", [&] {
+        std::shared_ptr<Solve> solve = FindSolve(request->solve_id());
+        if (!solve->IsFinal()) {
+            throw rad::Error(ErrorCode::kFailedPrecondition,
+                             solve->id() + " is still active; cancel it first");
+        }
+        std::lock_guard lock(mu_);
+        solves_.erase(SolveNumber(request->solve_id()));
+        spdlog::info("solve deleted id={}", solve->id());
+    });
+    return reactor;
+}
+
+grpc::ServerWriteReactor<pb::SolveUpdate>* RadiosityServiceImpl::WatchSolve(
+    grpc::CallbackServerContext*, const pb::WatchSolveRequest* request) {
+    try {
+        std::shared_ptr<Solve> solve = FindSolve(request->solve_id());
+        const double interval = request->min_interval_seconds();
+        if (!std::isfinite(interval) || interval < 0 || interval > 3600) {
+            ThrowInvalid("min_interval_seconds must be in [0, 3600]");
+        }
+        Selection selection =
+            SelectionFromProto(request->patches(), request->max_patches_per_message(),
+                               solve->scene().scene.num_patches());
+        return new SnapshotStream(std::move(solve), std::move(selection), interval,
+                                  /*once=*/false);
+    } catch (...) {
+        return FailStream<pb::SolveUpdate>("WatchSolve");
+    }
+}
+
+grpc::ServerWriteReactor<pb::SolveUpdate>* RadiosityServiceImpl::GetResult(
+    grpc::CallbackServerContext*, const pb::GetResultRequest* request) {
+    try {
+        std::shared_ptr<Solve> solve = FindSolve(request->solve_id());
+        Selection selection =
+            SelectionFromProto(request->patches(), request->max_patches_per_message(),
+                               solve->scene().scene.num_patches());
+        return new SnapshotStream(std::move(solve), std::move(selection), 0,
+                                  /*once=*/true);
+    } catch (...) {
+        return FailStream<pb::SolveUpdate>("GetResult");
+    }
+}
+
+grpc::ServerWriteReactor<pb::ExportChunk>* RadiosityServiceImpl::ExportResult(
+    grpc::CallbackServerContext*, const pb::ExportResultRequest* request) {
+    try {
+        return new ExportStream(this, FindSolve(request->solve_id()), *request);
+    } catch (...) {
+        return FailStream<pb::ExportChunk>("ExportResult");
+    }
+}
+
+}  // namespace rad::service

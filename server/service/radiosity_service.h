@@ -1,0 +1,102 @@
+// File: radiosity_service.h
+// The radiosity.v1.RadiosityService implementation on gRPC's callback API. Handlers only
+// validate, look things up and hand work on: scene builds and solve set-up run on
+// JobRunner threads, solves on their own workers, and streams are reactors that keep at
+// most one write in flight and always send the newest snapshot (see watch_reactors.h).
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "radiosity/v1/radiosity.grpc.pb.h"
+#include "service/jobs.h"
+#include "service/limits.h"
+#include "service/scene_store.h"
+#include "service/solve.h"
+
+namespace rad::service {
+
+namespace pb = ::radiosity::v1;
+
+class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService {
+public:
+    explicit RadiosityServiceImpl(const Limits& limits);
+    ~RadiosityServiceImpl() override;
+
+    // Refuses new work and cancels every active solve, so that their watch streams end;
+    // the gRPC server's own Shutdown then waits for the streams.
+    void BeginShutdown();
+    // Waits for background jobs and solve workers (after the gRPC server has shut down).
+    void Join();
+
+    grpc::ServerReadReactor<pb::UploadSceneRequest>* UploadScene(
+        grpc::CallbackServerContext* context, pb::SceneInfo* response) override;
+    grpc::ServerUnaryReactor* LoadBuiltinScene(grpc::CallbackServerContext* context,
+                                               const pb::LoadBuiltinSceneRequest* request,
+                                               pb::SceneInfo* response) override;
+    grpc::ServerUnaryReactor* ListScenes(grpc::CallbackServerContext* context,
+                                         const pb::ListScenesRequest* request,
+                                         pb::ListScenesResponse* response) override;
+    grpc::ServerUnaryReactor* GetScene(grpc::CallbackServerContext* context,
+                                       const pb::GetSceneRequest* request,
+                                       pb::SceneInfo* response) override;
+    grpc::ServerUnaryReactor* DeleteScene(grpc::CallbackServerContext* context,
+                                          const pb::DeleteSceneRequest* request,
+                                          pb::DeleteSceneResponse* response) override;
+    grpc::ServerUnaryReactor* StartSolve(grpc::CallbackServerContext* context,
+                                         const pb::StartSolveRequest* request,
+                                         pb::SolveStatus* response) override;
+    grpc::ServerUnaryReactor* GetSolve(grpc::CallbackServerContext* context,
+                                       const pb::GetSolveRequest* request,
+                                       pb::SolveStatus* response) override;
+    grpc::ServerUnaryReactor* ListSolves(grpc::CallbackServerContext* context,
+                                         const pb::ListSolvesRequest* request,
+                                         pb::ListSolvesResponse* response) override;
+    grpc::ServerUnaryReactor* UpdateSolve(grpc::CallbackServerContext* context,
+                                          const pb::UpdateSolveRequest* request,
+                                          pb::SolveStatus* response) override;
+    grpc::ServerUnaryReactor* CancelSolve(grpc::CallbackServerContext* context,
+                                          const pb::CancelSolveRequest* request,
+                                          pb::SolveStatus* response) override;
+    grpc::ServerUnaryReactor* DeleteSolve(grpc::CallbackServerContext* context,
+                                          const pb::DeleteSolveRequest* request,
+                                          pb::DeleteSolveResponse* response) override;
+    grpc::ServerWriteReactor<pb::SolveUpdate>* WatchSolve(
+        grpc::CallbackServerContext* context,
+        const pb::WatchSolveRequest* request) override;
+    grpc::ServerWriteReactor<pb::SolveUpdate>* GetResult(
+        grpc::CallbackServerContext* context,
+        const pb::GetResultRequest* request) override;
+    grpc::ServerWriteReactor<pb::ExportChunk>* ExportResult(
+        grpc::CallbackServerContext* context,
+        const pb::ExportResultRequest* request) override;
+
+    // For UploadReactor.
+    SceneStore& scenes() { return scenes_; }
+    JobRunner& jobs() { return jobs_; }
+    const Limits& limits() const { return limits_; }
+    void CheckServing() const;
+
+private:
+    std::shared_ptr<Solve> FindSolve(const std::string& id) const;
+    void PruneFinishedLocked();
+
+    const Limits limits_;
+    SceneStore scenes_;
+    ThreadShares shares_;
+    std::atomic<bool> shutting_down_{false};
+
+    mutable std::mutex mu_;
+    uint64_t next_solve_ = 1;
+    size_t starting_ = 0;  // StartSolve calls past the limit check, not yet registered
+    std::map<uint64_t, std::shared_ptr<Solve>> solves_;  // by number, in order
+
+    JobRunner jobs_;  // last: its destructor joins jobs that use the members above
+};
+
+}  // namespace rad::service

@@ -1,0 +1,269 @@
+#include "service/reactors.h"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+
+#include "engine/error.h"
+#include "service/error_status.h"
+#include "service/exporters.h"
+#include "service/radiosity_service.h"
+
+namespace rad::service {
+namespace {
+
+constexpr size_t kExportChunkBytes = 1 << 20;
+
+}  // namespace
+
+// The hub's handle on a stream. The hub may hold it after the call is over, so it
+// forwards only while its owner is attached; OnDone detaches it before the owner goes.
+class SnapshotStream::Sink : public SnapshotListener {
+  public:
+    Sink(SnapshotStream* owner, bool wants_patches)
+        : owner_(owner), wants_patches_(wants_patches) {}
+    bool WantsPatches() const override { return wants_patches_; }
+    void OnSnapshot(const std::shared_ptr<const Snapshot>& snapshot) override {
+        SnapshotStream* owner;
+        Action action;
+        {
+            std::lock_guard lock(mu_);
+            if (!owner_) return;
+            owner = owner_;
+            action = owner->Offer(snapshot);
+        }
+        // Safe without the lock: a write or finish decided above keeps the call alive
+        // until it is performed (OnDone needs Finish, and Finish waits for writes).
+        owner->Perform(action);
+    }
+    void Detach() {
+        std::lock_guard lock(mu_);
+        owner_ = nullptr;
+    }
+
+  private:
+    std::mutex mu_;
+    SnapshotStream* owner_;
+    const bool wants_patches_;
+};
+
+SnapshotStream::SnapshotStream(std::shared_ptr<Solve> solve, Selection selection,
+                               double min_interval, bool once)
+    : solve_(std::move(solve)),
+      selection_(std::move(selection)),
+      min_interval_(min_interval),
+      once_(once) {
+    const bool wants = !selection_.none;
+    sink_ = std::make_shared<Sink>(this, wants);
+    std::shared_ptr<const Snapshot> latest = solve_->hub().Subscribe(sink_);
+    // A late joiner gets the current state at once; if the solve did not compute
+    // per-patch values at its latest batch, the next batch will.
+    if (wants && latest && !latest->results) solve_->hub().RequestPatches();
+    if (latest) Perform(Offer(latest));
+}
+
+bool SnapshotStream::Due(const Snapshot& s) const {
+    if (!current_ || IsFinal(s.state) || s.state != current_->state) return true;
+    return std::chrono::steady_clock::now() - last_start_ >= min_interval_;
+}
+
+SnapshotStream::Action SnapshotStream::Offer(const std::shared_ptr<const Snapshot>& s) {
+    std::lock_guard lock(mu_);
+    if (s->sequence <= newest_seen_) return Action::kNone;  // the hub may repeat one
+    // A one-shot result waits for a snapshot with per-patch values (or the last one).
+    if (once_ && !selection_.none && !s->results && !IsFinal(s->state))
+        return Action::kNone;
+    newest_seen_ = s->sequence;
+    pending_ = s;
+    return Pump();
+}
+
+SnapshotStream::Action SnapshotStream::Pump() {
+    if (writing_ || finished_) return Action::kNone;
+    if (cancelled_) {
+        finished_ = true;
+        final_status_ =
+            grpc::Status(grpc::StatusCode::CANCELLED, "the watch was cancelled");
+        return Action::kFinish;
+    }
+    const bool current_sent = !current_ || next_part_ >= parts_;
+    if (current_sent && current_ && (IsFinal(current_->state) || once_)) {
+        finished_ = true;
+        final_status_ = grpc::Status::OK;
+        return Action::kFinish;
+    }
+    if (current_sent) {
+        if (!pending_ || !Due(*pending_)) return Action::kNone;
+        current_ = std::move(pending_);
+        next_part_ = 0;
+        parts_ = selection_.parts(current_->results != nullptr);
+        last_start_ = std::chrono::steady_clock::now();
+    }
+    FillUpdate(solve_->id(), *current_, selection_, next_part_, events_sent_, &message_);
+    if (next_part_ == 0 && current_->events && !current_->events->empty()) {
+        events_sent_ = std::max(events_sent_, current_->events->back().sequence);
+    }
+    ++next_part_;
+    writing_ = true;
+    return Action::kWrite;
+}
+
+void SnapshotStream::Perform(Action action) {
+    if (action == Action::kWrite) StartWrite(&message_);
+    if (action == Action::kFinish) Finish(final_status_);
+}
+
+void SnapshotStream::OnWriteDone(bool ok) {
+    Action action;
+    {
+        std::lock_guard lock(mu_);
+        writing_ = false;
+        if (!ok) cancelled_ = true;  // the client went away
+        action = Pump();
+    }
+    Perform(action);
+}
+
+void SnapshotStream::OnCancel() {
+    Action action;
+    {
+        std::lock_guard lock(mu_);
+        cancelled_ = true;
+        action = Pump();
+    }
+    Perform(action);
+}
+
+void SnapshotStream::OnDone() {
+    sink_->Detach();
+    solve_->hub().Unsubscribe(sink_.get());
+    delete this;
+}
+
+ExportStream::ExportStream(RadiosityServiceImpl* service, std::shared_ptr<Solve> solve,
+                           const pb::ExportResultRequest& request) {
+    const pb::ExportFormat format = request.format();
+    int width = int(request.width() ? request.width() : 512);
+    int height = int(request.height() ? request.height() : 512);
+    service->jobs().Run([this, solve = std::move(solve), format, width, height] {
+        try {
+            if (format != pb::EXPORT_FORMAT_CSV && format != pb::EXPORT_FORMAT_PNG &&
+                format != pb::EXPORT_FORMAT_PLY) {
+                ThrowInvalid("format: give EXPORT_FORMAT_CSV, _PNG or _PLY");
+            }
+            if (width < 1 || width > 8192 || height < 1 || height > 8192) {
+                ThrowInvalid("width and height must be in 1..8192 pixels (0 = 512)");
+            }
+            std::shared_ptr<const Snapshot> snap = solve->hub().WaitForPatches();
+            if (!snap || !snap->results) {
+                throw rad::Error(ErrorCode::kFailedPrecondition,
+                                 solve->id() + " has no estimate to export");
+            }
+            const LoadedScene& scene = solve->scene();
+            if (format == pb::EXPORT_FORMAT_CSV) {
+                data_ = ExportCsv(scene.scene, *snap->results);
+            } else if (format == pb::EXPORT_FORMAT_PNG) {
+                data_ =
+                    ExportPng(scene.scene, *scene.caster, *snap->results, width, height);
+            } else {
+                data_ = ExportPly(scene.scene, *snap->results,
+                                  solve->id() + " of " + scene.scene.name() + ", " +
+                                      std::to_string(snap->progress.paths) + " paths");
+            }
+        } catch (...) {
+            Finish(ToGrpcStatus(std::current_exception(), "ExportResult"));
+            return;
+        }
+        WriteNext();
+    });
+}
+
+void ExportStream::WriteNext() {
+    if (started_ && offset_ >= data_.size()) {
+        Finish(grpc::Status::OK);
+        return;
+    }
+    started_ = true;  // an empty file still gets one (empty) chunk
+    const size_t n = std::min(kExportChunkBytes, data_.size() - offset_);
+    message_.set_data(data_.substr(offset_, n));
+    message_.set_total_bytes(data_.size());
+    offset_ += n;
+    StartWrite(&message_);
+}
+
+void ExportStream::OnWriteDone(bool ok) {
+    if (!ok) {
+        Finish(grpc::Status(grpc::StatusCode::CANCELLED, "the export was cancelled"));
+        return;
+    }
+    WriteNext();
+}
+
+UploadStream::UploadStream(RadiosityServiceImpl* service,
+                           grpc::CallbackServerContext* context, pb::SceneInfo* response)
+    : service_(service), context_(context), response_(response) {
+    StartRead(&request_);
+}
+
+void UploadStream::Take(const pb::UploadSceneRequest& r) {
+    if (r.has_header()) {
+        if (has_header_) ThrowInvalid("upload: a second header; send exactly one, first");
+        if (r.header().obj_file().empty())
+            ThrowInvalid("upload: header.obj_file is empty");
+        has_header_ = true;
+        upload_.obj_file = r.header().obj_file();
+        upload_.max_edge = r.header().max_edge();
+        return;
+    }
+    if (!has_header_) ThrowInvalid("upload: the first message must be the header");
+    if (!r.has_chunk()) ThrowInvalid("upload: a message with neither header nor chunk");
+    const pb::FileChunk& c = r.chunk();
+    if (c.file().empty()) ThrowInvalid("upload: a chunk without a file name");
+    bytes_ += c.data().size();
+    if (bytes_ > service_->limits().max_scene_bytes) {
+        throw rad::Error(ErrorCode::kResourceExhausted,
+                         "upload: the scene's files exceed the server's limit of " +
+                             std::to_string(service_->limits().max_scene_bytes) +
+                             " bytes (--max-scene-bytes)");
+    }
+    upload_.files[c.file()] += c.data();
+}
+
+void UploadStream::OnReadDone(bool ok) {
+    if (ok) {
+        try {
+            Take(request_);
+        } catch (...) {
+            Finish(ToGrpcStatus(std::current_exception(), "UploadScene"));
+            return;
+        }
+        StartRead(&request_);
+        return;
+    }
+    if (context_->IsCancelled()) {
+        Finish(grpc::Status(grpc::StatusCode::CANCELLED, "upload cancelled"));
+        return;
+    }
+    if (!has_header_) {
+        Finish(
+            ToGrpcStatus(std::make_exception_ptr(rad::Error(
+                             ErrorCode::kInvalidArgument, "upload: no header was sent")),
+                         "UploadScene"));
+        return;
+    }
+    service_->jobs().Run([this] {
+        try {
+            service_->CheckServing();
+            std::shared_ptr<const LoadedScene> scene =
+                service_->scenes().LoadUpload(upload_);
+            upload_.files.clear();
+            ToProto(*scene, response_);
+        } catch (...) {
+            Finish(ToGrpcStatus(std::current_exception(), "UploadScene"));
+            return;
+        }
+        Finish(grpc::Status::OK);
+    });
+}
+
+}  // namespace rad::service

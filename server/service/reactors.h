@@ -1,0 +1,117 @@
+// File: reactors.h
+// The streaming calls, one reactor object per call.
+//
+// SnapshotStream (WatchSolve, GetResult) keeps exactly one write in flight. Snapshots
+// reach it from the solve's hub; while a write is in flight only the newest one is kept
+// (`pending_`), so a slow client coalesces to the latest estimate and never makes the
+// solve, the hub or other watchers wait. A snapshot is sent whole, part after part,
+// before the next one starts, so a client always assembles a consistent estimate.
+//
+// ExportStream (ExportResult) waits on a background job for an estimate with per-patch
+// values, writes the file into memory there, then streams it in 1 MiB chunks.
+//
+// UploadStream (UploadScene) collects the files' chunks, checking the byte limit as they
+// come, and builds the scene on a background job when the client closes its side.
+#pragma once
+
+#include <grpcpp/grpcpp.h>
+
+#include <chrono>
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "radiosity/v1/radiosity.pb.h"
+#include "service/proto_convert.h"
+#include "service/scene_store.h"
+#include "service/snapshot.h"
+#include "service/solve.h"
+
+namespace rad::service {
+
+class RadiosityServiceImpl;
+
+// A stream that fails at once (bad request, unknown id).
+template <typename Message>
+class FailedStream : public grpc::ServerWriteReactor<Message> {
+public:
+    explicit FailedStream(const grpc::Status& status) { this->Finish(status); }
+    void OnDone() override { delete this; }
+};
+
+class SnapshotStream : public grpc::ServerWriteReactor<pb::SolveUpdate> {
+public:
+    // `once`: send one snapshot with per-patch values (or the final one), then finish.
+    SnapshotStream(std::shared_ptr<Solve> solve, Selection selection, double min_interval,
+                   bool once);
+    void OnWriteDone(bool ok) override;
+    void OnCancel() override;
+    void OnDone() override;
+
+private:
+    class Sink;
+    // What to do once no lock is held: gRPC calls are never made under a lock, so that a
+    // reaction gRPC might run on this thread cannot deadlock. Once `writing_` or
+    // `finished_` is set, nothing else touches the message or finishes the call.
+    enum class Action { kNone, kWrite, kFinish };
+    Action Offer(const std::shared_ptr<const Snapshot>& snapshot);  // mu_ not held
+    Action Pump();                                                  // mu_ held
+    void Perform(Action action);                                    // no lock held
+    bool Due(const Snapshot& s) const;                              // mu_ held
+
+    const std::shared_ptr<Solve> solve_;
+    const Selection selection_;
+    const std::chrono::duration<double> min_interval_;
+    const bool once_;
+    std::shared_ptr<Sink> sink_;
+
+    std::mutex mu_;
+    std::shared_ptr<const Snapshot> current_;  // being sent, part by part
+    uint32_t next_part_ = 0, parts_ = 0;
+    std::shared_ptr<const Snapshot> pending_;  // the newest not yet started
+    uint64_t newest_seen_ = 0;
+    uint32_t events_sent_ = 0;
+    std::chrono::steady_clock::time_point last_start_;
+    bool writing_ = false, cancelled_ = false, finished_ = false;
+    grpc::Status final_status_;
+    pb::SolveUpdate message_;  // the write in flight
+};
+
+class ExportStream : public grpc::ServerWriteReactor<pb::ExportChunk> {
+public:
+    ExportStream(RadiosityServiceImpl* service, std::shared_ptr<Solve> solve,
+                 const pb::ExportResultRequest& request);
+    void OnWriteDone(bool ok) override;
+    void OnCancel() override {}
+    void OnDone() override { delete this; }
+
+private:
+    void WriteNext();
+
+    std::string data_;
+    size_t offset_ = 0;
+    bool started_ = false;
+    pb::ExportChunk message_;
+};
+
+class UploadStream : public grpc::ServerReadReactor<pb::UploadSceneRequest> {
+public:
+    UploadStream(RadiosityServiceImpl* service, grpc::CallbackServerContext* context,
+                 pb::SceneInfo* response);
+    void OnReadDone(bool ok) override;
+    void OnCancel() override {}
+    void OnDone() override { delete this; }
+
+private:
+    void Take(const pb::UploadSceneRequest& request);
+
+    RadiosityServiceImpl* const service_;
+    grpc::CallbackServerContext* const context_;
+    pb::SceneInfo* const response_;
+    pb::UploadSceneRequest request_;
+    UploadedFiles upload_;
+    bool has_header_ = false;
+    uint64_t bytes_ = 0;
+};
+
+}  // namespace rad::service

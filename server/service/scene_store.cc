@@ -1,0 +1,206 @@
+#include "service/scene_store.h"
+
+#include <spdlog/spdlog.h>
+
+#include <cmath>
+#include <filesystem>
+#include <optional>
+
+#include "engine/builtin_scenes.h"
+#include "engine/error.h"
+#include "engine/obj_loader.h"
+
+namespace rad::service {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+rad::BuildOptions BuildOptionsFor(double max_edge, const Limits& limits) {
+    if (!std::isfinite(max_edge) || max_edge < 0) {
+        ThrowInvalid("max_edge must be a finite length >= 0 (0 = no subdivision), got " +
+                     std::to_string(max_edge));
+    }
+    rad::BuildOptions options;
+    options.max_edge = max_edge;
+    options.max_patches = limits.max_patches;
+    return options;
+}
+
+// Rewords the engine's "too many patches" so that the user learns which flag sets it.
+[[noreturn]] void RethrowWithLimitHint(const rad::Error& e) {
+    if (e.code() == ErrorCode::kResourceExhausted) {
+        throw rad::Error(e.code(),
+                         std::string(e.what()) + " (the server's --max-patches limit)");
+    }
+    throw;
+}
+
+// Parses "scene-N"; 0 when `id` is not of that form.
+uint64_t IdNumber(const std::string& id) {
+    constexpr std::string_view kPrefix = "scene-";
+    if (id.rfind(kPrefix, 0) != 0 || id.size() == kPrefix.size() || id.size() > 26)
+        return 0;
+    uint64_t n = 0;
+    for (size_t i = kPrefix.size(); i < id.size(); ++i) {
+        if (id[i] < '0' || id[i] > '9') return 0;
+        n = n * 10 + uint64_t(id[i] - '0');
+    }
+    return n;
+}
+
+}  // namespace
+
+LoadedScene::LoadedScene(std::string id_, rad::Scene scene_, double max_edge_)
+    : id(std::move(id_)), scene(std::move(scene_)), max_edge(max_edge_) {}
+
+const rad::SparseRows& LoadedScene::FormFactors(size_t max_bytes) const {
+    std::lock_guard lock(form_factors_mu_);
+    if (!form_factors_) {
+        const auto t0 = Clock::now();
+        rad::FormFactorOptions options;
+        options.max_bytes = max_bytes;
+        form_factors_ = std::make_unique<rad::SparseRows>(
+            rad::EstimateFormFactors(scene, *caster, options));
+        form_factor_bytes_ = form_factors_->MemoryBytes();
+        spdlog::info(
+            "scene form factors id={} rays_per_patch={} nonzeros={} bytes={} "
+            "seconds={:.3f}",
+            id, options.rays_per_patch, form_factors_->nonzeros(),
+            form_factors_->MemoryBytes(),
+            std::chrono::duration<double>(Clock::now() - t0).count());
+    }
+    return *form_factors_;
+}
+
+size_t LoadedScene::MemoryBytes() const { return base_bytes + form_factor_bytes_.load(); }
+
+void SceneStore::CheckRoom() const {
+    std::lock_guard lock(mu_);
+    if (scenes_.size() >= limits_.max_scenes) {
+        throw rad::Error(ErrorCode::kResourceExhausted,
+                         "the server holds " + std::to_string(scenes_.size()) +
+                             " scenes, its limit (--max-scenes); delete one first");
+    }
+}
+
+std::shared_ptr<const LoadedScene> SceneStore::LoadBuiltin(const std::string& spec,
+                                                           double max_edge) {
+    if (!rad::IsBuiltinSpec(spec)) {
+        ThrowInvalid("'" + spec +
+                     "' is not a built-in scene spec (builtin:NAME); upload " +
+                     "OBJ files with UploadScene");
+    }
+    const rad::BuildOptions options = BuildOptionsFor(max_edge, limits_);
+    CheckRoom();
+    const auto t0 = Clock::now();
+    std::optional<rad::Scene> scene;
+    try {
+        scene.emplace(rad::MakeBuiltinScene(spec, options));
+    } catch (const rad::Error& e) {
+        RethrowWithLimitHint(e);
+    }
+    return Add(std::move(*scene), max_edge, t0);
+}
+
+std::shared_ptr<const LoadedScene> SceneStore::LoadUpload(const UploadedFiles& upload) {
+    const rad::BuildOptions options = BuildOptionsFor(upload.max_edge, limits_);
+    auto obj = upload.files.find(upload.obj_file);
+    if (obj == upload.files.end()) {
+        ThrowInvalid("upload: no bytes were sent for the OBJ file '" + upload.obj_file +
+                     "'");
+    }
+    CheckRoom();
+    const auto t0 = Clock::now();
+    // MTL files are looked up by the name the OBJ gives them, then by that name's last
+    // component (a client may upload "../mtl/a.mtl" as "a.mtl").
+    std::vector<std::string> missing;
+    auto read_mtl = [&](const std::string& name) -> std::optional<std::string> {
+        if (auto it = upload.files.find(name); it != upload.files.end())
+            return it->second;
+        std::string base = std::filesystem::path(name).filename().string();
+        if (auto it = upload.files.find(base); it != upload.files.end())
+            return it->second;
+        missing.push_back(name);
+        return std::string();  // go on parsing, so that the error below can say which
+    };
+    auto missing_error = [&] {
+        ThrowInvalid(upload.obj_file + ": material library '" + missing.front() +
+                     "' (mtllib) was not uploaded with the scene");
+    };
+    std::optional<rad::Scene> scene;
+    try {
+        scene.emplace(
+            rad::LoadObjFromText(upload.obj_file, obj->second, read_mtl, options));
+    } catch (const rad::Error& e) {
+        if (!missing.empty()) missing_error();
+        RethrowWithLimitHint(e);
+    }
+    if (!missing.empty()) missing_error();
+    return Add(std::move(*scene), upload.max_edge, t0);
+}
+
+std::shared_ptr<const LoadedScene> SceneStore::Add(rad::Scene scene, double max_edge,
+                                                   Clock::time_point t0) {
+    uint64_t number;
+    {
+        std::lock_guard lock(mu_);
+        number = next_id_++;
+    }
+    auto loaded = std::make_shared<LoadedScene>("scene-" + std::to_string(number),
+                                                std::move(scene), max_edge);
+    loaded->caster = rad::MakeEmbreeRayCaster(loaded->scene);
+    loaded->base_bytes = loaded->scene.MemoryBytes() + loaded->caster->MemoryBytes();
+    loaded->load_seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+    {
+        std::lock_guard lock(mu_);
+        if (scenes_.size() >= limits_.max_scenes) {
+            throw rad::Error(ErrorCode::kResourceExhausted,
+                             "the server holds " + std::to_string(scenes_.size()) +
+                                 " scenes, its limit (--max-scenes); delete one first");
+        }
+        scenes_.emplace(number, loaded);
+    }
+    const rad::Scene& s = loaded->scene;
+    spdlog::info(
+        "scene loaded id={} name=\"{}\" patches={} faces={} emitters={} max_edge={} "
+        "bytes={} seconds={:.3f}",
+        loaded->id, s.name(), s.num_patches(), s.num_faces(), s.emitters().size(),
+        max_edge, loaded->base_bytes, loaded->load_seconds);
+    for (const std::string& w : s.warnings()) {
+        spdlog::warn("scene id={} warning=\"{}\"", loaded->id, w);
+    }
+    return loaded;
+}
+
+std::shared_ptr<const LoadedScene> SceneStore::Get(const std::string& id) const {
+    std::lock_guard lock(mu_);
+    auto it = scenes_.find(IdNumber(id));
+    if (it == scenes_.end()) {
+        throw rad::Error(ErrorCode::kNotFound, "no scene '" + id + "' on this server");
+    }
+    return it->second;
+}
+
+void SceneStore::Delete(const std::string& id) {
+    std::shared_ptr<const LoadedScene> gone;
+    {
+        std::lock_guard lock(mu_);
+        auto it = scenes_.find(IdNumber(id));
+        if (it == scenes_.end()) {
+            throw rad::Error(ErrorCode::kNotFound,
+                             "no scene '" + id + "' on this server");
+        }
+        gone = std::move(it->second);
+        scenes_.erase(it);
+    }
+    spdlog::info("scene deleted id={} held_by_solves={}", id, gone->solves.load());
+}
+
+std::vector<std::shared_ptr<const LoadedScene>> SceneStore::List() const {
+    std::lock_guard lock(mu_);
+    std::vector<std::shared_ptr<const LoadedScene>> out;
+    for (const auto& [number, scene] : scenes_) out.push_back(scene);
+    return out;
+}
+
+}  // namespace rad::service

@@ -1,0 +1,115 @@
+// radiosity-server: keeps scenes loaded and runs progressive radiosity solves for remote
+// clients (the radiosity.v1 gRPC API in proto/radiosity/v1/radiosity.proto).
+//
+//   radiosity-server --listen HOST:PORT [--threads T] [limits] [--log-level L]
+//
+// With port 0 the system picks a free port. Once the server accepts calls it prints one
+// line on stdout, "listening on HOST:PORT", and flushes it, so that scripts can read the
+// port. Logs go to stderr. SIGINT or SIGTERM stop it gracefully: running solves are
+// cancelled, watch streams end with the final state, calls get --grace seconds to finish.
+// Exit status: 0 after a graceful stop, 2 for bad flags or an address it cannot use.
+#include <signal.h>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+#include <tbb/global_control.h>
+#include <tbb/info.h>
+
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <iostream>
+
+#include "engine/error.h"
+#include "service/server.h"
+
+int main(int argc, char** argv) {
+    rad::service::ServerOptions options;
+    rad::service::Limits& limits = options.limits;
+    std::string log_level = "info";
+    double grace = 5;
+
+    CLI::App app{"radiosity-server: progressive radiosity solves over gRPC"};
+    app.add_option("--listen", options.listen,
+                   "HOST:PORT to listen on; port 0 picks a free one")
+        ->capture_default_str();
+    app.add_option("--threads", limits.threads,
+                   "worker threads shared by all solves (default: all cores)")
+        ->check(CLI::Range(1, 1024));
+    app.add_option("--max-scene-bytes", limits.max_scene_bytes,
+                   "largest upload, OBJ and MTL files together, in bytes")
+        ->capture_default_str()
+        ->check(CLI::Range(uint64_t(1), uint64_t(1) << 40));
+    app.add_option("--max-patches", limits.max_patches,
+                   "most patches of one scene, after subdivision")
+        ->capture_default_str()
+        ->check(CLI::Range(size_t(1), size_t(1) << 32));
+    app.add_option("--max-scenes", limits.max_scenes, "most scenes loaded at once")
+        ->capture_default_str()
+        ->check(CLI::Range(size_t(1), size_t(1) << 20));
+    app.add_option("--max-solves", limits.max_active_solves,
+                   "most solves running or paused at once")
+        ->capture_default_str()
+        ->check(CLI::Range(size_t(1), size_t(1) << 20));
+    app.add_option("--max-finished-solves", limits.max_finished_solves,
+                   "finished solves kept for their results (the oldest are forgotten)")
+        ->capture_default_str()
+        ->check(CLI::Range(size_t(0), size_t(1) << 20));
+    app.add_option(
+           "--max-form-factor-bytes", limits.max_form_factor_bytes,
+           "memory one scene's sparse form factors may take (importance-driven policies)")
+        ->capture_default_str()
+        ->check(CLI::Range(size_t(1) << 20, size_t(1) << 40));
+    app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
+        ->capture_default_str()
+        ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));
+    app.add_option("--grace", grace, "seconds calls get to finish when stopping")
+        ->capture_default_str()
+        ->check(CLI::Range(0.0, 3600.0));
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::ParseError& e) {
+        if (e.get_exit_code() == 0) return app.exit(e);
+        std::cerr << "radiosity-server: error: " << e.what() << " (see --help)\n";
+        return 2;
+    }
+
+    auto logger = spdlog::stderr_color_mt("radiosity-server");
+    logger->set_pattern("%Y-%m-%dT%H:%M:%S.%e %^%l%$ %v");
+    spdlog::set_default_logger(logger);
+    spdlog::set_level(spdlog::level::from_str(log_level));
+
+    const int threads =
+        limits.threads > 0 ? limits.threads : tbb::info::default_concurrency();
+    limits.threads = threads;
+    tbb::global_control parallelism(tbb::global_control::max_allowed_parallelism,
+                                    size_t(threads));
+
+    // Signals are taken by sigwait below, so every thread the server starts inherits a
+    // mask that blocks them.
+    sigset_t stop_signals;
+    sigemptyset(&stop_signals);
+    sigaddset(&stop_signals, SIGINT);
+    sigaddset(&stop_signals, SIGTERM);
+    pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+
+    try {
+        rad::service::RadiosityServer server(options);
+        spdlog::info(
+            "server started address={} threads={} max_scene_bytes={} max_patches={} "
+            "max_scenes={} max_solves={}",
+            server.address(), threads, limits.max_scene_bytes, limits.max_patches,
+            limits.max_scenes, limits.max_active_solves);
+        std::printf("listening on %s\n", server.address().c_str());
+        std::fflush(stdout);
+        int signal = 0;
+        sigwait(&stop_signals, &signal);
+        spdlog::info("signal={} stopping", signal == SIGINT ? "SIGINT" : "SIGTERM");
+        server.Shutdown(grace);
+    } catch (const rad::Error& e) {
+        std::cerr << "radiosity-server: error: " << e.what() << "\n";
+        return 2;
+    } catch (const std::exception& e) {
+        std::cerr << "radiosity-server: error: " << e.what() << "\n";
+        return 1;
+    }
+    return 0;
+}

@@ -1,0 +1,132 @@
+// File: snapshot.h
+// What a solve publishes after every batch, and how it reaches its watchers.
+//
+// A Snapshot is immutable once published and shared by pointer: every watcher of a solve
+// sends from the same object, and a watcher that falls behind just holds on to an older
+// one until it can take the newest. The SnapshotHub of a solve keeps the latest snapshot
+// and hands new ones to its listeners from its own fan-out thread, so the solve's worker
+// never waits for a watcher, and serialising messages never runs on the solve's threads.
+#pragma once
+
+#include <condition_variable>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "engine/solver.h"
+
+namespace rad::service {
+
+enum class SolveState { kRunning, kPaused, kDone, kCancelled, kFailed };
+inline bool IsFinal(SolveState s) {
+    return s == SolveState::kDone || s == SolveState::kCancelled ||
+           s == SolveState::kFailed;
+}
+const char* StateName(SolveState s);
+
+enum class EventKind {
+    kStarted,
+    kPolicyChanged,
+    kStoppingChanged,
+    kPaused,
+    kResumed,
+    kFinished,
+    kWarning
+};
+
+struct SolveEvent {
+    uint32_t sequence = 0;  // 1, 2, ...
+    EventKind kind = EventKind::kStarted;
+    uint64_t batch_index = 0, paths = 0;
+    uint32_t policy_epoch = 0;
+    std::string description;
+};
+
+// When a solve stops by itself; zero fields are rules not in force.
+struct StoppingRule {
+    uint64_t max_paths = 0;
+    double max_seconds = 0;
+    double target_relative_error = 0;
+};
+
+struct Progress {
+    uint64_t batch_index = 0, paths = 0, rays = 0;
+    double elapsed_seconds = 0;  // running time, paused time excluded
+    uint64_t escaped_rays = 0, back_face_hits = 0, truncated_paths = 0;
+    double relative_standard_error = 0;
+    double eta_seconds = -1;  // -1: unknown
+    std::string policy;
+    double ratio_ave = 0;
+    uint32_t policy_epoch = 0;
+    uint32_t threads = 0;
+    int64_t unix_nanos = 0;  // when the snapshot was taken
+};
+
+struct Snapshot {
+    uint64_t sequence = 0;  // 1, 2, ... per solve
+    SolveState state = SolveState::kRunning;
+    Progress progress;
+    std::string stop_reason;
+    std::shared_ptr<const std::vector<SolveEvent>> events;  // the whole history
+    // B and its variance per patch; null when no one asked for them at this batch.
+    std::shared_ptr<const std::vector<rad::PatchResult>> results;
+};
+
+class SnapshotListener {
+public:
+    virtual ~SnapshotListener() = default;
+    // Whether snapshots should carry per-patch values while this listener is subscribed.
+    virtual bool WantsPatches() const = 0;
+    // Called from the hub's fan-out thread with each new latest snapshot (older ones the
+    // thread had no time to deliver are skipped). Must not block.
+    virtual void OnSnapshot(const std::shared_ptr<const Snapshot>& snapshot) = 0;
+};
+
+class SnapshotHub {
+public:
+    SnapshotHub();
+    ~SnapshotHub();  // closes the hub
+    SnapshotHub(const SnapshotHub&) = delete;
+    SnapshotHub& operator=(const SnapshotHub&) = delete;
+
+    // Makes `snapshot` the latest and wakes the fan-out thread; never blocks on
+    // listeners.
+    void Publish(std::shared_ptr<const Snapshot> snapshot);
+    std::shared_ptr<const Snapshot> Latest() const;
+
+    // Adds a listener; returns the latest snapshot at that moment (the listener may get
+    // it once more through OnSnapshot, so listeners drop sequences they have seen).
+    std::shared_ptr<const Snapshot> Subscribe(std::shared_ptr<SnapshotListener> listener);
+    // Removes a listener. A delivery already under way may still reach it once, so a
+    // listener must stay safe to call after it unsubscribes (the hub holds a reference).
+    void Unsubscribe(const SnapshotListener* listener);
+
+    // Asks for per-patch values in the next snapshot (a late joiner, a result request).
+    void RequestPatches();
+    // For the solve's worker: whether the next snapshot should carry per-patch values.
+    // Clears a request made with RequestPatches.
+    bool TakePatchDemand();
+    // Blocks until the latest snapshot carries per-patch values or is final; returns it.
+    std::shared_ptr<const Snapshot> WaitForPatches();
+
+    // Delivers what is pending and stops the fan-out thread. Publish after Close is
+    // ignored.
+    void Close();
+
+private:
+    void FanOut();
+
+    mutable std::mutex mu_;
+    std::condition_variable changed_;
+    std::shared_ptr<const Snapshot> latest_;
+    std::shared_ptr<const Snapshot> undelivered_;
+    std::vector<std::shared_ptr<SnapshotListener>> listeners_;
+    bool patches_requested_ = false;
+    bool closed_ = false;
+    std::thread fan_out_;
+};
+
+}  // namespace rad::service

@@ -1,0 +1,35 @@
+# Service tests: end to end over loopback TCP (and the in-process channel), statistics of
+# policy epochs against exact answers, every error code; the CLI contract (remote solve
+# gives the same CSV as the local one) and the README's demo script; and the service
+# benchmark (built, not run by ctest).
+function(radiosity_service_test name)
+  add_executable(${name} ${name}.cc)
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/tests)
+  target_compile_definitions(${name} PRIVATE
+    RADIOSITY_SERVICE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
+  target_link_libraries(${name} PRIVATE radiosity_service radiosity_client GTest::gtest
+                        spdlog::spdlog radiosity_warnings)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+endfunction()
+
+radiosity_service_test(service_test)
+radiosity_service_test(policy_epochs_test)
+radiosity_service_test(service_errors_test)
+
+add_test(NAME service.cli_remote_solve_same_csv
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_remote_test.sh
+          $<TARGET_FILE_DIR:radiosity> ${CMAKE_CURRENT_SOURCE_DIR}/data
+          ${CMAKE_CURRENT_BINARY_DIR}/cli_remote)
+set_tests_properties(service.cli_remote_solve_same_csv PROPERTIES TIMEOUT 120)
+add_test(NAME service.demo_script
+  COMMAND bash ${PROJECT_SOURCE_DIR}/client/demo.sh ${CMAKE_CURRENT_BINARY_DIR}/demo
+  WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+set_tests_properties(service.demo_script PROPERTIES TIMEOUT 120
+  ENVIRONMENT "RADIOSITY_BIN=$<TARGET_FILE_DIR:radiosity>")
+
+add_executable(service_bench service_bench.cc)
+target_include_directories(service_bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(service_bench PRIVATE
+  RADIOSITY_SERVICE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
+target_link_libraries(service_bench PRIVATE radiosity_service radiosity_client spdlog::spdlog
+                      radiosity_warnings)

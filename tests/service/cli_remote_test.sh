@@ -1,0 +1,80 @@
+#!/bin/bash
+# The client's contract against a real radiosity-server process: `radiosity solve ...
+# --server` writes the same CSV bytes as the local run (built-in scene, uploaded OBJ+MTL
+# with subdivision and gathering, a file: policy read on the client), the same summary
+# apart from the times; the remote subcommands work; refused requests exit 2 and an
+# unreachable server 1; SIGTERM stops the server with status 0.
+#
+#   cli_remote_test.sh BIN_DIR DATA_DIR OUT_DIR
+set -euo pipefail
+bin=$1
+data=$2
+out=$3
+mkdir -p "$out"
+rm -f "$out"/*
+
+"$bin/radiosity-server" --listen 127.0.0.1:0 --threads 2 --log-level warn >"$out/server.txt" &
+server=$!
+trap 'kill -KILL "$server" 2>/dev/null || true' EXIT
+until grep -q '^listening on ' "$out/server.txt"; do kill -0 "$server"; sleep 0.05; done
+addr=$(sed -n 's/^listening on //p' "$out/server.txt")
+r() { "$bin/radiosity" "$@"; }
+fail() { echo "FAIL: $*" >&2; exit 1; }
+
+same_solve() {  # name, then the solve arguments
+    local name=$1
+    shift
+    r solve "$@" --csv "$out/$name.local.csv" >"$out/$name.local.txt"
+    r solve "$@" --csv "$out/$name.remote.csv" --server "$addr" >"$out/$name.remote.txt"
+    cmp "$out/$name.local.csv" "$out/$name.remote.csv" || fail "$name: CSVs differ"
+    # The summary is the same but for the wall times on its last line.
+    diff <(head -n 4 "$out/$name.local.txt") <(head -n 4 "$out/$name.remote.txt") ||
+        fail "$name: summaries differ"
+    echo "ok: $name"
+}
+same_solve cornell builtin:cornell --paths 300000 --seed 3
+same_solve room "$data/room.obj" --max-edge 0.5 --estimator gathering --paths 48000 --seed 4 --threads 1
+same_solve alpha_file builtin:cornell --policy "file:$data/alpha_cornell.txt" --paths 100000 --seed 5
+
+# The management subcommands.
+scene=$(r upload builtin:box --server "$addr" | head -n 1)
+[[ $scene == scene-* ]] || fail "upload printed '$scene'"
+r scenes --server "$addr" | grep -q "$scene" || fail "scenes does not list $scene"
+r scene "$scene" --server "$addr" | grep -q "patches 6 from 6 faces" || fail "scene"
+solve=$(r start "$scene" --paths 100000000 --batch-paths 65536 --paused --server "$addr")
+[[ $solve == solve-* ]] || fail "start printed '$solve'"
+# While paused: a switch to the policy that follows the solve's own estimate, at a fixed
+# path, and a path budget; then off it goes.
+r refine "$solve" --policy radiosity-driven --at-paths 131072 --server "$addr" >/dev/null
+r refine "$solve" --paths 2000000 --resume --server "$addr" >/dev/null
+r watch "$solve" --server "$addr" 2>"$out/watch.txt" || fail "watch"
+grep -q "policy radiosity-driven from path 131072 (epoch 1" "$out/watch.txt" ||
+    fail "watch shows no policy change"
+grep -q "done: path budget reached (2000000 paths)" "$out/watch.txt" || fail "watch end"
+r solves --server "$addr" | grep -q "$solve" || fail "solves"
+r result "$solve" --csv "$out/box.csv" --png "$out/box.png" --ply "$out/box.ply" --server "$addr"
+[ "$(wc -l <"$out/box.csv")" -eq 7 ] || fail "result CSV rows"
+head -c 3 "$out/box.ply" | grep -q ply || fail "PLY header"
+r delete-solve "$solve" --server "$addr"
+r delete-scene "$scene" --server "$addr"
+RADIOSITY_SERVER=$addr r health >/dev/null || fail "health"
+echo "ok: subcommands"
+
+# Exit statuses.
+set +e
+r solve builtin:cornell --policy constant:7 --paths 1000 --server "$addr" 2>"$out/err.txt"
+[ $? -eq 2 ] || fail "bad policy: exit status"
+grep -q "radiosity: error: .*constant:7" "$out/err.txt" || fail "bad policy: message"
+r status solve-999 --server "$addr" 2>/dev/null
+[ $? -eq 2 ] || fail "unknown id: exit status"
+r health --server 127.0.0.1:1 --timeout 1 >/dev/null
+[ $? -eq 1 ] || fail "unreachable: exit status"
+r solve builtin:cornell --target-error 0.01 2>/dev/null
+[ $? -eq 2 ] || fail "--target-error without --server"
+set -e
+echo "ok: exit statuses"
+
+kill -TERM "$server"
+wait "$server" || fail "server exit status $?"
+trap - EXIT
+echo "ok: graceful stop"
