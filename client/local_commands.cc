@@ -2,15 +2,20 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
+#include <optional>
 #include <cstdio>
 #include <iostream>
 
 #include "engine/bench.h"
 #include "engine/error.h"
+#include "engine/form_factors.h"
 #include "engine/obj_loader.h"
 #include "engine/output.h"
 #include "engine/ray_caster.h"
+#include "engine/region.h"
 #include "engine/solver.h"
 #include "engine/survival.h"
 
@@ -53,7 +58,8 @@ void AddSolveFlags(CLI::App* solve, SolveArgs* s, bool with_outputs) {
                       "gathering: paths per patch equal (uniform) or about proportional to area")
         ->check(CLI::IsMember({"uniform", "area"}));
     solve->add_option("--policy", s->policy,
-                      "survival: reflectance, constant:C, infinite:L or file:PATH");
+                      "survival: reflectance, constant:C, infinite:L, file:PATH, "
+                      "radiosity-driven[:RESULT.csv] or importance-driven:REGION");
     solve->add_flag("--no-clamp", s->no_clamp, "do not raise alpha to R^2 + eps (experiments)");
     solve->add_option("--transition", s->transition, "discrete or continuous")
         ->check(CLI::IsMember({"discrete", "continuous"}));
@@ -63,6 +69,9 @@ void AddSolveFlags(CLI::App* solve, SolveArgs* s, bool with_outputs) {
         ->check(CLI::Range(1, 1024));
     solve->add_option("--max-edge", s->max_edge, "subdivide faces to this edge length")
         ->check(CLI::PositiveNumber);
+    solve->add_option("--region", s->region,
+                      "region of interest (patches:LIST, faces:LIST, material:A+B): gathering "
+                      "starts only there; the summary reports its error");
     if (with_outputs) {
         solve->add_option("--csv", s->csv, "write per-patch results here");
         solve->add_option("--png", s->png, "write a picture of the solution here");
@@ -79,16 +88,55 @@ int Solve(const SolveArgs& a) {
     wo.transition = a.transition == "continuous" ? rad::Transition::kContinuous
                                                  : rad::Transition::kDiscrete;
     wo.seed = a.seed;
-    rad::SurvivalPolicy policy =
-        rad::MakeSurvivalPolicy(scene, rad::PolicySpec::Parse(a.policy), !a.no_clamp);
-    for (const auto& w : policy.Warnings()) Warn(w);
-    if (policy.clamped_patches > 0) {
-        std::cerr << "radiosity: note: the clamp alpha >= R^2 + " << rad::kClampEpsilon
-                  << " raised alpha on " << policy.clamped_patches << " patch(es)\n";
+    std::optional<rad::Region> region;
+    if (!a.region.empty()) {
+        region = rad::ParseRegion(scene, a.region);
+        if (wo.estimator == rad::Estimator::kGathering) wo.start_patches = region->patches;
     }
-
     auto caster = rad::MakeEmbreeRayCaster(scene);
-    rad::Solver solver(scene, *caster, wo, std::move(policy));
+
+    // Adaptive policies need what they are computed from: importance-driven a sparse F (a
+    // coarse one is enough), radiosity-driven without a file a coarse solution, which a
+    // pilot of a tenth of the paths (shooting, alpha = R) provides; its samples pool.
+    const rad::PolicySpec spec = rad::PolicySpec::Parse(a.policy);
+    rad::SparseRows coarse_f;
+    rad::PolicyContext ctx;
+    if (spec.needs_form_factors()) {
+        rad::FormFactorOptions fo;
+        fo.rays_per_patch = uint32_t(std::clamp<double>(4e6 / scene.num_patches(), 16, 1024));
+        coarse_f = rad::EstimateFormFactors(scene, *caster, fo);
+        ctx.form_factors = &coarse_f;
+    }
+    const bool pilot = spec.needs_estimate();
+    const uint64_t pilot_paths =
+        pilot ? std::min(a.paths, std::max<uint64_t>(rad::kBlockPaths, a.paths / 10)) : 0;
+    rad::WalkOptions first = wo;
+    if (pilot) first.estimator = rad::Estimator::kShooting;
+    rad::SurvivalPolicy policy =
+        pilot ? rad::MakeSurvivalPolicy(scene, rad::PolicySpec::Parse("reflectance"), true)
+              : rad::MakeSurvivalPolicy(scene, spec, !a.no_clamp, ctx);
+    rad::Solver solver(scene, *caster, first, std::move(policy));
+
+    // Say loudly when the policy's variance, or the estimate of it, does not exist.
+    std::string variance_note = "ok";
+    auto check_policy = [&] {
+        const rad::SurvivalPolicy& p = solver.policy();
+        for (const auto& w : p.Warnings()) Warn(w);
+        if (p.clamped_patches > 0) {
+            std::cerr << "radiosity: note: the clamp alpha >= R^2 + " << rad::kClampEpsilon
+                      << " raised alpha on " << p.clamped_patches << " patch(es)\n";
+        }
+        rad::VarianceCheck check = rad::CheckVariance(scene, *caster, p);
+        for (const auto& w : check.Warnings()) Warn(w);
+        const char* verdict = !check.variance_exists() ? "INFINITE (reported variance meaningless)"
+                              : !check.variance_estimate_reliable() ? "UNRELIABLE"
+                                                                    : "ok";
+        char buf[200];
+        std::snprintf(buf, sizeof buf, "%s (rho %.4g, fourth-moment rho %.4g, %s)", verdict,
+                      check.rho, check.rho_fourth, check.estimated ? "estimated" : "bounds");
+        variance_note = buf;
+    };
+    if (!pilot) check_policy();
     if (wo.estimator == rad::Estimator::kGathering && a.paths < solver.walker().sweep_paths()) {
         throw rad::Error(rad::ErrorCode::kInvalidArgument,
                          "gathering with --starts " + a.starts + " on this scene needs at least " +
@@ -110,7 +158,18 @@ int Solve(const SolveArgs& a) {
                      Human(double(a.paths)).c_str(), Human(double(solver.stats().rays)).c_str(),
                      Human(solver.stats().rays / t).c_str(), t, tty ? "" : "\n");
     };
-    solver.RunBatch(a.paths, {}, progress);
+    if (pilot) {
+        solver.RunBatch(pilot_paths, {}, progress);
+        std::vector<rad::RgbD> coarse = solver.ReflectedEstimate();
+        ctx.reflected = &coarse;
+        solver.SetWalkOptions(wo);
+        solver.SetPolicy(rad::MakeSurvivalPolicy(scene, spec, !a.no_clamp, ctx));
+        std::cerr << "radiosity: note: " << pilot_paths
+                  << " pilot paths (shooting, alpha = R) gave the coarse solution for "
+                  << spec.text << "; their samples are kept\n";
+        check_policy();
+    }
+    solver.RunBatch(a.paths - solver.paths_done(), {}, progress);
     const double wall = Seconds(t0);
     if (reported && tty) std::fputc('\n', stderr);
 
@@ -120,16 +179,29 @@ int Solve(const SolveArgs& a) {
         "estimator %s, transition %s, policy %s\n"
         "paths %llu, rays %llu, mean path length %.4f rays, escaped rays %llu (%.3g), "
         "back-face hits %llu, truncated paths %llu\n"
-        "(R^2/alpha)_ave %.4f, relative standard error %.4g\n"
+        "(R^2/alpha)_ave %.4f, relative standard error %.4g, variance %s\n"
         "wall time %.3f s (walks), %.3f s (total), %s rays/s\n",
         scene.name().c_str(), scene.num_patches(), scene.num_faces(), scene.emitters().size(),
         a.estimator.c_str(), a.transition.c_str(), solver.policy().description.c_str(),
         (unsigned long long)st.paths, (unsigned long long)st.rays, st.mean_path_length(),
         (unsigned long long)st.escaped, st.rays ? double(st.escaped) / st.rays : 0.0,
         (unsigned long long)st.back_faces, (unsigned long long)st.truncated,
-        solver.policy().ratio_ave, solver.RelativeStandardError(), wall, Seconds(t_start),
+        solver.policy().ratio_ave, solver.RelativeStandardError(), variance_note.c_str(), wall,
+        Seconds(t_start),
         Human(st.rays / std::max(wall, 1e-9)).c_str());
     if (solver.policy().biased()) Warn("the reported B is biased low by the length cap");
+    if (region) {
+        double err = 0, total = 0;
+        for (uint32_t i : region->patches) {
+            rad::PatchResult r = solver.Result(i);
+            for (int c = 0; c < 3; ++c) {
+                err += scene.area(i) * std::sqrt(r.variance[c]);
+                total += scene.area(i) * r.radiosity[c];
+            }
+        }
+        std::printf("region %s: %zu patches, relative standard error %.4g\n", a.region.c_str(),
+                    region->patches.size(), total > 0 ? err / total : 0.0);
+    }
 
     auto results = solver.Results();
     if (!a.csv.empty()) rad::WriteCsvFile(a.csv, scene, results);

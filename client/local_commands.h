@@ -23,6 +23,7 @@ struct SolveArgs {
     uint64_t seed = 1;
     int threads = 0;
     double max_edge = 0;
+    std::string region;  // gathering starts only here; both estimators report on it
     std::string csv, png;
 };
 

@@ -20,26 +20,6 @@ bool ParseDouble(std::string_view s, double* v) {
     return ec == std::errc() && ptr == s.data() + s.size() && std::isfinite(*v);
 }
 
-std::vector<float> ReadAlphaFile(const std::string& path) {
-    std::ifstream in(path);
-    if (!in) throw Error(ErrorCode::kNotFound, "policy file " + path + ": cannot open");
-    std::vector<float> values;
-    std::string line;
-    for (int number = 1; std::getline(in, line); ++number) {
-        if (size_t hash = line.find('#'); hash != std::string::npos) line.resize(hash);
-        std::istringstream tokens(line);
-        std::string token;
-        while (tokens >> token) {
-            double v;
-            if (!ParseDouble(token, &v)) {
-                ThrowInvalid("policy file " + path + ":" + std::to_string(number) + ": '" +
-                             token + "' is not a finite number");
-            }
-            values.push_back(float(v));
-        }
-    }
-    return values;
-}
 
 // The lowest alpha an adaptive policy gives a patch: R^(4/3) + eps keeps R^4/alpha^3 < 1
 // patch by patch, which bounds the fourth moment as R^2/alpha < 1 bounds the second, so the
@@ -127,6 +107,27 @@ std::vector<double> ReceivedImportance(const Scene& scene, const PolicySpec& spe
 
 }  // namespace
 
+std::vector<float> ReadPolicyFile(const std::string& path) {
+    std::ifstream in(path);
+    if (!in) throw Error(ErrorCode::kNotFound, "policy file " + path + ": cannot open");
+    std::vector<float> values;
+    std::string line;
+    for (int number = 1; std::getline(in, line); ++number) {
+        if (size_t hash = line.find('#'); hash != std::string::npos) line.resize(hash);
+        std::istringstream tokens(line);
+        std::string token;
+        while (tokens >> token) {
+            double v;
+            if (!ParseDouble(token, &v)) {
+                ThrowInvalid("policy file " + path + ":" + std::to_string(number) + ": '" +
+                             token + "' is not a finite number");
+            }
+            values.push_back(float(v));
+        }
+    }
+    return values;
+}
+
 PolicySpec PolicySpec::Parse(std::string_view text) {
     PolicySpec spec;
     spec.text = std::string(text);
@@ -203,7 +204,7 @@ SurvivalPolicy MakeSurvivalPolicy(const Scene& scene, const PolicySpec& spec, bo
         case PolicySpec::Kind::kFile:
         case PolicySpec::Kind::kArray: {
             std::vector<float> values =
-                spec.kind == PolicySpec::Kind::kFile ? ReadAlphaFile(spec.path) : spec.values;
+                spec.kind == PolicySpec::Kind::kFile ? ReadPolicyFile(spec.path) : spec.values;
             const std::string what = spec.kind == PolicySpec::Kind::kFile
                                          ? "policy file " + spec.path
                                          : std::string("per-patch policy");

@@ -75,6 +75,11 @@ struct SurvivalPolicy {
     std::vector<std::string> Warnings() const;
 };
 
+// Reads a policy file: one survival probability per patch, in patch order, separated by
+// whitespace or newlines, `#` starting a comment. Throws rad::Error naming the line of a
+// value that is not a number (range checks are MakeSurvivalPolicy's).
+std::vector<float> ReadPolicyFile(const std::string& path);
+
 // Evaluates `spec` on `scene`. A patch with R = 0 always gets alpha = 0: its weight factor is
 // zero, so ending the path there changes no score. Throws rad::Error for values outside
 // (0, 1], a file that does not hold one value per patch, and the like.
