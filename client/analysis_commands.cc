@@ -437,14 +437,15 @@ int ReferenceCommand(const ReferenceArgs& a) {
         // reference's own squared error.
         Reference other = MakeReference(l, a.rays, a.seed + 1);
         double num = 0, den = 0;
-        for (size_t i = 0; i < l.scene.num_patches(); ++i) {
+        for (uint32_t i : MeasuredPatches(l.scene, nullptr)) {
             for (int c = 0; c < 3; ++c) {
                 double d = ref.solution.radiosity[i][c] - other.solution.radiosity[i][c];
                 num += l.scene.area(i) * d * d / 2;
                 den += l.scene.area(i) * std::pow(ref.solution.radiosity[i][c], 2);
             }
         }
-        std::printf("estimated relative RMS error of the reference: %.3g\n", std::sqrt(num / den));
+        std::printf("estimated relative RMS error of the reference (non-emitting patches): %.3g\n",
+                    std::sqrt(num / den));
     }
     if (!a.csv.empty()) {
         std::vector<PatchResult> results(l.scene.num_patches());

@@ -6,6 +6,8 @@
 //
 // Row i of F holds the fraction of K cosine rays from uniform points of patch i whose first
 // hit is the front of patch j; rays that escape or hit a back face are the row's deficit.
+// Columns of small emitters are estimated from point pairs instead (far more accurate for a
+// small light, which cosine rays rarely find).
 // Only the entries a ray found are stored, so memory is at most N x min(N, K) and usually
 // far less: no dense N x N matrix is ever formed.
 #pragma once
@@ -43,6 +45,9 @@ struct FormFactorOptions {
     uint64_t seed = 0x5eed;
     // Refuse when the worst case N * min(N, K) entries would need more than this.
     size_t max_bytes = size_t(4) << 30;
+    // Form factors to emitters from sampled point pairs rather than the K rays, where the
+    // emitters cover under a tenth of the scene (see EstimateFormFactors).
+    bool sample_emitters = true;
 };
 
 // Casts K rays from every patch (in parallel; deterministic for a given seed and K).
