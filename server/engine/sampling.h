@@ -12,10 +12,11 @@
 namespace rad {
 
 // Picks a triangle of a patch with probability proportional to area, given the patch's
-// first triangle. The last triangle's cdf is exactly 1 and u < 1, so the scan stops there.
+// first triangle. The last triangle's cdf is exactly 1, so the scan stops there even for
+// a u that rounded up to 1.
 inline const Triangle& PickTriangle(const Triangle* first, float u) {
     const Triangle* t = first;
-    while (u >= t->cdf) ++t;
+    while (u >= t->cdf && t->cdf < 1.0f) ++t;
     return *t;
 }
 inline const Triangle& PickTriangle(const Scene& scene, const Patch& patch, float u) {
