@@ -16,14 +16,7 @@ namespace {
 const std::string kBox = "builtin:box:w=1.0,h=0.8,d=1.3";
 
 std::vector<std::vector<double>> ExactBox(const Scene& s) {
-    Matrix f = BoxFormFactors(1.0, 0.8, 1.3, false);
-    std::vector<std::vector<double>> b(3);
-    for (int c = 0; c < 3; ++c) {
-        std::vector<double> r, e;
-        for (size_t i = 0; i < 6; ++i) r.push_back(s.reflectance(i)[c]), e.push_back(s.emission(i)[c]);
-        b[c] = SolveRadiosity(f, r, e);
-    }
-    return b;
+    return ExactBoxRadiosity(s, 1.0, 0.8, 1.3, false);
 }
 
 std::vector<RgbD> ExactReflected(const Scene& s) {

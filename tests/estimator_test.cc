@@ -26,19 +26,8 @@ struct Box {
     }
 };
 
-// Exact B per channel from the closed-form form factors of the box.
 std::vector<std::vector<double>> ExactB(const Scene& s, const Box& box) {
-    Matrix f = BoxFormFactors(box.w, box.h, box.d, box.open);
-    std::vector<std::vector<double>> b(3);
-    for (int c = 0; c < 3; ++c) {
-        std::vector<double> r, e;
-        for (size_t i = 0; i < s.num_patches(); ++i) {
-            r.push_back(s.reflectance(i)[c]);
-            e.push_back(s.emission(i)[c]);
-        }
-        b[c] = SolveRadiosity(f, r, e);
-    }
-    return b;
+    return ExactBoxRadiosity(s, box.w, box.h, box.d, box.open);
 }
 
 std::vector<std::vector<double>> Constant(size_t n, double v) {

@@ -83,16 +83,10 @@ TEST(Reference, MatchesTheExactBoxSolution) {
     Loaded l = LoadForTest(kSpec);
     SparseRows f = BoxRows(l);
     ReferenceSolution ref = SolveReference(*l.scene, f);
-    Matrix exact = BoxFormFactors(kW, kH, kD, false);
+    auto b = ExactBoxRadiosity(*l.scene, kW, kH, kD, false);
     for (int c = 0; c < 3; ++c) {
-        std::vector<double> r, e;
         for (size_t i = 0; i < 6; ++i) {
-            r.push_back(l.scene->reflectance(i)[c]);
-            e.push_back(l.scene->emission(i)[c]);
-        }
-        std::vector<double> b = SolveRadiosity(exact, r, e);
-        for (size_t i = 0; i < 6; ++i) {
-            EXPECT_NEAR(ref.radiosity[i][c] / b[i], 1.0, 5e-3) << i << " " << c;
+            EXPECT_NEAR(ref.radiosity[i][c] / b[c][i], 1.0, 5e-3) << i << " " << c;
         }
     }
 }
@@ -143,14 +137,10 @@ void ExpectPredictionMatchesClosedForm(Estimator estimator, const std::string& p
     std::vector<double> alpha(p.alpha.begin(), p.alpha.end()), area;
     for (size_t i = 0; i < 6; ++i) area.push_back(l.scene->area(i));
     for (int c = 0; c < 3; ++c) {
-        std::vector<double> r, e;
-        for (size_t i = 0; i < 6; ++i) {
-            r.push_back(l.scene->reflectance(i)[c]);
-            e.push_back(l.scene->emission(i)[c]);
-        }
+        Channel ch = ChannelOf(*l.scene, c);
         std::vector<double> v = estimator == Estimator::kShooting
-                                    ? ShootingVariance(exact, r, e, area, alpha)
-                                    : GatheringVariance(exact, r, e, alpha);
+                                    ? ShootingVariance(exact, ch.r, ch.e, area, alpha)
+                                    : GatheringVariance(exact, ch.r, ch.e, alpha);
         // F noise (K = 2e5) and the Monte Carlo return counts move the prediction by well
         // under 1%; 2% is the bound.
         for (size_t i = 0; i < 6; ++i) {

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "engine/obj_loader.h"
+#include "exact_box.h"
 #include "engine/ray_caster.h"
 #include "engine/solver.h"
 #include "engine/survival.h"
@@ -78,6 +79,32 @@ inline ZStats CompareWithExact(const Solver& solver,
         }
     }
     return z;
+}
+
+// One channel of a scene's reflectance and emission, as the exact_box.h formulas take them.
+struct Channel {
+    std::vector<double> r, e;
+};
+inline Channel ChannelOf(const Scene& s, int c) {
+    Channel ch;
+    for (size_t i = 0; i < s.num_patches(); ++i) {
+        ch.r.push_back(s.reflectance(i)[c]);
+        ch.e.push_back(s.emission(i)[c]);
+    }
+    return ch;
+}
+
+// The exact B per channel of a builtin:box scene (one patch per face) of the given size,
+// from its closed-form form factors.
+inline std::vector<std::vector<double>> ExactBoxRadiosity(const Scene& s, double w, double h,
+                                                          double d, bool open) {
+    Matrix f = BoxFormFactors(w, h, d, open);
+    std::vector<std::vector<double>> b(3);
+    for (int c = 0; c < 3; ++c) {
+        Channel ch = ChannelOf(s, c);
+        b[c] = SolveRadiosity(f, ch.r, ch.e);
+    }
+    return b;
 }
 
 }  // namespace rad::testing

@@ -13,18 +13,6 @@ namespace {
 const double kW = 1.0, kH = 0.8, kD = 1.3;
 const std::string kSpec = "builtin:box:w=1.0,h=0.8,d=1.3";
 
-struct Channel {
-    std::vector<double> r, e;
-};
-Channel ChannelOf(const Scene& s, int c) {
-    Channel ch;
-    for (size_t i = 0; i < s.num_patches(); ++i) {
-        ch.r.push_back(s.reflectance(i)[c]);
-        ch.e.push_back(s.emission(i)[c]);
-    }
-    return ch;
-}
-
 // Reported variance x paths (the variance of one path's score) over the predicted one.
 // With n = 1e6 paths the sample variance of one score has a relative standard error of
 // sqrt((kurtosis - 1) / n), below 0.5% on this box (measured by the exact_box tests for
@@ -136,10 +124,9 @@ TEST(Variance, PooledPolicyEpochsStayUnbiasedWithTheRightVariance) {
     Matrix f = BoxFormFactors(kW, kH, kD, false);
     std::vector<double> area;
     for (size_t i = 0; i < scene.num_patches(); ++i) area.push_back(scene.area(i));
-    std::vector<std::vector<double>> exact(3);
+    std::vector<std::vector<double>> exact = ExactBoxRadiosity(scene, kW, kH, kD, false);
     for (int c = 0; c < 3; ++c) {
         Channel ch = ChannelOf(scene, c);
-        exact[c] = SolveRadiosity(f, ch.r, ch.e);
         auto v1 = ShootingVariance(f, ch.r, ch.e, area, alpha1);
         auto v2 = ShootingVariance(f, ch.r, ch.e, area, alpha2);
         for (size_t i = 0; i < scene.num_patches(); ++i) {
