@@ -1,0 +1,21 @@
+set terminal pngcairo size 1000,650 font 'sans,10'
+set output 'docs/charts/rooms_error.png'
+set datafile separator ','
+set logscale xy
+set grid
+set key outside right
+set xlabel 'wall time (s, 2 threads)'
+set ylabel 'area-weighted relative RMS error of B on the region'
+set title 'builtin:rooms, 808 patches: error against the reference (solid), reported (dotted)'
+plot 'docs/charts/rooms_shooting_reflectance.dat' using 1:2 with lines lw 2 lc 1 title 'shooting/reflectance', 'docs/charts/rooms_shooting_reflectance.dat' using 1:3 with lines dt 3 lc 1 notitle, 'docs/charts/rooms_shooting_importance_driven_material_far_wall.dat' using 1:2 with lines lw 2 lc 2 title 'shooting/importance-driven:material:far_wall', 'docs/charts/rooms_shooting_importance_driven_material_far_wall.dat' using 1:3 with lines dt 3 lc 2 notitle, 'docs/charts/rooms_gathering_reflectance.dat' using 1:2 with lines lw 2 lc 3 title 'gathering/reflectance', 'docs/charts/rooms_gathering_reflectance.dat' using 1:3 with lines dt 3 lc 3 notitle, 'docs/charts/rooms_gathering_radiosity_driven__after_20__shooting_.dat' using 1:2 with lines lw 2 lc 4 title 'gathering/radiosity-driven (after 20% shooting)', 'docs/charts/rooms_gathering_radiosity_driven__after_20__shooting_.dat' using 1:3 with lines dt 3 lc 4 notitle
+set output 'docs/charts/rooms_efficiency.png'
+unset logscale
+set logscale y
+set style fill solid 0.6
+set boxwidth 0.7
+set key off
+set xtics rotate by -30
+set ylabel 'efficiency 1/(error^2 x time)'
+set xlabel ''
+set title 'builtin:rooms: efficiency per method'
+plot 'docs/charts/rooms_efficiency.csv' every ::1 using 0:2:xtic(1) with boxes lc 3
