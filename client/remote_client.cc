@@ -1,13 +1,12 @@
 #include "client/remote_client.h"
 
-#include <charconv>
 #include <chrono>
-#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 
 #include "engine/error.h"
+#include "engine/survival.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 
 namespace rad::cli {
@@ -61,7 +60,8 @@ bool SnapshotAssembler::Add(const pb::SolveUpdate& u) {
     }
     if (u.radiosity_size() != u.variance_size() || u.radiosity_size() % 3 != 0 ||
         (u.patch_indices_size() > 0 &&
-         3 * u.patch_indices_size() != u.radiosity_size())) {
+         3 * u.patch_indices_size() != u.radiosity_size()) ||
+        (u.paths_size() > 0 && 3 * u.paths_size() != u.radiosity_size())) {
         BadStream("per-patch array sizes");
     }
     if (next_part_ == 0) {
@@ -70,6 +70,7 @@ bool SnapshotAssembler::Add(const pb::SolveUpdate& u) {
         building_.head.clear_radiosity();
         building_.head.clear_variance();
         building_.head.clear_patch_indices();
+        building_.head.clear_paths();
         building_.has_patches = u.has_patches();
     }
     const int n = u.radiosity_size() / 3;
@@ -82,6 +83,7 @@ bool SnapshotAssembler::Add(const pb::SolveUpdate& u) {
                                u.radiosity().end());
     building_.variance.insert(building_.variance.end(), u.variance().begin(),
                               u.variance().end());
+    building_.paths.insert(building_.paths.end(), u.paths().begin(), u.paths().end());
     if (++next_part_ < u.part_count()) return false;
     next_part_ = 0;
     done_ = std::move(building_);
@@ -312,36 +314,12 @@ bool RemoteClient::Healthy(double timeout_seconds, std::string* status_text) {
     return response.status() == grpc::health::v1::HealthCheckResponse::SERVING;
 }
 
-std::vector<float> ReadAlphaFile(const std::string& path) {
-    std::ifstream in(path);
-    if (!in)
-        throw rad::Error(ErrorCode::kNotFound, "policy file " + path + ": cannot open");
-    std::vector<float> values;
-    std::string line;
-    for (int number = 1; std::getline(in, line); ++number) {
-        if (size_t hash = line.find('#'); hash != std::string::npos) line.resize(hash);
-        std::istringstream tokens(line);
-        std::string token;
-        while (tokens >> token) {
-            double v = 0;
-            auto [ptr, ec] =
-                std::from_chars(token.data(), token.data() + token.size(), v);
-            if (ec != std::errc() || ptr != token.data() + token.size() ||
-                !std::isfinite(v)) {
-                ThrowInvalid("policy file " + path + ":" + std::to_string(number) +
-                             ": '" + token + "' is not a finite number");
-            }
-            values.push_back(float(v));
-        }
-    }
-    return values;
-}
-
 void SetPolicy(const std::string& spec, bool no_clamp, pb::SurvivalPolicy* policy) {
     policy->Clear();
     policy->set_no_clamp(no_clamp);
     if (spec.rfind("file:", 0) == 0 && spec.size() > 5) {
-        std::vector<float> alpha = ReadAlphaFile(spec.substr(5));
+        // Read here, as the offline solve reads it: the server reads no client files.
+        std::vector<float> alpha = rad::ReadPolicyFile(spec.substr(5));
         if (alpha.empty())
             ThrowInvalid("policy file " + spec.substr(5) + ": has no values");
         policy->mutable_alpha()->Assign(alpha.begin(), alpha.end());

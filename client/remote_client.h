@@ -43,6 +43,9 @@ struct RemoteSnapshot {
     // Per selected patch, in selection order: its scene index and B, variance (RGB).
     std::vector<uint32_t> patches;
     std::vector<double> radiosity, variance;  // 3 per patch
+    // Paths each patch's estimate is over, one per patch (empty from a server that does
+    // not send them).
+    std::vector<uint64_t> paths;
 };
 
 // Puts the parts of streamed snapshots together; throws RemoteError (DATA_LOSS) on a
@@ -107,13 +110,9 @@ private:
     std::unique_ptr<pb::RadiosityService::Stub> stub_;
 };
 
-// The alpha values of a `file:PATH` policy (whitespace-separated numbers, `#` starts a
-// comment), read on the client and sent as a per-patch policy; throws rad::Error naming
-// the file and line of a bad value.
-std::vector<float> ReadAlphaFile(const std::string& path);
-
 // Fills `policy` from a policy spec as the command line takes it (reflectance,
-// constant:C, infinite:L, file:PATH).
+// constant:C, infinite:L, file:PATH, ...). A `file:PATH` policy is read here with the
+// engine's reader (rad::ReadPolicyFile) and sent as a per-patch alpha array.
 void SetPolicy(const std::string& spec, bool no_clamp, pb::SurvivalPolicy* policy);
 
 }  // namespace rad::cli

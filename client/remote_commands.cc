@@ -5,13 +5,17 @@
 
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <iostream>
 #include <regex>
+#include <sstream>
 
 #include "client/remote_client.h"
+#include "engine/accumulator.h"
 #include "engine/error.h"
+#include "engine/survival.h"
 
 namespace rad::cli {
 namespace {
@@ -78,6 +82,17 @@ std::string Duration(double seconds) {
     return buf;
 }
 
+// Observed over predicted area-weighted variance of one path; 0 when there is no pair.
+double ObservedOverPredicted(const pb::Progress& p) {
+    const pb::Prediction& q = p.prediction();
+    if (q.state() != pb::Prediction::STATE_READY ||
+        q.policy_epoch() != p.policy_epoch() || !(q.area_variance() > 0) ||
+        !std::isfinite(q.area_variance())) {
+        return 0;
+    }
+    return p.observed_area_variance() / q.area_variance();
+}
+
 std::string ProgressText(const pb::Progress& p, uint64_t max_paths) {
     std::string line = "paths " + Human(double(p.paths()));
     if (max_paths) line += "/" + Human(double(max_paths));
@@ -87,7 +102,71 @@ std::string ProgressText(const pb::Progress& p, uint64_t max_paths) {
                   Human(double(p.rays())).c_str(), Human(p.rays_per_second()).c_str(),
                   p.relative_standard_error(), Duration(p.eta_seconds()).c_str(),
                   Duration(p.elapsed_seconds()).c_str());
-    return line + buf;
+    line += buf;
+    if (const double ratio = ObservedOverPredicted(p); ratio > 0) {
+        std::snprintf(buf, sizeof buf, "  var obs/pred %.3f", ratio);
+        line += buf;
+    }
+    // Upper case, at the end of the line, so that it is not missed.
+    if (p.rho() >= 1) {
+        line += "  INFINITE VARIANCE";
+    } else if (p.variance_unreliable()) {
+        line += "  VARIANCE UNRELIABLE";
+    }
+    return line;
+}
+
+// The verdict on the policy in force as the offline solve prints it in its summary.
+std::string VarianceNote(const pb::Progress& p) {
+    const char* verdict = p.rho() >= 1 ? "INFINITE (reported variance meaningless)"
+                          : p.rho_fourth() >= 1 ? "UNRELIABLE"
+                                                : "ok";
+    char buf[200];
+    std::snprintf(buf, sizeof buf, "%s (rho %.4g, fourth-moment rho %.4g, %s)", verdict,
+                  p.rho(), p.rho_fourth(), p.rho_estimated() ? "estimated" : "bounds");
+    return buf;
+}
+
+// The prediction and what was observed beside it, one or two lines of text.
+std::string PredictionText(const pb::Progress& p) {
+    const pb::Prediction& q = p.prediction();
+    char buf[400];
+    switch (q.state()) {
+        case pb::Prediction::STATE_UNSPECIFIED:
+            return "";
+        case pb::Prediction::STATE_PENDING:
+            return "prediction for epoch " + std::to_string(q.policy_epoch()) +
+                   ": still being computed\n";
+        case pb::Prediction::STATE_UNAVAILABLE:
+            return "prediction for epoch " + std::to_string(q.policy_epoch()) +
+                   ": unavailable: " + q.note() + "\n";
+        default:
+            break;
+    }
+    std::string text;
+    std::snprintf(
+        buf, sizeof buf,
+        "predicted (epoch %u): cost %.4f rays/path, area-weighted variance %.6g "
+        "per path, efficiency %.6g (rho %.4f, fourth-moment rho %.4f)\n",
+        q.policy_epoch(), q.cost(), q.area_variance(), q.efficiency(), q.rho(),
+        q.rho_fourth());
+    text += buf;
+    if (q.policy_epoch() == p.policy_epoch() && p.observed_area_variance() > 0) {
+        const double v = p.observed_area_variance(), c = p.observed_cost();
+        std::snprintf(buf, sizeof buf,
+                      "observed  (epoch %u, %llu paths): cost %.4f rays/path, "
+                      "area-weighted variance %.6g per path, efficiency %.6g",
+                      p.policy_epoch(), (unsigned long long)p.epoch_paths(), c, v,
+                      v > 0 && c > 0 ? 1 / (v * c) : 0.0);
+        text += buf;
+        if (const double ratio = ObservedOverPredicted(p); ratio > 0) {
+            std::snprintf(buf, sizeof buf, "; observed/predicted variance %.4f", ratio);
+            text += buf;
+        }
+        text += "\n";
+    }
+    if (!q.note().empty()) text += "note: " + q.note() + "\n";
+    return text;
 }
 
 // The live progress line on stderr: rewritten in place on a terminal, one line a second
@@ -127,9 +206,12 @@ class ProgressLine {
 
 // Watches `id` to its end with a progress line; returns the final update's head.
 // `max_paths` is the path budget for the progress line (0 = none).
+// `warned_epoch`: the policy epoch whose variance warning the user has seen already (-1:
+// none); the warning is printed once for every later epoch whose variance is unreliable.
 pb::SolveUpdate WatchToEnd(RemoteClient& client, const std::string& id,
                            uint64_t max_paths, double delay, double interval,
-                           bool print_events, const CancelOnInterrupt* interrupt) {
+                           bool print_events, const CancelOnInterrupt* interrupt,
+                           int64_t warned_epoch = -1) {
     ProgressLine line(delay);
     pb::WatchSolveRequest request;
     request.set_solve_id(id);
@@ -143,7 +225,12 @@ pb::SolveUpdate WatchToEnd(RemoteClient& client, const std::string& id,
                           std::to_string(e.paths()) + ": " + e.description());
             }
         }
-        line.Show(ProgressText(s.head.progress(), max_paths));
+        const pb::Progress& p = s.head.progress();
+        if (p.variance_unreliable() && int64_t(p.policy_epoch()) != warned_epoch) {
+            warned_epoch = p.policy_epoch();
+            line.Note("warning: " + p.variance_warning());
+        }
+        line.Show(ProgressText(p, max_paths));
         if (interrupt && interrupt->interrupted() && !cancel_sent) {
             cancel_sent = true;
             line.Note("cancelling " + id + " (Ctrl-C again quits at once)");
@@ -178,6 +265,8 @@ pb::StartSolveRequest StartRequest(const std::string& scene_id, const SolveArgs&
     o->set_seed(a.seed);
     o->set_batch_paths(r.batch_paths);
     o->set_threads(uint32_t(a.threads));
+    o->set_region(a.region);
+    request.set_predict(r.predict);
     pb::StoppingRule* s = request.mutable_stopping();
     // --paths is the budget, as offline, unless only a time or error target was given.
     const bool other_rule = r.time_budget > 0 || r.target_error > 0;
@@ -242,6 +331,16 @@ void PrintSolve(const pb::SolveStatus& s, bool detailed) {
     std::printf("  policy %s (epoch %u, (R^2/alpha)_ave %.4f), seed %llu, %u thread(s)\n",
                 p.policy().c_str(), p.policy_epoch(), p.ratio_ave(),
                 (unsigned long long)s.options().seed(), p.threads());
+    std::printf("  walk %s\n", p.walk().c_str());
+    std::printf("  variance %s%s\n", VarianceNote(p).c_str(),
+                p.variance_unreliable() ? ", VARIANCE UNRELIABLE" : "");
+    if (!p.region().empty()) {
+        std::printf("  region %s: %llu patches, relative standard error %.4g\n",
+                    p.region().c_str(), (unsigned long long)p.region_patches(),
+                    p.region_relative_standard_error());
+    }
+    std::istringstream prediction(PredictionText(p));
+    for (std::string l; std::getline(prediction, l);) std::printf("  %s\n", l.c_str());
     std::printf("  stopping: paths %llu, seconds %g, target error %g (0 = none)\n",
                 (unsigned long long)s.stopping().max_paths(), s.stopping().max_seconds(),
                 s.stopping().target_relative_error());
@@ -271,10 +370,14 @@ void AddRemoteSolveOptions(CLI::App* solve, RemoteSolveArgs* r) {
         ->add_option("--target-error", r->target_error,
                      "with --server: stop at this relative standard error")
         ->check(CLI::NonNegativeNumber);
+    solve->add_flag("--predict", r->predict,
+                    "with --server: predict the variance and cost of the policy and show "
+                    "them beside the observed ones");
 }
 
 void CheckLocalSolve(const CLI::App* solve) {
-    for (const char* name : {"--batch-paths", "--time-budget", "--target-error"}) {
+    for (const char* name :
+         {"--batch-paths", "--time-budget", "--target-error", "--predict"}) {
         if (solve->count(name)) ThrowInvalid(std::string(name) + " needs --server");
     }
 }
@@ -282,11 +385,25 @@ void CheckLocalSolve(const CLI::App* solve) {
 int RemoteSolve(const SolveArgs& a, const RemoteSolveArgs& r, const CLI::App* solve) {
     const auto t_start = Clock::now();
     RemoteClient client(r.server);
+    // A policy that follows the solve's own estimate needs a coarse solution first. As
+    // offline, a pilot of a tenth of the paths (shooting, alpha = R) gives it; here the
+    // solve starts paused with the pilot's walk and switches walk and policy at the
+    // pilot's last path, which makes the run the same, bit for bit, as the offline one.
+    const bool pilot = a.policy.rfind("radiosity-driven", 0) == 0 &&
+                       rad::PolicySpec::Parse(a.policy).needs_estimate();
+    const uint64_t pilot_paths =
+        pilot ? std::min(a.paths, std::max<uint64_t>(rad::kBlockPaths, a.paths / 10)) : 0;
+    pb::StartSolveRequest start = StartRequest("", a, r, solve->count("--paths"));
+    if (pilot) {
+        start.mutable_options()->set_estimator(pb::ESTIMATOR_SHOOTING);
+        SetPolicy("reflectance", false, start.mutable_options()->mutable_policy());
+        start.set_start_paused(true);
+    }
     pb::SceneInfo scene = client.LoadScene(a.scene, a.max_edge);
+    start.set_scene_id(scene.scene_id());
     pb::SolveStatus status;
     try {
-        status = client.StartSolve(
-            StartRequest(scene.scene_id(), a, r, solve->count("--paths")));
+        status = client.StartSolve(start);
     } catch (...) {
         client.DeleteScene(scene.scene_id());
         throw;
@@ -295,12 +412,35 @@ int RemoteSolve(const SolveArgs& a, const RemoteSolveArgs& r, const CLI::App* so
     client.DeleteScene(scene.scene_id());
     for (const std::string& w : status.warnings()) Warn(w);
     const std::string id = status.solve_id();
+    if (pilot) {
+        pb::UpdateSolveRequest change;
+        change.set_solve_id(id);
+        SetPolicy(a.policy, a.no_clamp, change.mutable_policy());
+        pb::WalkChange* walk = change.mutable_walk();
+        walk->set_estimator(EstimatorOf(a.estimator));
+        walk->set_starts(a.starts == "area" ? pb::STARTS_AREA : pb::STARTS_UNIFORM);
+        walk->set_transition(a.transition == "continuous" ? pb::TRANSITION_CONTINUOUS
+                                                          : pb::TRANSITION_DISCRETE);
+        change.set_policy_at_paths(pilot_paths);
+        change.set_action(pb::UpdateSolveRequest::ACTION_RESUME);
+        try {
+            client.UpdateSolve(change);
+        } catch (...) {
+            client.CancelSolve(id);
+            throw;
+        }
+        std::cerr << "radiosity: note: " << pilot_paths
+                  << " pilot paths (shooting, alpha = R) give the coarse solution for "
+                  << a.policy << "; their samples are kept\n";
+    }
     std::cerr << "radiosity: solving on " << r.server << " as " << id << "\n";
 
     CancelOnInterrupt interrupt;
+    const pb::Progress& first = status.progress();
     pb::SolveUpdate last =
         WatchToEnd(client, id, status.stopping().max_paths(), /*delay=*/1.0,
-                   /*interval=*/0, /*print_events=*/false, &interrupt);
+                   /*interval=*/0, /*print_events=*/false, &interrupt,
+                   first.variance_unreliable() ? int64_t(first.policy_epoch()) : -1);
     if (last.state() != pb::SOLVE_STATE_DONE) {
         std::cerr << "radiosity: error: " << id << " " << StateName(last.state()) << ": "
                   << last.stop_reason() << "\n";
@@ -312,7 +452,7 @@ int RemoteSolve(const SolveArgs& a, const RemoteSolveArgs& r, const CLI::App* so
         "estimator %s, transition %s, policy %s\n"
         "paths %llu, rays %llu, mean path length %.4f rays, escaped rays %llu (%.3g), "
         "back-face hits %llu, truncated paths %llu\n"
-        "(R^2/alpha)_ave %.4f, relative standard error %.4g\n"
+        "(R^2/alpha)_ave %.4f, relative standard error %.4g, variance %s\n"
         "wall time %.3f s (walks), %.3f s (total), %s rays/s\n",
         scene.name().c_str(), (unsigned long long)scene.patch_count(),
         (unsigned long long)scene.face_count(), (unsigned long long)scene.emitter_count(),
@@ -321,11 +461,20 @@ int RemoteSolve(const SolveArgs& a, const RemoteSolveArgs& r, const CLI::App* so
         (unsigned long long)p.escaped_rays(),
         p.rays() ? double(p.escaped_rays()) / p.rays() : 0.0,
         (unsigned long long)p.back_face_hits(), (unsigned long long)p.truncated_paths(),
-        p.ratio_ave(), p.relative_standard_error(), p.elapsed_seconds(), Seconds(t_start),
-        Human(p.rays_per_second()).c_str());
+        p.ratio_ave(), p.relative_standard_error(), VarianceNote(p).c_str(),
+        p.elapsed_seconds(), Seconds(t_start), Human(p.rays_per_second()).c_str());
     if (p.policy().rfind("infinite:", 0) == 0) {
         Warn("the reported B is biased low by the length cap");
     }
+    if (p.variance_unreliable() && p.rho() < 1 && p.rho_fourth() < 1) {
+        Warn(p.variance_warning());  // an earlier epoch's, not the policy in force's
+    }
+    if (!a.region.empty()) {
+        std::printf("region %s: %llu patches, relative standard error %.4g\n",
+                    a.region.c_str(), (unsigned long long)p.region_patches(),
+                    p.region_relative_standard_error());
+    }
+    std::fputs(PredictionText(p).c_str(), stdout);
     if (!a.csv.empty()) WriteFile(a.csv, client.Export(id, pb::EXPORT_FORMAT_CSV));
     if (!a.png.empty()) WriteFile(a.png, client.Export(id, pb::EXPORT_FORMAT_PNG));
     return 0;
@@ -348,6 +497,7 @@ class RemoteCommands {
     std::string id;
     double interval = 0;
     std::string policy;
+    std::string estimator, starts, transition, region;  // refine: a walk change
     bool no_clamp = false, pause = false, resume = false;
     uint64_t paths = 0, at_paths = 0;
     double time_budget = 0, target_error = 0;
@@ -420,6 +570,9 @@ RemoteCommandsPtr AddRemoteCommands(CLI::App& app) {
         ->check(CLI::NonNegativeNumber);
     c->start->add_flag("--paused", c->paused,
                        "create it paused (resume with refine --resume)");
+    c->start->add_flag("--predict", c->remote.predict,
+                       "predict the variance and cost of the policy in force and report "
+                       "them beside the observed ones (costs rays)");
     c->start->add_flag("--watch", c->watch, "then watch it with a progress line");
 
     c->solves = app.add_subcommand("solves", "List the solves on the server");
@@ -438,7 +591,7 @@ RemoteCommandsPtr AddRemoteCommands(CLI::App& app) {
         ->check(CLI::Range(0.0, 3600.0));
 
     c->refine = app.add_subcommand(
-        "refine", "Change a running solve: policy, stopping rule, pause");
+        "refine", "Change a running solve: policy, walk, stopping rule, pause");
     AddServer(c->refine, &c->server);
     c->refine->add_option("ID", c->id, "solve id")->required();
     c->refine->add_option(
@@ -446,10 +599,27 @@ RemoteCommandsPtr AddRemoteCommands(CLI::App& app) {
         "new survival policy: reflectance, constant:C, infinite:L, file:PATH, "
         "importance-driven:REGION or radiosity-driven (from the solve's estimate)");
     c->refine->add_flag("--no-clamp", c->no_clamp, "with --policy: do not clamp alpha");
+    c->refine
+        ->add_option(
+            "--estimator", c->estimator,
+            "switch the walk to shooting or gathering (with --policy at the same "
+            "path; alone, the policy in force goes on in a new epoch)")
+        ->check(CLI::IsMember({"shooting", "gathering"}));
+    c->refine
+        ->add_option("--starts", c->starts, "switch gathering's starts: uniform or area")
+        ->check(CLI::IsMember({"uniform", "area"}));
+    c->refine
+        ->add_option("--transition", c->transition,
+                     "switch the transitions: discrete or continuous")
+        ->check(CLI::IsMember({"discrete", "continuous"}));
+    c->refine->add_option(
+        "--region", c->region,
+        "gathering starts only from this region from then on (patches:LIST, faces:LIST, "
+        "material:A+B); 'all' = every patch again");
     c->refine->add_option(
         "--at-paths", c->at_paths,
-        "with --policy: switch when this many paths are done (a fixed switch keeps "
-        "the run reproducible)");
+        "with --policy or a walk change: switch when this many paths are done (a fixed "
+        "switch keeps the run reproducible)");
     c->refine->add_option("--paths", c->paths, "new path budget (0 = none)");
     c->refine
         ->add_option("--time-budget", c->time_budget,
@@ -575,11 +745,30 @@ int RemoteCommands::Run() {
     if (refine->parsed()) {
         pb::UpdateSolveRequest request;
         request.set_solve_id(id);
-        if (refine->count("--policy")) {
+        const bool walk = refine->count("--estimator") || refine->count("--starts") ||
+                          refine->count("--transition") || refine->count("--region");
+        if (walk) {
+            pb::WalkChange* w = request.mutable_walk();
+            if (!estimator.empty()) w->set_estimator(EstimatorOf(estimator));
+            if (!starts.empty()) {
+                w->set_starts(starts == "area" ? pb::STARTS_AREA : pb::STARTS_UNIFORM);
+            }
+            if (!transition.empty()) {
+                w->set_transition(transition == "continuous" ? pb::TRANSITION_CONTINUOUS
+                                                             : pb::TRANSITION_DISCRETE);
+            }
+            if (refine->count("--region")) w->set_region(region == "all" ? "" : region);
+        }
+        if (refine->count("--policy"))
             SetPolicy(policy, no_clamp, request.mutable_policy());
-            if (refine->count("--at-paths")) request.set_policy_at_paths(at_paths);
-        } else if (no_clamp || refine->count("--at-paths")) {
-            ThrowInvalid("--no-clamp and --at-paths go with --policy");
+        if (no_clamp && !refine->count("--policy")) {
+            ThrowInvalid("--no-clamp goes with --policy");
+        }
+        if (refine->count("--at-paths")) {
+            if (!walk && !refine->count("--policy")) {
+                ThrowInvalid("--at-paths goes with --policy or a walk change");
+            }
+            request.set_policy_at_paths(at_paths);
         }
         if (refine->count("--paths")) request.set_max_paths(paths);
         if (refine->count("--time-budget")) request.set_max_seconds(time_budget);

@@ -20,6 +20,7 @@ struct RemoteSolveArgs {
     uint64_t batch_paths = 0;  // 0 = the server's automatic batches
     double time_budget = 0;    // seconds of running time; 0 = none
     double target_error = 0;   // target relative standard error; 0 = none
+    bool predict = false;      // StartSolveRequest.predict
 };
 
 // Adds --server and the remote-only solve options to the `solve` subcommand.

@@ -5,6 +5,7 @@ add_library(radiosity_service STATIC
   error_status.cc
   exporters.cc
   jobs.cc
+  prediction.cc
   proto_convert.cc
   radiosity_service.cc
   reactors.cc

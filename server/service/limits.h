@@ -15,7 +15,11 @@ struct Limits {
     size_t max_active_solves = 8;               // running or paused solves at once
     size_t max_finished_solves = 32;            // finished solves kept (oldest dropped)
     size_t max_form_factor_bytes = 1ull << 30;  // sparse form factors of one scene
-    int threads = 0;                            // worker threads for all solves; 0 = all
+    // Largest scene a solve may ask to predict for (StartSolveRequest.predict): the
+    // shooting prediction plays 2000 walks per patch on the sparse F, which takes about
+    // a second per thousand patches of a worker, after the form factors.
+    size_t max_predict_patches = 10'000;
+    int threads = 0;  // worker threads for all solves; 0 = all
 };
 
 }  // namespace rad::service

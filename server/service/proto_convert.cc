@@ -37,8 +37,56 @@ pb::EventKind ToProto(EventKind k) {
             return pb::EVENT_KIND_FINISHED;
         case EventKind::kWarning:
             return pb::EVENT_KIND_WARNING;
+        case EventKind::kWalkChanged:
+            return pb::EVENT_KIND_WALK_CHANGED;
+        case EventKind::kPrediction:
+            return pb::EVENT_KIND_PREDICTION;
     }
     return pb::EVENT_KIND_UNSPECIFIED;
+}
+
+pb::Estimator ToProto(rad::Estimator e) {
+    return e == rad::Estimator::kShooting ? pb::ESTIMATOR_SHOOTING
+                                          : pb::ESTIMATOR_GATHERING;
+}
+
+pb::Prediction::State ToProto(PredictionReport::State s) {
+    switch (s) {
+        case PredictionReport::State::kNotAsked:
+            return pb::Prediction::STATE_UNSPECIFIED;
+        case PredictionReport::State::kPending:
+            return pb::Prediction::STATE_PENDING;
+        case PredictionReport::State::kReady:
+            return pb::Prediction::STATE_READY;
+        case PredictionReport::State::kUnavailable:
+            return pb::Prediction::STATE_UNAVAILABLE;
+    }
+    return pb::Prediction::STATE_UNSPECIFIED;
+}
+
+void ToProto(const PredictionReport& r, pb::Prediction* out) {
+    out->set_state(ToProto(r.state));
+    out->set_policy_epoch(r.epoch);
+    out->set_note(r.note);
+    if (r.state != PredictionReport::State::kReady) return;
+    out->set_rho(r.rho);
+    out->set_rho_fourth(r.rho_fourth);
+    out->set_ratio_ave(r.ratio_ave);
+    out->set_cost(r.cost);
+    out->set_area_variance(r.area_variance.Sum() / 3);
+    for (int c = 0; c < 3; ++c) out->add_area_variance_rgb(r.area_variance[c]);
+    out->set_efficiency(r.efficiency);
+    out->set_seconds(r.seconds);
+}
+
+// The engine's parsers name no field, so the field is put in front of their message.
+rad::Region ParseRegionField(const char* field, const std::string& text,
+                             const rad::Scene& scene) {
+    try {
+        return rad::ParseRegion(scene, text);
+    } catch (const rad::Error& e) {
+        throw rad::Error(e.code(), std::string(field) + ": " + e.what());
+    }
 }
 
 }  // namespace
@@ -48,6 +96,62 @@ void CheckStoppingValue(const char* field, double value) {
         ThrowInvalid(std::string(field) +
                      " must be a finite number >= 0 (0 = none), got " + Number(value));
     }
+}
+
+WalkRequest WalkRequestFromProto(const pb::WalkChange& w, const rad::Scene& scene) {
+    WalkRequest r;
+    switch (w.estimator()) {
+        case pb::ESTIMATOR_UNSPECIFIED:
+            break;
+        case pb::ESTIMATOR_SHOOTING:
+            r.estimator = rad::Estimator::kShooting;
+            break;
+        case pb::ESTIMATOR_GATHERING:
+            r.estimator = rad::Estimator::kGathering;
+            break;
+        default:
+            ThrowInvalid("walk.estimator: unknown value " +
+                         std::to_string(w.estimator()));
+    }
+    switch (w.starts()) {
+        case pb::STARTS_UNSPECIFIED:
+            break;
+        case pb::STARTS_UNIFORM:
+            r.starts = rad::Starts::kUniform;
+            break;
+        case pb::STARTS_AREA:
+            r.starts = rad::Starts::kArea;
+            break;
+        default:
+            ThrowInvalid("walk.starts: unknown value " + std::to_string(w.starts()));
+    }
+    switch (w.transition()) {
+        case pb::TRANSITION_UNSPECIFIED:
+            break;
+        case pb::TRANSITION_DISCRETE:
+            r.transition = rad::Transition::kDiscrete;
+            break;
+        case pb::TRANSITION_CONTINUOUS:
+            r.transition = rad::Transition::kContinuous;
+            break;
+        default:
+            ThrowInvalid("walk.transition: unknown value " +
+                         std::to_string(w.transition()));
+    }
+    if (w.has_region()) {
+        r.region = w.region().empty()
+                       ? rad::Region()
+                       : ParseRegionField("walk.region", w.region(), scene);
+    }
+    return r;
+}
+
+void SetRegion(const std::string& region, const rad::Scene& scene, SolveSettings* s) {
+    if (region.empty()) return;
+    rad::Region r = ParseRegionField("options.region", region, scene);
+    s->region_text = r.text;
+    s->region_patches = r.patches;
+    s->walk.start_patches = std::move(r.patches);
 }
 
 StoppingRule StoppingFromProto(const pb::StoppingRule& s) {
@@ -220,6 +324,22 @@ void ToProto(const Progress& p, pb::Progress* out) {
     out->set_policy_epoch(p.policy_epoch);
     out->set_threads(p.threads);
     out->set_snapshot_unix_nanos(p.unix_nanos);
+    out->set_rho(p.variance.rho);
+    out->set_rho_fourth(p.variance.rho_fourth);
+    out->set_rho_estimated(p.variance.estimated);
+    out->set_variance_unreliable(p.variance.unreliable);
+    out->set_variance_warning(p.variance.warning);
+    out->set_estimator(ToProto(p.estimator));
+    out->set_walk(p.walk);
+    out->set_region(p.region);
+    out->set_region_patches(p.region_patches);
+    out->set_region_relative_standard_error(p.region_relative_standard_error);
+    if (p.prediction.state != PredictionReport::State::kNotAsked) {
+        ToProto(p.prediction, out->mutable_prediction());
+    }
+    out->set_epoch_paths(p.epoch_paths);
+    out->set_observed_area_variance(p.observed_area_variance);
+    out->set_observed_cost(p.observed_cost);
 }
 
 void ToProto(const SolveEvent& e, pb::SolveEvent* out) {
@@ -238,9 +358,7 @@ void ToProto(const Solve& solve, bool with_events, pb::SolveStatus* out) {
     out->set_scene_id(solve.scene().id);
     out->set_state(ToProto(st.state));
     pb::SolveOptions* o = out->mutable_options();
-    o->set_estimator(s.walk.estimator == rad::Estimator::kShooting
-                         ? pb::ESTIMATOR_SHOOTING
-                         : pb::ESTIMATOR_GATHERING);
+    o->set_estimator(ToProto(s.walk.estimator));
     o->set_starts(s.walk.starts == rad::Starts::kUniform ? pb::STARTS_UNIFORM
                                                          : pb::STARTS_AREA);
     o->set_transition(s.walk.transition == rad::Transition::kDiscrete
@@ -251,6 +369,7 @@ void ToProto(const Solve& solve, bool with_events, pb::SolveStatus* out) {
     o->set_seed(s.walk.seed);
     o->set_batch_paths(s.batch_paths);
     o->set_threads(uint32_t(s.threads));
+    o->set_region(s.region_text);
     out->mutable_stopping()->set_max_paths(st.stopping.max_paths);
     out->mutable_stopping()->set_max_seconds(st.stopping.max_seconds);
     out->mutable_stopping()->set_target_relative_error(st.stopping.target_relative_error);
@@ -326,12 +445,15 @@ void FillUpdate(const std::string& solve_id, const Snapshot& snap, const Selecti
     out->set_selection_offset(begin);
     auto* b = out->mutable_radiosity();
     auto* v = out->mutable_variance();
+    auto* n = out->mutable_paths();
     b->Reserve(int(3 * (end - begin)));
     v->Reserve(int(3 * (end - begin)));
+    if (snap.paths) n->Reserve(int(end - begin));
     auto add = [&](uint64_t patch) {
         const rad::PatchResult& pr = r[patch];
         for (int c = 0; c < 3; ++c) b->AddAlreadyReserved(pr.radiosity[c]);
         for (int c = 0; c < 3; ++c) v->AddAlreadyReserved(pr.variance[c]);
+        if (snap.paths) n->AddAlreadyReserved((*snap.paths)[patch]);
     };
     if (sel.indices.empty()) {
         out->set_first_patch(sel.first + begin);

@@ -20,8 +20,9 @@ namespace rad::service {
 namespace pb = ::radiosity::v1;
 
 // Largest number of patches one SolveUpdate carries, and the default. At 48 bytes of
-// values (and up to 5 of index) per patch, 65536 patches stay below gRPC's default 4 MiB
-// message limit, so no client has to raise it, however large the scene.
+// values, up to 5 of index and (below 2^42 paths) 6 of path count per patch, 65536
+// patches stay below gRPC's default 4 MiB message limit, so no client has to raise it,
+// however large the scene.
 inline constexpr uint32_t kMaxPatchesPerMessage = 65536;
 inline constexpr uint32_t kDefaultPatchesPerMessage = 32768;
 // Largest batch a client may ask for (a batch is the unit of refinement and of updates).
@@ -36,6 +37,13 @@ void CheckStoppingValue(const char* field, double value);
 PolicyRequest PolicyFromProto(const pb::SurvivalPolicy& policy, const LoadedScene& scene,
                               size_t max_form_factor_bytes,
                               std::vector<std::string>* warnings);
+
+// A walk change, with its region parsed on `scene`; throws INVALID_ARGUMENT naming the
+// field.
+WalkRequest WalkRequestFromProto(const pb::WalkChange& walk, const rad::Scene& scene);
+// SolveOptions.region parsed on `scene` into `settings` (gathering starts there).
+void SetRegion(const std::string& region, const rad::Scene& scene,
+               SolveSettings* settings);
 
 void ToProto(const LoadedScene& scene, pb::SceneInfo* out);
 void ToProto(const Solve& solve, bool with_events, pb::SolveStatus* out);

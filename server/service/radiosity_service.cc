@@ -169,6 +169,9 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::StartSolve(
         scene = scenes_.Get(request->scene_id());
         settings = SettingsFromProto(request->options(), request->stopping(),
                                      request->start_paused());
+        settings.predict = request->predict();
+        settings.max_predict_patches = limits_.max_predict_patches;
+        settings.max_form_factor_bytes = limits_.max_form_factor_bytes;
         std::lock_guard lock(mu_);
         PruneFinishedLocked();
         size_t active = starting_;
@@ -186,7 +189,7 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::StartSolve(
     }
     // Evaluating the policy and allocating the accumulators is O(patches): off the
     // gRPC thread.
-    jobs_.Run([this, reactor, request, response, scene, settings] {
+    jobs_.Run([this, reactor, request, response, scene, settings]() mutable {
         std::shared_ptr<Solve> solve;
         FinishWith(reactor, "StartSolve", [&] {
             struct Release {
@@ -196,6 +199,7 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::StartSolve(
                     --self->starting_;
                 }
             } release{this};
+            SetRegion(request->options().region(), scene->scene, &settings);
             std::vector<std::string> warnings;
             for (const std::string& w : scene->scene.warnings()) {
                 warnings.push_back(scene->scene.name() + ": " + w);
@@ -267,11 +271,11 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::UpdateSolve(
     try {
         solve = FindSolve(request->solve_id());
         const pb::UpdateSolveRequest& r = *request;
-        if (!r.has_policy() && !r.has_max_paths() && !r.has_max_seconds() &&
-            !r.has_target_relative_error() &&
+        if (!r.has_policy() && !r.has_walk() && !r.has_max_paths() &&
+            !r.has_max_seconds() && !r.has_target_relative_error() &&
             r.action() == pb::UpdateSolveRequest::ACTION_UNSPECIFIED) {
             ThrowInvalid(
-                "UpdateSolve: nothing to change (give a policy, a stopping rule "
+                "UpdateSolve: nothing to change (give a policy, a walk, a stopping rule "
                 "field or an action)");
         }
         if (r.action() != pb::UpdateSolveRequest::ACTION_UNSPECIFIED &&
@@ -279,8 +283,8 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::UpdateSolve(
             r.action() != pb::UpdateSolveRequest::ACTION_RESUME) {
             ThrowInvalid("action: unknown value " + std::to_string(r.action()));
         }
-        if (r.has_policy_at_paths() && !r.has_policy()) {
-            ThrowInvalid("policy_at_paths needs a policy");
+        if (r.has_policy_at_paths() && !r.has_policy() && !r.has_walk()) {
+            ThrowInvalid("policy_at_paths needs a policy or a walk");
         }
         if (r.has_max_seconds()) CheckStoppingValue("max_seconds", r.max_seconds());
         if (r.has_target_relative_error()) {
@@ -298,6 +302,13 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::UpdateSolve(
             if (r.has_policy()) {
                 policy = PolicyFromProto(r.policy(), solve->scene(),
                                          limits_.max_form_factor_bytes, nullptr);
+            }
+            if (r.has_walk()) {
+                if (!policy) {
+                    policy.emplace();
+                    policy->keep_policy = true;
+                }
+                policy->walk = WalkRequestFromProto(r.walk(), solve->scene().scene);
             }
             // The action first: if the state forbids it, nothing else changes either.
             if (r.action() == pb::UpdateSolveRequest::ACTION_PAUSE) solve->Pause();

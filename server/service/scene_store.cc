@@ -53,14 +53,15 @@ uint64_t IdNumber(const std::string& id) {
 LoadedScene::LoadedScene(std::string id_, rad::Scene scene_, double max_edge_)
     : id(std::move(id_)), scene(std::move(scene_)), max_edge(max_edge_) {}
 
-const rad::SparseRows& LoadedScene::FormFactors(size_t max_bytes) const {
+const rad::SparseRows& LoadedScene::FormFactors(size_t max_bytes,
+                                                std::stop_token stop) const {
     std::lock_guard lock(form_factors_mu_);
     if (!form_factors_) {
         const auto t0 = Clock::now();
         rad::FormFactorOptions options;
         options.max_bytes = max_bytes;
         form_factors_ = std::make_unique<rad::SparseRows>(
-            rad::EstimateFormFactors(scene, *caster, options));
+            rad::EstimateFormFactors(scene, *caster, options, stop));
         form_factor_bytes_ = form_factors_->MemoryBytes();
         spdlog::info(
             "scene form factors id={} rays_per_patch={} nonzeros={} bytes={} "
@@ -72,7 +73,25 @@ const rad::SparseRows& LoadedScene::FormFactors(size_t max_bytes) const {
     return *form_factors_;
 }
 
-size_t LoadedScene::MemoryBytes() const { return base_bytes + form_factor_bytes_.load(); }
+const rad::ReferenceSolution& LoadedScene::Reference(size_t max_bytes,
+                                                     std::stop_token stop) const {
+    std::lock_guard lock(reference_mu_);
+    if (!reference_) {
+        const rad::SparseRows& f = FormFactors(max_bytes, stop);
+        const auto t0 = Clock::now();
+        reference_ =
+            std::make_unique<rad::ReferenceSolution>(rad::SolveReference(scene, f));
+        reference_bytes_ = reference_->radiosity.size() * sizeof(rad::RgbD);
+        spdlog::info("scene reference id={} iterations={} seconds={:.3f}", id,
+                     reference_->iterations,
+                     std::chrono::duration<double>(Clock::now() - t0).count());
+    }
+    return *reference_;
+}
+
+size_t LoadedScene::MemoryBytes() const {
+    return base_bytes + form_factor_bytes_.load() + reference_bytes_.load();
+}
 
 void SceneStore::CheckRoom() const {
     std::lock_guard lock(mu_);

@@ -11,6 +11,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <stop_token>
 #include <string>
 #include <vector>
 
@@ -24,11 +25,16 @@ namespace rad::service {
 struct LoadedScene {
     LoadedScene(std::string id, rad::Scene scene, double max_edge);
 
-    // Ray-cast sparse form factors (what importance-driven survival solves with), built
-    // on first use, once per scene, then shared; throws rad::Error when they would need
-    // more than `max_bytes`.
-    const rad::SparseRows& FormFactors(size_t max_bytes) const;
-    // Scene arrays + ray caster + form factors, if built.
+    // Ray-cast sparse form factors (what importance-driven survival and predictions
+    // solve with), built on first use, once per scene, then shared; throws rad::Error
+    // when they would need more than `max_bytes`, or (kCancelled) when `stop` is
+    // requested while this call builds them, in which case a later call builds them.
+    const rad::SparseRows& FormFactors(size_t max_bytes, std::stop_token stop = {}) const;
+    // The reference solution B = E + R F B on those form factors (what predictions take
+    // b from), solved once per scene on first use; throws as FormFactors.
+    const rad::ReferenceSolution& Reference(size_t max_bytes,
+                                            std::stop_token stop = {}) const;
+    // Scene arrays + ray caster + form factors and reference, if built.
     size_t MemoryBytes() const;
 
     std::string id;
@@ -43,6 +49,9 @@ private:
     mutable std::mutex form_factors_mu_;  // held while they are built
     mutable std::unique_ptr<rad::SparseRows> form_factors_;
     mutable std::atomic<size_t> form_factor_bytes_{0};  // readable while they are built
+    mutable std::mutex reference_mu_;                   // held while it is solved
+    mutable std::unique_ptr<rad::ReferenceSolution> reference_;
+    mutable std::atomic<size_t> reference_bytes_{0};
 };
 
 // The files of one upload: the OBJ's name and every file's bytes by name.

@@ -53,11 +53,15 @@ int main(int argc, char** argv) {
                    "finished solves kept for their results (the oldest are forgotten)")
         ->capture_default_str()
         ->check(CLI::Range(size_t(0), size_t(1) << 20));
-    app.add_option(
-           "--max-form-factor-bytes", limits.max_form_factor_bytes,
-           "memory one scene's sparse form factors may take (importance-driven policies)")
+    app.add_option("--max-form-factor-bytes", limits.max_form_factor_bytes,
+                   "memory one scene's sparse form factors may take (importance-driven "
+                   "policies, predictions)")
         ->capture_default_str()
         ->check(CLI::Range(size_t(1) << 20, size_t(1) << 40));
+    app.add_option("--max-predict-patches", limits.max_predict_patches,
+                   "most patches of a scene whose solves may ask for predicted variances")
+        ->capture_default_str()
+        ->check(CLI::Range(size_t(0), size_t(1) << 32));
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
         ->capture_default_str()
         ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));

@@ -34,7 +34,9 @@ enum class EventKind {
     kPaused,
     kResumed,
     kFinished,
-    kWarning
+    kWarning,
+    kWalkChanged,
+    kPrediction
 };
 
 struct SolveEvent {
@@ -52,6 +54,28 @@ struct StoppingRule {
     double target_relative_error = 0;
 };
 
+// Where the policy in force stands on the existence of its variance (CheckVariance), and
+// whether an earlier epoch's samples make the pooled variance untrustworthy.
+struct VarianceStatus {
+    double rho = 0, rho_fourth = 0;
+    bool estimated = false;  // radii estimated on a sparse F, not the per-patch bounds
+    bool unreliable = false;
+    std::string warning;  // empty unless `unreliable`
+};
+
+// The closed-form prediction for one policy epoch (prediction.h).
+struct PredictionReport {
+    enum class State { kNotAsked, kPending, kReady, kUnavailable };
+    State state = State::kNotAsked;
+    uint32_t epoch = 0;
+    std::string note;  // why unavailable, or caveats
+    double rho = 0, rho_fourth = 0, ratio_ave = 0;
+    double cost = 0;          // rays per path
+    rad::RgbD area_variance;  // of one path, per channel, (W/m^2)^2
+    double efficiency = 0;    // 1 / (mean area variance x cost)
+    double seconds = 0;
+};
+
 struct Progress {
     uint64_t batch_index = 0, paths = 0, rays = 0;
     double elapsed_seconds = 0;  // running time, paused time excluded
@@ -63,6 +87,16 @@ struct Progress {
     uint32_t policy_epoch = 0;
     uint32_t threads = 0;
     int64_t unix_nanos = 0;  // when the snapshot was taken
+    VarianceStatus variance;
+    rad::Estimator estimator = rad::Estimator::kShooting;
+    std::string walk;    // the walk in force, for people
+    std::string region;  // the region of interest's text; empty = none
+    uint64_t region_patches = 0;
+    double region_relative_standard_error = 0;
+    PredictionReport prediction;
+    uint64_t epoch_paths = 0;
+    double observed_area_variance = 0;  // with a prediction asked for
+    double observed_cost = 0;
 };
 
 struct Snapshot {
@@ -73,6 +107,8 @@ struct Snapshot {
     std::shared_ptr<const std::vector<SolveEvent>> events;  // the whole history
     // B and its variance per patch; null when no one asked for them at this batch.
     std::shared_ptr<const std::vector<rad::PatchResult>> results;
+    // Paths each patch's estimate is over; set with `results`.
+    std::shared_ptr<const std::vector<uint64_t>> paths;
 };
 
 class SnapshotListener {

@@ -23,6 +23,38 @@ const char* EstimatorName(rad::Estimator e) {
     return e == rad::Estimator::kShooting ? "shooting" : "gathering";
 }
 
+std::string DescribeWalk(const rad::WalkOptions& w, const std::string& region,
+                         size_t region_patches) {
+    std::ostringstream s;
+    const bool gathering = w.estimator == rad::Estimator::kGathering;
+    s << EstimatorName(w.estimator);
+    if (gathering) {
+        s << (w.starts == rad::Starts::kArea ? ", area starts" : ", uniform starts");
+    }
+    s << (w.transition == rad::Transition::kContinuous ? ", continuous transitions"
+                                                       : ", discrete transitions");
+    if (!region.empty()) {
+        s << (gathering ? ", from region " : ", region ") << region << " ("
+          << region_patches << " patches" << (gathering ? ")" : ", for reports)");
+    }
+    return s.str();
+}
+
+// Area-weighted relative standard error of B over `patches` (Solver's, on a subset).
+double RegionRelativeStandardError(const rad::Solver& solver,
+                                   const std::vector<uint32_t>& patches) {
+    double err = 0, total = 0;
+    for (uint32_t i : patches) {
+        const rad::PatchResult r = solver.Result(i);
+        const double a = solver.scene().area(i);
+        for (int c = 0; c < 3; ++c) {
+            err += a * std::sqrt(r.variance[c]);
+            total += a * r.radiosity[c];
+        }
+    }
+    return total > 0 ? err / total : 0;
+}
+
 std::string DescribeStopping(const StoppingRule& r) {
     std::ostringstream s;
     const char* sep = "";
@@ -81,14 +113,26 @@ Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
     stopping_ = rule;
     warnings_ = std::move(warnings);
     state_ = settings_.start_paused ? SolveState::kPaused : SolveState::kRunning;
+    region_text_ = settings_.region_text;
+    region_patches_ = settings_.region_patches;
+    // Off the gRPC threads (StartSolve builds a solve on a job thread), and before the
+    // first snapshot, so that the StartSolve response and every update carry it.
+    variance_ = CheckPolicyVariance(*scene_, solver_->policy());
+    if (variance_.unreliable) warnings_.push_back(variance_.warning);
     const rad::SurvivalPolicy& p = solver_->policy();
     std::ostringstream start;
     start << "started: " << EstimatorName(settings_.walk.estimator) << ", policy "
           << p.description << " ((R^2/alpha)_ave " << p.ratio_ave << "), seed "
           << settings_.walk.seed << ", " << DescribeStopping(rule)
+          << (region_text_.empty() ? "" : ", region " + region_text_)
+          << (settings_.predict ? ", with predictions" : "")
           << (settings_.start_paused ? ", paused" : "");
     AddEvent(EventKind::kStarted, start.str());
     for (const std::string& w : warnings_) AddEvent(EventKind::kWarning, w);
+    {
+        std::lock_guard lock(mu_);
+        BeginEpoch();
+    }
     scene_->solves.fetch_add(1);
 }
 
@@ -100,9 +144,13 @@ Solve::~Solve() {
             cancel_reason_ = "the solve was dropped";
             batch_stop_.request_stop();
         }
+        predictor_quit_ = true;
     }
+    predictor_stop_.request_stop();
     wake_.notify_all();
+    predictor_wake_.notify_all();
     Join();
+    if (predictor_.joinable()) predictor_.join();
     hub_.Close();
     scene_->solves.fetch_sub(1);
 }
@@ -118,7 +166,70 @@ void Solve::Start() {
         id_, scene_->id, s.num_patches(), EstimatorName(settings_.walk.estimator),
         solver_->policy().description, settings_.walk.seed, settings_.batch_paths,
         settings_.threads, DescribeStopping(stopping_));
+    if (settings_.predict) predictor_ = std::thread([this] { PredictLoop(); });
     worker_ = std::thread([this] { Run(); });
+}
+
+void Solve::BeginEpoch() {
+    if (!settings_.predict) return;
+    const uint32_t epoch = uint32_t(solver_->policy_epoch());
+    prediction_arrived_ = false;
+    if (scene_->scene.num_patches() > settings_.max_predict_patches) {
+        // Says why at once; no baseline either, as nothing would be compared with it.
+        PredictionJob job;
+        job.epoch = epoch;
+        prediction_ = ComputePrediction(*scene_, job,
+                                        PredictionLimits{settings_.max_predict_patches,
+                                                         settings_.max_form_factor_bytes},
+                                        {});
+        prediction_arrived_ = true;
+        return;
+    }
+    observer_.Begin(*solver_);
+    prediction_ = PredictionReport();
+    prediction_.state = PredictionReport::State::kPending;
+    prediction_.epoch = epoch;
+    prediction_job_ = MakePredictionJob(*solver_);
+    predictor_wake_.notify_one();
+}
+
+bool Solve::PredictionBusy() const { return prediction_job_ || prediction_running_; }
+
+void Solve::PredictLoop() {
+    const PredictionLimits limits{settings_.max_predict_patches,
+                                  settings_.max_form_factor_bytes};
+    std::unique_lock lock(mu_);
+    for (;;) {
+        predictor_wake_.wait(lock, [&] { return predictor_quit_ || prediction_job_; });
+        if (predictor_quit_) return;
+        PredictionJob job = std::move(*prediction_job_);
+        prediction_job_.reset();
+        prediction_running_ = true;
+        // It shares the solve's threads: the walks slow down while it runs, no more.
+        const int threads = shares_->ShareFor(settings_.threads);
+        lock.unlock();
+        PredictionReport report;
+        tbb::task_arena arena(threads);
+        arena.execute([&] {
+            report = ComputePrediction(*scene_, job, limits, predictor_stop_.get_token());
+        });
+        spdlog::info("solve prediction id={} {}", id_, DescribePrediction(report));
+        lock.lock();
+        prediction_running_ = false;
+        // A report for an epoch that has ended meanwhile is of no use to anyone.
+        if (!prediction_job_ && report.epoch == prediction_.epoch) {
+            prediction_ = std::move(report);
+            prediction_arrived_ = true;
+        }
+        wake_.notify_all();
+    }
+}
+
+bool Solve::TakePrediction() {
+    if (!prediction_arrived_) return false;
+    prediction_arrived_ = false;
+    AddEvent(EventKind::kPrediction, DescribePrediction(prediction_));
+    return true;
 }
 
 void Solve::Join() {
@@ -285,12 +396,39 @@ void Solve::PublishSnapshot(bool with_patches) {
     p.ratio_ave = solver_->policy().ratio_ave;
     p.policy_epoch = uint32_t(solver_->policy_epoch());
     p.threads = uint32_t(threads_);
+    p.variance = variance_;
+    if (!inherited_warning_.empty()) {
+        p.variance.unreliable = true;
+        p.variance.warning +=
+            (p.variance.warning.empty() ? "" : "; ") + inherited_warning_;
+    }
+    const rad::WalkOptions& walk = solver_->walker().options();
+    p.estimator = walk.estimator;
+    p.walk = DescribeWalk(walk, region_text_, region_patches_.size());
+    p.region = region_text_;
+    p.region_patches = region_patches_.size();
+    p.epoch_paths = p.paths - epoch_start_paths_;
+    if (!region_patches_.empty()) {
+        p.region_relative_standard_error =
+            RegionRelativeStandardError(*solver_, region_patches_);
+    }
+    if (settings_.predict &&
+        scene_->scene.num_patches() <= settings_.max_predict_patches) {
+        observer_.Measure(*solver_, &p);
+    }
     if (with_patches) {
         snap->results =
             std::make_shared<const std::vector<rad::PatchResult>>(solver_->Results());
+        auto paths =
+            std::make_shared<std::vector<uint64_t>>(solver_->scene().num_patches());
+        for (size_t i = 0; i < paths->size(); ++i) {
+            (*paths)[i] = solver_->accumulator().paths(i);
+        }
+        snap->paths = std::move(paths);
     }
     {
         std::lock_guard lock(mu_);
+        p.prediction = prediction_;
         snap->sequence = ++sequence_;
         snap->state = state_;
         snap->stop_reason = stop_reason_;
@@ -341,51 +479,142 @@ void Solve::Run() {
         PublishSnapshot(/*with_patches=*/true);
     }
     solver_.reset();  // the final snapshot keeps the results; the accumulators can go
+    {
+        std::lock_guard lock(mu_);
+        predictor_quit_ = true;  // nothing would publish what it found now
+    }
+    predictor_stop_.request_stop();
+    predictor_wake_.notify_all();
     hub_.Close();
+}
+
+Solve::PreparedChange Solve::PrepareChange(PolicyRequest request) const {
+    PreparedChange c;
+    if (request.walk) {
+        const WalkRequest& r = *request.walk;
+        rad::WalkOptions w = solver_->walker().options();
+        if (r.estimator) w.estimator = *r.estimator;
+        if (r.starts) w.starts = *r.starts;
+        if (r.transition) w.transition = *r.transition;
+        c.region_text = region_text_;
+        c.region_patches = region_patches_;
+        if (r.region) {
+            // Shooting ignores start patches; keeping them lets a later switch back to
+            // gathering find the region in force.
+            w.start_patches = r.region->patches;
+            c.region_text = r.region->text;
+            c.region_patches = r.region->patches;
+        }
+        c.walk = std::move(w);
+    }
+    c.kept = request.keep_policy;
+    if (request.keep_policy) {
+        c.policy = solver_->policy();
+    } else if (request.policy) {
+        c.policy = std::move(*request.policy);
+    } else {
+        // radiosity-driven: alpha from the estimate of b the solve has now.
+        const std::vector<rad::RgbD> reflected = solver_->ReflectedEstimate();
+        rad::PolicyContext context;
+        context.reflected = &reflected;
+        c.policy = rad::MakeSurvivalPolicy(scene_->scene, request.deferred, request.clamp,
+                                           context);
+    }
+    c.variance = CheckPolicyVariance(*scene_, c.policy);
+    return c;
+}
+
+void Solve::ApplyChange(PreparedChange c) {
+    const uint64_t paths = solver_->paths_done();
+    if (variance_.unreliable && paths > epoch_start_paths_ &&
+        inherited_warning_.empty()) {
+        // The pooled variance is sum_e n_e Var_e / n^2: one epoch without a finite
+        // (or estimable) Var_e that played paths spoils it for good.
+        std::ostringstream w;
+        w << "epoch " << solver_->policy_epoch() << " (policy "
+          << solver_->policy().description << ", paths " << epoch_start_paths_ << " to "
+          << paths << ") had rho " << variance_.rho << ", fourth-moment rho "
+          << variance_.rho_fourth
+          << " and its samples stay in the pooled estimate, so the reported variance "
+             "stays UNRELIABLE";
+        inherited_warning_ = w.str();
+    }
+    if (c.walk) {
+        solver_->SetWalkOptions(*c.walk);
+        region_text_ = std::move(c.region_text);
+        region_patches_ = std::move(c.region_patches);
+        if (c.walk->estimator == rad::Estimator::kGathering) {
+            // The target error waits until every start patch has two paths of its own.
+            min_paths_for_target_ = std::max(min_paths_for_target_,
+                                             paths + 2 * solver_->walker().sweep_paths());
+        }
+    }
+    std::vector<std::string> warnings;
+    if (!c.kept) {
+        warnings = c.policy.Warnings();
+        if (c.variance.unreliable) warnings.push_back(c.variance.warning);
+    }
+    solver_->SetPolicy(std::move(c.policy));
+    variance_ = std::move(c.variance);
+    epoch_start_paths_ = paths;
+    const rad::SurvivalPolicy& p = solver_->policy();
+    if (c.walk) {
+        const std::string walk =
+            DescribeWalk(*c.walk, region_text_, region_patches_.size());
+        AddEvent(EventKind::kWalkChanged,
+                 "walk " + walk + " from path " + std::to_string(paths) + " (epoch " +
+                     std::to_string(solver_->policy_epoch()) + ")");
+        spdlog::info("solve walk changed id={} epoch={} walk=\"{}\" paths={}", id_,
+                     solver_->policy_epoch(), walk, paths);
+    }
+    std::ostringstream d;
+    d << "policy " << p.description << " from path " << paths << " (epoch "
+      << solver_->policy_epoch() << ", (R^2/alpha)_ave " << p.ratio_ave << ")";
+    AddEvent(EventKind::kPolicyChanged, d.str());
+    for (std::string& w : warnings) {
+        warnings_.push_back(w);
+        AddEvent(EventKind::kWarning, std::move(w));
+    }
+    spdlog::info(
+        "solve policy changed id={} epoch={} policy=\"{}\" ratio_ave={:.4f} rho={:.4g} "
+        "rho_fourth={:.4g} paths={}",
+        id_, solver_->policy_epoch(), p.description, p.ratio_ave, variance_.rho,
+        variance_.rho_fourth, paths);
+    BeginEpoch();
 }
 
 bool Solve::ApplyRequests(std::unique_lock<std::mutex>& lock) {
     bool changed = false;  // something a paused solve must tell its watchers
     for (;;) {
+        if (TakePrediction()) changed = true;
         if (PolicyDue()) {
             PolicyRequest request = std::move(*pending_policy_);
             pending_policy_.reset();
             changed = true;
-            if (!request.policy) {
-                // radiosity-driven: alpha from the estimate of b the solve has now.
-                try {
-                    const std::vector<rad::RgbD> reflected = solver_->ReflectedEstimate();
-                    rad::PolicyContext context;
-                    context.reflected = &reflected;
-                    request.policy = rad::MakeSurvivalPolicy(
-                        scene_->scene, request.deferred, request.clamp, context);
-                } catch (const rad::Error& e) {
-                    AddEvent(EventKind::kWarning, "policy " + request.deferred.text +
-                                                      " not applied: " + e.what());
-                    spdlog::warn(
-                        "solve policy not applied id={} policy=\"{}\" error=\"{}\"", id_,
-                        request.deferred.text, e.what());
-                    continue;
-                }
+            const std::string text = request.keep_policy ? "in force"
+                                     : request.policy    ? request.policy->description
+                                                         : request.deferred.text;
+            const bool with_walk = request.walk.has_value();
+            // Evaluating a policy and checking its variance take O(patches), and ray
+            // casting when the bounds fail: without the lock, which gRPC threads take.
+            lock.unlock();
+            std::optional<PreparedChange> change;
+            std::string error;
+            try {
+                change = PrepareChange(std::move(request));
+            } catch (const rad::Error& e) {
+                error = e.what();
             }
-            std::vector<std::string> warnings = request.policy->Warnings();
-            solver_->SetPolicy(std::move(*request.policy));
-            const rad::SurvivalPolicy& p = solver_->policy();
-            std::ostringstream d;
-            d << "policy " << p.description << " from path " << solver_->paths_done()
-              << " (epoch " << solver_->policy_epoch() << ", (R^2/alpha)_ave "
-              << p.ratio_ave << ")";
-            AddEvent(EventKind::kPolicyChanged, d.str());
-            for (std::string& w : warnings) {
-                warnings_.push_back(w);
-                AddEvent(EventKind::kWarning, std::move(w));
+            lock.lock();
+            if (!change) {
+                AddEvent(EventKind::kWarning,
+                         "policy " + text + " not applied" +
+                             (with_walk ? " (nor the walk change)" : "") + ": " + error);
+                spdlog::warn("solve policy not applied id={} policy=\"{}\" error=\"{}\"",
+                             id_, text, error);
+                continue;
             }
-            spdlog::info(
-                "solve policy changed id={} epoch={} policy=\"{}\" ratio_ave={:.4f} "
-                "paths={}",
-                id_, solver_->policy_epoch(), p.description, p.ratio_ave,
-                solver_->paths_done());
-            changed = true;
+            ApplyChange(std::move(*change));
         }
         if (stopping_changed_) {
             stopping_changed_ = false;
@@ -416,7 +645,7 @@ bool Solve::ApplyRequests(std::unique_lock<std::mutex>& lock) {
             }
             wake_.wait(lock, [&] {
                 return cancel_wanted_ || resume_wanted_ || PolicyDue() ||
-                       stopping_changed_;
+                       stopping_changed_ || prediction_arrived_;
             });
             if (resume_wanted_) {
                 resume_wanted_ = false;
@@ -506,6 +735,12 @@ void Solve::RunLoop() {
         }
         lock.lock();
     }
+    // The final update carries the prediction for the last epoch, even when the solve
+    // ended before it was ready.
+    if (state_ == SolveState::kDone) {
+        wake_.wait(lock, [&] { return !PredictionBusy() || predictor_quit_; });
+    }
+    TakePrediction();
     lock.unlock();
     PublishSnapshot(/*with_patches=*/true);
 }

@@ -22,9 +22,11 @@
 #include <thread>
 #include <vector>
 
+#include "engine/region.h"
 #include "engine/solver.h"
 #include "engine/survival.h"
 #include "engine/walk.h"
+#include "service/prediction.h"
 #include "service/scene_store.h"
 #include "service/snapshot.h"
 
@@ -47,12 +49,23 @@ private:
     int running_ = 0;
 };
 
+// A change of the random walk a client asked for; what is empty keeps its value.
+struct WalkRequest {
+    std::optional<rad::Estimator> estimator;
+    std::optional<rad::Starts> starts;
+    std::optional<rad::Transition> transition;
+    std::optional<rad::Region> region;  // an empty region: none (every patch starts)
+};
+
 // A survival policy a client asked for: evaluated at once, or (radiosity-driven) a spec
-// the solve evaluates from its own running estimate at the boundary where it applies.
+// the solve evaluates from its own running estimate at the boundary where it applies;
+// or, with only a walk change, the policy in force carried into a new epoch.
 struct PolicyRequest {
     std::optional<rad::SurvivalPolicy> policy;
-    rad::PolicySpec deferred;  // when `policy` is empty
+    rad::PolicySpec deferred;  // when `policy` is empty and not `keep_policy`
     bool clamp = true;
+    bool keep_policy = false;
+    std::optional<WalkRequest> walk;
 };
 
 struct SolveSettings {
@@ -63,6 +76,11 @@ struct SolveSettings {
     bool start_paused = false;
     std::string policy_text;  // the initial policy as requested, for status reports
     bool no_clamp = false;
+    std::string region_text;  // SolveOptions.region as given; its patches are in `walk`
+    std::vector<uint32_t> region_patches;  // for reports (any estimator)
+    bool predict = false;                  // StartSolveRequest.predict
+    size_t max_predict_patches = 0;        // the server's limits, for predictions
+    size_t max_form_factor_bytes = 0;
 };
 
 // Automatic batches aim at this much running time, so that watchers see a few updates
@@ -96,7 +114,9 @@ public:
     // At the first boundary with at least `at_paths` paths played (a batch is cut there);
     // unset = the next boundary. A newer change replaces one not yet applied. A policy
     // evaluated from the running estimate (radiosity-driven) is evaluated there; if that
-    // fails, the solve keeps its policy and says why in a warning event.
+    // fails, the solve keeps its policy and walk and says why in a warning event. The
+    // walk change, if any, applies at the same boundary; the variance check (and the
+    // prediction, if asked for) is redone for what is then in force.
     void ChangePolicy(PolicyRequest policy, std::optional<uint64_t> at_paths = {});
     void ChangeStopping(std::optional<uint64_t> max_paths,
                         std::optional<double> max_seconds,
@@ -114,8 +134,27 @@ public:
     void Join();
 
 private:
+    // A policy (and walk) change ready to apply: evaluated, and its variance checked.
+    struct PreparedChange {
+        rad::SurvivalPolicy policy;
+        bool kept = false;  // the policy in force, carried into a new epoch
+        std::optional<rad::WalkOptions> walk;
+        std::string region_text;  // with `walk`: the region in force after it
+        std::vector<uint32_t> region_patches;
+        VarianceStatus variance;
+    };
+
     void Run();
     void RunLoop();
+    // The worker, without mu_: evaluates a request against the solve's state now.
+    PreparedChange PrepareChange(PolicyRequest request) const;
+    void ApplyChange(PreparedChange change);  // mu_ held
+    // Starts the epoch's bookkeeping: observer baseline and prediction job (mu_ held).
+    void BeginEpoch();
+    void PredictLoop();  // the predictor thread
+    // mu_ held: adds the event for a prediction that came in; whether there was one.
+    bool TakePrediction();
+    bool PredictionBusy() const;  // mu_ held
     // Applies what clients asked for since the last boundary; returns false once final.
     bool ApplyRequests(std::unique_lock<std::mutex>& lock);
     void AddEvent(EventKind kind, std::string description);  // mu_ held
@@ -160,7 +199,28 @@ private:
     double latest_rse_ = 0;       // the worker's: of the latest snapshot
     double publish_seconds_ = 0;  // the worker's: time the latest snapshot took
 
+    // The worker's (and the constructor's): the policy in force's variance check, and
+    // what earlier epochs leave in the pooled estimate.
+    VarianceStatus variance_;
+    std::string
+        inherited_warning_;  // non-empty: an earlier unreliable epoch played paths
+    uint64_t epoch_start_paths_ = 0;
+    std::string region_text_;  // the region in force
+    std::vector<uint32_t> region_patches_;
+    EpochObserver observer_;  // with settings_.predict
+
+    // Predictions (settings_.predict): jobs from the worker to the predictor thread,
+    // reports back; all under mu_.
+    std::optional<PredictionJob> prediction_job_;
+    bool prediction_running_ = false;
+    bool prediction_arrived_ = false;  // a report the worker has not announced yet
+    PredictionReport prediction_;      // for the current epoch
+    bool predictor_quit_ = false;
+    std::condition_variable predictor_wake_;
+    std::stop_source predictor_stop_;
+
     std::thread worker_;
+    std::thread predictor_;
 };
 
 }  // namespace rad::service

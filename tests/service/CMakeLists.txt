@@ -1,5 +1,6 @@
 # Service tests: end to end over loopback TCP (and the in-process channel), statistics of
-# policy epochs against exact answers, every error code; the CLI contract (remote solve
+# policy epochs and walk switches against exact answers, variance flags and predicted
+# against observed variance, every error code; the CLI contract (remote solve
 # gives the same CSV as the local one) and the README's demo script; and the service
 # benchmark (built, not run by ctest).
 function(radiosity_service_test name)
@@ -15,6 +16,8 @@ endfunction()
 radiosity_service_test(service_test)
 radiosity_service_test(policy_epochs_test)
 radiosity_service_test(service_errors_test)
+radiosity_service_test(variance_report_test)
+radiosity_service_test(walk_switch_test)
 
 add_test(NAME service.cli_remote_solve_same_csv
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_remote_test.sh

@@ -1,8 +1,9 @@
 #!/bin/bash
 # The client's contract against a real radiosity-server process: `radiosity solve ...
 # --server` writes the same CSV bytes as the local run (built-in scene, uploaded OBJ+MTL
-# with subdivision and gathering, a file: policy read on the client), the same summary
-# apart from the times; the remote subcommands work; refused requests exit 2 and an
+# with subdivision and gathering, a file: policy read on the client, radiosity-driven
+# after a pilot), the same summary apart from the times; the remote subcommands work,
+# walk switches and predictions included, and an infinite variance is shown loudly; refused requests exit 2 and an
 # unreachable server 1; SIGTERM stops the server with status 0.
 #
 #   cli_remote_test.sh BIN_DIR DATA_DIR OUT_DIR
@@ -35,6 +36,9 @@ same_solve() {  # name, then the solve arguments
 same_solve cornell builtin:cornell --paths 300000 --seed 3
 same_solve room "$data/room.obj" --max-edge 0.5 --estimator gathering --paths 48000 --seed 4 --threads 1
 same_solve alpha_file builtin:cornell --policy "file:$data/alpha_cornell.txt" --paths 100000 --seed 5
+# radiosity-driven: offline a pilot then a switch; remotely the same as a walk change.
+same_solve radiosity_driven builtin:cornell --policy radiosity-driven --estimator gathering \
+    --paths 200000 --seed 6
 
 # The management subcommands.
 scene=$(r upload builtin:box --server "$addr" | head -n 1)
@@ -59,6 +63,30 @@ r delete-solve "$solve" --server "$addr"
 r delete-scene "$scene" --server "$addr"
 RADIOSITY_SERVER=$addr r health >/dev/null || fail "health"
 echo "ok: subcommands"
+
+# A walk switch with predictions, and the variance flags, as users see them.
+scene=$(r upload builtin:box:w=1.0,h=0.8,d=1.3 --server "$addr" | head -n 1)
+solve=$(r start "$scene" --paths 100000000 --batch-paths 65536 --paused --predict \
+    --server "$addr")
+r refine "$solve" --policy radiosity-driven --estimator gathering --region patches:0-1 \
+    --at-paths 131072 --server "$addr" >/dev/null
+r refine "$solve" --paths 400000 --resume --server "$addr" >/dev/null
+r watch "$solve" --server "$addr" 2>"$out/walk.txt" || fail "watch walk switch"
+grep -q "walk gathering, uniform starts, discrete transitions, from region patches:0-1" \
+    "$out/walk.txt" || fail "watch shows no walk change"
+grep -q "prediction for epoch 1: rho" "$out/walk.txt" || fail "watch shows no prediction"
+r status "$solve" --server "$addr" >"$out/walk_status.txt"
+grep -q "observed/predicted variance" "$out/walk_status.txt" || fail "status: prediction"
+r delete-solve "$solve" --server "$addr"
+r delete-scene "$scene" --server "$addr"
+r solve builtin:furnace --policy constant:0.2 --no-clamp --paths 100000 --server "$addr" \
+    >"$out/furnace.txt" 2>"$out/furnace_err.txt"
+grep -q "variance INFINITE" "$out/furnace.txt" || fail "summary: no INFINITE variance"
+grep -q "radiosity: warning: .*INFINITE" "$out/furnace_err.txt" || fail "no warning line"
+r start builtin:furnace --policy constant:0.2 --no-clamp --paths 300000 --watch \
+    --server "$addr" >/dev/null 2>"$out/furnace_watch.txt"
+grep -q "INFINITE VARIANCE" "$out/furnace_watch.txt" || fail "progress line: no flag"
+echo "ok: walk switch, predictions, variance flags"
 
 # Exit statuses.
 set +e

@@ -1,0 +1,218 @@
+#include "service/prediction.h"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+
+#include "engine/error.h"
+#include "engine/form_factors.h"
+
+namespace rad::service {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+PredictionReport Unavailable(const PredictionJob& job, std::string why) {
+    PredictionReport r;
+    r.state = PredictionReport::State::kUnavailable;
+    r.epoch = job.epoch;
+    r.note = std::move(why);
+    return r;
+}
+
+// Expected rays of a gathering path that starts at each patch, for an uncapped policy:
+// h = 1 + F g with g = alpha + diag(alpha) F g (a path casts one ray, then goes on from
+// the patch it hits with probability alpha there). A black patch casts none: its paths
+// carry weight R = 0 and end before the first ray.
+std::vector<double> GatheringRays(const rad::Scene& scene, const rad::SparseRows& f,
+                                  const rad::SurvivalPolicy& policy) {
+    const size_t n = scene.num_patches();
+    std::vector<double> alpha(policy.alpha.begin(), policy.alpha.end());
+    const std::vector<double> g = rad::SolveNeumann(f, alpha, alpha, 1e-10);
+    std::vector<double> h(n);
+    f.Multiply(g, h);
+    for (size_t i = 0; i < n; ++i) {
+        h[i] = scene.reflectance(i).IsZero() ? 0 : 1 + h[i];
+    }
+    return h;
+}
+
+}  // namespace
+
+VarianceStatus CheckPolicyVariance(const LoadedScene& loaded,
+                                   const rad::SurvivalPolicy& policy) {
+    const rad::VarianceCheck check =
+        rad::CheckVariance(loaded.scene, *loaded.caster, policy);
+    VarianceStatus v;
+    v.rho = check.rho;
+    v.rho_fourth = check.rho_fourth;
+    v.estimated = check.estimated;
+    v.unreliable = !check.variance_exists() || !check.variance_estimate_reliable();
+    for (const std::string& w : check.Warnings()) {
+        if (!v.warning.empty()) v.warning += "; ";
+        v.warning += "policy " + policy.description + ": " + w;
+    }
+    return v;
+}
+
+PredictionJob MakePredictionJob(const rad::Solver& solver) {
+    PredictionJob job;
+    job.epoch = uint32_t(solver.policy_epoch());
+    job.policy = solver.policy();
+    const rad::Walker& walker = solver.walker();
+    job.estimator = walker.options().estimator;
+    const bool every_patch_once = walker.options().start_patches.empty() &&
+                                  walker.options().starts == rad::Starts::kUniform;
+    if (job.estimator == rad::Estimator::kGathering && !every_patch_once) {
+        const size_t n = solver.scene().num_patches();
+        const double sweep = double(walker.sweep_paths());
+        job.start_share.resize(n);
+        for (size_t i = 0; i < n; ++i) {
+            job.start_share[i] = double(walker.starts_per_sweep(i)) / sweep;
+        }
+    }
+    return job;
+}
+
+PredictionReport ComputePrediction(const LoadedScene& loaded, const PredictionJob& job,
+                                   const PredictionLimits& limits, std::stop_token stop) {
+    const auto t0 = Clock::now();
+    const rad::Scene& scene = loaded.scene;
+    const size_t n = scene.num_patches();
+    if (n > limits.max_patches) {
+        return Unavailable(job, "the scene has " + std::to_string(n) +
+                                    " patches, above the server's limit for "
+                                    "predictions (--max-predict-patches " +
+                                    std::to_string(limits.max_patches) + ")");
+    }
+    const bool shooting = job.estimator == rad::Estimator::kShooting;
+    if (shooting && scene.emitters().empty()) {
+        return Unavailable(job, "the scene has no emitters");
+    }
+    if (!job.start_share.empty() && job.policy.biased()) {
+        return Unavailable(job,
+                           "the closed forms for gathering from a region or with area "
+                           "starts are for uncapped policies, not " +
+                               job.policy.description);
+    }
+    PredictionReport r;
+    r.epoch = job.epoch;
+    try {
+        const rad::SparseRows& f = loaded.FormFactors(limits.max_form_factor_bytes, stop);
+        const rad::ReferenceSolution& reference =
+            loaded.Reference(limits.max_form_factor_bytes, stop);
+        const rad::Prediction p =
+            rad::Predict(scene, f, reference, job.policy, job.estimator);
+        r.rho = p.rho;
+        r.rho_fourth = p.rho_fourth;
+        r.ratio_ave = p.ratio_ave;
+        r.cost = p.cost;
+        r.area_variance = p.area_variance;
+        if (!job.start_share.empty()) {
+            // Predict spreads a gathering budget evenly over all patches. With other
+            // start counts, a patch that gets a share w_i of the paths has variance of
+            // the mean Var_i / (w_i P) after P paths, and a path costs what a path
+            // from its start patch costs on average.
+            const std::vector<double> h = GatheringRays(scene, f, job.policy);
+            double area = 0;
+            rad::RgbD weighted;
+            r.cost = 0;
+            for (size_t i = 0; i < n; ++i) {
+                const double w = job.start_share[i];
+                if (w <= 0) continue;
+                area += scene.area(i);
+                weighted += p.variance[i] * (scene.area(i) / w);
+                r.cost += w * h[i];
+            }
+            if (p.variance_exists()) r.area_variance = weighted / area;
+        }
+        const double mean = r.area_variance.Sum() / 3;
+        r.efficiency =
+            std::isfinite(mean) && mean > 0 && r.cost > 0 ? 1 / (mean * r.cost) : 0;
+        if (job.policy.biased()) {
+            r.note =
+                "the closed forms are for the uncapped walk: the length cap lowers the "
+                "observed variance and cost";
+        } else if (!p.variance_exists()) {
+            r.note = "the variance is infinite (rho >= 1)";
+        } else if (!p.variance_estimate_reliable()) {
+            r.note =
+                "the observed variance is an unreliable estimate (rho_fourth >= 1) and "
+                "need not come near the prediction";
+        }
+    } catch (const rad::Error& e) {
+        if (e.code() == rad::ErrorCode::kResourceExhausted) {
+            return Unavailable(
+                job, std::string(e.what()) + " (the server's --max-form-factor-bytes)");
+        }
+        return Unavailable(job, e.what());
+    } catch (const std::exception& e) {
+        return Unavailable(job, e.what());
+    }
+    r.state = PredictionReport::State::kReady;
+    r.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+    return r;
+}
+
+std::string DescribePrediction(const PredictionReport& r) {
+    char buf[400];
+    if (r.state == PredictionReport::State::kUnavailable) {
+        std::snprintf(buf, sizeof buf, "no prediction for epoch %u: %s", r.epoch,
+                      r.note.c_str());
+        return buf;
+    }
+    std::snprintf(buf, sizeof buf,
+                  "prediction for epoch %u: rho %.4g, fourth-moment rho %.4g, "
+                  "(R^2/alpha)_ave %.4g, cost %.4g rays/path, area-weighted variance "
+                  "%.4g per path, efficiency %.4g (%.2f s)%s%s",
+                  r.epoch, r.rho, r.rho_fourth, r.ratio_ave, r.cost,
+                  r.area_variance.Sum() / 3, r.efficiency, r.seconds,
+                  r.note.empty() ? "" : "; ", r.note.c_str());
+    return buf;
+}
+
+void EpochObserver::Begin(const rad::Solver& solver) {
+    const rad::Accumulator& acc = solver.accumulator();
+    const size_t n = acc.size();
+    sum_.resize(n);
+    sum_sq_.resize(n);
+    paths_.resize(n);
+    for (size_t i = 0; i < n; ++i) {
+        sum_[i] = acc.sum(i);
+        sum_sq_[i] = acc.sum_sq(i);
+        paths_[i] = acc.paths(i);
+    }
+    rays_ = solver.stats().rays;
+    paths_done_ = solver.paths_done();
+}
+
+void EpochObserver::Measure(const rad::Solver& solver, Progress* progress) const {
+    const rad::Accumulator& acc = solver.accumulator();
+    const rad::Scene& scene = solver.scene();
+    const uint64_t epoch_paths = solver.paths_done() - paths_done_;
+    progress->epoch_paths = epoch_paths;
+    progress->observed_cost =
+        epoch_paths ? double(solver.stats().rays - rays_) / double(epoch_paths) : 0;
+    double area = 0;
+    rad::RgbD weighted;
+    for (size_t i = 0; i < sum_.size(); ++i) {
+        const uint64_t m = acc.paths(i) - paths_[i];
+        if (m < 2) continue;  // not estimated in this epoch (yet)
+        const rad::RgbD s1 = acc.sum(i) - sum_[i], s2 = acc.sum_sq(i) - sum_sq_[i];
+        const double md = double(m);
+        for (int c = 0; c < 3; ++c) {
+            // Sample variance of the epoch's scores, over m for the variance of their
+            // mean.
+            const double var = std::max(0.0, (s2[c] - s1[c] * s1[c] / md) / (md - 1));
+            weighted[c] += scene.area(i) * var / md;
+        }
+        area += scene.area(i);
+    }
+    progress->observed_area_variance =
+        area > 0 ? double(epoch_paths) * weighted.Sum() / 3 / area : 0;
+}
+
+}  // namespace rad::service
