@@ -9,6 +9,7 @@
 #include "service/error_status.h"
 #include "service/proto_convert.h"
 #include "service/reactors.h"
+#include "service/resource_id.h"
 
 namespace rad::service {
 namespace {
@@ -30,18 +31,6 @@ grpc::ServerWriteReactor<Message>* FailStream(const char* rpc) {
     return new FailedStream<Message>(ToGrpcStatus(std::current_exception(), rpc));
 }
 
-// Parses "solve-N"; 0 when `id` is not of that form.
-uint64_t SolveNumber(const std::string& id) {
-    constexpr std::string_view kPrefix = "solve-";
-    if (id.rfind(kPrefix, 0) != 0 || id.size() == kPrefix.size() || id.size() > 26)
-        return 0;
-    uint64_t n = 0;
-    for (size_t i = kPrefix.size(); i < id.size(); ++i) {
-        if (id[i] < '0' || id[i] > '9') return 0;
-        n = n * 10 + uint64_t(id[i] - '0');
-    }
-    return n;
-}
 
 int DefaultThreads(int threads) {
     return threads > 0 ? threads : int(std::max(1u, std::thread::hardware_concurrency()));
@@ -90,7 +79,7 @@ void RadiosityServiceImpl::Join() {
 
 std::shared_ptr<Solve> RadiosityServiceImpl::FindSolve(const std::string& id) const {
     std::lock_guard lock(mu_);
-    auto it = solves_.find(SolveNumber(id));
+    auto it = solves_.find(ResourceNumber("solve-", id));
     if (it == solves_.end()) {
         throw rad::Error(ErrorCode::kNotFound, "no solve '" + id + "' on this server");
     }
@@ -359,7 +348,7 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::DeleteSolve(
                              solve->id() + " is still active; cancel it first");
         }
         std::lock_guard lock(mu_);
-        solves_.erase(SolveNumber(request->solve_id()));
+        solves_.erase(ResourceNumber("solve-", request->solve_id()));
         spdlog::info("solve deleted id={}", solve->id());
     });
     return reactor;

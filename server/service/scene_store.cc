@@ -9,6 +9,7 @@
 #include "engine/builtin_scenes.h"
 #include "engine/error.h"
 #include "engine/obj_loader.h"
+#include "service/resource_id.h"
 
 namespace rad::service {
 namespace {
@@ -35,18 +36,6 @@ rad::BuildOptions BuildOptionsFor(double max_edge, const Limits& limits) {
     throw;
 }
 
-// Parses "scene-N"; 0 when `id` is not of that form.
-uint64_t IdNumber(const std::string& id) {
-    constexpr std::string_view kPrefix = "scene-";
-    if (id.rfind(kPrefix, 0) != 0 || id.size() == kPrefix.size() || id.size() > 26)
-        return 0;
-    uint64_t n = 0;
-    for (size_t i = kPrefix.size(); i < id.size(); ++i) {
-        if (id[i] < '0' || id[i] > '9') return 0;
-        n = n * 10 + uint64_t(id[i] - '0');
-    }
-    return n;
-}
 
 }  // namespace
 
@@ -193,7 +182,7 @@ std::shared_ptr<const LoadedScene> SceneStore::Add(rad::Scene scene, double max_
 
 std::shared_ptr<const LoadedScene> SceneStore::Get(const std::string& id) const {
     std::lock_guard lock(mu_);
-    auto it = scenes_.find(IdNumber(id));
+    auto it = scenes_.find(ResourceNumber("scene-", id));
     if (it == scenes_.end()) {
         throw rad::Error(ErrorCode::kNotFound, "no scene '" + id + "' on this server");
     }
@@ -204,7 +193,7 @@ void SceneStore::Delete(const std::string& id) {
     std::shared_ptr<const LoadedScene> gone;
     {
         std::lock_guard lock(mu_);
-        auto it = scenes_.find(IdNumber(id));
+        auto it = scenes_.find(ResourceNumber("scene-", id));
         if (it == scenes_.end()) {
             throw rad::Error(ErrorCode::kNotFound,
                              "no scene '" + id + "' on this server");
