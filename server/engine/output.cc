@@ -18,12 +18,24 @@ void Put(std::ostream& out, double v) {
     out.write(buf, end - buf);
 }
 
-float ToSrgb(float v) {
-    v = std::clamp(v, 0.0f, 1.0f);
-    return v <= 0.0031308f ? 12.92f * v : 1.055f * std::pow(v, 1 / 2.4f) - 0.055f;
+}  // namespace
+
+float Exposure(const Scene& scene, const std::vector<PatchResult>& results) {
+    double lum = 0, area = 0;
+    for (size_t i = 0; i < scene.num_patches(); ++i) {
+        if (!scene.emission(i).IsZero()) continue;
+        const RgbD& b = results[i].radiosity;
+        lum += scene.area(i) * (0.2126 * b[0] + 0.7152 * b[1] + 0.0722 * b[2]);
+        area += scene.area(i);
+    }
+    return lum > 0 ? float(0.25 * area / lum) : 1.0f;
 }
 
-}  // namespace
+unsigned char ToSrgb8(float v) {
+    v = std::clamp(v, 0.0f, 1.0f);
+    v = v <= 0.0031308f ? 12.92f * v : 1.055f * std::pow(v, 1 / 2.4f) - 0.055f;
+    return (unsigned char)std::lround(255 * v);
+}
 
 void WriteCsv(std::ostream& out, const Scene& scene, const std::vector<PatchResult>& results) {
     out << "patch,face,area,B_r,B_g,B_b,var_r,var_g,var_b\n";
@@ -99,14 +111,7 @@ std::vector<unsigned char> RenderRgb8(const Scene& scene, const RayCaster& caste
     const float tan_half = std::tan(cam.vertical_fov_degrees * 0.5f * float(M_PI) / 180);
     const float aspect = float(options.width) / float(options.height);
 
-    double lum = 0, area = 0;
-    for (size_t i = 0; i < scene.num_patches(); ++i) {
-        if (!scene.emission(i).IsZero()) continue;
-        const RgbD& b = results[i].radiosity;
-        lum += scene.area(i) * (0.2126 * b[0] + 0.7152 * b[1] + 0.0722 * b[2]);
-        area += scene.area(i);
-    }
-    const float exposure = lum > 0 ? float(0.25 * area / lum) : 1.0f;
+    const float exposure = Exposure(scene, results);
 
     std::vector<unsigned char> image(size_t(options.width) * options.height * 3);
     const int spa = std::max(1, options.samples_per_axis);
@@ -135,7 +140,7 @@ std::vector<unsigned char> RenderRgb8(const Scene& scene, const RayCaster& caste
             }
             Rgb c = sum * (exposure / float(spa * spa));
             unsigned char* p = &image[(size_t(y) * options.width + x) * 3];
-            for (int k = 0; k < 3; ++k) p[k] = (unsigned char)std::lround(255 * ToSrgb(c[k]));
+            for (int k = 0; k < 3; ++k) p[k] = ToSrgb8(c[k]);
         }
     });
     return image;

@@ -31,6 +31,11 @@ struct RenderOptions {
     int samples_per_axis = 2;  // supersampling: samples_per_axis^2 rays per pixel
 };
 
+// The pictures' tone map: the exposure that maps the area-weighted mean luminance of the
+// non-emitting patches to 0.25, and the sRGB transfer curve to 8 bits.
+float Exposure(const Scene& scene, const std::vector<PatchResult>& results);
+unsigned char ToSrgb8(float linear);
+
 // A camera that frames the whole scene from its +z side (used when the scene has none).
 Camera DefaultCamera(const Scene& scene);
 

@@ -14,25 +14,6 @@
 namespace rad::service {
 namespace {
 
-// The picture's tone mapping (output.h): the area-weighted mean luminance of the
-// non-emitting patches maps to 0.25, then the sRGB transfer curve.
-float Exposure(const rad::Scene& scene, const std::vector<rad::PatchResult>& results) {
-    double lum = 0, area = 0;
-    for (size_t i = 0; i < scene.num_patches(); ++i) {
-        if (!scene.emission(i).IsZero()) continue;
-        const rad::RgbD& b = results[i].radiosity;
-        lum += scene.area(i) * (0.2126 * b[0] + 0.7152 * b[1] + 0.0722 * b[2]);
-        area += scene.area(i);
-    }
-    return lum > 0 ? float(0.25 * area / lum) : 1.0f;
-}
-
-unsigned char Srgb8(float v) {
-    v = std::clamp(v, 0.0f, 1.0f);
-    v = v <= 0.0031308f ? 12.92f * v : 1.055f * std::pow(v, 1 / 2.4f) - 0.055f;
-    return (unsigned char)std::lround(255 * v);
-}
-
 template <typename T>
 void Append(std::string* out, T value) {
     char bytes[sizeof(T)];
@@ -71,7 +52,7 @@ std::string ExportPly(const rad::Scene& scene,
                       const std::string& comment) {
     static_assert(std::endian::native == std::endian::little,
                   "the PLY writer copies little-endian values as they are in memory");
-    const float exposure = Exposure(scene, results);
+    const float exposure = rad::Exposure(scene, results);
     size_t vertices = 0;
     uint32_t widest = 0;
     for (const rad::Patch& p : scene.patches()) {
@@ -98,7 +79,7 @@ std::string ExportPly(const rad::Scene& scene,
         const rad::Patch& p = scene.patch(i);
         unsigned char rgb[3];
         for (int c = 0; c < 3; ++c)
-            rgb[c] = Srgb8(float(results[i].radiosity[c]) * exposure);
+            rgb[c] = rad::ToSrgb8(float(results[i].radiosity[c]) * exposure);
         for (uint32_t k = 0; k < p.vertex_count; ++k) {
             const rad::Vec3& x = v[p.first_vertex + k];
             Append(&out, x.x);
