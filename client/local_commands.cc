@@ -191,16 +191,8 @@ int Solve(const SolveArgs& a) {
         Human(st.rays / std::max(wall, 1e-9)).c_str());
     if (solver.policy().biased()) Warn("the reported B is biased low by the length cap");
     if (region) {
-        double err = 0, total = 0;
-        for (uint32_t i : region->patches) {
-            rad::PatchResult r = solver.Result(i);
-            for (int c = 0; c < 3; ++c) {
-                err += scene.area(i) * std::sqrt(r.variance[c]);
-                total += scene.area(i) * r.radiosity[c];
-            }
-        }
         std::printf("region %s: %zu patches, relative standard error %.4g\n", a.region.c_str(),
-                    region->patches.size(), total > 0 ? err / total : 0.0);
+                    region->patches.size(), solver.RelativeStandardError(region->patches));
     }
 
     auto results = solver.Results();

@@ -134,8 +134,8 @@ void ExpectPredictionMatchesClosedForm(Estimator estimator, const std::string& p
     Prediction pred;
     tbb::task_arena(2).execute([&] { pred = Predict(*l.scene, f, ref, p, estimator, po); });
     Matrix exact = BoxFormFactors(kW, kH, kD, false);
-    std::vector<double> alpha(p.alpha.begin(), p.alpha.end()), area;
-    for (size_t i = 0; i < 6; ++i) area.push_back(l.scene->area(i));
+    std::vector<double> alpha(p.alpha.begin(), p.alpha.end());
+    const std::vector<double> area = Areas(*l.scene);
     for (int c = 0; c < 3; ++c) {
         Channel ch = ChannelOf(*l.scene, c);
         std::vector<double> v = estimator == Estimator::kShooting

@@ -94,6 +94,13 @@ inline Channel ChannelOf(const Scene& s, int c) {
     return ch;
 }
 
+// Patch areas, as the exact_box.h formulas take them.
+inline std::vector<double> Areas(const Scene& s) {
+    std::vector<double> a;
+    for (size_t i = 0; i < s.num_patches(); ++i) a.push_back(s.area(i));
+    return a;
+}
+
 // The exact B per channel of a builtin:box scene (one patch per face) of the given size,
 // from its closed-form form factors.
 inline std::vector<std::vector<double>> ExactBoxRadiosity(const Scene& s, double w, double h,

@@ -28,8 +28,7 @@ void ExpectVarianceMatchesClosedForm(Estimator estimator, const std::string& pol
     const Scene& scene = *l.scene;
     Matrix f = BoxFormFactors(kW, kH, kD, false);
     std::vector<double> alpha(solver->policy().alpha.begin(), solver->policy().alpha.end());
-    std::vector<double> area;
-    for (size_t i = 0; i < scene.num_patches(); ++i) area.push_back(scene.area(i));
+    const std::vector<double> area = Areas(scene);
     double worst = 0;
     for (int c = 0; c < 3; ++c) {
         Channel ch = ChannelOf(scene, c);
@@ -122,8 +121,7 @@ TEST(Variance, PooledPolicyEpochsStayUnbiasedWithTheRightVariance) {
     });
     EXPECT_EQ(solver.policy_epoch(), 1);
     Matrix f = BoxFormFactors(kW, kH, kD, false);
-    std::vector<double> area;
-    for (size_t i = 0; i < scene.num_patches(); ++i) area.push_back(scene.area(i));
+    const std::vector<double> area = Areas(scene);
     std::vector<std::vector<double>> exact = ExactBoxRadiosity(scene, kW, kH, kD, false);
     for (int c = 0; c < 3; ++c) {
         Channel ch = ChannelOf(scene, c);

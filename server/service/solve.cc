@@ -40,21 +40,6 @@ std::string DescribeWalk(const rad::WalkOptions& w, const std::string& region,
     return s.str();
 }
 
-// Area-weighted relative standard error of B over `patches` (Solver's, on a subset).
-double RegionRelativeStandardError(const rad::Solver& solver,
-                                   const std::vector<uint32_t>& patches) {
-    double err = 0, total = 0;
-    for (uint32_t i : patches) {
-        const rad::PatchResult r = solver.Result(i);
-        const double a = solver.scene().area(i);
-        for (int c = 0; c < 3; ++c) {
-            err += a * std::sqrt(r.variance[c]);
-            total += a * r.radiosity[c];
-        }
-    }
-    return total > 0 ? err / total : 0;
-}
-
 std::string DescribeStopping(const StoppingRule& r) {
     std::ostringstream s;
     const char* sep = "";
@@ -410,7 +395,7 @@ void Solve::PublishSnapshot(bool with_patches) {
     p.epoch_paths = p.paths - epoch_start_paths_;
     if (!region_patches_.empty()) {
         p.region_relative_standard_error =
-            RegionRelativeStandardError(*solver_, region_patches_);
+            solver_->RelativeStandardError(region_patches_);
     }
     if (settings_.predict &&
         scene_->scene.num_patches() <= settings_.max_predict_patches) {
