@@ -5,6 +5,7 @@
 #include <cstring>
 #include <sstream>
 
+#include "engine/error.h"
 #include "engine/output.h"
 #include "test_util.h"
 
@@ -92,6 +93,57 @@ INSTANTIATE_TEST_SUITE_P(Estimators, DeterminismTest,
                              return info.param == Estimator::kShooting ? "Shooting"
                                                                        : "Gathering";
                          });
+
+// Several paths in flight per thread change only when each path's steps run: the sums
+// are those of one path at a time, for both transitions, a length cap, escapes (the
+// Cornell box is open) and a batch that ends inside a block.
+TEST(PathsInFlight, SameSumsAsOneAtATime) {
+    Loaded l = LoadForTest("builtin:cornell", 0.1);
+    for (Estimator e : {Estimator::kShooting, Estimator::kGathering}) {
+        for (Transition t : {Transition::kDiscrete, Transition::kContinuous}) {
+            for (const char* policy : {"reflectance", "infinite:3"}) {
+                SolveSpec s;
+                s.walk.estimator = e;
+                s.walk.transition = t;
+                s.walk.seed = 12;
+                s.policy = policy;
+                s.paths = 40000 + 77;
+                s.walk.lanes = 1;
+                s.threads = 1;
+                auto one = SolveForTest(l, s);
+                s.walk.lanes = kMaxLanes;
+                s.threads = 2;
+                auto many = SolveForTest(l, s);
+                const std::string what = std::string(e == Estimator::kShooting ? "shooting "
+                                                                               : "gathering ") +
+                                         (t == Transition::kDiscrete ? "discrete " : "continuous ") +
+                                         policy;
+                EXPECT_EQ(one->walker().lanes(), 1) << what;
+                EXPECT_EQ(many->walker().lanes(), kMaxLanes) << what;
+                EXPECT_TRUE(SameSums(one->accumulator(), many->accumulator())) << what;
+                EXPECT_EQ(one->stats().rays, many->stats().rays) << what;
+                EXPECT_EQ(one->stats().escaped, many->stats().escaped) << what;
+                EXPECT_EQ(one->stats().truncated, many->stats().truncated) << what;
+                EXPECT_EQ(std::memcmp(&one->stats().escaped_power, &many->stats().escaped_power,
+                                      sizeof(RgbD)),
+                          0)
+                    << what;
+            }
+        }
+    }
+}
+
+// Scenes that fit in cache are played one path at a time, large ones several at a time;
+// anything but 1 or kMaxLanes is refused.
+TEST(PathsInFlight, ChosenByScenesSize) {
+    Loaded small = LoadForTest("builtin:cornell");
+    Loaded large = LoadForTest("builtin:cornell", 0.01);
+    WalkOptions wo;
+    EXPECT_EQ(Walker(*small.scene, *small.caster, wo).lanes(), 1);
+    EXPECT_EQ(Walker(*large.scene, *large.caster, wo).lanes(), kMaxLanes);
+    wo.lanes = 3;
+    EXPECT_THROW(Walker w(*small.scene, *small.caster, wo), Error);
+}
 
 TEST(Cancellation, StopsBetweenChunks) {
     Loaded l = LoadForTest("builtin:cornell");

@@ -5,11 +5,22 @@
 namespace rad {
 
 void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_block) {
-    for (const BlockEntry& e : entries) count_[e.patch] += e.paths;
+    for (const BlockEntry& e : entries) {
+        if (e.paths != 0) count_[e.patch] += e.paths;
+    }
     if (closes_block) {
         // Entries already hold the open sums of their patches; the open patches they do not
-        // mention close with their open sums as they are.
-        for (const BlockEntry& e : entries) {
+        // mention close with their open sums as they are. In a large scene the patches'
+        // sums are far from cache: fetch a few entries ahead so that the misses overlap.
+        constexpr size_t kAhead = 8;
+        for (size_t k = 0; k < entries.size(); ++k) {
+            if (k + kAhead < entries.size()) {
+                const uint32_t q = entries[k + kAhead].patch;
+                __builtin_prefetch(&sum_[q], 1);
+                __builtin_prefetch(&sum_sq_[q], 1);
+                __builtin_prefetch(&open_mark_[q]);
+            }
+            const BlockEntry& e = entries[k];
             sum_[e.patch] += e.sum;
             sum_sq_[e.patch] += e.sum_sq;
             if (open_mark_[e.patch]) {

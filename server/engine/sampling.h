@@ -4,7 +4,10 @@
 // hits patch j exactly the form factor F_ij (README.md, "The method").
 #pragma once
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <vector>
 
 #include "engine/rng.h"
 #include "engine/scene.h"
@@ -13,15 +16,48 @@ namespace rad {
 
 // Picks a triangle of a patch with probability proportional to area, given the patch's
 // first triangle. The last triangle's cdf is exactly 1, so the scan stops there even for
-// a u that rounded up to 1.
+// a u that rounded up to 1. The first step is taken without a branch: for the common
+// two-triangle patch (a quad) the choice is a coin flip that no predictor could guess.
 inline const Triangle& PickTriangle(const Triangle* first, float u) {
     const Triangle* t = first;
+    t += int(u >= t->cdf) & int(t->cdf < 1.0f);
     while (u >= t->cdf && t->cdf < 1.0f) ++t;
     return *t;
 }
 inline const Triangle& PickTriangle(const Scene& scene, const Patch& patch, float u) {
     return PickTriangle(scene.triangles().data() + patch.first_triangle, u);
 }
+
+// Draws an index from a discrete distribution given as its cumulative sums (the last one
+// 1): the first index whose cumulative sum exceeds u, as std::upper_bound would find it,
+// but in expected constant time. A guide table holds, for each of 2^k equal slices of
+// [0, 1), where that search would start; the slices' edges are multiples of 2^-k and so
+// exact in float and double, and the answer is bit for bit the binary search's.
+class CdfTable {
+public:
+    CdfTable() = default;
+    explicit CdfTable(std::vector<double> cdf) : cdf_(std::move(cdf)) {
+        while (bits_ < 16 && (size_t(1) << bits_) < 2 * cdf_.size()) ++bits_;
+        guide_.resize((size_t(1) << bits_) + 1);
+        for (size_t b = 0; b < guide_.size(); ++b) {
+            const double edge = std::ldexp(double(b), -bits_);
+            guide_[b] = uint32_t(std::upper_bound(cdf_.begin(), cdf_.end(), edge) - cdf_.begin());
+        }
+    }
+    size_t size() const { return cdf_.size(); }
+    // u in [0, 1]; a u at or past the last sum gives the last index.
+    size_t Sample(float u) const {
+        const double x = u;
+        size_t i = guide_[size_t(std::min(x, 1.0) * double(size_t(1) << bits_))];
+        while (i < cdf_.size() && cdf_[i] <= x) ++i;
+        return std::min(i, cdf_.size() - 1);
+    }
+
+private:
+    std::vector<double> cdf_;
+    std::vector<uint32_t> guide_;
+    int bits_ = 0;
+};
 
 // A uniform point on a triangle (the square-root parameterisation).
 inline Vec3 UniformPointOnTriangle(const Triangle& t, float u1, float u2) {
@@ -32,8 +68,9 @@ inline Vec3 UniformPointOnTriangle(const Triangle& t, float u1, float u2) {
 
 // A direction about the triangle's normal with density cos(theta)/pi: a uniform point of
 // the unit disk, by rejection from its square (no trigonometry; 4/pi tries on average),
-// lifted onto the hemisphere (Malley's method).
-inline Vec3 CosineDirection(const Triangle& t, Pcg32& rng) {
+// lifted onto the hemisphere (Malley's method). Always inlined: it is in the walk's
+// innermost loop.
+[[gnu::always_inline]] inline Vec3 CosineDirection(const Triangle& t, Pcg32& rng) {
     float x, y, r2;
     do {
         x = 2 * rng.Uniform() - 1;

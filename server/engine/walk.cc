@@ -7,7 +7,10 @@
 #include <pmmintrin.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <mutex>
+#include <span>
 
 #include "engine/error.h"
 #include "engine/rng.h"
@@ -54,101 +57,115 @@ struct ChunkResult {
     WalkStats stats;
 };
 
-// The chunk's entry index per patch, per thread; marks tell which slots belong to the
-// current chunk, so nothing needs clearing between chunks.
-class ChunkSlots {
+// A map from patch to a small index, for one thread: an array over the patches whose
+// entries are stamped with the serial number of the Reset() that made them, so that
+// forgetting every patch costs nothing. Stamp and index share 8 bytes: a lookup, and the
+// Set() after it, is at most one cache miss.
+class PatchIndex {
 public:
-    void Begin(size_t num_patches) {
-        if (mark_.size() != num_patches) {
-            mark_.assign(num_patches, 0);
-            slot_.assign(num_patches, 0);
+    static constexpr uint32_t kNone = ~0u;
+
+    // Forgets every patch (and sizes the array on first use).
+    void Reset(size_t num_patches) {
+        if (slots_.size() != num_patches) {
+            slots_.assign(num_patches, Slot{});
             serial_ = 0;
         }
-        if (++serial_ == 0) {
-            std::fill(mark_.begin(), mark_.end(), 0);
+        if (++serial_ == 0) {  // wrapped: clear the stamps for real
+            std::fill(slots_.begin(), slots_.end(), Slot{});
             serial_ = 1;
         }
     }
+    uint32_t Get(uint32_t patch) const {
+        const Slot& s = slots_[patch];
+        return s.serial == serial_ ? s.index : kNone;
+    }
+    void Set(uint32_t patch, uint32_t index) { slots_[patch] = Slot{serial_, index}; }
+    void Prefetch(uint32_t patch) const { __builtin_prefetch(&slots_[patch], 1); }
+    size_t Bytes() const { return slots_.capacity() * sizeof(Slot); }
+
+private:
+    struct Slot {
+        uint32_t serial = 0, index = 0;
+    };
+    std::vector<Slot> slots_;
+    uint32_t serial_ = 0;
+};
+
+// The chunk's entries, one per patch touched, found through a PatchIndex.
+class ChunkSlots {
+public:
+    void Begin(size_t num_patches) { index_.Reset(num_patches); }
     // The chunk's entry for `patch`, created on first use from `init` (the open sums).
     BlockEntry& Entry(uint32_t patch, ChunkResult* out, const Accumulator* init) {
-        if (mark_[patch] != serial_) {
-            mark_[patch] = serial_;
-            slot_[patch] = uint32_t(out->entries.size());
+        uint32_t k = index_.Get(patch);
+        if (k == PatchIndex::kNone) {
+            k = uint32_t(out->entries.size());
+            index_.Set(patch, k);
             out->entries.push_back({patch, 0, init ? init->open_sum(patch) : RgbD(),
                                     init ? init->open_sum_sq(patch) : RgbD()});
         }
-        return out->entries[slot_[patch]];
+        return out->entries[k];
     }
-    size_t Bytes() const { return (mark_.capacity() + slot_.capacity()) * sizeof(uint32_t); }
+    void Prefetch(uint32_t patch) const { index_.Prefetch(patch); }
+    size_t Bytes() const { return index_.Bytes(); }
 
 private:
-    std::vector<uint32_t> mark_, slot_;
-    uint32_t serial_ = 0;
+    PatchIndex index_;
 };
 
 // A path's per-patch scores, so that its visits to one patch add up to one score. Paths
 // are short (a few rays), so a list searched linearly is fastest and touches no per-patch
-// memory; a path that scores on many patches switches to a dense index, allocated per
-// thread the first time it is needed.
+// memory; a path that scores on many patches switches to a PatchIndex, allocated per
+// thread the first time it is needed. The list keeps its own length so that appending is
+// a store, not a call.
 class PathScores {
 public:
     void Begin() {
-        list_.clear();
+        size_ = 0;
         dense_ = false;
     }
-    void Add(uint32_t patch, const RgbD& s) {
+    [[gnu::always_inline]] void Add(uint32_t patch, const RgbD& s) {
         if (!dense_) {
-            for (PathScore& e : list_) {
-                if (e.patch == patch) {
-                    e.score += s;
+            for (size_t k = 0; k < size_; ++k) {
+                if (list_[k].patch == patch) {
+                    list_[k].score += s;
                     return;
                 }
             }
-            list_.push_back({patch, s});
-            if (list_.size() > kListLimit) GoDense();
+            Append(patch, s);
+            if (size_ > kListLimit) GoDense();
             return;
         }
-        if (mark_[patch] == serial_) {
-            list_[slot_[patch]].score += s;
+        const uint32_t k = index_.Get(patch);
+        if (k != PatchIndex::kNone) {
+            list_[k].score += s;
         } else {
-            mark_[patch] = serial_;
-            slot_[patch] = uint32_t(list_.size());
-            list_.push_back({patch, s});
+            index_.Set(patch, uint32_t(size_));
+            Append(patch, s);
         }
     }
-    // Adds the finished path's per-patch totals to the chunk's sums, in path order.
-    void End(ChunkSlots& slots, ChunkResult* out, const Accumulator* init) const {
-        for (const PathScore& e : list_) {
-            BlockEntry& b = slots.Entry(e.patch, out, init);
-            b.sum += e.score;
-            b.sum_sq += e.score * e.score;
-        }
-    }
+    // The path's per-patch totals, in the order the patches were first hit.
+    std::span<const PathScore> list() const { return {list_.data(), size_}; }
     void Resize(size_t num_patches) { num_patches_ = num_patches; }
-    size_t Bytes() const { return (mark_.capacity() + slot_.capacity()) * sizeof(uint32_t); }
+    size_t Bytes() const { return index_.Bytes() + list_.capacity() * sizeof(PathScore); }
 
 private:
     static constexpr size_t kListLimit = 24;
+    void Append(uint32_t patch, const RgbD& s) {
+        if (size_ == list_.size()) list_.resize(std::max<size_t>(2 * size_, 2 * kListLimit));
+        list_[size_++] = PathScore{patch, s};
+    }
     void GoDense() {
-        if (mark_.empty()) {
-            mark_.assign(num_patches_, 0);
-            slot_.assign(num_patches_, 0);
-        }
-        if (++serial_ == 0) {  // wrapped: forget all marks
-            std::fill(mark_.begin(), mark_.end(), 0);
-            serial_ = 1;
-        }
-        for (uint32_t k = 0; k < list_.size(); ++k) {
-            mark_[list_[k].patch] = serial_;
-            slot_[list_[k].patch] = k;
-        }
+        index_.Reset(num_patches_);
+        for (size_t k = 0; k < size_; ++k) index_.Set(list_[k].patch, uint32_t(k));
         dense_ = true;
     }
     std::vector<PathScore> list_;
+    size_t size_ = 0;
     bool dense_ = false;
     size_t num_patches_ = 0;
-    std::vector<uint32_t> mark_, slot_;
-    uint32_t serial_ = 0;
+    PatchIndex index_;
 };
 
 // What the walk reads at every hit of a triangle: its patch's data, copied into one
@@ -162,15 +179,43 @@ struct alignas(32) WalkTriangle {
 };
 static_assert(sizeof(WalkTriangle) == 32);
 
+// Paths a thread keeps in flight in a large scene. After a ray is cast, the path needs the
+// hit triangle's record and the triangles its next ray leaves from, which are then not in
+// cache. Their fetch is started at once, and the thread casts the other paths' rays before
+// it comes back, so that the misses overlap ray casting instead of stalling the thread.
+// A scene whose data fits in cache is played one path at a time, which costs less.
+inline constexpr size_t kLaneFootprint = size_t(4) << 20;  // bytes
+
+// How one path of a chunk ended, kept until the chunk's paths are summed in index order.
+struct PathOutcome {
+    uint32_t first_score = 0, num_scores = 0;  // shooting: its span of ChunkScratch::scores
+    bool escaped = false;
+    RgbD escaped_weight;
+    RgbD total;          // gathering: the path's score for its start patch
+    uint32_t start = 0;  // gathering: the start patch
+};
+
+// One thread's working memory for chunks, kept between chunks and runs.
+struct ChunkScratch {
+    std::array<PathScores, kMaxLanes> lane_scores;
+    std::vector<PathScore> scores;  // finished shooting paths' totals, path after path
+    std::vector<PathOutcome> outcomes;  // per path of the chunk
+    ChunkSlots slots;
+};
+
 }  // namespace
 
 struct Walker::Impl {
     // Shooting: sources by power, as a CDF over the emitters, and each one's start weight.
-    std::vector<double> source_cdf;
+    CdfTable sources;
     std::vector<RgbD> source_weight;  // Phi_s / p_s per channel
+    std::vector<uint32_t> source_triangle;  // each source's first triangle
     HugeVector<WalkTriangle> records;  // per triangle
-    tbb::enumerable_thread_specific<PathScores> scores;
-    tbb::enumerable_thread_specific<ChunkSlots> slots;
+    tbb::enumerable_thread_specific<ChunkScratch> scratch;
+    // Chunk results already merged, kept for reuse so that their entry arrays need not
+    // grow again for every chunk. Taken and returned once per chunk.
+    std::mutex spare_mutex;
+    std::vector<std::unique_ptr<ChunkResult>> spare;
 };
 
 Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& options)
@@ -189,20 +234,39 @@ Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& o
         rec.first_triangle = scene.patch(i).first_triangle;
         rec.alpha = 0;
     }
+    // Several paths in flight pay off once what the walk reads at random (the triangles,
+    // their records and the ray caster's hierarchy) outgrows the caches: by
+    // measurement, from about 10,000 patches of the Cornell box on; below, one at a time
+    // is up to 5% faster.
+    const size_t footprint =
+        triangle_patch.size() * (sizeof(Triangle) + sizeof(WalkTriangle) + sizeof(uint32_t)) +
+        caster.MemoryBytes();
+    if (options.lanes == 0) {
+        lanes_ = footprint > kLaneFootprint ? kMaxLanes : 1;
+    } else if (options.lanes == 1 || options.lanes == kMaxLanes) {
+        lanes_ = options.lanes;
+    } else {
+        throw Error(ErrorCode::kInvalidArgument,
+                    "paths in flight per thread must be 1 or " + std::to_string(kMaxLanes) +
+                        ", not " + std::to_string(options.lanes));
+    }
 
     if (options.estimator == Estimator::kShooting) {
         // p_s = Phi_s / Phi_T with the channels' powers summed: one path carries all three
         // channels, and its start weight Phi_s / p_s makes every channel unbiased.
         double total = 0;
         for (uint32_t s : scene.emitters()) total += scene.power(s).Sum();
+        std::vector<double> cdf;
         double acc = 0;
         for (uint32_t s : scene.emitters()) {
             double p = scene.power(s).Sum() / total;
             acc += p;
-            impl_->source_cdf.push_back(acc);
+            cdf.push_back(acc);
             impl_->source_weight.push_back(RgbD(scene.power(s)) / p);
+            impl_->source_triangle.push_back(scene.patch(s).first_triangle);
         }
-        impl_->source_cdf.back() = 1.0;
+        cdf.back() = 1.0;
+        impl_->sources = CdfTable(std::move(cdf));
     } else {
         // Area starts: a patch of mean area gets 4 starts per sweep, others in proportion
         // to area, rounded, and at least 1 (so every patch gets an estimate).
@@ -249,62 +313,263 @@ uint32_t Walker::start_patch(uint64_t path) const {
 
 size_t Walker::ScratchBytes() const {
     size_t b = 0;
-    for (const PathScores& s : impl_->scores) b += s.Bytes();
-    for (const ChunkSlots& s : impl_->slots) b += s.Bytes();
+    for (const ChunkScratch& s : impl_->scratch) {
+        for (const PathScores& p : s.lane_scores) b += p.Bytes();
+        b += s.slots.Bytes() + s.scores.capacity() * sizeof(PathScore) +
+             s.outcomes.capacity() * sizeof(PathOutcome);
+    }
     return b;
 }
 
 namespace {
 
-// One path's walk through the scene from `origin` on triangle `tri` with weight `w`.
-// `score(patch, w, factor)` is called at each hit with the weight on arrival (before the
-// survival test). Returns when the path ends.
-template <Transition kTransition, typename ScoreFn>
-inline void Walk(const Scene& scene, const RayCaster& caster, const WalkTriangle* records,
-                 const uint32_t* triangle_patch, uint32_t max_length, Pcg32& rng,
-                 const Triangle* tri, Vec3 origin, RgbD w, WalkStats& stats, ScoreFn&& score) {
-    const Triangle* triangles = scene.triangles().data();
-    const float offset = scene.ray_offset();
-    for (uint32_t length = 1;; ++length) {
-        Ray ray{origin + tri->normal * offset, CosineDirection(*tri, rng)};
-        Hit hit = caster.Intersect(ray);
-        ++stats.rays;
-        if (hit.miss()) {
-            ++stats.escaped;
-            stats.escaped_power += w;
-            return;
+// What a chunk's paths read, gathered once per run.
+struct WalkContext {
+    const Scene& scene;
+    const RayCaster& caster;
+    const WalkTriangle* records;
+    const uint32_t* triangle_patch;
+    const Triangle* triangles;
+    const CdfTable& sources;
+    const std::vector<RgbD>& source_weight;
+    const std::vector<uint32_t>& source_triangle;
+    uint64_t seed;
+    uint32_t max_length;
+    float offset;
+};
+
+// One path in flight: the ray it cast last and what that ray hit.
+struct Lane {
+    Pcg32 rng{0, 0};
+    Ray ray;
+    Hit hit;
+    const Triangle* tri = nullptr;  // the triangle the ray left from
+    const Triangle* start = nullptr;  // a path to launch: its patch's first triangle
+    RgbD w;                         // the path's weight, carried by the ray
+    RgbD total;                     // gathering: the path's score so far
+    uint32_t length = 0;            // rays cast
+    uint32_t slot = 0;              // path index within the chunk
+};
+
+// Plays the paths [c0, c1) of one chunk (the walks of walk.h), kLanes at a time, and adds
+// what each path scored to `out` in path order. Each path has its own random stream and
+// the interleaving only decides when its steps run, so what a path does, and the sums, are
+// those of playing the paths one after another.
+template <bool kShooting, Transition kTransition, int kLanes>
+class ChunkPlayer {
+    static_assert(kLanes >= 1 && kLanes <= kMaxLanes);
+
+public:
+    ChunkPlayer(const WalkContext& ctx, const Walker& walker, ChunkScratch& scratch,
+                ChunkResult* out, const Accumulator* init)
+        : ctx_(ctx), walker_(walker), scratch_(scratch), out_(out), init_(init) {}
+
+    void Play(uint64_t c0, uint64_t c1) {
+        c0_ = c0;
+        next_ = c0;
+        end_ = c1;
+        scratch_.slots.Begin(ctx_.scene.num_patches());
+        if constexpr (kLanes > 1) {
+            scratch_.scores.clear();
+            scratch_.outcomes.resize(c1 - c0);
         }
-        if (Dot(ray.direction, hit.ng) >= 0) {
-            ++stats.back_faces;
-            return;
+        std::array<Lane, kLanes> lanes;
+        std::array<bool, kLanes> live;
+        for (int k = 0; k < kLanes; ++k) live[k] = StartNext(lanes[k], k);
+        for (bool any = true; any;) {
+            any = false;
+            for (int k = 0; k < kLanes; ++k) {
+                if (!live[k]) continue;
+                if (!Step(lanes[k], k)) {
+                    Finish(lanes[k], k);
+                    live[k] = StartNext(lanes[k], k);
+                }
+                any |= live[k];
+            }
         }
-        // The next bounce leaves from this patch's triangles, which are stored next to
-        // the hit one: start fetching them now, so that the miss overlaps the one on the
-        // patch record below instead of following it.
-        __builtin_prefetch(triangles + hit.triangle);
-        if constexpr (kTransition == Transition::kDiscrete) {
-            __builtin_prefetch(triangles + (hit.triangle > 0 ? hit.triangle - 1 : 0));
-        }
-        const uint32_t j = triangle_patch[hit.triangle];
-        const WalkTriangle& p = records[hit.triangle];
-        score(j, w, p.score_factor);
-        if (max_length != 0 && length >= max_length) {
-            ++stats.truncated;
-            return;
-        }
-        // Survival test at j; on survival the weight is corrected by R_j / alpha_j.
-        if (rng.Uniform() >= p.alpha) return;
-        w *= RgbD(p.weight_factor);
-        if constexpr (kTransition == Transition::kContinuous) {
-            origin = ray.origin + ray.direction * hit.t;
-            tri = &triangles[hit.triangle];
-        } else {
-            tri = &PickTriangle(triangles + p.first_triangle, rng.Uniform());
-            float a = rng.Uniform(), b = rng.Uniform();
-            origin = UniformPointOnTriangle(*tri, a, b);
+        if constexpr (kLanes > 1) {
+            // In path order; in a large scene the patches' slots are fetched a few paths
+            // ahead, so that their misses overlap.
+            constexpr size_t kAhead = 4;
+            const std::vector<PathOutcome>& outcomes = scratch_.outcomes;
+            const std::span<const PathScore> scores(scratch_.scores);
+            for (size_t i = 0; i < outcomes.size(); ++i) {
+                if (kShooting && i + kAhead < outcomes.size()) {
+                    const PathOutcome& o = outcomes[i + kAhead];
+                    for (const PathScore& e : scores.subspan(o.first_score, o.num_scores)) {
+                        scratch_.slots.Prefetch(e.patch);
+                    }
+                }
+                const PathOutcome& o = outcomes[i];
+                AddPath(o, scores.subspan(o.first_score, o.num_scores));
+            }
         }
     }
-}
+
+private:
+    // Starts the chunk's next path that casts a ray in `lane`; false when none is left.
+    // With several lanes the start patch's triangles are only fetched here, and the path
+    // is launched at the lane's next step.
+    bool StartNext(Lane& lane, int k) {
+        while (next_ < end_) {
+            const uint64_t path = next_++;
+            lane.rng = Pcg32::ForPath(ctx_.seed, path);
+            lane.slot = uint32_t(path - c0_);
+            lane.length = 0;
+            ++out_->stats.paths;
+            Outcome(lane) = PathOutcome{};
+            if constexpr (kShooting) {
+                const size_t s = ctx_.sources.Sample(lane.rng.Uniform());
+                lane.start = ctx_.triangles + ctx_.source_triangle[s];
+                lane.w = ctx_.source_weight[s];
+                scratch_.lane_scores[k].Begin();
+            } else {
+                const uint32_t patch = walker_.start_patch(path);
+                Outcome(lane).start = patch;
+                const Rgb r = ctx_.scene.reflectance(patch);
+                if (r.IsZero()) continue;  // b = 0 exactly: nothing to trace
+                lane.start = ctx_.triangles + ctx_.scene.patch(patch).first_triangle;
+                lane.w = RgbD(r);
+                lane.total = RgbD();
+            }
+            if constexpr (kLanes == 1) {
+                Launch(lane);
+            } else {
+                __builtin_prefetch(lane.start);
+                __builtin_prefetch(lane.start + 1);
+            }
+            return true;
+        }
+        return false;
+    }
+
+    // Casts the first ray of the path started in `lane`.
+    void Launch(Lane& lane) {
+        lane.tri = &PickTriangle(lane.start, lane.rng.Uniform());
+        lane.start = nullptr;
+        float a = lane.rng.Uniform(), b = lane.rng.Uniform();
+        Cast(lane, UniformPointOnTriangle(*lane.tri, a, b));
+    }
+
+    // Casts the lane's next ray from `origin` on lane.tri, and starts fetching what the
+    // step after it will read.
+    void Cast(Lane& lane, const Vec3& origin) {
+        lane.ray = Ray{origin + lane.tri->normal * ctx_.offset,
+                       CosineDirection(*lane.tri, lane.rng)};
+        lane.hit = ctx_.caster.Intersect(lane.ray);
+        ++lane.length;
+        ++out_->stats.rays;
+        if (lane.hit.miss()) return;
+        const uint32_t t = lane.hit.triangle;
+        __builtin_prefetch(ctx_.records + t);
+        __builtin_prefetch(ctx_.triangle_patch + t);
+        // The next ray leaves from the hit patch's triangles, stored next to the hit one:
+        // for a quad, the triangle before or the one after.
+        __builtin_prefetch(ctx_.triangles + t);
+        if constexpr (kTransition == Transition::kDiscrete) {
+            __builtin_prefetch(ctx_.triangles + (t > 0 ? t - 1 : 0));
+            __builtin_prefetch(ctx_.triangles + t + 1);
+        }
+    }
+
+    // Scores the lane's hit, plays the survival test there and, if the path goes on, casts
+    // its next ray. False when the path has ended.
+    bool Step(Lane& lane, int k) {
+        if constexpr (kLanes > 1) {
+            if (lane.start != nullptr) {
+                Launch(lane);
+                return true;
+            }
+        }
+        const Hit& hit = lane.hit;
+        if (hit.miss()) {
+            ++out_->stats.escaped;
+            PathOutcome& o = Outcome(lane);
+            o.escaped = true;
+            o.escaped_weight = lane.w;
+            return false;
+        }
+        if (Dot(lane.ray.direction, hit.ng) >= 0) {
+            ++out_->stats.back_faces;
+            return false;
+        }
+        const WalkTriangle& p = ctx_.records[hit.triangle];
+        if constexpr (kShooting) {
+            scratch_.lane_scores[k].Add(ctx_.triangle_patch[hit.triangle],
+                                        lane.w * RgbD(p.score_factor));
+        } else {
+            lane.total += lane.w * RgbD(p.score_factor);
+        }
+        if (ctx_.max_length != 0 && lane.length >= ctx_.max_length) {
+            ++out_->stats.truncated;
+            return false;
+        }
+        // Survival test; on survival the weight is corrected by R / alpha.
+        if (lane.rng.Uniform() >= p.alpha) return false;
+        lane.w *= RgbD(p.weight_factor);
+        if constexpr (kTransition == Transition::kContinuous) {
+            const Vec3 origin = lane.ray.origin + lane.ray.direction * hit.t;
+            lane.tri = &ctx_.triangles[hit.triangle];
+            Cast(lane, origin);
+        } else {
+            lane.tri = &PickTriangle(ctx_.triangles + p.first_triangle, lane.rng.Uniform());
+            float a = lane.rng.Uniform(), b = lane.rng.Uniform();
+            Cast(lane, UniformPointOnTriangle(*lane.tri, a, b));
+        }
+        return true;
+    }
+
+    // Where the path of `lane` keeps how it ended.
+    PathOutcome& Outcome(const Lane& lane) {
+        if constexpr (kLanes == 1) {
+            return single_;
+        } else {
+            return scratch_.outcomes[lane.slot];
+        }
+    }
+
+    // The path of `lane` has ended. With one lane, paths end in index order and are summed
+    // at once; otherwise what they scored is kept until the chunk is summed.
+    void Finish(const Lane& lane, int k) {
+        PathOutcome& o = Outcome(lane);
+        if constexpr (!kShooting) o.total = lane.total;
+        if constexpr (kLanes == 1) {
+            AddPath(o, scratch_.lane_scores[k].list());
+        } else if constexpr (kShooting) {
+            const std::span<const PathScore> s = scratch_.lane_scores[k].list();
+            o.first_score = uint32_t(scratch_.scores.size());
+            o.num_scores = uint32_t(s.size());
+            scratch_.scores.insert(scratch_.scores.end(), s.begin(), s.end());
+        }
+    }
+
+    // Adds an ended path's scores to the chunk's sums; paths come in index order.
+    void AddPath(const PathOutcome& o, std::span<const PathScore> scores) {
+        ChunkSlots& slots = scratch_.slots;
+        if (o.escaped) out_->stats.escaped_power += o.escaped_weight;
+        if constexpr (kShooting) {
+            for (const PathScore& e : scores) {
+                BlockEntry& b = slots.Entry(e.patch, out_, init_);
+                b.sum += e.score;
+                b.sum_sq += e.score * e.score;
+            }
+        } else {
+            // Every gathering path counts for its start patch, zero score or not.
+            BlockEntry& b = slots.Entry(o.start, out_, init_);
+            ++b.paths;
+            b.sum += o.total;
+            b.sum_sq += o.total * o.total;
+        }
+    }
+
+    const WalkContext& ctx_;
+    const Walker& walker_;
+    ChunkScratch& scratch_;
+    ChunkResult* out_;
+    const Accumulator* init_;
+    uint64_t c0_ = 0, next_ = 0, end_ = 0;
+    PathOutcome single_;  // one lane: the path in flight
+};
 
 }  // namespace
 
@@ -318,72 +583,54 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
     uint64_t done = 0;
     const bool shooting = options_.estimator == Estimator::kShooting;
     const bool continuous = options_.transition == Transition::kContinuous;
-    const Scene& scene = scene_;
-    const RayCaster& caster = caster_;
     Impl& impl = *impl_;
-    const WalkTriangle* records = impl.records.data();
-    const uint32_t* triangle_patch = scene.triangle_patches().data();
-    const uint32_t max_length = max_length_;
-    const Triangle* triangles = scene.triangles().data();
-
-    auto walk = [&](Pcg32& rng, const Triangle* tri, const RgbD& w, WalkStats& st,
-                    auto&& score) {
-        float a = rng.Uniform(), b = rng.Uniform();
-        Vec3 origin = UniformPointOnTriangle(*tri, a, b);
-        if (continuous) {
-            Walk<Transition::kContinuous>(scene, caster, records, triangle_patch, max_length,
-                                          rng, tri, origin, w, st, score);
-        } else {
-            Walk<Transition::kDiscrete>(scene, caster, records, triangle_patch, max_length,
-                                        rng, tri, origin, w, st, score);
-        }
-    };
+    const WalkContext ctx{scene_,
+                          caster_,
+                          impl.records.data(),
+                          scene_.triangle_patches().data(),
+                          scene_.triangles().data(),
+                          impl.sources,
+                          impl.source_weight,
+                          impl.source_triangle,
+                          options_.seed,
+                          max_length_,
+                          scene_.ray_offset()};
 
     auto play_chunk = [&](uint64_t c0, uint64_t c1) {
         FlushDenormals ftz;
-        auto result = std::make_unique<ChunkResult>();
+        std::unique_ptr<ChunkResult> result;
+        {
+            std::lock_guard lock(impl.spare_mutex);
+            if (!impl.spare.empty()) {
+                result = std::move(impl.spare.back());
+                impl.spare.pop_back();
+            }
+        }
+        if (!result) result = std::make_unique<ChunkResult>();
+        result->entries.clear();
+        result->stats = WalkStats{};
         result->closes_block = c1 % kChunkPaths == 0;
         // Only a batch's first chunk can continue a block; the accumulator's open sums are
         // not touched until that chunk is merged, so reading them here is safe.
         const Accumulator* init = c0 % kChunkPaths != 0 ? acc : nullptr;
-        PathScores& scores = impl.scores.local();
-        scores.Resize(scene.num_patches());
-        ChunkSlots& slots = impl.slots.local();
-        slots.Begin(scene.num_patches());
-        WalkStats& st = result->stats;
-        for (uint64_t path = c0; path < c1; ++path) {
-            Pcg32 rng = Pcg32::ForPath(options_.seed, path);
-            ++st.paths;
-            if (shooting) {
-                float u = rng.Uniform();
-                size_t k = std::upper_bound(impl.source_cdf.begin(), impl.source_cdf.end(),
-                                            double(u)) - impl.source_cdf.begin();
-                k = std::min(k, impl.source_cdf.size() - 1);
-                const uint32_t s = scene.emitters()[k];
-                const Triangle* tri =
-                    &PickTriangle(triangles + scene.patch(s).first_triangle, rng.Uniform());
-                scores.Begin();
-                walk(rng, tri, impl.source_weight[k], st,
-                     [&](uint32_t j, const RgbD& w, const Rgb& r_over_a) {
-                         scores.Add(j, w * RgbD(r_over_a));
-                     });
-                scores.End(slots, result.get(), init);
+        ChunkScratch& scratch = impl.scratch.local();
+        for (PathScores& s : scratch.lane_scores) s.Resize(scene_.num_patches());
+        auto play = [&]<bool kShooting, Transition kTransition>() {
+            if (lanes_ > 1) {
+                ChunkPlayer<kShooting, kTransition, kMaxLanes>(ctx, *this, scratch,
+                                                               result.get(), init)
+                    .Play(c0, c1);
             } else {
-                const uint32_t i = start_patch(path);
-                const Rgb r = scene.reflectance(i);
-                RgbD x;
-                if (!r.IsZero()) {  // otherwise b_i = 0 exactly: nothing to trace
-                    const Triangle* tri =
-                        &PickTriangle(triangles + scene.patch(i).first_triangle, rng.Uniform());
-                    walk(rng, tri, RgbD(r), st,
-                         [&](uint32_t, const RgbD& w, const Rgb& e) { x += w * RgbD(e); });
-                }
-                // Every gathering path counts for its start patch, zero score or not.
-                BlockEntry& e = slots.Entry(i, result.get(), init);
-                ++e.paths;
-                e.sum += x;
-                e.sum_sq += x * x;
+                ChunkPlayer<kShooting, kTransition, 1>(ctx, *this, scratch, result.get(), init)
+                    .Play(c0, c1);
             }
+        };
+        if (shooting) {
+            continuous ? play.template operator()<true, Transition::kContinuous>()
+                       : play.template operator()<true, Transition::kDiscrete>();
+        } else {
+            continuous ? play.template operator()<false, Transition::kContinuous>()
+                       : play.template operator()<false, Transition::kDiscrete>();
         }
         return result;
     };
@@ -394,6 +641,8 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
         stats->Merge(r->stats);
         done += r->stats.paths;
         if (on_chunk) on_chunk(done);
+        std::lock_guard lock(impl.spare_mutex);
+        impl.spare.push_back(std::move(r));
     };
 
     struct Range {

@@ -9,8 +9,10 @@
 //
 // Paths run in chunks: the accumulator's blocks of kChunkPaths consecutive path indices (or
 // the part of one that a batch covers). A chunk is played by one thread with its own
-// scratch and sums, path by path in index order, what its paths add to each patch; chunks
-// are merged into the accumulator strictly in index order, one entry per patch touched.
+// scratch, one path at a time or, in a large scene, kMaxLanes paths interleaved so that one
+// path's cache misses overlap the others' ray casts; either way it sums, path by path in
+// index order, what its paths add to each patch. Chunks are merged into the accumulator
+// strictly in index order, one entry per patch touched.
 // With each path's random stream a function of (seed, path index) only, the sums are those
 // of one thread playing every path in order: the same, bit for bit, for any thread count and
 // any split into batches.
@@ -41,6 +43,9 @@ struct WalkOptions {
     // Gathering: start paths only from these patches (a region of interest); empty = all.
     // The others get no estimate of their own.
     std::vector<uint32_t> start_patches;
+    // Paths each thread keeps in flight: 1, kMaxLanes, or 0 to choose by the scene's size
+    // (see walk.cc). It changes the speed only, never a result.
+    int lanes = 0;
 };
 
 struct WalkStats {
@@ -56,6 +61,7 @@ struct WalkStats {
 };
 
 inline constexpr uint64_t kChunkPaths = kBlockPaths;
+inline constexpr int kMaxLanes = 4;
 
 class Walker {
 public:
@@ -69,6 +75,8 @@ public:
     // starts_per_sweep(i) of them (1 each for uniform starts; for area starts about
     // proportional to area, 4 for a patch of mean area, at least 1). Path p starts at
     // start_patch(p % sweep_paths()).
+    // Paths each thread keeps in flight (WalkOptions::lanes, resolved).
+    int lanes() const { return lanes_; }
     uint64_t sweep_paths() const { return sweep_offsets_.empty() ? 1 : sweep_offsets_.back(); }
     uint64_t starts_per_sweep(size_t patch) const;
     uint32_t start_patch(uint64_t path) const;
@@ -93,6 +101,7 @@ private:
     const RayCaster& caster_;
     WalkOptions options_;
     uint32_t max_length_ = 0;
+    int lanes_ = 1;  // paths in flight per thread
     std::vector<uint64_t> sweep_offsets_;  // gathering: prefix sums of starts per sweep
     std::unique_ptr<Impl> impl_;
 };
