@@ -16,33 +16,31 @@ void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_
         for (size_t k = 0; k < entries.size(); ++k) {
             if (k + kAhead < entries.size()) {
                 const uint32_t q = entries[k + kAhead].patch;
-                __builtin_prefetch(&sum_[q], 1);
-                __builtin_prefetch(&sum_sq_[q], 1);
+                const char* c = reinterpret_cast<const char*>(&closed_[q]);
+                __builtin_prefetch(c, 1);
+                __builtin_prefetch(c + sizeof(Sums) - 1, 1);
                 __builtin_prefetch(&open_mark_[q]);
             }
             const BlockEntry& e = entries[k];
-            sum_[e.patch] += e.sum;
-            sum_sq_[e.patch] += e.sum_sq;
-            if (open_mark_[e.patch]) {
-                open_sum_[e.patch] = RgbD();
-                open_sum_sq_[e.patch] = RgbD();
-            }
+            Sums& c = closed_[e.patch];
+            c.sum += e.sum;
+            c.sum_sq += e.sum_sq;
+            if (open_mark_[e.patch]) open_[e.patch] = Sums{};
         }
         for (uint32_t p : open_patches_) {
-            if (!open_sum_[p].IsZero() || !open_sum_sq_[p].IsZero()) {
-                sum_[p] += open_sum_[p];
-                sum_sq_[p] += open_sum_sq_[p];
+            Sums& o = open_[p];
+            if (!o.sum.IsZero() || !o.sum_sq.IsZero()) {
+                closed_[p].sum += o.sum;
+                closed_[p].sum_sq += o.sum_sq;
             }
-            open_sum_[p] = RgbD();
-            open_sum_sq_[p] = RgbD();
+            o = Sums{};
             open_mark_[p] = 0;
         }
         open_patches_.clear();
         return;
     }
     for (const BlockEntry& e : entries) {
-        open_sum_[e.patch] = e.sum;
-        open_sum_sq_[e.patch] = e.sum_sq;
+        open_[e.patch] = Sums{e.sum, e.sum_sq};
         if (!open_mark_[e.patch]) {
             open_mark_[e.patch] = 1;
             open_patches_.push_back(e.patch);

@@ -44,22 +44,20 @@ struct BlockEntry {
 class Accumulator {
 public:
     explicit Accumulator(size_t num_patches)
-        : sum_(num_patches),
-          sum_sq_(num_patches),
-          open_sum_(num_patches),
-          open_sum_sq_(num_patches),
+        : closed_(num_patches),
+          open_(num_patches),
           open_mark_(num_patches, 0),
           count_(num_patches) {}
 
-    size_t size() const { return sum_.size(); }
+    size_t size() const { return closed_.size(); }
     // Paths that counted for every patch (shooting).
     uint64_t shared_paths() const { return paths_; }
     // Paths the estimate of patch i is over.
     uint64_t paths(size_t i) const { return paths_ + count_[i]; }
 
     // The open block's sums so far: a part that continues the block starts from these.
-    const RgbD& open_sum(size_t i) const { return open_sum_[i]; }
-    const RgbD& open_sum_sq(size_t i) const { return open_sum_sq_[i]; }
+    const RgbD& open_sum(size_t i) const { return open_[i].sum; }
+    const RgbD& open_sum_sq(size_t i) const { return open_[i].sum_sq; }
     // Adds one part of a block. A part that continues an open block must have started
     // its sums from open_sum()/open_sum_sq(); `closes_block` when it reaches the block's end.
     void AddBlockPart(std::span<const BlockEntry> entries, bool closes_block);
@@ -67,12 +65,16 @@ public:
     void CountPaths(uint64_t n) { paths_ += n; }
 
     PatchEstimate Estimate(size_t i) const;
-    RgbD sum(size_t i) const { return sum_[i] + open_sum_[i]; }
-    RgbD sum_sq(size_t i) const { return sum_sq_[i] + open_sum_sq_[i]; }
+    RgbD sum(size_t i) const { return closed_[i].sum + open_[i].sum; }
+    RgbD sum_sq(size_t i) const { return closed_[i].sum_sq + open_[i].sum_sq; }
 
 private:
-    std::vector<RgbD> sum_, sum_sq_;            // closed blocks
-    std::vector<RgbD> open_sum_, open_sum_sq_;  // the open block
+    // A patch's two sums side by side: adding a block to them is one or two cache lines.
+    struct Sums {
+        RgbD sum, sum_sq;
+    };
+    std::vector<Sums> closed_;  // closed blocks
+    std::vector<Sums> open_;    // the open block
     std::vector<char> open_mark_;
     std::vector<uint32_t> open_patches_;
     std::vector<uint64_t> count_;
