@@ -463,12 +463,14 @@ private:
         const uint32_t t = lane.hit.triangle;
         __builtin_prefetch(ctx_.records + t);
         __builtin_prefetch(ctx_.triangle_patch + t);
-        // The next ray leaves from the hit patch's triangles, stored next to the hit one:
-        // for a quad, the triangle before or the one after.
-        __builtin_prefetch(ctx_.triangles + t);
+        // The next ray leaves from the hit patch's triangles, stored next to the hit one.
+        // A discrete walk fetches the hit triangle's aligned pair, which is the whole patch
+        // for a quad at an even index (every quad, in a scene of quads).
         if constexpr (kTransition == Transition::kDiscrete) {
-            __builtin_prefetch(ctx_.triangles + (t > 0 ? t - 1 : 0));
-            __builtin_prefetch(ctx_.triangles + t + 1);
+            __builtin_prefetch(ctx_.triangles + (t & ~1u));
+            __builtin_prefetch(ctx_.triangles + (t | 1u));
+        } else {
+            __builtin_prefetch(ctx_.triangles + t);
         }
     }
 
