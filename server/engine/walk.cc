@@ -51,7 +51,8 @@ struct PathScore {
 
 // What one chunk of paths produced: per patch touched, the chunk's sums in path order
 // (starting from the accumulator's open sums when the chunk continues an open block).
-struct ChunkResult {
+// Results of chunks played at the same time on different threads never share a cache line.
+struct alignas(64) ChunkResult {
     std::vector<BlockEntry> entries;
     bool closes_block = false;
     WalkStats stats;
@@ -404,6 +405,7 @@ public:
                 AddPath(o, scores.subspan(o.first_score, o.num_scores));
             }
         }
+        out_->stats = stats_;
     }
 
 private:
@@ -416,7 +418,7 @@ private:
             lane.rng = Pcg32::ForPath(ctx_.seed, path);
             lane.slot = uint32_t(path - c0_);
             lane.length = 0;
-            ++out_->stats.paths;
+            ++stats_.paths;
             Outcome(lane) = PathOutcome{};
             if constexpr (kShooting) {
                 const size_t s = ctx_.sources.Sample(lane.rng.Uniform());
@@ -458,7 +460,7 @@ private:
                        CosineDirection(*lane.tri, lane.rng)};
         lane.hit = ctx_.caster.Intersect(lane.ray);
         ++lane.length;
-        ++out_->stats.rays;
+        ++stats_.rays;
         if (lane.hit.miss()) return;
         const uint32_t t = lane.hit.triangle;
         __builtin_prefetch(ctx_.records + t);
@@ -485,14 +487,14 @@ private:
         }
         const Hit& hit = lane.hit;
         if (hit.miss()) {
-            ++out_->stats.escaped;
+            ++stats_.escaped;
             PathOutcome& o = Outcome(lane);
             o.escaped = true;
             o.escaped_weight = lane.w;
             return false;
         }
         if (Dot(lane.ray.direction, hit.ng) >= 0) {
-            ++out_->stats.back_faces;
+            ++stats_.back_faces;
             return false;
         }
         const WalkTriangle& p = ctx_.records[hit.triangle];
@@ -503,7 +505,7 @@ private:
             lane.total += lane.w * RgbD(p.score_factor);
         }
         if (ctx_.max_length != 0 && lane.length >= ctx_.max_length) {
-            ++out_->stats.truncated;
+            ++stats_.truncated;
             return false;
         }
         // Survival test; on survival the weight is corrected by R / alpha.
@@ -548,7 +550,7 @@ private:
     // Adds an ended path's scores to the chunk's sums; paths come in index order.
     void AddPath(const PathOutcome& o, std::span<const PathScore> scores) {
         ChunkSlots& slots = scratch_.slots;
-        if (o.escaped) out_->stats.escaped_power += o.escaped_weight;
+        if (o.escaped) stats_.escaped_power += o.escaped_weight;
         if constexpr (kShooting) {
             for (const PathScore& e : scores) {
                 BlockEntry& b = slots.Entry(e.patch, out_, init_);
@@ -571,6 +573,7 @@ private:
     const Accumulator* init_;
     uint64_t c0_ = 0, next_ = 0, end_ = 0;
     PathOutcome single_;  // one lane: the path in flight
+    WalkStats stats_;     // counted here, on the playing thread's stack
 };
 
 }  // namespace
