@@ -208,8 +208,11 @@ int Bench(const BenchArgs& a) {
     bo.rays = a.rays;
     bo.repetitions = a.repetitions;
     auto rows = rad::RunBenchmark(scene, *caster, bo);
-    std::printf("scene %s: %zu patches, %zu triangles\n", scene.name().c_str(),
-                scene.num_patches(), scene.triangles().size());
+    std::printf("scene %s: %zu patches, %zu triangles; the walk keeps %d path%s in flight "
+                "per thread\n",
+                scene.name().c_str(), scene.num_patches(), scene.triangles().size(),
+                rows.empty() ? 0 : rows[0].walk_lanes,
+                !rows.empty() && rows[0].walk_lanes == 1 ? "" : "s");
     std::printf("%8s %16s %16s %12s\n", "threads", "raw rays/s", "walk rays/s", "walk/raw");
     for (const auto& r : rows) {
         std::printf("%8d %16.0f %16.0f %12.3f\n", r.threads, r.raw_rays_per_second,

@@ -76,6 +76,7 @@ std::vector<BenchRow> RunBenchmark(const Scene& scene, const RayCaster& caster,
                 solver.RunBatch(walk_paths);
                 row.walk_rays_per_second = std::max(row.walk_rays_per_second,
                                                     solver.stats().rays / Seconds(t0));
+                row.walk_lanes = solver.walker().lanes();
             });
         }
         rows.push_back(row);

@@ -25,6 +25,7 @@ struct BenchRow {
     int threads = 0;
     double raw_rays_per_second = 0;
     double walk_rays_per_second = 0;
+    int walk_lanes = 0;  // paths each thread kept in flight (Walker::lanes)
 };
 
 std::vector<BenchRow> RunBenchmark(const Scene& scene, const RayCaster& caster,
