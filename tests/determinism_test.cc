@@ -133,6 +133,25 @@ TEST(PathsInFlight, SameSumsAsOneAtATime) {
     }
 }
 
+// A gathering path from a black patch traces nothing but still counts for its patch (the
+// light of builtin:rooms has R = 0), however many paths are in flight.
+TEST(PathsInFlight, BlackStartsCount) {
+    Loaded l = LoadForTest("builtin:rooms");
+    for (int lanes : {1, kMaxLanes}) {
+        SolveSpec s;
+        s.walk.estimator = Estimator::kGathering;
+        s.walk.lanes = lanes;
+        s.paths = 3000;
+        auto solver = SolveForTest(l, s);
+        const uint64_t sweeps = s.paths / solver->walker().sweep_paths();
+        ASSERT_EQ(s.paths % solver->walker().sweep_paths(), 0u) << "whole sweeps expected";
+        for (size_t i = 0; i < l.scene->num_patches(); ++i) {
+            EXPECT_EQ(solver->accumulator().paths(i), sweeps * solver->walker().starts_per_sweep(i))
+                << "patch " << i << ", " << lanes << " lanes";
+        }
+    }
+}
+
 // Scenes that fit in cache are played one path at a time, large ones several at a time;
 // anything but 1 or kMaxLanes is refused.
 TEST(PathsInFlight, ChosenByScenesSize) {

@@ -429,7 +429,11 @@ private:
                 const uint32_t patch = walker_.start_patch(path);
                 Outcome(lane).start = patch;
                 const Rgb r = ctx_.scene.reflectance(patch);
-                if (r.IsZero()) continue;  // b = 0 exactly: nothing to trace
+                if (r.IsZero()) {
+                    // b = 0 exactly: nothing to trace, but the path counts for its patch.
+                    if constexpr (kLanes == 1) AddPath(Outcome(lane), {});
+                    continue;
+                }
                 lane.start = ctx_.triangles + ctx_.scene.patch(patch).first_triangle;
                 lane.w = RgbD(r);
                 lane.total = RgbD();
