@@ -345,7 +345,7 @@ struct Lane {
     Ray ray;
     Hit hit;
     const Triangle* tri = nullptr;  // the triangle the ray left from
-    const Triangle* start = nullptr;  // a path to launch: its patch's first triangle
+    const Triangle* start = nullptr;  // a ray to launch: its patch's first triangle
     RgbD w;                         // the path's weight, carried by the ray
     RgbD total;                     // gathering: the path's score so far
     uint32_t length = 0;            // rays cast
@@ -449,7 +449,8 @@ private:
         return false;
     }
 
-    // Casts the first ray of the path started in `lane`.
+    // Casts a ray from a uniform point of the patch whose first triangle is lane.start: a
+    // new path's first ray, or a discrete walk's next one.
     void Launch(Lane& lane) {
         lane.tri = &PickTriangle(lane.start, lane.rng.Uniform());
         lane.start = nullptr;
@@ -520,9 +521,8 @@ private:
             lane.tri = &ctx_.triangles[hit.triangle];
             Cast(lane, origin);
         } else {
-            lane.tri = &PickTriangle(ctx_.triangles + p.first_triangle, lane.rng.Uniform());
-            float a = lane.rng.Uniform(), b = lane.rng.Uniform();
-            Cast(lane, UniformPointOnTriangle(*lane.tri, a, b));
+            lane.start = ctx_.triangles + p.first_triangle;
+            Launch(lane);
         }
         return true;
     }
