@@ -468,16 +468,20 @@ private:
         ++stats_.rays;
         if (lane.hit.miss()) return;
         const uint32_t t = lane.hit.triangle;
-        __builtin_prefetch(ctx_.records + t);
+        // In a large scene (several lanes) these lines are seldom read again before they
+        // would leave the caches: fetch them non-temporally, so that they displace less of
+        // the BVH, which the other rays need.
+        constexpr int kLocality = kLanes > 1 ? 0 : 3;
+        __builtin_prefetch(ctx_.records + t, 0, kLocality);
         __builtin_prefetch(ctx_.triangle_patch + t);
         // The next ray leaves from the hit patch's triangles, stored next to the hit one.
         // A discrete walk fetches the hit triangle's aligned pair, which is the whole patch
         // for a quad at an even index (every quad, in a scene of quads).
         if constexpr (kTransition == Transition::kDiscrete) {
-            __builtin_prefetch(ctx_.triangles + (t & ~1u));
-            __builtin_prefetch(ctx_.triangles + (t | 1u));
+            __builtin_prefetch(ctx_.triangles + (t & ~1u), 0, kLocality);
+            __builtin_prefetch(ctx_.triangles + (t | 1u), 0, kLocality);
         } else {
-            __builtin_prefetch(ctx_.triangles + t);
+            __builtin_prefetch(ctx_.triangles + t, 0, kLocality);
         }
     }
 
