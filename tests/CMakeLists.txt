@@ -12,6 +12,7 @@ endfunction()
 
 radiosity_test(exact_box_test)
 radiosity_test(scene_test)
+radiosity_test(sampling_test)
 radiosity_test(survival_test)
 radiosity_test(estimator_test)
 radiosity_test(variance_test)
