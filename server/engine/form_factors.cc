@@ -50,12 +50,6 @@ double EmitterFormFactor(const Scene& scene, const RayCaster& caster, uint32_t i
     if (behind(pi, pj) || behind(pj, pi)) return 0;
     Pcg32 rng(Mix64(seed ^ Mix64((uint64_t(i) << 32) | j)), 11);
     const double shift[4] = {rng.Uniform(), rng.Uniform(), rng.Uniform(), rng.Uniform()};
-    auto pick = [](const Triangle* first, double u, float* rescaled) -> const Triangle& {
-        const Triangle& t = PickTriangle(first, float(u));
-        const double lo = &t == first ? 0.0 : (&t - 1)->cdf;
-        *rescaled = float(std::min(0.99999994, (u - lo) / (t.cdf - lo)));
-        return t;
-    };
     double sum = 0;
     for (uint32_t k = 0; k < samples; ++k) {
         double u[4];
@@ -64,9 +58,9 @@ double EmitterFormFactor(const Scene& scene, const RayCaster& caster, uint32_t i
             u[d] -= std::floor(u[d]);
         }
         float a, b;
-        const Triangle& ti = pick(ti0, u[0], &a);
+        const Triangle& ti = PickTriangleReusing(ti0, u[0], &a);
         const Vec3 x = UniformPointOnTriangle(ti, a, float(u[1]));
-        const Triangle& tj = pick(tj0, u[2], &b);
+        const Triangle& tj = PickTriangleReusing(tj0, u[2], &b);
         const Vec3 y = UniformPointOnTriangle(tj, b, float(u[3]));
         const Vec3 d = y - x;
         const float r2 = Dot(d, d);
@@ -152,10 +146,8 @@ SparseRows EstimateFormFactors(const Scene& scene, const RayCaster& caster,
                     u[d] -= std::floor(u[d]);
                 }
                 // The first number picks the triangle and, rescaled, places the point.
-                const Triangle* first = triangles + p.first_triangle;
-                const Triangle& t = PickTriangle(first, float(u[0]));
-                const double lo = &t == first ? 0.0 : (&t - 1)->cdf;
-                const float a = float(std::min(0.99999994, (u[0] - lo) / (t.cdf - lo)));
+                float a;
+                const Triangle& t = PickTriangleReusing(triangles + p.first_triangle, u[0], &a);
                 Ray q{UniformPointOnTriangle(t, a, float(u[1])) + t.normal * scene.ray_offset(),
                       CosineDirection(t, float(u[2]), float(u[3]))};
                 Hit h = caster.Intersect(q);

@@ -28,6 +28,15 @@ inline const Triangle& PickTriangle(const Triangle* first, float u) {
 inline const Triangle& PickTriangle(const Scene& scene, const Patch& patch, float u) {
     return PickTriangle(scene.triangles().data() + patch.first_triangle, u);
 }
+// The same pick for a quasi-random u, whose digits are too precious to spend on the choice
+// alone: `rescaled` gets u's position within the chosen triangle's slice of [0, 1), to
+// place the point on it.
+inline const Triangle& PickTriangleReusing(const Triangle* first, double u, float* rescaled) {
+    const Triangle& t = PickTriangle(first, float(u));
+    const double lo = &t == first ? 0.0 : (&t - 1)->cdf;
+    *rescaled = float(std::min(0.99999994, (u - lo) / (t.cdf - lo)));
+    return t;
+}
 
 // Draws an index from a discrete distribution given as its cumulative sums (the last one
 // 1): the first index whose cumulative sum exceeds u, as std::upper_bound would find it,
