@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <utility>
 
 #include "engine/rng.h"
 #include "engine/sampling.h"
@@ -22,12 +23,13 @@ std::vector<Ray> MakeRays(const Scene& scene, uint64_t count, uint64_t seed) {
     std::vector<double> cdf;
     double acc = 0;
     for (size_t i = 0; i < scene.num_patches(); ++i) cdf.push_back(acc += scene.area(i));
+    for (double& c : cdf) c /= acc;
+    cdf.back() = 1.0;
+    const CdfTable by_area(std::move(cdf));
     std::vector<Ray> rays(count);
     Pcg32 rng(seed, 7);
     for (Ray& r : rays) {
-        double u = rng.Uniform() * acc;
-        size_t i = std::min<size_t>(std::upper_bound(cdf.begin(), cdf.end(), u) - cdf.begin(),
-                                    cdf.size() - 1);
+        const size_t i = by_area.Sample(rng.Uniform());
         const Triangle& t = PickTriangle(scene, scene.patch(i), rng.Uniform());
         float a = rng.Uniform(), b = rng.Uniform();
         r.origin = UniformPointOnTriangle(t, a, b) + t.normal * scene.ray_offset();
