@@ -3,11 +3,18 @@
 # against observed variance, every error code; the CLI contract (remote solve
 # gives the same CSV as the local one) and the README's demo script; and the service
 # benchmark (built, not run by ctest).
+# radiosity_service_test(NAME [LOG_LEVEL spdlog-level]): the server's log level while the
+# test runs, warn unless given (see test_main.cc).
 function(radiosity_service_test name)
-  add_executable(${name} ${name}.cc)
+  cmake_parse_arguments(ARG "" "LOG_LEVEL" "" ${ARGN})
+  if(NOT DEFINED ARG_LOG_LEVEL)
+    set(ARG_LOG_LEVEL warn)
+  endif()
+  add_executable(${name} ${name}.cc test_main.cc)
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/tests)
   target_compile_definitions(${name} PRIVATE
-    RADIOSITY_SERVICE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
+    RADIOSITY_SERVICE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data"
+    RADIOSITY_TEST_LOG_LEVEL=${ARG_LOG_LEVEL})
   target_link_libraries(${name} PRIVATE radiosity_service radiosity_client GTest::gtest
                         spdlog::spdlog radiosity_warnings)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
@@ -15,7 +22,7 @@ endfunction()
 
 radiosity_service_test(service_test)
 radiosity_service_test(policy_epochs_test)
-radiosity_service_test(service_errors_test)
+radiosity_service_test(service_errors_test LOG_LEVEL off)
 radiosity_service_test(variance_report_test)
 radiosity_service_test(walk_switch_test)
 

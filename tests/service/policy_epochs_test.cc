@@ -29,7 +29,6 @@
 // same numbers.
 
 #include <gtest/gtest.h>
-#include <spdlog/spdlog.h>
 #include <tbb/task_arena.h>
 
 #include <cmath>
@@ -193,9 +192,3 @@ INSTANTIATE_TEST_SUITE_P(
 
 }  // namespace
 }  // namespace rad::service::testing
-
-int main(int argc, char** argv) {
-    ::testing::InitGoogleTest(&argc, argv);
-    spdlog::set_level(spdlog::level::warn);
-    return RUN_ALL_TESTS();
-}

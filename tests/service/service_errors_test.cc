@@ -4,7 +4,6 @@
 
 #include <grpcpp/generic/generic_stub.h>
 #include <gtest/gtest.h>
-#include <spdlog/spdlog.h>
 
 #include <thread>
 
@@ -347,9 +346,3 @@ TEST(Server, HealthServiceAndReflectionAreOn) {
 
 }  // namespace
 }  // namespace rad::service::testing
-
-int main(int argc, char** argv) {
-    ::testing::InitGoogleTest(&argc, argv);
-    spdlog::set_level(spdlog::level::off);
-    return RUN_ALL_TESTS();
-}

@@ -7,7 +7,6 @@
 // loaded machine does not fail them.
 
 #include <gtest/gtest.h>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <atomic>
@@ -467,9 +466,3 @@ TEST(Service, ShutdownEndsSolvesAndStreamsGracefully) {
 
 }  // namespace
 }  // namespace rad::service::testing
-
-int main(int argc, char** argv) {
-    ::testing::InitGoogleTest(&argc, argv);
-    spdlog::set_level(spdlog::level::warn);
-    return RUN_ALL_TESTS();
-}

@@ -32,7 +32,6 @@
 // the same numbers.
 
 #include <gtest/gtest.h>
-#include <spdlog/spdlog.h>
 
 #include <cmath>
 
@@ -360,9 +359,3 @@ TEST(Prediction, UnavailableAboveThePatchLimitAndTheFormFactorLimit) {
 
 }  // namespace
 }  // namespace rad::service::testing
-
-int main(int argc, char** argv) {
-    ::testing::InitGoogleTest(&argc, argv);
-    spdlog::set_level(spdlog::level::warn);
-    return RUN_ALL_TESTS();
-}

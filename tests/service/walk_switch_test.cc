@@ -16,7 +16,6 @@
 // exact.
 
 #include <gtest/gtest.h>
-#include <spdlog/spdlog.h>
 #include <tbb/task_arena.h>
 
 #include <cmath>
@@ -238,9 +237,3 @@ TEST(WalkSwitch, BadWalkChangesAreRefusedNamingTheField) {
 
 }  // namespace
 }  // namespace rad::service::testing
-
-int main(int argc, char** argv) {
-    ::testing::InitGoogleTest(&argc, argv);
-    spdlog::set_level(spdlog::level::warn);
-    return RUN_ALL_TESTS();
-}
