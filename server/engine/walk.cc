@@ -621,7 +621,6 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
         }
         if (!result) result = std::make_unique<ChunkResult>();
         result->entries.clear();
-        result->stats = WalkStats{};
         result->closes_block = c1 % kChunkPaths == 0;
         // Only a batch's first chunk can continue a block; the accumulator's open sums are
         // not touched until that chunk is merged, so reading them here is safe.
