@@ -97,16 +97,28 @@ private:
 class ChunkSlots {
 public:
     void Begin(size_t num_patches) { index_.Reset(num_patches); }
-    // The chunk's entry for `patch`, created on first use from `init` (the open sums).
-    BlockEntry& Entry(uint32_t patch, ChunkResult* out, const Accumulator* init) {
-        uint32_t k = index_.Get(patch);
-        if (k == PatchIndex::kNone) {
-            k = uint32_t(out->entries.size());
-            index_.Set(patch, k);
-            out->entries.push_back({patch, 0, init ? init->open_sum(patch) : RgbD(),
-                                    init ? init->open_sum_sq(patch) : RgbD()});
+    // Adds one path's score for `patch` (and `paths` gathering paths) to the chunk's entry
+    // for it. A new entry, which starts from `init`'s open sums, is written once with the
+    // score already added: in a large scene nearly every entry is new.
+    [[gnu::always_inline]] void Add(uint32_t patch, uint32_t paths, const RgbD& score,
+                                    ChunkResult* out, const Accumulator* init) {
+        const uint32_t k = index_.Get(patch);
+        if (k != PatchIndex::kNone) {
+            BlockEntry& b = out->entries[k];
+            b.paths += paths;
+            b.sum += score;
+            b.sum_sq += score * score;
+            return;
         }
-        return out->entries[k];
+        index_.Set(patch, uint32_t(out->entries.size()));
+        RgbD sum, sum_sq;
+        if (init) {
+            sum = init->open_sum(patch);
+            sum_sq = init->open_sum_sq(patch);
+        }
+        sum += score;
+        sum_sq += score * score;
+        out->entries.push_back({patch, paths, sum, sum_sq});
     }
     void Prefetch(uint32_t patch) const { index_.Prefetch(patch); }
     size_t Bytes() const { return index_.Bytes(); }
@@ -153,10 +165,11 @@ public:
 
 private:
     static constexpr size_t kListLimit = 24;
-    void Append(uint32_t patch, const RgbD& s) {
-        if (size_ == list_.size()) list_.resize(std::max<size_t>(2 * size_, 2 * kListLimit));
+    [[gnu::always_inline]] void Append(uint32_t patch, const RgbD& s) {
+        if (size_ == list_.size()) [[unlikely]] Grow();
         list_[size_++] = PathScore{patch, s};
     }
+    [[gnu::noinline]] void Grow() { list_.resize(std::max<size_t>(2 * size_, 2 * kListLimit)); }
     void GoDense() {
         index_.Reset(num_patches_);
         for (size_t k = 0; k < size_; ++k) index_.Set(list_[k].patch, uint32_t(k));
@@ -560,17 +573,10 @@ private:
         ChunkSlots& slots = scratch_.slots;
         if (o.escaped) stats_.escaped_power += o.escaped_weight;
         if constexpr (kShooting) {
-            for (const PathScore& e : scores) {
-                BlockEntry& b = slots.Entry(e.patch, out_, init_);
-                b.sum += e.score;
-                b.sum_sq += e.score * e.score;
-            }
+            for (const PathScore& e : scores) slots.Add(e.patch, 0, e.score, out_, init_);
         } else {
             // Every gathering path counts for its start patch, zero score or not.
-            BlockEntry& b = slots.Entry(o.start, out_, init_);
-            ++b.paths;
-            b.sum += o.total;
-            b.sum_sq += o.total * o.total;
+            slots.Add(o.start, 1, o.total, out_, init_);
         }
     }
 
