@@ -5,27 +5,27 @@
 namespace rad {
 
 void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_block) {
-    for (const BlockEntry& e : entries) {
-        if (e.paths != 0) count_[e.patch] += e.paths;
-    }
     if (closes_block) {
         // Entries already hold the open sums of their patches; the open patches they do not
         // mention close with their open sums as they are. In a large scene the patches'
-        // sums are far from cache: fetch a few entries ahead so that the misses overlap.
-        constexpr size_t kAhead = 8;
+        // sums are far from cache, and with several threads they were last written by
+        // another core: fetch well ahead so that the misses overlap.
+        constexpr size_t kAhead = 16;
+        const bool any_open = !open_patches_.empty();
         for (size_t k = 0; k < entries.size(); ++k) {
             if (k + kAhead < entries.size()) {
                 const uint32_t q = entries[k + kAhead].patch;
                 const char* c = reinterpret_cast<const char*>(&closed_[q]);
                 __builtin_prefetch(c, 1);
                 __builtin_prefetch(c + sizeof(Sums) - 1, 1);
-                __builtin_prefetch(&open_mark_[q]);
+                if (any_open) __builtin_prefetch(&open_mark_[q]);
             }
             const BlockEntry& e = entries[k];
+            if (e.paths != 0) count_[e.patch] += e.paths;
             Sums& c = closed_[e.patch];
             c.sum += e.sum;
             c.sum_sq += e.sum_sq;
-            if (open_mark_[e.patch]) open_[e.patch] = Sums{};
+            if (any_open && open_mark_[e.patch]) open_[e.patch] = Sums{};
         }
         for (uint32_t p : open_patches_) {
             Sums& o = open_[p];
@@ -40,6 +40,7 @@ void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_
         return;
     }
     for (const BlockEntry& e : entries) {
+        if (e.paths != 0) count_[e.patch] += e.paths;
         open_[e.patch] = Sums{e.sum, e.sum_sq};
         if (!open_mark_[e.patch]) {
             open_mark_[e.patch] = 1;
