@@ -2,8 +2,10 @@
 // cutting the paths into batches.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cstring>
 #include <sstream>
+#include <thread>
 
 #include "engine/error.h"
 #include "engine/output.h"
@@ -164,7 +166,7 @@ TEST(PathsInFlight, ChosenByScenesSize) {
     EXPECT_THROW(Walker w(*small.scene, *small.caster, wo), Error);
 }
 
-TEST(Cancellation, StopsBetweenChunks) {
+TEST(Cancellation, StopsWithinChunks) {
     Loaded l = LoadForTest("builtin:cornell");
     WalkOptions wo;
     Solver solver(*l.scene, *l.caster, wo,
@@ -176,12 +178,62 @@ TEST(Cancellation, StopsBetweenChunks) {
             if (d >= 10 * kChunkPaths) stop.request_stop();
         });
     });
-    // Chunks already handed out finish; no new one starts. With 4 tokens per thread at most
-    // 2 x 4 chunks can be in flight when the stop is seen.
+    // Chunks in flight end at their next poll; the batch ends at the first one so cut, and
+    // only chunks finished before it (at most the pipeline's 4 tokens per thread) count.
     EXPECT_GE(done, 10 * kChunkPaths);
-    EXPECT_LE(done, 20 * kChunkPaths);
-    EXPECT_EQ(done % kChunkPaths, 0u);
+    EXPECT_LE(done, 18 * kChunkPaths);
+    EXPECT_EQ(done % kStopPollPaths, 0u);
     EXPECT_EQ(solver.paths_done(), done);
+}
+
+// A stop cuts chunks mid-block, on whichever paths were in flight; the solve continued to
+// the same number of paths has the same sums, bit for bit, as one that never stopped. Both
+// estimators, one path and several paths in flight per thread.
+TEST(Cancellation, StoppedAndContinuedEqualsUninterrupted) {
+    Loaded l = LoadForTest("builtin:cornell", 0.1);
+    int stops = 0, cuts = 0;  // cuts: stops that left a block open
+    for (Estimator est : {Estimator::kShooting, Estimator::kGathering}) {
+        for (int lanes : {1, kMaxLanes}) {
+            SCOPED_TRACE(::testing::Message() << (est == Estimator::kShooting ? "shooting"
+                                                                              : "gathering")
+                                              << ", " << lanes << " lane(s)");
+            WalkOptions wo;
+            wo.estimator = est;
+            wo.lanes = lanes;
+            wo.seed = 12;
+            SurvivalPolicy p =
+                MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("reflectance"), true);
+            Solver whole(*l.scene, *l.caster, wo, p);
+            Solver stopped(*l.scene, *l.caster, wo, p);
+            const uint64_t total = 64 * kChunkPaths;
+            tbb::task_arena arena(2);
+            arena.execute([&] { whole.RunBatch(total); });
+            // Stops come from another thread, half a millisecond into each batch, as a
+            // client's cancel would: the walks are then nearly always inside a chunk.
+            for (int k = 0; k < 8 && stopped.paths_done() < total; ++k) {
+                std::stop_source stop;
+                std::thread stopper([&] {
+                    std::this_thread::sleep_for(std::chrono::microseconds(500));
+                    stop.request_stop();
+                });
+                arena.execute([&] {
+                    stopped.RunBatch(total - stopped.paths_done(), stop.get_token());
+                });
+                stopper.join();
+                ++stops;
+                cuts += stopped.paths_done() % kChunkPaths != 0;
+            }
+            arena.execute([&] { stopped.RunBatch(total - stopped.paths_done()); });
+            EXPECT_EQ(stopped.paths_done(), total);
+            EXPECT_TRUE(SameSums(whole.accumulator(), stopped.accumulator()));
+            EXPECT_EQ(Csv(whole), Csv(stopped));
+        }
+    }
+    // Where a stop falls depends on timing: it can end a batch on a block boundary (when
+    // the chunk it catches is past its last poll) or come after the batch ended. At least
+    // one cut must have happened for the test to have tested anything.
+    std::printf("stops that cut a block: %d of %d\n", cuts, stops);
+    EXPECT_GT(cuts, 0);
 }
 
 }  // namespace

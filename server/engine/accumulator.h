@@ -26,7 +26,10 @@
 
 namespace rad {
 
-inline constexpr uint64_t kBlockPaths = 256;
+// Large enough that a block's paths share many of their patches, which keeps the entries
+// merged per path few; small enough that a batch of a few thousand paths still spreads
+// over the threads (a block is played by one thread).
+inline constexpr uint64_t kBlockPaths = 1024;
 
 struct PatchEstimate {
     RgbD mean;          // mean score over paths: the estimate of the reflected radiosity b

@@ -55,6 +55,7 @@ struct PathScore {
 struct alignas(64) ChunkResult {
     std::vector<BlockEntry> entries;
     bool closes_block = false;
+    bool cut = false;  // a stop ended it early: it played a prefix of its range
     WalkStats stats;
 };
 
@@ -375,10 +376,11 @@ class ChunkPlayer {
 
 public:
     ChunkPlayer(const WalkContext& ctx, const Walker& walker, ChunkScratch& scratch,
-                ChunkResult* out, const Accumulator* init)
-        : ctx_(ctx), walker_(walker), scratch_(scratch), out_(out), init_(init) {}
+                ChunkResult* out, const Accumulator* init, std::stop_token stop)
+        : ctx_(ctx), walker_(walker), scratch_(scratch), out_(out), init_(init), stop_(stop) {}
 
-    void Play(uint64_t c0, uint64_t c1) {
+    // Returns the end of the paths played: c1, or less if a stop was seen.
+    uint64_t Play(uint64_t c0, uint64_t c1) {
         c0_ = c0;
         next_ = c0;
         end_ = c1;
@@ -405,7 +407,7 @@ public:
             // In path order; in a large scene the patches' slots are fetched a few paths
             // ahead, so that their misses overlap.
             constexpr size_t kAhead = 4;
-            const std::vector<PathOutcome>& outcomes = scratch_.outcomes;
+            const std::span<const PathOutcome> outcomes(scratch_.outcomes.data(), end_ - c0);
             const std::span<const PathScore> scores(scratch_.scores);
             for (size_t i = 0; i < outcomes.size(); ++i) {
                 if (kShooting && i + kAhead < outcomes.size()) {
@@ -419,6 +421,7 @@ public:
             }
         }
         out_->stats = stats_;
+        return end_;
     }
 
 private:
@@ -427,6 +430,11 @@ private:
     // is launched at the lane's next step.
     bool StartNext(Lane& lane, int k) {
         while (next_ < end_) {
+            const uint64_t played = next_ - c0_;
+            if (played != 0 && played % kStopPollPaths == 0 && stop_.stop_requested()) {
+                end_ = next_;  // the chunk is the paths started so far
+                return false;
+            }
             const uint64_t path = next_++;
             lane.rng = Pcg32::ForPath(ctx_.seed, path);
             lane.slot = uint32_t(path - c0_);
@@ -585,6 +593,7 @@ private:
     ChunkScratch& scratch_;
     ChunkResult* out_;
     const Accumulator* init_;
+    std::stop_token stop_;
     uint64_t c0_ = 0, next_ = 0, end_ = 0;
     PathOutcome single_;  // one lane: the path in flight
     WalkStats stats_;     // counted here, on the playing thread's stack
@@ -627,7 +636,6 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
         }
         if (!result) result = std::make_unique<ChunkResult>();
         result->entries.clear();
-        result->closes_block = c1 % kChunkPaths == 0;
         // Only a batch's first chunk can continue a block; the accumulator's open sums are
         // not touched until that chunk is merged, so reading them here is safe.
         const Accumulator* init = c0 % kChunkPaths != 0 ? acc : nullptr;
@@ -635,30 +643,41 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
         for (PathScores& s : scratch.lane_scores) s.Resize(scene_.num_patches());
         auto play = [&]<bool kShooting, Transition kTransition>() {
             if (lanes_ > 1) {
-                ChunkPlayer<kShooting, kTransition, kMaxLanes>(ctx, *this, scratch,
-                                                               result.get(), init)
+                return ChunkPlayer<kShooting, kTransition, kMaxLanes>(ctx, *this, scratch,
+                                                                      result.get(), init, stop)
                     .Play(c0, c1);
             } else {
-                ChunkPlayer<kShooting, kTransition, 1>(ctx, *this, scratch, result.get(), init)
+                return ChunkPlayer<kShooting, kTransition, 1>(ctx, *this, scratch,
+                                                              result.get(), init, stop)
                     .Play(c0, c1);
             }
         };
+        uint64_t played_end;
         if (shooting) {
-            continuous ? play.template operator()<true, Transition::kContinuous>()
-                       : play.template operator()<true, Transition::kDiscrete>();
+            played_end = continuous ? play.template operator()<true, Transition::kContinuous>()
+                                    : play.template operator()<true, Transition::kDiscrete>();
         } else {
-            continuous ? play.template operator()<false, Transition::kContinuous>()
-                       : play.template operator()<false, Transition::kDiscrete>();
+            played_end = continuous ? play.template operator()<false, Transition::kContinuous>()
+                                    : play.template operator()<false, Transition::kDiscrete>();
         }
+        // A chunk cut by a stop leaves its block open, as the end of a batch would.
+        result->cut = played_end != c1;
+        result->closes_block = !result->cut && c1 % kChunkPaths == 0;
         return result;
     };
 
+    // The paths played are a prefix of the range: after the first chunk that a stop cut
+    // short, the chunks that follow it are dropped, whatever they played.
+    bool cut = false;
     auto merge_chunk = [&](std::unique_ptr<ChunkResult> r) {
-        acc->AddBlockPart(r->entries, r->closes_block);
-        if (shooting) acc->CountPaths(r->stats.paths);
-        stats->Merge(r->stats);
-        done += r->stats.paths;
-        if (on_chunk) on_chunk(done);
+        if (!cut) {
+            acc->AddBlockPart(r->entries, r->closes_block);
+            if (shooting) acc->CountPaths(r->stats.paths);
+            stats->Merge(r->stats);
+            done += r->stats.paths;
+            cut = r->cut;
+            if (on_chunk) on_chunk(done);
+        }
         std::lock_guard lock(impl.spare_mutex);
         impl.spare.push_back(std::move(r));
     };

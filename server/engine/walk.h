@@ -8,11 +8,11 @@
 // patch j, then plays the survival test at j; its total is an estimate of b_i.
 //
 // Paths run in chunks: the accumulator's blocks of kChunkPaths consecutive path indices (or
-// the part of one that a batch covers). A chunk is played by one thread with its own
-// scratch, one path at a time or, in a large scene, kMaxLanes paths interleaved so that one
-// path's cache misses overlap the others' ray casts; either way it sums, path by path in
-// index order, what its paths add to each patch. Chunks are merged into the accumulator
-// strictly in index order, one entry per patch touched.
+// the part of one that a batch covers, or that a stop cut short). A chunk is played by one
+// thread with its own scratch, one path at a time or, in a large scene, kMaxLanes paths
+// interleaved so that one path's cache misses overlap the others' ray casts; either way it
+// sums, path by path in index order, what its paths add to each patch. Chunks are merged
+// into the accumulator strictly in index order, one entry per patch touched.
 // With each path's random stream a function of (seed, path index) only, the sums are those
 // of one thread playing every path in order: the same, bit for bit, for any thread count and
 // any split into batches.
@@ -61,6 +61,10 @@ struct WalkStats {
 };
 
 inline constexpr uint64_t kChunkPaths = kBlockPaths;
+// A chunk polls the stop token after every kStopPollPaths of its paths. So a chunk that
+// starts plays at least that many (or its whole range), and a stop that comes while a batch
+// still has chunks to play leaves the batch's end inside a block, even on one thread.
+inline constexpr uint64_t kStopPollPaths = 64;
 inline constexpr int kMaxLanes = 4;
 
 class Walker {
@@ -85,9 +89,12 @@ public:
     void SetPolicy(const SurvivalPolicy& policy);
 
     // Plays paths [first, first + count), adding to `acc` and `stats`. Returns the number
-    // of paths played: all of them, unless `stop` was requested, in which case it ends
-    // after the chunks in flight. `on_chunk(paths_done)` is called after each chunk is
-    // merged (from one thread at a time).
+    // of paths played, always a prefix of the range: all of them, unless `stop` was
+    // requested, in which case no chunk is handed out any more, each one in flight ends at
+    // its next poll (a multiple of kStopPollPaths paths) and the batch at the first chunk
+    // so cut (later ones are dropped, to be replayed by the next run, bit for bit).
+    // `on_chunk(paths_done)` is called after each chunk is merged (from one thread at a
+    // time).
     uint64_t Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats* stats,
                  std::stop_token stop = {},
                  const std::function<void(uint64_t)>& on_chunk = {});

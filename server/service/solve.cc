@@ -55,8 +55,11 @@ std::string DescribeStopping(const StoppingRule& r) {
 
 // First batch of an automatic solve: small, so that the first update comes quickly and
 // the throughput it measures sizes the next one.
-constexpr uint64_t kFirstAutoBatch = 16 * rad::kChunkPaths;
+constexpr uint64_t kFirstAutoBatch = 4 * rad::kChunkPaths;
 constexpr uint64_t kMaxAutoBatch = uint64_t(1) << 24;
+// Shooting paths before a target error may end a solve: every path counts for every
+// patch, but an error estimated from a handful of paths is itself too noisy to trust.
+constexpr uint64_t kMinShootingPathsForTarget = 512;
 
 }  // namespace
 
@@ -94,7 +97,7 @@ Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
                      std::to_string(rule.max_paths) + ")");
     }
     // A variance needs two paths per patch; before that the error would read as zero.
-    min_paths_for_target_ = gathering ? 2 * sweep : 2 * rad::kChunkPaths;
+    min_paths_for_target_ = gathering ? 2 * sweep : kMinShootingPathsForTarget;
     stopping_ = rule;
     warnings_ = std::move(warnings);
     state_ = settings_.start_paused ? SolveState::kPaused : SolveState::kRunning;

@@ -50,7 +50,7 @@ class EndToEnd : public ::testing::TestWithParam<Transport> {
 };
 
 // The uploaded room, chunked into 100-byte pieces, solved in batches of 1000 paths (not a
-// multiple of the engine's 256-path chunk) to a budget that is a multiple of neither: the
+// multiple of the engine's 1,024-path chunk) to a budget that is a multiple of neither: the
 // watched final snapshot, GetResult and the CSV export all equal the offline solve with
 // the same seed, bit for bit.
 TEST_P(EndToEnd, UploadSolveWatchMatchesOfflineBitForBit) {
@@ -325,9 +325,9 @@ TEST(Service, SlowWatcherDoesNotStallTheSolveOrOtherWatchers) {
     EXPECT_EQ(slow_last, pb::SOLVE_STATE_DONE);
 }
 
-// A solve with one huge batch stops within a chunk of paths of the cancel: measured from
+// A solve with one huge batch stops within 64 paths per thread of the cancel: measured from
 // the CancelSolve call to the final update's arrival at a watcher.
-TEST(Service, CancelStopsWithinOneChunk) {
+TEST(Service, CancelStopsWithinAFewPaths) {
     TestServer server;
     RemoteClient client = server.Tcp();
     pb::SceneInfo scene = client.LoadBuiltin("builtin:cornell", 0);
@@ -348,15 +348,16 @@ TEST(Service, CancelStopsWithinOneChunk) {
     EXPECT_EQ(last.head.stop_reason(), "cancelled by a client");
     const uint64_t paths = last.head.progress().paths();
     EXPECT_GT(paths, 0u);
-    EXPECT_EQ(paths % rad::kChunkPaths, 0u);  // it stopped at a chunk boundary
-    // A chunk of 256 Cornell paths takes ~0.05 ms; the bound allows for a loaded machine.
+    EXPECT_EQ(paths % rad::kStopPollPaths, 0u);  // it stopped at one of the chunks' polls
+    // 64 Cornell paths take ~0.02 ms; the bound allows for a loaded machine.
     EXPECT_LT(latency, 0.25) << "cancel latency " << latency << " s";
     std::printf("cancel latency: %.2f ms\n", latency * 1e3);
     // The estimate so far is kept.
     EXPECT_EQ(client.GetResult(st.solve_id()).size(), 19u);
 }
 
-// Pausing interrupts a batch at a chunk boundary, which keeps determinism: a solve paused
+// Pausing interrupts a batch within 64 paths per thread, mid-block, which keeps
+// determinism (the next batch carries on from the first path not played): a solve paused
 // and resumed (and extended while paused) equals the offline solve of the same budget.
 TEST(Service, PauseResumeAndBudgetChangesKeepTheResultExact) {
     TestServer server;
