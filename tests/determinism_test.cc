@@ -194,9 +194,8 @@ TEST(Cancellation, StoppedAndContinuedEqualsUninterrupted) {
     int stops = 0, cuts = 0;  // cuts: stops that left a block open
     for (Estimator est : {Estimator::kShooting, Estimator::kGathering}) {
         for (int lanes : {1, kMaxLanes}) {
-            SCOPED_TRACE(::testing::Message() << (est == Estimator::kShooting ? "shooting"
-                                                                              : "gathering")
-                                              << ", " << lanes << " lane(s)");
+            SCOPED_TRACE(::testing::PrintToString(est) + ", " + std::to_string(lanes) +
+                         " lane(s)");
             WalkOptions wo;
             wo.estimator = est;
             wo.lanes = lanes;
