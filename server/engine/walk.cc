@@ -376,7 +376,7 @@ class ChunkPlayer {
 
 public:
     ChunkPlayer(const WalkContext& ctx, const Walker& walker, ChunkScratch& scratch,
-                ChunkResult* out, const Accumulator* init, std::stop_token stop)
+                ChunkResult* out, const Accumulator* init, const std::stop_token& stop)
         : ctx_(ctx), walker_(walker), scratch_(scratch), out_(out), init_(init), stop_(stop) {}
 
     // Returns the end of the paths played: c1, or less if a stop was seen.
@@ -593,7 +593,8 @@ private:
     ChunkScratch& scratch_;
     ChunkResult* out_;
     const Accumulator* init_;
-    std::stop_token stop_;
+    // Run's token, by reference: a copy per chunk would bump its shared reference count.
+    const std::stop_token& stop_;
     uint64_t c0_ = 0, next_ = 0, end_ = 0;
     PathOutcome single_;  // one lane: the path in flight
     WalkStats stats_;     // counted here, on the playing thread's stack

@@ -61,9 +61,9 @@ struct WalkStats {
 };
 
 inline constexpr uint64_t kChunkPaths = kBlockPaths;
-// A chunk polls the stop token after every kStopPollPaths of its paths. So a chunk that
-// starts plays at least that many (or its whole range), and a stop that comes while a batch
-// still has chunks to play leaves the batch's end inside a block, even on one thread.
+// A chunk polls the stop token after every kStopPollPaths of its paths (the pipeline polls
+// it before handing the chunk out), so a stop that comes while a chunk is played ends the
+// batch inside that chunk's block.
 inline constexpr uint64_t kStopPollPaths = 64;
 inline constexpr int kMaxLanes = 4;
 
