@@ -25,6 +25,8 @@
 #include "engine/output.h"
 #include "engine/ray_caster.h"
 #include "engine/region.h"
+#include "engine/progressive_solve.h"
+#include "engine/scene_analysis.h"
 #include "engine/solver.h"
 #include "engine/survival.h"
 #include "engine/walk.h"
@@ -40,7 +42,11 @@ double Seconds(Clock::time_point t0) {
 struct Loaded {
     Scene scene;
     std::unique_ptr<RayCaster> caster;
-    explicit Loaded(Scene s) : scene(std::move(s)), caster(MakeEmbreeRayCaster(scene)) {}
+    std::unique_ptr<SceneAnalysis> analysis;  // what the solves' policies are computed from
+    explicit Loaded(Scene s)
+        : scene(std::move(s)),
+          caster(MakeEmbreeRayCaster(scene)),
+          analysis(std::make_unique<SceneAnalysis>(scene, *caster)) {}
 };
 
 // Rays per patch for a reference: enough that the reference's own error is well below the
@@ -73,15 +79,7 @@ Reference MakeReference(const Loaded& l, uint32_t rays_per_patch, uint64_t seed)
 // (an emitter's B is mostly its exactly known E, and a small bright light would otherwise
 // dominate the norm), or every patch when all emit.
 std::vector<uint32_t> MeasuredPatches(const Scene& scene, const Region* region) {
-    if (region) return region->patches;
-    std::vector<uint32_t> out;
-    for (size_t i = 0; i < scene.num_patches(); ++i) {
-        if (scene.emission(i).IsZero()) out.push_back(uint32_t(i));
-    }
-    if (out.empty()) {
-        for (size_t i = 0; i < scene.num_patches(); ++i) out.push_back(uint32_t(i));
-    }
-    return out;
+    return region ? region->patches : NonEmittingPatches(scene);
 }
 
 // Area-weighted relative RMS error of B against the reference over `patches`:
@@ -94,20 +92,6 @@ double RelativeRmsError(const Scene& scene, const Solver& solver, const Referenc
         for (int c = 0; c < 3; ++c) {
             double d = r.radiosity[c] - ref.radiosity[i][c];
             num += scene.area(i) * d * d;
-            den += scene.area(i) * ref.radiosity[i][c] * ref.radiosity[i][c];
-        }
-    }
-    return den > 0 ? std::sqrt(num / den) : 0;
-}
-
-// The same measure of the reported standard errors.
-double ReportedRelativeError(const Scene& scene, const Solver& solver,
-                             const ReferenceSolution& ref, const std::vector<uint32_t>& patches) {
-    double num = 0, den = 0;
-    for (uint32_t i : patches) {
-        PatchResult r = solver.Result(i);
-        for (int c = 0; c < 3; ++c) {
-            num += scene.area(i) * r.variance[c];
             den += scene.area(i) * ref.radiosity[i][c] * ref.radiosity[i][c];
         }
     }
@@ -170,64 +154,50 @@ struct MethodRun {
     std::string note;
 };
 
-// Plays `method` for `seconds`, sampling the error as it goes. Gathering with
-// radiosity-driven survival first shoots (alpha = R) for a fifth of the time and takes its
-// running estimate as the coarse solution; both phases pool.
+// Plays `method` for `seconds`, sampling the error after every batch (batches growing
+// 1.3-fold, evenly spread over log time). Gathering with radiosity-driven survival first
+// shoots (alpha = R) for a fifth of the time and then switches to its policy, evaluated
+// from the running estimate; both phases pool.
 MethodRun RunMethod(const Loaded& l, const Reference& ref, const Method& method,
                     double seconds, uint64_t seed, const Region* region) {
     const Scene& scene = l.scene;
     MethodRun run;
     run.method = method;
     const std::vector<uint32_t> measured = MeasuredPatches(scene, region);
-    WalkOptions wo;
-    wo.estimator = method.estimator;
-    wo.starts = method.starts;
-    wo.seed = seed;
-    if (region && method.estimator == Estimator::kGathering) wo.start_patches = region->patches;
-    PolicySpec spec = PolicySpec::Parse(method.policy);
-    PolicyContext ctx;
-    ctx.form_factors = &ref.f;
+    const PolicySpec spec = PolicySpec::Parse(method.policy);
     const bool pilot = spec.needs_estimate();
     if (pilot) run.method.name += " (after 20% shooting)";
-    WalkOptions first = wo;
-    if (pilot) first.estimator = Estimator::kShooting;
-    Solver solver(scene, *l.caster, first,
-                  pilot ? MakeSurvivalPolicy(scene, PolicySpec::Parse("reflectance"), true)
-                        : MakeSurvivalPolicy(scene, spec, true, ctx));
-    auto flag = [&] {
-        VarianceCheck check = CheckVariance(scene, *l.caster, solver.policy());
-        run.flagged = !check.variance_exists() || !check.variance_estimate_reliable();
-        if (run.flagged) run.note = check.Warnings()[0];
-    };
-    if (!pilot) flag();
-    const uint64_t sweep = method.estimator == Estimator::kGathering && !pilot
-                               ? solver.walker().sweep_paths()
-                               : 1;
-    uint64_t batch = std::max<uint64_t>(2048, sweep);
-    auto t0 = Clock::now();
+    SolveOptions o;
+    o.walk.estimator = pilot ? Estimator::kShooting : method.estimator;
+    o.walk.starts = method.starts;
+    o.walk.seed = seed;
+    o.policy = pilot ? PolicySpec::Parse("reflectance") : spec;
+    if (region) o.region = region->text;
+    o.stopping.max_seconds = seconds;
+    o.batch_paths = 2048;
+    o.batch_growth = 1.3;
+    ProgressiveSolve solve(scene, *l.caster, *l.analysis, o);
     bool switched = !pilot;
-    while (true) {
-        solver.RunBatch(batch);
-        double t = Seconds(t0);
-        run.samples.push_back({t, RelativeRmsError(scene, solver, ref.solution, measured),
-                               ReportedRelativeError(scene, solver, ref.solution, measured),
-                               solver.stats().paths, solver.stats().rays});
+    const auto t0 = Clock::now();
+    for (double t = 0; solve.StopReason(t).empty();) {
+        solve.RunBatch({}, t);
+        t = Seconds(t0);
+        run.samples.push_back({t, RelativeRmsError(scene, solve.solver(), ref.solution, measured),
+                               region ? solve.RelativeError(region->patches)
+                                      : solve.RelativeError(),
+                               solve.solver().stats().paths, solve.solver().stats().rays});
         if (!switched && t >= 0.2 * seconds) {
-            std::vector<RgbD> coarse = solver.ReflectedEstimate();
-            ctx.reflected = &coarse;
-            solver.SetWalkOptions(wo);
-            solver.SetPolicy(MakeSurvivalPolicy(scene, spec, true, ctx));
-            flag();
+            SolveChange change;
+            change.policy = spec;
+            change.walk = WalkChange{method.estimator, method.starts, {}, {}};
+            solve.ScheduleChange(std::move(change));
             switched = true;
-            batch = std::max(batch, solver.walker().sweep_paths());
-        }
-        if (t >= seconds) break;
-        batch = uint64_t(double(batch) * 1.3);
-        if (switched && method.estimator == Estimator::kGathering) {
-            const uint64_t s = solver.walker().sweep_paths();
-            batch = (batch + s - 1) / s * s;
         }
     }
+    solve.WaitForVerdicts();
+    const VarianceVerdict verdict = solve.Progress(Seconds(t0)).variance;
+    run.flagged = verdict.unreliable;
+    if (run.flagged) run.note = verdict.warning;
     return run;
 }
 
@@ -471,11 +441,15 @@ int PredictCommand(const PredictArgs& a) {
     Reference ref = MakeReference(l, rays, 0x5eed);
     std::vector<RgbD> b(l.scene.num_patches());
     for (size_t i = 0; i < b.size(); ++i) b[i] = ref.solution.radiosity[i] - RgbD(l.scene.emission(i));
+    const PolicySpec spec = PolicySpec::Parse(a.policy);
+    std::vector<double> importance;
     PolicyContext ctx;
     ctx.reflected = &b;
-    ctx.form_factors = &ref.f;
-    SurvivalPolicy policy =
-        MakeSurvivalPolicy(l.scene, PolicySpec::Parse(a.policy), !a.no_clamp, ctx);
+    if (spec.needs_importance()) {
+        importance = ReceivedImportance(l.scene, ref.f, ParseRegion(l.scene, spec.region).patches);
+        ctx.importance = &importance;
+    }
+    SurvivalPolicy policy = MakeSurvivalPolicy(l.scene, spec, !a.no_clamp, ctx);
     const Estimator est = a.estimator == "gathering" ? Estimator::kGathering : Estimator::kShooting;
     Prediction p = Predict(l.scene, ref.f, ref.solution, policy, est);
     std::printf("scene %s: %zu patches, estimator %s, policy %s\n", l.scene.name().c_str(),

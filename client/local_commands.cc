@@ -11,12 +11,12 @@
 
 #include "engine/bench.h"
 #include "engine/error.h"
-#include "engine/form_factors.h"
 #include "engine/obj_loader.h"
 #include "engine/output.h"
 #include "engine/ray_caster.h"
 #include "engine/region.h"
-#include "engine/solver.h"
+#include "engine/progressive_solve.h"
+#include "engine/scene_analysis.h"
 #include "engine/survival.h"
 
 namespace rad::cli {
@@ -78,102 +78,76 @@ void AddSolveFlags(CLI::App* solve, SolveArgs* s, bool with_outputs) {
     }
 }
 
+rad::SolveOptions ToSolveOptions(const SolveArgs& a) {
+    rad::SolveOptions o;
+    o.walk.estimator =
+        a.estimator == "gathering" ? rad::Estimator::kGathering : rad::Estimator::kShooting;
+    o.walk.starts = a.starts == "area" ? rad::Starts::kArea : rad::Starts::kUniform;
+    o.walk.transition = a.transition == "continuous" ? rad::Transition::kContinuous
+                                                     : rad::Transition::kDiscrete;
+    o.walk.seed = a.seed;
+    o.policy = rad::PolicySpec::Parse(a.policy);
+    o.clamp = !a.no_clamp;
+    o.region = a.region;
+    o.stopping.max_paths = a.paths;
+    return o;
+}
+
+void ShowNotices(rad::ProgressiveSolve& solve) {
+    for (const rad::SolveNotice& n : solve.TakeNotices()) {
+        switch (n.kind) {
+            case rad::SolveNotice::Kind::kWarning:
+                Warn(n.text);
+                break;
+            case rad::SolveNotice::Kind::kNote:
+                std::cerr << "radiosity: note: " << n.text << "\n";
+                break;
+            default:
+                break;  // epochs and verdicts show in the summary
+        }
+    }
+}
+
 int Solve(const SolveArgs& a) {
     const auto t_start = Clock::now();
     rad::Scene scene = LoadWithWarnings(a.scene, a.max_edge);
-    rad::WalkOptions wo;
-    wo.estimator = a.estimator == "gathering" ? rad::Estimator::kGathering
-                                              : rad::Estimator::kShooting;
-    wo.starts = a.starts == "area" ? rad::Starts::kArea : rad::Starts::kUniform;
-    wo.transition = a.transition == "continuous" ? rad::Transition::kContinuous
-                                                 : rad::Transition::kDiscrete;
-    wo.seed = a.seed;
-    std::optional<rad::Region> region;
-    if (!a.region.empty()) {
-        region = rad::ParseRegion(scene, a.region);
-        if (wo.estimator == rad::Estimator::kGathering) wo.start_patches = region->patches;
-    }
     auto caster = rad::MakeEmbreeRayCaster(scene);
-
-    // Adaptive policies need what they are computed from: importance-driven a sparse F (a
-    // coarse one is enough), radiosity-driven without a file a coarse solution, which a
-    // pilot of a tenth of the paths (shooting, alpha = R) provides; its samples pool.
-    const rad::PolicySpec spec = rad::PolicySpec::Parse(a.policy);
-    rad::SparseRows coarse_f;
-    rad::PolicyContext ctx;
-    if (spec.needs_form_factors()) {
-        rad::FormFactorOptions fo;
-        fo.rays_per_patch = uint32_t(std::clamp<double>(4e6 / scene.num_patches(), 16, 1024));
-        coarse_f = rad::EstimateFormFactors(scene, *caster, fo);
-        ctx.form_factors = &coarse_f;
-    }
-    const bool pilot = spec.needs_estimate();
-    const uint64_t pilot_paths =
-        pilot ? std::min(a.paths, std::max<uint64_t>(rad::kBlockPaths, a.paths / 10)) : 0;
-    rad::WalkOptions first = wo;
-    if (pilot) first.estimator = rad::Estimator::kShooting;
-    rad::SurvivalPolicy policy =
-        pilot ? rad::MakeSurvivalPolicy(scene, rad::PolicySpec::Parse("reflectance"), true)
-              : rad::MakeSurvivalPolicy(scene, spec, !a.no_clamp, ctx);
-    rad::Solver solver(scene, *caster, first, std::move(policy));
-
-    // Say loudly when the policy's variance, or the estimate of it, does not exist.
-    std::string variance_note = "ok";
-    auto check_policy = [&] {
-        const rad::SurvivalPolicy& p = solver.policy();
-        for (const auto& w : p.Warnings()) Warn(w);
-        if (p.clamped_patches > 0) {
-            std::cerr << "radiosity: note: the clamp alpha >= R^2 + " << rad::kClampEpsilon
-                      << " raised alpha on " << p.clamped_patches << " patch(es)\n";
-        }
-        rad::VarianceCheck check = rad::CheckVariance(scene, *caster, p);
-        for (const auto& w : check.Warnings()) Warn(w);
-        const char* verdict = !check.variance_exists() ? "INFINITE (reported variance meaningless)"
-                              : !check.variance_estimate_reliable() ? "UNRELIABLE"
-                                                                    : "ok";
-        char buf[200];
-        std::snprintf(buf, sizeof buf, "%s (rho %.4g, fourth-moment rho %.4g, %s)", verdict,
-                      check.rho, check.rho_fourth, check.estimated ? "estimated" : "bounds");
-        variance_note = buf;
-    };
-    if (!pilot) check_policy();
-    if (wo.estimator == rad::Estimator::kGathering && a.paths < solver.walker().sweep_paths()) {
-        throw rad::Error(rad::ErrorCode::kInvalidArgument,
-                         "gathering with --starts " + a.starts + " on this scene needs at least " +
-                             std::to_string(solver.walker().sweep_paths()) +
-                             " paths (--paths), so that every patch gets a path");
-    }
+    rad::SceneAnalysis analysis(scene, *caster);
+    rad::ProgressiveSolve solve(scene, *caster, analysis, ToSolveOptions(a));
+    ShowNotices(solve);
 
     const bool tty = isatty(STDERR_FILENO);
     const auto t0 = Clock::now();
     double last_report = 0;
     bool reported = false;
-    auto progress = [&](uint64_t done) {
-        double t = Seconds(t0);
-        if (t < last_report + 1.0) return;
+    for (double t = 0; solve.StopReason(t).empty(); t = Seconds(t0)) {
+        solve.RunBatch({}, t);
+        ShowNotices(solve);
+        t = Seconds(t0);
+        if (t < last_report + 1.0) continue;
         last_report = t;
         reported = true;
+        const rad::WalkStats& st = solve.solver().stats();
         std::fprintf(stderr, "%spaths %s/%s  rays %s  %s rays/s  elapsed %.1f s%s",
-                     tty ? "\r" : "", Human(double(done)).c_str(),
-                     Human(double(a.paths)).c_str(), Human(double(solver.stats().rays)).c_str(),
-                     Human(solver.stats().rays / t).c_str(), t, tty ? "" : "\n");
-    };
-    if (pilot) {
-        solver.RunBatch(pilot_paths, {}, progress);
-        std::vector<rad::RgbD> coarse = solver.ReflectedEstimate();
-        ctx.reflected = &coarse;
-        solver.SetWalkOptions(wo);
-        solver.SetPolicy(rad::MakeSurvivalPolicy(scene, spec, !a.no_clamp, ctx));
-        std::cerr << "radiosity: note: " << pilot_paths
-                  << " pilot paths (shooting, alpha = R) gave the coarse solution for "
-                  << spec.text << "; their samples are kept\n";
-        check_policy();
+                     tty ? "\r" : "", Human(double(solve.paths_done())).c_str(),
+                     Human(double(a.paths)).c_str(), Human(double(st.rays)).c_str(),
+                     Human(st.rays / t).c_str(), t, tty ? "" : "\n");
     }
-    solver.RunBatch(a.paths - solver.paths_done(), {}, progress);
     const double wall = Seconds(t0);
     if (reported && tty) std::fputc('\n', stderr);
+    solve.WaitForVerdicts();
+    ShowNotices(solve);
 
-    const rad::WalkStats& st = solver.stats();
+    const rad::SolveProgress p = solve.Progress(wall);
+    const rad::VarianceVerdict& v = p.variance;
+    const char* verdict = v.pending               ? "pending"
+                          : !v.variance_exists()  ? "INFINITE (reported variance meaningless)"
+                          : !v.estimate_reliable() ? "UNRELIABLE"
+                                                   : "ok";
+    char variance_note[200];
+    std::snprintf(variance_note, sizeof variance_note,
+                  "%s (rho %.4g, fourth-moment rho %.4g, %s)", verdict, v.rho, v.rho_fourth,
+                  v.estimated ? "estimated" : "bounds");
     std::printf(
         "scene %s: %zu patches from %zu faces, %zu emitters\n"
         "estimator %s, transition %s, policy %s\n"
@@ -182,20 +156,19 @@ int Solve(const SolveArgs& a) {
         "(R^2/alpha)_ave %.4f, relative standard error %.4g, variance %s\n"
         "wall time %.3f s (walks), %.3f s (total), %s rays/s\n",
         scene.name().c_str(), scene.num_patches(), scene.num_faces(), scene.emitters().size(),
-        a.estimator.c_str(), a.transition.c_str(), solver.policy().description.c_str(),
-        (unsigned long long)st.paths, (unsigned long long)st.rays, st.mean_path_length(),
-        (unsigned long long)st.escaped, st.rays ? double(st.escaped) / st.rays : 0.0,
-        (unsigned long long)st.back_faces, (unsigned long long)st.truncated,
-        solver.policy().ratio_ave, solver.RelativeStandardError(), variance_note.c_str(), wall,
-        Seconds(t_start),
-        Human(st.rays / std::max(wall, 1e-9)).c_str());
-    if (solver.policy().biased()) Warn("the reported B is biased low by the length cap");
-    if (region) {
-        std::printf("region %s: %zu patches, relative standard error %.4g\n", a.region.c_str(),
-                    region->patches.size(), solver.RelativeStandardError(region->patches));
+        a.estimator.c_str(), a.transition.c_str(), p.policy.c_str(),
+        (unsigned long long)p.paths, (unsigned long long)p.rays, p.mean_path_length,
+        (unsigned long long)p.escaped_rays, p.rays ? double(p.escaped_rays) / p.rays : 0.0,
+        (unsigned long long)p.back_face_hits, (unsigned long long)p.truncated_paths,
+        p.ratio_ave, p.relative_error, variance_note, wall, Seconds(t_start),
+        Human(p.rays / std::max(wall, 1e-9)).c_str());
+    if (p.biased) Warn("the reported B is biased low by the length cap");
+    if (!p.region.empty()) {
+        std::printf("region %s: %zu patches, relative standard error %.4g\n",
+                    a.region.c_str(), p.region_patches, p.region_relative_error);
     }
 
-    auto results = solver.Results();
+    auto results = solve.Results();
     if (!a.csv.empty()) rad::WriteCsvFile(a.csv, scene, results);
     if (!a.png.empty()) rad::WritePng(a.png, scene, *caster, results);
     return 0;

@@ -7,8 +7,10 @@ add_library(radiosity_engine STATIC
   engine/form_factors.cc
   engine/obj_loader.cc
   engine/output.cc
+  engine/progressive_solve.cc
   engine/region.cc
   engine/scene.cc
+  engine/scene_analysis.cc
   engine/solver.cc
   engine/survival.cc
   engine/walk.cc

@@ -6,6 +6,7 @@
 
 #include "engine/error.h"
 #include "engine/form_factors.h"
+#include "engine/scene_analysis.h"
 #include "engine/region.h"
 #include "exact_box.h"
 #include "test_util.h"
@@ -103,9 +104,11 @@ TEST(Adaptive, AdaptivePoliciesAreUnbiased) {
     const Scene& s = *l.scene;
     std::vector<RgbD> b = ExactReflected(s);
     SparseRows f = Rows(l, 20000);
+    std::vector<double> importance =
+        ReceivedImportance(s, f, ParseRegion(s, "patches:0").patches);
     PolicyContext ctx;
     ctx.reflected = &b;
-    ctx.form_factors = &f;
+    ctx.importance = &importance;
     for (auto [estimator, policy] :
          {std::pair{Estimator::kGathering, std::string("radiosity-driven")},
           std::pair{Estimator::kShooting, std::string("importance-driven:patches:0")}}) {
@@ -173,9 +176,10 @@ TEST(Adaptive, ImportanceDrivenShootingBeatsAlphaEqualROnTheRegion) {
     Loaded l = LoadForTest("builtin:rooms", 0.25);
     const Scene& s = *l.scene;
     SparseRows f = Rows(l, 2000);
-    PolicyContext ctx;
-    ctx.form_factors = &f;
     Region region = ParseRegion(s, "material:far_wall");
+    std::vector<double> importance = ReceivedImportance(s, f, region.patches);
+    PolicyContext ctx;
+    ctx.importance = &importance;
     WalkOptions wo;
     wo.seed = 31;
     double inv_eff[2];

@@ -35,6 +35,9 @@ struct SolveOptions {
     std::string region;  // region of interest (region.h); empty = none
     StoppingRule stopping;
     uint64_t batch_paths = 0;  // paths per batch; 0 = automatic (ProgressiveSolve)
+    // With batch_paths: each batch this many times the one before (> 1), as convergence
+    // charts want samples spread evenly over log time; 0 = every batch batch_paths.
+    double batch_growth = 0;
 };
 
 // Where the policy in force stands on the existence of its variance (CheckVariance), and

@@ -8,9 +8,6 @@
 #include <sstream>
 
 #include "engine/error.h"
-#include "engine/form_factors.h"
-#include "engine/output.h"
-#include "engine/region.h"
 
 namespace rad {
 namespace {
@@ -66,17 +63,20 @@ std::vector<float> ScaleToMeanReflectance(const Scene& scene, const std::vector<
     return out;
 }
 
-// q_i = largest channel of b_i = B_i - E_i, from a result CSV or the running estimate.
-std::vector<double> CoarseReflected(const Scene& scene, const PolicySpec& spec,
-                                    const PolicyContext& context) {
+// q_i = largest channel of b_i = B_i - E_i (radiosity-driven) or I_i - V_i
+// (importance-driven), as the caller computed it.
+std::vector<double> AdaptiveInput(const Scene& scene, const PolicySpec& spec,
+                                  const PolicyContext& context) {
     const size_t n = scene.num_patches();
     std::vector<double> q(n);
-    if (!spec.path.empty()) {
-        std::vector<PatchResult> results = ReadCsvFile(spec.path, scene);
-        for (size_t i = 0; i < n; ++i) {
-            q[i] = (results[i].radiosity - RgbD(scene.emission(i))).MaxComponent();
+    if (spec.kind == PolicySpec::Kind::kImportanceDriven) {
+        if (!context.importance || context.importance->size() != n) {
+            throw Error(ErrorCode::kFailedPrecondition,
+                        "policy '" + spec.text +
+                            "' needs the received importance of its region, solved on the "
+                            "scene's form factors");
         }
-        return q;
+        return *context.importance;
     }
     if (!context.reflected || context.reflected->size() != n) {
         throw Error(ErrorCode::kFailedPrecondition,
@@ -86,23 +86,6 @@ std::vector<double> CoarseReflected(const Scene& scene, const PolicySpec& spec,
     }
     for (size_t i = 0; i < n; ++i) q[i] = (*context.reflected)[i].MaxComponent();
     return q;
-}
-
-// q_i = I_i - V_i with I = V + diag(R) F I, V = 1 on the region (largest channel of R).
-std::vector<double> ReceivedImportance(const Scene& scene, const PolicySpec& spec,
-                                       const PolicyContext& context) {
-    if (!context.form_factors) {
-        throw Error(ErrorCode::kFailedPrecondition,
-                    "policy '" + spec.text + "' needs form factors to solve for importance");
-    }
-    const size_t n = scene.num_patches();
-    Region region = ParseRegion(scene, spec.region);
-    std::vector<double> v(n, 0.0), r(n);
-    for (uint32_t i : region.patches) v[i] = 1;
-    for (size_t i = 0; i < n; ++i) r[i] = scene.reflectance(i).MaxComponent();
-    std::vector<double> importance = SolveNeumann(*context.form_factors, r, v, 1e-10);
-    for (size_t i = 0; i < n; ++i) importance[i] -= v[i];
-    return importance;
 }
 
 }  // namespace
@@ -226,9 +209,7 @@ SurvivalPolicy MakeSurvivalPolicy(const Scene& scene, const PolicySpec& spec, bo
         }
         case PolicySpec::Kind::kRadiosityDriven:
         case PolicySpec::Kind::kImportanceDriven: {
-            std::vector<double> q = spec.kind == PolicySpec::Kind::kRadiosityDriven
-                                        ? CoarseReflected(scene, spec, context)
-                                        : ReceivedImportance(scene, spec, context);
+            const std::vector<double> q = AdaptiveInput(scene, spec, context);
             raw = ScaleToMeanReflectance(scene, q, spec);
             adaptive = true;
             break;

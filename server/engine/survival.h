@@ -39,20 +39,22 @@ struct PolicySpec {
     // Parses reflectance | constant:C | infinite:L | file:PATH | radiosity-driven[:CSV] |
     // importance-driven:REGION; throws rad::Error.
     static PolicySpec Parse(std::string_view text);
-    // Whether the policy needs form factors to be evaluated (see PolicyContext).
-    bool needs_form_factors() const { return kind == Kind::kImportanceDriven; }
+    // Whether the policy needs the received importance to be evaluated (PolicyContext).
+    bool needs_importance() const { return kind == Kind::kImportanceDriven; }
     // Whether it needs a coarse solution when no file is given.
     bool needs_estimate() const { return kind == Kind::kRadiosityDriven && path.empty(); }
 };
 
-struct SparseRows;
-
-// What the adaptive policies are computed from.
+// What the adaptive policies are computed from, computed by the caller (a result file
+// read, a linear solve: see ProgressiveSolve and SceneAnalysis), so that evaluating a
+// policy here is O(patches) and reads nothing.
 struct PolicyContext {
-    // b = B - E per patch from a coarse solution (radiosity-driven without a file).
+    // b = B - E per patch from a coarse solution (radiosity-driven): the running estimate
+    // or a result CSV.
     const std::vector<RgbD>* reflected = nullptr;
-    // Sparse form factors (importance-driven: I = V + diag(R) F I).
-    const SparseRows* form_factors = nullptr;
+    // The received importance I - V per patch (importance-driven: I = V + diag(R) F I,
+    // V = 1 on the region; SceneAnalysis::ReceivedImportance).
+    const std::vector<double>* importance = nullptr;
 };
 
 // The clamp's epsilon: alpha_i >= R_i^2 + kClampEpsilon keeps the variance finite.

@@ -224,10 +224,7 @@ SolveSettings SettingsFromProto(const pb::SolveOptions& o,
     return s;
 }
 
-PolicyRequest PolicyFromProto(const pb::SurvivalPolicy& p, const LoadedScene& loaded,
-                              size_t max_form_factor_bytes,
-                              std::vector<std::string>* warnings) {
-    const rad::Scene& scene = loaded.scene;
+PolicyRequest PolicyFromProto(const pb::SurvivalPolicy& p, const rad::Scene& scene) {
     rad::PolicySpec spec;
     if (p.alpha_size() > 0) {
         if (!p.spec().empty()) {
@@ -250,21 +247,10 @@ PolicyRequest PolicyFromProto(const pb::SurvivalPolicy& p, const LoadedScene& lo
     }
     PolicyRequest request;
     request.clamp = !p.no_clamp();
-    if (spec.needs_estimate()) {
-        request.deferred = std::move(spec);
-        return request;
-    }
-    rad::PolicyContext context;
-    if (spec.needs_form_factors()) {
-        rad::ParseRegion(scene,
-                         spec.region);  // a bad region fails before the ray casting
-        context.form_factors = &loaded.FormFactors(max_form_factor_bytes);
-    }
-    request.policy = rad::MakeSurvivalPolicy(scene, spec, request.clamp, context);
-    if (warnings) {
-        for (std::string& w : request.policy->Warnings())
-            warnings->push_back(std::move(w));
-    }
+    // What needs no large computation fails here, before the request is accepted; the
+    // solve evaluates the policy where it applies.
+    rad::ProgressiveSolve::ValidatePolicy(scene, spec, request.clamp);
+    request.spec = std::move(spec);
     return request;
 }
 
@@ -329,6 +315,8 @@ void ToProto(const Progress& p, pb::Progress* out) {
     out->set_rho_estimated(p.variance.estimated);
     out->set_variance_unreliable(p.variance.unreliable);
     out->set_variance_warning(p.variance.warning);
+    out->set_variance_pending(p.variance.pending);
+    out->set_biased(p.biased);
     out->set_estimator(ToProto(p.estimator));
     out->set_walk(p.walk);
     out->set_region(p.region);

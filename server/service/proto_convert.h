@@ -32,11 +32,9 @@ SolveSettings SettingsFromProto(const pb::SolveOptions& options,
                                 const pb::StoppingRule& stopping, bool start_paused);
 StoppingRule StoppingFromProto(const pb::StoppingRule& stopping);
 void CheckStoppingValue(const char* field, double value);
-// Evaluates a policy request on `scene` (importance-driven ones with the scene's form
-// factors, built here on first use); the warnings it draws are appended to `warnings`.
-PolicyRequest PolicyFromProto(const pb::SurvivalPolicy& policy, const LoadedScene& scene,
-                              size_t max_form_factor_bytes,
-                              std::vector<std::string>* warnings);
+// A policy request validated on `scene` (what can be checked without large
+// computations: the solve evaluates it where it applies).
+PolicyRequest PolicyFromProto(const pb::SurvivalPolicy& policy, const rad::Scene& scene);
 
 // A walk change, with its region parsed on `scene`; throws INVALID_ARGUMENT naming the
 // field.

@@ -193,25 +193,15 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::StartSolve(
             for (const std::string& w : scene->scene.warnings()) {
                 warnings.push_back(scene->scene.name() + ": " + w);
             }
-            PolicyRequest policy =
-                PolicyFromProto(request->options().policy(), *scene,
-                                limits_.max_form_factor_bytes, &warnings);
-            if (!policy.policy) {
-                ThrowInvalid(
-                    "policy '" + policy.deferred.text +
-                    "' follows the solve's running estimate, which a new solve does "
-                    "not have: start with another policy and switch to it with "
-                    "UpdateSolve (radiosity refine --policy " +
-                    policy.deferred.text + ")");
-            }
+            settings.policy =
+                *PolicyFromProto(request->options().policy(), scene->scene).spec;
             uint64_t number;
             {
                 std::lock_guard lock(mu_);
                 number = next_solve_++;
             }
             solve = std::make_shared<Solve>("solve-" + std::to_string(number), scene,
-                                            settings, std::move(*policy.policy),
-                                            std::move(warnings), &shares_);
+                                            settings, std::move(warnings), &shares_);
             {
                 std::lock_guard lock(mu_);
                 solves_.emplace(number, solve);
@@ -289,14 +279,10 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::UpdateSolve(
             const pb::UpdateSolveRequest& r = *request;
             std::optional<PolicyRequest> policy;
             if (r.has_policy()) {
-                policy = PolicyFromProto(r.policy(), solve->scene(),
-                                         limits_.max_form_factor_bytes, nullptr);
+                policy = PolicyFromProto(r.policy(), solve->scene().scene);
             }
             if (r.has_walk()) {
-                if (!policy) {
-                    policy.emplace();
-                    policy->keep_policy = true;
-                }
+                if (!policy) policy.emplace();  // the policy in force goes on
                 policy->walk = WalkRequestFromProto(r.walk(), solve->scene().scene);
             }
             // The action first: if the state forbids it, nothing else changes either.

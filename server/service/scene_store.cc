@@ -79,7 +79,8 @@ const rad::ReferenceSolution& LoadedScene::Reference(size_t max_bytes,
 }
 
 size_t LoadedScene::MemoryBytes() const {
-    return base_bytes + form_factor_bytes_.load() + reference_bytes_.load();
+    return base_bytes + form_factor_bytes_.load() + reference_bytes_.load() +
+           (analysis ? analysis->MemoryBytes() : 0);
 }
 
 void SceneStore::CheckRoom() const {
@@ -157,6 +158,8 @@ std::shared_ptr<const LoadedScene> SceneStore::Add(rad::Scene scene, double max_
     auto loaded = std::make_shared<LoadedScene>("scene-" + std::to_string(number),
                                                 std::move(scene), max_edge);
     loaded->caster = rad::MakeEmbreeRayCaster(loaded->scene);
+    loaded->analysis = std::make_unique<rad::SceneAnalysis>(
+        loaded->scene, *loaded->caster, limits_.max_form_factor_bytes);
     loaded->base_bytes = loaded->scene.MemoryBytes() + loaded->caster->MemoryBytes();
     loaded->load_seconds = std::chrono::duration<double>(Clock::now() - t0).count();
     {

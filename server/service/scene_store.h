@@ -18,6 +18,7 @@
 #include "engine/form_factors.h"
 #include "engine/ray_caster.h"
 #include "engine/scene.h"
+#include "engine/scene_analysis.h"
 #include "service/limits.h"
 
 namespace rad::service {
@@ -40,6 +41,9 @@ struct LoadedScene {
     std::string id;
     rad::Scene scene;
     std::unique_ptr<rad::RayCaster> caster;
+    // What the solves' policies and variance checks are computed from (shared by every
+    // solve on the scene; SceneAnalysis is thread-safe).
+    std::unique_ptr<rad::SceneAnalysis> analysis;
     double max_edge = 0;
     double load_seconds = 0;
     size_t base_bytes = 0;               // scene arrays + ray caster

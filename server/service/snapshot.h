@@ -16,6 +16,7 @@
 #include <thread>
 #include <vector>
 
+#include "engine/solve_options.h"
 #include "engine/solver.h"
 
 namespace rad::service {
@@ -47,21 +48,11 @@ struct SolveEvent {
     std::string description;
 };
 
-// When a solve stops by itself; zero fields are rules not in force.
-struct StoppingRule {
-    uint64_t max_paths = 0;
-    double max_seconds = 0;
-    double target_relative_error = 0;
-};
-
-// Where the policy in force stands on the existence of its variance (CheckVariance), and
-// whether an earlier epoch's samples make the pooled variance untrustworthy.
-struct VarianceStatus {
-    double rho = 0, rho_fourth = 0;
-    bool estimated = false;  // radii estimated on a sparse F, not the per-patch bounds
-    bool unreliable = false;
-    std::string warning;  // empty unless `unreliable`
-};
+// When a solve stops by itself (the engine's rule).
+using StoppingRule = rad::StoppingRule;
+// Where the policy in force stands on the existence of its variance, and whether an
+// earlier epoch's samples make the pooled variance untrustworthy (the engine's verdict).
+using VarianceStatus = rad::VarianceVerdict;
 
 // The closed-form prediction for one policy epoch (prediction.h).
 struct PredictionReport {
@@ -88,6 +79,7 @@ struct Progress {
     uint32_t threads = 0;
     int64_t unix_nanos = 0;  // when the snapshot was taken
     VarianceStatus variance;
+    bool biased = false;  // a length cap is in force: B is biased low
     rad::Estimator estimator = rad::Estimator::kShooting;
     std::string walk;    // the walk in force, for people
     std::string region;  // the region of interest's text; empty = none

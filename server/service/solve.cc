@@ -23,23 +23,6 @@ const char* EstimatorName(rad::Estimator e) {
     return e == rad::Estimator::kShooting ? "shooting" : "gathering";
 }
 
-std::string DescribeWalk(const rad::WalkOptions& w, const std::string& region,
-                         size_t region_patches) {
-    std::ostringstream s;
-    const bool gathering = w.estimator == rad::Estimator::kGathering;
-    s << EstimatorName(w.estimator);
-    if (gathering) {
-        s << (w.starts == rad::Starts::kArea ? ", area starts" : ", uniform starts");
-    }
-    s << (w.transition == rad::Transition::kContinuous ? ", continuous transitions"
-                                                       : ", discrete transitions");
-    if (!region.empty()) {
-        s << (gathering ? ", from region " : ", region ") << region << " ("
-          << region_patches << " patches" << (gathering ? ")" : ", for reports)");
-    }
-    return s.str();
-}
-
 std::string DescribeStopping(const StoppingRule& r) {
     std::ostringstream s;
     const char* sep = "";
@@ -52,14 +35,6 @@ std::string DescribeStopping(const StoppingRule& r) {
     if (!*sep) s << "no stopping rule (runs until cancelled)";
     return s.str();
 }
-
-// First batch of an automatic solve: small, so that the first update comes quickly and
-// the throughput it measures sizes the next one.
-constexpr uint64_t kFirstAutoBatch = 4 * rad::kChunkPaths;
-constexpr uint64_t kMaxAutoBatch = uint64_t(1) << 24;
-// Shooting paths before a target error may end a solve: every path counts for every
-// patch, but an error estimated from a handful of paths is itself too noisy to trust.
-constexpr uint64_t kMinShootingPathsForTarget = 512;
 
 }  // namespace
 
@@ -82,45 +57,40 @@ int ThreadShares::ShareFor(int cap) const {
 }
 
 Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
-             SolveSettings settings, rad::SurvivalPolicy policy,
-             std::vector<std::string> warnings, ThreadShares* shares)
+             SolveSettings settings, std::vector<std::string> warnings,
+             ThreadShares* shares)
     : id_(std::move(id)), scene_(std::move(scene)), settings_(settings), shares_(shares) {
-    solver_ = std::make_unique<rad::Solver>(scene_->scene, *scene_->caster,
-                                            settings_.walk, std::move(policy));
-    const bool gathering = settings_.walk.estimator == rad::Estimator::kGathering;
-    const uint64_t sweep = solver_->walker().sweep_paths();
-    const StoppingRule& rule = settings_.stopping;
-    if (gathering && rule.max_paths > 0 && rule.max_paths < sweep) {
-        ThrowInvalid("gathering on this scene needs a path budget of at least " +
-                     std::to_string(sweep) +
-                     " paths, so that every patch gets a path (got " +
-                     std::to_string(rule.max_paths) + ")");
-    }
-    // A variance needs two paths per patch; before that the error would read as zero.
-    min_paths_for_target_ = gathering ? 2 * sweep : kMinShootingPathsForTarget;
-    stopping_ = rule;
+    rad::SolveOptions options;
+    options.walk = settings_.walk;
+    options.walk.start_patches.clear();  // the core takes them from the region
+    options.policy = settings_.policy;
+    options.clamp = !settings_.no_clamp;
+    options.region = settings_.region_text;
+    options.stopping = settings_.stopping;
+    options.batch_paths = settings_.batch_paths;
+    core_ = std::make_unique<rad::ProgressiveSolve>(scene_->scene, *scene_->caster,
+                                                    *scene_->analysis, options);
+    stopping_ = settings_.stopping;
     warnings_ = std::move(warnings);
     state_ = settings_.start_paused ? SolveState::kPaused : SolveState::kRunning;
-    region_text_ = settings_.region_text;
-    region_patches_ = settings_.region_patches;
-    // Off the gRPC threads (StartSolve builds a solve on a job thread), and before the
-    // first snapshot, so that the StartSolve response and every update carry it.
-    variance_ = CheckPolicyVariance(*scene_, solver_->policy());
-    if (variance_.unreliable) warnings_.push_back(variance_.warning);
-    const rad::SurvivalPolicy& p = solver_->policy();
+    const rad::SurvivalPolicy& p = core_->solver().policy();
     std::ostringstream start;
     start << "started: " << EstimatorName(settings_.walk.estimator) << ", policy "
-          << p.description << " ((R^2/alpha)_ave " << p.ratio_ave << "), seed "
-          << settings_.walk.seed << ", " << DescribeStopping(rule)
-          << (region_text_.empty() ? "" : ", region " + region_text_)
+          << p.description << " ((R^2/alpha)_ave " << p.ratio_ave << ")";
+    if (core_->pilot_running()) {
+        start << " as the pilot of " << settings_.policy.text << " (shooting, "
+              << rad::ProgressiveSolve::PilotPaths(settings_.stopping.max_paths)
+              << " paths)";
+    }
+    start << ", seed " << settings_.walk.seed << ", " << DescribeStopping(stopping_)
+          << (settings_.region_text.empty() ? "" : ", region " + settings_.region_text)
           << (settings_.predict ? ", with predictions" : "")
           << (settings_.start_paused ? ", paused" : "");
+    std::lock_guard lock(mu_);
     AddEvent(EventKind::kStarted, start.str());
     for (const std::string& w : warnings_) AddEvent(EventKind::kWarning, w);
-    {
-        std::lock_guard lock(mu_);
-        BeginEpoch();
-    }
+    HandleNotices();  // the policy's warnings, and its verdict if the bounds settle it
+    BeginEpoch();
     scene_->solves.fetch_add(1);
 }
 
@@ -152,7 +122,7 @@ void Solve::Start() {
         "solve started id={} scene={} patches={} estimator={} policy=\"{}\" seed={} "
         "batch_paths={} threads={} stopping=\"{}\"",
         id_, scene_->id, s.num_patches(), EstimatorName(settings_.walk.estimator),
-        solver_->policy().description, settings_.walk.seed, settings_.batch_paths,
+        core_->solver().policy().description, settings_.walk.seed, settings_.batch_paths,
         settings_.threads, DescribeStopping(stopping_));
     if (settings_.predict) predictor_ = std::thread([this] { PredictLoop(); });
     worker_ = std::thread([this] { Run(); });
@@ -160,7 +130,7 @@ void Solve::Start() {
 
 void Solve::BeginEpoch() {
     if (!settings_.predict) return;
-    const uint32_t epoch = uint32_t(solver_->policy_epoch());
+    const uint32_t epoch = uint32_t(core_->solver().policy_epoch());
     prediction_arrived_ = false;
     if (scene_->scene.num_patches() > settings_.max_predict_patches) {
         // Says why at once; no baseline either, as nothing would be compared with it.
@@ -173,11 +143,11 @@ void Solve::BeginEpoch() {
         prediction_arrived_ = true;
         return;
     }
-    observer_.Begin(*solver_);
+    observer_.Begin(core_->solver());
     prediction_ = PredictionReport();
     prediction_.state = PredictionReport::State::kPending;
     prediction_.epoch = epoch;
-    prediction_job_ = MakePredictionJob(*solver_);
+    prediction_job_ = MakePredictionJob(core_->solver());
     predictor_wake_.notify_one();
 }
 
@@ -288,20 +258,24 @@ void Solve::Cancel(const std::string& reason) {
 }
 
 void Solve::ChangePolicy(PolicyRequest policy, std::optional<uint64_t> at_paths) {
+    rad::SolveChange change;
+    change.policy = std::move(policy.spec);
+    change.clamp = policy.clamp;
+    if (policy.walk) {
+        const WalkRequest& w = *policy.walk;
+        change.walk = rad::WalkChange{w.estimator, w.starts, w.transition, {}};
+        if (w.region) change.walk->region = w.region->text;
+    }
+    change.at_paths = at_paths.value_or(0);
     {
         std::lock_guard lock(mu_);
         CheckActive("change the policy of");
         // Not interrupting the batch keeps the switch at a boundary the batch size (or
         // at_paths) fixes, so a run with a policy change is as reproducible as one
         // without.
-        pending_policy_ = std::move(policy);
-        pending_policy_at_ = at_paths.value_or(0);
+        pending_change_ = std::move(change);
     }
     wake_.notify_all();
-}
-
-bool Solve::PolicyDue() const {
-    return pending_policy_ && solver_->paths_done() >= pending_policy_at_;
 }
 
 void Solve::ChangeStopping(std::optional<uint64_t> max_paths,
@@ -320,15 +294,50 @@ void Solve::ChangeStopping(std::optional<uint64_t> max_paths,
 }
 
 void Solve::AddEvent(EventKind kind, std::string description) {
+    AddEvent(kind, std::move(description), core_ ? core_->paths_done() : 0,
+             core_ ? uint32_t(core_->solver().policy_epoch()) : 0);
+}
+
+void Solve::AddEvent(EventKind kind, std::string description, uint64_t paths,
+                     uint32_t epoch) {
     SolveEvent e;
     e.sequence = uint32_t(events_.size() + 1);
     e.kind = kind;
     e.batch_index = batch_index_;
-    e.paths = solver_ ? solver_->paths_done() : 0;
-    e.policy_epoch = solver_ ? uint32_t(solver_->policy_epoch()) : 0;
+    e.paths = paths;
+    e.policy_epoch = epoch;
     e.description = std::move(description);
     events_.push_back(std::move(e));
     events_view_ = std::make_shared<const std::vector<SolveEvent>>(events_);
+}
+
+bool Solve::HandleNotices() {
+    bool any = false;
+    for (rad::SolveNotice& n : core_->TakeNotices()) {
+        any = true;
+        using Kind = rad::SolveNotice::Kind;
+        switch (n.kind) {
+            case Kind::kWarning:
+                warnings_.push_back(n.text);
+                AddEvent(EventKind::kWarning, std::move(n.text), n.paths, n.epoch);
+                break;
+            case Kind::kWalkChanged:
+                spdlog::info("solve walk changed id={} epoch={} \"{}\"", id_, n.epoch, n.text);
+                AddEvent(EventKind::kWalkChanged, std::move(n.text), n.paths, n.epoch);
+                break;
+            case Kind::kPolicyChanged:
+                spdlog::info("solve policy changed id={} epoch={} \"{}\"", id_, n.epoch,
+                             n.text);
+                AddEvent(EventKind::kPolicyChanged, std::move(n.text), n.paths, n.epoch);
+                BeginEpoch();
+                break;
+            case Kind::kNote:
+            case Kind::kVerdict:
+                spdlog::info("solve note id={} epoch={} \"{}\"", id_, n.epoch, n.text);
+                break;
+        }
+    }
+    return any;
 }
 
 double Solve::RunningSeconds() const {
@@ -354,12 +363,13 @@ void Solve::Finish(SolveState state, std::string reason) {
     state_ = state;
     stop_reason_ = std::move(reason);
     AddEvent(EventKind::kFinished, std::string(StateName(state)) + ": " + stop_reason_);
-    const rad::WalkStats& st = solver_->stats();
+    const rad::WalkStats& st = core_->solver().stats();
     spdlog::info(
-        "solve {} id={} reason=\"{}\" paths={} rays={} seconds={:.3f} rse={:.4g} "
+        "solve {} id={} reason=\"{}\" paths={} rays={} seconds={:.3f} error={:.4g} "
         "epochs={}",
         state == SolveState::kCancelled ? "cancelled" : "ended", id_, stop_reason_,
-        st.paths, st.rays, RunningSeconds(), latest_rse_, solver_->policy_epoch() + 1);
+        st.paths, st.rays, RunningSeconds(), core_->RelativeError(),
+        core_->solver().policy_epoch() + 1);
 }
 
 void Solve::PublishSnapshot(bool with_patches) {
@@ -370,47 +380,44 @@ void Solve::PublishSnapshot(bool with_patches) {
     p.unix_nanos = std::chrono::duration_cast<std::chrono::nanoseconds>(
                        std::chrono::system_clock::now().time_since_epoch())
                        .count();
-    // The solver belongs to the worker (or to Start, before the worker exists), so it is
-    // read without the lock; only the fields clients change need it.
-    const rad::WalkStats& st = solver_->stats();
+    // The core belongs to the worker (or to the constructor, before the worker exists),
+    // so it is read without the lock; only the fields clients change need it.
+    double running_seconds;
+    {
+        std::lock_guard lock(mu_);
+        running_seconds = RunningSeconds();
+    }
+    const rad::SolveProgress c = core_->Progress(running_seconds);
     p.batch_index = batch_index_;
-    p.paths = solver_->paths_done();
-    p.rays = st.rays;
-    p.escaped_rays = st.escaped;
-    p.back_face_hits = st.back_faces;
-    p.truncated_paths = st.truncated;
-    p.relative_standard_error = latest_rse_ = solver_->RelativeStandardError();
-    p.policy = solver_->policy().description;
-    p.ratio_ave = solver_->policy().ratio_ave;
-    p.policy_epoch = uint32_t(solver_->policy_epoch());
+    p.paths = c.paths;
+    p.rays = c.rays;
+    p.escaped_rays = c.escaped_rays;
+    p.back_face_hits = c.back_face_hits;
+    p.truncated_paths = c.truncated_paths;
+    p.relative_standard_error = c.relative_error;
+    p.policy = c.policy;
+    p.ratio_ave = c.ratio_ave;
+    p.policy_epoch = c.policy_epoch;
     p.threads = uint32_t(threads_);
-    p.variance = variance_;
-    if (!inherited_warning_.empty()) {
-        p.variance.unreliable = true;
-        p.variance.warning +=
-            (p.variance.warning.empty() ? "" : "; ") + inherited_warning_;
-    }
-    const rad::WalkOptions& walk = solver_->walker().options();
-    p.estimator = walk.estimator;
-    p.walk = DescribeWalk(walk, region_text_, region_patches_.size());
-    p.region = region_text_;
-    p.region_patches = region_patches_.size();
-    p.epoch_paths = p.paths - epoch_start_paths_;
-    if (!region_patches_.empty()) {
-        p.region_relative_standard_error =
-            solver_->RelativeStandardError(region_patches_);
-    }
+    p.variance = c.variance;
+    p.biased = c.biased;
+    p.estimator = c.walk.estimator;
+    p.walk = c.walk_text;
+    p.region = c.region;
+    p.region_patches = c.region_patches;
+    p.epoch_paths = c.epoch_paths;
+    p.region_relative_standard_error = c.region_relative_error;
+    p.elapsed_seconds = running_seconds;
     if (settings_.predict &&
         scene_->scene.num_patches() <= settings_.max_predict_patches) {
-        observer_.Measure(*solver_, &p);
+        observer_.Measure(core_->solver(), &p);
     }
     if (with_patches) {
-        snap->results =
-            std::make_shared<const std::vector<rad::PatchResult>>(solver_->Results());
-        auto paths =
-            std::make_shared<std::vector<uint64_t>>(solver_->scene().num_patches());
+        const rad::Solver& solver = core_->solver();
+        snap->results = std::make_shared<const std::vector<rad::PatchResult>>(solver.Results());
+        auto paths = std::make_shared<std::vector<uint64_t>>(solver.scene().num_patches());
         for (size_t i = 0; i < paths->size(); ++i) {
-            (*paths)[i] = solver_->accumulator().paths(i);
+            (*paths)[i] = solver.accumulator().paths(i);
         }
         snap->paths = std::move(paths);
     }
@@ -421,28 +428,7 @@ void Solve::PublishSnapshot(bool with_patches) {
         snap->state = state_;
         snap->stop_reason = stop_reason_;
         snap->events = events_view_;
-        p.elapsed_seconds = RunningSeconds();
-        // ETA to the first rule that will hold, at the rate so far.
-        const double rate = p.elapsed_seconds > 0 ? p.paths / p.elapsed_seconds : 0;
-        double eta = std::numeric_limits<double>::infinity();
-        if (stopping_.max_seconds > 0) {
-            eta = std::min(eta, std::max(0.0, stopping_.max_seconds - p.elapsed_seconds));
-        }
-        if (rate > 0 && stopping_.max_paths > 0) {
-            eta = std::min(
-                eta, double(stopping_.max_paths > p.paths ? stopping_.max_paths - p.paths
-                                                          : 0) /
-                         rate);
-        }
-        if (rate > 0 && stopping_.target_relative_error > 0 &&
-            p.relative_standard_error > 0) {
-            const double ratio =
-                p.relative_standard_error / stopping_.target_relative_error;
-            const double needed =
-                double(std::max(p.paths, min_paths_for_target_)) * ratio * ratio;
-            eta = std::min(eta, std::max(0.0, needed - double(p.paths)) / rate);
-        }
-        p.eta_seconds = rad::service::IsFinal(state_) ? 0 : std::isfinite(eta) ? eta : -1;
+        p.eta_seconds = rad::service::IsFinal(state_) ? 0 : c.eta_seconds;
     }
     hub_.Publish(std::move(snap));
     publish_seconds_ = SecondsSince(t0);
@@ -466,7 +452,7 @@ void Solve::Run() {
         spdlog::error("solve failed id={} error=\"{}\"", id_, message);
         PublishSnapshot(/*with_patches=*/true);
     }
-    solver_.reset();  // the final snapshot keeps the results; the accumulators can go
+    core_.reset();  // the final snapshot keeps the results; the accumulators can go
     {
         std::lock_guard lock(mu_);
         predictor_quit_ = true;  // nothing would publish what it found now
@@ -476,136 +462,26 @@ void Solve::Run() {
     hub_.Close();
 }
 
-Solve::PreparedChange Solve::PrepareChange(PolicyRequest request) const {
-    PreparedChange c;
-    if (request.walk) {
-        const WalkRequest& r = *request.walk;
-        rad::WalkOptions w = solver_->walker().options();
-        if (r.estimator) w.estimator = *r.estimator;
-        if (r.starts) w.starts = *r.starts;
-        if (r.transition) w.transition = *r.transition;
-        c.region_text = region_text_;
-        c.region_patches = region_patches_;
-        if (r.region) {
-            // Shooting ignores start patches; keeping them lets a later switch back to
-            // gathering find the region in force.
-            w.start_patches = r.region->patches;
-            c.region_text = r.region->text;
-            c.region_patches = r.region->patches;
-        }
-        c.walk = std::move(w);
-    }
-    c.kept = request.keep_policy;
-    if (request.keep_policy) {
-        c.policy = solver_->policy();
-    } else if (request.policy) {
-        c.policy = std::move(*request.policy);
-    } else {
-        // radiosity-driven: alpha from the estimate of b the solve has now.
-        const std::vector<rad::RgbD> reflected = solver_->ReflectedEstimate();
-        rad::PolicyContext context;
-        context.reflected = &reflected;
-        c.policy = rad::MakeSurvivalPolicy(scene_->scene, request.deferred, request.clamp,
-                                           context);
-    }
-    c.variance = CheckPolicyVariance(*scene_, c.policy);
-    return c;
-}
-
-void Solve::ApplyChange(PreparedChange c) {
-    const uint64_t paths = solver_->paths_done();
-    if (variance_.unreliable && paths > epoch_start_paths_ &&
-        inherited_warning_.empty()) {
-        // The pooled variance is sum_e n_e Var_e / n^2: one epoch without a finite
-        // (or estimable) Var_e that played paths spoils it for good.
-        std::ostringstream w;
-        w << "epoch " << solver_->policy_epoch() << " (policy "
-          << solver_->policy().description << ", paths " << epoch_start_paths_ << " to "
-          << paths << ") had rho " << variance_.rho << ", fourth-moment rho "
-          << variance_.rho_fourth
-          << " and its samples stay in the pooled estimate, so the reported variance "
-             "stays UNRELIABLE";
-        inherited_warning_ = w.str();
-    }
-    if (c.walk) {
-        solver_->SetWalkOptions(*c.walk);
-        region_text_ = std::move(c.region_text);
-        region_patches_ = std::move(c.region_patches);
-        if (c.walk->estimator == rad::Estimator::kGathering) {
-            // The target error waits until every start patch has two paths of its own.
-            min_paths_for_target_ = std::max(min_paths_for_target_,
-                                             paths + 2 * solver_->walker().sweep_paths());
-        }
-    }
-    std::vector<std::string> warnings;
-    if (!c.kept) {
-        warnings = c.policy.Warnings();
-        if (c.variance.unreliable) warnings.push_back(c.variance.warning);
-    }
-    solver_->SetPolicy(std::move(c.policy));
-    variance_ = std::move(c.variance);
-    epoch_start_paths_ = paths;
-    const rad::SurvivalPolicy& p = solver_->policy();
-    if (c.walk) {
-        const std::string walk =
-            DescribeWalk(*c.walk, region_text_, region_patches_.size());
-        AddEvent(EventKind::kWalkChanged,
-                 "walk " + walk + " from path " + std::to_string(paths) + " (epoch " +
-                     std::to_string(solver_->policy_epoch()) + ")");
-        spdlog::info("solve walk changed id={} epoch={} walk=\"{}\" paths={}", id_,
-                     solver_->policy_epoch(), walk, paths);
-    }
-    std::ostringstream d;
-    d << "policy " << p.description << " from path " << paths << " (epoch "
-      << solver_->policy_epoch() << ", (R^2/alpha)_ave " << p.ratio_ave << ")";
-    AddEvent(EventKind::kPolicyChanged, d.str());
-    for (std::string& w : warnings) {
-        warnings_.push_back(w);
-        AddEvent(EventKind::kWarning, std::move(w));
-    }
-    spdlog::info(
-        "solve policy changed id={} epoch={} policy=\"{}\" ratio_ave={:.4f} rho={:.4g} "
-        "rho_fourth={:.4g} paths={}",
-        id_, solver_->policy_epoch(), p.description, p.ratio_ave, variance_.rho,
-        variance_.rho_fourth, paths);
-    BeginEpoch();
-}
-
 bool Solve::ApplyRequests(std::unique_lock<std::mutex>& lock) {
     bool changed = false;  // something a paused solve must tell its watchers
     for (;;) {
         if (TakePrediction()) changed = true;
-        if (PolicyDue()) {
-            PolicyRequest request = std::move(*pending_policy_);
-            pending_policy_.reset();
-            changed = true;
-            const std::string text = request.keep_policy ? "in force"
-                                     : request.policy    ? request.policy->description
-                                                         : request.deferred.text;
-            const bool with_walk = request.walk.has_value();
-            // Evaluating a policy and checking its variance take O(patches), and ray
-            // casting when the bounds fail: without the lock, which gRPC threads take.
+        if (HandleNotices()) changed = true;  // verdicts that came in meanwhile
+        if (pending_change_) {
+            rad::SolveChange change = std::move(*pending_change_);
+            pending_change_.reset();
+            // The core applies it at its path count (now, if that has passed): evaluating
+            // a policy is O(patches), and ray casting for importance, so without the lock,
+            // which gRPC threads take.
             lock.unlock();
-            std::optional<PreparedChange> change;
-            std::string error;
-            try {
-                change = PrepareChange(std::move(request));
-            } catch (const rad::Error& e) {
-                error = e.what();
-            }
+            core_->ScheduleChange(std::move(change));
             lock.lock();
-            if (!change) {
-                AddEvent(EventKind::kWarning,
-                         "policy " + text + " not applied" +
-                             (with_walk ? " (nor the walk change)" : "") + ": " + error);
-                spdlog::warn("solve policy not applied id={} policy=\"{}\" error=\"{}\"",
-                             id_, text, error);
-                continue;
-            }
-            ApplyChange(std::move(*change));
+            HandleNotices();
+            changed = true;
         }
         if (stopping_changed_) {
             stopping_changed_ = false;
+            core_->SetStopping(stopping_);
             AddEvent(EventKind::kStoppingChanged,
                      "stopping rule: " + DescribeStopping(stopping_));
             spdlog::info("solve stopping changed id={} stopping=\"{}\"", id_,
@@ -621,7 +497,7 @@ bool Solve::ApplyRequests(std::unique_lock<std::mutex>& lock) {
             LeaveRunning();
             state_ = SolveState::kPaused;
             AddEvent(EventKind::kPaused, "paused");
-            spdlog::info("solve paused id={} paths={}", id_, solver_->paths_done());
+            spdlog::info("solve paused id={} paths={}", id_, core_->paths_done());
             changed = true;
         }
         if (state_ == SolveState::kPaused) {
@@ -632,7 +508,7 @@ bool Solve::ApplyRequests(std::unique_lock<std::mutex>& lock) {
                 changed = false;
             }
             wake_.wait(lock, [&] {
-                return cancel_wanted_ || resume_wanted_ || PolicyDue() ||
+                return cancel_wanted_ || resume_wanted_ || pending_change_ ||
                        stopping_changed_ || prediction_arrived_;
             });
             if (resume_wanted_) {
@@ -640,7 +516,7 @@ bool Solve::ApplyRequests(std::unique_lock<std::mutex>& lock) {
                 state_ = SolveState::kRunning;
                 EnterRunning();
                 AddEvent(EventKind::kResumed, "resumed");
-                spdlog::info("solve resumed id={} paths={}", id_, solver_->paths_done());
+                spdlog::info("solve resumed id={} paths={}", id_, core_->paths_done());
                 // Watchers learn at once, not after the next batch.
                 lock.unlock();
                 PublishSnapshot(/*with_patches=*/false);
@@ -649,23 +525,9 @@ bool Solve::ApplyRequests(std::unique_lock<std::mutex>& lock) {
             continue;
         }
         // Running: does a stopping rule hold?
-        const uint64_t paths = solver_->paths_done();
-        const StoppingRule& r = stopping_;
-        if (r.max_paths > 0 && paths >= r.max_paths) {
-            Finish(SolveState::kDone,
-                   "path budget reached (" + std::to_string(paths) + " paths)");
-            return false;
-        }
-        if (r.max_seconds > 0 && RunningSeconds() >= r.max_seconds) {
-            Finish(SolveState::kDone, "time budget reached");
-            return false;
-        }
-        if (r.target_relative_error > 0 && paths >= min_paths_for_target_ &&
-            latest_rse_ <= r.target_relative_error) {
-            std::ostringstream d;
-            d << "target relative error reached (" << latest_rse_
-              << " <= " << r.target_relative_error << ")";
-            Finish(SolveState::kDone, d.str());
+        std::string reason = core_->StopReason(RunningSeconds());
+        if (!reason.empty()) {
+            Finish(SolveState::kDone, std::move(reason));
             return false;
         }
         return true;
@@ -675,18 +537,9 @@ bool Solve::ApplyRequests(std::unique_lock<std::mutex>& lock) {
 void Solve::RunLoop() {
     std::optional<tbb::task_arena> arena;
     int arena_threads = 0;
-    uint64_t auto_batch = kFirstAutoBatch;
     std::unique_lock lock(mu_);
     if (state_ == SolveState::kRunning) EnterRunning();
     while (ApplyRequests(lock)) {
-        uint64_t n = settings_.batch_paths ? settings_.batch_paths : auto_batch;
-        const StoppingRule rule = stopping_;
-        const uint64_t done_before = solver_->paths_done();
-        if (rule.max_paths > 0) n = std::min(n, rule.max_paths - done_before);
-        if (pending_policy_ && pending_policy_at_ > done_before) {
-            n = std::min(n,
-                         pending_policy_at_ - done_before);  // end a batch at the switch
-        }
         batch_stop_ = std::stop_source();
         std::stop_source stop = batch_stop_;
         const double seconds_before = RunningSeconds();
@@ -697,35 +550,22 @@ void Solve::RunLoop() {
             arena.emplace(threads_);
             arena_threads = threads_;
         }
-        const auto t0 = Clock::now();
-        auto on_chunk = [&](uint64_t) {
-            if (rule.max_seconds > 0 &&
-                seconds_before + SecondsSince(t0) >= rule.max_seconds) {
-                stop.request_stop();
-            }
-        };
-        arena->execute([&] { solver_->RunBatch(n, stop.get_token(), on_chunk); });
-        const double batch_seconds = SecondsSince(t0);
-        const uint64_t played = solver_->paths_done() - done_before;
+        arena->execute([&] { core_->RunBatch(stop.get_token(), seconds_before); });
+        lock.lock();
         ++batch_index_;
+        HandleNotices();  // what the core applied at the new boundary
+        lock.unlock();
         PublishSnapshot(hub_.TakePatchDemand());
-
-        if (!settings_.batch_paths && played == n && batch_seconds > 0) {
-            // Size the next batch for kAutoBatchSeconds (or 20 times the snapshot's cost,
-            // for scenes so large that computing a snapshot takes a while), growing at
-            // most 8-fold per batch, in whole chunks.
-            const double target = std::max(kAutoBatchSeconds, 20 * publish_seconds_);
-            double want =
-                std::min(double(8 * auto_batch), played / batch_seconds * target);
-            auto_batch =
-                std::clamp<uint64_t>(uint64_t(want) / rad::kChunkPaths * rad::kChunkPaths,
-                                     rad::kChunkPaths, kMaxAutoBatch);
-        }
+        core_->SetBatchOverhead(publish_seconds_);
         lock.lock();
     }
-    // The final update carries the prediction for the last epoch, even when the solve
-    // ended before it was ready.
+    // The final update carries the verdicts and the prediction for the last epoch, even
+    // when the solve ended before they were ready.
     if (state_ == SolveState::kDone) {
+        lock.unlock();
+        core_->WaitForVerdicts(predictor_stop_.get_token());
+        lock.lock();
+        HandleNotices();
         wake_.wait(lock, [&] { return !PredictionBusy() || predictor_quit_; });
     }
     TakePrediction();

@@ -1,9 +1,11 @@
 // File: solve.h
-// One progressive solve as a server-side resource: the engine's Solver driven batch by
-// batch on a worker thread of its own (never a gRPC thread), in a tbb::task_arena sized
-// to the solve's fair share of the server's threads. Between batches the worker applies
-// the refinements clients asked for (policy, stopping rule, pause, cancel), checks the
-// stopping rule and publishes a Snapshot through the solve's SnapshotHub.
+// One progressive solve as a server-side resource: the engine's ProgressiveSolve (which
+// owns policies, epochs, batch sizing, stopping rules and the variance verdicts) driven
+// batch by batch on a worker thread of its own (never a gRPC thread), in a
+// tbb::task_arena sized to the solve's fair share of the server's threads. What is left
+// here is serving: the state machine (running, paused, final), handing clients' requests
+// to the core at batch boundaries, events, predictions and publishing a Snapshot through
+// the solve's SnapshotHub.
 //
 // Determinism: the engine seeds each path by (seed, path index) and sums paths in index
 // order whatever the batches (walk.h), so a solve that ends exactly at its path budget is
@@ -22,8 +24,8 @@
 #include <thread>
 #include <vector>
 
+#include "engine/progressive_solve.h"
 #include "engine/region.h"
-#include "engine/solver.h"
 #include "engine/survival.h"
 #include "engine/walk.h"
 #include "service/prediction.h"
@@ -57,19 +59,18 @@ struct WalkRequest {
     std::optional<rad::Region> region;  // an empty region: none (every patch starts)
 };
 
-// A survival policy a client asked for: evaluated at once, or (radiosity-driven) a spec
-// the solve evaluates from its own running estimate at the boundary where it applies;
-// or, with only a walk change, the policy in force carried into a new epoch.
+// A survival policy a client asked for, validated (ProgressiveSolve::ValidatePolicy) and
+// evaluated by the solve at the boundary where it applies; or, with only a walk change,
+// the policy in force carried into a new epoch.
 struct PolicyRequest {
-    std::optional<rad::SurvivalPolicy> policy;
-    rad::PolicySpec deferred;  // when `policy` is empty and not `keep_policy`
+    std::optional<rad::PolicySpec> spec;  // empty: keep the policy in force
     bool clamp = true;
-    bool keep_policy = false;
     std::optional<WalkRequest> walk;
 };
 
 struct SolveSettings {
     rad::WalkOptions walk;
+    rad::PolicySpec policy;  // validated
     uint64_t batch_paths = 0;  // 0 = automatic
     int threads = 0;           // cap; 0 = the fair share
     StoppingRule stopping;
@@ -83,17 +84,13 @@ struct SolveSettings {
     size_t max_form_factor_bytes = 0;
 };
 
-// Automatic batches aim at this much running time, so that watchers see a few updates
-// per second whatever the scene, and the per-batch work stays a small fraction.
-inline constexpr double kAutoBatchSeconds = 0.2;
-
 class Solve {
 public:
-    // `policy` has been validated on the scene; `warnings` are the scene's and the
-    // policy's, shown to users. Throws rad::Error for options the scene cannot take.
+    // `warnings` are the scene's, shown to users. Throws rad::Error for options the
+    // scene cannot take.
     Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
-          SolveSettings settings, rad::SurvivalPolicy policy,
-          std::vector<std::string> warnings, ThreadShares* shares);
+          SolveSettings settings, std::vector<std::string> warnings,
+          ThreadShares* shares);
     ~Solve();  // cancels and joins
     Solve(const Solve&) = delete;
     Solve& operator=(const Solve&) = delete;
@@ -102,7 +99,6 @@ public:
 
     const std::string& id() const { return id_; }
     const LoadedScene& scene() const { return *scene_; }
-    const std::shared_ptr<const LoadedScene>& scene_ptr() const { return scene_; }
     const SolveSettings& settings() const { return settings_; }
     SnapshotHub& hub() { return hub_; }
 
@@ -112,11 +108,11 @@ public:
     void Resume();
     void Cancel(const std::string& reason);
     // At the first boundary with at least `at_paths` paths played (a batch is cut there);
-    // unset = the next boundary. A newer change replaces one not yet applied. A policy
-    // evaluated from the running estimate (radiosity-driven) is evaluated there; if that
-    // fails, the solve keeps its policy and walk and says why in a warning event. The
-    // walk change, if any, applies at the same boundary; the variance check (and the
-    // prediction, if asked for) is redone for what is then in force.
+    // unset = the next boundary. A newer change replaces one not yet applied. The policy
+    // is evaluated there (radiosity-driven from the running estimate); if that fails,
+    // the solve keeps its policy and walk and says why in a warning event. The walk
+    // change, if any, applies at the same boundary; the variance verdict (and the
+    // prediction, if asked for) follows for what is then in force.
     void ChangePolicy(PolicyRequest policy, std::optional<uint64_t> at_paths = {});
     void ChangeStopping(std::optional<uint64_t> max_paths,
                         std::optional<double> max_seconds,
@@ -134,21 +130,11 @@ public:
     void Join();
 
 private:
-    // A policy (and walk) change ready to apply: evaluated, and its variance checked.
-    struct PreparedChange {
-        rad::SurvivalPolicy policy;
-        bool kept = false;  // the policy in force, carried into a new epoch
-        std::optional<rad::WalkOptions> walk;
-        std::string region_text;  // with `walk`: the region in force after it
-        std::vector<uint32_t> region_patches;
-        VarianceStatus variance;
-    };
-
     void Run();
     void RunLoop();
-    // The worker, without mu_: evaluates a request against the solve's state now.
-    PreparedChange PrepareChange(PolicyRequest request) const;
-    void ApplyChange(PreparedChange change);  // mu_ held
+    // mu_ held: turns the core's notices into events, warnings and epochs; whether there
+    // were any.
+    bool HandleNotices();
     // Starts the epoch's bookkeeping: observer baseline and prediction job (mu_ held).
     void BeginEpoch();
     void PredictLoop();  // the predictor thread
@@ -158,6 +144,8 @@ private:
     // Applies what clients asked for since the last boundary; returns false once final.
     bool ApplyRequests(std::unique_lock<std::mutex>& lock);
     void AddEvent(EventKind kind, std::string description);  // mu_ held
+    void AddEvent(EventKind kind, std::string description, uint64_t paths,
+                  uint32_t epoch);  // mu_ held
     void PublishSnapshot(bool with_patches);                 // mu_ not held
     double RunningSeconds() const;                           // mu_ held
     void CheckActive(const char* what) const;                // mu_ held
@@ -169,8 +157,8 @@ private:
     const std::shared_ptr<const LoadedScene> scene_;
     const SolveSettings settings_;
     ThreadShares* const shares_;
-    std::unique_ptr<rad::Solver> solver_;  // the worker's; freed when the solve ends
-    uint64_t min_paths_for_target_ = 0;
+    // The worker's (and the constructor's); freed when the solve ends.
+    std::unique_ptr<rad::ProgressiveSolve> core_;
     SnapshotHub hub_;
 
     mutable std::mutex mu_;
@@ -180,9 +168,8 @@ private:
     bool resume_wanted_ = false;
     bool cancel_wanted_ = false;
     std::string cancel_reason_;
-    std::optional<PolicyRequest> pending_policy_;
-    uint64_t pending_policy_at_ = 0;  // paths played before it applies
-    bool PolicyDue() const;           // mu_ held
+    // A change not yet handed to the core (it applies it at its path count).
+    std::optional<rad::SolveChange> pending_change_;
     StoppingRule stopping_;  // as clients last set it; the worker reads it at boundaries
     bool stopping_changed_ = false;
     std::stop_source batch_stop_;
@@ -196,18 +183,8 @@ private:
     bool entered_shares_ = false;
     int threads_ = 0;
     uint64_t batch_index_ = 0;    // the worker's
-    double latest_rse_ = 0;       // the worker's: of the latest snapshot
     double publish_seconds_ = 0;  // the worker's: time the latest snapshot took
-
-    // The worker's (and the constructor's): the policy in force's variance check, and
-    // what earlier epochs leave in the pooled estimate.
-    VarianceStatus variance_;
-    std::string
-        inherited_warning_;  // non-empty: an earlier unreliable epoch played paths
-    uint64_t epoch_start_paths_ = 0;
-    std::string region_text_;  // the region in force
-    std::vector<uint32_t> region_patches_;
-    EpochObserver observer_;  // with settings_.predict
+    EpochObserver observer_;      // with settings_.predict
 
     // Predictions (settings_.predict): jobs from the worker to the predictor thread,
     // reports back; all under mu_.

@@ -35,6 +35,8 @@
 
 #include "engine/builtin_scenes.h"
 #include "engine/form_factors.h"
+#include "engine/region.h"
+#include "engine/scene_analysis.h"
 #include "exact_box.h"
 #include "service_test_util.h"
 
@@ -114,12 +116,14 @@ TEST_P(PolicyEpochs, MidRunChangeKeepsThePooledEstimateUnbiasedWithTheRightVaria
     // form factors (ray-cast deterministically), radiosity-driven from the estimate of
     // the first epoch, which an offline solve of the same seed reproduces bit for bit.
     auto caster = rad::MakeEmbreeRayCaster(scene);
-    rad::SparseRows form_factors;
+    rad::SceneAnalysis analysis(scene, *caster);
+    std::vector<double> importance;
     std::vector<rad::RgbD> reflected;
     rad::PolicyContext context;
-    if (second_spec.needs_form_factors()) {
-        form_factors = rad::EstimateFormFactors(scene, *caster, {});
-        context.form_factors = &form_factors;
+    if (second_spec.needs_importance()) {
+        importance = analysis.ReceivedImportance(
+            rad::ParseRegion(scene, second_spec.region).patches);
+        context.importance = &importance;
     }
     if (second_spec.needs_estimate()) {
         tbb::task_arena arena(2);

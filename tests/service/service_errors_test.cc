@@ -101,13 +101,13 @@ TEST(Errors, InvalidArgumentNamesWhatIsWrong) {
               }),
               StatusCode::INVALID_ARGUMENT);
     EXPECT_TRUE(Contains(m, "at least 19")) << m;
-    // Region-of-interest policies: a new solve has no estimate to follow, the server
-    // reads no result files, and a region must exist.
+    // Region-of-interest policies: the server reads no result files, and a region must
+    // exist. (A radiosity-driven policy without a file is fine: the solve starts with a
+    // pilot, as offline.)
     EXPECT_EQ(start([](auto& r) {
                   r.mutable_options()->mutable_policy()->set_spec("radiosity-driven");
               }),
-              StatusCode::INVALID_ARGUMENT);
-    EXPECT_TRUE(Contains(m, "running estimate") && Contains(m, "refine")) << m;
+              StatusCode::OK);
     EXPECT_EQ(
         start([](auto& r) {
             r.mutable_options()->mutable_policy()->set_spec("radiosity-driven:b.csv");

@@ -69,25 +69,38 @@ TEST(VarianceFlags, InfiniteVarianceIsFlaggedInEveryUpdateAndTheStatus) {
         SolveRequest(info.scene_id(), 1, 8 * kBatch, kBatch, "constant:0.2");
     start.mutable_options()->mutable_policy()->set_no_clamp(true);
     const pb::SolveStatus st = client.StartSolve(start);
-    // The StartSolve response already says so, in its progress and its warnings.
+    // The StartSolve response flags it at once: the bounds max R^2/alpha = 1.25 and max
+    // R^4/alpha^3 = 7.8 fail, so the verdict is pending (the radii are being estimated
+    // beside the walks) and the variance not to be trusted until then.
     EXPECT_TRUE(st.progress().variance_unreliable());
-    bool warned = false;
-    for (const std::string& w : st.warnings()) {
-        warned = warned || w.find("INFINITE") != std::string::npos;
+    if (st.progress().variance_pending()) {
+        EXPECT_NE(st.progress().variance_warning().find("pending"), std::string::npos);
     }
-    EXPECT_TRUE(warned);
 
     const std::vector<pb::Progress> updates = WatchProgress(client, st.solve_id());
     ASSERT_GE(updates.size(), 8u);  // one per batch at least
     for (const pb::Progress& p : updates) {
         EXPECT_TRUE(p.variance_unreliable()) << "at path " << p.paths();
+        if (p.variance_pending()) {
+            // The bounds, while the radii are being estimated.
+            EXPECT_DOUBLE_EQ(p.rho(), 1.25);
+            EXPECT_FALSE(p.rho_estimated());
+            continue;
+        }
         EXPECT_NEAR(p.rho(), 1.25, 1e-3);  // exact, up to the power iteration
         EXPECT_NEAR(p.rho_fourth(), 0.0625 / 0.008, 1e-2);
         EXPECT_TRUE(p.rho_estimated());  // the bounds fail, so the radii were estimated
         EXPECT_NE(p.variance_warning().find("INFINITE"), std::string::npos);
     }
+    // A solve that ends by its budget waits for the verdict: the last update has it.
+    EXPECT_FALSE(updates.back().variance_pending());
     const pb::SolveStatus done = client.GetSolve(st.solve_id());
     EXPECT_TRUE(done.progress().variance_unreliable());
+    bool warned = false;
+    for (const std::string& w : done.warnings()) {
+        warned = warned || w.find("INFINITE") != std::string::npos;
+    }
+    EXPECT_TRUE(warned);
     bool event = false;
     for (const pb::SolveEvent& e : done.events()) {
         event = event || (e.kind() == pb::EVENT_KIND_WARNING &&
@@ -170,7 +183,8 @@ TEST(VarianceFlags, FollowTheEpochsAndStaySetForAnUnreliableEpochsSamples) {
         EXPECT_NE(p.variance_warning().find("epoch 1"), std::string::npos)
             << p.variance_warning();
     }
-    // The history: epoch 0 was fine, epoch 1 drew the warning when it began.
+    // The history: epoch 0 was fine, epoch 1 drew the warning once its verdict came in
+    // (computed beside the walks, so at its first boundary or a later one).
     const pb::SolveStatus done = client.GetSolve(st.solve_id());
     int infinite_warnings = 0;
     for (const pb::SolveEvent& e : done.events()) {
@@ -178,7 +192,8 @@ TEST(VarianceFlags, FollowTheEpochsAndStaySetForAnUnreliableEpochsSamples) {
             e.description().find("INFINITE") != std::string::npos) {
             ++infinite_warnings;
             EXPECT_EQ(e.policy_epoch(), 1u);
-            EXPECT_EQ(e.paths(), 2 * kBatch);
+            EXPECT_GE(e.paths(), 2 * kBatch);
+            EXPECT_LE(e.paths(), paused_at);
         }
     }
     EXPECT_EQ(infinite_warnings, 1);

@@ -1,0 +1,486 @@
+#include "engine/progressive_solve.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+#include "engine/error.h"
+#include "engine/output.h"
+#include "engine/region.h"
+
+namespace rad {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double SecondsSince(Clock::time_point t0) {
+    return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+const char* EstimatorName(Estimator e) {
+    return e == Estimator::kShooting ? "shooting" : "gathering";
+}
+
+VarianceVerdict VerdictOf(const VarianceCheck& check, const std::string& policy) {
+    VarianceVerdict v;
+    v.pending = false;
+    v.rho = check.rho;
+    v.rho_fourth = check.rho_fourth;
+    v.estimated = check.estimated;
+    v.unreliable = !check.variance_exists() || !check.variance_estimate_reliable();
+    for (const std::string& w : check.Warnings()) {
+        if (!v.warning.empty()) v.warning += "; ";
+        v.warning += "policy " + policy + ": " + w;
+    }
+    return v;
+}
+
+}  // namespace
+
+std::vector<uint32_t> NonEmittingPatches(const Scene& scene) {
+    std::vector<uint32_t> out;
+    for (size_t i = 0; i < scene.num_patches(); ++i) {
+        if (scene.emission(i).IsZero()) out.push_back(uint32_t(i));
+    }
+    if (out.empty()) {
+        for (size_t i = 0; i < scene.num_patches(); ++i) out.push_back(uint32_t(i));
+    }
+    return out;
+}
+
+uint64_t ProgressiveSolve::PilotPaths(uint64_t max_paths) {
+    // Without a budget the pilot is ten blocks, what a tenth of 10^5 paths would be.
+    if (max_paths == 0) return 10 * kBlockPaths;
+    return std::min(max_paths, std::max<uint64_t>(kBlockPaths, max_paths / 10));
+}
+
+void ProgressiveSolve::ValidatePolicy(const Scene& scene, const PolicySpec& spec,
+                                      bool clamp) {
+    switch (spec.kind) {
+        case PolicySpec::Kind::kImportanceDriven:
+            ParseRegion(scene, spec.region);
+            break;
+        case PolicySpec::Kind::kRadiosityDriven:
+            break;  // the estimate (or a file) is read where the policy applies
+        default:
+            MakeSurvivalPolicy(scene, spec, clamp);  // O(patches): values and ranges
+    }
+}
+
+ProgressiveSolve::ProgressiveSolve(const Scene& scene, const RayCaster& caster,
+                                   SceneAnalysis& analysis, SolveOptions options)
+    : scene_(scene), caster_(caster), analysis_(analysis), options_(std::move(options)) {
+    WalkOptions walk = options_.walk;
+    if (!options_.region.empty()) {
+        Region region = ParseRegion(scene_, options_.region);
+        region_text_ = region.text;
+        region_patches_ = region.patches;
+        // Shooting ignores start patches; keeping them lets a later switch to gathering
+        // find the region in force.
+        walk.start_patches = std::move(region.patches);
+    }
+    measured_ = NonEmittingPatches(scene_);
+    fixed_batch_ = options_.batch_paths;
+    const PolicySpec& spec = options_.policy;
+    if (spec.needs_estimate()) {
+        // A coarse solution first: shooting with alpha = R, whose samples pool with the
+        // policy's own (every policy is unbiased for the same b).
+        pilot_paths_ = PilotPaths(options_.stopping.max_paths);
+        WalkOptions pilot = walk;
+        pilot.estimator = Estimator::kShooting;
+        solver_ = std::make_unique<Solver>(
+            scene_, caster_, pilot,
+            MakeSurvivalPolicy(scene_, PolicySpec::Parse("reflectance"), true));
+    } else {
+        solver_ = std::make_unique<Solver>(scene_, caster_, walk,
+                                           MakePolicy(spec, options_.clamp));
+    }
+    const bool gathering = solver_->walker().options().estimator == Estimator::kGathering;
+    const uint64_t sweep = solver_->walker().sweep_paths();
+    const uint64_t budget = options_.stopping.max_paths;
+    if (gathering && budget > 0 && budget < sweep) {
+        ThrowInvalid("gathering on this scene needs a path budget of at least " +
+                     std::to_string(sweep) + " paths, so that every patch gets a path (got " +
+                     std::to_string(budget) + ")");
+    }
+    // A variance needs two paths per patch; before that the error would read as zero.
+    min_paths_for_target_ = gathering ? 2 * sweep : kMinShootingPathsForTarget;
+    BeginEpoch(/*announce_policy_warnings=*/true);
+}
+
+ProgressiveSolve::~ProgressiveSolve() {
+    checks_stop_.request_stop();
+    for (Epoch& e : epochs_) {
+        if (e.check.valid()) e.check.wait();
+    }
+}
+
+SurvivalPolicy ProgressiveSolve::MakePolicy(const PolicySpec& spec, bool clamp) const {
+    PolicyContext context;
+    std::vector<RgbD> reflected;
+    std::vector<double> importance;
+    if (spec.kind == PolicySpec::Kind::kRadiosityDriven) {
+        if (!spec.path.empty()) {
+            const std::vector<PatchResult> results = ReadCsvFile(spec.path, scene_);
+            reflected.resize(results.size());
+            for (size_t i = 0; i < results.size(); ++i) {
+                reflected[i] = results[i].radiosity - RgbD(scene_.emission(i));
+            }
+            context.reflected = &reflected;
+        } else if (solver_) {
+            reflected = solver_->ReflectedEstimate();
+            context.reflected = &reflected;
+        }
+    } else if (spec.kind == PolicySpec::Kind::kImportanceDriven) {
+        const Region region = ParseRegion(scene_, spec.region);
+        importance = analysis_.ReceivedImportance(region.patches, checks_stop_.get_token());
+        context.importance = &importance;
+    }
+    return MakeSurvivalPolicy(scene_, spec, clamp, context);
+}
+
+void ProgressiveSolve::BeginEpoch(bool announce_policy_warnings) {
+    const SurvivalPolicy& p = solver_->policy();
+    Epoch e;
+    e.number = uint32_t(solver_->policy_epoch());
+    e.first_path = solver_->paths_done();
+    e.policy = p.description;
+    const VarianceCheck bounds = SceneAnalysis::VarianceBounds(scene_, p);
+    if (bounds.variance_exists() && bounds.variance_estimate_reliable()) {
+        e.verdict = VerdictOf(bounds, p.description);
+    } else {
+        // Until the radii are in, the variance is not known to exist: flagged, with the
+        // bounds that failed.
+        e.verdict.pending = true;
+        e.verdict.rho = bounds.rho;
+        e.verdict.rho_fourth = bounds.rho_fourth;
+        e.verdict.unreliable = true;
+        std::ostringstream w;
+        w << "policy " << p.description << ": the variance check is pending: the bounds "
+          << "max R^2/alpha = " << bounds.rho << " and max R^4/alpha^3 = " << bounds.rho_fourth
+          << " do not settle whether the variance and its estimate exist";
+        e.verdict.warning = w.str();
+        // Spectral radii on a sparse F: seconds on a large scene, so the walks do not wait.
+        e.check = std::async(std::launch::async,
+                             [&analysis = analysis_, policy = p,
+                              stop = checks_stop_.get_token()] {
+                                 return analysis.CheckVariance(policy, stop);
+                             })
+                      .share();
+    }
+    epochs_.push_back(std::move(e));
+    if (announce_policy_warnings) {
+        for (std::string& w : p.Warnings()) Notice(SolveNotice::Kind::kWarning, std::move(w));
+        if (p.clamped_patches > 0) {
+            std::ostringstream s;
+            s << "the clamp alpha >= R^2 + " << kClampEpsilon << " raised alpha on "
+              << p.clamped_patches << " patch(es)";
+            Notice(SolveNotice::Kind::kNote, s.str());
+        }
+    }
+    PollVerdicts();
+}
+
+void ProgressiveSolve::PollVerdicts() {
+    for (Epoch& e : epochs_) {
+        if (e.verdict.pending && e.check.valid() &&
+            e.check.wait_for(std::chrono::seconds(0)) == std::future_status::ready) {
+            try {
+                e.verdict = VerdictOf(e.check.get(), e.policy);
+            } catch (const Error& error) {
+                // Stopped with the solve, or the sparse F would not fit: say so, once.
+                e.verdict.pending = false;
+                e.verdict.unreliable = true;
+                e.verdict.rho = e.verdict.rho_fourth =
+                    std::numeric_limits<double>::quiet_NaN();
+                e.verdict.warning = "policy " + e.policy +
+                                    ": the variance check did not finish: " + error.what();
+            }
+        }
+        if (!e.verdict.pending && !e.announced) {
+            e.announced = true;
+            std::ostringstream s;
+            s << "variance check for epoch " << e.number << " (policy " << e.policy
+              << "): rho " << e.verdict.rho << ", fourth-moment rho " << e.verdict.rho_fourth
+              << (e.verdict.estimated ? " (estimated)" : " (bounds)");
+            SolveNotice n{SolveNotice::Kind::kVerdict, s.str(), solver_->paths_done(),
+                          e.number};
+            notices_.push_back(std::move(n));
+            if (e.verdict.unreliable) {
+                notices_.push_back({SolveNotice::Kind::kWarning, e.verdict.warning,
+                                    solver_->paths_done(), e.number});
+            }
+        }
+    }
+}
+
+void ProgressiveSolve::WaitForVerdicts(std::stop_token stop) {
+    for (Epoch& e : epochs_) {
+        if (!e.check.valid()) continue;
+        while (!stop.stop_requested() &&
+               e.check.wait_for(std::chrono::milliseconds(20)) != std::future_status::ready) {
+        }
+    }
+    PollVerdicts();
+}
+
+VarianceVerdict ProgressiveSolve::PooledVerdict() const {
+    VarianceVerdict v = epochs_.back().verdict;
+    // The pooled variance is sum_e n_e Var_e / n^2: one earlier epoch without a finite
+    // (or estimable) Var_e that played paths spoils it for good.
+    for (size_t k = 0; k + 1 < epochs_.size(); ++k) {
+        const Epoch& e = epochs_[k];
+        const uint64_t end = epochs_[k + 1].first_path;
+        if (!e.verdict.unreliable || end == e.first_path) continue;
+        std::ostringstream w;
+        w << "epoch " << e.number << " (policy " << e.policy << ", paths " << e.first_path
+          << " to " << end << ") " << (e.verdict.pending ? "is still being checked (bounds: rho " : "had rho ")
+          << e.verdict.rho << ", fourth-moment rho " << e.verdict.rho_fourth
+          << (e.verdict.pending ? ")" : "")
+          << " and its samples stay in the pooled estimate, so the reported variance "
+             "stays UNRELIABLE";
+        v.unreliable = true;
+        v.warning += (v.warning.empty() ? "" : "; ") + w.str();
+        break;
+    }
+    return v;
+}
+
+void ProgressiveSolve::Notice(SolveNotice::Kind kind, std::string text) {
+    notices_.push_back(
+        {kind, std::move(text), solver_->paths_done(), uint32_t(solver_->policy_epoch())});
+}
+
+std::vector<SolveNotice> ProgressiveSolve::TakeNotices() {
+    PollVerdicts();
+    return std::exchange(notices_, {});
+}
+
+uint64_t ProgressiveSolve::NextBatchPaths() const {
+    const uint64_t done = solver_->paths_done();
+    uint64_t n = fixed_batch_ ? fixed_batch_ : auto_batch_;
+    const uint64_t budget = options_.stopping.max_paths;
+    if (budget > 0) n = std::min(n, budget > done ? budget - done : 0);
+    if (pilot_paths_ > done) n = std::min(n, pilot_paths_ - done);
+    if (pending_ && pending_->at_paths > done) n = std::min(n, pending_->at_paths - done);
+    return n;
+}
+
+uint64_t ProgressiveSolve::RunBatch(std::stop_token stop, double running_seconds) {
+    const uint64_t n = NextBatchPaths();
+    const double max_seconds = options_.stopping.max_seconds;
+    std::stop_source batch_stop;
+    std::stop_callback forward(stop, [&batch_stop] { batch_stop.request_stop(); });
+    const auto t0 = Clock::now();
+    auto on_chunk = [&](uint64_t) {
+        if (max_seconds > 0 && running_seconds + SecondsSince(t0) >= max_seconds) {
+            batch_stop.request_stop();
+        }
+    };
+    const uint64_t played = solver_->RunBatch(n, batch_stop.get_token(), on_chunk);
+    const double seconds = SecondsSince(t0);
+    ++batch_index_;
+    if (fixed_batch_ && options_.batch_growth > 1) {
+        fixed_batch_ = std::max(fixed_batch_ + 1, uint64_t(double(fixed_batch_) *
+                                                           options_.batch_growth));
+    }
+    if (!fixed_batch_ && played == n && seconds > 0) {
+        // Size the next batch for kAutoBatchSeconds (or 20 times the front end's own
+        // per-batch work, for scenes so large that it takes a while), growing at most
+        // 8-fold per batch, in whole chunks.
+        const double target = std::max(kAutoBatchSeconds, 20 * overhead_seconds_);
+        const double want = std::min(double(8 * auto_batch_), played / seconds * target);
+        auto_batch_ = std::clamp<uint64_t>(uint64_t(want) / kChunkPaths * kChunkPaths,
+                                           kChunkPaths, kMaxAutoBatch);
+    }
+    latest_error_ = RelativeError();
+    if (pilot_paths_ > 0 && solver_->paths_done() >= pilot_paths_) EndPilot();
+    if (ChangeDue()) ApplyChange(*std::exchange(pending_, std::nullopt));
+    PollVerdicts();
+    return played;
+}
+
+void ProgressiveSolve::EndPilot() {
+    const uint64_t pilot = std::exchange(pilot_paths_, 0);
+    // The walk asked for (the pilot shot) and the policy from the pilot's estimate. A
+    // policy the estimate cannot give (zero everywhere) ends the solve: it was asked for.
+    WalkOptions walk = options_.walk;
+    walk.start_patches = region_patches_;
+    SurvivalPolicy policy = MakePolicy(options_.policy, options_.clamp);
+    std::ostringstream s;
+    s << pilot << " pilot paths (shooting, alpha = R) gave the coarse solution for "
+      << options_.policy.text << "; their samples are kept";
+    Notice(SolveNotice::Kind::kNote, s.str());
+    ApplyChangeNow(std::move(policy), /*kept=*/false, walk);
+}
+
+bool ProgressiveSolve::ChangeDue() const {
+    return pending_ && solver_->paths_done() >= pending_->at_paths;
+}
+
+void ProgressiveSolve::ScheduleChange(SolveChange change) {
+    pending_ = std::move(change);
+    if (ChangeDue()) ApplyChange(*std::exchange(pending_, std::nullopt));
+}
+
+void ProgressiveSolve::ApplyChange(SolveChange change) {
+    const std::string text = change.policy ? change.policy->text : std::string("in force");
+    WalkOptions walk = solver_->walker().options();
+    std::string region_text = region_text_;
+    std::vector<uint32_t> region_patches = region_patches_;
+    std::optional<SurvivalPolicy> policy;
+    try {
+        if (change.walk) {
+            const WalkChange& w = *change.walk;
+            if (w.estimator) walk.estimator = *w.estimator;
+            if (w.starts) walk.starts = *w.starts;
+            if (w.transition) walk.transition = *w.transition;
+            if (w.region) {
+                if (w.region->empty()) {
+                    region_text.clear();
+                    region_patches.clear();
+                } else {
+                    Region r = ParseRegion(scene_, *w.region);
+                    region_text = r.text;
+                    region_patches = std::move(r.patches);
+                }
+                walk.start_patches = region_patches;
+            }
+        }
+        if (change.policy) policy = MakePolicy(*change.policy, change.clamp);
+    } catch (const Error& e) {
+        Notice(SolveNotice::Kind::kWarning,
+               "policy " + text + " not applied" +
+                   (change.walk ? " (nor the walk change)" : "") + ": " + e.what());
+        return;
+    }
+    region_text_ = std::move(region_text);
+    region_patches_ = std::move(region_patches);
+    const bool kept = !policy;
+    ApplyChangeNow(kept ? solver_->policy() : std::move(*policy), kept,
+                   change.walk ? std::optional<WalkOptions>(walk) : std::nullopt);
+}
+
+void ProgressiveSolve::ApplyChangeNow(SurvivalPolicy policy, bool kept,
+                                      std::optional<WalkOptions> walk) {
+    const uint64_t paths = solver_->paths_done();
+    if (walk) {
+        solver_->SetWalkOptions(*walk);
+        if (walk->estimator == Estimator::kGathering) {
+            // The target error waits until every start patch has two paths of its own.
+            min_paths_for_target_ =
+                std::max(min_paths_for_target_, paths + 2 * solver_->walker().sweep_paths());
+        }
+    }
+    solver_->SetPolicy(std::move(policy));
+    const uint32_t epoch = uint32_t(solver_->policy_epoch());
+    if (walk) {
+        Notice(SolveNotice::Kind::kWalkChanged, "walk " + WalkText() + " from path " +
+                                                    std::to_string(paths) + " (epoch " +
+                                                    std::to_string(epoch) + ")");
+    }
+    const SurvivalPolicy& p = solver_->policy();
+    std::ostringstream d;
+    d << "policy " << p.description << " from path " << paths << " (epoch " << epoch
+      << ", (R^2/alpha)_ave " << p.ratio_ave << ")";
+    Notice(SolveNotice::Kind::kPolicyChanged, d.str());
+    BeginEpoch(/*announce_policy_warnings=*/!kept);
+}
+
+std::string ProgressiveSolve::StopReason(double running_seconds) const {
+    const uint64_t paths = solver_->paths_done();
+    const StoppingRule& r = options_.stopping;
+    if (r.max_paths > 0 && paths >= r.max_paths) {
+        return "path budget reached (" + std::to_string(paths) + " paths)";
+    }
+    if (r.max_seconds > 0 && running_seconds >= r.max_seconds) return "time budget reached";
+    if (r.target_relative_error > 0 && paths >= min_paths_for_target_ &&
+        latest_error_ <= r.target_relative_error) {
+        std::ostringstream d;
+        d << "target relative error reached (" << latest_error_
+          << " <= " << r.target_relative_error << ")";
+        return d.str();
+    }
+    return "";
+}
+
+double ProgressiveSolve::EtaSeconds(double running_seconds) const {
+    const uint64_t paths = solver_->paths_done();
+    const StoppingRule& r = options_.stopping;
+    const double rate = running_seconds > 0 ? paths / running_seconds : 0;
+    double eta = std::numeric_limits<double>::infinity();
+    if (r.max_seconds > 0) eta = std::min(eta, std::max(0.0, r.max_seconds - running_seconds));
+    if (rate > 0 && r.max_paths > 0) {
+        eta = std::min(eta, double(r.max_paths > paths ? r.max_paths - paths : 0) / rate);
+    }
+    if (rate > 0 && r.target_relative_error > 0 && latest_error_ > 0) {
+        // The error falls as 1/sqrt(paths).
+        const double ratio = latest_error_ / r.target_relative_error;
+        const double needed = double(std::max(paths, min_paths_for_target_)) * ratio * ratio;
+        eta = std::min(eta, std::max(0.0, needed - double(paths)) / rate);
+    }
+    return std::isfinite(eta) ? eta : -1;
+}
+
+double ProgressiveSolve::RelativeError() const { return RelativeError(measured_); }
+
+double ProgressiveSolve::RelativeError(std::span<const uint32_t> patches) const {
+    double variance = 0, square = 0;
+    for (uint32_t i : patches) {
+        const PatchResult r = solver_->Result(i);
+        const double a = scene_.area(i);
+        for (int c = 0; c < 3; ++c) {
+            variance += a * r.variance[c];
+            square += a * r.radiosity[c] * r.radiosity[c];
+        }
+    }
+    return square > 0 ? std::sqrt(variance / square) : 0;
+}
+
+std::string ProgressiveSolve::WalkText() const {
+    const WalkOptions& w = solver_->walker().options();
+    std::ostringstream s;
+    const bool gathering = w.estimator == Estimator::kGathering;
+    s << EstimatorName(w.estimator);
+    if (gathering) s << (w.starts == Starts::kArea ? ", area starts" : ", uniform starts");
+    s << (w.transition == Transition::kContinuous ? ", continuous transitions"
+                                                  : ", discrete transitions");
+    if (!region_text_.empty()) {
+        s << (gathering ? ", from region " : ", region ") << region_text_ << " ("
+          << region_patches_.size() << " patches" << (gathering ? ")" : ", for reports)");
+    }
+    return s.str();
+}
+
+SolveProgress ProgressiveSolve::Progress(double running_seconds) const {
+    SolveProgress p;
+    const WalkStats& st = solver_->stats();
+    p.batch_index = batch_index_;
+    p.paths = solver_->paths_done();
+    p.rays = st.rays;
+    p.escaped_rays = st.escaped;
+    p.back_face_hits = st.back_faces;
+    p.truncated_paths = st.truncated;
+    p.mean_path_length = st.mean_path_length();
+    p.relative_error = latest_error_;
+    p.region = region_text_;
+    p.region_patches = region_patches_.size();
+    if (!region_patches_.empty()) p.region_relative_error = RelativeError(region_patches_);
+    const SurvivalPolicy& policy = solver_->policy();
+    p.policy = policy.description;
+    p.ratio_ave = policy.ratio_ave;
+    p.policy_epoch = uint32_t(solver_->policy_epoch());
+    p.epoch_paths = p.paths - epochs_.back().first_path;
+    p.biased = policy.biased();
+    p.walk = solver_->walker().options();
+    p.walk.start_patches.clear();
+    p.walk_text = WalkText();
+    p.variance = PooledVerdict();
+    p.elapsed_seconds = running_seconds;
+    p.eta_seconds = EtaSeconds(running_seconds);
+    return p;
+}
+
+}  // namespace rad

@@ -1,0 +1,207 @@
+// File: progressive_solve.h
+// The one progressive solve every front end drives: the offline `radiosity solve`, the
+// analysis commands and the service's solve resource all hold a ProgressiveSolve and call
+// RunBatch until StopReason says why to stop. It owns everything a solve does between
+// batches:
+//   - the survival policy: built from its spec, from what it needs computed first (the
+//     scene's sparse F for importance-driven survival, a result file or the running
+//     estimate for radiosity-driven survival); a radiosity-driven policy without a file
+//     starts with a pilot (shooting, alpha = R) whose estimate it then follows;
+//   - policy epochs: changes of policy and walk scheduled for a path count and applied at
+//     the batch boundary there, so a run with changes is as reproducible as one without;
+//   - the variance verdict of each epoch's policy (CheckVariance), computed off the solve's
+//     thread while the walks already run, and reused per scene x policy (SceneAnalysis);
+//   - batch sizing, the stopping rules (paths, running time, target error) and the ETA;
+//   - the reported error (RelativeError) and a plain SolveProgress.
+// What remains to a front end is presentation and, in the service, the state machine
+// (pause, resume, cancel), thread shares and watchers.
+//
+// A ProgressiveSolve belongs to one thread (the one calling RunBatch); it is not
+// thread-safe. The same seed, options and path budget give the same sums, bit for bit, for
+// any thread count and any batch sizes (walk.h).
+#pragma once
+
+#include <cstdint>
+#include <future>
+#include <memory>
+#include <optional>
+#include <span>
+#include <stop_token>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "engine/ray_caster.h"
+#include "engine/scene.h"
+#include "engine/scene_analysis.h"
+#include "engine/solve_options.h"
+#include "engine/solver.h"
+#include "engine/survival.h"
+#include "engine/walk.h"
+
+namespace rad {
+
+// A change of the walk; what is empty keeps its value.
+struct WalkChange {
+    std::optional<Estimator> estimator;
+    std::optional<Starts> starts;
+    std::optional<Transition> transition;
+    std::optional<std::string> region;  // "" = none (every patch starts)
+};
+
+// A change of policy and/or walk. Without `policy` the policy in force goes on into a new
+// epoch (with the walk change, if any). A radiosity-driven spec without a file is
+// evaluated from the running estimate at the boundary where the change applies.
+struct SolveChange {
+    std::optional<PolicySpec> policy;
+    bool clamp = true;
+    std::optional<WalkChange> walk;
+    // The change applies at the first boundary with at least this many paths played (a
+    // batch is cut there); 0 = the next boundary.
+    uint64_t at_paths = 0;
+};
+
+// What happened at a boundary, in order, for a front end to show or log.
+struct SolveNotice {
+    enum class Kind {
+        kNote,           // e.g. the pilot's end, the clamp raising alphas
+        kWarning,        // a user must see it before trusting the run
+        kPolicyChanged,  // a new epoch began (every change, a walk change too)
+        kWalkChanged,
+        kVerdict,        // the variance verdict of an epoch came in
+    };
+    Kind kind = Kind::kNote;
+    std::string text;
+    uint64_t paths = 0;   // paths played when it happened
+    uint32_t epoch = 0;   // the policy epoch it concerns
+};
+
+// Automatic batches aim at this much running time, so that watchers see a few updates per
+// second whatever the scene, and the per-batch work stays a small fraction.
+inline constexpr double kAutoBatchSeconds = 0.2;
+// The first automatic batch: small, so that the first update comes quickly and the
+// throughput it measures sizes the next one.
+inline constexpr uint64_t kFirstAutoBatch = 4 * kChunkPaths;
+inline constexpr uint64_t kMaxAutoBatch = uint64_t(1) << 24;
+// Shooting paths before a target error may end a solve: an error estimated from a handful
+// of paths is itself too noisy to trust.
+inline constexpr uint64_t kMinShootingPathsForTarget = 512;
+
+// The patches the solve's error is measured on by default: those that do not emit (an
+// emitter's B is mostly its exactly known E, and a small bright light would otherwise
+// dominate the norm), or every patch when all emit.
+std::vector<uint32_t> NonEmittingPatches(const Scene& scene);
+
+class ProgressiveSolve {
+public:
+    // Validates `options` on the scene and builds the first policy (the pilot's, when the
+    // policy follows the running estimate). Throws rad::Error for options the scene cannot
+    // take. `analysis` is the scene's shared SceneAnalysis and must outlive the solve.
+    ProgressiveSolve(const Scene& scene, const RayCaster& caster, SceneAnalysis& analysis,
+                     SolveOptions options);
+    ~ProgressiveSolve();  // stops the variance checks still running and waits for them
+    ProgressiveSolve(const ProgressiveSolve&) = delete;
+    ProgressiveSolve& operator=(const ProgressiveSolve&) = delete;
+
+    // Paths of a pilot of the radiosity-driven policy for a path budget (0 = none): a
+    // tenth of the budget, at least one block, at most the budget.
+    static uint64_t PilotPaths(uint64_t max_paths);
+    // Checks what can be checked of `spec` without computing anything large (a region
+    // that parses, per-patch values that fit the scene); throws rad::Error.
+    static void ValidatePolicy(const Scene& scene, const PolicySpec& spec, bool clamp);
+
+    // The size of the next batch: options.batch_paths or the automatic size, cut at the
+    // path budget, the pilot's end and a scheduled change.
+    uint64_t NextBatchPaths() const;
+    // Plays the next batch (NextBatchPaths paths), ending it early when `stop` is requested
+    // or the time budget runs out (`running_seconds` is the running time before the
+    // batch), then applies what is due at the new boundary: the pilot's switch, a
+    // scheduled change, verdicts that came in. Returns the paths played.
+    uint64_t RunBatch(std::stop_token stop = {}, double running_seconds = 0);
+
+    // Why the solve should stop now, given its running time; empty while no rule holds.
+    std::string StopReason(double running_seconds) const;
+    // Seconds to the first rule that will hold, at the rate so far; -1 when unknown.
+    double EtaSeconds(double running_seconds) const;
+    void SetStopping(const StoppingRule& rule) { options_.stopping = rule; }
+    const StoppingRule& stopping() const { return options_.stopping; }
+    // Time a front end spends per batch beyond the walks (e.g. the service building a
+    // snapshot): automatic batches grow to 20 times it, so that it stays a small share.
+    void SetBatchOverhead(double seconds) { overhead_seconds_ = seconds; }
+
+    // Schedules a change (replacing one not yet applied); applies it at once when it is
+    // already due. A change that cannot be applied (a policy the estimate cannot give, a
+    // bad region) is dropped with a warning notice; the solve goes on as it was.
+    void ScheduleChange(SolveChange change);
+    bool change_pending() const { return pending_.has_value(); }
+
+    // The reported error: the estimated relative L2 error of B,
+    //   sqrt(sum_i A_i sum_c Var B_ic / sum_i A_i sum_c B_ic^2),
+    // over the non-emitting patches (all patches when every one emits), which is what
+    // sqrt(sum_i A_i |B_i - B*_i|^2 / sum_i A_i |B*_i|^2) against the exact B* is expected
+    // to be; over `patches` only (a region of interest) in the second form.
+    double RelativeError() const;
+    double RelativeError(std::span<const uint32_t> patches) const;
+    // The patches the first form measures.
+    const std::vector<uint32_t>& measured_patches() const { return measured_; }
+
+    SolveProgress Progress(double running_seconds) const;
+    std::vector<PatchResult> Results() const { return solver_->Results(); }
+    // Notices since the last call, in order.
+    std::vector<SolveNotice> TakeNotices();
+    // Waits for every epoch's variance verdict (for a final summary); returns early,
+    // leaving it pending, when `stop` is requested.
+    void WaitForVerdicts(std::stop_token stop = {});
+
+    const Solver& solver() const { return *solver_; }
+    const Scene& scene() const { return scene_; }
+    uint64_t paths_done() const { return solver_->paths_done(); }
+    const std::string& region_text() const { return region_text_; }
+    const std::vector<uint32_t>& region_patches() const { return region_patches_; }
+    bool pilot_running() const { return pilot_paths_ > 0; }
+
+private:
+    struct Epoch {
+        uint32_t number = 0;
+        uint64_t first_path = 0;
+        std::string policy;
+        VarianceVerdict verdict;  // pending until `check` is read
+        std::shared_future<VarianceCheck> check;
+        bool announced = false;
+    };
+
+    SurvivalPolicy MakePolicy(const PolicySpec& spec, bool clamp) const;
+    // Starts an epoch for the policy in force: its verdict job and warnings.
+    void BeginEpoch(bool announce_policy_warnings);
+    void EndPilot();
+    bool ChangeDue() const;
+    void ApplyChange(SolveChange change);
+    // Puts `policy` (and `walk`) in force from the next path on: a new epoch.
+    void ApplyChangeNow(SurvivalPolicy policy, bool kept, std::optional<WalkOptions> walk);
+    void PollVerdicts();
+    void Notice(SolveNotice::Kind kind, std::string text);
+    VarianceVerdict PooledVerdict() const;
+    std::string WalkText() const;
+
+    const Scene& scene_;
+    const RayCaster& caster_;
+    SceneAnalysis& analysis_;
+    SolveOptions options_;             // as asked; walk and stopping as now in force
+    std::unique_ptr<Solver> solver_;
+    std::string region_text_;          // the region in force
+    std::vector<uint32_t> region_patches_;
+    std::vector<uint32_t> measured_;   // what RelativeError() measures
+    uint64_t pilot_paths_ = 0;         // > 0 while the pilot runs: where it ends
+    std::optional<SolveChange> pending_;
+    uint64_t min_paths_for_target_ = 0;
+    uint64_t auto_batch_ = kFirstAutoBatch;
+    uint64_t fixed_batch_ = 0;         // options.batch_paths, grown by batch_growth
+    double overhead_seconds_ = 0;
+    uint64_t batch_index_ = 0;
+    double latest_error_ = 0;          // RelativeError() after the latest batch
+    std::vector<Epoch> epochs_;
+    std::vector<SolveNotice> notices_;
+    std::stop_source checks_stop_;     // ends the verdict jobs with the solve
+};
+
+}  // namespace rad

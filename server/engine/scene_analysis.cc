@@ -1,0 +1,100 @@
+#include "engine/scene_analysis.h"
+
+#include <algorithm>
+
+#include "engine/error.h"
+
+namespace rad {
+
+SceneAnalysis::SceneAnalysis(const Scene& scene, const RayCaster& caster, size_t max_bytes)
+    : scene_(scene), caster_(caster), max_bytes_(max_bytes) {}
+
+uint32_t SceneAnalysis::PolicyRaysPerPatch(size_t patches) {
+    return uint32_t(std::clamp<double>(4e6 / double(std::max<size_t>(1, patches)), 16, 1024));
+}
+
+const SparseRows& SceneAnalysis::FormFactorsOnce(std::unique_ptr<SparseRows>* slot,
+                                                 std::mutex* build_mu,
+                                                 uint32_t rays_per_patch,
+                                                 std::stop_token stop) {
+    std::lock_guard build(*build_mu);
+    {
+        std::lock_guard lock(mu_);
+        if (*slot) return **slot;
+    }
+    FormFactorOptions o;
+    o.rays_per_patch = rays_per_patch;
+    o.max_bytes = max_bytes_;
+    auto f = std::make_unique<SparseRows>(EstimateFormFactors(scene_, caster_, o, stop));
+    if (stop.stop_requested()) {
+        throw Error(ErrorCode::kCancelled, "form factors: stopped before they were done");
+    }
+    std::lock_guard lock(mu_);
+    bytes_ += f->MemoryBytes();
+    *slot = std::move(f);
+    return **slot;
+}
+
+const SparseRows& SceneAnalysis::PolicyFormFactors(std::stop_token stop) {
+    return FormFactorsOnce(&policy_f_, &policy_f_mu_,
+                           PolicyRaysPerPatch(scene_.num_patches()), stop);
+}
+
+std::vector<double> ReceivedImportance(const Scene& scene, const SparseRows& f,
+                                       std::span<const uint32_t> region) {
+    const size_t n = scene.num_patches();
+    std::vector<double> v(n, 0.0), r(n);
+    for (uint32_t i : region) v[i] = 1;
+    for (size_t i = 0; i < n; ++i) r[i] = scene.reflectance(i).MaxComponent();
+    std::vector<double> importance = SolveNeumann(f, r, v, 1e-10);
+    for (size_t i = 0; i < n; ++i) importance[i] -= v[i];
+    return importance;
+}
+
+std::vector<double> SceneAnalysis::ReceivedImportance(std::span<const uint32_t> region,
+                                                      std::stop_token stop) {
+    return rad::ReceivedImportance(scene_, PolicyFormFactors(stop), region);
+}
+
+VarianceCheck SceneAnalysis::VarianceBounds(const Scene& scene,
+                                            const SurvivalPolicy& policy) {
+    VarianceCheck check;
+    for (size_t i = 0; i < scene.num_patches(); ++i) {
+        const double a = policy.alpha[i];
+        if (a <= 0) continue;
+        const double r = scene.reflectance(i).MaxComponent();
+        check.rho = std::max(check.rho, r * r / a);
+        check.rho_fourth = std::max(check.rho_fourth, r * r * r * r / (a * a * a));
+    }
+    return check;
+}
+
+VarianceCheck SceneAnalysis::CheckVariance(const SurvivalPolicy& policy,
+                                           std::stop_token stop) {
+    VarianceCheck check = VarianceBounds(scene_, policy);
+    if (check.variance_exists() && check.variance_estimate_reliable()) return check;
+    {
+        std::lock_guard lock(mu_);
+        if (auto it = checks_.find(policy.alpha); it != checks_.end()) return it->second;
+    }
+    const uint32_t rays =
+        uint32_t(std::clamp<double>(4e6 / double(scene_.num_patches()), 16, 256));
+    const SparseRows& f = FormFactorsOnce(&check_f_, &check_f_mu_, rays, stop);
+    SpectralRadii(scene_, f, policy, &check.rho, &check.rho_fourth);
+    if (stop.stop_requested()) {
+        throw Error(ErrorCode::kCancelled, "variance check: stopped before it was done");
+    }
+    check.estimated = true;
+    std::lock_guard lock(mu_);
+    if (checks_.emplace(policy.alpha, check).second) {
+        bytes_ += policy.alpha.size() * sizeof(float) + sizeof(check);
+    }
+    return check;
+}
+
+size_t SceneAnalysis::MemoryBytes() const {
+    std::lock_guard lock(mu_);
+    return bytes_;
+}
+
+}  // namespace rad
