@@ -150,6 +150,8 @@ void ProgressiveSolve::BeginEpoch(bool announce_policy_warnings) {
     const VarianceCheck bounds = SceneAnalysis::VarianceBounds(scene_, p);
     if (bounds.variance_exists() && bounds.variance_estimate_reliable()) {
         e.verdict = VerdictOf(bounds, p.description);
+    } else if (std::optional<VarianceCheck> known = analysis_.KnownVariance(p)) {
+        e.verdict = VerdictOf(*known, p.description);  // an earlier solve's
     } else {
         // Until the radii are in, the variance is not known to exist: flagged, with the
         // bounds that failed.

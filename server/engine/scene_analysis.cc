@@ -92,6 +92,13 @@ VarianceCheck SceneAnalysis::CheckVariance(const SurvivalPolicy& policy,
     return check;
 }
 
+std::optional<VarianceCheck> SceneAnalysis::KnownVariance(
+    const SurvivalPolicy& policy) const {
+    std::lock_guard lock(mu_);
+    if (auto it = checks_.find(policy.alpha); it != checks_.end()) return it->second;
+    return std::nullopt;
+}
+
 size_t SceneAnalysis::MemoryBytes() const {
     std::lock_guard lock(mu_);
     return bytes_;

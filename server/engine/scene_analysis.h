@@ -16,6 +16,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <span>
 #include <stop_token>
 #include <vector>
@@ -56,6 +57,8 @@ public:
     // (no ray cast) and otherwise from spectral radii on a sparse F of 16 to 256 rays per
     // patch, built once per scene; the verdict is kept per policy (its alphas).
     VarianceCheck CheckVariance(const SurvivalPolicy& policy, std::stop_token stop = {});
+    // The verdict kept for `policy`, if any (no computation).
+    std::optional<VarianceCheck> KnownVariance(const SurvivalPolicy& policy) const;
     // The per-patch bounds alone: max R^2/alpha and max R^4/alpha^3. When both are below 1
     // they are the verdict (rows of F sum to at most 1, so rho <= max_i d_i).
     static VarianceCheck VarianceBounds(const Scene& scene, const SurvivalPolicy& policy);

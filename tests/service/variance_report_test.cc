@@ -33,6 +33,7 @@
 
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cmath>
 
 #include "engine/builtin_scenes.h"
@@ -197,6 +198,46 @@ TEST(VarianceFlags, FollowTheEpochsAndStaySetForAnUnreliableEpochsSamples) {
         }
     }
     EXPECT_EQ(infinite_warnings, 1);
+}
+
+// Starting a solve does not wait for its variance check (defect: StartSolve with
+// constant:0.7 on the 1,093-patch Cornell box took 2.7 s, the spectral radii on a fresh
+// sparse F, against a few milliseconds for alpha = R). The walks start at once and the
+// verdict comes with a later update; a second solve with the same policy on the scene
+// gets it at once from the scene's analysis. The bound, 3x the start of an alpha = R solve
+// plus 0.25 s, is far above the noise of a start (milliseconds) and far below the
+// check (seconds on this scene).
+TEST(VarianceFlags, StartingASolveDoesNotWaitForTheVarianceCheck) {
+    TestServer server;
+    RemoteClient client = server.Tcp();
+    pb::SceneInfo info = client.LoadBuiltin("builtin:cornell", 0.05);
+    ASSERT_EQ(info.patch_count(), 1093u);
+    using Clock = std::chrono::steady_clock;
+    auto start = [&](const std::string& policy, double* seconds) {
+        const auto t0 = Clock::now();
+        pb::SolveStatus st =
+            client.StartSolve(SolveRequest(info.scene_id(), 1, 1u << 16, 0, policy));
+        *seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+        return st;
+    };
+    double plain = 0, checked = 0;
+    const pb::SolveStatus a = start("reflectance", &plain);
+    EXPECT_FALSE(a.progress().variance_pending());  // the bounds settle alpha = R
+    const pb::SolveStatus b = start("constant:0.7", &checked);
+    EXPECT_LT(checked, 3 * plain + 0.25) << "alpha = R started in " << plain << " s";
+    // The verdict arrives while the solve runs and the final update carries it.
+    RemoteSnapshot last = WatchToEnd(client, b.solve_id(), [](const RemoteSnapshot&) {},
+                                     /*patches=*/false);
+    EXPECT_FALSE(last.head.progress().variance_pending());
+    EXPECT_TRUE(last.head.progress().rho_estimated());
+    const double rho = last.head.progress().rho();
+    // Known now: the next solve with the policy starts with the verdict.
+    double again = 0;
+    const pb::SolveStatus c = start("constant:0.7", &again);
+    EXPECT_FALSE(c.progress().variance_pending());
+    EXPECT_EQ(c.progress().rho(), rho);
+    WatchToEnd(client, a.solve_id(), [](const RemoteSnapshot&) {}, false);
+    WatchToEnd(client, c.solve_id(), [](const RemoteSnapshot&) {}, false);
 }
 
 struct PredictCase {

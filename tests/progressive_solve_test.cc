@@ -1,0 +1,280 @@
+// File: tests/progressive_solve_test.cc
+// The one progressive solve (engine/progressive_solve.h): the same sums as one batch of
+// the plain Solver whatever its batches, its stopping rules, the radiosity-driven pilot,
+// scheduled changes landing at their path count, variance verdicts computed beside the
+// walks, and the reported error against the error measured against the exact answer.
+#include "engine/progressive_solve.h"
+
+#include <gtest/gtest.h>
+#include <tbb/task_arena.h>
+
+#include <cmath>
+#include <cstring>
+
+#include "engine/error.h"
+#include "test_util.h"
+
+namespace rad::testing {
+namespace {
+
+const std::string kBox = "builtin:box:w=1.0,h=0.8,d=1.3";
+
+bool SameBits(const std::vector<PatchResult>& a, const std::vector<PatchResult>& b) {
+    if (a.size() != b.size()) return false;
+    auto same = [](double x, double y) { return std::memcmp(&x, &y, sizeof x) == 0; };
+    for (size_t i = 0; i < a.size(); ++i) {
+        for (int c = 0; c < 3; ++c) {
+            if (!same(a[i].radiosity[c], b[i].radiosity[c]) ||
+                !same(a[i].variance[c], b[i].variance[c])) {
+                return false;
+            }
+        }
+    }
+    return true;
+}
+
+SolveOptions Options(Estimator estimator, const std::string& policy, uint64_t paths,
+                     uint64_t seed = 7) {
+    SolveOptions o;
+    o.walk.estimator = estimator;
+    o.walk.seed = seed;
+    o.policy = PolicySpec::Parse(policy);
+    o.stopping.max_paths = paths;
+    return o;
+}
+
+// Runs to a stopping rule on `threads` threads; returns the stop reason.
+std::string RunToEnd(ProgressiveSolve& solve, int threads = 2) {
+    tbb::task_arena arena(threads);
+    for (;;) {
+        const std::string reason = solve.StopReason(0);
+        if (!reason.empty()) return reason;
+        arena.execute([&] { solve.RunBatch(); });
+    }
+}
+
+TEST(ProgressiveSolve, AutomaticBatchesGiveTheSumsOfOneBatch) {
+    Loaded l = LoadForTest("builtin:cornell", 0.2);
+    SceneAnalysis analysis(*l.scene, *l.caster);
+    for (Estimator estimator : {Estimator::kShooting, Estimator::kGathering}) {
+        const SolveOptions o = Options(estimator, "constant:0.8", 150000);
+        SolveSpec spec;
+        spec.walk = o.walk;
+        spec.policy = "constant:0.8";
+        spec.paths = 150000;
+        spec.threads = 1;
+        const std::vector<PatchResult> one = SolveForTest(l, spec)->Results();
+        for (int threads : {1, 2}) {
+            ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
+            EXPECT_EQ(RunToEnd(solve, threads), "path budget reached (150000 paths)");
+            EXPECT_GT(solve.Progress(0).batch_index, 2u);  // several batches
+            EXPECT_TRUE(SameBits(solve.Results(), one)) << threads << " threads";
+        }
+    }
+}
+
+TEST(ProgressiveSolve, RadiosityDrivenStartsWithAPilotWhoseSamplesPool) {
+    Loaded l = LoadForTest(kBox);
+    SceneAnalysis analysis(*l.scene, *l.caster);
+    const uint64_t budget = 60000;
+    ProgressiveSolve solve(*l.scene, *l.caster, analysis,
+                           Options(Estimator::kGathering, "radiosity-driven", budget));
+    EXPECT_TRUE(solve.pilot_running());
+    EXPECT_EQ(solve.Progress(0).walk.estimator, Estimator::kShooting);
+    RunToEnd(solve);
+    const uint64_t pilot = ProgressiveSolve::PilotPaths(budget);
+    EXPECT_EQ(pilot, 6000u);
+
+    // The same by hand: the pilot's batch, then the walk and the policy from its estimate.
+    WalkOptions walk;
+    walk.seed = 7;
+    Solver by_hand(*l.scene, *l.caster, walk,
+                   MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("reflectance"), true));
+    by_hand.RunBatch(pilot);
+    const std::vector<RgbD> coarse = by_hand.ReflectedEstimate();
+    PolicyContext context;
+    context.reflected = &coarse;
+    walk.estimator = Estimator::kGathering;
+    by_hand.SetWalkOptions(walk);
+    by_hand.SetPolicy(
+        MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("radiosity-driven"), true, context));
+    by_hand.RunBatch(budget - pilot);
+    EXPECT_TRUE(SameBits(solve.Results(), by_hand.Results()));
+
+    bool noted = false, switched = false;
+    for (const SolveNotice& n : solve.TakeNotices()) {
+        noted = noted || (n.kind == SolveNotice::Kind::kNote &&
+                          n.text.find("6000 pilot paths") != std::string::npos);
+        if (n.kind == SolveNotice::Kind::kPolicyChanged) {
+            switched = true;
+            EXPECT_EQ(n.paths, pilot);
+            EXPECT_EQ(n.epoch, 1u);
+        }
+    }
+    EXPECT_TRUE(noted);
+    EXPECT_TRUE(switched);
+    EXPECT_EQ(solve.Progress(0).walk.estimator, Estimator::kGathering);
+}
+
+TEST(ProgressiveSolve, AScheduledChangeLandsAtItsPathCount) {
+    Loaded l = LoadForTest("builtin:cornell", 0.2);
+    SceneAnalysis analysis(*l.scene, *l.caster);
+    const uint64_t at = 5000, budget = 40000;
+    ProgressiveSolve solve(*l.scene, *l.caster, analysis,
+                           Options(Estimator::kShooting, "reflectance", budget));
+    SolveChange change;
+    change.policy = PolicySpec::Parse("constant:0.9");
+    change.at_paths = at;
+    solve.ScheduleChange(change);
+    EXPECT_TRUE(solve.change_pending());
+    RunToEnd(solve);
+    EXPECT_FALSE(solve.change_pending());
+    EXPECT_EQ(solve.Progress(0).policy_epoch, 1u);
+    EXPECT_EQ(solve.Progress(0).epoch_paths, budget - at);
+
+    WalkOptions walk;
+    walk.seed = 7;
+    Solver by_hand(*l.scene, *l.caster, walk,
+                   MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("reflectance"), true));
+    by_hand.RunBatch(at);
+    by_hand.SetPolicy(MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.9"), true));
+    by_hand.RunBatch(budget - at);
+    EXPECT_TRUE(SameBits(solve.Results(), by_hand.Results()));
+}
+
+TEST(ProgressiveSolve, AChangeThatCannotApplyIsDroppedWithAWarning) {
+    Loaded l = LoadForTest(kBox);
+    SceneAnalysis analysis(*l.scene, *l.caster);
+    ProgressiveSolve solve(*l.scene, *l.caster, analysis,
+                           Options(Estimator::kShooting, "reflectance", 10000));
+    solve.TakeNotices();
+    SolveChange change;
+    change.walk = WalkChange{Estimator::kGathering, {}, {}, std::string("patches:99")};
+    solve.ScheduleChange(change);  // due at once
+    const std::vector<SolveNotice> notices = solve.TakeNotices();
+    ASSERT_EQ(notices.size(), 1u);
+    EXPECT_EQ(notices[0].kind, SolveNotice::Kind::kWarning);
+    EXPECT_NE(notices[0].text.find("not applied (nor the walk change)"), std::string::npos)
+        << notices[0].text;
+    EXPECT_NE(notices[0].text.find("99"), std::string::npos) << notices[0].text;
+    EXPECT_EQ(solve.Progress(0).policy_epoch, 0u);
+    EXPECT_EQ(solve.Progress(0).walk.estimator, Estimator::kShooting);
+}
+
+TEST(ProgressiveSolve, StoppingRulesAndTheEta) {
+    Loaded l = LoadForTest(kBox);
+    SceneAnalysis analysis(*l.scene, *l.caster);
+    {
+        SolveOptions o = Options(Estimator::kShooting, "reflectance", 0);
+        o.stopping.target_relative_error = 0.01;
+        ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
+        EXPECT_EQ(solve.EtaSeconds(0), -1);  // no rate yet
+        const std::string reason = RunToEnd(solve);
+        EXPECT_EQ(reason.rfind("target relative error reached", 0), 0u) << reason;
+        EXPECT_LE(solve.RelativeError(), 0.01);
+        EXPECT_GE(solve.paths_done(), kMinShootingPathsForTarget);
+    }
+    {
+        SolveOptions o = Options(Estimator::kShooting, "reflectance", 0);
+        o.stopping.max_seconds = 1e-3;
+        ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
+        EXPECT_EQ(solve.StopReason(0.5e-3), "");
+        EXPECT_EQ(solve.StopReason(1e-3), "time budget reached");
+    }
+    {
+        ProgressiveSolve solve(*l.scene, *l.caster, analysis,
+                               Options(Estimator::kShooting, "reflectance", 100000));
+        tbb::task_arena(1).execute([&] { solve.RunBatch(); });
+        // At one batch per second, the rest of the budget takes (100000 - done) / done s.
+        const double done = double(solve.paths_done());
+        EXPECT_NEAR(solve.EtaSeconds(1.0), (100000 - done) / done, 1e-9);
+        EXPECT_EQ(solve.NextBatchPaths() + done <= 100000, true);
+    }
+    EXPECT_THROW(ProgressiveSolve(*l.scene, *l.caster, analysis,
+                                  Options(Estimator::kGathering, "reflectance", 3)),
+                 Error);
+}
+
+// alpha = 0.2 < R^2 = 0.25 unclamped on the furnace: the bounds fail, so the verdict is
+// pending (and the variance flagged) until the radii come in: rho = 1.25, INFINITE.
+TEST(ProgressiveSolve, VerdictsComeInBesideTheWalksAndSpoilThePool) {
+    Loaded l = LoadForTest("builtin:furnace");
+    SceneAnalysis analysis(*l.scene, *l.caster);
+    SolveOptions o = Options(Estimator::kShooting, "constant:0.2", 0);
+    o.clamp = false;
+    ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
+    const VarianceVerdict first = solve.Progress(0).variance;
+    EXPECT_TRUE(first.unreliable);
+    if (first.pending) EXPECT_NE(first.warning.find("pending"), std::string::npos);
+    tbb::task_arena(2).execute([&] { solve.RunBatch(); });
+    SolveChange back;
+    back.policy = PolicySpec::Parse("reflectance");
+    solve.ScheduleChange(back);
+    tbb::task_arena(2).execute([&] { solve.RunBatch(); });
+    solve.WaitForVerdicts();
+    const VarianceVerdict v = solve.Progress(0).variance;
+    EXPECT_FALSE(v.pending);
+    EXPECT_DOUBLE_EQ(v.rho, 0.5);  // the policy in force: alpha = R, settled by bounds
+    EXPECT_TRUE(v.unreliable);      // but epoch 0's samples stay in the pool
+    EXPECT_NE(v.warning.find("epoch 0"), std::string::npos) << v.warning;
+    int infinite = 0;
+    for (const SolveNotice& n : solve.TakeNotices()) {
+        if (n.kind == SolveNotice::Kind::kWarning &&
+            n.text.find("INFINITE") != std::string::npos) {
+            ++infinite;
+            EXPECT_EQ(n.epoch, 0u);
+        }
+    }
+    EXPECT_EQ(infinite, 1);
+    // The verdict is kept per scene and policy: the second check casts no ray.
+    const size_t bytes = analysis.MemoryBytes();
+    EXPECT_GT(bytes, 0u);
+    SurvivalPolicy p = MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.2"), false);
+    const VarianceCheck again = analysis.CheckVariance(p);
+    EXPECT_TRUE(again.estimated);
+    EXPECT_NEAR(again.rho, 1.25, 1e-3);
+    EXPECT_EQ(analysis.MemoryBytes(), bytes);
+}
+
+// The reported error sqrt(sum A Var B / sum A B^2) estimates the relative L2 error
+// against the exact B. Over 240 independent solves of 4,000 paths each on the exact box
+// (non-emitting patches: 5 patches x 3 channels), the RMS of the measured error and the
+// RMS of the reported one agree within 10%. The mean of the measured squared error over
+// 240 runs has a relative standard deviation of about 4% (weighted chi-square terms,
+// some 1,000 effective degrees of freedom), about 2% on the RMS: 10% is 5 of them, so a
+// false failure has odds below 1e-6 (the seeds are fixed, so the test never flakes).
+TEST(ProgressiveSolve, ReportedErrorPredictsTheMeasuredError) {
+    Loaded l = LoadForTest(kBox);
+    const Scene& s = *l.scene;
+    SceneAnalysis analysis(s, *l.caster);
+    const std::vector<std::vector<double>> exact = ExactBoxRadiosity(s, 1.0, 0.8, 1.3, false);
+    for (Estimator estimator : {Estimator::kShooting, Estimator::kGathering}) {
+        double measured2 = 0, reported2 = 0;
+        const int runs = 240;
+        for (int run = 0; run < runs; ++run) {
+            ProgressiveSolve solve(s, *l.caster, analysis,
+                                   Options(estimator, "reflectance", 4002, 1000 + run));
+            RunToEnd(solve);
+            double num = 0, den = 0;
+            const std::vector<PatchResult> r = solve.Results();
+            for (uint32_t i : solve.measured_patches()) {
+                for (int c = 0; c < 3; ++c) {
+                    const double d = r[i].radiosity[c] - exact[c][i];
+                    num += s.area(i) * d * d;
+                    den += s.area(i) * exact[c][i] * exact[c][i];
+                }
+            }
+            measured2 += num / den;
+            const double e = solve.RelativeError();
+            reported2 += e * e;
+        }
+        const double ratio = std::sqrt(reported2 / measured2);
+        EXPECT_NEAR(ratio, 1.0, 0.10)
+            << (estimator == Estimator::kShooting ? "shooting" : "gathering")
+            << ": reported RMS " << std::sqrt(reported2 / runs) << ", measured RMS "
+            << std::sqrt(measured2 / runs);
+    }
+}
+
+}  // namespace
+}  // namespace rad::testing
