@@ -11,7 +11,8 @@ function(radiosity_service_test name)
     set(ARG_LOG_LEVEL warn)
   endif()
   add_executable(${name} ${name}.cc test_main.cc)
-  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/tests)
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}
+                             ${PROJECT_SOURCE_DIR}/tests/engine)
   target_compile_definitions(${name} PRIVATE
     RADIOSITY_SERVICE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data"
     RADIOSITY_TEST_LOG_LEVEL=${ARG_LOG_LEVEL})

@@ -11,7 +11,7 @@
 // per-patch bounds, no ray cast). These are deterministic checks, no tolerance.
 //
 // Predicted against observed, and against exact. On the closed box the exact area
-// variance and cost follow from the closed-form form factors (tests/exact_box.h). The
+// variance and cost follow from the closed-form form factors (tests/engine/exact_box.h). The
 // server's prediction uses ray-cast form factors (4096 quasi-random rays per patch, fixed
 // seed) and, for shooting, 2000 return walks per patch, so it is a fixed approximation of
 // the exact figure: deterministic, the same rays every run. The observed figure is a

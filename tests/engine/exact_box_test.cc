@@ -1,6 +1,6 @@
-// File: tests/exact_box_test.cc
+// File: tests/engine/exact_box_test.cc
 //
-// Tests of tests/exact_box.h, the exact answers the statistical tests of the estimators
+// Tests of tests/engine/exact_box.h, the exact answers the statistical tests of the estimators
 // rely on. The form factors are checked against closure, reciprocity, tabulated values
 // and quadrature; the variance and cost formulas of README.md ("The method") against a
 // brute-force simulation of the DISCRETE walk written here, independently of the

@@ -1,4 +1,4 @@
-// File: tests/exact_box.h
+// File: tests/engine/exact_box.h
 //
 // Exact answers for the built-in box scene (`builtin:box`), for the statistical tests.
 //
@@ -11,7 +11,7 @@
 //
 // Test-only code: dense matrices, explicit inverses, double precision, standard library
 // only. The formulas were checked against a brute-force simulation of the discrete walk
-// in tests/exact_box_test.cc.
+// in tests/engine/exact_box_test.cc.
 
 #ifndef RAD_TESTS_EXACT_BOX_H_
 #define RAD_TESTS_EXACT_BOX_H_

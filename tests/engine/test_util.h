@@ -1,4 +1,4 @@
-// File: tests/test_util.h
+// File: tests/engine/test_util.h
 // Shared set-up for the engine tests: load a scene, solve it with given options on a given
 // number of threads, and compare estimates with exact values by z-score.
 #pragma once

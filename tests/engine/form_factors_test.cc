@@ -1,5 +1,5 @@
 // Ray-cast sparse form factors, the reference solver and the predicted variances, against
-// the closed forms of the box (tests/exact_box.h).
+// the closed forms of the box (tests/engine/exact_box.h).
 #include <gtest/gtest.h>
 
 #include <cmath>

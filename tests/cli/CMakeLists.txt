@@ -1,0 +1,80 @@
+# The `radiosity` command's tests: each runs the built binary (directly, or through a
+# script in this folder) and checks its exit status and what it prints or writes.
+
+# The command line's contract: exit status 2 and one clear line for bad input, the
+# warnings a user must see, and byte-identical CSV for any thread count.
+set(RADIOSITY_BIN $<TARGET_FILE:radiosity>)
+add_test(NAME cli.bad_option COMMAND ${RADIOSITY_BIN} solve builtin:cornell --estimator foo)
+set_tests_properties(cli.bad_option PROPERTIES WILL_FAIL TRUE)
+add_test(NAME cli.bad_option_message COMMAND ${RADIOSITY_BIN} solve builtin:cornell --paths 0)
+set_tests_properties(cli.bad_option_message PROPERTIES
+  PASS_REGULAR_EXPRESSION "radiosity: error: --paths")
+add_test(NAME cli.missing_scene_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;no/such/scene.obj"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
+add_test(NAME cli.bad_policy_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;builtin:furnace;--policy;constant:1.5"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
+add_test(NAME cli.bad_scene_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;${RADIOSITY_TEST_DATA_DIR}/bad_reflectance.obj"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
+add_test(NAME cli.no_clamp_warning
+  COMMAND ${RADIOSITY_BIN} solve builtin:furnace --policy constant:0.1 --no-clamp
+          --paths 20000)
+set_tests_properties(cli.no_clamp_warning PROPERTIES
+  PASS_REGULAR_EXPRESSION "warning: survival policy constant:0.1, unclamped: \\(R\\^2/alpha\\)_ave = 2.5")
+add_test(NAME cli.infinite_policy_biased_warning
+  COMMAND ${RADIOSITY_BIN} solve builtin:furnace --policy infinite:8 --paths 20000)
+set_tests_properties(cli.infinite_policy_biased_warning PROPERTIES
+  PASS_REGULAR_EXPRESSION "biased low")
+add_test(NAME cli.csv_same_for_any_thread_count
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_det
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/csv_determinism.cmake)
+add_test(NAME cli.cornell_writes_csv_and_png
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_cornell
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cornell_outputs.cmake)
+add_test(NAME cli.bench_prints_machine_line
+  COMMAND ${RADIOSITY_BIN} bench builtin:furnace --rays 20000 --repetitions 1)
+set_tests_properties(cli.bench_prints_machine_line PROPERTIES
+  PASS_REGULAR_EXPRESSION "bench: raw_1t=[0-9]+ walk_1t=[0-9]+ raw_2t=[0-9]+ walk_2t=[0-9]+")
+
+# Speed against accuracy: the variance flags of every solve and the analysis commands.
+add_test(NAME cli.solve_flags_infinite_variance
+  COMMAND ${RADIOSITY_BIN} solve builtin:furnace --policy constant:0.2 --no-clamp --paths 20000)
+set_tests_properties(cli.solve_flags_infinite_variance PROPERTIES
+  PASS_REGULAR_EXPRESSION "warning: the variance of this policy is INFINITE: spectral radius of diag\\(R\\^2/alpha\\) F = 1.25")
+add_test(NAME cli.solve_flags_unreliable_variance
+  COMMAND ${RADIOSITY_BIN} solve builtin:furnace --policy constant:0.3 --paths 20000)
+set_tests_properties(cli.solve_flags_unreliable_variance PROPERTIES
+  PASS_REGULAR_EXPRESSION "variance UNRELIABLE \\(rho 0.83")
+add_test(NAME cli.solve_adaptive_on_region
+  COMMAND ${RADIOSITY_BIN} solve builtin:rooms --max-edge 0.25 --region material:far_wall
+          --policy importance-driven:material:far_wall --paths 50000)
+set_tests_properties(cli.solve_adaptive_on_region PROPERTIES
+  PASS_REGULAR_EXPRESSION "region material:far_wall: 64 patches, relative standard error")
+add_test(NAME cli.solve_radiosity_driven_pilot
+  COMMAND ${RADIOSITY_BIN} solve builtin:box --estimator gathering --policy radiosity-driven
+          --paths 60000)
+set_tests_properties(cli.solve_radiosity_driven_pilot PROPERTIES
+  PASS_REGULAR_EXPRESSION "6000 pilot paths \\(shooting, alpha = R\\) gave the coarse solution")
+add_test(NAME cli.reference
+  COMMAND ${RADIOSITY_BIN} reference builtin:box --rays-per-patch 20000 --check)
+set_tests_properties(cli.reference PROPERTIES
+  PASS_REGULAR_EXPRESSION "6 patches; 20000 rays per patch.*estimated relative RMS error of the reference: ")
+add_test(NAME cli.predict_infinite_variance
+  COMMAND ${RADIOSITY_BIN} predict builtin:furnace --policy constant:0.1 --no-clamp)
+set_tests_properties(cli.predict_infinite_variance PROPERTIES
+  PASS_REGULAR_EXPRESSION "spectral radius rho\\(diag\\(R\\^2/alpha\\) F\\) +2.5000.*INFINITE")
+# The prediction and a measurement agree: with 400k paths the area-weighted mean of the
+# measured/predicted ratio has a relative standard error below 1%; 0.95-1.05 is > 5 of them.
+add_test(NAME cli.predict_matches_measurement
+  COMMAND ${RADIOSITY_BIN} predict builtin:box:w=1,h=0.8,d=1.3 --rays-per-patch 50000
+          --measure 400000)
+set_tests_properties(cli.predict_matches_measurement PROPERTIES
+  PASS_REGULAR_EXPRESSION "area-weighted mean (0\\.9[5-9]|1\\.0[0-4])")
+add_test(NAME cli.chart_writes_csv_and_png
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_chart
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/chart_outputs.cmake)

@@ -1,0 +1,20 @@
+# The engine's unit and statistical tests: they link the engine library alone (no gRPC).
+# One executable per unit; every TEST becomes its own ctest entry.
+function(radiosity_test name)
+  add_executable(${name} ${name}.cc)
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_compile_definitions(${name} PRIVATE RADIOSITY_TEST_DATA="${RADIOSITY_TEST_DATA_DIR}")
+  target_link_libraries(${name} PRIVATE radiosity_engine GTest::gtest_main radiosity_warnings)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+endfunction()
+
+radiosity_test(exact_box_test)
+radiosity_test(scene_test)
+radiosity_test(sampling_test)
+radiosity_test(survival_test)
+radiosity_test(estimator_test)
+radiosity_test(variance_test)
+radiosity_test(determinism_test)
+radiosity_test(form_factors_test)
+radiosity_test(adaptive_test)
+radiosity_test(stability_test)
