@@ -4,8 +4,11 @@
 # The command line's contract: exit status 2 and one clear line for bad input, the
 # warnings a user must see, and byte-identical CSV for any thread count.
 set(RADIOSITY_BIN $<TARGET_FILE:radiosity>)
-add_test(NAME cli.bad_option COMMAND ${RADIOSITY_BIN} solve builtin:cornell --estimator foo)
-set_tests_properties(cli.bad_option PROPERTIES WILL_FAIL TRUE)
+add_test(NAME cli.bad_option
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;builtin:cornell;--estimator;foo"
+          "-DEXPECT_ERROR=^radiosity: error: --estimator: foo not in {shooting,gathering}"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
 add_test(NAME cli.bad_option_message COMMAND ${RADIOSITY_BIN} solve builtin:cornell --paths 0)
 set_tests_properties(cli.bad_option_message PROPERTIES
   PASS_REGULAR_EXPRESSION "radiosity: error: --paths")
