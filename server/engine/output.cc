@@ -3,9 +3,14 @@
 #include <stb_image_write.h>
 #include <tbb/parallel_for.h>
 
+#include <cerrno>
 #include <charconv>
 #include <cmath>
+#include <cstdio>
+#include <cstring>
 #include <fstream>
+#include <streambuf>
+#include <utility>
 
 #include "engine/error.h"
 
@@ -17,6 +22,58 @@ void Put(std::ostream& out, double v) {
     auto [end, ec] = std::to_chars(buf, buf + sizeof(buf), v);
     out.write(buf, end - buf);
 }
+
+// A file written through stdio, so that a failure leaves its reason in errno: at the
+// open, at a write, or at the close (where a full disk may first show). It is also an
+// ostream's buffer, handing the file 64 KiB at a time, so that a large CSV is never held
+// whole in memory.
+class OutputFile : public std::streambuf {
+public:
+    explicit OutputFile(const std::string& path)
+        : path_(path), file_(std::fopen(path.c_str(), "wb")) {
+        if (!file_) Fail(errno);
+        setp(buffer_, buffer_ + sizeof(buffer_));
+    }
+    ~OutputFile() override {
+        if (file_) std::fclose(file_);
+    }
+    OutputFile(const OutputFile&) = delete;
+    OutputFile& operator=(const OutputFile&) = delete;
+
+    // Writes what is buffered and closes the file; throws kInternal if any write failed.
+    void Close() {
+        Drain();
+        const bool closed = std::fclose(std::exchange(file_, nullptr)) == 0;
+        if (!closed && error_ == 0) error_ = errno;
+        if (error_ != 0) Fail(error_);
+    }
+
+private:
+    int_type overflow(int_type c) override {
+        if (!Drain()) return traits_type::eof();
+        if (!traits_type::eq_int_type(c, traits_type::eof())) {
+            *pptr() = traits_type::to_char_type(c);
+            pbump(1);
+        }
+        return traits_type::not_eof(c);
+    }
+    // Hands the buffer to the file; false (and the reason kept) once a write has failed.
+    bool Drain() {
+        const size_t n = size_t(pptr() - pbase());
+        if (error_ == 0 && std::fwrite(pbase(), 1, n, file_) != n) error_ = errno;
+        setp(buffer_, buffer_ + sizeof(buffer_));
+        return error_ == 0;
+    }
+    [[noreturn]] void Fail(int error) const {
+        throw Error(ErrorCode::kInternal,
+                    "cannot write " + path_ + ": " + std::strerror(error));
+    }
+
+    std::string path_;
+    std::FILE* file_;
+    int error_ = 0;
+    char buffer_[1 << 16];
+};
 
 }  // namespace
 
@@ -48,12 +105,18 @@ void WriteCsv(std::ostream& out, const Scene& scene, const std::vector<PatchResu
     }
 }
 
+void WriteFileBytes(const std::string& path, std::string_view bytes) {
+    OutputFile file(path);
+    file.sputn(bytes.data(), std::streamsize(bytes.size()));
+    file.Close();
+}
+
 void WriteCsvFile(const std::string& path, const Scene& scene,
                   const std::vector<PatchResult>& results) {
-    std::ofstream out(path, std::ios::binary);
-    if (!out) ThrowInvalid("cannot write " + path);
+    OutputFile file(path);
+    std::ostream out(&file);
     WriteCsv(out, scene, results);
-    if (!out.flush()) ThrowInvalid("cannot write " + path);
+    file.Close();
 }
 
 std::vector<PatchResult> ReadCsvFile(const std::string& path, const Scene& scene) {
@@ -149,10 +212,16 @@ std::vector<unsigned char> RenderRgb8(const Scene& scene, const RayCaster& caste
 void WritePng(const std::string& path, const Scene& scene, const RayCaster& caster,
               const std::vector<PatchResult>& results, const RenderOptions& options) {
     auto image = RenderRgb8(scene, caster, results, options);
-    if (!stbi_write_png(path.c_str(), options.width, options.height, 3, image.data(),
-                        options.width * 3)) {
-        ThrowInvalid("cannot write " + path);
+    std::string png;
+    auto sink = [](void* context, void* data, int size) {
+        auto* out = static_cast<std::string*>(context);
+        out->append(static_cast<const char*>(data), size_t(size));
+    };
+    if (!stbi_write_png_to_func(sink, &png, options.width, options.height, 3,
+                                image.data(), options.width * 3)) {
+        throw Error(ErrorCode::kInternal, "cannot encode the PNG for " + path);
     }
+    WriteFileBytes(path, png);
 }
 
 }  // namespace rad

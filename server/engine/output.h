@@ -10,6 +10,7 @@
 
 #include <ostream>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "engine/ray_caster.h"
@@ -18,8 +19,14 @@
 
 namespace rad {
 
+// Writes `bytes` to the file at `path`, replacing what it held. Every writer of a file
+// goes through it. A file that cannot be written is a failure of the machine, not of the
+// request: throws rad::Error kInternal naming the path and the operating system's reason,
+// e.g. "cannot write /no/such/dir/x.csv: No such file or directory".
+void WriteFileBytes(const std::string& path, std::string_view bytes);
+
 void WriteCsv(std::ostream& out, const Scene& scene, const std::vector<PatchResult>& results);
-// Writes the CSV to a file; throws rad::Error if it cannot be written.
+// Writes the CSV to a file; throws rad::Error kInternal if it cannot be written.
 void WriteCsvFile(const std::string& path, const Scene& scene,
                   const std::vector<PatchResult>& results);
 // Reads a CSV written by WriteCsv for `scene` (one row per patch, in order); throws
@@ -45,6 +52,7 @@ Camera DefaultCamera(const Scene& scene);
 std::vector<unsigned char> RenderRgb8(const Scene& scene, const RayCaster& caster,
                                       const std::vector<PatchResult>& results,
                                       const RenderOptions& options);
+// Writes the rendering as a PNG file; throws rad::Error kInternal if it cannot be written.
 void WritePng(const std::string& path, const Scene& scene, const RayCaster& caster,
               const std::vector<PatchResult>& results, const RenderOptions& options = {});
 

@@ -24,6 +24,13 @@ add_test(NAME cli.bad_scene_exit_status
   COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
           "-DARGS=solve;${RADIOSITY_TEST_DATA_DIR}/bad_reflectance.obj"
           -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
+# A file that cannot be written is a failure of the machine (exit status 1), named with
+# the operating system's reason.
+add_test(NAME cli.unwritable_csv_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=1
+          "-DARGS=solve;builtin:furnace;--paths;2000;--csv;/nonexistent_dir/x.csv"
+          "-DEXPECT_ERROR=^radiosity: error: cannot write /nonexistent_dir/x.csv: No such file or directory"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
 add_test(NAME cli.no_clamp_warning
   COMMAND ${RADIOSITY_BIN} solve builtin:furnace --policy constant:0.1 --no-clamp
           --paths 20000)
