@@ -5,70 +5,109 @@
 
 #include <atomic>
 #include <limits>
+#include <string>
+#include <utility>
 
 #include "engine/error.h"
 #include "engine/ray_caster.h"
+#include "engine/ray_caster_testing.h"
 
 namespace rad {
 namespace {
+
+// Embree handles alive now, and the test-only memory cap (ray_caster_testing.h).
+std::atomic<int> live_handles{0};
+std::atomic<int64_t> memory_cap{-1};
+
+// Sole ownership of one Embree handle, released when the owner goes: a throw anywhere in
+// a caster's construction gives back whatever it had taken.
+template <typename Handle, void (*Release)(Handle)>
+class EmbreeHandle {
+public:
+    EmbreeHandle() = default;
+    explicit EmbreeHandle(Handle handle) : handle_(handle) {
+        if (handle_) live_handles.fetch_add(1, std::memory_order_relaxed);
+    }
+    ~EmbreeHandle() { Reset(); }
+    EmbreeHandle(EmbreeHandle&& other) noexcept
+        : handle_(std::exchange(other.handle_, nullptr)) {}
+    EmbreeHandle& operator=(EmbreeHandle&& other) noexcept {
+        if (this != &other) {
+            Reset();
+            handle_ = std::exchange(other.handle_, nullptr);
+        }
+        return *this;
+    }
+
+    Handle get() const { return handle_; }
+    explicit operator bool() const { return handle_ != nullptr; }
+
+private:
+    void Reset() {
+        if (!handle_) return;
+        Release(std::exchange(handle_, nullptr));
+        live_handles.fetch_sub(1, std::memory_order_relaxed);
+    }
+
+    Handle handle_ = nullptr;
+};
+
+using DeviceHandle = EmbreeHandle<RTCDevice, rtcReleaseDevice>;
+using SceneHandle = EmbreeHandle<RTCScene, rtcReleaseScene>;
+using GeometryHandle = EmbreeHandle<RTCGeometry, rtcReleaseGeometry>;
 
 void OnEmbreeError(void*, RTCError code, const char* message) {
     spdlog::error("embree error {}: {}", int(code), message ? message : "");
 }
 
-// Tracks the memory Embree allocates for this caster's scene.
+// The memory Embree allocates for one caster's device.
+struct MemoryUse {
+    std::atomic<ssize_t> bytes{0};
+    int64_t cap = -1;  // refuse allocations past this many bytes; negative: no cap
+};
+
 bool OnEmbreeMemory(void* user, ssize_t bytes, bool) {
-    static_cast<std::atomic<ssize_t>*>(user)->fetch_add(bytes, std::memory_order_relaxed);
-    return true;
+    auto* use = static_cast<MemoryUse*>(user);
+    const ssize_t now = use->bytes.fetch_add(bytes, std::memory_order_relaxed) + bytes;
+    // Refusing an allocation makes Embree fail the call with RTC_ERROR_OUT_OF_MEMORY.
+    return use->cap < 0 || bytes <= 0 || now <= use->cap;
+}
+
+// The error for a failed Embree call: what failed and Embree's error code.
+Error EmbreeError(const char* what, RTCError code) {
+    return Error(ErrorCode::kInternal, std::string("embree: ") + what + " (error " +
+                                           std::to_string(int(code)) + ")");
+}
+
+// Throws if Embree recorded an error on this thread since the last check.
+void CheckEmbree(RTCDevice device, const char* what) {
+    if (RTCError e = rtcGetDeviceError(device); e != RTC_ERROR_NONE) {
+        throw EmbreeError(what, e);
+    }
 }
 
 class EmbreeRayCaster final : public RayCaster {
 public:
     explicit EmbreeRayCaster(const Scene& scene) {
+        memory_.cap = memory_cap.load(std::memory_order_relaxed);
         // Huge pages (transparent, where the kernel allows them) cut TLB misses in the
         // BVH of large scenes.
-        device_ = rtcNewDevice("verbose=0,hugepages=1");
+        device_ = DeviceHandle(rtcNewDevice("verbose=0,hugepages=1"));
         if (!device_) {
-            throw Error(ErrorCode::kInternal,
-                        "embree: cannot create device (error " +
-                            std::to_string(int(rtcGetDeviceError(nullptr))) + ")");
+            throw EmbreeError("cannot create device", rtcGetDeviceError(nullptr));
         }
-        rtcSetDeviceErrorFunction(device_, OnEmbreeError, nullptr);
-        rtcSetDeviceMemoryMonitorFunction(device_, OnEmbreeMemory, &memory_);
+        rtcSetDeviceErrorFunction(device_.get(), OnEmbreeError, nullptr);
+        rtcSetDeviceMemoryMonitorFunction(device_.get(), OnEmbreeMemory, &memory_);
 
-        scene_ = rtcNewScene(device_);
+        scene_ = SceneHandle(rtcNewScene(device_.get()));
+        if (!scene_) Fail("cannot create scene");
         // Robust mode makes the triangle test watertight across shared edges, so a closed
         // box does not leak rays through the seams between its faces.
-        rtcSetSceneFlags(scene_, RTC_SCENE_FLAG_ROBUST);
-        rtcSetSceneBuildQuality(scene_, RTC_BUILD_QUALITY_HIGH);
-
-        RTCGeometry geom = rtcNewGeometry(device_, RTC_GEOMETRY_TYPE_TRIANGLE);
-        const auto& vertices = scene.vertices();
-        auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(
-            geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float),
-            vertices.size()));
-        for (size_t i = 0; i < vertices.size(); ++i) {
-            v[3 * i] = vertices[i].x, v[3 * i + 1] = vertices[i].y, v[3 * i + 2] = vertices[i].z;
-        }
-        const auto& triangles = scene.triangles();
-        auto* idx = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
-            geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned),
-            triangles.size()));
-        for (size_t i = 0; i < triangles.size(); ++i) {
-            for (int k = 0; k < 3; ++k) idx[3 * i + k] = scene.triangle_vertices(i)[k];
-        }
-        rtcCommitGeometry(geom);
-        rtcAttachGeometry(scene_, geom);
-        rtcReleaseGeometry(geom);
-        rtcCommitScene(scene_);
-        if (RTCError e = rtcGetDeviceError(device_); e != RTC_ERROR_NONE) {
-            throw Error(ErrorCode::kInternal,
-                        "embree: scene build failed (error " + std::to_string(int(e)) + ")");
-        }
-    }
-    ~EmbreeRayCaster() override {
-        if (scene_) rtcReleaseScene(scene_);
-        if (device_) rtcReleaseDevice(device_);
+        rtcSetSceneFlags(scene_.get(), RTC_SCENE_FLAG_ROBUST);
+        rtcSetSceneBuildQuality(scene_.get(), RTC_BUILD_QUALITY_HIGH);
+        AttachTriangles(scene);
+        rtcCommitScene(scene_.get());
+        CheckEmbree(device_.get(), "scene build failed");
     }
     EmbreeRayCaster(const EmbreeRayCaster&) = delete;
     EmbreeRayCaster& operator=(const EmbreeRayCaster&) = delete;
@@ -78,7 +117,7 @@ public:
         rtcInitIntersectContext(&context);
         RTCRayHit rh;
         Fill(ray, &rh);
-        rtcIntersect1(scene_, &context, &rh);
+        rtcIntersect1(scene_.get(), &context, &rh);
         return ToHit(rh);
     }
 
@@ -88,16 +127,48 @@ public:
         for (size_t i = 0; i < rays.size(); ++i) {
             RTCRayHit rh;
             Fill(rays[i], &rh);
-            rtcIntersect1(scene_, &context, &rh);
+            rtcIntersect1(scene_.get(), &context, &rh);
             hits[i] = ToHit(rh);
         }
     }
 
     size_t MemoryBytes() const override {
-        return size_t(std::max<ssize_t>(0, memory_.load(std::memory_order_relaxed)));
+        const ssize_t bytes = memory_.bytes.load(std::memory_order_relaxed);
+        return size_t(std::max<ssize_t>(0, bytes));
     }
 
 private:
+    // One triangle mesh of the scene's triangles over its shared vertices, committed and
+    // attached; the scene keeps its own reference to it.
+    void AttachTriangles(const Scene& scene) {
+        GeometryHandle geom(rtcNewGeometry(device_.get(), RTC_GEOMETRY_TYPE_TRIANGLE));
+        if (!geom) Fail("cannot create geometry");
+        const auto& vertices = scene.vertices();
+        auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(
+            geom.get(), RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float),
+            vertices.size()));
+        if (!v) Fail("cannot allocate the vertex buffer");
+        for (size_t i = 0; i < vertices.size(); ++i) {
+            v[3 * i] = vertices[i].x, v[3 * i + 1] = vertices[i].y, v[3 * i + 2] = vertices[i].z;
+        }
+        const auto& triangles = scene.triangles();
+        auto* idx = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
+            geom.get(), RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned),
+            triangles.size()));
+        if (!idx) Fail("cannot allocate the index buffer");
+        for (size_t i = 0; i < triangles.size(); ++i) {
+            for (int k = 0; k < 3; ++k) idx[3 * i + k] = scene.triangle_vertices(i)[k];
+        }
+        rtcCommitGeometry(geom.get());
+        rtcAttachGeometry(scene_.get(), geom.get());
+        CheckEmbree(device_.get(), "cannot attach the geometry");
+    }
+
+    // Throws for a call that failed on this caster's device.
+    [[noreturn]] void Fail(const char* what) const {
+        throw EmbreeError(what, rtcGetDeviceError(device_.get()));
+    }
+
     static void Fill(const Ray& ray, RTCRayHit* rh) {
         rh->ray.org_x = ray.origin.x;
         rh->ray.org_y = ray.origin.y;
@@ -122,12 +193,24 @@ private:
         return Hit{rh.hit.primID, rh.ray.tfar, Vec3(rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z)};
     }
 
-    RTCDevice device_ = nullptr;
-    RTCScene scene_ = nullptr;
-    std::atomic<ssize_t> memory_{0};
+    // Declared first so that it outlives the device, which reports its frees to it.
+    MemoryUse memory_;
+    // The scene is released before the device it was made on.
+    DeviceHandle device_;
+    SceneHandle scene_;
 };
 
 }  // namespace
+
+namespace detail {
+
+int LiveEmbreeHandles() { return live_handles.load(std::memory_order_relaxed); }
+
+void SetEmbreeMemoryCapForTesting(int64_t bytes) {
+    memory_cap.store(bytes, std::memory_order_relaxed);
+}
+
+}  // namespace detail
 
 std::unique_ptr<RayCaster> MakeEmbreeRayCaster(const Scene& scene) {
     return std::make_unique<EmbreeRayCaster>(scene);
