@@ -50,9 +50,86 @@ std::string Format(double v) {
 
 bool InUnitInterval(float v) { return std::isfinite(v) && v >= 0 && v < 1; }
 
-// Splits counts for subdivision so that no edge exceeds max_edge (see Build()).
+// Split counts for subdivision, so that no edge exceeds max_edge (see SplitQuad and
+// SplitFan).
 int Splits(double length, double max_edge) {
     return max_edge > 0 ? std::max(1, int(std::ceil(length / max_edge - 1e-9))) : 1;
+}
+
+// Largest distance of a polygon's vertices from the plane through its first vertex, with
+// Newell normal n and area `area` (how warped the face is).
+double OffPlane(std::span<const Vec3> p, const DVec& n, double area) {
+    DVec u{n.x / (2 * area), n.y / (2 * area), n.z / (2 * area)};
+    double off = 0;
+    for (const Vec3& v : p) {
+        off = std::max(off, std::abs((double(v.x) - p[0].x) * u.x +
+                                     (double(v.y) - p[0].y) * u.y +
+                                     (double(v.z) - p[0].z) * u.z));
+    }
+    return off;
+}
+
+// A quad's grid: nu columns along edges 0-1 and 3-2, nv rows along 0-3 and 1-2.
+struct Grid {
+    int nu, nv;
+};
+Grid QuadSplits(std::span<const Vec3> p, double max_edge) {
+    return {Splits(std::max(Dist(p[0], p[1]), Dist(p[3], p[2])), max_edge),
+            Splits(std::max(Dist(p[0], p[3]), Dist(p[1], p[2])), max_edge)};
+}
+
+// The number of patches subdivision makes of a face (see SplitQuad and SplitFan).
+size_t PatchCount(std::span<const Vec3> p, double max_edge) {
+    if (max_edge <= 0) return 1;
+    if (p.size() == 4) {
+        Grid g = QuadSplits(p, max_edge);
+        return size_t(g.nu) * g.nv;
+    }
+    size_t total = 0;
+    for (size_t i = 1; i + 1 < p.size(); ++i) {
+        Vec3 t[3] = {p[0], p[i], p[i + 1]};
+        size_t m = Splits(MaxEdge(t), max_edge);
+        total += m * m;
+    }
+    return total;
+}
+
+// A bilinear grid: sub-edges interpolate opposite edges, so none is longer than the
+// longer of the two divided by the split count.
+template <typename AddPatch>
+void SplitQuad(const std::vector<DVec>& poly, Grid g, const AddPatch& add) {
+    auto at = [&](int i, int j) {
+        DVec a = Lerp(poly[0], poly[1], double(i) / g.nu);
+        DVec b = Lerp(poly[3], poly[2], double(i) / g.nu);
+        return Lerp(a, b, double(j) / g.nv);
+    };
+    for (int j = 0; j < g.nv; ++j) {
+        for (int i = 0; i < g.nu; ++i) {
+            add({at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)});
+        }
+    }
+}
+
+// Triangles (and the fan of a larger polygon) split into m^2 similar triangles.
+template <typename AddPatch>
+void SplitFan(const std::vector<DVec>& poly, double max_edge, const AddPatch& add) {
+    for (size_t k = 1; k + 1 < poly.size(); ++k) {
+        DVec a = poly[0], b = poly[k], c = poly[k + 1];
+        Vec3 t[3] = {ToF(a), ToF(b), ToF(c)};
+        int m = Splits(MaxEdge(t), max_edge);
+        auto at = [&](int i, int j) {
+            double u = double(i) / m, v = double(j) / m;
+            return DVec{a.x + u * (b.x - a.x) + v * (c.x - a.x),
+                        a.y + u * (b.y - a.y) + v * (c.y - a.y),
+                        a.z + u * (b.z - a.z) + v * (c.z - a.z)};
+        };
+        for (int j = 0; j < m; ++j) {
+            for (int i = 0; i + j < m; ++i) {
+                add({at(i, j), at(i + 1, j), at(i, j + 1)});
+                if (i + j + 1 < m) add({at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)});
+            }
+        }
+    }
 }
 
 }  // namespace
@@ -119,12 +196,182 @@ void SceneBuilder::AddFace(std::span<const Vec3> polygon, uint32_t material,
     faces_.push_back(std::move(f));
 }
 
-Scene SceneBuilder::Build(const BuildOptions& options) && {
+// What the first pass of Build decides about the input faces, before anything is
+// allocated.
+struct SceneBuilder::FacePlan {
+    std::vector<char> keep;  // per face: not dropped for (near-)zero area
+    size_t patch_count = 0;  // patches the kept faces become
+    size_t dropped = 0, warped = 0;
+};
+
+// Appends patches to the scene being built: each patch's outline, its triangle fan with
+// what sampling needs, and its material's R and E.
+class SceneBuilder::PatchMaker {
+public:
+    PatchMaker(const std::vector<Material>& materials, size_t patch_count, Scene* s)
+        : materials_(materials), s_(*s) {
+        s_.patches_.reserve(patch_count);
+        s_.reflectance_.reserve(patch_count);
+        s_.emission_.reserve(patch_count);
+    }
+
+    // Adds one patch from a convex polygon given in double precision.
+    void Add(const std::vector<DVec>& poly, uint32_t face, uint32_t material) {
+        Patch patch;
+        patch.face = face;
+        patch.material = material;
+        patch.first_vertex = uint32_t(s_.vertices_.size());
+        patch.vertex_count = uint32_t(poly.size());
+        patch.first_triangle = uint32_t(s_.triangles_.size());
+        DVec c{0, 0, 0};
+        for (const DVec& v : poly) {
+            s_.vertices_.push_back(ToF(v));
+            c.x += v.x, c.y += v.y, c.z += v.z;
+        }
+        patch.centroid = ToF({c.x / poly.size(), c.y / poly.size(), c.z / poly.size()});
+        std::span<const Vec3> fp(s_.vertices_.data() + patch.first_vertex, poly.size());
+        DVec n = NewellNormal(fp);
+        patch.normal = ToF({n.x / Norm(n), n.y / Norm(n), n.z / Norm(n)});
+        patch.area = float(AddFan(poly, &patch));
+        s_.patches_.push_back(patch);
+        s_.reflectance_.push_back(materials_[material].reflectance);
+        s_.emission_.push_back(materials_[material].emission);
+    }
+
+private:
+    // Adds the patch's triangle fan (collinear fan vertices add nothing) with each
+    // triangle's cumulative area fraction; returns the patch's area.
+    double AddFan(const std::vector<DVec>& poly, Patch* patch) {
+        double area = 0;
+        std::vector<double> tri_area;
+        for (size_t i = 1; i + 1 < poly.size(); ++i) {
+            DVec a = poly[0], b = poly[i], d = poly[i + 1];
+            DVec e1{b.x - a.x, b.y - a.y, b.z - a.z}, e2{d.x - a.x, d.y - a.y, d.z - a.z};
+            DVec cr{e1.y * e2.z - e1.z * e2.y, e1.z * e2.x - e1.x * e2.z,
+                    e1.x * e2.y - e1.y * e2.x};
+            double ta = 0.5 * Norm(cr);
+            if (!(ta > 0)) continue;
+            Triangle t;
+            const Vec3* fv = s_.vertices_.data() + patch->first_vertex;
+            t.p0 = fv[0];
+            t.e1 = fv[i] - fv[0];
+            t.e2 = fv[i + 1] - fv[0];
+            t.normal = ToF({cr.x / (2 * ta), cr.y / (2 * ta), cr.z / (2 * ta)});
+            t.tangent = Normalize(t.e1);
+            s_.triangle_patch_.push_back(uint32_t(s_.patches_.size()));
+            s_.triangle_vertices_.push_back({patch->first_vertex,
+                                             patch->first_vertex + uint32_t(i),
+                                             patch->first_vertex + uint32_t(i) + 1});
+            s_.triangles_.push_back(t);
+            tri_area.push_back(ta);
+            area += ta;
+        }
+        patch->triangle_count = uint32_t(s_.triangles_.size() - patch->first_triangle);
+        double acc = 0;
+        for (uint32_t k = 0; k < patch->triangle_count; ++k) {
+            acc += tri_area[k];
+            s_.triangles_[patch->first_triangle + k].cdf =
+                k + 1 == patch->triangle_count ? 1.0f : float(acc / area);
+        }
+        return area;
+    }
+
+    const std::vector<Material>& materials_;
+    Scene& s_;
+};
+
+std::span<const Vec3> SceneBuilder::Polygon(const PendingFace& f) const {
+    return std::span<const Vec3>(vertices_.data() + f.first_vertex, f.vertex_count);
+}
+
+void SceneBuilder::CheckBuildable(const BuildOptions& options) const {
     if (!(options.max_edge >= 0) || !std::isfinite(options.max_edge)) {
         ThrowInvalid("max edge length must be a finite number > 0, got " +
                      Format(options.max_edge));
     }
     if (faces_.empty()) ThrowInvalid(name_ + ": scene has no faces");
+}
+
+// Decides which faces are kept and how many patches each becomes, so that an oversized
+// request is refused before anything is allocated, and refuses a scene with nothing to
+// solve.
+SceneBuilder::FacePlan SceneBuilder::PlanFaces(const BuildOptions& options,
+                                               double min_area) const {
+    FacePlan plan;
+    plan.keep.assign(faces_.size(), 0);
+    bool has_emitter = false;
+    for (size_t f = 0; f < faces_.size(); ++f) {
+        auto p = Polygon(faces_[f]);
+        DVec n = NewellNormal(p);
+        double area = 0.5 * Norm(n);
+        if (!(area > min_area)) {
+            ++plan.dropped;
+            continue;
+        }
+        plan.keep[f] = 1;
+        if (OffPlane(p, n, area) > 1e-2 * MaxEdge(p)) ++plan.warped;
+        plan.patch_count += PatchCount(p, options.max_edge);
+        if (plan.patch_count > options.max_patches) {
+            throw Error(ErrorCode::kResourceExhausted,
+                        name_ + ": subdivision would make more than " +
+                            std::to_string(options.max_patches) +
+                            " patches (the limit); use a larger max edge length");
+        }
+        if (!materials_[faces_[f].material].emission.IsZero()) has_emitter = true;
+    }
+    if (plan.patch_count == 0) ThrowInvalid(name_ + ": every face has zero area");
+    if (!has_emitter) {
+        ThrowInvalid(name_ + ": scene has no emitter (no face with emission Ke > 0)");
+    }
+    return plan;
+}
+
+void SceneBuilder::AddWarnings(const FacePlan& plan, Scene* s) {
+    if (plan.dropped > 0) {
+        s->warnings_.push_back(std::to_string(plan.dropped) +
+                               " face(s) with (near-)zero area dropped");
+    }
+    if (plan.warped > 0) {
+        s->warnings_.push_back(std::to_string(plan.warped) +
+                               " face(s) are not planar within 1% of their size; each is "
+                               "used as its triangle fan");
+    }
+}
+
+void SceneBuilder::SubdivideFace(uint32_t face, double max_edge, PatchMaker* out) const {
+    const PendingFace& pf = faces_[face];
+    auto p = Polygon(pf);
+    std::vector<DVec> poly;
+    for (const Vec3& v : p) poly.push_back(ToD(v));
+    auto add = [&](const std::vector<DVec>& patch) {
+        out->Add(patch, face, pf.material);
+    };
+    if (max_edge <= 0) {
+        add(poly);
+    } else if (p.size() == 4) {
+        SplitQuad(poly, QuadSplits(p, max_edge), add);
+    } else {
+        SplitFan(poly, max_edge, add);
+    }
+}
+
+// Scene-wide values that follow from the patches: bounds, the ray offset, total area and
+// power, the emitters.
+void SceneBuilder::Finish(const Vec3& lo, const Vec3& hi, double diagonal, Scene* s) {
+    s->bounds_min_ = lo;
+    s->bounds_max_ = hi;
+    s->ray_offset_ = float(1e-5 * diagonal);
+    for (size_t i = 0; i < s->patches_.size(); ++i) {
+        s->total_area_ += s->patches_[i].area;
+        if (!s->emission_[i].IsZero()) {
+            s->emitters_.push_back(uint32_t(i));
+            s->total_power_ += RgbD(s->power(i));
+        }
+    }
+}
+
+Scene SceneBuilder::Build(const BuildOptions& options) && {
+    CheckBuildable(options);
 
     Scene s;
     s.name_ = name_;
@@ -139,189 +386,16 @@ Scene SceneBuilder::Build(const BuildOptions& options) && {
     // normal and its form factors are zero to working precision.
     const double min_area = 1e-10 * diagonal * diagonal;
 
-    auto face_polygon = [&](const PendingFace& f) {
-        return std::span<const Vec3>(vertices_.data() + f.first_vertex, f.vertex_count);
-    };
+    const FacePlan plan = PlanFaces(options, min_area);
+    s.dropped_faces_ = plan.dropped;
+    AddWarnings(plan, &s);
 
-    // First pass: decide which faces are kept and how many patches each becomes, so that
-    // an oversized request is refused before anything is allocated.
-    std::vector<char> keep(faces_.size(), 0);
-    size_t patch_count = 0, warped = 0;
-    bool has_emitter = false;
-    auto patches_of = [&](std::span<const Vec3> p) -> size_t {
-        if (options.max_edge <= 0) return 1;
-        if (p.size() == 4) {
-            int nu = Splits(std::max(Dist(p[0], p[1]), Dist(p[3], p[2])), options.max_edge);
-            int nv = Splits(std::max(Dist(p[0], p[3]), Dist(p[1], p[2])), options.max_edge);
-            return size_t(nu) * nv;
-        }
-        size_t total = 0;
-        for (size_t i = 1; i + 1 < p.size(); ++i) {
-            Vec3 t[3] = {p[0], p[i], p[i + 1]};
-            size_t m = Splits(MaxEdge(t), options.max_edge);
-            total += m * m;
-        }
-        return total;
-    };
+    PatchMaker patches(materials_, plan.patch_count, &s);
     for (size_t f = 0; f < faces_.size(); ++f) {
-        auto p = face_polygon(faces_[f]);
-        DVec n = NewellNormal(p);
-        double area = 0.5 * Norm(n);
-        if (!(area > min_area)) {
-            ++s.dropped_faces_;
-            continue;
-        }
-        keep[f] = 1;
-        DVec u{n.x / (2 * area), n.y / (2 * area), n.z / (2 * area)};
-        double off = 0;
-        for (const Vec3& v : p) {
-            off = std::max(off, std::abs((double(v.x) - p[0].x) * u.x +
-                                         (double(v.y) - p[0].y) * u.y +
-                                         (double(v.z) - p[0].z) * u.z));
-        }
-        if (off > 1e-2 * MaxEdge(p)) ++warped;
-        patch_count += patches_of(p);
-        if (patch_count > options.max_patches) {
-            throw Error(ErrorCode::kResourceExhausted,
-                        name_ + ": subdivision would make more than " +
-                            std::to_string(options.max_patches) +
-                            " patches (the limit); use a larger max edge length");
-        }
-        if (!materials_[faces_[f].material].emission.IsZero()) has_emitter = true;
-    }
-    if (patch_count == 0) ThrowInvalid(name_ + ": every face has zero area");
-    if (!has_emitter) {
-        ThrowInvalid(name_ + ": scene has no emitter (no face with emission Ke > 0)");
-    }
-    if (s.dropped_faces_ > 0) {
-        s.warnings_.push_back(std::to_string(s.dropped_faces_) +
-                              " face(s) with (near-)zero area dropped");
-    }
-    if (warped > 0) {
-        s.warnings_.push_back(std::to_string(warped) +
-                              " face(s) are not planar within 1% of their size; each is "
-                              "used as its triangle fan");
+        if (plan.keep[f]) SubdivideFace(uint32_t(f), options.max_edge, &patches);
     }
 
-    s.patches_.reserve(patch_count);
-    s.reflectance_.reserve(patch_count);
-    s.emission_.reserve(patch_count);
-
-    // Adds one patch from a convex polygon given in double precision.
-    auto add_patch = [&](const std::vector<DVec>& poly, uint32_t face, uint32_t material) {
-        Patch patch;
-        patch.face = face;
-        patch.material = material;
-        patch.first_vertex = uint32_t(s.vertices_.size());
-        patch.vertex_count = uint32_t(poly.size());
-        patch.first_triangle = uint32_t(s.triangles_.size());
-        DVec c{0, 0, 0};
-        for (const DVec& v : poly) {
-            s.vertices_.push_back(ToF(v));
-            c.x += v.x, c.y += v.y, c.z += v.z;
-        }
-        patch.centroid = ToF({c.x / poly.size(), c.y / poly.size(), c.z / poly.size()});
-        std::span<const Vec3> fp(s.vertices_.data() + patch.first_vertex, poly.size());
-        DVec n = NewellNormal(fp);
-        patch.normal = ToF({n.x / Norm(n), n.y / Norm(n), n.z / Norm(n)});
-
-        double area = 0;
-        std::vector<double> tri_area;
-        for (size_t i = 1; i + 1 < poly.size(); ++i) {
-            DVec a = poly[0], b = poly[i], d = poly[i + 1];
-            DVec e1{b.x - a.x, b.y - a.y, b.z - a.z}, e2{d.x - a.x, d.y - a.y, d.z - a.z};
-            DVec cr{e1.y * e2.z - e1.z * e2.y, e1.z * e2.x - e1.x * e2.z,
-                    e1.x * e2.y - e1.y * e2.x};
-            double ta = 0.5 * Norm(cr);
-            if (!(ta > 0)) continue;  // collinear fan vertices add nothing
-            Triangle t;
-            const Vec3* fv = s.vertices_.data() + patch.first_vertex;
-            t.p0 = fv[0];
-            t.e1 = fv[i] - fv[0];
-            t.e2 = fv[i + 1] - fv[0];
-            t.normal = ToF({cr.x / (2 * ta), cr.y / (2 * ta), cr.z / (2 * ta)});
-            t.tangent = Normalize(t.e1);
-            s.triangle_patch_.push_back(uint32_t(s.patches_.size()));
-            s.triangle_vertices_.push_back({patch.first_vertex,
-                                            patch.first_vertex + uint32_t(i),
-                                            patch.first_vertex + uint32_t(i) + 1});
-            s.triangles_.push_back(t);
-            tri_area.push_back(ta);
-            area += ta;
-        }
-        patch.triangle_count = uint32_t(s.triangles_.size() - patch.first_triangle);
-        double acc = 0;
-        for (uint32_t k = 0; k < patch.triangle_count; ++k) {
-            acc += tri_area[k];
-            s.triangles_[patch.first_triangle + k].cdf =
-                k + 1 == patch.triangle_count ? 1.0f : float(acc / area);
-        }
-        patch.area = float(area);
-        s.patches_.push_back(patch);
-        s.reflectance_.push_back(materials_[material].reflectance);
-        s.emission_.push_back(materials_[material].emission);
-    };
-
-    for (size_t f = 0; f < faces_.size(); ++f) {
-        if (!keep[f]) continue;
-        const PendingFace& pf = faces_[f];
-        auto p = face_polygon(pf);
-        std::vector<DVec> poly;
-        for (const Vec3& v : p) poly.push_back(ToD(v));
-        const uint32_t face = uint32_t(f);
-        if (options.max_edge <= 0) {
-            add_patch(poly, face, pf.material);
-        } else if (p.size() == 4) {
-            // A bilinear grid: sub-edges interpolate opposite edges, so none is longer than
-            // the longer of the two divided by the split count.
-            int nu = Splits(std::max(Dist(p[0], p[1]), Dist(p[3], p[2])), options.max_edge);
-            int nv = Splits(std::max(Dist(p[0], p[3]), Dist(p[1], p[2])), options.max_edge);
-            auto at = [&](int i, int j) {
-                DVec a = Lerp(poly[0], poly[1], double(i) / nu);
-                DVec b = Lerp(poly[3], poly[2], double(i) / nu);
-                return Lerp(a, b, double(j) / nv);
-            };
-            for (int j = 0; j < nv; ++j) {
-                for (int i = 0; i < nu; ++i) {
-                    add_patch({at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)}, face,
-                              pf.material);
-                }
-            }
-        } else {
-            // Triangles (and the fan of a larger polygon) split into m^2 similar triangles.
-            for (size_t k = 1; k + 1 < poly.size(); ++k) {
-                DVec a = poly[0], b = poly[k], c = poly[k + 1];
-                Vec3 t[3] = {ToF(a), ToF(b), ToF(c)};
-                int m = Splits(MaxEdge(t), options.max_edge);
-                auto at = [&](int i, int j) {
-                    double u = double(i) / m, v = double(j) / m;
-                    return DVec{a.x + u * (b.x - a.x) + v * (c.x - a.x),
-                                a.y + u * (b.y - a.y) + v * (c.y - a.y),
-                                a.z + u * (b.z - a.z) + v * (c.z - a.z)};
-                };
-                for (int j = 0; j < m; ++j) {
-                    for (int i = 0; i + j < m; ++i) {
-                        add_patch({at(i, j), at(i + 1, j), at(i, j + 1)}, face, pf.material);
-                        if (i + j + 1 < m) {
-                            add_patch({at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)}, face,
-                                      pf.material);
-                        }
-                    }
-                }
-            }
-        }
-    }
-
-    s.bounds_min_ = lo;
-    s.bounds_max_ = hi;
-    s.ray_offset_ = float(1e-5 * diagonal);
-    for (size_t i = 0; i < s.patches_.size(); ++i) {
-        s.total_area_ += s.patches_[i].area;
-        if (!s.emission_[i].IsZero()) {
-            s.emitters_.push_back(uint32_t(i));
-            s.total_power_ += RgbD(s.power(i));
-        }
-    }
+    Finish(lo, hi, diagonal, &s);
     return s;
 }
 

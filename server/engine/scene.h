@@ -151,6 +151,16 @@ private:
         uint32_t first_vertex, vertex_count, material;
         std::string where;
     };
+    // The steps of Build, in order (scene.cc).
+    struct FacePlan;
+    class PatchMaker;
+    void CheckBuildable(const BuildOptions& options) const;
+    FacePlan PlanFaces(const BuildOptions& options, double min_area) const;
+    static void AddWarnings(const FacePlan& plan, Scene* s);
+    void SubdivideFace(uint32_t face, double max_edge, PatchMaker* out) const;
+    static void Finish(const Vec3& lo, const Vec3& hi, double diagonal, Scene* s);
+    std::span<const Vec3> Polygon(const PendingFace& f) const;
+
     std::string name_;
     std::vector<Material> materials_;
     std::vector<Vec3> vertices_;
