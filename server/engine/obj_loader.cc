@@ -85,7 +85,6 @@ void CheckNumbers(const std::string& file, int line, const std::vector<std::stri
 // Line numbers the parser does not keep, and the syntax checks it does not make.
 struct ObjIndex {
     std::vector<int> face_lines;  // line of each `f`, in order
-    std::map<std::string, int> newmtl_lines;  // "file:line" of each material's definition
     std::map<std::string, std::string> mtl_where;
 };
 

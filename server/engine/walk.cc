@@ -84,7 +84,6 @@ public:
     }
     void Set(uint32_t patch, uint32_t index) { slots_[patch] = Slot{serial_, index}; }
     void Prefetch(uint32_t patch) const { __builtin_prefetch(&slots_[patch], 1); }
-    size_t Bytes() const { return slots_.capacity() * sizeof(Slot); }
 
 private:
     struct Slot {
@@ -122,7 +121,6 @@ public:
         out->entries.push_back({patch, paths, sum, sum_sq});
     }
     void Prefetch(uint32_t patch) const { index_.Prefetch(patch); }
-    size_t Bytes() const { return index_.Bytes(); }
 
 private:
     PatchIndex index_;
@@ -162,7 +160,6 @@ public:
     // The path's per-patch totals, in the order the patches were first hit.
     std::span<const PathScore> list() const { return {list_.data(), size_}; }
     void Resize(size_t num_patches) { num_patches_ = num_patches; }
-    size_t Bytes() const { return index_.Bytes() + list_.capacity() * sizeof(PathScore); }
 
 private:
     static constexpr size_t kListLimit = 24;
@@ -324,16 +321,6 @@ uint32_t Walker::start_patch(uint64_t path) const {
     uint64_t o = path % sweep_paths();
     auto it = std::upper_bound(sweep_offsets_.begin(), sweep_offsets_.end(), o);
     return uint32_t(it - sweep_offsets_.begin() - 1);
-}
-
-size_t Walker::ScratchBytes() const {
-    size_t b = 0;
-    for (const ChunkScratch& s : impl_->scratch) {
-        for (const PathScores& p : s.lane_scores) b += p.Bytes();
-        b += s.slots.Bytes() + s.scores.capacity() * sizeof(PathScore) +
-             s.outcomes.capacity() * sizeof(PathOutcome);
-    }
-    return b;
 }
 
 namespace {

@@ -99,9 +99,6 @@ public:
                  std::stop_token stop = {},
                  const std::function<void(uint64_t)>& on_chunk = {});
 
-    // Per-thread scratch bytes currently held (for memory reports).
-    size_t ScratchBytes() const;
-
 private:
     struct Impl;
     const Scene& scene_;
