@@ -2,7 +2,7 @@
 // The radiosity.v1.RadiosityService implementation on gRPC's callback API. Handlers only
 // validate, look things up and hand work on: scene builds and solve set-up run on
 // JobRunner threads, solves on their own workers, and streams are reactors that keep at
-// most one write in flight and always send the newest snapshot (see watch_reactors.h).
+// most one write in flight and always send the newest snapshot (see reactors.h).
 #pragma once
 
 #include <atomic>
@@ -76,7 +76,8 @@ public:
         grpc::CallbackServerContext* context,
         const pb::ExportResultRequest* request) override;
 
-    // For UploadReactor.
+    // For the stream reactors (reactors.h): ExportStream and UploadStream run their
+    // work on the job runner, within the service's limits, while it is serving.
     SceneStore& scenes() { return scenes_; }
     JobRunner& jobs() { return jobs_; }
     const Limits& limits() const { return limits_; }
