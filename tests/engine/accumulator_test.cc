@@ -1,0 +1,265 @@
+// File: tests/engine/accumulator_test.cc
+// The accumulator's promises (engine/accumulator.h): per patch and channel it sums each
+// path's total score and its square, within a block of kBlockPaths paths in path order
+// and then block by block in index order; a block cut by the end of a batch stays open
+// and the next batch carries on summing into it, so the sums are the same bit for bit
+// however the paths were cut into batches. Paths count for every patch (shooting) or for
+// the patch they started at (gathering), and Estimate() gives the sample mean and the
+// variance of that mean.
+#include "engine/accumulator.h"
+
+#include <gtest/gtest.h>
+
+#include <bit>
+#include <cmath>
+#include <cstdint>
+#include <map>
+#include <vector>
+
+#include "engine/rng.h"
+
+namespace rad {
+namespace {
+
+constexpr uint32_t kPatches = 9;
+
+// One path's total score on each patch it reached, as a walk would produce it: a path
+// misses some patches, and the scores span many orders of magnitude, so that summing them
+// in another order changes the last bits (the tests below would see it). Gathering paths
+// start at patch path % kPatches.
+std::map<uint32_t, RgbD> PathScores(uint64_t path) {
+    Pcg32 rng = Pcg32::ForPath(2024, path);
+    std::map<uint32_t, RgbD> scores;
+    for (uint32_t p = 0; p < kPatches; ++p) {
+        if (rng.Next() % 3 == 0) continue;
+        RgbD s;
+        for (int c = 0; c < 3; ++c) {
+            s[c] = std::ldexp(1.0 + rng.Uniform(), int(rng.Next() % 41) - 20);
+        }
+        scores[p] = s;
+    }
+    return scores;
+}
+
+// Adds paths [first, end), which lie in one block, as one part, the way a chunk of a
+// walk does: each patch's sums start from the open block's sums.
+void AddPart(Accumulator* acc, uint64_t first, uint64_t end, bool gathering) {
+    std::map<uint32_t, BlockEntry> parts;
+    for (uint64_t path = first; path < end; ++path) {
+        for (const auto& [p, s] : PathScores(path)) {
+            auto [it, fresh] = parts.try_emplace(p);
+            BlockEntry& e = it->second;
+            if (fresh) e = BlockEntry{p, 0, acc->open_sum(p), acc->open_sum_sq(p)};
+            e.sum += s;
+            e.sum_sq += s * s;
+        }
+        if (gathering) {
+            const uint32_t start = uint32_t(path % kPatches);
+            auto [it, fresh] = parts.try_emplace(start);
+            if (fresh) {
+                it->second =
+                    BlockEntry{start, 0, acc->open_sum(start), acc->open_sum_sq(start)};
+            }
+            ++it->second.paths;
+        }
+    }
+    std::vector<BlockEntry> entries;
+    for (const auto& [p, e] : parts) entries.push_back(e);
+    const bool closes_block = end % kBlockPaths == 0;
+    acc->AddBlockPart(entries, closes_block);
+    if (!gathering) acc->CountPaths(end - first);
+}
+
+// Plays paths [0, n) in batches that end at `cuts` (ascending, the last one n), each
+// batch split into its parts at block boundaries.
+Accumulator Play(uint64_t n, const std::vector<uint64_t>& cuts, bool gathering = false) {
+    Accumulator acc(kPatches);
+    uint64_t first = 0;
+    for (uint64_t end : cuts) {
+        while (first < end) {
+            const uint64_t block_end = (first / kBlockPaths + 1) * kBlockPaths;
+            const uint64_t part_end = std::min(end, block_end);
+            AddPart(&acc, first, part_end, gathering);
+            first = part_end;
+        }
+    }
+    EXPECT_EQ(first, n);
+    return acc;
+}
+
+// The documented sums, written out: within each block path by path in index order, then
+// the blocks' sums added to the total in index order (a last, partial block last).
+struct Sums {
+    std::vector<RgbD> sum, sum_sq;
+};
+Sums DocumentedSums(uint64_t n) {
+    Sums total{std::vector<RgbD>(kPatches), std::vector<RgbD>(kPatches)};
+    for (uint64_t block = 0; block < n; block += kBlockPaths) {
+        std::vector<RgbD> sum(kPatches), sum_sq(kPatches);
+        for (uint64_t path = block; path < std::min(n, block + kBlockPaths); ++path) {
+            for (const auto& [p, s] : PathScores(path)) {
+                sum[p] += s;
+                sum_sq[p] += s * s;
+            }
+        }
+        for (uint32_t p = 0; p < kPatches; ++p) {
+            total.sum[p] += sum[p];
+            total.sum_sq[p] += sum_sq[p];
+        }
+    }
+    return total;
+}
+
+// Bit-for-bit equality of two doubles (EXPECT_EQ would also equate 0 and -0).
+::testing::AssertionResult SameBits(double a, double b) {
+    if (std::bit_cast<uint64_t>(a) == std::bit_cast<uint64_t>(b)) {
+        return ::testing::AssertionSuccess();
+    }
+    return ::testing::AssertionFailure()
+           << std::hexfloat << a << " and " << b << " differ in their bits";
+}
+
+void ExpectSameSums(const Accumulator& a, const Accumulator& b) {
+    for (uint32_t p = 0; p < kPatches; ++p) {
+        for (int c = 0; c < 3; ++c) {
+            EXPECT_TRUE(SameBits(a.sum(p)[c], b.sum(p)[c]))
+                << "patch " << p << " channel " << c;
+            EXPECT_TRUE(SameBits(a.sum_sq(p)[c], b.sum_sq(p)[c]))
+                << "patch " << p << " channel " << c;
+        }
+        EXPECT_EQ(a.paths(p), b.paths(p)) << "patch " << p;
+    }
+}
+
+TEST(Accumulator, ScoresDependOnTheOrderOfSumming) {
+    // The premise of the bit-for-bit tests: summing these scores in reverse order gives
+    // other bits, so an accumulator that merged out of order would be caught.
+    bool differs = false;
+    for (uint32_t p = 0; p < kPatches && !differs; ++p) {
+        double forward = 0, backward = 0;
+        for (uint64_t path = 0; path < kBlockPaths; ++path) {
+            auto s = PathScores(path);
+            if (s.count(p)) forward += s[p][0];
+        }
+        for (uint64_t path = kBlockPaths; path-- > 0;) {
+            auto s = PathScores(path);
+            if (s.count(p)) backward += s[p][0];
+        }
+        differs = std::bit_cast<uint64_t>(forward) != std::bit_cast<uint64_t>(backward);
+    }
+    EXPECT_TRUE(differs);
+}
+
+TEST(Accumulator, WholeBlocksInIndexOrderGiveTheDocumentedSums) {
+    const uint64_t n = 3 * kBlockPaths;
+    Accumulator acc = Play(n, {n});
+    Sums want = DocumentedSums(n);
+    for (uint32_t p = 0; p < kPatches; ++p) {
+        for (int c = 0; c < 3; ++c) {
+            EXPECT_TRUE(SameBits(acc.sum(p)[c], want.sum[p][c])) << "patch " << p;
+            EXPECT_TRUE(SameBits(acc.sum_sq(p)[c], want.sum_sq[p][c])) << "patch " << p;
+        }
+        EXPECT_EQ(acc.paths(p), n);
+    }
+    EXPECT_EQ(acc.shared_paths(), n);
+}
+
+TEST(Accumulator, AnOpenBlockCountsInTheSums) {
+    // 2.5 blocks: the third block stays open, and sum() is the closed blocks plus it.
+    const uint64_t n = 2 * kBlockPaths + kBlockPaths / 2;
+    Accumulator acc = Play(n, {n});
+    Sums want = DocumentedSums(n);
+    for (uint32_t p = 0; p < kPatches; ++p) {
+        for (int c = 0; c < 3; ++c) {
+            EXPECT_TRUE(SameBits(acc.sum(p)[c], want.sum[p][c])) << "patch " << p;
+            EXPECT_TRUE(SameBits(acc.sum_sq(p)[c], want.sum_sq[p][c])) << "patch " << p;
+        }
+    }
+}
+
+TEST(Accumulator, BatchSplitsInsideBlocksGiveBitIdenticalSums) {
+    const uint64_t n = 4 * kBlockPaths;
+    const Accumulator whole = Play(n, {n});
+    const std::vector<std::vector<uint64_t>> splits = {
+        {1, n},                // a block of one path, then the rest
+        {500, 1500, 2600, n},  // every block cut once
+        {kBlockPaths - 1, kBlockPaths, kBlockPaths + 1, n},  // around a block's end
+        {100, 200, 300, 400, 1000, 1030, 3000, 3071, 3072, n},
+    };
+    for (const auto& cuts : splits) {
+        SCOPED_TRACE(::testing::Message()
+                     << "batch ends: " << ::testing::PrintToString(cuts));
+        ExpectSameSums(Play(n, cuts), whole);
+    }
+    // Many batches of 37 paths, so that every block closes in a part of its own.
+    std::vector<uint64_t> small;
+    for (uint64_t end = 37; end < n; end += 37) small.push_back(end);
+    small.push_back(n);
+    ExpectSameSums(Play(n, small), whole);
+}
+
+TEST(Accumulator, BatchSplitsGiveBitIdenticalSumsForGathering) {
+    const uint64_t n = 3 * kBlockPaths + 10;
+    const Accumulator whole = Play(n, {n}, /*gathering=*/true);
+    ExpectSameSums(Play(n, {7, 1100, 2047, 2049, n}, /*gathering=*/true), whole);
+}
+
+TEST(Accumulator, GatheringPathsCountOnlyAtTheirStartPatch) {
+    const uint64_t n = kBlockPaths + 100;  // the second block stays open
+    Accumulator acc = Play(n, {300, n}, /*gathering=*/true);
+    EXPECT_EQ(acc.shared_paths(), 0u);
+    for (uint32_t p = 0; p < kPatches; ++p) {
+        uint64_t started = 0;
+        for (uint64_t path = 0; path < n; ++path) started += path % kPatches == p;
+        EXPECT_EQ(acc.paths(p), started) << "patch " << p;
+        EXPECT_EQ(acc.Estimate(p).paths, started) << "patch " << p;
+    }
+    // Shooting paths pooled with them count for every patch.
+    acc.CountPaths(5);
+    EXPECT_EQ(acc.shared_paths(), 5u);
+    EXPECT_EQ(acc.paths(0), (n + kPatches - 1) / kPatches + 5);
+}
+
+TEST(Accumulator, EstimateIsTheSampleMeanAndTheVarianceOfTheMean) {
+    // Four shooting paths score 1, 2, 3, 4 on patch 0 and nothing elsewhere: mean 2.5,
+    // sample variance 5/3, variance of the mean 5/12.
+    Accumulator acc(2);
+    std::vector<BlockEntry> entries = {{0, 0, RgbD(0), RgbD(0)}};
+    for (double s : {1.0, 2.0, 3.0, 4.0}) {
+        entries[0].sum += RgbD(s, 2 * s, 0);
+        entries[0].sum_sq += RgbD(s * s, 4 * s * s, 0);
+    }
+    acc.AddBlockPart(entries, /*closes_block=*/true);
+    acc.CountPaths(4);
+    PatchEstimate e = acc.Estimate(0);
+    EXPECT_EQ(e.paths, 4u);
+    EXPECT_DOUBLE_EQ(e.mean[0], 2.5);
+    EXPECT_DOUBLE_EQ(e.variance[0], 5.0 / 12.0);
+    EXPECT_DOUBLE_EQ(e.mean[1], 5.0);
+    EXPECT_DOUBLE_EQ(e.variance[1], 4 * 5.0 / 12.0);
+    EXPECT_EQ(e.mean[2], 0.0);
+    EXPECT_EQ(e.variance[2], 0.0);
+    // A patch no path reached: zero mean and variance over the same four paths.
+    PatchEstimate none = acc.Estimate(1);
+    EXPECT_EQ(none.paths, 4u);
+    EXPECT_TRUE(none.mean.IsZero());
+    EXPECT_TRUE(none.variance.IsZero());
+}
+
+TEST(Accumulator, EstimateWithoutPathsOrWithOneIsFinite) {
+    Accumulator acc(1);
+    PatchEstimate empty = acc.Estimate(0);
+    EXPECT_EQ(empty.paths, 0u);
+    EXPECT_TRUE(empty.mean.IsZero());
+    EXPECT_TRUE(empty.variance.IsZero());
+
+    std::vector<BlockEntry> one = {{0, 1, RgbD(3.0), RgbD(9.0)}};  // one gathering path
+    acc.AddBlockPart(one, /*closes_block=*/true);
+    PatchEstimate e = acc.Estimate(0);
+    EXPECT_EQ(e.paths, 1u);
+    EXPECT_EQ(e.mean[0], 3.0);
+    EXPECT_EQ(e.variance[0], 0.0);  // one sample has no sample variance: reported as 0
+}
+
+}  // namespace
+}  // namespace rad
