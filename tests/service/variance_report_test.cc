@@ -84,7 +84,7 @@ TEST(VarianceFlags, InfiniteVarianceIsFlaggedInEveryUpdateAndTheStatus) {
         EXPECT_TRUE(p.variance_unreliable()) << "at path " << p.paths();
         if (p.variance_pending()) {
             // The bounds, while the radii are being estimated.
-            EXPECT_DOUBLE_EQ(p.rho(), 1.25);
+            EXPECT_NEAR(p.rho(), 1.25, 1e-6);  // R^2 / alpha, alpha a float
             EXPECT_FALSE(p.rho_estimated());
             continue;
         }
