@@ -3,6 +3,7 @@
 #include <stb_image_write.h>
 #include <tbb/parallel_for.h>
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <fstream>

@@ -12,9 +12,9 @@
 #include <string>
 #include <vector>
 
+#include "engine/patch_result.h"
 #include "engine/ray_caster.h"
 #include "engine/scene.h"
-#include "engine/solver.h"
 
 namespace rad {
 

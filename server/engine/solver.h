@@ -13,17 +13,13 @@
 #include <vector>
 
 #include "engine/accumulator.h"
+#include "engine/patch_result.h"
 #include "engine/ray_caster.h"
 #include "engine/scene.h"
 #include "engine/survival.h"
 #include "engine/walk.h"
 
 namespace rad {
-
-struct PatchResult {
-    RgbD radiosity;  // B = E + mean b, W/m^2
-    RgbD variance;   // estimated variance of B (of the mean over paths)
-};
 
 class Solver {
 public:

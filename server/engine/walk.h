@@ -28,25 +28,9 @@
 #include "engine/ray_caster.h"
 #include "engine/scene.h"
 #include "engine/survival.h"
+#include "engine/walk_options.h"
 
 namespace rad {
-
-enum class Estimator { kShooting, kGathering };
-enum class Starts { kUniform, kArea };
-enum class Transition { kDiscrete, kContinuous };
-
-struct WalkOptions {
-    Estimator estimator = Estimator::kShooting;
-    Starts starts = Starts::kUniform;          // gathering only
-    Transition transition = Transition::kDiscrete;
-    uint64_t seed = 1;
-    // Gathering: start paths only from these patches (a region of interest); empty = all.
-    // The others get no estimate of their own.
-    std::vector<uint32_t> start_patches;
-    // Paths each thread keeps in flight: 1, kMaxLanes, or 0 to choose by the scene's size
-    // (see walk.cc). It changes the speed only, never a result.
-    int lanes = 0;
-};
 
 struct WalkStats {
     uint64_t paths = 0;

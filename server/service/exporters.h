@@ -7,9 +7,9 @@
 #include <string>
 #include <vector>
 
+#include "engine/patch_result.h"
 #include "engine/ray_caster.h"
 #include "engine/scene.h"
-#include "engine/solver.h"
 
 namespace rad::service {
 

@@ -1,0 +1,30 @@
+// File: walk_options.h
+// How a solve walks: the estimator, where gathering paths start, the transition between
+// rays, the seed and the region to start from. Apart from walk.h so that what only names
+// these choices (predictions, reports, the service's settings) does not pull in the
+// walker, its accumulator and its thread machinery.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+namespace rad {
+
+enum class Estimator { kShooting, kGathering };
+enum class Starts { kUniform, kArea };
+enum class Transition { kDiscrete, kContinuous };
+
+struct WalkOptions {
+    Estimator estimator = Estimator::kShooting;
+    Starts starts = Starts::kUniform;  // gathering only
+    Transition transition = Transition::kDiscrete;
+    uint64_t seed = 1;
+    // Gathering: start paths only from these patches (a region of interest); empty = all.
+    // The others get no estimate of their own.
+    std::vector<uint32_t> start_patches;
+    // Paths each thread keeps in flight: 1, kMaxLanes (walk.h), or 0 to choose by the
+    // scene's size (see walk.cc). It changes the speed only, never a result.
+    int lanes = 0;
+};
+
+}  // namespace rad
