@@ -20,13 +20,15 @@
 
 #include "client/local_commands.h"
 #include "engine/error.h"
-#include "engine/form_factors.h"
+#include "engine/linear_solve.h"
 #include "engine/obj_loader.h"
 #include "engine/output.h"
 #include "engine/ray_caster.h"
 #include "engine/region.h"
 #include "engine/solver.h"
+#include "engine/sparse_form_factors.h"
 #include "engine/survival.h"
+#include "engine/variance_prediction.h"
 #include "engine/walk.h"
 
 namespace rad::cli {

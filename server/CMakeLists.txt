@@ -4,13 +4,15 @@ add_library(radiosity_engine STATIC
   engine/bench.cc
   engine/builtin_scenes.cc
   engine/embree_ray_caster.cc
-  engine/form_factors.cc
+  engine/linear_solve.cc
   engine/obj_loader.cc
   engine/output.cc
   engine/region.cc
   engine/scene.cc
   engine/solver.cc
+  engine/sparse_form_factors.cc
   engine/survival.cc
+  engine/variance_prediction.cc
   engine/walk.cc
 )
 target_include_directories(radiosity_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})

@@ -5,8 +5,8 @@
 #include <cmath>
 
 #include "engine/error.h"
-#include "engine/form_factors.h"
 #include "engine/region.h"
+#include "engine/sparse_form_factors.h"
 #include "exact_box.h"
 #include "test_util.h"
 

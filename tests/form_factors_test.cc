@@ -5,7 +5,9 @@
 #include <cmath>
 
 #include "engine/error.h"
-#include "engine/form_factors.h"
+#include "engine/linear_solve.h"
+#include "engine/sparse_form_factors.h"
+#include "engine/variance_prediction.h"
 #include "exact_box.h"
 #include "test_util.h"
 

@@ -4,7 +4,7 @@
 
 #include <cmath>
 
-#include "engine/form_factors.h"
+#include "engine/linear_solve.h"
 #include "test_util.h"
 
 namespace rad::testing {

@@ -8,7 +8,7 @@
 #include <sstream>
 
 #include "engine/error.h"
-#include "engine/form_factors.h"
+#include "engine/linear_solve.h"
 #include "engine/output.h"
 #include "engine/region.h"
 

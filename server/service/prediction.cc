@@ -8,7 +8,8 @@
 #include <cstdio>
 
 #include "engine/error.h"
-#include "engine/form_factors.h"
+#include "engine/linear_solve.h"
+#include "engine/variance_prediction.h"
 
 namespace rad::service {
 namespace {

@@ -15,9 +15,10 @@
 #include <string>
 #include <vector>
 
-#include "engine/form_factors.h"
+#include "engine/linear_solve.h"
 #include "engine/ray_caster.h"
 #include "engine/scene.h"
+#include "engine/sparse_form_factors.h"
 #include "service/limits.h"
 
 namespace rad::service {

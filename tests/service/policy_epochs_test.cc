@@ -34,7 +34,7 @@
 #include <cmath>
 
 #include "engine/builtin_scenes.h"
-#include "engine/form_factors.h"
+#include "engine/sparse_form_factors.h"
 #include "exact_box.h"
 #include "service_test_util.h"
 
