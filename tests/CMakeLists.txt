@@ -20,6 +20,8 @@ radiosity_test(determinism_test)
 radiosity_test(form_factors_test)
 radiosity_test(adaptive_test)
 radiosity_test(stability_test)
+radiosity_test(linear_solve_test)
+radiosity_test(variance_prediction_test)
 
 # The command line's contract: exit status 2 and one clear line for bad input, the
 # warnings a user must see, and byte-identical CSV for any thread count.

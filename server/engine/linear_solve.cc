@@ -7,13 +7,21 @@
 #include "engine/error.h"
 
 namespace rad {
+namespace {
+
+void ThrowIfStopped(const std::stop_token& stop, const char* what) {
+    if (stop.stop_requested()) throw Error(ErrorCode::kCancelled, std::string(what) + " cancelled");
+}
+
+}  // namespace
 
 std::vector<double> SolveNeumann(const SparseRows& f, std::span<const double> r,
                                  std::span<const double> v, double tolerance,
-                                 int max_iterations) {
+                                 int max_iterations, std::stop_token stop) {
     const size_t n = f.rows();
     std::vector<double> x(v.begin(), v.end()), fx(n);
     for (int it = 0; it < max_iterations; ++it) {
+        ThrowIfStopped(stop, "the linear solve");
         f.Multiply(x, fx);
         double change = 0, size = 0;
         for (size_t i = 0; i < n; ++i) {
@@ -29,26 +37,29 @@ std::vector<double> SolveNeumann(const SparseRows& f, std::span<const double> r,
                 "the series x = v + R F x does not converge (spectral radius of R F >= 1?)");
 }
 
-ReferenceSolution SolveReference(const Scene& scene, const SparseRows& f, double tolerance) {
+ReferenceSolution SolveReference(const Scene& scene, const SparseRows& f, double tolerance,
+                                 std::stop_token stop) {
     const size_t n = scene.num_patches();
     ReferenceSolution ref;
     ref.radiosity.resize(n);
     std::vector<double> r(n), e(n);
     for (int c = 0; c < 3; ++c) {
         for (size_t i = 0; i < n; ++i) r[i] = scene.reflectance(i)[c], e[i] = scene.emission(i)[c];
-        std::vector<double> b = SolveNeumann(f, r, e, tolerance);
+        std::vector<double> b = SolveNeumann(f, r, e, tolerance, kMaxNeumannIterations, stop);
         for (size_t i = 0; i < n; ++i) ref.radiosity[i][c] = b[i];
     }
     return ref;
 }
 
-double SpectralRadius(const SparseRows& f, std::span<const double> d, int iterations) {
+double SpectralRadius(const SparseRows& f, std::span<const double> d, int iterations,
+                      std::stop_token stop) {
     // Power method on (I + A) / 2, A = diag(d) F: the shift makes a nonnegative matrix
     // primitive, so the iteration converges even for periodic chains; rho(A) = 2 mu - 1.
     const size_t n = f.rows();
     std::vector<double> x(n, 1.0 / double(n)), ax(n);
     double mu = 0;
     for (int it = 0; it < iterations; ++it) {
+        ThrowIfStopped(stop, "the spectral radius");
         f.Multiply(x, ax);
         double norm = 0;
         for (size_t i = 0; i < n; ++i) {
@@ -63,7 +74,7 @@ double SpectralRadius(const SparseRows& f, std::span<const double> d, int iterat
 }
 
 void SpectralRadii(const Scene& scene, const SparseRows& f, const SurvivalPolicy& policy,
-                   double* rho, double* rho_fourth) {
+                   double* rho, double* rho_fourth, std::stop_token stop) {
     const size_t n = scene.num_patches();
     std::vector<double> d2(n), d4(n);
     *rho = *rho_fourth = 0;
@@ -73,8 +84,8 @@ void SpectralRadii(const Scene& scene, const SparseRows& f, const SurvivalPolicy
             d2[i] = a > 0 ? r * r / a : 0;
             d4[i] = a > 0 ? r * r * r * r / (a * a * a) : 0;
         }
-        *rho = std::max(*rho, SpectralRadius(f, d2));
-        *rho_fourth = std::max(*rho_fourth, SpectralRadius(f, d4));
+        *rho = std::max(*rho, SpectralRadius(f, d2, kPowerIterations, stop));
+        *rho_fourth = std::max(*rho_fourth, SpectralRadius(f, d4, kPowerIterations, stop));
     }
 }
 
@@ -100,7 +111,8 @@ std::vector<std::string> VarianceCheck::Warnings() const {
 }
 
 VarianceCheck CheckVariance(const Scene& scene, const RayCaster& caster,
-                            const SurvivalPolicy& policy, uint32_t rays_per_patch) {
+                            const SurvivalPolicy& policy, uint32_t rays_per_patch,
+                            std::stop_token stop) {
     VarianceCheck check;
     const size_t n = scene.num_patches();
     for (size_t i = 0; i < n; ++i) {
@@ -115,8 +127,8 @@ VarianceCheck CheckVariance(const Scene& scene, const RayCaster& caster,
     o.rays_per_patch = rays_per_patch > 0
                            ? rays_per_patch
                            : uint32_t(std::clamp<double>(4e6 / double(n), 16, 256));
-    SparseRows f = EstimateFormFactors(scene, caster, o);
-    SpectralRadii(scene, f, policy, &check.rho, &check.rho_fourth);
+    SparseRows f = EstimateFormFactors(scene, caster, o, stop);
+    SpectralRadii(scene, f, policy, &check.rho, &check.rho_fourth, stop);
     check.estimated = true;
     return check;
 }

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <limits>
 
+#include "engine/error.h"
 #include "engine/rng.h"
 
 namespace rad {
@@ -16,12 +17,13 @@ namespace {
 // of a particle leaving i, by walks on the sparse chain (no rays cast). Survival uses the
 // largest channel's R; the weights R_c / alpha keep each channel unbiased.
 std::vector<RgbD> ReturnCounts(const Scene& scene, const SparseRows& f,
-                               const PredictOptions& options) {
+                               const PredictOptions& options, std::stop_token stop) {
     const size_t n = scene.num_patches();
     std::vector<RgbD> lambda(n);
     const uint32_t walks = options.return_walks_per_patch;
     tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 16), [&](const tbb::blocked_range<size_t>& r) {
         for (size_t i = r.begin(); i < r.end(); ++i) {
+            if (stop.stop_requested()) return;
             Pcg32 rng(Mix64(options.seed ^ Mix64(i)), 3);
             RgbD total;
             for (uint32_t w = 0; w < walks; ++w) {
@@ -50,17 +52,20 @@ std::vector<RgbD> ReturnCounts(const Scene& scene, const SparseRows& f,
             lambda[i] = total / double(walks);
         }
     });
+    if (stop.stop_requested()) throw Error(ErrorCode::kCancelled, "the prediction cancelled");
     return lambda;
 }
 
 // Expected rays of a path leaving each patch: h = (I - F diag(alpha))^-1 1, or its first
 // L terms when paths are capped at L rays.
-std::vector<double> ExpectedRays(const SparseRows& f, const SurvivalPolicy& policy) {
+std::vector<double> ExpectedRays(const SparseRows& f, const SurvivalPolicy& policy,
+                                 std::stop_token stop) {
     const size_t n = f.rows();
     std::vector<double> alpha(policy.alpha.begin(), policy.alpha.end());
     if (policy.max_length == 0) {
         // g = alpha h solves g = alpha + diag(alpha) F g; then h = 1 + F g.
-        std::vector<double> g = SolveNeumann(f, alpha, alpha, 1e-10);
+        std::vector<double> g =
+            SolveNeumann(f, alpha, alpha, 1e-10, kMaxNeumannIterations, stop);
         std::vector<double> h(n);
         f.Multiply(g, h);
         for (double& v : h) v += 1;
@@ -68,6 +73,9 @@ std::vector<double> ExpectedRays(const SparseRows& f, const SurvivalPolicy& poli
     }
     std::vector<double> h(n, 1.0), g(n), fg(n);
     for (uint32_t step = 1; step < std::min<uint32_t>(policy.max_length, 100000); ++step) {
+        if (stop.stop_requested()) {
+            throw Error(ErrorCode::kCancelled, "the prediction cancelled");
+        }
         for (size_t i = 0; i < n; ++i) g[i] = alpha[i] * h[i];
         f.Multiply(g, fg);
         double change = 0;
@@ -84,16 +92,16 @@ std::vector<double> ExpectedRays(const SparseRows& f, const SurvivalPolicy& poli
 
 Prediction Predict(const Scene& scene, const SparseRows& f, const ReferenceSolution& reference,
                    const SurvivalPolicy& policy, Estimator estimator,
-                   const PredictOptions& options) {
+                   const PredictOptions& options, std::stop_token stop) {
     const size_t n = scene.num_patches();
     Prediction p;
     p.ratio_ave = policy.ratio_ave;
-    SpectralRadii(scene, f, policy, &p.rho, &p.rho_fourth);
+    SpectralRadii(scene, f, policy, &p.rho, &p.rho_fourth, stop);
     p.variance.assign(n, RgbD());
     const double inf = std::numeric_limits<double>::infinity();
 
     // Cost first: it exists whenever paths end.
-    std::vector<double> h = ExpectedRays(f, policy);
+    std::vector<double> h = ExpectedRays(f, policy, stop);
     const bool shooting = estimator == Estimator::kShooting;
     double power_sum = 0;
     for (uint32_t s : scene.emitters()) power_sum += scene.power(s).Sum();
@@ -114,7 +122,7 @@ Prediction Predict(const Scene& scene, const SparseRows& f, const ReferenceSolut
     }
 
     std::vector<RgbD> lambda;
-    if (shooting) lambda = ReturnCounts(scene, f, options);
+    if (shooting) lambda = ReturnCounts(scene, f, options, stop);
     std::vector<double> rp(n), v(n), b(n), alpha(n);
     for (size_t i = 0; i < n; ++i) alpha[i] = policy.alpha[i];
     for (int c = 0; c < 3; ++c) {
@@ -131,7 +139,7 @@ Prediction Predict(const Scene& scene, const SparseRows& f, const ReferenceSolut
             }
         }
         // M v with M = R'F (I - R'F)^-1: y = v + R'F y, then M v = y - v.
-        std::vector<double> y = SolveNeumann(f, rp, v, 1e-12);
+        std::vector<double> y = SolveNeumann(f, rp, v, 1e-12, kMaxNeumannIterations, stop);
         double area_var = 0;
         for (size_t i = 0; i < n; ++i) {
             const double mv = y[i] - v[i];

@@ -7,6 +7,7 @@
 #pragma once
 
 #include <cstdint>
+#include <stop_token>
 #include <vector>
 
 #include "engine/linear_solve.h"
@@ -40,9 +41,12 @@ struct PredictOptions {
 
 // Closed-form variances for `estimator` (shooting with p_s proportional to power summed over
 // channels; gathering with every path started at its patch) under `policy`, using the
-// reference B for b. A policy with rho >= 1 gets infinite variances.
+// reference B for b. A policy with rho >= 1 gets infinite variances. On a large scene this
+// takes seconds (shooting's return walks most), so `stop` is polled throughout; throws
+// rad::Error: kCancelled when it is requested, kFailedPrecondition if a series does not
+// converge.
 Prediction Predict(const Scene& scene, const SparseRows& f, const ReferenceSolution& reference,
                    const SurvivalPolicy& policy, Estimator estimator,
-                   const PredictOptions& options = {});
+                   const PredictOptions& options = {}, std::stop_token stop = {});
 
 }  // namespace rad

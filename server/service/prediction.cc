@@ -44,9 +44,9 @@ std::vector<double> GatheringRays(const rad::Scene& scene, const rad::SparseRows
 }  // namespace
 
 VarianceStatus CheckPolicyVariance(const LoadedScene& loaded,
-                                   const rad::SurvivalPolicy& policy) {
+                                   const rad::SurvivalPolicy& policy, std::stop_token stop) {
     const rad::VarianceCheck check =
-        rad::CheckVariance(loaded.scene, *loaded.caster, policy);
+        rad::CheckVariance(loaded.scene, *loaded.caster, policy, 0, stop);
     VarianceStatus v;
     v.rho = check.rho;
     v.rho_fourth = check.rho_fourth;
@@ -106,7 +106,7 @@ PredictionReport ComputePrediction(const LoadedScene& loaded, const PredictionJo
         const rad::ReferenceSolution& reference =
             loaded.Reference(limits.max_form_factor_bytes, stop);
         const rad::Prediction p =
-            rad::Predict(scene, f, reference, job.policy, job.estimator);
+            rad::Predict(scene, f, reference, job.policy, job.estimator, {}, stop);
         r.rho = p.rho;
         r.rho_fourth = p.rho_fourth;
         r.ratio_ave = p.ratio_ave;

@@ -22,9 +22,10 @@ namespace rad::service {
 
 // CheckVariance for `policy` on `scene`: free when the per-patch bounds settle it, else a
 // sparse F of 16 to 256 rays per patch and two power iterations. The warning names the
-// policy.
+// policy. Throws rad::Error(kCancelled) when `stop` is requested before it is done.
 VarianceStatus CheckPolicyVariance(const LoadedScene& scene,
-                                   const rad::SurvivalPolicy& policy);
+                                   const rad::SurvivalPolicy& policy,
+                                   std::stop_token stop = {});
 
 // What one epoch's prediction is computed from, taken where the epoch begins.
 struct PredictionJob {

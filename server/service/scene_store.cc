@@ -68,8 +68,8 @@ const rad::ReferenceSolution& LoadedScene::Reference(size_t max_bytes,
     if (!reference_) {
         const rad::SparseRows& f = FormFactors(max_bytes, stop);
         const auto t0 = Clock::now();
-        reference_ =
-            std::make_unique<rad::ReferenceSolution>(rad::SolveReference(scene, f));
+        reference_ = std::make_unique<rad::ReferenceSolution>(
+            rad::SolveReference(scene, f, 1e-12, stop));
         reference_bytes_ = reference_->radiosity.size() * sizeof(rad::RgbD);
         spdlog::info("scene reference id={} iterations={} seconds={:.3f}", id,
                      reference_->iterations,
