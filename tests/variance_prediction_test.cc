@@ -7,6 +7,7 @@
 
 #include <chrono>
 #include <stop_token>
+#include <vector>
 
 #include "cancel_util.h"
 #include "engine/linear_solve.h"
@@ -67,6 +68,36 @@ TEST(Predict, StopFromAnotherThreadEndsItEarly) {
         },
         milliseconds(20));
     EXPECT_LT(cancelled, 0.5 * full) << "uncancelled " << full << " s";
+}
+
+TEST(PredictForStartShares, EqualSharesGiveTheEvenPrediction) {
+    // Every patch starting 1/N of the paths is the case Predict's gathering forms are
+    // written for, so the reweighed figures must be Predict's up to rounding.
+    Prepared p = Prepare(0.5);
+    const Prediction even =
+        Predict(*p.l.scene, p.f, p.reference, p.policy, Estimator::kGathering);
+    const size_t n = p.l.scene->num_patches();
+    const std::vector<double> shares(n, 1.0 / double(n));
+    const Prediction q = PredictForStartShares(*p.l.scene, p.f, p.policy, even, shares);
+    for (int c = 0; c < 3; ++c) {
+        EXPECT_NEAR(q.area_variance[c], even.area_variance[c],
+                    1e-12 * even.area_variance[c]);
+    }
+    EXPECT_NEAR(q.cost, even.cost, 1e-12 * even.cost);
+    EXPECT_NEAR(q.efficiency, even.efficiency, 1e-12 * even.efficiency);
+    EXPECT_EQ(q.rho, even.rho);
+}
+
+TEST(PredictForStartShares, StartsOnOnePatchCostWhatItsPathsCost) {
+    // All paths from patch 0: the cost is h_0 and the area variance patch 0's own.
+    Prepared p = Prepare(0.5);
+    const Prediction even =
+        Predict(*p.l.scene, p.f, p.reference, p.policy, Estimator::kGathering);
+    std::vector<double> shares(p.l.scene->num_patches(), 0.0);
+    shares[0] = 1;
+    const Prediction q = PredictForStartShares(*p.l.scene, p.f, p.policy, even, shares);
+    EXPECT_EQ(q.cost, ExpectedRays(p.f, p.policy)[0]);
+    for (int c = 0; c < 3; ++c) EXPECT_DOUBLE_EQ(q.area_variance[c], even.variance[0][c]);
 }
 
 }  // namespace

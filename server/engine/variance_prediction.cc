@@ -56,8 +56,8 @@ std::vector<RgbD> ReturnCounts(const Scene& scene, const SparseRows& f,
     return lambda;
 }
 
-// Expected rays of a path leaving each patch: h = (I - F diag(alpha))^-1 1, or its first
-// L terms when paths are capped at L rays.
+}  // namespace
+
 std::vector<double> ExpectedRays(const SparseRows& f, const SurvivalPolicy& policy,
                                  std::stop_token stop) {
     const size_t n = f.rows();
@@ -87,8 +87,6 @@ std::vector<double> ExpectedRays(const SparseRows& f, const SurvivalPolicy& poli
     }
     return h;
 }
-
-}  // namespace
 
 Prediction Predict(const Scene& scene, const SparseRows& f, const ReferenceSolution& reference,
                    const SurvivalPolicy& policy, Estimator estimator,
@@ -157,9 +155,38 @@ Prediction Predict(const Scene& scene, const SparseRows& f, const ReferenceSolut
         }
         p.area_variance[c] = area_var / scene.total_area();
     }
-    const double mean_var = p.area_variance.Sum() / 3;
-    p.efficiency = mean_var > 0 && p.cost > 0 ? 1 / (mean_var * p.cost) : 0;
+    p.efficiency = Efficiency(p.area_variance, p.cost);
     return p;
+}
+
+Prediction PredictForStartShares(const Scene& scene, const SparseRows& f,
+                                 const SurvivalPolicy& policy, const Prediction& even,
+                                 std::span<const double> start_share, std::stop_token stop) {
+    const size_t n = scene.num_patches();
+    std::vector<double> h = ExpectedRays(f, policy, stop);
+    // A black patch casts no ray: its paths carry weight R = 0 and end before the first.
+    for (size_t i = 0; i < n; ++i) {
+        if (scene.reflectance(i).IsZero()) h[i] = 0;
+    }
+    Prediction p = even;
+    double area = 0;
+    RgbD weighted;
+    p.cost = 0;
+    for (size_t i = 0; i < n; ++i) {
+        const double w = start_share[i];
+        if (w <= 0) continue;
+        area += scene.area(i);
+        weighted += even.variance[i] * (scene.area(i) / w);
+        p.cost += w * h[i];
+    }
+    if (even.variance_exists()) p.area_variance = weighted / area;
+    p.efficiency = Efficiency(p.area_variance, p.cost);
+    return p;
+}
+
+double Efficiency(const RgbD& area_variance, double cost) {
+    const double mean = area_variance.Sum() / 3;
+    return std::isfinite(mean) && mean > 0 && cost > 0 ? 1 / (mean * cost) : 0;
 }
 
 }  // namespace rad

@@ -7,6 +7,7 @@
 #pragma once
 
 #include <cstdint>
+#include <span>
 #include <stop_token>
 #include <vector>
 
@@ -48,5 +49,26 @@ struct PredictOptions {
 Prediction Predict(const Scene& scene, const SparseRows& f, const ReferenceSolution& reference,
                    const SurvivalPolicy& policy, Estimator estimator,
                    const PredictOptions& options = {}, std::stop_token stop = {});
+
+// Gathering whose paths do not start equally often at every patch (from a region, or with
+// area starts), from the prediction `even` for every patch started alike: a patch that
+// gets a share w_i = start_share[i] of the paths has variance of the mean Var_i / (w_i P)
+// after P paths, and a path costs what a path from its start patch costs on average.
+// Returns `even` with area_variance (over the patches that start paths; left infinite
+// where the variance does not exist), cost and efficiency for those shares. The closed
+// forms are for uncapped policies. Throws as Predict.
+Prediction PredictForStartShares(const Scene& scene, const SparseRows& f,
+                                 const SurvivalPolicy& policy, const Prediction& even,
+                                 std::span<const double> start_share,
+                                 std::stop_token stop = {});
+
+// Expected rays of a path leaving each patch, h = (I - F diag(alpha))^-1 1, or its first
+// L terms when paths are capped at L rays. Throws as Predict.
+std::vector<double> ExpectedRays(const SparseRows& f, const SurvivalPolicy& policy,
+                                 std::stop_token stop = {});
+
+// 1 / (mean over channels of area_variance x cost), the efficiency of a prediction; 0
+// where that is not a finite positive number (an infinite variance, no cost).
+double Efficiency(const RgbD& area_variance, double cost);
 
 }  // namespace rad

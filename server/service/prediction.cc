@@ -1,15 +1,13 @@
 #include "service/prediction.h"
 
-#include <spdlog/spdlog.h>
-
 #include <algorithm>
 #include <chrono>
-#include <cmath>
 #include <cstdio>
 
 #include "engine/error.h"
 #include "engine/linear_solve.h"
 #include "engine/variance_prediction.h"
+#include "engine/walk.h"
 
 namespace rad::service {
 namespace {
@@ -22,23 +20,6 @@ PredictionReport Unavailable(const PredictionJob& job, std::string why) {
     r.epoch = job.epoch;
     r.note = std::move(why);
     return r;
-}
-
-// Expected rays of a gathering path that starts at each patch, for an uncapped policy:
-// h = 1 + F g with g = alpha + diag(alpha) F g (a path casts one ray, then goes on from
-// the patch it hits with probability alpha there). A black patch casts none: its paths
-// carry weight R = 0 and end before the first ray.
-std::vector<double> GatheringRays(const rad::Scene& scene, const rad::SparseRows& f,
-                                  const rad::SurvivalPolicy& policy) {
-    const size_t n = scene.num_patches();
-    std::vector<double> alpha(policy.alpha.begin(), policy.alpha.end());
-    const std::vector<double> g = rad::SolveNeumann(f, alpha, alpha, 1e-10);
-    std::vector<double> h(n);
-    f.Multiply(g, h);
-    for (size_t i = 0; i < n; ++i) {
-        h[i] = scene.reflectance(i).IsZero() ? 0 : 1 + h[i];
-    }
-    return h;
 }
 
 }  // namespace
@@ -105,34 +86,21 @@ PredictionReport ComputePrediction(const LoadedScene& loaded, const PredictionJo
         const rad::SparseRows& f = loaded.FormFactors(limits.max_form_factor_bytes, stop);
         const rad::ReferenceSolution& reference =
             loaded.Reference(limits.max_form_factor_bytes, stop);
-        const rad::Prediction p =
+        const rad::Prediction even =
             rad::Predict(scene, f, reference, job.policy, job.estimator, {}, stop);
+        // Predict spreads a gathering budget evenly over all patches; other start counts
+        // reweigh it.
+        const rad::Prediction p =
+            job.start_share.empty()
+                ? even
+                : rad::PredictForStartShares(scene, f, job.policy, even, job.start_share,
+                                             stop);
         r.rho = p.rho;
         r.rho_fourth = p.rho_fourth;
         r.ratio_ave = p.ratio_ave;
         r.cost = p.cost;
         r.area_variance = p.area_variance;
-        if (!job.start_share.empty()) {
-            // Predict spreads a gathering budget evenly over all patches. With other
-            // start counts, a patch that gets a share w_i of the paths has variance of
-            // the mean Var_i / (w_i P) after P paths, and a path costs what a path
-            // from its start patch costs on average.
-            const std::vector<double> h = GatheringRays(scene, f, job.policy);
-            double area = 0;
-            rad::RgbD weighted;
-            r.cost = 0;
-            for (size_t i = 0; i < n; ++i) {
-                const double w = job.start_share[i];
-                if (w <= 0) continue;
-                area += scene.area(i);
-                weighted += p.variance[i] * (scene.area(i) / w);
-                r.cost += w * h[i];
-            }
-            if (p.variance_exists()) r.area_variance = weighted / area;
-        }
-        const double mean = r.area_variance.Sum() / 3;
-        r.efficiency =
-            std::isfinite(mean) && mean > 0 && r.cost > 0 ? 1 / (mean * r.cost) : 0;
+        r.efficiency = p.efficiency;
         if (job.policy.biased()) {
             r.note =
                 "the closed forms are for the uncapped walk: the length cap lowers the "

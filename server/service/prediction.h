@@ -2,9 +2,11 @@
 // What a solve says about the statistics of its policy beyond the running estimate
 // (issue 4): whether the policy's variance, and the estimate of it, exist (checked when
 // the policy takes effect); the closed-form prediction of its variance and cost per path
-// (the engine's Predict on the scene's shared form factors, on a background thread); and
-// the same two figures measured on the paths of the current policy epoch, so that the
-// predicted and the observed efficiency 1 / (variance x cost) can be put side by side.
+// (the engine's Predict and PredictForStartShares on the scene's shared form factors, on
+// a background thread); and the same two figures measured on the paths of the current
+// policy epoch, so that the predicted and the observed efficiency 1 / (variance x cost)
+// can be put side by side. The maths is the engine's (variance_prediction.h); what is
+// here turns a solve's state into a job and the engine's answer into a report.
 #pragma once
 
 #include <cstdint>
@@ -14,7 +16,7 @@
 
 #include "engine/solver.h"
 #include "engine/survival.h"
-#include "engine/walk.h"
+#include "engine/walk_options.h"
 #include "service/scene_store.h"
 #include "service/snapshot.h"
 
