@@ -4,9 +4,12 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <bit>
 #include <charconv>
 #include <cmath>
+#include <cstring>
 #include <fstream>
+#include <sstream>
 
 #include "engine/error.h"
 
@@ -17,6 +20,14 @@ void Put(std::ostream& out, double v) {
     char buf[32];
     auto [end, ec] = std::to_chars(buf, buf + sizeof(buf), v);
     out.write(buf, end - buf);
+}
+
+// A value's bytes as they are in memory (PlyBytes checks that this is little-endian).
+template <typename T>
+void Append(std::string* out, T value) {
+    char bytes[sizeof(T)];
+    std::memcpy(bytes, &value, sizeof(T));
+    out->append(bytes, sizeof(T));
 }
 
 }  // namespace
@@ -154,6 +165,67 @@ void WritePng(const std::string& path, const Scene& scene, const RayCaster& cast
                         options.width * 3)) {
         ThrowInvalid("cannot write " + path);
     }
+}
+
+std::string PlyBytes(const Scene& scene, const std::vector<PatchResult>& results,
+                     const std::string& comment) {
+    static_assert(std::endian::native == std::endian::little,
+                  "the PLY writer copies little-endian values as they are in memory");
+    const float exposure = Exposure(scene, results);
+    size_t vertices = 0;
+    uint32_t widest = 0;
+    for (const Patch& p : scene.patches()) {
+        vertices += p.vertex_count;
+        widest = std::max(widest, p.vertex_count);
+    }
+    const bool short_lists = widest <= 255;
+    std::ostringstream header;
+    header << "ply\nformat binary_little_endian 1.0\n";
+    if (!comment.empty()) header << "comment " << comment << "\n";
+    header << "comment vertex colours: patch radiosity B, exposure " << exposure
+           << ", sRGB\n"
+           << "element vertex " << vertices << "\n"
+           << "property float x\nproperty float y\nproperty float z\n"
+           << "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+           << "element face " << scene.num_patches() << "\n"
+           << "property list " << (short_lists ? "uchar" : "uint")
+           << " uint vertex_indices\n"
+           << "end_header\n";
+    std::string out = std::move(header).str();
+    out.reserve(out.size() + vertices * 15 + scene.num_patches() * (1 + 4 * 4));
+    const std::vector<Vec3>& v = scene.vertices();
+    for (size_t i = 0; i < scene.num_patches(); ++i) {
+        const Patch& p = scene.patch(i);
+        unsigned char rgb[3];
+        for (int c = 0; c < 3; ++c)
+            rgb[c] = ToSrgb8(float(results[i].radiosity[c]) * exposure);
+        for (uint32_t k = 0; k < p.vertex_count; ++k) {
+            const Vec3& x = v[p.first_vertex + k];
+            Append(&out, x.x);
+            Append(&out, x.y);
+            Append(&out, x.z);
+            out.append(reinterpret_cast<const char*>(rgb), 3);
+        }
+    }
+    uint32_t next = 0;
+    for (const Patch& p : scene.patches()) {
+        if (short_lists) {
+            Append(&out, uint8_t(p.vertex_count));
+        } else {
+            Append(&out, p.vertex_count);
+        }
+        for (uint32_t k = 0; k < p.vertex_count; ++k) Append(&out, next++);
+    }
+    return out;
+}
+
+void WritePlyFile(const std::string& path, const Scene& scene,
+                  const std::vector<PatchResult>& results, const std::string& comment) {
+    const std::string bytes = PlyBytes(scene, results, comment);
+    std::ofstream out(path, std::ios::binary);
+    if (!out) ThrowInvalid("cannot write " + path);
+    out.write(bytes.data(), std::streamsize(bytes.size()));
+    if (!out.flush()) ThrowInvalid("cannot write " + path);
 }
 
 }  // namespace rad

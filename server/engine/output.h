@@ -1,5 +1,7 @@
 // File: output.h
-// What a solve writes: the per-patch CSV and a picture of the solution.
+// What a solve writes: the per-patch CSV, a picture of the solution, and a PLY mesh of it.
+// The command line and the service's exports both use these, so a file is the same bytes
+// whichever front end wrote it.
 //
 // CSV: a header line, then one row per patch in patch order:
 //   patch,face,area,B_r,B_g,B_b,var_r,var_g,var_b
@@ -47,5 +49,15 @@ std::vector<unsigned char> RenderRgb8(const Scene& scene, const RayCaster& caste
                                       const RenderOptions& options);
 void WritePng(const std::string& path, const Scene& scene, const RayCaster& caster,
               const std::vector<PatchResult>& results, const RenderOptions& options = {});
+
+// Binary little-endian PLY. Every patch is one polygon with vertices of its own (patches
+// are flat-shaded, so neighbours do not share colours), each coloured with the patch's B
+// under the PNG's exposure and sRGB curve, so the mesh looks like the picture. A
+// non-empty `comment` becomes the header's first comment line.
+std::string PlyBytes(const Scene& scene, const std::vector<PatchResult>& results,
+                     const std::string& comment = "");
+// Writes PlyBytes to a file; throws rad::Error if it cannot be written.
+void WritePlyFile(const std::string& path, const Scene& scene,
+                  const std::vector<PatchResult>& results, const std::string& comment = "");
 
 }  // namespace rad

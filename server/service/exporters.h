@@ -1,7 +1,7 @@
 // File: exporters.h
 // A solve's estimate written as a file, in memory, for ExportResult: the CSV and the PNG
-// of `radiosity solve` (the engine's own writers, so the bytes are the same as offline),
-// and a PLY mesh with per-vertex colours.
+// of `radiosity solve` and a PLY mesh with per-vertex colours (the engine's own writers,
+// so the bytes are the same as offline).
 #pragma once
 
 #include <string>
@@ -21,9 +21,7 @@ std::string ExportPng(const rad::Scene& scene, const rad::RayCaster& caster,
                       const std::vector<rad::PatchResult>& results, int width,
                       int height);
 
-// Binary little-endian PLY. Every patch is one polygon with vertices of its own (patches
-// are flat-shaded, so neighbours do not share colours), each coloured with the patch's B
-// under the PNG's exposure and sRGB curve, so the mesh looks like the picture.
+// rad::PlyBytes: binary little-endian PLY, one flat-coloured polygon per patch.
 std::string ExportPly(const rad::Scene& scene,
                       const std::vector<rad::PatchResult>& results,
                       const std::string& comment);
