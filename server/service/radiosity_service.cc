@@ -39,16 +39,14 @@ int DefaultThreads(int threads) {
 }  // namespace
 
 RadiosityServiceImpl::RadiosityServiceImpl(const Limits& limits)
-    : limits_(limits), scenes_(limits), shares_(DefaultThreads(limits.threads)) {}
+    : limits_(limits),
+      scenes_(limits),
+      shares_(DefaultThreads(limits.threads)),
+      context_(limits_, scenes_, jobs_, shutting_down_) {}
 
 RadiosityServiceImpl::~RadiosityServiceImpl() {
     BeginShutdown();
     Join();
-}
-
-void RadiosityServiceImpl::CheckServing() const {
-    if (shutting_down_)
-        throw rad::Error(ErrorCode::kCancelled, "the server is shutting down");
 }
 
 void RadiosityServiceImpl::BeginShutdown() {
@@ -104,7 +102,7 @@ void RadiosityServiceImpl::PruneFinishedLocked() {
 
 grpc::ServerReadReactor<pb::UploadSceneRequest>* RadiosityServiceImpl::UploadScene(
     grpc::CallbackServerContext* context, pb::SceneInfo* response) {
-    return new UploadStream(this, context, response);
+    return new UploadStream(&context_, context, response);
 }
 
 grpc::ServerUnaryReactor* RadiosityServiceImpl::LoadBuiltinScene(
@@ -389,7 +387,7 @@ grpc::ServerWriteReactor<pb::SolveUpdate>* RadiosityServiceImpl::GetResult(
 grpc::ServerWriteReactor<pb::ExportChunk>* RadiosityServiceImpl::ExportResult(
     grpc::CallbackServerContext*, const pb::ExportResultRequest* request) {
     try {
-        return new ExportStream(this, FindSolve(request->solve_id()), *request);
+        return new ExportStream(&context_, FindSolve(request->solve_id()), *request);
     } catch (...) {
         return FailStream<pb::ExportChunk>("ExportResult");
     }

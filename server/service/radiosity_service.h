@@ -2,7 +2,7 @@
 // The radiosity.v1.RadiosityService implementation on gRPC's callback API. Handlers only
 // validate, look things up and hand work on: scene builds and solve set-up run on
 // JobRunner threads, solves on their own workers, and streams are reactors that keep at
-// most one write in flight and always send the newest snapshot (see watch_reactors.h).
+// most one write in flight and always send the newest snapshot (see reactors.h).
 #pragma once
 
 #include <atomic>
@@ -17,6 +17,7 @@
 #include "service/jobs.h"
 #include "service/limits.h"
 #include "service/scene_store.h"
+#include "service/service_context.h"
 #include "service/solve.h"
 
 namespace rad::service {
@@ -76,13 +77,8 @@ public:
         grpc::CallbackServerContext* context,
         const pb::ExportResultRequest* request) override;
 
-    // For UploadReactor.
-    SceneStore& scenes() { return scenes_; }
-    JobRunner& jobs() { return jobs_; }
-    const Limits& limits() const { return limits_; }
-    void CheckServing() const;
-
 private:
+    void CheckServing() const { context_.CheckServing(); }
     std::shared_ptr<Solve> FindSolve(const std::string& id) const;
     void PruneFinishedLocked();
 
@@ -90,6 +86,9 @@ private:
     SceneStore scenes_;
     ThreadShares shares_;
     std::atomic<bool> shutting_down_{false};
+    // What the reactors see of this service (jobs_ is bound by reference, not used, before
+    // it is constructed).
+    ServiceContext context_;
 
     mutable std::mutex mu_;
     uint64_t next_solve_ = 1;

@@ -7,7 +7,6 @@
 #include "engine/error.h"
 #include "service/error_status.h"
 #include "service/exporters.h"
-#include "service/radiosity_service.h"
 
 namespace rad::service {
 namespace {
@@ -140,7 +139,7 @@ void SnapshotStream::OnDone() {
     delete this;
 }
 
-ExportStream::ExportStream(RadiosityServiceImpl* service, std::shared_ptr<Solve> solve,
+ExportStream::ExportStream(const ServiceContext* service, std::shared_ptr<Solve> solve,
                            const pb::ExportResultRequest& request) {
     const pb::ExportFormat format = request.format();
     int width = int(request.width() ? request.width() : 512);
@@ -199,7 +198,7 @@ void ExportStream::OnWriteDone(bool ok) {
     WriteNext();
 }
 
-UploadStream::UploadStream(RadiosityServiceImpl* service,
+UploadStream::UploadStream(const ServiceContext* service,
                            grpc::CallbackServerContext* context, pb::SceneInfo* response)
     : service_(service), context_(context), response_(response) {
     StartRead(&request_);

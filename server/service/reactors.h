@@ -24,12 +24,11 @@
 #include "radiosity/v1/radiosity.pb.h"
 #include "service/proto_convert.h"
 #include "service/scene_store.h"
+#include "service/service_context.h"
 #include "service/snapshot.h"
 #include "service/solve.h"
 
 namespace rad::service {
-
-class RadiosityServiceImpl;
 
 // A stream that fails at once (bad request, unknown id).
 template <typename Message>
@@ -79,7 +78,7 @@ private:
 
 class ExportStream : public grpc::ServerWriteReactor<pb::ExportChunk> {
 public:
-    ExportStream(RadiosityServiceImpl* service, std::shared_ptr<Solve> solve,
+    ExportStream(const ServiceContext* service, std::shared_ptr<Solve> solve,
                  const pb::ExportResultRequest& request);
     void OnWriteDone(bool ok) override;
     void OnCancel() override {}
@@ -96,7 +95,7 @@ private:
 
 class UploadStream : public grpc::ServerReadReactor<pb::UploadSceneRequest> {
 public:
-    UploadStream(RadiosityServiceImpl* service, grpc::CallbackServerContext* context,
+    UploadStream(const ServiceContext* service, grpc::CallbackServerContext* context,
                  pb::SceneInfo* response);
     void OnReadDone(bool ok) override;
     void OnCancel() override {}
@@ -105,7 +104,7 @@ public:
 private:
     void Take(const pb::UploadSceneRequest& request);
 
-    RadiosityServiceImpl* const service_;
+    const ServiceContext* const service_;
     grpc::CallbackServerContext* const context_;
     pb::SceneInfo* const response_;
     pb::UploadSceneRequest request_;
