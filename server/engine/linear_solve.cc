@@ -10,7 +10,8 @@ namespace rad {
 namespace {
 
 void ThrowIfStopped(const std::stop_token& stop, const char* what) {
-    if (stop.stop_requested()) throw Error(ErrorCode::kCancelled, std::string(what) + " cancelled");
+    if (stop.stop_requested())
+        throw Error(ErrorCode::kCancelled, std::string(what) + " cancelled");
 }
 
 }  // namespace
@@ -33,19 +34,22 @@ std::vector<double> SolveNeumann(const SparseRows& f, std::span<const double> r,
         if (!std::isfinite(size)) break;
         if (change <= tolerance * size) return x;
     }
-    throw Error(ErrorCode::kFailedPrecondition,
-                "the series x = v + R F x does not converge (spectral radius of R F >= 1?)");
+    throw Error(
+        ErrorCode::kFailedPrecondition,
+        "the series x = v + R F x does not converge (spectral radius of R F >= 1?)");
 }
 
-ReferenceSolution SolveReference(const Scene& scene, const SparseRows& f, double tolerance,
-                                 std::stop_token stop) {
+ReferenceSolution SolveReference(const Scene& scene, const SparseRows& f,
+                                 double tolerance, std::stop_token stop) {
     const size_t n = scene.num_patches();
     ReferenceSolution ref;
     ref.radiosity.resize(n);
     std::vector<double> r(n), e(n);
     for (int c = 0; c < 3; ++c) {
-        for (size_t i = 0; i < n; ++i) r[i] = scene.reflectance(i)[c], e[i] = scene.emission(i)[c];
-        std::vector<double> b = SolveNeumann(f, r, e, tolerance, kMaxNeumannIterations, stop);
+        for (size_t i = 0; i < n; ++i)
+            r[i] = scene.reflectance(i)[c], e[i] = scene.emission(i)[c];
+        std::vector<double> b =
+            SolveNeumann(f, r, e, tolerance, kMaxNeumannIterations, stop);
         for (size_t i = 0; i < n; ++i) ref.radiosity[i][c] = b[i];
     }
     return ref;
@@ -85,7 +89,8 @@ void SpectralRadii(const Scene& scene, const SparseRows& f, const SurvivalPolicy
             d4[i] = a > 0 ? r * r * r * r / (a * a * a) : 0;
         }
         *rho = std::max(*rho, SpectralRadius(f, d2, kPowerIterations, stop));
-        *rho_fourth = std::max(*rho_fourth, SpectralRadius(f, d4, kPowerIterations, stop));
+        *rho_fourth =
+            std::max(*rho_fourth, SpectralRadius(f, d4, kPowerIterations, stop));
     }
 }
 
@@ -93,18 +98,20 @@ std::vector<std::string> VarianceCheck::Warnings() const {
     std::vector<std::string> w;
     char buf[320];
     if (!variance_exists()) {
-        std::snprintf(buf, sizeof buf,
-                      "the variance of this policy is INFINITE: spectral radius of "
-                      "diag(R^2/alpha) F = %.4g >= 1; estimates converge slowly and erratically "
-                      "and the reported variance is meaningless",
-                      rho);
+        std::snprintf(
+            buf, sizeof buf,
+            "the variance of this policy is INFINITE: spectral radius of "
+            "diag(R^2/alpha) F = %.4g >= 1; estimates converge slowly and erratically "
+            "and the reported variance is meaningless",
+            rho);
         w.push_back(buf);
     } else if (!variance_estimate_reliable()) {
-        std::snprintf(buf, sizeof buf,
-                      "the reported variance is UNRELIABLE: spectral radius of "
-                      "diag(R^4/alpha^3) F = %.4g >= 1 (the variance exists, rho = %.4g, but its "
-                      "estimate has infinite variance)",
-                      rho_fourth, rho);
+        std::snprintf(
+            buf, sizeof buf,
+            "the reported variance is UNRELIABLE: spectral radius of "
+            "diag(R^4/alpha^3) F = %.4g >= 1 (the variance exists, rho = %.4g, but its "
+            "estimate has infinite variance)",
+            rho_fourth, rho);
         w.push_back(buf);
     }
     return w;

@@ -26,8 +26,8 @@ namespace rad {
 inline constexpr int kMaxNeumannIterations = 100000;
 
 // Per channel, x solving x = v + diag(r) F x by Jacobi iteration to relative change
-// `tolerance`; needs rho(diag(r) F) < 1. Throws rad::Error: kFailedPrecondition if it does
-// not converge, kCancelled when `stop` is requested.
+// `tolerance`; needs rho(diag(r) F) < 1. Throws rad::Error: kFailedPrecondition if it
+// does not converge, kCancelled when `stop` is requested.
 std::vector<double> SolveNeumann(const SparseRows& f, std::span<const double> r,
                                  std::span<const double> v, double tolerance = 1e-12,
                                  int max_iterations = kMaxNeumannIterations,
@@ -43,8 +43,8 @@ ReferenceSolution SolveReference(const Scene& scene, const SparseRows& f,
 
 inline constexpr int kPowerIterations = 300;
 
-// Largest eigenvalue of diag(d) F (nonnegative, so the power method finds the Perron root).
-// Throws rad::Error(kCancelled) when `stop` is requested.
+// Largest eigenvalue of diag(d) F (nonnegative, so the power method finds the Perron
+// root). Throws rad::Error(kCancelled) when `stop` is requested.
 double SpectralRadius(const SparseRows& f, std::span<const double> d,
                       int iterations = kPowerIterations, std::stop_token stop = {});
 
@@ -53,11 +53,11 @@ double SpectralRadius(const SparseRows& f, std::span<const double> d,
 void SpectralRadii(const Scene& scene, const SparseRows& f, const SurvivalPolicy& policy,
                    double* rho, double* rho_fourth, std::stop_token stop = {});
 
-// Whether a policy's variance, and the estimate of it, exist. Since the rows of F sum to at
-// most 1, rho(diag(d) F) <= max_i d_i: when max R^2/alpha and max R^4/alpha^3 are both below
-// 1 that settles it with no ray cast. Otherwise the radii are estimated on a sparse F of
-// `rays_per_patch` rays (0: about 4 million rays in all, 16 to 256 per patch); that can
-// take seconds, so `stop` is polled throughout (rad::Error(kCancelled)).
+// Whether a policy's variance, and the estimate of it, exist. Since the rows of F sum to
+// at most 1, rho(diag(d) F) <= max_i d_i: when max R^2/alpha and max R^4/alpha^3 are both
+// below 1 that settles it with no ray cast. Otherwise the radii are estimated on a sparse
+// F of `rays_per_patch` rays (0: about 4 million rays in all, 16 to 256 per patch); that
+// can take seconds, so `stop` is polled throughout (rad::Error(kCancelled)).
 struct VarianceCheck {
     double rho = 0;          // rho(diag(R^2/alpha) F), or the bound max R^2/alpha
     double rho_fourth = 0;   // rho(diag(R^4/alpha^3) F), or its bound

@@ -3,12 +3,12 @@
 // solvers (linear_solve.h), the predictions (variance_prediction.h) and importance-driven
 // survival work on instead of random walks.
 //
-// Row i of F holds the fraction of K cosine rays from uniform points of patch i whose first
-// hit is the front of patch j; rays that escape or hit a back face are the row's deficit.
-// Columns of small emitters are estimated from point pairs instead (far more accurate for a
-// small light, which cosine rays rarely find).
-// Only the entries a ray found are stored, so memory is at most N x min(N, K) and usually
-// far less: no dense N x N matrix is ever formed.
+// Row i of F holds the fraction of K cosine rays from uniform points of patch i whose
+// first hit is the front of patch j; rays that escape or hit a back face are the row's
+// deficit. Columns of small emitters are estimated from point pairs instead (far more
+// accurate for a small light, which cosine rays rarely find). Only the entries a ray
+// found are stored, so memory is at most N x min(N, K) and usually far less: no dense
+// N x N matrix is ever formed.
 #pragma once
 
 #include <cstddef>
@@ -29,7 +29,8 @@ struct SparseRows {
     size_t rows() const { return row_begin.empty() ? 0 : row_begin.size() - 1; }
     size_t nonzeros() const { return col.size(); }
     size_t MemoryBytes() const {
-        return row_begin.size() * sizeof(uint64_t) + col.size() * (sizeof(uint32_t) + sizeof(float));
+        return row_begin.size() * sizeof(uint64_t) +
+               col.size() * (sizeof(uint32_t) + sizeof(float));
     }
     // y = F x
     void Multiply(std::span<const double> x, std::span<double> y) const;
@@ -49,6 +50,7 @@ struct FormFactorOptions {
 // Throws rad::Error: kResourceExhausted past options.max_bytes, kCancelled when `stop` is
 // requested (polled before every patch).
 SparseRows EstimateFormFactors(const Scene& scene, const RayCaster& caster,
-                               const FormFactorOptions& options, std::stop_token stop = {});
+                               const FormFactorOptions& options,
+                               std::stop_token stop = {});
 
 }  // namespace rad

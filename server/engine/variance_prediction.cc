@@ -21,38 +21,40 @@ std::vector<RgbD> ReturnCounts(const Scene& scene, const SparseRows& f,
     const size_t n = scene.num_patches();
     std::vector<RgbD> lambda(n);
     const uint32_t walks = options.return_walks_per_patch;
-    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 16), [&](const tbb::blocked_range<size_t>& r) {
-        for (size_t i = r.begin(); i < r.end(); ++i) {
-            if (stop.stop_requested()) return;
-            Pcg32 rng(Mix64(options.seed ^ Mix64(i)), 3);
-            RgbD total;
-            for (uint32_t w = 0; w < walks; ++w) {
-                size_t at = i;
-                RgbD weight(1.0);
-                for (int step = 0; step < 100000; ++step) {
-                    // Next patch from row `at` (the row deficit ends the walk).
-                    double u = rng.Uniform(), acc = 0;
-                    size_t next = n;
-                    for (uint64_t k = f.row_begin[at]; k < f.row_begin[at + 1]; ++k) {
-                        acc += f.value[k];
-                        if (u < acc) {
-                            next = f.col[k];
-                            break;
+    tbb::parallel_for(
+        tbb::blocked_range<size_t>(0, n, 16), [&](const tbb::blocked_range<size_t>& r) {
+            for (size_t i = r.begin(); i < r.end(); ++i) {
+                if (stop.stop_requested()) return;
+                Pcg32 rng(Mix64(options.seed ^ Mix64(i)), 3);
+                RgbD total;
+                for (uint32_t w = 0; w < walks; ++w) {
+                    size_t at = i;
+                    RgbD weight(1.0);
+                    for (int step = 0; step < 100000; ++step) {
+                        // Next patch from row `at` (the row deficit ends the walk).
+                        double u = rng.Uniform(), acc = 0;
+                        size_t next = n;
+                        for (uint64_t k = f.row_begin[at]; k < f.row_begin[at + 1]; ++k) {
+                            acc += f.value[k];
+                            if (u < acc) {
+                                next = f.col[k];
+                                break;
+                            }
                         }
+                        if (next == n) break;
+                        if (next == i) total += weight;
+                        const Rgb rr = scene.reflectance(next);
+                        const float a = rr.MaxComponent();
+                        if (a == 0 || rng.Uniform() >= a) break;
+                        weight *= RgbD(rr[0] / a, rr[1] / a, rr[2] / a);
+                        at = next;
                     }
-                    if (next == n) break;
-                    if (next == i) total += weight;
-                    const Rgb rr = scene.reflectance(next);
-                    const float a = rr.MaxComponent();
-                    if (a == 0 || rng.Uniform() >= a) break;
-                    weight *= RgbD(rr[0] / a, rr[1] / a, rr[2] / a);
-                    at = next;
                 }
+                lambda[i] = total / double(walks);
             }
-            lambda[i] = total / double(walks);
-        }
-    });
-    if (stop.stop_requested()) throw Error(ErrorCode::kCancelled, "the prediction cancelled");
+        });
+    if (stop.stop_requested())
+        throw Error(ErrorCode::kCancelled, "the prediction cancelled");
     return lambda;
 }
 
@@ -72,7 +74,8 @@ std::vector<double> ExpectedRays(const SparseRows& f, const SurvivalPolicy& poli
         return h;
     }
     std::vector<double> h(n, 1.0), g(n), fg(n);
-    for (uint32_t step = 1; step < std::min<uint32_t>(policy.max_length, 100000); ++step) {
+    for (uint32_t step = 1; step < std::min<uint32_t>(policy.max_length, 100000);
+         ++step) {
         if (stop.stop_requested()) {
             throw Error(ErrorCode::kCancelled, "the prediction cancelled");
         }
@@ -88,9 +91,10 @@ std::vector<double> ExpectedRays(const SparseRows& f, const SurvivalPolicy& poli
     return h;
 }
 
-Prediction Predict(const Scene& scene, const SparseRows& f, const ReferenceSolution& reference,
-                   const SurvivalPolicy& policy, Estimator estimator,
-                   const PredictOptions& options, std::stop_token stop) {
+Prediction Predict(const Scene& scene, const SparseRows& f,
+                   const ReferenceSolution& reference, const SurvivalPolicy& policy,
+                   Estimator estimator, const PredictOptions& options,
+                   std::stop_token stop) {
     const size_t n = scene.num_patches();
     Prediction p;
     p.ratio_ave = policy.ratio_ave;
@@ -104,7 +108,8 @@ Prediction Predict(const Scene& scene, const SparseRows& f, const ReferenceSolut
     double power_sum = 0;
     for (uint32_t s : scene.emitters()) power_sum += scene.power(s).Sum();
     if (shooting) {
-        for (uint32_t s : scene.emitters()) p.cost += scene.power(s).Sum() / power_sum * h[s];
+        for (uint32_t s : scene.emitters())
+            p.cost += scene.power(s).Sum() / power_sum * h[s];
     } else {
         for (size_t i = 0; i < n; ++i) {
             if (!scene.reflectance(i).IsZero()) p.cost += h[i];
@@ -137,14 +142,16 @@ Prediction Predict(const Scene& scene, const SparseRows& f, const ReferenceSolut
             }
         }
         // M v with M = R'F (I - R'F)^-1: y = v + R'F y, then M v = y - v.
-        std::vector<double> y = SolveNeumann(f, rp, v, 1e-12, kMaxNeumannIterations, stop);
+        std::vector<double> y =
+            SolveNeumann(f, rp, v, 1e-12, kMaxNeumannIterations, stop);
         double area_var = 0;
         for (size_t i = 0; i < n; ++i) {
             const double mv = y[i] - v[i];
             double var;
             if (shooting) {
                 const double r = scene.reflectance(i)[c];
-                var = alpha[i] * (1 + 2 * r * lambda[i][c]) * mv / scene.area(i) - b[i] * b[i];
+                var = alpha[i] * (1 + 2 * r * lambda[i][c]) * mv / scene.area(i) -
+                      b[i] * b[i];
             } else {
                 var = alpha[i] * mv - b[i] * b[i];
             }
@@ -161,7 +168,8 @@ Prediction Predict(const Scene& scene, const SparseRows& f, const ReferenceSolut
 
 Prediction PredictForStartShares(const Scene& scene, const SparseRows& f,
                                  const SurvivalPolicy& policy, const Prediction& even,
-                                 std::span<const double> start_share, std::stop_token stop) {
+                                 std::span<const double> start_share,
+                                 std::stop_token stop) {
     const size_t n = scene.num_patches();
     std::vector<double> h = ExpectedRays(f, policy, stop);
     // A black patch casts no ray: its paths carry weight R = 0 and end before the first.

@@ -22,33 +22,34 @@ namespace rad {
 
 // Predicted statistics of one policy, per channel and summarised over the scene.
 struct Prediction {
-    std::vector<RgbD> variance;   // of one path's score, per patch
-    RgbD area_variance;           // sum_i A_i Var_i / A_T (of B_i, one path)
-    double cost = 0;              // expected rays per path
-    double efficiency = 0;        // 1 / (mean over channels of area_variance x cost)
-    double rho = 0;               // max over channels of rho(diag(R^2/alpha) F)
-    double rho_fourth = 0;        // max over channels of rho(diag(R^4/alpha^3) F)
-    double ratio_ave = 0;         // (R^2/alpha)_ave, for comparison with rho
+    std::vector<RgbD> variance;  // of one path's score, per patch
+    RgbD area_variance;          // sum_i A_i Var_i / A_T (of B_i, one path)
+    double cost = 0;             // expected rays per path
+    double efficiency = 0;       // 1 / (mean over channels of area_variance x cost)
+    double rho = 0;              // max over channels of rho(diag(R^2/alpha) F)
+    double rho_fourth = 0;       // max over channels of rho(diag(R^4/alpha^3) F)
+    double ratio_ave = 0;        // (R^2/alpha)_ave, for comparison with rho
     bool variance_exists() const { return rho < 1; }
     bool variance_estimate_reliable() const { return rho_fourth < 1; }
 };
 
 struct PredictOptions {
-    // Analog walks per patch on the sparse chain to estimate lambda_i, the expected returns
-    // of a particle leaving i (the one term with no cheap linear-solve form).
+    // Analog walks per patch on the sparse chain to estimate lambda_i, the expected
+    // returns of a particle leaving i (the one term with no cheap linear-solve form).
     uint32_t return_walks_per_patch = 2000;
     uint64_t seed = 0x1a3b;
 };
 
-// Closed-form variances for `estimator` (shooting with p_s proportional to power summed over
-// channels; gathering with every path started at its patch) under `policy`, using the
-// reference B for b. A policy with rho >= 1 gets infinite variances. On a large scene this
-// takes seconds (shooting's return walks most), so `stop` is polled throughout; throws
-// rad::Error: kCancelled when it is requested, kFailedPrecondition if a series does not
-// converge.
-Prediction Predict(const Scene& scene, const SparseRows& f, const ReferenceSolution& reference,
-                   const SurvivalPolicy& policy, Estimator estimator,
-                   const PredictOptions& options = {}, std::stop_token stop = {});
+// Closed-form variances for `estimator` (shooting with p_s proportional to power summed
+// over channels; gathering with every path started at its patch) under `policy`, using
+// the reference B for b. A policy with rho >= 1 gets infinite variances. On a large scene
+// this takes seconds (shooting's return walks most), so `stop` is polled throughout;
+// throws rad::Error: kCancelled when it is requested, kFailedPrecondition if a series
+// does not converge.
+Prediction Predict(const Scene& scene, const SparseRows& f,
+                   const ReferenceSolution& reference, const SurvivalPolicy& policy,
+                   Estimator estimator, const PredictOptions& options = {},
+                   std::stop_token stop = {});
 
 // Gathering whose paths do not start equally often at every patch (from a region, or with
 // area starts), from the prediction `even` for every patch started alike: a patch that
