@@ -147,7 +147,7 @@ void ProgressiveSolve::BeginEpoch(bool announce_policy_warnings) {
     e.number = uint32_t(solver_->policy_epoch());
     e.first_path = solver_->paths_done();
     e.policy = p.description;
-    const VarianceCheck bounds = SceneAnalysis::VarianceBounds(scene_, p);
+    const VarianceCheck bounds = VarianceBounds(scene_, p);
     if (bounds.variance_exists() && bounds.variance_estimate_reliable()) {
         e.verdict = VerdictOf(bounds, p.description);
     } else if (std::optional<VarianceCheck> known = analysis_.KnownVariance(p)) {

@@ -41,46 +41,33 @@ const SparseRows& SceneAnalysis::PolicyFormFactors(std::stop_token stop) {
 }
 
 std::vector<double> ReceivedImportance(const Scene& scene, const SparseRows& f,
-                                       std::span<const uint32_t> region) {
+                                       std::span<const uint32_t> region,
+                                       std::stop_token stop) {
     const size_t n = scene.num_patches();
     std::vector<double> v(n, 0.0), r(n);
     for (uint32_t i : region) v[i] = 1;
     for (size_t i = 0; i < n; ++i) r[i] = scene.reflectance(i).MaxComponent();
-    std::vector<double> importance = SolveNeumann(f, r, v, 1e-10);
+    std::vector<double> importance = SolveNeumann(f, r, v, 1e-10, kMaxNeumannIterations, stop);
     for (size_t i = 0; i < n; ++i) importance[i] -= v[i];
     return importance;
 }
 
 std::vector<double> SceneAnalysis::ReceivedImportance(std::span<const uint32_t> region,
                                                       std::stop_token stop) {
-    return rad::ReceivedImportance(scene_, PolicyFormFactors(stop), region);
-}
-
-VarianceCheck SceneAnalysis::VarianceBounds(const Scene& scene,
-                                            const SurvivalPolicy& policy) {
-    VarianceCheck check;
-    for (size_t i = 0; i < scene.num_patches(); ++i) {
-        const double a = policy.alpha[i];
-        if (a <= 0) continue;
-        const double r = scene.reflectance(i).MaxComponent();
-        check.rho = std::max(check.rho, r * r / a);
-        check.rho_fourth = std::max(check.rho_fourth, r * r * r * r / (a * a * a));
-    }
-    return check;
+    return rad::ReceivedImportance(scene_, PolicyFormFactors(stop), region, stop);
 }
 
 VarianceCheck SceneAnalysis::CheckVariance(const SurvivalPolicy& policy,
                                            std::stop_token stop) {
-    VarianceCheck check = VarianceBounds(scene_, policy);
+    VarianceCheck check = rad::VarianceBounds(scene_, policy);
     if (check.variance_exists() && check.variance_estimate_reliable()) return check;
     {
         std::lock_guard lock(mu_);
         if (auto it = checks_.find(policy.alpha); it != checks_.end()) return it->second;
     }
-    const uint32_t rays =
-        uint32_t(std::clamp<double>(4e6 / double(scene_.num_patches()), 16, 256));
-    const SparseRows& f = FormFactorsOnce(&check_f_, &check_f_mu_, rays, stop);
-    SpectralRadii(scene_, f, policy, &check.rho, &check.rho_fourth);
+    const SparseRows& f = FormFactorsOnce(
+        &check_f_, &check_f_mu_, VarianceCheckRaysPerPatch(scene_.num_patches()), stop);
+    SpectralRadii(scene_, f, policy, &check.rho, &check.rho_fourth, stop);
     if (stop.stop_requested()) {
         throw Error(ErrorCode::kCancelled, "variance check: stopped before it was done");
     }

@@ -21,7 +21,8 @@
 #include <stop_token>
 #include <vector>
 
-#include "engine/form_factors.h"
+#include "engine/linear_solve.h"
+#include "engine/sparse_form_factors.h"
 #include "engine/ray_caster.h"
 #include "engine/scene.h"
 #include "engine/survival.h"
@@ -32,7 +33,8 @@ namespace rad {
 // and V = 1 on `region`: what a particle that survives at a patch can still add to the
 // region (the paper's shooting policy for a region of interest).
 std::vector<double> ReceivedImportance(const Scene& scene, const SparseRows& f,
-                                       std::span<const uint32_t> region);
+                                       std::span<const uint32_t> region,
+                                       std::stop_token stop = {});
 
 class SceneAnalysis {
 public:
@@ -59,9 +61,6 @@ public:
     VarianceCheck CheckVariance(const SurvivalPolicy& policy, std::stop_token stop = {});
     // The verdict kept for `policy`, if any (no computation).
     std::optional<VarianceCheck> KnownVariance(const SurvivalPolicy& policy) const;
-    // The per-patch bounds alone: max R^2/alpha and max R^4/alpha^3. When both are below 1
-    // they are the verdict (rows of F sum to at most 1, so rho <= max_i d_i).
-    static VarianceCheck VarianceBounds(const Scene& scene, const SurvivalPolicy& policy);
 
     // Bytes held by what has been computed so far.
     size_t MemoryBytes() const;

@@ -17,6 +17,7 @@
 #include "service/jobs.h"
 #include "service/limits.h"
 #include "service/scene_store.h"
+#include "service/service_context.h"
 #include "service/solve.h"
 
 namespace rad::service {
@@ -76,14 +77,8 @@ public:
         grpc::CallbackServerContext* context,
         const pb::ExportResultRequest* request) override;
 
-    // For the stream reactors (reactors.h): ExportStream and UploadStream run their
-    // work on the job runner, within the service's limits, while it is serving.
-    SceneStore& scenes() { return scenes_; }
-    JobRunner& jobs() { return jobs_; }
-    const Limits& limits() const { return limits_; }
-    void CheckServing() const;
-
 private:
+    void CheckServing() const { context_.CheckServing(); }
     std::shared_ptr<Solve> FindSolve(const std::string& id) const;
     void PruneFinishedLocked();
 
@@ -91,6 +86,9 @@ private:
     SceneStore scenes_;
     ThreadShares shares_;
     std::atomic<bool> shutting_down_{false};
+    // What the reactors see of this service (jobs_ is bound by reference, not used, before
+    // it is constructed).
+    ServiceContext context_;
 
     mutable std::mutex mu_;
     uint64_t next_solve_ = 1;
