@@ -340,6 +340,7 @@ void ToProto(const Progress& p, pb::Progress* out) {
     out->set_epoch_paths(p.epoch_paths);
     out->set_observed_area_variance(p.observed_area_variance);
     out->set_observed_cost(p.observed_cost);
+    out->set_biased(p.biased);
 }
 
 void ToProto(const SolveEvent& e, pb::SolveEvent* out) {

@@ -97,6 +97,7 @@ struct Progress {
     uint64_t epoch_paths = 0;
     double observed_area_variance = 0;  // with a prediction asked for
     double observed_cost = 0;
+    bool biased = false;  // a length cap is in force: B is biased low
 };
 
 struct Snapshot {

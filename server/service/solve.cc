@@ -382,6 +382,7 @@ void Solve::PublishSnapshot(bool with_patches) {
     p.relative_standard_error = latest_rse_ = solver_->RelativeStandardError();
     p.policy = solver_->policy().description;
     p.ratio_ave = solver_->policy().ratio_ave;
+    p.biased = solver_->policy().biased();
     p.policy_epoch = uint32_t(solver_->policy_epoch());
     p.threads = uint32_t(threads_);
     p.variance = variance_;
