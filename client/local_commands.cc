@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <iostream>
 
+#include "client/summary.h"
 #include "engine/bench.h"
 #include "engine/error.h"
 #include "engine/form_factors.h"
@@ -31,52 +32,6 @@ double Seconds(Clock::time_point t0) {
 }
 
 }  // namespace
-
-std::string Human(double v) {
-    char buf[32];
-    if (v >= 1e9) std::snprintf(buf, sizeof buf, "%.2fG", v / 1e9);
-    else if (v >= 1e6) std::snprintf(buf, sizeof buf, "%.2fM", v / 1e6);
-    else if (v >= 1e3) std::snprintf(buf, sizeof buf, "%.1fk", v / 1e3);
-    else std::snprintf(buf, sizeof buf, "%.0f", v);
-    return buf;
-}
-
-void Warn(const std::string& message) { std::cerr << "radiosity: warning: " << message << "\n"; }
-
-rad::Scene LoadWithWarnings(const std::string& spec, double max_edge) {
-    rad::BuildOptions build;
-    build.max_edge = max_edge;
-    rad::Scene scene = rad::LoadScene(spec, build);
-    for (const auto& w : scene.warnings()) Warn(scene.name() + ": " + w);
-    return scene;
-}
-
-void AddSolveFlags(CLI::App* solve, SolveArgs* s, bool with_outputs) {
-    solve->add_option("--estimator", s->estimator, "shooting or gathering")
-        ->check(CLI::IsMember({"shooting", "gathering"}));
-    solve->add_option("--starts", s->starts,
-                      "gathering: paths per patch equal (uniform) or about proportional to area")
-        ->check(CLI::IsMember({"uniform", "area"}));
-    solve->add_option("--policy", s->policy,
-                      "survival: reflectance, constant:C, infinite:L, file:PATH, "
-                      "radiosity-driven[:RESULT.csv] or importance-driven:REGION");
-    solve->add_flag("--no-clamp", s->no_clamp, "do not raise alpha to R^2 + eps (experiments)");
-    solve->add_option("--transition", s->transition, "discrete or continuous")
-        ->check(CLI::IsMember({"discrete", "continuous"}));
-    solve->add_option("--paths", s->paths, "number of paths")->check(CLI::Range(1.0, 1e13));
-    solve->add_option("--seed", s->seed, "random seed");
-    solve->add_option("--threads", s->threads, "worker threads (default: all cores)")
-        ->check(CLI::Range(1, 1024));
-    solve->add_option("--max-edge", s->max_edge, "subdivide faces to this edge length")
-        ->check(CLI::PositiveNumber);
-    solve->add_option("--region", s->region,
-                      "region of interest (patches:LIST, faces:LIST, material:A+B): gathering "
-                      "starts only there; the summary reports its error");
-    if (with_outputs) {
-        solve->add_option("--csv", s->csv, "write per-patch results here");
-        solve->add_option("--png", s->png, "write a picture of the solution here");
-    }
-}
 
 int Solve(const SolveArgs& a) {
     const auto t_start = Clock::now();
@@ -118,7 +73,7 @@ int Solve(const SolveArgs& a) {
     rad::Solver solver(scene, *caster, first, std::move(policy));
 
     // Say loudly when the policy's variance, or the estimate of it, does not exist.
-    std::string variance_note = "ok";
+    rad::VarianceVerdict verdict;
     auto check_policy = [&] {
         const rad::SurvivalPolicy& p = solver.policy();
         for (const auto& w : p.Warnings()) Warn(w);
@@ -128,13 +83,13 @@ int Solve(const SolveArgs& a) {
         }
         rad::VarianceCheck check = rad::CheckVariance(scene, *caster, p);
         for (const auto& w : check.Warnings()) Warn(w);
-        const char* verdict = !check.variance_exists() ? "INFINITE (reported variance meaningless)"
-                              : !check.variance_estimate_reliable() ? "UNRELIABLE"
-                                                                    : "ok";
-        char buf[200];
-        std::snprintf(buf, sizeof buf, "%s (rho %.4g, fourth-moment rho %.4g, %s)", verdict,
-                      check.rho, check.rho_fourth, check.estimated ? "estimated" : "bounds");
-        variance_note = buf;
+        verdict.pending = false;
+        verdict.rho = check.rho;
+        verdict.rho_fourth = check.rho_fourth;
+        verdict.estimated = check.estimated;
+        // Its warnings were just printed; the summary only states the verdict.
+        verdict.unreliable =
+            !check.variance_exists() || !check.variance_estimate_reliable();
     };
     if (!pilot) check_policy();
     if (wo.estimator == rad::Estimator::kGathering && a.paths < solver.walker().sweep_paths()) {
@@ -173,27 +128,32 @@ int Solve(const SolveArgs& a) {
     const double wall = Seconds(t0);
     if (reported && tty) std::fputc('\n', stderr);
 
+    // What the summary presents, as the progressive-solve core will report it.
     const rad::WalkStats& st = solver.stats();
-    std::printf(
-        "scene %s: %zu patches from %zu faces, %zu emitters\n"
-        "estimator %s, transition %s, policy %s\n"
-        "paths %llu, rays %llu, mean path length %.4f rays, escaped rays %llu (%.3g), "
-        "back-face hits %llu, truncated paths %llu\n"
-        "(R^2/alpha)_ave %.4f, relative standard error %.4g, variance %s\n"
-        "wall time %.3f s (walks), %.3f s (total), %s rays/s\n",
-        scene.name().c_str(), scene.num_patches(), scene.num_faces(), scene.emitters().size(),
-        a.estimator.c_str(), a.transition.c_str(), solver.policy().description.c_str(),
-        (unsigned long long)st.paths, (unsigned long long)st.rays, st.mean_path_length(),
-        (unsigned long long)st.escaped, st.rays ? double(st.escaped) / st.rays : 0.0,
-        (unsigned long long)st.back_faces, (unsigned long long)st.truncated,
-        solver.policy().ratio_ave, solver.RelativeStandardError(), variance_note.c_str(), wall,
-        Seconds(t_start),
-        Human(st.rays / std::max(wall, 1e-9)).c_str());
-    if (solver.policy().biased()) Warn("the reported B is biased low by the length cap");
+    rad::SolveProgress done;
+    done.paths = st.paths;
+    done.rays = st.rays;
+    done.escaped_rays = st.escaped;
+    done.back_face_hits = st.back_faces;
+    done.truncated_paths = st.truncated;
+    done.mean_path_length = st.mean_path_length();
+    done.relative_error = solver.RelativeStandardError();
     if (region) {
-        std::printf("region %s: %zu patches, relative standard error %.4g\n", a.region.c_str(),
-                    region->patches.size(), solver.RelativeStandardError(region->patches));
+        done.region = a.region;
+        done.region_patches = region->patches.size();
+        done.region_relative_error = solver.RelativeStandardError(region->patches);
     }
+    done.policy = solver.policy().description;
+    done.ratio_ave = solver.policy().ratio_ave;
+    done.biased = solver.policy().biased();
+    done.walk = wo;
+    done.walk.start_patches.clear();
+    done.variance = verdict;
+    done.elapsed_seconds = wall;
+    PrintSummary(stdout,
+                 SceneLine{scene.name(), scene.num_patches(), scene.num_faces(),
+                           scene.emitters().size()},
+                 done, Seconds(t_start));
 
     auto results = solver.Results();
     if (!a.csv.empty()) rad::WriteCsvFile(a.csv, scene, results);

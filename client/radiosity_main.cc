@@ -26,6 +26,8 @@
 #include "client/local_commands.h"
 #include "client/remote_client.h"
 #include "client/remote_commands.h"
+#include "client/remote_solve.h"
+#include "client/solve_flags.h"
 #include "engine/error.h"
 
 int main(int argc, char** argv) {
@@ -50,8 +52,8 @@ int main(int argc, char** argv) {
     bench->add_option("SCENE", b.scene, "an .obj file or builtin:NAME")->required();
     bench->add_option("--max-edge", b.max_edge, "subdivide faces to this edge length")
         ->check(CLI::PositiveNumber);
-    bench->add_option("--rays", b.rays, "rays per measurement")
-        ->check(CLI::Range(1e4, 1e9));
+    AddCountOption(bench, "--rays", &b.rays, "rays per measurement", 10'000,
+                   1'000'000'000);
     bench->add_option("--repetitions", b.repetitions, "best of this many runs")
         ->check(CLI::Range(1, 100));
 
@@ -71,7 +73,7 @@ int main(int argc, char** argv) {
         if (RunAnalysisCommand(*analysis_commands, &rc)) return rc;
         if (RunRemoteCommand(*remote_commands, &rc)) return rc;
         if (solve->parsed() && !remote.server.empty())
-            return RemoteSolve(s, remote, solve);
+            return RemoteSolve(s, remote);
         if (solve->parsed()) {
             CheckLocalSolve(solve);
             // Solve-wide thread limit: the walks, the picture and Embree's own builder.

@@ -6,7 +6,6 @@
 #include <sstream>
 
 #include "engine/error.h"
-#include "engine/survival.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 
 namespace rad::cli {
@@ -312,21 +311,6 @@ bool RemoteClient::Healthy(double timeout_seconds, std::string* status_text) {
     *status_text =
         grpc::health::v1::HealthCheckResponse::ServingStatus_Name(response.status());
     return response.status() == grpc::health::v1::HealthCheckResponse::SERVING;
-}
-
-void SetPolicy(const std::string& spec, bool no_clamp, pb::SurvivalPolicy* policy) {
-    policy->Clear();
-    policy->set_no_clamp(no_clamp);
-    if (spec.rfind("file:", 0) == 0 && spec.size() > 5) {
-        // Read here, as the offline solve reads it: the server reads no client files.
-        std::vector<float> alpha = rad::ReadPolicyFile(spec.substr(5));
-        if (alpha.empty())
-            ThrowInvalid("policy file " + spec.substr(5) + ": has no values");
-        policy->mutable_alpha()->Assign(alpha.begin(), alpha.end());
-        policy->set_label(spec);
-    } else {
-        policy->set_spec(spec);
-    }
 }
 
 }  // namespace rad::cli

@@ -110,9 +110,4 @@ private:
     std::unique_ptr<pb::RadiosityService::Stub> stub_;
 };
 
-// Fills `policy` from a policy spec as the command line takes it (reflectance,
-// constant:C, infinite:L, file:PATH, ...). A `file:PATH` policy is read here with the
-// engine's reader (rad::ReadPolicyFile) and sent as a per-patch alpha array.
-void SetPolicy(const std::string& spec, bool no_clamp, pb::SurvivalPolicy* policy);
-
 }  // namespace rad::cli

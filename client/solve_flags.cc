@@ -1,0 +1,248 @@
+#include "client/solve_flags.h"
+
+#include <cctype>
+#include <utility>
+
+#include "engine/error.h"
+
+namespace rad::cli {
+namespace {
+
+// 10000000000000 -> "1e13", 4294967296 -> "4294967296": a bound as a user would write it.
+std::string CountText(uint64_t n) {
+    int zeros = 0;
+    uint64_t lead = n;
+    while (lead >= 10 && lead % 10 == 0) lead /= 10, ++zeros;
+    if (zeros >= 4 && lead < 10)
+        return std::to_string(lead) + "e" + std::to_string(zeros);
+    return std::to_string(n);
+}
+
+bool IsDigit(char c) { return std::isdigit(static_cast<unsigned char>(c)) != 0; }
+
+}  // namespace
+
+std::optional<uint64_t> ParseCount(std::string_view text, uint64_t min, uint64_t max,
+                                   std::string* error) {
+    auto fail = [&](const std::string& why) -> std::optional<uint64_t> {
+        if (error) *error = std::string(text) + why;
+        return std::nullopt;
+    };
+    const std::string range =
+        " is out of range [" + CountText(min) + ", " + CountText(max) + "]";
+    // Decimal, exactly: value = digits x 10^exponent, so that 2.5e6 is whole and 1e-3 is
+    // not, without the rounding of a conversion to double.
+    size_t i = 0;
+    bool negative = false;
+    if (i < text.size() && (text[i] == '+' || text[i] == '-'))
+        negative = text[i++] == '-';
+    std::string digits;
+    int64_t exponent = 0;
+    for (; i < text.size() && IsDigit(text[i]); ++i) digits += text[i];
+    if (i < text.size() && text[i] == '.') {
+        for (++i; i < text.size() && IsDigit(text[i]); ++i) digits += text[i], --exponent;
+    }
+    if (digits.empty()) return fail(" is not a number");
+    if (i < text.size() && (text[i] == 'e' || text[i] == 'E')) {
+        ++i;
+        bool exponent_negative = false;
+        if (i < text.size() && (text[i] == '+' || text[i] == '-')) {
+            exponent_negative = text[i++] == '-';
+        }
+        if (i == text.size() || !IsDigit(text[i])) return fail(" is not a number");
+        int64_t e = 0;
+        // Saturated: any exponent this large is out of range or not whole anyway.
+        for (; i < text.size() && IsDigit(text[i]); ++i) {
+            e = std::min<int64_t>(e * 10 + (text[i] - '0'), 1'000'000);
+        }
+        exponent += exponent_negative ? -e : e;
+    }
+    if (i != text.size()) return fail(" is not a number");
+
+    digits.erase(0, digits.find_first_not_of('0'));
+    while (!digits.empty() && digits.back() == '0') digits.pop_back(), ++exponent;
+    uint64_t value = 0;
+    if (!digits.empty()) {
+        // With the trailing zeros gone, a negative exponent leaves a fractional digit.
+        if (exponent < 0) return fail(" is not a whole number");
+        if (negative || int64_t(digits.size()) + exponent > 20) return fail(range);
+        unsigned __int128 v = 0;
+        for (char c : digits) v = v * 10 + unsigned(c - '0');
+        for (int64_t k = 0; k < exponent; ++k) v *= 10;
+        if (v > max) return fail(range);
+        value = uint64_t(v);
+    }
+    if (value < min || value > max) return fail(range);
+    return value;
+}
+
+CLI::Option* AddCountOption(CLI::App* app, const std::string& name, uint64_t* value,
+                            const std::string& description, uint64_t min, uint64_t max) {
+    // A transform, so that CLI11's own conversion then sees the plain integer.
+    CLI::Validator count(
+        [min, max](std::string& input) {
+            std::string error;
+            std::optional<uint64_t> n = ParseCount(input, min, max, &error);
+            if (!n) return error;
+            input = std::to_string(*n);
+            return std::string();
+        },
+        "whole number in [" + CountText(min) + " - " + CountText(max) +
+            "], as 2000000 or 2e6",
+        "COUNT");
+    return app->add_option(name, *value, description)->transform(count);
+}
+
+void AddSolveFlags(CLI::App* solve, SolveArgs* s, bool with_outputs) {
+    solve->add_option("--estimator", s->estimator, "shooting or gathering")
+        ->check(CLI::IsMember({"shooting", "gathering"}));
+    solve
+        ->add_option("--starts", s->starts,
+                     "gathering: paths per patch equal (uniform) or about "
+                     "proportional to area")
+        ->check(CLI::IsMember({"uniform", "area"}));
+    solve->add_option("--policy", s->policy,
+                      "survival: reflectance, constant:C, infinite:L, file:PATH, "
+                      "radiosity-driven[:RESULT.csv] or importance-driven:REGION");
+    solve->add_flag("--no-clamp", s->no_clamp,
+                    "do not raise alpha to R^2 + eps (experiments)");
+    solve->add_option("--transition", s->transition, "discrete or continuous")
+        ->check(CLI::IsMember({"discrete", "continuous"}));
+    AddCountOption(solve, "--paths", &s->paths, "number of paths", 1, kMaxPaths)
+        ->each([s](const std::string&) { s->paths_given = true; });
+    solve->add_option("--seed", s->seed, "random seed");
+    solve->add_option("--threads", s->threads, "worker threads (default: all cores)")
+        ->check(CLI::Range(1, 1024));
+    solve->add_option("--max-edge", s->max_edge, "subdivide faces to this edge length")
+        ->check(CLI::PositiveNumber);
+    solve->add_option("--region", s->region,
+                      "region of interest (patches:LIST, faces:LIST, material:A+B): "
+                      "gathering starts only there; the summary reports its error");
+    if (with_outputs) {
+        solve->add_option("--csv", s->csv, "write per-patch results here");
+        solve->add_option("--png", s->png, "write a picture of the solution here");
+    }
+}
+
+void AddRemoteSolveOptions(CLI::App* solve, RemoteSolveArgs* r) {
+    solve->add_option("--server", r->server,
+                      "solve on this radiosity-server (HOST:PORT) instead of locally");
+    AddCountOption(solve, "--batch-paths", &r->batch_paths,
+                   "with --server: paths per batch (default: automatic, about 0.2 s)", 0,
+                   kMaxBatchPaths);
+    solve
+        ->add_option("--time-budget", r->time_budget,
+                     "with --server: stop after this many seconds of solving")
+        ->check(CLI::NonNegativeNumber);
+    solve
+        ->add_option("--target-error", r->target_error,
+                     "with --server: stop at this relative standard error")
+        ->check(CLI::NonNegativeNumber);
+    solve->add_flag("--predict", r->predict,
+                    "with --server: predict the variance and cost of the policy and show "
+                    "them beside the observed ones");
+}
+
+void CheckLocalSolve(const CLI::App* solve) {
+    for (const char* name :
+         {"--batch-paths", "--time-budget", "--target-error", "--predict"}) {
+        if (solve->count(name)) ThrowInvalid(std::string(name) + " needs --server");
+    }
+}
+
+rad::Estimator EstimatorFromFlag(const std::string& flag) {
+    return flag == "gathering" ? rad::Estimator::kGathering : rad::Estimator::kShooting;
+}
+
+rad::Starts StartsFromFlag(const std::string& flag) {
+    return flag == "area" ? rad::Starts::kArea : rad::Starts::kUniform;
+}
+
+rad::Transition TransitionFromFlag(const std::string& flag) {
+    return flag == "continuous" ? rad::Transition::kContinuous
+                                : rad::Transition::kDiscrete;
+}
+
+rad::PolicySpec PolicyFromFlag(const std::string& flag) {
+    rad::PolicySpec spec = rad::PolicySpec::Parse(flag);
+    if (spec.kind == rad::PolicySpec::Kind::kFile) {
+        // Read on this machine, for a remote solve too: the server reads no client files.
+        spec.values = rad::ReadPolicyFile(spec.path);
+        if (spec.values.empty())
+            ThrowInvalid("policy file " + spec.path + ": has no values");
+        spec.kind = rad::PolicySpec::Kind::kArray;
+        spec.path.clear();
+    }
+    return spec;
+}
+
+rad::SolveOptions ToSolveOptions(const SolveArgs& a, const RemoteSolveArgs* remote) {
+    rad::SolveOptions o;
+    o.walk.estimator = EstimatorFromFlag(a.estimator);
+    o.walk.starts = StartsFromFlag(a.starts);
+    o.walk.transition = TransitionFromFlag(a.transition);
+    o.walk.seed = a.seed;
+    o.policy = PolicyFromFlag(a.policy);
+    o.clamp = !a.no_clamp;
+    o.region = a.region;
+    const bool other_rule =
+        remote && (remote->time_budget > 0 || remote->target_error > 0);
+    if (a.paths_given || !other_rule) o.stopping.max_paths = a.paths;
+    if (remote) {
+        o.stopping.max_seconds = remote->time_budget;
+        o.stopping.target_relative_error = remote->target_error;
+        o.batch_paths = remote->batch_paths;
+    }
+    return o;
+}
+
+pb::Estimator ToProto(rad::Estimator estimator) {
+    return estimator == rad::Estimator::kGathering ? pb::ESTIMATOR_GATHERING
+                                                   : pb::ESTIMATOR_SHOOTING;
+}
+
+pb::Starts ToProto(rad::Starts starts) {
+    return starts == rad::Starts::kArea ? pb::STARTS_AREA : pb::STARTS_UNIFORM;
+}
+
+pb::Transition ToProto(rad::Transition transition) {
+    return transition == rad::Transition::kContinuous ? pb::TRANSITION_CONTINUOUS
+                                                      : pb::TRANSITION_DISCRETE;
+}
+
+void ToProto(const rad::PolicySpec& spec, bool clamp, pb::SurvivalPolicy* out) {
+    out->Clear();
+    out->set_no_clamp(!clamp);
+    if (spec.kind == rad::PolicySpec::Kind::kFile) {
+        ToProto(PolicyFromFlag(spec.text), clamp, out);
+    } else if (spec.kind == rad::PolicySpec::Kind::kArray) {
+        out->mutable_alpha()->Assign(spec.values.begin(), spec.values.end());
+        out->set_label(spec.text);
+    } else {
+        out->set_spec(spec.text);
+    }
+}
+
+pb::StartSolveRequest ToStartRequest(const rad::SolveOptions& options,
+                                     const std::string& scene_id, int threads,
+                                     bool predict) {
+    pb::StartSolveRequest request;
+    request.set_scene_id(scene_id);
+    pb::SolveOptions* o = request.mutable_options();
+    o->set_estimator(ToProto(options.walk.estimator));
+    o->set_starts(ToProto(options.walk.starts));
+    o->set_transition(ToProto(options.walk.transition));
+    ToProto(options.policy, options.clamp, o->mutable_policy());
+    o->set_seed(options.walk.seed);
+    o->set_batch_paths(options.batch_paths);
+    o->set_threads(uint32_t(threads));
+    o->set_region(options.region);
+    request.set_predict(predict);
+    pb::StoppingRule* s = request.mutable_stopping();
+    s->set_max_paths(options.stopping.max_paths);
+    s->set_max_seconds(options.stopping.max_seconds);
+    s->set_target_relative_error(options.stopping.target_relative_error);
+    return request;
+}
+
+}  // namespace rad::cli
