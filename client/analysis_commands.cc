@@ -540,13 +540,11 @@ struct ChartsArgs {
     double seconds = 6;
 };
 
-int ChartsCommand(const ChartsArgs& a) {
-    namespace fs = std::filesystem;
-    fs::create_directories(a.out);
-    std::ostringstream md;
-    std::ostream& log = std::cerr;
+// The steps of `charts`, one per chart or figure; each appends its part of summary.md
+// to `md` and writes its files into a.out.
 
-    // 1. The estimator x policy matrix on the Cornell box at about 1,000 patches.
+// The estimator x policy matrix on the Cornell box at about 1,000 patches.
+void ChartsCornell(const ChartsArgs& a, std::ostream& md, std::ostream& log) {
     ChartArgs cornell;
     cornell.scene = "builtin:cornell";
     cornell.max_edge = 0.05;
@@ -556,8 +554,10 @@ int ChartsCommand(const ChartsArgs& a) {
     auto runs = Chart(cornell, log);
     md << "### Cornell box, " << "max edge 0.05 m, " << a.seconds << " s per method\n\n";
     PrintRuns(runs, md);
+}
 
-    // 2. A region of interest: the far wall of builtin:rooms.
+// A region of interest: the far wall of builtin:rooms.
+void ChartsRooms(const ChartsArgs& a, std::ostream& md, std::ostream& log) {
     ChartArgs rooms;
     rooms.scene = "builtin:rooms";
     rooms.max_edge = 0.25;
@@ -567,12 +567,15 @@ int ChartsCommand(const ChartsArgs& a) {
     rooms.region = "material:far_wall";
     rooms.methods = {"shooting/reflectance", "shooting/importance-driven:material:far_wall",
                      "gathering/reflectance", "gathering/radiosity-driven"};
-    runs = Chart(rooms, log);
+    auto runs = Chart(rooms, log);
     md << "\n### Region of interest: far wall of builtin:rooms, " << a.seconds
        << " s per method (errors on the region)\n\n";
     PrintRuns(runs, md);
+}
 
-    // 3. Figure 3 of the paper.
+// Figure 3 of the paper.
+void ChartsFigure3(const ChartsArgs& a, std::ostream& md) {
+    namespace fs = std::filesystem;
     md << "\n### Figure 3: inverse efficiency against constant alpha (closed box, uniform R)\n\n"
        << "| R | measured minimum alpha | analytic minimum alpha |\n| --- | ---: | ---: |\n";
     {
@@ -616,126 +619,148 @@ int ChartsCommand(const ChartsArgs& a) {
         gp << "\n";
     }
     RunGnuplot(fs::path(a.out) / "figure3.gp");
+}
 
-    // 4. Where the methods fail.
-    md << "\n### Stability\n\n";
-    {
-        // alpha below R^2: furnace R = 0.5 with alpha = 0.2, unclamped, next to alpha = R.
-        Loaded l(LoadScene("builtin:furnace", {}));
-        std::ofstream dat(fs::path(a.out) / "stability_below_r2.dat");
-        std::string flags;
-        for (std::string pol : {"reflectance", "constant:0.2"}) {
-            Solver s(l.scene, *l.caster, WalkOptions{},
-                     MakeSurvivalPolicy(l.scene, PolicySpec::Parse(pol), false));
-            VarianceCheck check = CheckVariance(l.scene, *l.caster, s.policy());
-            for (const auto& w : check.Warnings()) flags += pol + ": " + w + "; ";
-            for (int k = 0; k < 60; ++k) {
-                s.RunBatch(20000);
-                PatchResult r = s.Result(0);
-                dat << pol << ',' << s.paths_done() << ',' << r.radiosity[0] << ','
-                    << std::sqrt(r.variance[0]) << '\n';
-            }
-            dat << "\n\n";
+// alpha below R^2: furnace R = 0.5 with alpha = 0.2, unclamped, next to alpha = R.
+void ChartsBelowR2(const ChartsArgs& a, std::ostream& md) {
+    namespace fs = std::filesystem;
+    Loaded l(LoadScene("builtin:furnace", {}));
+    std::ofstream dat(fs::path(a.out) / "stability_below_r2.dat");
+    std::string flags;
+    for (std::string pol : {"reflectance", "constant:0.2"}) {
+        Solver s(l.scene, *l.caster, WalkOptions{},
+                 MakeSurvivalPolicy(l.scene, PolicySpec::Parse(pol), false));
+        VarianceCheck check = CheckVariance(l.scene, *l.caster, s.policy());
+        for (const auto& w : check.Warnings()) flags += pol + ": " + w + "; ";
+        for (int k = 0; k < 60; ++k) {
+            s.RunBatch(20000);
+            PatchResult r = s.Result(0);
+            dat << pol << ',' << s.paths_done() << ',' << r.radiosity[0] << ','
+                << std::sqrt(r.variance[0]) << '\n';
         }
-        md << "- **alpha below R²** (furnace, R = 0.5, alpha = 0.2, `--no-clamp`): " << flags
-           << "the running estimate and its reported error jump instead of settling "
-              "(`stability_below_r2.png`).\n";
-        std::ofstream gp(fs::path(a.out) / "stability_below_r2.gp");
-        gp << "set terminal pngcairo size 900,500 font 'sans,10'\nset output '"
-           << (fs::path(a.out) / "stability_below_r2.png").string()
-           << "'\nset datafile separator ','\nset grid\nset logscale x\n"
-              "set xlabel 'paths'\nset ylabel 'patch 0: B and reported standard error'\n"
-              "set title 'furnace (B = 2): alpha = R (stable) and alpha = 0.2 < R^2 (no variance)'\n"
-              "plot '"
-           << (fs::path(a.out) / "stability_below_r2.dat").string()
-           << "' index 0 using 2:3 with lines lw 2 title 'B, alpha = R', '' index 0 using 2:4 "
-              "with lines title 'reported SE, alpha = R', '' index 1 using 2:3 with lines lw 2 "
-              "title 'B, alpha = 0.2', '' index 1 using 2:4 with lines title 'reported SE, "
-              "alpha = 0.2', 2 with lines dt 2 lc 0 title 'exact B'\n";
-        RunGnuplot(fs::path(a.out) / "stability_below_r2.gp");
+        dat << "\n\n";
     }
-    {
-        // Reflectance near 1: path length and time to a 1% relative standard error.
-        std::ofstream dat(fs::path(a.out) / "stability_reflectance.dat");
-        md << "- **reflectance near 1** (furnace, alpha = R): ";
-        for (double r : {0.5, 0.8, 0.9, 0.95, 0.98, 0.99}) {
-            Loaded l(LoadScene("builtin:furnace:r=" + Fmt("%g", r), {}));
-            Solver s(l.scene, *l.caster, WalkOptions{},
-                     MakeSurvivalPolicy(l.scene, PolicySpec::Parse("reflectance"), true));
-            auto t0 = Clock::now();
-            while (s.RelativeStandardError() > 0.01 || s.paths_done() == 0) s.RunBatch(4096);
-            double t = Seconds(t0);
-            dat << r << ',' << s.stats().mean_path_length() << ',' << 1 / (1 - r) << ',' << t << '\n';
-            md << "R = " << r << ": " << Fmt("%.1f", s.stats().mean_path_length())
-               << " rays/path (1/(1-R) = " << Fmt("%.1f", 1 / (1 - r)) << "), "
-               << Fmt("%.3f", t) << " s to 1%; ";
-        }
-        md << "(`stability_reflectance.png`).\n";
-        std::ofstream gp(fs::path(a.out) / "stability_reflectance.gp");
-        gp << "set terminal pngcairo size 900,500 font 'sans,10'\nset output '"
-           << (fs::path(a.out) / "stability_reflectance.png").string()
-           << "'\nset datafile separator ','\nset grid\nset logscale y\nset xlabel 'R'\n"
-              "set ylabel 'rays per path; seconds to 1% error'\n"
-              "set title 'closed box, alpha = R: cost grows as 1/(1-R)'\nplot '"
-           << (fs::path(a.out) / "stability_reflectance.dat").string()
-           << "' using 1:2 with linespoints lw 2 title 'measured rays/path', '' using 1:3 with "
-              "lines dt 2 title '1/(1-R)', '' using 1:4 with linespoints title 'seconds to 1%'\n";
-        RunGnuplot(fs::path(a.out) / "stability_reflectance.gp");
-    }
-    {
-        // An open scene: escaped energy is accounted for.
-        Loaded l(LoadScene("builtin:box:open=1", {}));
+    md << "- **alpha below R²** (furnace, R = 0.5, alpha = 0.2, `--no-clamp`): " << flags
+       << "the running estimate and its reported error jump instead of settling "
+          "(`stability_below_r2.png`).\n";
+    std::ofstream gp(fs::path(a.out) / "stability_below_r2.gp");
+    gp << "set terminal pngcairo size 900,500 font 'sans,10'\nset output '"
+       << (fs::path(a.out) / "stability_below_r2.png").string()
+       << "'\nset datafile separator ','\nset grid\nset logscale x\n"
+          "set xlabel 'paths'\nset ylabel 'patch 0: B and reported standard error'\n"
+          "set title 'furnace (B = 2): alpha = R (stable) and alpha = 0.2 < R^2 (no variance)'\n"
+          "plot '"
+       << (fs::path(a.out) / "stability_below_r2.dat").string()
+       << "' index 0 using 2:3 with lines lw 2 title 'B, alpha = R', '' index 0 using 2:4 "
+          "with lines title 'reported SE, alpha = R', '' index 1 using 2:3 with lines lw 2 "
+          "title 'B, alpha = 0.2', '' index 1 using 2:4 with lines title 'reported SE, "
+          "alpha = 0.2', 2 with lines dt 2 lc 0 title 'exact B'\n";
+    RunGnuplot(fs::path(a.out) / "stability_below_r2.gp");
+}
+
+// Reflectance near 1: path length and time to a 1% relative standard error.
+void ChartsReflectanceNearOne(const ChartsArgs& a, std::ostream& md) {
+    namespace fs = std::filesystem;
+    std::ofstream dat(fs::path(a.out) / "stability_reflectance.dat");
+    md << "- **reflectance near 1** (furnace, alpha = R): ";
+    for (double r : {0.5, 0.8, 0.9, 0.95, 0.98, 0.99}) {
+        Loaded l(LoadScene("builtin:furnace:r=" + Fmt("%g", r), {}));
         Solver s(l.scene, *l.caster, WalkOptions{},
                  MakeSurvivalPolicy(l.scene, PolicySpec::Parse("reflectance"), true));
-        s.RunBatch(1'000'000);
-        double absorbed = 0;
-        for (size_t i = 0; i < l.scene.num_patches(); ++i) {
-            double r = l.scene.reflectance(i)[1];
-            absorbed += l.scene.area(i) * (1 - r) * s.accumulator().Estimate(i).mean[1] / r;
-        }
-        double escaped = s.stats().escaped_power[1] / s.stats().paths;
-        md << "- **open scene** (box without its front face): "
-           << Fmt("%.1f%%", 100.0 * s.stats().escaped / s.stats().rays)
-           << " of rays escape; emitted power = absorbed + escaped to "
-           << Fmt("%.2f%%", 100 * std::abs(absorbed + escaped - l.scene.total_power()[1]) /
-                                l.scene.total_power()[1])
-           << ".\n";
+        auto t0 = Clock::now();
+        while (s.RelativeStandardError() > 0.01 || s.paths_done() == 0) s.RunBatch(4096);
+        double t = Seconds(t0);
+        dat << r << ',' << s.stats().mean_path_length() << ',' << 1 / (1 - r) << ',' << t << '\n';
+        md << "R = " << r << ": " << Fmt("%.1f", s.stats().mean_path_length())
+           << " rays/path (1/(1-R) = " << Fmt("%.1f", 1 / (1 - r)) << "), "
+           << Fmt("%.3f", t) << " s to 1%; ";
     }
-    {
-        // A tiny light: gathering against shooting at the same time budget.
-        std::ofstream dat(fs::path(a.out) / "stability_tiny_light.dat");
-        md << "- **tiny light** (Cornell box, light side scaled by S at the same power; error "
-              "after "
-           << Fmt("%.1f", a.seconds / 3) << " s): ";
-        for (double sc : {1.0, 0.5, 0.25, 0.1, 0.05}) {
-            ChartArgs c;
-            c.scene = "builtin:cornell:light=" + Fmt("%g", sc);
-            BuildOptions build;
-            Loaded l(LoadScene(c.scene, build));
-            Reference ref = MakeReference(l, 200000, 0x5eed);
-            double err[2];
-            int k = 0;
-            for (const char* m : {"shooting/reflectance", "gathering/reflectance"}) {
-                MethodRun run = RunMethod(l, ref, ParseMethod(m), a.seconds / 3, 1, nullptr);
-                err[k++] = run.samples.back().error;
-            }
-            dat << sc << ',' << err[0] << ',' << err[1] << '\n';
-            md << "S = " << sc << ": shooting " << Fmt("%.2g", err[0]) << ", gathering "
-               << Fmt("%.2g", err[1]) << "; ";
-        }
-        md << "(`stability_tiny_light.png`).\n";
-        std::ofstream gp(fs::path(a.out) / "stability_tiny_light.gp");
-        gp << "set terminal pngcairo size 900,500 font 'sans,10'\nset output '"
-           << (fs::path(a.out) / "stability_tiny_light.png").string()
-           << "'\nset datafile separator ','\nset grid\nset logscale xy\n"
-              "set xlabel 'light size S (side, relative to the published light)'\n"
-              "set ylabel 'relative RMS error of B'\n"
-              "set title 'Cornell box, equal time: gathering fails as the light shrinks'\nplot '"
-           << (fs::path(a.out) / "stability_tiny_light.dat").string()
-           << "' using 1:2 with linespoints lw 2 title 'shooting', '' using 1:3 with "
-              "linespoints lw 2 title 'gathering'\n";
-        RunGnuplot(fs::path(a.out) / "stability_tiny_light.gp");
+    md << "(`stability_reflectance.png`).\n";
+    std::ofstream gp(fs::path(a.out) / "stability_reflectance.gp");
+    gp << "set terminal pngcairo size 900,500 font 'sans,10'\nset output '"
+       << (fs::path(a.out) / "stability_reflectance.png").string()
+       << "'\nset datafile separator ','\nset grid\nset logscale y\nset xlabel 'R'\n"
+          "set ylabel 'rays per path; seconds to 1% error'\n"
+          "set title 'closed box, alpha = R: cost grows as 1/(1-R)'\nplot '"
+       << (fs::path(a.out) / "stability_reflectance.dat").string()
+       << "' using 1:2 with linespoints lw 2 title 'measured rays/path', '' using 1:3 with "
+          "lines dt 2 title '1/(1-R)', '' using 1:4 with linespoints title 'seconds to 1%'\n";
+    RunGnuplot(fs::path(a.out) / "stability_reflectance.gp");
+}
+
+// An open scene: escaped energy is accounted for.
+void ChartsOpenScene(std::ostream& md) {
+    Loaded l(LoadScene("builtin:box:open=1", {}));
+    Solver s(l.scene, *l.caster, WalkOptions{},
+             MakeSurvivalPolicy(l.scene, PolicySpec::Parse("reflectance"), true));
+    s.RunBatch(1'000'000);
+    double absorbed = 0;
+    for (size_t i = 0; i < l.scene.num_patches(); ++i) {
+        double r = l.scene.reflectance(i)[1];
+        absorbed += l.scene.area(i) * (1 - r) * s.accumulator().Estimate(i).mean[1] / r;
     }
+    double escaped = s.stats().escaped_power[1] / s.stats().paths;
+    md << "- **open scene** (box without its front face): "
+       << Fmt("%.1f%%", 100.0 * s.stats().escaped / s.stats().rays)
+       << " of rays escape; emitted power = absorbed + escaped to "
+       << Fmt("%.2f%%", 100 * std::abs(absorbed + escaped - l.scene.total_power()[1]) /
+                            l.scene.total_power()[1])
+       << ".\n";
+}
+
+// A tiny light: gathering against shooting at the same time budget.
+void ChartsTinyLight(const ChartsArgs& a, std::ostream& md) {
+    namespace fs = std::filesystem;
+    std::ofstream dat(fs::path(a.out) / "stability_tiny_light.dat");
+    md << "- **tiny light** (Cornell box, light side scaled by S at the same power; error "
+          "after "
+       << Fmt("%.1f", a.seconds / 3) << " s): ";
+    for (double sc : {1.0, 0.5, 0.25, 0.1, 0.05}) {
+        ChartArgs c;
+        c.scene = "builtin:cornell:light=" + Fmt("%g", sc);
+        BuildOptions build;
+        Loaded l(LoadScene(c.scene, build));
+        Reference ref = MakeReference(l, 200000, 0x5eed);
+        double err[2];
+        int k = 0;
+        for (const char* m : {"shooting/reflectance", "gathering/reflectance"}) {
+            MethodRun run = RunMethod(l, ref, ParseMethod(m), a.seconds / 3, 1, nullptr);
+            err[k++] = run.samples.back().error;
+        }
+        dat << sc << ',' << err[0] << ',' << err[1] << '\n';
+        md << "S = " << sc << ": shooting " << Fmt("%.2g", err[0]) << ", gathering "
+           << Fmt("%.2g", err[1]) << "; ";
+    }
+    md << "(`stability_tiny_light.png`).\n";
+    std::ofstream gp(fs::path(a.out) / "stability_tiny_light.gp");
+    gp << "set terminal pngcairo size 900,500 font 'sans,10'\nset output '"
+       << (fs::path(a.out) / "stability_tiny_light.png").string()
+       << "'\nset datafile separator ','\nset grid\nset logscale xy\n"
+          "set xlabel 'light size S (side, relative to the published light)'\n"
+          "set ylabel 'relative RMS error of B'\n"
+          "set title 'Cornell box, equal time: gathering fails as the light shrinks'\nplot '"
+       << (fs::path(a.out) / "stability_tiny_light.dat").string()
+       << "' using 1:2 with linespoints lw 2 title 'shooting', '' using 1:3 with "
+          "linespoints lw 2 title 'gathering'\n";
+    RunGnuplot(fs::path(a.out) / "stability_tiny_light.gp");
+}
+
+int ChartsCommand(const ChartsArgs& a) {
+    namespace fs = std::filesystem;
+    fs::create_directories(a.out);
+    std::ostringstream md;
+    std::ostream& log = std::cerr;
+
+    ChartsCornell(a, md, log);
+    ChartsRooms(a, md, log);
+    ChartsFigure3(a, md);
+
+    // Where the methods fail.
+    md << "\n### Stability\n\n";
+    ChartsBelowR2(a, md);
+    ChartsReflectanceNearOne(a, md);
+    ChartsOpenScene(md);
+    ChartsTinyLight(a, md);
     std::ofstream(fs::path(a.out) / "summary.md") << md.str();
     std::cout << md.str();
     return 0;
@@ -785,9 +810,9 @@ AnalysisCommandsPtr AddAnalysisCommands(CLI::App& app) {
     c->predict->add_option("--rays-per-patch", c->predict_args.rays, "rays for the sparse F")
         ->check(CLI::Range(1, 100000000));
     c->predict->add_option("--csv", c->predict_args.csv, "write predicted variance per patch");
-    c->predict->add_option("--measure", c->predict_args.measure,
-                           "also solve with this many paths and compare the variances")
-        ->check(CLI::Range(1.0, 1e12));
+    AddCountOption(c->predict, "--measure", &c->predict_args.measure,
+                   "also solve with this many paths and compare the variances", 1,
+                   1'000'000'000'000);
 
     c->chart = app.add_subcommand(
         "chart", "Error against the reference over time for estimators x policies");
