@@ -103,3 +103,44 @@ add_test(NAME cli.chart_writes_csv_and_png
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/service/CMakeLists.txt AND TARGET radiosity_service)
   add_subdirectory(service)
 endif()
+
+# ---------------------------------------------------------------------------------------
+# The client as a library (client/CMakeLists.txt, radiosity_cli): its flag mapping and
+# count parser, unit-tested without a server.
+add_subdirectory(client)
+
+# Counts of paths in floating form (defect 8): every path-count option takes an exact
+# integer written as 2e4 or 2.5e6, and refuses a non-integer or an out-of-range count with
+# exit status 2 and one line naming the option.
+add_test(NAME cli.paths_in_floating_form
+  COMMAND ${RADIOSITY_BIN} solve builtin:furnace --paths 2e4)
+set_tests_properties(cli.paths_in_floating_form PROPERTIES
+  PASS_REGULAR_EXPRESSION "paths 20000, rays")
+add_test(NAME cli.paths_not_whole_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;builtin:furnace;--paths;2.5"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cli/expect_exit.cmake)
+add_test(NAME cli.paths_not_whole_message
+  COMMAND ${RADIOSITY_BIN} solve builtin:furnace --paths 2.5)
+set_tests_properties(cli.paths_not_whole_message PROPERTIES
+  PASS_REGULAR_EXPRESSION "radiosity: error: --paths: 2.5 is not a whole number")
+add_test(NAME cli.paths_out_of_range_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;builtin:furnace;--paths;1e14"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cli/expect_exit.cmake)
+add_test(NAME cli.paths_fraction_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;builtin:furnace;--paths;1e-3"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cli/expect_exit.cmake)
+add_test(NAME cli.batch_paths_not_whole_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;builtin:furnace;--server;127.0.0.1:1;--batch-paths;2.5"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cli/expect_exit.cmake)
+add_test(NAME cli.refine_paths_not_whole_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=refine;solve-1;--server;127.0.0.1:1;--paths;2.5"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cli/expect_exit.cmake)
+add_test(NAME cli.refine_at_paths_not_whole_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=refine;solve-1;--server;127.0.0.1:1;--policy;reflectance;--at-paths;1e-1"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/cli/expect_exit.cmake)
