@@ -8,4 +8,5 @@ set(RADIOSITY_TEST_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR}/data)
 
 add_subdirectory(engine)
 add_subdirectory(cli)
+add_subdirectory(client)
 add_subdirectory(service)

@@ -1,8 +1,8 @@
 #!/bin/bash
 # The client's contract against a real radiosity-server process: `radiosity solve ...
 # --server` writes the same CSV bytes as the local run (built-in scene, uploaded OBJ+MTL
-# with subdivision and gathering, a file: policy read on the client, radiosity-driven
-# after a pilot), the same summary apart from the times; the remote subcommands work,
+# with subdivision and gathering, a file: policy read on the client, and every other
+# policy kind), the same summary apart from the times; the remote subcommands work,
 # walk switches and predictions included, and an infinite variance is shown loudly; refused requests exit 2 and an
 # unreachable server 1; SIGTERM stops the server with status 0.
 #
@@ -36,9 +36,18 @@ same_solve() {  # name, then the solve arguments
 same_solve cornell builtin:cornell --paths 300000 --seed 3
 same_solve room "$data/room.obj" --max-edge 0.5 --estimator gathering --paths 48000 --seed 4 --threads 1
 same_solve alpha_file builtin:cornell --policy "file:$data/alpha_cornell.txt" --paths 100000 --seed 5
-# radiosity-driven: offline a pilot then a switch; remotely the same as a walk change.
+# Every policy kind: the solve core is the same on both sides, so importance-driven
+# survival solves on the same form factors and radiosity-driven survival follows the same
+# pilot (shooting, alpha = R, a tenth of the paths), with gathering and with shooting.
 same_solve radiosity_driven builtin:cornell --policy radiosity-driven --estimator gathering \
     --paths 200000 --seed 6
+same_solve radiosity_driven_shooting builtin:box --policy radiosity-driven --paths 60000 \
+    --seed 10
+same_solve importance_driven builtin:rooms --max-edge 0.5 --region material:far_wall \
+    --policy importance-driven:material:far_wall --paths 50000 --seed 7
+same_solve constant builtin:cornell --policy constant:0.6 --paths 100000 --seed 8
+same_solve infinite builtin:furnace --policy infinite:6 --paths 50000 --seed 9
+same_solve unclamped builtin:furnace --policy constant:0.3 --no-clamp --paths 50000 --seed 11
 
 # The management subcommands.
 scene=$(r upload builtin:box --server "$addr" | head -n 1)
@@ -97,8 +106,8 @@ r status solve-999 --server "$addr" 2>/dev/null
 [ $? -eq 2 ] || fail "unknown id: exit status"
 r health --server 127.0.0.1:1 --timeout 1 >/dev/null
 [ $? -eq 1 ] || fail "unreachable: exit status"
-r solve builtin:cornell --target-error 0.01 2>/dev/null
-[ $? -eq 2 ] || fail "--target-error without --server"
+r solve builtin:cornell --predict 2>/dev/null
+[ $? -eq 2 ] || fail "--predict without --server"
 set -e
 echo "ok: exit statuses"
 
