@@ -26,7 +26,7 @@ find_package(Protobuf REQUIRED)
 
 # Warnings for the project's own targets only.
 add_library(radiosity_warnings INTERFACE)
-target_compile_options(radiosity_warnings INTERFACE -Wall -Wextra -Wno-sign-compare)
+target_compile_options(radiosity_warnings INTERFACE -Wall -Wextra)
 
 add_subdirectory(proto)
 add_subdirectory(server)

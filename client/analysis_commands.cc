@@ -634,20 +634,23 @@ void ChartsBelowR2(const ChartsArgs& a, std::ostream& md) {
     RunGnuplot(fs::path(a.out) / "stability_below_r2.gp");
 }
 
-// Reflectance near 1: path length and time to a 1% relative standard error.
+// Reflectance near 1: path length and time to a 1% (estimated relative L2) error.
 void ChartsReflectanceNearOne(const ChartsArgs& a, std::ostream& md) {
     namespace fs = std::filesystem;
     std::ofstream dat(fs::path(a.out) / "stability_reflectance.dat");
     md << "- **reflectance near 1** (furnace, alpha = R): ";
     for (double r : {0.5, 0.8, 0.9, 0.95, 0.98, 0.99}) {
         Loaded l(LoadScene("builtin:furnace:r=" + Fmt("%g", r), {}));
-        Solver s(l.scene, *l.caster, WalkOptions{},
-                 MakeSurvivalPolicy(l.scene, PolicySpec::Parse("reflectance"), true));
+        SolveOptions o;
+        o.stopping.target_relative_error = 0.01;
+        o.batch_paths = 4096;
+        ProgressiveSolve solve(l.scene, *l.caster, *l.analysis, o);
         auto t0 = Clock::now();
-        while (s.RelativeStandardError() > 0.01 || s.paths_done() == 0) s.RunBatch(4096);
+        while (solve.StopReason(Seconds(t0)).empty()) solve.RunBatch();
         double t = Seconds(t0);
-        dat << r << ',' << s.stats().mean_path_length() << ',' << 1 / (1 - r) << ',' << t << '\n';
-        md << "R = " << r << ": " << Fmt("%.1f", s.stats().mean_path_length())
+        const WalkStats& st = solve.solver().stats();
+        dat << r << ',' << st.mean_path_length() << ',' << 1 / (1 - r) << ',' << t << '\n';
+        md << "R = " << r << ": " << Fmt("%.1f", st.mean_path_length())
            << " rays/path (1/(1-R) = " << Fmt("%.1f", 1 / (1 - r)) << "), "
            << Fmt("%.3f", t) << " s to 1%; ";
     }

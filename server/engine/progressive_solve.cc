@@ -429,10 +429,14 @@ double ProgressiveSolve::EtaSeconds(double running_seconds) const {
 double ProgressiveSolve::RelativeError() const { return RelativeError(measured_); }
 
 double ProgressiveSolve::RelativeError(std::span<const uint32_t> patches) const {
+    return rad::RelativeError(*solver_, patches);
+}
+
+double RelativeError(const Solver& solver, std::span<const uint32_t> patches) {
     double variance = 0, square = 0;
     for (uint32_t i : patches) {
-        const PatchResult r = solver_->Result(i);
-        const double a = scene_.area(i);
+        const PatchResult r = solver.Result(i);
+        const double a = solver.scene().area(i);
         for (int c = 0; c < 3; ++c) {
             variance += a * r.variance[c];
             square += a * r.radiosity[c] * r.radiosity[c];

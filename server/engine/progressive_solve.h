@@ -92,6 +92,10 @@ inline constexpr uint64_t kMinShootingPathsForTarget = 512;
 // dominate the norm), or every patch when all emit.
 std::vector<uint32_t> NonEmittingPatches(const Scene& scene);
 
+// The reported error of a solve's estimate (see ProgressiveSolve::RelativeError), over
+// `patches`.
+double RelativeError(const Solver& solver, std::span<const uint32_t> patches);
+
 class ProgressiveSolve {
 public:
     // Validates `options` on the scene and builds the first policy (the pilot's, when the

@@ -49,23 +49,4 @@ std::vector<PatchResult> Solver::Results() const {
     return out;
 }
 
-double Solver::RelativeStandardError() const {
-    std::vector<uint32_t> all(scene_.num_patches());
-    for (size_t i = 0; i < all.size(); ++i) all[i] = uint32_t(i);
-    return RelativeStandardError(all);
-}
-
-double Solver::RelativeStandardError(std::span<const uint32_t> patches) const {
-    double err = 0, total = 0;
-    for (uint32_t i : patches) {
-        PatchResult r = Result(i);
-        const double a = scene_.area(i);
-        for (int c = 0; c < 3; ++c) {
-            err += a * std::sqrt(r.variance[c]);
-            total += a * r.radiosity[c];
-        }
-    }
-    return total > 0 ? err / total : 0;
-}
-
 }  // namespace rad

@@ -8,7 +8,6 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
-#include <span>
 #include <stop_token>
 #include <vector>
 
@@ -50,11 +49,6 @@ public:
     // The running estimate of b = B - E (zero where a patch has no samples yet).
     std::vector<RgbD> ReflectedEstimate() const;
     std::vector<PatchResult> Results() const;
-    // Area-weighted relative standard error of B over the scene:
-    // sum_i A_i sum_c sqrt(Var B_ic) / sum_i A_i sum_c B_ic.
-    double RelativeStandardError() const;
-    // The same over some patches only (a region of interest).
-    double RelativeStandardError(std::span<const uint32_t> patches) const;
 
 private:
     const Scene& scene_;

@@ -205,7 +205,9 @@ TEST(ProgressiveSolve, VerdictsComeInBesideTheWalksAndSpoilThePool) {
     ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
     const VarianceVerdict first = solve.Progress(0).variance;
     EXPECT_TRUE(first.unreliable);
-    if (first.pending) EXPECT_NE(first.warning.find("pending"), std::string::npos);
+    if (first.pending) {
+        EXPECT_NE(first.warning.find("pending"), std::string::npos);
+    }
     tbb::task_arena(2).execute([&] { solve.RunBatch(); });
     SolveChange back;
     back.policy = PolicySpec::Parse("reflectance");

@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "engine/linear_solve.h"
+#include "engine/progressive_solve.h"
 #include "test_util.h"
 
 namespace rad::testing {
@@ -73,8 +74,8 @@ TEST(Stability, GatheringFailsWithATinyLight) {
     // Cornell box with the light's side scaled by 0.1 at the same power: a gathering path
     // reaches the light 100 times less often and scores 100 times more when it does, so at
     // equal paths its relative error grows ~10x while shooting's barely changes. Measured
-    // (200k paths, relative standard errors): gathering / shooting 12.9 at S = 1 and 106 at
-    // S = 0.1, a factor 8.3 worse; the bound is 5.
+    // (200k paths, the reported relative errors): gathering / shooting 10.9 at S = 1 and 92
+    // at S = 0.1, a factor 8.5 worse; the bound is 5.
     auto ratio = [](const std::string& spec) {
         Loaded l = LoadForTest(spec);
         SolveSpec s;
@@ -82,7 +83,7 @@ TEST(Stability, GatheringFailsWithATinyLight) {
         double rse[2];
         for (int k = 0; k < 2; ++k) {
             s.walk.estimator = k == 0 ? Estimator::kShooting : Estimator::kGathering;
-            rse[k] = SolveForTest(l, s)->RelativeStandardError();
+            rse[k] = RelativeError(*SolveForTest(l, s), NonEmittingPatches(*l.scene));
         }
         return rse[1] / rse[0];
     };
