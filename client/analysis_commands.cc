@@ -631,6 +631,8 @@ void ChartsBelowR2(const ChartsArgs& a, std::ostream& md) {
           "with lines title 'reported SE, alpha = R', '' index 1 using 2:3 with lines lw 2 "
           "title 'B, alpha = 0.2', '' index 1 using 2:4 with lines title 'reported SE, "
           "alpha = 0.2', 2 with lines dt 2 lc 0 title 'exact B'\n";
+    dat.close();  // gnuplot reads the whole data and script
+    gp.close();
     RunGnuplot(fs::path(a.out) / "stability_below_r2.gp");
 }
 
@@ -664,6 +666,8 @@ void ChartsReflectanceNearOne(const ChartsArgs& a, std::ostream& md) {
        << (fs::path(a.out) / "stability_reflectance.dat").string()
        << "' using 1:2 with linespoints lw 2 title 'measured rays/path', '' using 1:3 with "
           "lines dt 2 title '1/(1-R)', '' using 1:4 with linespoints title 'seconds to 1%'\n";
+    dat.close();  // gnuplot reads the whole data and script
+    gp.close();
     RunGnuplot(fs::path(a.out) / "stability_reflectance.gp");
 }
 
@@ -721,6 +725,8 @@ void ChartsTinyLight(const ChartsArgs& a, std::ostream& md) {
        << (fs::path(a.out) / "stability_tiny_light.dat").string()
        << "' using 1:2 with linespoints lw 2 title 'shooting', '' using 1:3 with "
           "linespoints lw 2 title 'gathering'\n";
+    dat.close();  // gnuplot reads the whole data and script
+    gp.close();
     RunGnuplot(fs::path(a.out) / "stability_tiny_light.gp");
 }
 
