@@ -23,9 +23,9 @@
 #include "engine/linear_solve.h"
 #include "engine/obj_loader.h"
 #include "engine/output.h"
+#include "engine/progressive_solve.h"
 #include "engine/ray_caster.h"
 #include "engine/region.h"
-#include "engine/progressive_solve.h"
 #include "engine/scene_analysis.h"
 #include "engine/solver.h"
 #include "engine/sparse_form_factors.h"
@@ -44,7 +44,8 @@ double Seconds(Clock::time_point t0) {
 struct Loaded {
     Scene scene;
     std::unique_ptr<RayCaster> caster;
-    std::unique_ptr<SceneAnalysis> analysis;  // what the solves' policies are computed from
+    std::unique_ptr<SceneAnalysis>
+        analysis;  // what the solves' policies are computed from
     explicit Loaded(Scene s)
         : scene(std::move(s)),
           caster(MakeEmbreeRayCaster(scene)),
@@ -68,7 +69,8 @@ Reference MakeReference(const Loaded& l, uint32_t rays_per_patch, uint64_t seed)
     Reference r;
     auto t0 = Clock::now();
     FormFactorOptions o;
-    o.rays_per_patch = rays_per_patch ? rays_per_patch : DefaultReferenceRays(l.scene.num_patches());
+    o.rays_per_patch =
+        rays_per_patch ? rays_per_patch : DefaultReferenceRays(l.scene.num_patches());
     o.seed = seed;
     r.rays_per_patch = o.rays_per_patch;
     r.f = EstimateFormFactors(l.scene, *l.caster, o);
@@ -86,7 +88,8 @@ std::vector<uint32_t> MeasuredPatches(const Scene& scene, const Region* region) 
 
 // Area-weighted relative RMS error of B against the reference over `patches`:
 // sqrt(sum_i A_i |B_i - B*_i|^2 / sum_i A_i |B*_i|^2), |.| over the RGB channels.
-double RelativeRmsError(const Scene& scene, const Solver& solver, const ReferenceSolution& ref,
+double RelativeRmsError(const Scene& scene, const Solver& solver,
+                        const ReferenceSolution& ref,
                         const std::vector<uint32_t>& patches) {
     double num = 0, den = 0;
     for (uint32_t i : patches) {
@@ -119,7 +122,7 @@ std::string Fmt(const char* f, double v) {
 // ---------------------------------------------------------------- methods for the chart
 
 struct Method {
-    std::string name;       // as given, e.g. "shooting/reflectance"
+    std::string name;  // as given, e.g. "shooting/reflectance"
     Estimator estimator = Estimator::kShooting;
     Starts starts = Starts::kUniform;
     std::string policy = "reflectance";
@@ -137,8 +140,9 @@ Method ParseMethod(const std::string& text) {
         m.estimator = Estimator::kGathering;
         m.starts = est == "gathering" ? Starts::kUniform : Starts::kArea;
     } else {
-        ThrowInvalid("method '" + text +
-                     "': expected shooting/POLICY, gathering/POLICY or gathering-area/POLICY");
+        ThrowInvalid(
+            "method '" + text +
+            "': expected shooting/POLICY, gathering/POLICY or gathering-area/POLICY");
     }
     PolicySpec::Parse(m.policy);  // validate early
     return m;
@@ -184,10 +188,10 @@ MethodRun RunMethod(const Loaded& l, const Reference& ref, const Method& method,
     for (double t = 0; solve.StopReason(t).empty();) {
         solve.RunBatch({}, t);
         t = Seconds(t0);
-        run.samples.push_back({t, RelativeRmsError(scene, solve.solver(), ref.solution, measured),
-                               region ? solve.RelativeError(region->patches)
-                                      : solve.RelativeError(),
-                               solve.solver().stats().paths, solve.solver().stats().rays});
+        run.samples.push_back(
+            {t, RelativeRmsError(scene, solve.solver(), ref.solution, measured),
+             region ? solve.RelativeError(region->patches) : solve.RelativeError(),
+             solve.solver().stats().paths, solve.solver().stats().rays});
         if (!switched && t >= 0.2 * seconds) {
             SolveChange change;
             change.policy = spec;
@@ -240,13 +244,13 @@ struct ChartArgs {
 };
 
 const std::vector<std::string> kDefaultMethods = {
-    "shooting/reflectance",  "shooting/constant:0.5", "shooting/constant:0.9",
-    "shooting/infinite:4",   "shooting/infinite:12",  "gathering/reflectance",
+    "shooting/reflectance",       "shooting/constant:0.5",      "shooting/constant:0.9",
+    "shooting/infinite:4",        "shooting/infinite:12",       "gathering/reflectance",
     "gathering-area/reflectance", "gathering/radiosity-driven",
 };
 
-// Runs the matrix, writes NAME.csv, NAME_efficiency.csv and two PNG charts into `out`, and
-// returns the runs (for summaries).
+// Runs the matrix, writes NAME.csv, NAME_efficiency.csv and two PNG charts into `out`,
+// and returns the runs (for summaries).
 std::vector<MethodRun> Chart(const ChartArgs& a, std::ostream& log) {
     BuildOptions build;
     build.max_edge = a.max_edge;
@@ -254,9 +258,9 @@ std::vector<MethodRun> Chart(const ChartArgs& a, std::ostream& log) {
     std::optional<Region> region;
     if (!a.region.empty()) region = ParseRegion(l.scene, a.region);
     Reference ref = MakeReference(l, a.reference_rays, 0x5eed);
-    log << a.name << ": " << a.scene << " (" << l.scene.num_patches() << " patches), reference "
-        << ref.rays_per_patch << " rays/patch, " << ref.f.nonzeros() << " form factors, "
-        << Fmt("%.1f s", ref.seconds) << "\n";
+    log << a.name << ": " << a.scene << " (" << l.scene.num_patches()
+        << " patches), reference " << ref.rays_per_patch << " rays/patch, "
+        << ref.f.nonzeros() << " form factors, " << Fmt("%.1f s", ref.seconds) << "\n";
     std::vector<std::string> methods = a.methods.empty() ? kDefaultMethods : a.methods;
     std::vector<MethodRun> runs;
     for (const std::string& m : methods) {
@@ -270,8 +274,8 @@ std::vector<MethodRun> Chart(const ChartArgs& a, std::ostream& log) {
         csv << "method,seconds,paths,rays,rms_error,reported_error\n";
         for (const auto& r : runs) {
             for (const auto& s : r.samples) {
-                csv << r.method.name << ',' << s.seconds << ',' << s.paths << ',' << s.rays << ','
-                    << s.error << ',' << s.reported << '\n';
+                csv << r.method.name << ',' << s.seconds << ',' << s.paths << ','
+                    << s.rays << ',' << s.error << ',' << s.reported << '\n';
             }
         }
         std::ofstream eff(fs::path(a.out) / (a.name + "_efficiency.csv"));
@@ -279,31 +283,42 @@ std::vector<MethodRun> Chart(const ChartArgs& a, std::ostream& log) {
         for (const auto& r : runs) {
             const Sample& s = r.samples.back();
             eff << '"' << r.method.name << "\"," << FinalEfficiency(r) << ','
-                << double(s.rays) / s.paths << ',' << s.error << ',' << int(r.flagged) << '\n';
+                << double(s.rays) / s.paths << ',' << s.error << ',' << int(r.flagged)
+                << '\n';
         }
     }
     // error vs time, log-log, one curve per method (reported error dashed)
     {
         std::ofstream gp(fs::path(a.out) / (a.name + ".gp"));
         gp << "set terminal pngcairo size 1000,650 font 'sans,10'\n"
-           << "set output '" << (fs::path(a.out) / (a.name + "_error.png")).string() << "'\n"
-           << "set datafile separator ','\nset logscale xy\nset grid\nset key outside right\n"
+           << "set output '" << (fs::path(a.out) / (a.name + "_error.png")).string()
+           << "'\n"
+           << "set datafile separator ','\nset logscale xy\nset grid\nset key outside "
+              "right\n"
            << "set xlabel 'wall time (s, 2 threads)'\n"
-           << "set ylabel 'area-weighted relative RMS error of B" << (region ? " on the region" : "")
-           << "'\nset title '" << a.scene << ", " << l.scene.num_patches()
+           << "set ylabel 'area-weighted relative RMS error of B"
+           << (region ? " on the region" : "") << "'\nset title '" << a.scene << ", "
+           << l.scene.num_patches()
            << " patches: error against the reference (solid), reported (dotted)'\nplot ";
         for (size_t k = 0; k < runs.size(); ++k) {
-            const std::string f = (fs::path(a.out) / (a.name + "_" + Slug(runs[k].method.name) + ".dat")).string();
+            const std::string f =
+                (fs::path(a.out) / (a.name + "_" + Slug(runs[k].method.name) + ".dat"))
+                    .string();
             std::ofstream dat(f);
-            for (const auto& s : runs[k].samples) dat << s.seconds << ',' << s.error << ',' << s.reported << '\n';
-            gp << (k ? ", " : "") << "'" << f << "' using 1:2 with lines lw 2 lc " << k + 1
-               << " title '" << runs[k].method.name << (runs[k].flagged ? " (flagged)" : "")
-               << "', '" << f << "' using 1:3 with lines dt 3 lc " << k + 1 << " notitle";
+            for (const auto& s : runs[k].samples)
+                dat << s.seconds << ',' << s.error << ',' << s.reported << '\n';
+            gp << (k ? ", " : "") << "'" << f << "' using 1:2 with lines lw 2 lc "
+               << k + 1 << " title '" << runs[k].method.name
+               << (runs[k].flagged ? " (flagged)" : "") << "', '" << f
+               << "' using 1:3 with lines dt 3 lc " << k + 1 << " notitle";
         }
         gp << "\n";
-        gp << "set output '" << (fs::path(a.out) / (a.name + "_efficiency.png")).string() << "'\n"
-           << "unset logscale\nset logscale y\nset style fill solid 0.6\nset boxwidth 0.7\n"
-           << "set key off\nset xtics rotate by -30\nset ylabel 'efficiency 1/(error^2 x time)'\n"
+        gp << "set output '" << (fs::path(a.out) / (a.name + "_efficiency.png")).string()
+           << "'\n"
+           << "unset logscale\nset logscale y\nset style fill solid 0.6\nset boxwidth "
+              "0.7\n"
+           << "set key off\nset xtics rotate by -30\nset ylabel 'efficiency 1/(error^2 x "
+              "time)'\n"
            << "set xlabel ''\nset title '" << a.scene << ": efficiency per method'\n"
            << "plot '" << (fs::path(a.out) / (a.name + "_efficiency.csv")).string()
            << "' every ::1 using 0:2:xtic(1) with boxes lc 3\n";
@@ -313,16 +328,17 @@ std::vector<MethodRun> Chart(const ChartArgs& a, std::ostream& log) {
 }
 
 void PrintRuns(const std::vector<MethodRun>& runs, std::ostream& out) {
-    out << "| method | paths | rays/path | error | reported | efficiency | to 1% | to 0.5% |\n"
+    out << "| method | paths | rays/path | error | reported | efficiency | to 1% | to "
+           "0.5% |\n"
         << "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n";
     for (const auto& r : runs) {
         const Sample& s = r.samples.back();
         auto t1 = TimeToReach(r, 0.01), t05 = TimeToReach(r, 0.005);
-        out << "| " << r.method.name << (r.flagged ? " ⚠" : "") << " | " << s.paths << " | "
-            << Fmt("%.2f", double(s.rays) / s.paths) << " | " << Fmt("%.3g", s.error) << " | "
-            << Fmt("%.3g", s.reported) << " | " << Fmt("%.3g", FinalEfficiency(r)) << " | "
-            << (t1 ? Fmt("%.2f s", *t1) : "—") << " | " << (t05 ? Fmt("%.2f s", *t05) : "—")
-            << " |\n";
+        out << "| " << r.method.name << (r.flagged ? " ⚠" : "") << " | " << s.paths
+            << " | " << Fmt("%.2f", double(s.rays) / s.paths) << " | "
+            << Fmt("%.3g", s.error) << " | " << Fmt("%.3g", s.reported) << " | "
+            << Fmt("%.3g", FinalEfficiency(r)) << " | " << (t1 ? Fmt("%.2f s", *t1) : "—")
+            << " | " << (t05 ? Fmt("%.2f s", *t05) : "—") << " |\n";
     }
 }
 
@@ -346,14 +362,16 @@ std::vector<Figure3Point> Figure3(double r, uint64_t rays, uint64_t seed) {
         double alpha = std::exp(lo + (hi - lo) * k / steps);
         WalkOptions wo;
         wo.seed = seed + k;
-        Solver solver(l.scene, *l.caster, wo,
-                      MakeSurvivalPolicy(l.scene, PolicySpec::Parse("constant:" + Fmt("%.6f", alpha)),
-                                         false));
+        Solver solver(
+            l.scene, *l.caster, wo,
+            MakeSurvivalPolicy(
+                l.scene, PolicySpec::Parse("constant:" + Fmt("%.6f", alpha)), false));
         const double cost = 1 / (1 - alpha);
         solver.RunBatch(std::max<uint64_t>(10000, uint64_t(double(rays) / cost)));
         double var = 0;
         for (size_t i = 0; i < l.scene.num_patches(); ++i) {
-            var += l.scene.area(i) * solver.Result(i).variance[0] * double(solver.accumulator().paths(i));
+            var += l.scene.area(i) * solver.Result(i).variance[0] *
+                   double(solver.accumulator().paths(i));
         }
         var /= l.scene.total_area();
         Figure3Point p;
@@ -366,7 +384,8 @@ std::vector<Figure3Point> Figure3(double r, uint64_t rays, uint64_t seed) {
     }
     // Normalise both to their smallest value on the grid.
     double m = 1e300, a = 1e300;
-    for (const auto& p : out) m = std::min(m, p.inverse_efficiency), a = std::min(a, p.analytic);
+    for (const auto& p : out)
+        m = std::min(m, p.inverse_efficiency), a = std::min(a, p.analytic);
     for (auto& p : out) p.inverse_efficiency /= m, p.analytic /= a;
     return out;
 }
@@ -378,8 +397,10 @@ double MinimumAlpha(const std::vector<Figure3Point>& pts) {
         if (pts[i].inverse_efficiency < pts[k].inverse_efficiency) k = i;
     }
     if (k == 0 || k + 1 == pts.size()) return pts[k].alpha;
-    double x0 = std::log(pts[k - 1].alpha), x1 = std::log(pts[k].alpha), x2 = std::log(pts[k + 1].alpha);
-    double y0 = pts[k - 1].inverse_efficiency, y1 = pts[k].inverse_efficiency, y2 = pts[k + 1].inverse_efficiency;
+    double x0 = std::log(pts[k - 1].alpha), x1 = std::log(pts[k].alpha),
+           x2 = std::log(pts[k + 1].alpha);
+    double y0 = pts[k - 1].inverse_efficiency, y1 = pts[k].inverse_efficiency,
+           y2 = pts[k + 1].inverse_efficiency;
     double d = (x0 - x1) * (x0 - x2) * (x1 - x2);
     double A = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / d;
     double B = (x2 * x2 * (y0 - y1) + x1 * x1 * (y2 - y0) + x0 * x0 * (y1 - y2)) / d;
@@ -402,11 +423,11 @@ int ReferenceCommand(const ReferenceArgs& a) {
     Reference ref = MakeReference(l, a.rays, a.seed);
     std::printf(
         "scene %s: %zu patches; %u rays per patch, %zu form factors (%.1f MiB), %.2f s\n",
-        l.scene.name().c_str(), l.scene.num_patches(), ref.rays_per_patch, ref.f.nonzeros(),
-        ref.f.MemoryBytes() / 1048576.0, ref.seconds);
+        l.scene.name().c_str(), l.scene.num_patches(), ref.rays_per_patch,
+        ref.f.nonzeros(), ref.f.MemoryBytes() / 1048576.0, ref.seconds);
     if (a.check) {
-        // A second reference with another seed: half their squared difference estimates the
-        // reference's own squared error.
+        // A second reference with another seed: half their squared difference estimates
+        // the reference's own squared error.
         Reference other = MakeReference(l, a.rays, a.seed + 1);
         double num = 0, den = 0;
         for (uint32_t i : MeasuredPatches(l.scene, nullptr)) {
@@ -416,12 +437,15 @@ int ReferenceCommand(const ReferenceArgs& a) {
                 den += l.scene.area(i) * std::pow(ref.solution.radiosity[i][c], 2);
             }
         }
-        std::printf("estimated relative RMS error of the reference (non-emitting patches): %.3g\n",
-                    std::sqrt(num / den));
+        std::printf(
+            "estimated relative RMS error of the reference (non-emitting patches): "
+            "%.3g\n",
+            std::sqrt(num / den));
     }
     if (!a.csv.empty()) {
         std::vector<PatchResult> results(l.scene.num_patches());
-        for (size_t i = 0; i < results.size(); ++i) results[i].radiosity = ref.solution.radiosity[i];
+        for (size_t i = 0; i < results.size(); ++i)
+            results[i].radiosity = ref.solution.radiosity[i];
         WriteCsvFile(a.csv, l.scene, results);
     }
     return 0;
@@ -437,37 +461,49 @@ struct PredictArgs {
 
 int PredictCommand(const PredictArgs& a) {
     Loaded l(LoadWithWarnings(a.scene, a.max_edge));
-    // Predictions need a far less exact F than a reference: the variances are smooth in F.
+    // Predictions need a far less exact F than a reference: the variances are smooth in
+    // F.
     const uint32_t rays =
-        a.rays ? a.rays : uint32_t(std::clamp<double>(4e6 / l.scene.num_patches(), 256, 20000));
+        a.rays ? a.rays
+               : uint32_t(std::clamp<double>(4e6 / l.scene.num_patches(), 256, 20000));
     Reference ref = MakeReference(l, rays, 0x5eed);
     std::vector<RgbD> b(l.scene.num_patches());
-    for (size_t i = 0; i < b.size(); ++i) b[i] = ref.solution.radiosity[i] - RgbD(l.scene.emission(i));
+    for (size_t i = 0; i < b.size(); ++i)
+        b[i] = ref.solution.radiosity[i] - RgbD(l.scene.emission(i));
     const PolicySpec spec = PolicySpec::Parse(a.policy);
     std::vector<double> importance;
     PolicyContext ctx;
     ctx.reflected = &b;
     if (spec.needs_importance()) {
-        importance = ReceivedImportance(l.scene, ref.f, ParseRegion(l.scene, spec.region).patches);
+        importance =
+            ReceivedImportance(l.scene, ref.f, ParseRegion(l.scene, spec.region).patches);
         ctx.importance = &importance;
     }
     SurvivalPolicy policy = MakeSurvivalPolicy(l.scene, spec, !a.no_clamp, ctx);
-    const Estimator est = a.estimator == "gathering" ? Estimator::kGathering : Estimator::kShooting;
+    const Estimator est =
+        a.estimator == "gathering" ? Estimator::kGathering : Estimator::kShooting;
     Prediction p = Predict(l.scene, ref.f, ref.solution, policy, est);
-    std::printf("scene %s: %zu patches, estimator %s, policy %s\n", l.scene.name().c_str(),
-                l.scene.num_patches(), a.estimator.c_str(), policy.description.c_str());
-    std::printf("spectral radius rho(diag(R^2/alpha) F)   %.4f  (heuristic (R^2/alpha)_ave %.4f)\n",
-                p.rho, p.ratio_ave);
+    std::printf("scene %s: %zu patches, estimator %s, policy %s\n",
+                l.scene.name().c_str(), l.scene.num_patches(), a.estimator.c_str(),
+                policy.description.c_str());
+    std::printf(
+        "spectral radius rho(diag(R^2/alpha) F)   %.4f  (heuristic (R^2/alpha)_ave "
+        "%.4f)\n",
+        p.rho, p.ratio_ave);
     std::printf("fourth-moment radius rho(diag(R^4/alpha^3) F) %.4f\n", p.rho_fourth);
     std::printf("expected cost                %.4f rays per path\n", p.cost);
-    std::printf("area-weighted variance       %.6g %.6g %.6g (of B, per path of the budget)\n",
-                p.area_variance[0], p.area_variance[1], p.area_variance[2]);
-    std::printf("predicted efficiency         %.6g (1 / (variance x cost))\n", p.efficiency);
+    std::printf(
+        "area-weighted variance       %.6g %.6g %.6g (of B, per path of the budget)\n",
+        p.area_variance[0], p.area_variance[1], p.area_variance[2]);
+    std::printf("predicted efficiency         %.6g (1 / (variance x cost))\n",
+                p.efficiency);
     for (const auto& w : policy.Warnings()) Warn(w);
     if (!p.variance_exists()) {
         Warn("the variance of this policy is INFINITE (rho >= 1)");
     } else if (!p.variance_estimate_reliable()) {
-        Warn("a solve's reported variance would be UNRELIABLE (fourth-moment radius >= 1)");
+        Warn(
+            "a solve's reported variance would be UNRELIABLE (fourth-moment radius >= "
+            "1)");
     }
     if (a.measure > 0) {
         // Measured variance of one path's score (reported variance x paths) over the
@@ -483,21 +519,25 @@ int PredictCommand(const PredictArgs& a) {
             PatchResult r = solver.Result(i);
             for (int c = 0; c < 3; ++c) {
                 if (!(p.variance[i][c] > 0) || !std::isfinite(p.variance[i][c])) continue;
-                double ratio = r.variance[c] * double(solver.accumulator().paths(i)) / p.variance[i][c];
+                double ratio = r.variance[c] * double(solver.accumulator().paths(i)) /
+                               p.variance[i][c];
                 ratios.push_back(ratio);
                 weighted += l.scene.area(i) * ratio;
                 area += l.scene.area(i);
             }
         }
         std::sort(ratios.begin(), ratios.end());
-        std::printf("measured / predicted variance over %llu paths (%.2f s): area-weighted mean "
-                    "%.4f, median %.4f over %zu patch-channels; measured cost %.4f rays/path\n",
-                    (unsigned long long)a.measure, Seconds(t0), area > 0 ? weighted / area : 0.0,
-                    ratios.empty() ? 0.0 : ratios[ratios.size() / 2], ratios.size(),
-                    solver.stats().mean_path_length());
+        std::printf(
+            "measured / predicted variance over %llu paths (%.2f s): area-weighted mean "
+            "%.4f, median %.4f over %zu patch-channels; measured cost %.4f rays/path\n",
+            (unsigned long long)a.measure, Seconds(t0), area > 0 ? weighted / area : 0.0,
+            ratios.empty() ? 0.0 : ratios[ratios.size() / 2], ratios.size(),
+            solver.stats().mean_path_length());
         if (policy.biased()) {
-            Warn("the prediction is for the uncapped walk; the length cap lowers the measured "
-                 "variance and cost");
+            Warn(
+                "the prediction is for the uncapped walk; the length cap lowers the "
+                "measured "
+                "variance and cost");
         }
     }
     if (!a.csv.empty()) {
@@ -505,7 +545,8 @@ int PredictCommand(const PredictArgs& a) {
         out << "patch,face,area,var_r,var_g,var_b\n";
         for (size_t i = 0; i < l.scene.num_patches(); ++i) {
             out << i << ',' << l.scene.patch(i).face << ',' << l.scene.area(i) << ','
-                << p.variance[i][0] << ',' << p.variance[i][1] << ',' << p.variance[i][2] << '\n';
+                << p.variance[i][0] << ',' << p.variance[i][1] << ',' << p.variance[i][2]
+                << '\n';
         }
     }
     return 0;
@@ -528,7 +569,8 @@ void ChartsCornell(const ChartsArgs& a, std::ostream& md, std::ostream& log) {
     cornell.out = a.out;
     cornell.name = "cornell";
     auto runs = Chart(cornell, log);
-    md << "### Cornell box, " << "max edge 0.05 m, " << a.seconds << " s per method\n\n";
+    md << "### Cornell box, "
+       << "max edge 0.05 m, " << a.seconds << " s per method\n\n";
     PrintRuns(runs, md);
 }
 
@@ -541,7 +583,8 @@ void ChartsRooms(const ChartsArgs& a, std::ostream& md, std::ostream& log) {
     rooms.out = a.out;
     rooms.name = "rooms";
     rooms.region = "material:far_wall";
-    rooms.methods = {"shooting/reflectance", "shooting/importance-driven:material:far_wall",
+    rooms.methods = {"shooting/reflectance",
+                     "shooting/importance-driven:material:far_wall",
                      "gathering/reflectance", "gathering/radiosity-driven"};
     auto runs = Chart(rooms, log);
     md << "\n### Region of interest: far wall of builtin:rooms, " << a.seconds
@@ -552,27 +595,33 @@ void ChartsRooms(const ChartsArgs& a, std::ostream& md, std::ostream& log) {
 // Figure 3 of the paper.
 void ChartsFigure3(const ChartsArgs& a, std::ostream& md) {
     namespace fs = std::filesystem;
-    md << "\n### Figure 3: inverse efficiency against constant alpha (closed box, uniform R)\n\n"
-       << "| R | measured minimum alpha | analytic minimum alpha |\n| --- | ---: | ---: |\n";
+    md << "\n### Figure 3: inverse efficiency against constant alpha (closed box, "
+          "uniform R)\n\n"
+       << "| R | measured minimum alpha | analytic minimum alpha |\n| --- | ---: | ---: "
+          "|\n";
     {
         std::ofstream csv(fs::path(a.out) / "figure3.csv");
         csv << "R,alpha,inverse_efficiency,analytic,reliable\n";
         std::ofstream gp(fs::path(a.out) / "figure3.gp");
         gp << "set terminal pngcairo size 900,600 font 'sans,10'\nset output '"
-           << (fs::path(a.out) / "figure3.png").string() << "'\nset datafile separator ','\n"
+           << (fs::path(a.out) / "figure3.png").string()
+           << "'\nset datafile separator ','\n"
            << "set samples 500\nset xrange [0:1]\n"
-           << "set logscale y\nset grid\nset xlabel 'alpha (constant survival probability)'\n"
+           << "set logscale y\nset grid\nset xlabel 'alpha (constant survival "
+              "probability)'\n"
            << "set ylabel 'inverse efficiency (variance x cost), normalised'\n"
-           << "set title 'Figure 3: measured (points; hollow where the variance estimate is "
+           << "set title 'Figure 3: measured (points; hollow where the variance estimate "
+              "is "
               "unreliable) and [1/(1-R^2/alpha)][1/(1-alpha)] (lines)'\nplot ";
         int k = 0;
         for (double r : {0.3, 0.5, 0.8}) {
             auto pts = Figure3(r, 2'000'000, 1);
-            const std::string dat = (fs::path(a.out) / ("figure3_" + Fmt("%.1f", r) + ".dat")).string();
+            const std::string dat =
+                (fs::path(a.out) / ("figure3_" + Fmt("%.1f", r) + ".dat")).string();
             std::ofstream d(dat);
             for (const auto& p : pts) {
-                csv << p.r << ',' << p.alpha << ',' << p.inverse_efficiency << ',' << p.analytic
-                    << ',' << int(p.reliable) << '\n';
+                csv << p.r << ',' << p.alpha << ',' << p.inverse_efficiency << ','
+                    << p.analytic << ',' << int(p.reliable) << '\n';
                 d << p.alpha << ',' << p.inverse_efficiency << ',' << p.analytic << ','
                   << int(p.reliable) << '\n';
             }
@@ -585,11 +634,12 @@ void ChartsFigure3(const ChartsArgs& a, std::ostream& md) {
             md << "| " << r << " | " << Fmt("%.3f", MinimumAlpha(pts)) << " | "
                << Fmt("%.3f", best) << " |\n";
             // The analytic curve as a function, normalised to its minimum.
-            gp << (k ? ", " : "") << "'" << dat << "' using 1:($4==1?$2:1/0) with points pt 7 lc "
-               << k + 1 << " title 'R = " << r << "', '" << dat
+            gp << (k ? ", " : "") << "'" << dat
+               << "' using 1:($4==1?$2:1/0) with points pt 7 lc " << k + 1
+               << " title 'R = " << r << "', '" << dat
                << "' using 1:($4==0?$2:1/0) with points pt 6 lc " << k + 1 << " notitle, "
-               << "[" << r * r * 1.02 << ":0.97] (1/(1-" << r * r << "/x)/(1-x))/" << best_v
-               << " with lines lc " << k + 1 << " notitle";
+               << "[" << r * r * 1.02 << ":0.97] (1/(1-" << r * r << "/x)/(1-x))/"
+               << best_v << " with lines lc " << k + 1 << " notitle";
             ++k;
         }
         gp << "\n";
@@ -624,11 +674,14 @@ void ChartsBelowR2(const ChartsArgs& a, std::ostream& md) {
        << (fs::path(a.out) / "stability_below_r2.png").string()
        << "'\nset datafile separator ','\nset grid\nset logscale x\n"
           "set xlabel 'paths'\nset ylabel 'patch 0: B and reported standard error'\n"
-          "set title 'furnace (B = 2): alpha = R (stable) and alpha = 0.2 < R^2 (no variance)'\n"
+          "set title 'furnace (B = 2): alpha = R (stable) and alpha = 0.2 < R^2 (no "
+          "variance)'\n"
           "plot '"
        << (fs::path(a.out) / "stability_below_r2.dat").string()
-       << "' index 0 using 2:3 with lines lw 2 title 'B, alpha = R', '' index 0 using 2:4 "
-          "with lines title 'reported SE, alpha = R', '' index 1 using 2:3 with lines lw 2 "
+       << "' index 0 using 2:3 with lines lw 2 title 'B, alpha = R', '' index 0 using "
+          "2:4 "
+          "with lines title 'reported SE, alpha = R', '' index 1 using 2:3 with lines lw "
+          "2 "
           "title 'B, alpha = 0.2', '' index 1 using 2:4 with lines title 'reported SE, "
           "alpha = 0.2', 2 with lines dt 2 lc 0 title 'exact B'\n";
     dat.close();  // gnuplot reads the whole data and script
@@ -651,7 +704,8 @@ void ChartsReflectanceNearOne(const ChartsArgs& a, std::ostream& md) {
         while (solve.StopReason(Seconds(t0)).empty()) solve.RunBatch();
         double t = Seconds(t0);
         const WalkStats& st = solve.solver().stats();
-        dat << r << ',' << st.mean_path_length() << ',' << 1 / (1 - r) << ',' << t << '\n';
+        dat << r << ',' << st.mean_path_length() << ',' << 1 / (1 - r) << ',' << t
+            << '\n';
         md << "R = " << r << ": " << Fmt("%.1f", st.mean_path_length())
            << " rays/path (1/(1-R) = " << Fmt("%.1f", 1 / (1 - r)) << "), "
            << Fmt("%.3f", t) << " s to 1%; ";
@@ -664,8 +718,10 @@ void ChartsReflectanceNearOne(const ChartsArgs& a, std::ostream& md) {
           "set ylabel 'rays per path; seconds to 1% error'\n"
           "set title 'closed box, alpha = R: cost grows as 1/(1-R)'\nplot '"
        << (fs::path(a.out) / "stability_reflectance.dat").string()
-       << "' using 1:2 with linespoints lw 2 title 'measured rays/path', '' using 1:3 with "
-          "lines dt 2 title '1/(1-R)', '' using 1:4 with linespoints title 'seconds to 1%'\n";
+       << "' using 1:2 with linespoints lw 2 title 'measured rays/path', '' using 1:3 "
+          "with "
+          "lines dt 2 title '1/(1-R)', '' using 1:4 with linespoints title 'seconds to "
+          "1%'\n";
     dat.close();  // gnuplot reads the whole data and script
     gp.close();
     RunGnuplot(fs::path(a.out) / "stability_reflectance.gp");
@@ -695,7 +751,8 @@ void ChartsOpenScene(std::ostream& md) {
 void ChartsTinyLight(const ChartsArgs& a, std::ostream& md) {
     namespace fs = std::filesystem;
     std::ofstream dat(fs::path(a.out) / "stability_tiny_light.dat");
-    md << "- **tiny light** (Cornell box, light side scaled by S at the same power; error "
+    md << "- **tiny light** (Cornell box, light side scaled by S at the same power; "
+          "error "
           "after "
        << Fmt("%.1f", a.seconds / 3) << " s): ";
     for (double sc : {1.0, 0.5, 0.25, 0.1, 0.05}) {
@@ -721,7 +778,8 @@ void ChartsTinyLight(const ChartsArgs& a, std::ostream& md) {
        << "'\nset datafile separator ','\nset grid\nset logscale xy\n"
           "set xlabel 'light size S (side, relative to the published light)'\n"
           "set ylabel 'relative RMS error of B'\n"
-          "set title 'Cornell box, equal time: gathering fails as the light shrinks'\nplot '"
+          "set title 'Cornell box, equal time: gathering fails as the light "
+          "shrinks'\nplot '"
        << (fs::path(a.out) / "stability_tiny_light.dat").string()
        << "' using 1:2 with linespoints lw 2 title 'shooting', '' using 1:3 with "
           "linespoints lw 2 title 'gathering'\n";
@@ -768,15 +826,18 @@ AnalysisCommandsPtr AddAnalysisCommands(CLI::App& app) {
     auto c = std::make_shared<AnalysisCommands>();
     c->reference = app.add_subcommand(
         "reference", "Deterministic solution from ray-cast sparse form factors");
-    c->reference->add_option("SCENE", c->reference_args.scene, "an .obj file or builtin:NAME")
+    c->reference
+        ->add_option("SCENE", c->reference_args.scene, "an .obj file or builtin:NAME")
         ->required();
     c->reference->add_option("--max-edge", c->reference_args.max_edge, "subdivide faces")
         ->check(CLI::PositiveNumber);
-    c->reference->add_option("--rays-per-patch", c->reference_args.rays,
-                             "rays cast from each patch (default: about 3e7 in all)")
+    c->reference
+        ->add_option("--rays-per-patch", c->reference_args.rays,
+                     "rays cast from each patch (default: about 3e7 in all)")
         ->check(CLI::Range(1, 100000000));
     c->reference->add_option("--seed", c->reference_args.seed, "random seed of the rays");
-    c->reference->add_option("--csv", c->reference_args.csv, "write B per patch (var = 0)");
+    c->reference->add_option("--csv", c->reference_args.csv,
+                             "write B per patch (var = 0)");
     c->reference->add_flag("--check", c->reference_args.check,
                            "estimate the reference's own error from a second seed");
 
@@ -786,33 +847,41 @@ AnalysisCommandsPtr AddAnalysisCommands(CLI::App& app) {
         ->required();
     c->predict->add_option("--max-edge", c->predict_args.max_edge, "subdivide faces")
         ->check(CLI::PositiveNumber);
-    c->predict->add_option("--estimator", c->predict_args.estimator, "shooting or gathering")
+    c->predict
+        ->add_option("--estimator", c->predict_args.estimator, "shooting or gathering")
         ->check(CLI::IsMember({"shooting", "gathering"}));
-    c->predict->add_option("--policy", c->predict_args.policy,
-                           "reflectance, constant:C, infinite:L, file:PATH, radiosity-driven, "
-                           "importance-driven:REGION");
-    c->predict->add_flag("--no-clamp", c->predict_args.no_clamp, "do not raise alpha to R^2+eps");
-    c->predict->add_option("--rays-per-patch", c->predict_args.rays, "rays for the sparse F")
+    c->predict->add_option(
+        "--policy", c->predict_args.policy,
+        "reflectance, constant:C, infinite:L, file:PATH, radiosity-driven, "
+        "importance-driven:REGION");
+    c->predict->add_flag("--no-clamp", c->predict_args.no_clamp,
+                         "do not raise alpha to R^2+eps");
+    c->predict
+        ->add_option("--rays-per-patch", c->predict_args.rays, "rays for the sparse F")
         ->check(CLI::Range(1, 100000000));
-    c->predict->add_option("--csv", c->predict_args.csv, "write predicted variance per patch");
+    c->predict->add_option("--csv", c->predict_args.csv,
+                           "write predicted variance per patch");
     AddCountOption(c->predict, "--measure", &c->predict_args.measure,
                    "also solve with this many paths and compare the variances", 1,
                    1'000'000'000'000);
 
     c->chart = app.add_subcommand(
         "chart", "Error against the reference over time for estimators x policies");
-    c->chart->add_option("SCENE", c->chart_args.scene, "an .obj file or builtin:NAME")->required();
+    c->chart->add_option("SCENE", c->chart_args.scene, "an .obj file or builtin:NAME")
+        ->required();
     c->chart->add_option("--max-edge", c->chart_args.max_edge, "subdivide faces")
         ->check(CLI::PositiveNumber);
     c->chart->add_option("--seconds", c->chart_args.seconds, "time budget per method")
         ->check(CLI::Range(0.1, 3600.0));
-    c->chart->add_option("--method", c->chart_args.methods,
-                         "ESTIMATOR/POLICY, repeatable (shooting, gathering, gathering-area)");
+    c->chart->add_option(
+        "--method", c->chart_args.methods,
+        "ESTIMATOR/POLICY, repeatable (shooting, gathering, gathering-area)");
     c->chart->add_option("--region", c->chart_args.region,
                          "measure errors on this region (and gather only from it)");
     c->chart->add_option("--out", c->chart_args.out, "output folder");
     c->chart->add_option("--name", c->chart_args.name, "file name prefix");
-    c->chart->add_option("--reference-rays", c->chart_args.reference_rays, "rays per patch")
+    c->chart
+        ->add_option("--reference-rays", c->chart_args.reference_rays, "rays per patch")
         ->check(CLI::Range(1, 100000000));
 
     c->charts = app.add_subcommand(

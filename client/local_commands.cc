@@ -5,23 +5,22 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <optional>
 #include <cstdio>
 #include <iostream>
+#include <optional>
 
 #include "client/summary.h"
 #include "engine/bench.h"
 #include "engine/error.h"
 #include "engine/obj_loader.h"
 #include "engine/output.h"
+#include "engine/progressive_solve.h"
 #include "engine/ray_caster.h"
 #include "engine/region.h"
-#include "engine/progressive_solve.h"
 #include "engine/scene_analysis.h"
 #include "engine/survival.h"
 
 namespace rad::cli {
-
 
 namespace {
 
@@ -68,7 +67,8 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
         last_report = t;
         reported = true;
         const rad::SolveProgress p = solve.Progress(t);
-        std::fprintf(stderr, "%spaths %s%s  rays %s  %s rays/s  rel.err %.3g  elapsed %.1f s%s",
+        std::fprintf(stderr,
+                     "%spaths %s%s  rays %s  %s rays/s  rel.err %.3g  elapsed %.1f s%s",
                      tty ? "\r" : "", Human(double(p.paths)).c_str(),
                      solve.stopping().max_paths
                          ? ("/" + Human(double(solve.stopping().max_paths))).c_str()
@@ -99,15 +99,18 @@ int Bench(const BenchArgs& a) {
     bo.rays = a.rays;
     bo.repetitions = a.repetitions;
     auto rows = rad::RunBenchmark(scene, *caster, bo);
-    std::printf("scene %s: %zu patches, %zu triangles; the walk keeps %d path%s in flight "
-                "per thread\n",
-                scene.name().c_str(), scene.num_patches(), scene.triangles().size(),
-                rows.empty() ? 0 : rows[0].walk_lanes,
-                !rows.empty() && rows[0].walk_lanes == 1 ? "" : "s");
-    std::printf("%8s %16s %16s %12s\n", "threads", "raw rays/s", "walk rays/s", "walk/raw");
+    std::printf(
+        "scene %s: %zu patches, %zu triangles; the walk keeps %d path%s in flight "
+        "per thread\n",
+        scene.name().c_str(), scene.num_patches(), scene.triangles().size(),
+        rows.empty() ? 0 : rows[0].walk_lanes,
+        !rows.empty() && rows[0].walk_lanes == 1 ? "" : "s");
+    std::printf("%8s %16s %16s %12s\n", "threads", "raw rays/s", "walk rays/s",
+                "walk/raw");
     for (const auto& r : rows) {
         std::printf("%8d %16.0f %16.0f %12.3f\n", r.threads, r.raw_rays_per_second,
-                    r.walk_rays_per_second, r.walk_rays_per_second / r.raw_rays_per_second);
+                    r.walk_rays_per_second,
+                    r.walk_rays_per_second / r.raw_rays_per_second);
     }
     if (rows.size() == 2) {
         double raw_scaling = rows[1].raw_rays_per_second / rows[0].raw_rays_per_second;
@@ -120,6 +123,5 @@ int Bench(const BenchArgs& a) {
     }
     return 0;
 }
-
 
 }  // namespace rad::cli

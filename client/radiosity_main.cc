@@ -72,8 +72,7 @@ int main(int argc, char** argv) {
         int rc = 0;
         if (RunAnalysisCommand(*analysis_commands, &rc)) return rc;
         if (RunRemoteCommand(*remote_commands, &rc)) return rc;
-        if (solve->parsed() && !remote.server.empty())
-            return RemoteSolve(s, remote);
+        if (solve->parsed() && !remote.server.empty()) return RemoteSolve(s, remote);
         if (solve->parsed()) {
             CheckLocalSolve(solve);
             // Solve-wide thread limit: the walks, the picture and Embree's own builder.

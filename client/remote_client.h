@@ -23,12 +23,12 @@ namespace rad::cli {
 namespace pb = ::radiosity::v1;
 
 class RemoteError : public std::runtime_error {
-public:
+  public:
     explicit RemoteError(const grpc::Status& status)
         : std::runtime_error(status.error_message()), code_(status.error_code()) {}
     grpc::StatusCode code() const { return code_; }
 
-private:
+  private:
     grpc::StatusCode code_;
 };
 
@@ -51,18 +51,18 @@ struct RemoteSnapshot {
 // Puts the parts of streamed snapshots together; throws RemoteError (DATA_LOSS) on a
 // stream that breaks the part protocol.
 class SnapshotAssembler {
-public:
+  public:
     // Returns true when `update` completed a snapshot; it is then in snapshot().
     bool Add(const pb::SolveUpdate& update);
     const RemoteSnapshot& snapshot() const { return done_; }
 
-private:
+  private:
     RemoteSnapshot building_, done_;
     uint32_t next_part_ = 0;
 };
 
 class RemoteClient {
-public:
+  public:
     explicit RemoteClient(const std::string& server);
     explicit RemoteClient(std::shared_ptr<grpc::Channel> channel);
 
@@ -105,7 +105,7 @@ public:
     pb::RadiosityService::Stub& stub() { return *stub_; }
     const std::shared_ptr<grpc::Channel>& channel() const { return channel_; }
 
-private:
+  private:
     std::shared_ptr<grpc::Channel> channel_;
     std::unique_ptr<pb::RadiosityService::Stub> stub_;
 };

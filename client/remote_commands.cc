@@ -138,7 +138,8 @@ int RunHealth(RemoteCommands& c, const CLI::App&, RemoteClient& client) {
 }
 
 void AddUpload(CLI::App* cmd, RemoteCommands* c) {
-    cmd->add_option("SCENE", c->scene, "an .obj file (sent with its MTL files) or builtin:NAME")
+    cmd->add_option("SCENE", c->scene,
+                    "an .obj file (sent with its MTL files) or builtin:NAME")
         ->required();
     cmd->add_option("--max-edge", c->max_edge, "subdivide faces to this edge length")
         ->check(CLI::PositiveNumber);
@@ -178,14 +179,16 @@ void AddStart(CLI::App* cmd, RemoteCommands* c) {
         ->required();
     AddSolveFlags(cmd, &c->solve, /*with_outputs=*/false);
     AddCountOption(cmd, "--batch-paths", &c->remote.batch_paths,
-                   "paths per batch (default: automatic, about 0.2 s)", 0, kMaxBatchPaths);
+                   "paths per batch (default: automatic, about 0.2 s)", 0,
+                   kMaxBatchPaths);
     cmd->add_option("--time-budget", c->remote.time_budget,
                     "stop after this many seconds of solving")
         ->check(CLI::NonNegativeNumber);
     cmd->add_option("--target-error", c->remote.target_error,
                     "stop at this relative standard error")
         ->check(CLI::NonNegativeNumber);
-    cmd->add_flag("--paused", c->paused, "create it paused (resume with refine --resume)");
+    cmd->add_flag("--paused", c->paused,
+                  "create it paused (resume with refine --resume)");
     cmd->add_flag("--predict", c->remote.predict,
                   "predict the variance and cost of the policy in force and report "
                   "them beside the observed ones (costs rays)");
@@ -247,7 +250,8 @@ void AddWatch(CLI::App* cmd, RemoteCommands* c) {
 
 int RunWatch(RemoteCommands& c, const CLI::App&, RemoteClient& client) {
     const uint64_t max_paths = client.GetSolve(c.id).stopping().max_paths();
-    pb::SolveUpdate last = WatchToEnd(client, c.id, max_paths, 0, c.interval, true, nullptr);
+    pb::SolveUpdate last =
+        WatchToEnd(client, c.id, max_paths, 0, c.interval, true, nullptr);
     std::fprintf(stderr, "radiosity: %s %s: %s\n", c.id.c_str(), StateName(last.state()),
                  last.stop_reason().c_str());
     return last.state() == pb::SOLVE_STATE_DONE ? 0 : 1;
@@ -277,7 +281,8 @@ void AddRefine(CLI::App* cmd, RemoteCommands* c) {
                    "(a fixed switch keeps the run reproducible)",
                    0, kMaxPaths);
     AddCountOption(cmd, "--paths", &c->paths, "new path budget (0 = none)", 0, kMaxPaths);
-    cmd->add_option("--time-budget", c->time_budget, "new time budget, seconds (0 = none)")
+    cmd->add_option("--time-budget", c->time_budget,
+                    "new time budget, seconds (0 = none)")
         ->check(CLI::NonNegativeNumber);
     cmd->add_option("--target-error", c->target_error,
                     "new target relative standard error (0 = none)")
@@ -293,7 +298,8 @@ int RunRefine(RemoteCommands& c, const CLI::App& cmd, RemoteClient& client) {
                       cmd.count("--transition") || cmd.count("--region");
     if (walk) {
         pb::WalkChange* w = request.mutable_walk();
-        if (!c.estimator.empty()) w->set_estimator(ToProto(EstimatorFromFlag(c.estimator)));
+        if (!c.estimator.empty())
+            w->set_estimator(ToProto(EstimatorFromFlag(c.estimator)));
         if (!c.starts.empty()) w->set_starts(ToProto(StartsFromFlag(c.starts)));
         if (!c.transition.empty()) {
             w->set_transition(ToProto(TransitionFromFlag(c.transition)));
@@ -303,7 +309,8 @@ int RunRefine(RemoteCommands& c, const CLI::App& cmd, RemoteClient& client) {
     if (cmd.count("--policy")) {
         ToProto(PolicyFromFlag(c.policy), !c.no_clamp, request.mutable_policy());
     }
-    if (c.no_clamp && !cmd.count("--policy")) ThrowInvalid("--no-clamp goes with --policy");
+    if (c.no_clamp && !cmd.count("--policy"))
+        ThrowInvalid("--no-clamp goes with --policy");
     if (cmd.count("--at-paths")) {
         if (!walk && !cmd.count("--policy")) {
             ThrowInvalid("--at-paths goes with --policy or a walk change");
@@ -330,7 +337,8 @@ void AddResult(CLI::App* cmd, RemoteCommands* c) {
     cmd->add_option("--png", c->png, "picture, as solve --png");
     cmd->add_option("--ply", c->ply, "mesh with per-vertex colours (binary PLY)");
     cmd->add_option("--width", c->width, "PNG width, pixels")->check(CLI::Range(1, 8192));
-    cmd->add_option("--height", c->height, "PNG height, pixels")->check(CLI::Range(1, 8192));
+    cmd->add_option("--height", c->height, "PNG height, pixels")
+        ->check(CLI::Range(1, 8192));
 }
 
 int RunResult(RemoteCommands& c, const CLI::App&, RemoteClient& client) {

@@ -6,10 +6,10 @@ namespace rad {
 
 void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_block) {
     if (closes_block) {
-        // Entries already hold the open sums of their patches; the open patches they do not
-        // mention close with their open sums as they are. In a large scene the patches'
-        // sums are far from cache, and with several threads they were last written by
-        // another core: fetch well ahead so that the misses overlap.
+        // Entries already hold the open sums of their patches; the open patches they do
+        // not mention close with their open sums as they are. In a large scene the
+        // patches' sums are far from cache, and with several threads they were last
+        // written by another core: fetch well ahead so that the misses overlap.
         constexpr size_t kAhead = 16;
         const bool any_open = !open_patches_.empty();
         for (size_t k = 0; k < entries.size(); ++k) {

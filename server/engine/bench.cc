@@ -50,7 +50,8 @@ std::vector<BenchRow> RunBenchmark(const Scene& scene, const RayCaster& caster,
         tbb::task_arena arena(threads);
         BenchRow row;
         row.threads = threads;
-        // Paths per walk measurement, sized from a short pilot to cast about as many rays.
+        // Paths per walk measurement, sized from a short pilot to cast about as many
+        // rays.
         uint64_t walk_paths = 0;
         for (int rep = 0; rep < options.repetitions; ++rep) {
             arena.execute([&] {
@@ -76,8 +77,8 @@ std::vector<BenchRow> RunBenchmark(const Scene& scene, const RayCaster& caster,
                 Solver solver(scene, caster, wo, policy);
                 t0 = std::chrono::steady_clock::now();
                 solver.RunBatch(walk_paths);
-                row.walk_rays_per_second = std::max(row.walk_rays_per_second,
-                                                    solver.stats().rays / Seconds(t0));
+                row.walk_rays_per_second =
+                    std::max(row.walk_rays_per_second, solver.stats().rays / Seconds(t0));
                 row.walk_lanes = solver.walker().lanes();
             });
         }

@@ -16,7 +16,7 @@ namespace rad {
 
 struct BenchOptions {
     std::vector<int> threads = {1, 2};
-    uint64_t rays = 1u << 21;   // rays per measurement (raw), about the same for walks
+    uint64_t rays = 1u << 21;  // rays per measurement (raw), about the same for walks
     int repetitions = 3;
     uint64_t seed = 1;
 };

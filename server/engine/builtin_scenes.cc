@@ -1,8 +1,8 @@
 #include "engine/builtin_scenes.h"
 
+#include <array>
 #include <charconv>
 #include <cmath>
-#include <array>
 #include <map>
 #include <tuple>
 #include <vector>
@@ -36,7 +36,8 @@ std::map<std::string, double> ParseParams(std::string_view name, std::string_vie
         std::string_view value = item.substr(eq + 1);
         double v = 0;
         auto [ptr, ec] = std::from_chars(value.data(), value.data() + value.size(), v);
-        if (ec != std::errc() || ptr != value.data() + value.size() || !std::isfinite(v)) {
+        if (ec != std::errc() || ptr != value.data() + value.size() ||
+            !std::isfinite(v)) {
             ThrowInvalid("builtin:" + std::string(name) + ": parameter " + key +
                          " is not a number: '" + std::string(value) + "'");
         }
@@ -54,13 +55,16 @@ Scene Cornell(std::string_view params, const BuildOptions& options) {
     // light=S scales the light's side by S about its centre at the same power (E / S^2):
     // a small light is where gathering fails.
     auto params_map = ParseParams("cornell", params, {"light"});
-    const float light_scale = float(params_map.count("light") ? params_map["light"] : 1.0);
+    const float light_scale =
+        float(params_map.count("light") ? params_map["light"] : 1.0);
     if (!(light_scale > 0 && light_scale <= 1)) {
         ThrowInvalid("builtin:cornell: light must be in (0, 1]");
     }
     // Published Cornell box data (graphics.cornell.edu), converted from mm to m. Every
     // face is listed counter-clockwise as seen from the inside of the box.
-    auto v = [](float x, float y, float z) { return Vec3(x * 1e-3f, y * 1e-3f, z * 1e-3f); };
+    auto v = [](float x, float y, float z) {
+        return Vec3(x * 1e-3f, y * 1e-3f, z * 1e-3f);
+    };
     SceneBuilder b("builtin:cornell");
     const std::string w = "builtin:cornell";
     // Reflectances: the usual RGB reductions of the measured spectra. The light's E is
@@ -75,22 +79,22 @@ Scene Cornell(std::string_view params, const BuildOptions& options) {
     const float lx0 = 278 - 65 * light_scale, lx1 = 278 + 65 * light_scale;
     const float lz0 = 279.5f - 52.5f * light_scale, lz1 = 279.5f + 52.5f * light_scale;
 
-    AddQuads(b,
-             {// floor
-              {v(552.8f, 0, 0), v(0, 0, 0), v(0, 0, 559.2f), v(549.6f, 0, 559.2f)},
-              // ceiling, with the light's square cut out as four quads around it
-              {v(556, 548.8f, 0), v(556, 548.8f, 559.2f), v(lx1, 548.8f, lz1),
-               v(lx1, 548.8f, lz0)},
-              {v(556, 548.8f, 559.2f), v(0, 548.8f, 559.2f), v(lx0, 548.8f, lz1),
-               v(lx1, 548.8f, lz1)},
-              {v(0, 548.8f, 559.2f), v(0, 548.8f, 0), v(lx0, 548.8f, lz0),
-               v(lx0, 548.8f, lz1)},
-              {v(0, 548.8f, 0), v(556, 548.8f, 0), v(lx1, 548.8f, lz0),
-               v(lx0, 548.8f, lz0)},
-              // back wall
-              {v(549.6f, 0, 559.2f), v(0, 0, 559.2f), v(0, 548.8f, 559.2f),
-               v(556, 548.8f, 559.2f)}},
-             white, w);
+    AddQuads(
+        b,
+        {// floor
+         {v(552.8f, 0, 0), v(0, 0, 0), v(0, 0, 559.2f), v(549.6f, 0, 559.2f)},
+         // ceiling, with the light's square cut out as four quads around it
+         {v(556, 548.8f, 0), v(556, 548.8f, 559.2f), v(lx1, 548.8f, lz1),
+          v(lx1, 548.8f, lz0)},
+         {v(556, 548.8f, 559.2f), v(0, 548.8f, 559.2f), v(lx0, 548.8f, lz1),
+          v(lx1, 548.8f, lz1)},
+         {v(0, 548.8f, 559.2f), v(0, 548.8f, 0), v(lx0, 548.8f, lz0),
+          v(lx0, 548.8f, lz1)},
+         {v(0, 548.8f, 0), v(556, 548.8f, 0), v(lx1, 548.8f, lz0), v(lx0, 548.8f, lz0)},
+         // back wall
+         {v(549.6f, 0, 559.2f), v(0, 0, 559.2f), v(0, 548.8f, 559.2f),
+          v(556, 548.8f, 559.2f)}},
+        white, w);
     // right wall (x = 0, green) and left wall (x ~ 550, red), as seen by the camera
     b.AddFace(std::vector<Vec3>{v(0, 0, 559.2f), v(0, 0, 0), v(0, 548.8f, 0),
                                 v(0, 548.8f, 559.2f)},
@@ -112,9 +116,10 @@ Scene Cornell(std::string_view params, const BuildOptions& options) {
               {v(314, 0, 456), v(314, 330, 456), v(265, 330, 296), v(265, 0, 296)},
               {v(265, 0, 296), v(265, 330, 296), v(423, 330, 247), v(423, 0, 247)}},
              white, w);
-    // The light fills the hole in the ceiling, facing down; shared edges keep it watertight.
-    b.AddFace(std::vector<Vec3>{v(lx1, 548.8f, lz0), v(lx1, 548.8f, lz1), v(lx0, 548.8f, lz1),
-                                v(lx0, 548.8f, lz0)},
+    // The light fills the hole in the ceiling, facing down; shared edges keep it
+    // watertight.
+    b.AddFace(std::vector<Vec3>{v(lx1, 548.8f, lz0), v(lx1, 548.8f, lz1),
+                                v(lx0, 548.8f, lz1), v(lx0, 548.8f, lz0)},
               light, w);
     // Published camera: 35 mm focal length, 25 mm film, at (278, 273, -800) looking +z.
     b.SetCamera({v(278, 273, -800), v(278, 273, 0), Vec3(0, 1, 0),
@@ -150,7 +155,8 @@ Scene Box(std::string_view params, const BuildOptions& options) {
     auto p = ParseParams("box", params, {"w", "h", "d", "open"});
     auto get = [&](const char* k, double def) { return p.count(k) ? p[k] : def; };
     float w = float(get("w", 1)), h = float(get("h", 1)), d = float(get("d", 1));
-    if (!(w > 0 && h > 0 && d > 0)) ThrowInvalid("builtin:box: sizes w, h, d must be > 0");
+    if (!(w > 0 && h > 0 && d > 0))
+        ThrowInvalid("builtin:box: sizes w, h, d must be > 0");
     bool open = get("open", 0) != 0;
     SceneBuilder b("builtin:box");
     const std::string where = "builtin:box";
@@ -179,19 +185,25 @@ Scene Box(std::string_view params, const BuildOptions& options) {
 
 // Two 2 x 2 x 2 rooms side by side, a (x in [0,2]) and b (x in [2,4]), joined by a square
 // window of side `window` in the middle of the shared wall, a small light under each
-// ceiling. Room a is the "wasted" region when the far wall of b is the region of interest.
+// ceiling. Room a is the "wasted" region when the far wall of b is the region of
+// interest.
 Scene Rooms(std::string_view params, const BuildOptions& options) {
     auto p = ParseParams("rooms", params, {"window", "ra", "rb"});
     auto get = [&](const char* k, double def) { return p.count(k) ? p[k] : def; };
     const float window = float(get("window", 0.4));
-    if (!(window > 0 && window < 2)) ThrowInvalid("builtin:rooms: window must be in (0, 2)");
+    if (!(window > 0 && window < 2))
+        ThrowInvalid("builtin:rooms: window must be in (0, 2)");
     const std::string where = "builtin:rooms";
     SceneBuilder b(where);
-    uint32_t room_a = b.AddMaterial({"room_a", Rgb(float(get("ra", 0.9))), Rgb(0)}, where);
-    uint32_t room_b = b.AddMaterial({"room_b", Rgb(float(get("rb", 0.6))), Rgb(0)}, where);
-    uint32_t far_wall = b.AddMaterial({"far_wall", Rgb(float(get("rb", 0.6))), Rgb(0)}, where);
+    uint32_t room_a =
+        b.AddMaterial({"room_a", Rgb(float(get("ra", 0.9))), Rgb(0)}, where);
+    uint32_t room_b =
+        b.AddMaterial({"room_b", Rgb(float(get("rb", 0.6))), Rgb(0)}, where);
+    uint32_t far_wall =
+        b.AddMaterial({"far_wall", Rgb(float(get("rb", 0.6))), Rgb(0)}, where);
     uint32_t light = b.AddMaterial({"light", Rgb(0), Rgb(10)}, where);
-    for (auto [x0, x1, m] : {std::tuple{0.0f, 2.0f, room_a}, std::tuple{2.0f, 4.0f, room_b}}) {
+    for (auto [x0, x1, m] :
+         {std::tuple{0.0f, 2.0f, room_a}, std::tuple{2.0f, 4.0f, room_b}}) {
         AddQuads(b,
                  {{{x0, 0, 0}, {x0, 0, 2}, {x1, 0, 2}, {x1, 0, 0}},   // floor
                   {{x0, 2, 0}, {x1, 2, 0}, {x1, 2, 2}, {x0, 2, 2}},   // ceiling
@@ -203,14 +215,20 @@ Scene Rooms(std::string_view params, const BuildOptions& options) {
     AddQuads(b, {{{4, 0, 0}, {4, 0, 2}, {4, 2, 2}, {4, 2, 0}}}, far_wall, where);
     // The shared wall x = 2 around the window, once facing each room.
     const float h0 = 1 - window / 2, h1 = 1 + window / 2;
-    for (auto [y0, y1, z0, z1] : {std::array<float, 4>{0, h0, 0, 2}, {h1, 2, 0, 2},
-                                  {h0, h1, 0, h0}, {h0, h1, h1, 2}}) {
-        AddQuads(b, {{{2, y0, z0}, {2, y0, z1}, {2, y1, z1}, {2, y1, z0}}}, room_a, where);
-        AddQuads(b, {{{2, y0, z0}, {2, y1, z0}, {2, y1, z1}, {2, y0, z1}}}, room_b, where);
+    for (auto [y0, y1, z0, z1] : {std::array<float, 4>{0, h0, 0, 2},
+                                  {h1, 2, 0, 2},
+                                  {h0, h1, 0, h0},
+                                  {h0, h1, h1, 2}}) {
+        AddQuads(b, {{{2, y0, z0}, {2, y0, z1}, {2, y1, z1}, {2, y1, z0}}}, room_a,
+                 where);
+        AddQuads(b, {{{2, y0, z0}, {2, y1, z0}, {2, y1, z1}, {2, y0, z1}}}, room_b,
+                 where);
     }
     for (float cx : {1.0f, 3.0f}) {
         AddQuads(b,
-                 {{{cx - 0.2f, 1.99f, 0.8f}, {cx + 0.2f, 1.99f, 0.8f}, {cx + 0.2f, 1.99f, 1.2f},
+                 {{{cx - 0.2f, 1.99f, 0.8f},
+                   {cx + 0.2f, 1.99f, 0.8f},
+                   {cx + 0.2f, 1.99f, 1.2f},
                    {cx - 0.2f, 1.99f, 1.2f}}},
                  light, where);
     }
@@ -226,14 +244,16 @@ Scene MakeBuiltinScene(std::string_view spec, const BuildOptions& options) {
     std::string_view rest = spec.substr(std::string_view("builtin:").size());
     size_t colon = rest.find(':');
     std::string_view name = rest.substr(0, colon);
-    std::string_view params = colon == std::string_view::npos ? "" : rest.substr(colon + 1);
+    std::string_view params =
+        colon == std::string_view::npos ? "" : rest.substr(colon + 1);
     if (name == "cornell") return Cornell(params, options);
     if (name == "furnace") return Furnace(params, options);
     if (name == "box") return Box(params, options);
     if (name == "rooms") return Rooms(params, options);
     throw Error(ErrorCode::kNotFound, "unknown built-in scene '" + std::string(spec) +
                                           "' (known: builtin:cornell, builtin:furnace, "
-                                          "builtin:box[:w=..,h=..,d=..,open=1], builtin:rooms[:window=..,ra=..,rb=..])");
+                                          "builtin:box[:w=..,h=..,d=..,open=1], "
+                                          "builtin:rooms[:window=..,ra=..,rb=..])");
 }
 
 }  // namespace rad

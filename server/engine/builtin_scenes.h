@@ -1,18 +1,20 @@
 // File: builtin_scenes.h
 // Scenes that need no files, selected as `builtin:NAME[:key=value,...]`:
-//   cornell  the Cornell box from the published Cornell University measurements (in metres;
-//            open at the front, z = 0, as the real box is), white/red/green/light materials,
-//            diffuse white blocks, and the published camera. Key light=S (0 < S <= 1)
-//            shrinks the light's side by S at the same power.
+//   cornell  the Cornell box from the published Cornell University measurements (in
+//   metres;
+//            open at the front, z = 0, as the real box is), white/red/green/light
+//            materials, diffuse white blocks, and the published camera. Key light=S (0 <
+//            S <= 1) shrinks the light's side by S at the same power.
 //   furnace  a closed unit cube, every patch R = 0.5 (key r) and E = 1, so B = 1/(1-R).
-//   box      an empty axis-aligned box [0,w]x[0,h]x[0,d] of six one-sided rectangles facing
+//   box      an empty axis-aligned box [0,w]x[0,h]x[0,d] of six one-sided rectangles
+//   facing
 //            inwards, in the order floor, ceiling, back (z=0), front (z=d), left (x=0),
-//            right (x=w). Keys: w, h, d (sizes, default 1), open=1 (no front face, so rays
-//            escape through it). The ceiling is the light.
+//            right (x=w). Keys: w, h, d (sizes, default 1), open=1 (no front face, so
+//            rays escape through it). The ceiling is the light.
 //   rooms    two 2x2x2 rooms side by side joined by a square window (key window, default
-//            0.4), a light under each ceiling; room a has R = ra (0.9), room b and its far
-//            wall (material far_wall, x = 4) R = rb (0.6). A region of interest in room b
-//            makes room a a region where shooting paths are wasted.
+//            0.4), a light under each ceiling; room a has R = ra (0.9), room b and its
+//            far wall (material far_wall, x = 4) R = rb (0.6). A region of interest in
+//            room b makes room a a region where shooting paths are wasted.
 #pragma once
 
 #include <string>

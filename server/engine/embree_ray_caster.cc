@@ -1,5 +1,5 @@
-// Embree 3 behind the RayCaster interface: RAII handles, errors routed to spdlog, geometry
-// committed once and then the scene committed once.
+// Embree 3 behind the RayCaster interface: RAII handles, errors routed to spdlog,
+// geometry committed once and then the scene committed once.
 #include <embree3/rtcore.h>
 #include <spdlog/spdlog.h>
 
@@ -23,7 +23,7 @@ std::atomic<int64_t> memory_cap{-1};
 // a caster's construction gives back whatever it had taken.
 template <typename Handle, void (*Release)(Handle)>
 class EmbreeHandle {
-public:
+  public:
     EmbreeHandle() = default;
     explicit EmbreeHandle(Handle handle) : handle_(handle) {
         if (handle_) live_handles.fetch_add(1, std::memory_order_relaxed);
@@ -42,7 +42,7 @@ public:
     Handle get() const { return handle_; }
     explicit operator bool() const { return handle_ != nullptr; }
 
-private:
+  private:
     void Reset() {
         if (!handle_) return;
         Release(std::exchange(handle_, nullptr));
@@ -87,7 +87,7 @@ void CheckEmbree(RTCDevice device, const char* what) {
 }
 
 class EmbreeRayCaster final : public RayCaster {
-public:
+  public:
     explicit EmbreeRayCaster(const Scene& scene) {
         memory_.cap = memory_cap.load(std::memory_order_relaxed);
         // Huge pages (transparent, where the kernel allows them) cut TLB misses in the
@@ -137,7 +137,7 @@ public:
         return size_t(std::max<ssize_t>(0, bytes));
     }
 
-private:
+  private:
     // One triangle mesh of the scene's triangles over its shared vertices, committed and
     // attached; the scene keeps its own reference to it.
     void AttachTriangles(const Scene& scene) {
@@ -149,7 +149,8 @@ private:
             vertices.size()));
         if (!v) Fail("cannot allocate the vertex buffer");
         for (size_t i = 0; i < vertices.size(); ++i) {
-            v[3 * i] = vertices[i].x, v[3 * i + 1] = vertices[i].y, v[3 * i + 2] = vertices[i].z;
+            v[3 * i] = vertices[i].x, v[3 * i + 1] = vertices[i].y,
+                  v[3 * i + 2] = vertices[i].z;
         }
         const auto& triangles = scene.triangles();
         auto* idx = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
@@ -190,7 +191,8 @@ private:
         if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return Hit{};
         // Embree's Ng for vertices v0, v1, v2 is along (v1 - v0) x (v2 - v0), the same
         // right-hand rule as Triangle::normal (checked by the ray caster test).
-        return Hit{rh.hit.primID, rh.ray.tfar, Vec3(rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z)};
+        return Hit{rh.hit.primID, rh.ray.tfar,
+                   Vec3(rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z)};
     }
 
     // Declared first so that it outlives the device, which reports its frees to it.

@@ -1,8 +1,8 @@
 // File: huge_pages.h
 // An allocator for the large arrays the walk reads at random (triangles, patch records):
-// allocations of 2 MiB or more are 2 MiB-aligned and marked for transparent huge pages, so
-// that a random access costs a cache miss but rarely also a TLB miss. Elsewhere it is the
-// ordinary allocator.
+// allocations of 2 MiB or more are 2 MiB-aligned and marked for transparent huge pages,
+// so that a random access costs a cache miss but rarely also a TLB miss. Elsewhere it is
+// the ordinary allocator.
 #pragma once
 
 #include <sys/mman.h>

@@ -130,7 +130,8 @@ VarianceCheck VarianceBounds(const Scene& scene, const SurvivalPolicy& policy) {
 }
 
 uint32_t VarianceCheckRaysPerPatch(size_t patches) {
-    return uint32_t(std::clamp<double>(4e6 / double(std::max<size_t>(1, patches)), 16, 256));
+    return uint32_t(
+        std::clamp<double>(4e6 / double(std::max<size_t>(1, patches)), 16, 256));
 }
 
 VarianceCheck CheckVariance(const Scene& scene, const RayCaster& caster,
@@ -139,8 +140,9 @@ VarianceCheck CheckVariance(const Scene& scene, const RayCaster& caster,
     VarianceCheck check = VarianceBounds(scene, policy);
     if (check.variance_exists() && check.variance_estimate_reliable()) return check;
     FormFactorOptions o;
-    o.rays_per_patch =
-        rays_per_patch > 0 ? rays_per_patch : VarianceCheckRaysPerPatch(scene.num_patches());
+    o.rays_per_patch = rays_per_patch > 0
+                           ? rays_per_patch
+                           : VarianceCheckRaysPerPatch(scene.num_patches());
     SparseRows f = EstimateFormFactors(scene, caster, o, stop);
     SpectralRadii(scene, f, policy, &check.rho, &check.rho_fourth, stop);
     check.estimated = true;

@@ -21,9 +21,11 @@ std::vector<std::string_view> Tokens(std::string_view line) {
     std::vector<std::string_view> out;
     size_t i = 0;
     while (i < line.size()) {
-        while (i < line.size() && (line[i] == ' ' || line[i] == '\t' || line[i] == '\r')) ++i;
+        while (i < line.size() && (line[i] == ' ' || line[i] == '\t' || line[i] == '\r'))
+            ++i;
         size_t j = i;
-        while (j < line.size() && line[j] != ' ' && line[j] != '\t' && line[j] != '\r') ++j;
+        while (j < line.size() && line[j] != ' ' && line[j] != '\t' && line[j] != '\r')
+            ++j;
         if (j > i) out.push_back(line.substr(i, j - i));
         i = j;
     }
@@ -65,11 +67,13 @@ std::string At(const std::string& file, int line) {
 }
 
 // Checks that `count` numbers follow the keyword on a line (Kd/Ke may give 1 or 3).
-void CheckNumbers(const std::string& file, int line, const std::vector<std::string_view>& t,
-                  size_t min_count, size_t max_count, const char* what) {
+void CheckNumbers(const std::string& file, int line,
+                  const std::vector<std::string_view>& t, size_t min_count,
+                  size_t max_count, const char* what) {
     size_t n = t.size() - 1;
     if (n < min_count || n > max_count) {
-        ThrowInvalid(At(file, line) + ": " + what + " needs " + std::to_string(min_count) +
+        ThrowInvalid(At(file, line) + ": " + what + " needs " +
+                     std::to_string(min_count) +
                      (min_count == max_count ? "" : " to " + std::to_string(max_count)) +
                      " numbers, found " + std::to_string(n));
     }
@@ -98,7 +102,8 @@ ObjIndex ScanObj(const std::string& name, const std::string& text) {
             ++vertices;
         } else if (t[0] == "f") {
             if (t.size() < 4) {
-                ThrowInvalid(At(name, line) + ": face has " + std::to_string(t.size() - 1) +
+                ThrowInvalid(At(name, line) + ": face has " +
+                             std::to_string(t.size() - 1) +
                              " vertices; a face needs at least 3");
             }
             for (size_t i = 1; i < t.size(); ++i) {
@@ -113,7 +118,8 @@ ObjIndex ScanObj(const std::string& name, const std::string& text) {
                 long resolved = k > 0 ? k : vertices + 1 + k;
                 if (resolved < 1 || resolved > vertices) {
                     ThrowInvalid(At(name, line) + ": face refers to vertex " +
-                                 std::string(ref) + " but only " + std::to_string(vertices) +
+                                 std::string(ref) + " but only " +
+                                 std::to_string(vertices) +
                                  " vertices are defined before it");
                 }
             }
@@ -133,16 +139,17 @@ void ScanMtl(const std::string& file, const std::string& text, ObjIndex* index) 
                 ThrowInvalid(At(file, line) + ": only RGB " + std::string(t[0]) +
                              " values are supported");
             }
-            CheckNumbers(file, line, t, 1, 3, t[0] == "Kd" ? "Kd (reflectance)"
-                                                           : "Ke (emission)");
+            CheckNumbers(file, line, t, 1, 3,
+                         t[0] == "Kd" ? "Kd (reflectance)" : "Ke (emission)");
         }
     });
 }
 
 // Serves MTL files to tinyobjloader from the caller's reader, checking each one first.
 class CheckedMtlReader : public tinyobj::MaterialReader {
-public:
-    CheckedMtlReader(const MtlReader& read, ObjIndex* index) : read_(read), index_(index) {}
+  public:
+    CheckedMtlReader(const MtlReader& read, ObjIndex* index)
+        : read_(read), index_(index) {}
     bool operator()(const std::string& name, std::vector<tinyobj::material_t>* materials,
                     std::map<std::string, int>* map, std::string* warn,
                     std::string* err) override {
@@ -158,7 +165,7 @@ public:
     }
     const std::vector<std::string>& missing() const { return missing_; }
 
-private:
+  private:
     const MtlReader& read_;
     ObjIndex* index_;
     std::vector<std::string> missing_;
@@ -187,8 +194,8 @@ Scene LoadObjFromText(const std::string& name, const std::string& obj_text,
     bool ok = tinyobj::LoadObj(&attrib, &shapes, &materials, &warn, &err, &in, &mtl,
                                /*triangulate=*/false);
     if (!mtl.missing().empty()) {
-        throw Error(ErrorCode::kNotFound, name + ": material library '" + mtl.missing()[0] +
-                                              "' (mtllib) not found");
+        throw Error(ErrorCode::kNotFound, name + ": material library '" +
+                                              mtl.missing()[0] + "' (mtllib) not found");
     }
     if (!ok || !err.empty()) {
         ThrowInvalid(name + ": " + (err.empty() ? "not a valid OBJ file" : err));
@@ -198,10 +205,10 @@ Scene LoadObjFromText(const std::string& name, const std::string& obj_text,
     std::vector<uint32_t> material_index;
     for (const auto& m : materials) {
         auto where = index.mtl_where.count(m.name) ? index.mtl_where[m.name] : name;
-        material_index.push_back(builder.AddMaterial(
-            {m.name, Rgb(m.diffuse[0], m.diffuse[1], m.diffuse[2]),
-             Rgb(m.emission[0], m.emission[1], m.emission[2])},
-            where));
+        material_index.push_back(
+            builder.AddMaterial({m.name, Rgb(m.diffuse[0], m.diffuse[1], m.diffuse[2]),
+                                 Rgb(m.emission[0], m.emission[1], m.emission[2])},
+                                where));
     }
 
     size_t face = 0;
@@ -223,8 +230,9 @@ Scene LoadObjFromText(const std::string& name, const std::string& obj_text,
             offset += count;
             int mat = shape.mesh.material_ids[f];
             if (mat < 0 || size_t(mat) >= material_index.size()) {
-                ThrowInvalid(where + ": face has no material (no usemtl before it, or "
-                                     "its material is not defined in any mtllib)");
+                ThrowInvalid(where +
+                             ": face has no material (no usemtl before it, or "
+                             "its material is not defined in any mtllib)");
             }
             builder.AddFace(polygon, material_index[mat], where);
         }
@@ -240,7 +248,8 @@ Scene LoadObjFile(const std::string& path, const BuildOptions& options) {
     if (!text) throw Error(ErrorCode::kNotFound, path + ": cannot open scene file");
     std::filesystem::path dir = std::filesystem::path(path).parent_path();
     return LoadObjFromText(
-        path, *text, [&](const std::string& mtl) { return ReadFile(dir / mtl); }, options);
+        path, *text, [&](const std::string& mtl) { return ReadFile(dir / mtl); },
+        options);
 }
 
 Scene LoadScene(const std::string& spec, const BuildOptions& options) {

@@ -1,10 +1,11 @@
 // File: obj_loader.h
-// Wavefront OBJ + MTL input. Kd is the reflectance R and Ke the emitted radiosity E (W/m^2)
-// of a material; every other MTL field (Ks, Ns, Ni, illum, maps) is ignored, because a
-// radiosity solution is purely diffuse. Each `f` statement is one face, a convex polygon,
-// and one patch unless subdivision is asked for. Parsing is tinyobjloader's; this loader
-// adds what a user needs to fix a file: every error names the file, the line and what is
-// wrong, and no scene is returned unless the whole input is valid.
+// Wavefront OBJ + MTL input. Kd is the reflectance R and Ke the emitted radiosity E
+// (W/m^2) of a material; every other MTL field (Ks, Ns, Ni, illum, maps) is ignored,
+// because a radiosity solution is purely diffuse. Each `f` statement is one face, a
+// convex polygon, and one patch unless subdivision is asked for. Parsing is
+// tinyobjloader's; this loader adds what a user needs to fix a file: every error names
+// the file, the line and what is wrong, and no scene is returned unless the whole input
+// is valid.
 #pragma once
 
 #include <functional>

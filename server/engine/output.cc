@@ -31,7 +31,7 @@ void Put(std::ostream& out, double v) {
 // ostream's buffer, handing the file 64 KiB at a time, so that a large CSV is never held
 // whole in memory.
 class OutputFile : public std::streambuf {
-public:
+  public:
     explicit OutputFile(const std::string& path)
         : path_(path), file_(std::fopen(path.c_str(), "wb")) {
         if (!file_) Fail(errno);
@@ -51,7 +51,7 @@ public:
         if (error_ != 0) Fail(error_);
     }
 
-private:
+  private:
     int_type overflow(int_type c) override {
         if (!Drain()) return traits_type::eof();
         if (!traits_type::eq_int_type(c, traits_type::eof())) {
@@ -105,7 +105,8 @@ unsigned char ToSrgb8(float v) {
     return (unsigned char)std::lround(255 * v);
 }
 
-void WriteCsv(std::ostream& out, const Scene& scene, const std::vector<PatchResult>& results) {
+void WriteCsv(std::ostream& out, const Scene& scene,
+              const std::vector<PatchResult>& results) {
     out << "patch,face,area,B_r,B_g,B_b,var_r,var_g,var_b\n";
     for (size_t i = 0; i < results.size(); ++i) {
         out << i << ',' << scene.patch(i).face << ',';
@@ -204,7 +205,8 @@ std::vector<unsigned char> RenderRgb8(const Scene& scene, const RayCaster& caste
                         if (hit.miss()) break;
                         const Triangle& t = scene.triangles()[hit.triangle];
                         if (Dot(ray.direction, t.normal) < 0) {
-                            sum += Rgb(results[scene.triangle_patch(hit.triangle)].radiosity);
+                            sum += Rgb(
+                                results[scene.triangle_patch(hit.triangle)].radiosity);
                             break;
                         }
                         ray.origin = ray.origin + ray.direction * hit.t +

@@ -1,7 +1,7 @@
 // File: output.h
-// What a solve writes: the per-patch CSV, a picture of the solution, and a PLY mesh of it.
-// The command line and the service's exports both use these, so a file is the same bytes
-// whichever front end wrote it.
+// What a solve writes: the per-patch CSV, a picture of the solution, and a PLY mesh of
+// it. The command line and the service's exports both use these, so a file is the same
+// bytes whichever front end wrote it.
 //
 // CSV: a header line, then one row per patch in patch order:
 //   patch,face,area,B_r,B_g,B_b,var_r,var_g,var_b
@@ -27,7 +27,8 @@ namespace rad {
 // e.g. "cannot write /no/such/dir/x.csv: No such file or directory".
 void WriteFileBytes(const std::string& path, std::string_view bytes);
 
-void WriteCsv(std::ostream& out, const Scene& scene, const std::vector<PatchResult>& results);
+void WriteCsv(std::ostream& out, const Scene& scene,
+              const std::vector<PatchResult>& results);
 // Writes the CSV to a file; throws rad::Error kInternal if it cannot be written.
 void WriteCsvFile(const std::string& path, const Scene& scene,
                   const std::vector<PatchResult>& results);
@@ -54,7 +55,8 @@ Camera DefaultCamera(const Scene& scene);
 std::vector<unsigned char> RenderRgb8(const Scene& scene, const RayCaster& caster,
                                       const std::vector<PatchResult>& results,
                                       const RenderOptions& options);
-// Writes the rendering as a PNG file; throws rad::Error kInternal if it cannot be written.
+// Writes the rendering as a PNG file; throws rad::Error kInternal if it cannot be
+// written.
 void WritePng(const std::string& path, const Scene& scene, const RayCaster& caster,
               const std::vector<PatchResult>& results, const RenderOptions& options = {});
 
@@ -66,6 +68,7 @@ std::string PlyBytes(const Scene& scene, const std::vector<PatchResult>& results
                      const std::string& comment = "");
 // Writes PlyBytes to a file; throws rad::Error if it cannot be written.
 void WritePlyFile(const std::string& path, const Scene& scene,
-                  const std::vector<PatchResult>& results, const std::string& comment = "");
+                  const std::vector<PatchResult>& results,
+                  const std::string& comment = "");
 
 }  // namespace rad

@@ -102,7 +102,8 @@ ProgressiveSolve::ProgressiveSolve(const Scene& scene, const RayCaster& caster,
     const uint64_t budget = options_.stopping.max_paths;
     if (gathering && budget > 0 && budget < sweep) {
         ThrowInvalid("gathering on this scene needs a path budget of at least " +
-                     std::to_string(sweep) + " paths, so that every patch gets a path (got " +
+                     std::to_string(sweep) +
+                     " paths, so that every patch gets a path (got " +
                      std::to_string(budget) + ")");
     }
     // A variance needs two paths per patch; before that the error would read as zero.
@@ -135,7 +136,8 @@ SurvivalPolicy ProgressiveSolve::MakePolicy(const PolicySpec& spec, bool clamp) 
         }
     } else if (spec.kind == PolicySpec::Kind::kImportanceDriven) {
         const Region region = ParseRegion(scene_, spec.region);
-        importance = analysis_.ReceivedImportance(region.patches, checks_stop_.get_token());
+        importance =
+            analysis_.ReceivedImportance(region.patches, checks_stop_.get_token());
         context.importance = &importance;
     }
     return MakeSurvivalPolicy(scene_, spec, clamp, context);
@@ -161,20 +163,21 @@ void ProgressiveSolve::BeginEpoch(bool announce_policy_warnings) {
         e.verdict.unreliable = true;
         std::ostringstream w;
         w << "policy " << p.description << ": the variance check is pending: the bounds "
-          << "max R^2/alpha = " << bounds.rho << " and max R^4/alpha^3 = " << bounds.rho_fourth
+          << "max R^2/alpha = " << bounds.rho
+          << " and max R^4/alpha^3 = " << bounds.rho_fourth
           << " do not settle whether the variance and its estimate exist";
         e.verdict.warning = w.str();
-        // Spectral radii on a sparse F: seconds on a large scene, so the walks do not wait.
-        e.check = std::async(std::launch::async,
-                             [&analysis = analysis_, policy = p,
-                              stop = checks_stop_.get_token()] {
-                                 return analysis.CheckVariance(policy, stop);
-                             })
-                      .share();
+        // Spectral radii on a sparse F: seconds on a large scene, so the walks do not
+        // wait.
+        e.check = std::async(std::launch::async, [&analysis = analysis_, policy = p,
+                                                  stop = checks_stop_.get_token()] {
+                      return analysis.CheckVariance(policy, stop);
+                  }).share();
     }
     epochs_.push_back(std::move(e));
     if (announce_policy_warnings) {
-        for (std::string& w : p.Warnings()) Notice(SolveNotice::Kind::kWarning, std::move(w));
+        for (std::string& w : p.Warnings())
+            Notice(SolveNotice::Kind::kWarning, std::move(w));
         if (p.clamped_patches > 0) {
             std::ostringstream s;
             s << "the clamp alpha >= R^2 + " << kClampEpsilon << " raised alpha on "
@@ -197,15 +200,17 @@ void ProgressiveSolve::PollVerdicts() {
                 e.verdict.unreliable = true;
                 e.verdict.rho = e.verdict.rho_fourth =
                     std::numeric_limits<double>::quiet_NaN();
-                e.verdict.warning = "policy " + e.policy +
-                                    ": the variance check did not finish: " + error.what();
+                e.verdict.warning =
+                    "policy " + e.policy +
+                    ": the variance check did not finish: " + error.what();
             }
         }
         if (!e.verdict.pending && !e.announced) {
             e.announced = true;
             std::ostringstream s;
             s << "variance check for epoch " << e.number << " (policy " << e.policy
-              << "): rho " << e.verdict.rho << ", fourth-moment rho " << e.verdict.rho_fourth
+              << "): rho " << e.verdict.rho << ", fourth-moment rho "
+              << e.verdict.rho_fourth
               << (e.verdict.estimated ? " (estimated)" : " (bounds)");
             SolveNotice n{SolveNotice::Kind::kVerdict, s.str(), solver_->paths_done(),
                           e.number};
@@ -221,8 +226,8 @@ void ProgressiveSolve::PollVerdicts() {
 void ProgressiveSolve::WaitForVerdicts(std::stop_token stop) {
     for (Epoch& e : epochs_) {
         if (!e.check.valid()) continue;
-        while (!stop.stop_requested() &&
-               e.check.wait_for(std::chrono::milliseconds(20)) != std::future_status::ready) {
+        while (!stop.stop_requested() && e.check.wait_for(std::chrono::milliseconds(
+                                             20)) != std::future_status::ready) {
         }
     }
     PollVerdicts();
@@ -238,7 +243,8 @@ VarianceVerdict ProgressiveSolve::PooledVerdict() const {
         if (!e.verdict.unreliable || end == e.first_path) continue;
         std::ostringstream w;
         w << "epoch " << e.number << " (policy " << e.policy << ", paths " << e.first_path
-          << " to " << end << ") " << (e.verdict.pending ? "is still being checked (bounds: rho " : "had rho ")
+          << " to " << end << ") "
+          << (e.verdict.pending ? "is still being checked (bounds: rho " : "had rho ")
           << e.verdict.rho << ", fourth-moment rho " << e.verdict.rho_fourth
           << (e.verdict.pending ? ")" : "")
           << " and its samples stay in the pooled estimate, so the reported variance "
@@ -251,8 +257,8 @@ VarianceVerdict ProgressiveSolve::PooledVerdict() const {
 }
 
 void ProgressiveSolve::Notice(SolveNotice::Kind kind, std::string text) {
-    notices_.push_back(
-        {kind, std::move(text), solver_->paths_done(), uint32_t(solver_->policy_epoch())});
+    notices_.push_back({kind, std::move(text), solver_->paths_done(),
+                        uint32_t(solver_->policy_epoch())});
 }
 
 std::vector<SolveNotice> ProgressiveSolve::TakeNotices() {
@@ -285,8 +291,8 @@ uint64_t ProgressiveSolve::RunBatch(std::stop_token stop, double running_seconds
     const double seconds = SecondsSince(t0);
     ++batch_index_;
     if (fixed_batch_ && options_.batch_growth > 1) {
-        fixed_batch_ = std::max(fixed_batch_ + 1, uint64_t(double(fixed_batch_) *
-                                                           options_.batch_growth));
+        fixed_batch_ = std::max(fixed_batch_ + 1,
+                                uint64_t(double(fixed_batch_) * options_.batch_growth));
     }
     if (!fixed_batch_ && played == n && seconds > 0) {
         // Size the next batch for kAutoBatchSeconds (or 20 times the front end's own
@@ -328,7 +334,8 @@ void ProgressiveSolve::ScheduleChange(SolveChange change) {
 }
 
 void ProgressiveSolve::ApplyChange(SolveChange change) {
-    const std::string text = change.policy ? change.policy->text : std::string("in force");
+    const std::string text =
+        change.policy ? change.policy->text : std::string("in force");
     WalkOptions walk = solver_->walker().options();
     std::string region_text = region_text_;
     std::vector<uint32_t> region_patches = region_patches_;
@@ -372,8 +379,8 @@ void ProgressiveSolve::ApplyChangeNow(SurvivalPolicy policy, bool kept,
         solver_->SetWalkOptions(*walk);
         if (walk->estimator == Estimator::kGathering) {
             // The target error waits until every start patch has two paths of its own.
-            min_paths_for_target_ =
-                std::max(min_paths_for_target_, paths + 2 * solver_->walker().sweep_paths());
+            min_paths_for_target_ = std::max(min_paths_for_target_,
+                                             paths + 2 * solver_->walker().sweep_paths());
         }
     }
     solver_->SetPolicy(std::move(policy));
@@ -397,7 +404,8 @@ std::string ProgressiveSolve::StopReason(double running_seconds) const {
     if (r.max_paths > 0 && paths >= r.max_paths) {
         return "path budget reached (" + std::to_string(paths) + " paths)";
     }
-    if (r.max_seconds > 0 && running_seconds >= r.max_seconds) return "time budget reached";
+    if (r.max_seconds > 0 && running_seconds >= r.max_seconds)
+        return "time budget reached";
     if (r.target_relative_error > 0 && paths >= min_paths_for_target_ &&
         latest_error_ <= r.target_relative_error) {
         std::ostringstream d;
@@ -413,14 +421,16 @@ double ProgressiveSolve::EtaSeconds(double running_seconds) const {
     const StoppingRule& r = options_.stopping;
     const double rate = running_seconds > 0 ? paths / running_seconds : 0;
     double eta = std::numeric_limits<double>::infinity();
-    if (r.max_seconds > 0) eta = std::min(eta, std::max(0.0, r.max_seconds - running_seconds));
+    if (r.max_seconds > 0)
+        eta = std::min(eta, std::max(0.0, r.max_seconds - running_seconds));
     if (rate > 0 && r.max_paths > 0) {
         eta = std::min(eta, double(r.max_paths > paths ? r.max_paths - paths : 0) / rate);
     }
     if (rate > 0 && r.target_relative_error > 0 && latest_error_ > 0) {
         // The error falls as 1/sqrt(paths).
         const double ratio = latest_error_ / r.target_relative_error;
-        const double needed = double(std::max(paths, min_paths_for_target_)) * ratio * ratio;
+        const double needed =
+            double(std::max(paths, min_paths_for_target_)) * ratio * ratio;
         eta = std::min(eta, std::max(0.0, needed - double(paths)) / rate);
     }
     return std::isfinite(eta) ? eta : -1;
@@ -450,7 +460,8 @@ std::string ProgressiveSolve::WalkText() const {
     std::ostringstream s;
     const bool gathering = w.estimator == Estimator::kGathering;
     s << EstimatorName(w.estimator);
-    if (gathering) s << (w.starts == Starts::kArea ? ", area starts" : ", uniform starts");
+    if (gathering)
+        s << (w.starts == Starts::kArea ? ", area starts" : ", uniform starts");
     s << (w.transition == Transition::kContinuous ? ", continuous transitions"
                                                   : ", discrete transitions");
     if (!region_text_.empty()) {
@@ -473,7 +484,8 @@ SolveProgress ProgressiveSolve::Progress(double running_seconds) const {
     p.relative_error = latest_error_;
     p.region = region_text_;
     p.region_patches = region_patches_.size();
-    if (!region_patches_.empty()) p.region_relative_error = RelativeError(region_patches_);
+    if (!region_patches_.empty())
+        p.region_relative_error = RelativeError(region_patches_);
     const SurvivalPolicy& policy = solver_->policy();
     p.policy = policy.description;
     p.ratio_ave = policy.ratio_ave;

@@ -9,7 +9,8 @@
 //     starts with a pilot (shooting, alpha = R) whose estimate it then follows;
 //   - policy epochs: changes of policy and walk scheduled for a path count and applied at
 //     the batch boundary there, so a run with changes is as reproducible as one without;
-//   - the variance verdict of each epoch's policy (CheckVariance), computed off the solve's
+//   - the variance verdict of each epoch's policy (CheckVariance), computed off the
+//   solve's
 //     thread while the walks already run, and reused per scene x policy (SceneAnalysis);
 //   - batch sizing, the stopping rules (paths, running time, target error) and the ETA;
 //   - the reported error (RelativeError) and a plain SolveProgress.
@@ -17,8 +18,8 @@
 // (pause, resume, cancel), thread shares and watchers.
 //
 // A ProgressiveSolve belongs to one thread (the one calling RunBatch); it is not
-// thread-safe. The same seed, options and path budget give the same sums, bit for bit, for
-// any thread count and any batch sizes (walk.h).
+// thread-safe. The same seed, options and path budget give the same sums, bit for bit,
+// for any thread count and any batch sizes (walk.h).
 #pragma once
 
 #include <cstdint>
@@ -68,12 +69,12 @@ struct SolveNotice {
         kWarning,        // a user must see it before trusting the run
         kPolicyChanged,  // a new epoch began (every change, a walk change too)
         kWalkChanged,
-        kVerdict,        // the variance verdict of an epoch came in
+        kVerdict,  // the variance verdict of an epoch came in
     };
     Kind kind = Kind::kNote;
     std::string text;
-    uint64_t paths = 0;   // paths played when it happened
-    uint32_t epoch = 0;   // the policy epoch it concerns
+    uint64_t paths = 0;  // paths played when it happened
+    uint32_t epoch = 0;  // the policy epoch it concerns
 };
 
 // Automatic batches aim at this much running time, so that watchers see a few updates per
@@ -97,10 +98,11 @@ std::vector<uint32_t> NonEmittingPatches(const Scene& scene);
 double RelativeError(const Solver& solver, std::span<const uint32_t> patches);
 
 class ProgressiveSolve {
-public:
+  public:
     // Validates `options` on the scene and builds the first policy (the pilot's, when the
-    // policy follows the running estimate). Throws rad::Error for options the scene cannot
-    // take. `analysis` is the scene's shared SceneAnalysis and must outlive the solve.
+    // policy follows the running estimate). Throws rad::Error for options the scene
+    // cannot take. `analysis` is the scene's shared SceneAnalysis and must outlive the
+    // solve.
     ProgressiveSolve(const Scene& scene, const RayCaster& caster, SceneAnalysis& analysis,
                      SolveOptions options);
     ~ProgressiveSolve();  // stops the variance checks still running and waits for them
@@ -117,9 +119,9 @@ public:
     // The size of the next batch: options.batch_paths or the automatic size, cut at the
     // path budget, the pilot's end and a scheduled change.
     uint64_t NextBatchPaths() const;
-    // Plays the next batch (NextBatchPaths paths), ending it early when `stop` is requested
-    // or the time budget runs out (`running_seconds` is the running time before the
-    // batch), then applies what is due at the new boundary: the pilot's switch, a
+    // Plays the next batch (NextBatchPaths paths), ending it early when `stop` is
+    // requested or the time budget runs out (`running_seconds` is the running time before
+    // the batch), then applies what is due at the new boundary: the pilot's switch, a
     // scheduled change, verdicts that came in. Returns the paths played.
     uint64_t RunBatch(std::stop_token stop = {}, double running_seconds = 0);
 
@@ -142,8 +144,8 @@ public:
     // The reported error: the estimated relative L2 error of B,
     //   sqrt(sum_i A_i sum_c Var B_ic / sum_i A_i sum_c B_ic^2),
     // over the non-emitting patches (all patches when every one emits), which is what
-    // sqrt(sum_i A_i |B_i - B*_i|^2 / sum_i A_i |B*_i|^2) against the exact B* is expected
-    // to be; over `patches` only (a region of interest) in the second form.
+    // sqrt(sum_i A_i |B_i - B*_i|^2 / sum_i A_i |B*_i|^2) against the exact B* is
+    // expected to be; over `patches` only (a region of interest) in the second form.
     double RelativeError() const;
     double RelativeError(std::span<const uint32_t> patches) const;
     // The patches the first form measures.
@@ -164,7 +166,7 @@ public:
     const std::vector<uint32_t>& region_patches() const { return region_patches_; }
     bool pilot_running() const { return pilot_paths_ > 0; }
 
-private:
+  private:
     struct Epoch {
         uint32_t number = 0;
         uint64_t first_path = 0;
@@ -181,7 +183,8 @@ private:
     bool ChangeDue() const;
     void ApplyChange(SolveChange change);
     // Puts `policy` (and `walk`) in force from the next path on: a new epoch.
-    void ApplyChangeNow(SurvivalPolicy policy, bool kept, std::optional<WalkOptions> walk);
+    void ApplyChangeNow(SurvivalPolicy policy, bool kept,
+                        std::optional<WalkOptions> walk);
     void PollVerdicts();
     void Notice(SolveNotice::Kind kind, std::string text);
     VarianceVerdict PooledVerdict() const;
@@ -190,22 +193,22 @@ private:
     const Scene& scene_;
     const RayCaster& caster_;
     SceneAnalysis& analysis_;
-    SolveOptions options_;             // as asked; walk and stopping as now in force
+    SolveOptions options_;  // as asked; walk and stopping as now in force
     std::unique_ptr<Solver> solver_;
-    std::string region_text_;          // the region in force
+    std::string region_text_;  // the region in force
     std::vector<uint32_t> region_patches_;
-    std::vector<uint32_t> measured_;   // what RelativeError() measures
-    uint64_t pilot_paths_ = 0;         // > 0 while the pilot runs: where it ends
+    std::vector<uint32_t> measured_;  // what RelativeError() measures
+    uint64_t pilot_paths_ = 0;        // > 0 while the pilot runs: where it ends
     std::optional<SolveChange> pending_;
     uint64_t min_paths_for_target_ = 0;
     uint64_t auto_batch_ = kFirstAutoBatch;
-    uint64_t fixed_batch_ = 0;         // options.batch_paths, grown by batch_growth
+    uint64_t fixed_batch_ = 0;  // options.batch_paths, grown by batch_growth
     double overhead_seconds_ = 0;
     uint64_t batch_index_ = 0;
-    double latest_error_ = 0;          // RelativeError() after the latest batch
+    double latest_error_ = 0;  // RelativeError() after the latest batch
     std::vector<Epoch> epochs_;
     std::vector<SolveNotice> notices_;
-    std::stop_source checks_stop_;     // ends the verdict jobs with the solve
+    std::stop_source checks_stop_;  // ends the verdict jobs with the solve
 };
 
 }  // namespace rad

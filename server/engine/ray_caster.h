@@ -28,7 +28,7 @@ struct Hit {
 };
 
 class RayCaster {
-public:
+  public:
     virtual ~RayCaster() = default;
     // Nearest intersection with any triangle, either side, for t in [0, inf).
     virtual Hit Intersect(const Ray& ray) const = 0;

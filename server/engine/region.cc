@@ -28,17 +28,19 @@ uint64_t Number(std::string_view s, const std::string& what) {
 }
 
 // Parses "0-9,15" into indices below `limit`.
-std::vector<uint64_t> Indices(std::string_view list, uint64_t limit, const std::string& what,
-                              const char* noun, const char* nouns) {
+std::vector<uint64_t> Indices(std::string_view list, uint64_t limit,
+                              const std::string& what, const char* noun,
+                              const char* nouns) {
     std::vector<uint64_t> out;
     for (std::string_view item : Split(list, ',')) {
         size_t dash = item.find('-');
         uint64_t a = Number(item.substr(0, dash), what);
-        uint64_t b = dash == std::string_view::npos ? a : Number(item.substr(dash + 1), what);
+        uint64_t b =
+            dash == std::string_view::npos ? a : Number(item.substr(dash + 1), what);
         if (b < a || b >= limit) {
             ThrowInvalid("region '" + what + "': " + noun + " " + std::string(item) +
-                         " is out of range (the scene has " + std::to_string(limit) + " " +
-                         nouns + ")");
+                         " is out of range (the scene has " + std::to_string(limit) +
+                         " " + nouns + ")");
         }
         if (b - a > 100'000'000) ThrowInvalid("region '" + what + "': range too large");
         for (uint64_t v = a; v <= b; ++v) out.push_back(v);
@@ -70,7 +72,8 @@ Region ParseRegion(const Scene& scene, std::string_view text) {
         }
     } else if (kind == "faces") {
         std::vector<char> face(scene.num_faces(), 0);
-        for (uint64_t f : Indices(arg, scene.num_faces(), r.text, "face", "faces")) face[f] = 1;
+        for (uint64_t f : Indices(arg, scene.num_faces(), r.text, "face", "faces"))
+            face[f] = 1;
         for (size_t i = 0; i < scene.num_patches(); ++i) {
             if (face[scene.patch(i).face]) r.patches.push_back(uint32_t(i));
         }
@@ -83,9 +86,10 @@ Region ParseRegion(const Scene& scene, std::string_view text) {
             }
             if (!found) {
                 std::string known;
-                for (const auto& m : scene.materials()) known += (known.empty() ? "" : ", ") + m.name;
-                ThrowInvalid("region '" + r.text + "': no material named '" + std::string(name) +
-                             "' (the scene has: " + known + ")");
+                for (const auto& m : scene.materials())
+                    known += (known.empty() ? "" : ", ") + m.name;
+                ThrowInvalid("region '" + r.text + "': no material named '" +
+                             std::string(name) + "' (the scene has: " + known + ")");
             }
         }
         for (size_t i = 0; i < scene.num_patches(); ++i) {

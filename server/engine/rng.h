@@ -1,7 +1,8 @@
 // File: rng.h
 // Random numbers whose streams depend only on what is being computed. Every path gets its
-// own PCG32 stream, seeded from a hash of (solve seed, path index); no generator is shared
-// between paths or threads, so results do not depend on scheduling or thread count.
+// own PCG32 stream, seeded from a hash of (solve seed, path index); no generator is
+// shared between paths or threads, so results do not depend on scheduling or thread
+// count.
 #pragma once
 
 #include <cstdint>
@@ -18,7 +19,7 @@ constexpr uint64_t Mix64(uint64_t x) {
 
 // PCG32 (O'Neill's XSH-RR output on a 64-bit LCG), as in pbrt-v4's RNG.
 class Pcg32 {
-public:
+  public:
     Pcg32(uint64_t seed, uint64_t stream) {
         inc_ = (stream << 1u) | 1u;
         state_ = 0;
@@ -28,7 +29,8 @@ public:
     }
     // A stream for one unit of work (a path) of one computation (a solve seed).
     static Pcg32 ForPath(uint64_t seed, uint64_t path) {
-        return Pcg32(Mix64(seed ^ Mix64(path)), Mix64(path + 0x632be59bd9b4e019ULL * seed));
+        return Pcg32(Mix64(seed ^ Mix64(path)),
+                     Mix64(path + 0x632be59bd9b4e019ULL * seed));
     }
 
     uint32_t Next() {
@@ -41,7 +43,7 @@ public:
     // Uniform in [0, 1): 24 random bits, exact in float.
     float Uniform() { return float(Next() >> 8) * 0x1p-24f; }
 
-private:
+  private:
     uint64_t state_, inc_;
 };
 

@@ -28,10 +28,11 @@ inline const Triangle& PickTriangle(const Triangle* first, float u) {
 inline const Triangle& PickTriangle(const Scene& scene, const Patch& patch, float u) {
     return PickTriangle(scene.triangles().data() + patch.first_triangle, u);
 }
-// The same pick for a quasi-random u, whose digits are too precious to spend on the choice
-// alone: `rescaled` gets u's position within the chosen triangle's slice of [0, 1), to
-// place the point on it.
-inline const Triangle& PickTriangleReusing(const Triangle* first, double u, float* rescaled) {
+// The same pick for a quasi-random u, whose digits are too precious to spend on the
+// choice alone: `rescaled` gets u's position within the chosen triangle's slice of [0,
+// 1), to place the point on it.
+inline const Triangle& PickTriangleReusing(const Triangle* first, double u,
+                                           float* rescaled) {
     const Triangle& t = PickTriangle(first, float(u));
     const double lo = &t == first ? 0.0 : (&t - 1)->cdf;
     *rescaled = float(std::min(0.99999994, (u - lo) / (t.cdf - lo)));
@@ -44,14 +45,15 @@ inline const Triangle& PickTriangleReusing(const Triangle* first, double u, floa
 // [0, 1), where that search would start; the slices' edges are multiples of 2^-k and so
 // exact in float and double, and the answer is bit for bit the binary search's.
 class CdfTable {
-public:
+  public:
     CdfTable() = default;
     explicit CdfTable(std::vector<double> cdf) : cdf_(std::move(cdf)) {
         while (bits_ < 16 && (size_t(1) << bits_) < 2 * cdf_.size()) ++bits_;
         guide_.resize((size_t(1) << bits_) + 1);
         for (size_t b = 0; b < guide_.size(); ++b) {
             const double edge = std::ldexp(double(b), -bits_);
-            guide_[b] = uint32_t(std::upper_bound(cdf_.begin(), cdf_.end(), edge) - cdf_.begin());
+            guide_[b] =
+                uint32_t(std::upper_bound(cdf_.begin(), cdf_.end(), edge) - cdf_.begin());
         }
     }
     size_t size() const { return cdf_.size(); }
@@ -63,7 +65,7 @@ public:
         return std::min(i, cdf_.size() - 1);
     }
 
-private:
+  private:
     std::vector<double> cdf_;
     std::vector<uint32_t> guide_;
     int bits_ = 0;
@@ -91,9 +93,9 @@ inline Vec3 UniformPointOnTriangle(const Triangle& t, float u1, float u2) {
     return t.tangent * x + Cross(t.normal, t.tangent) * y + t.normal * z;
 }
 
-// The same density from two numbers without rejection (Shirley and Chiu's concentric map of
-// the square onto the disk, then lifted): for stratified or quasi-random samples, whose
-// structure rejection would scramble.
+// The same density from two numbers without rejection (Shirley and Chiu's concentric map
+// of the square onto the disk, then lifted): for stratified or quasi-random samples,
+// whose structure rejection would scramble.
 inline Vec3 CosineDirection(const Triangle& t, float u1, float u2) {
     float a = 2 * u1 - 1, b = 2 * u2 - 1;
     float x = 0, y = 0;

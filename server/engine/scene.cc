@@ -38,7 +38,8 @@ double Norm(const DVec& v) { return std::sqrt(v.x * v.x + v.y * v.y + v.z * v.z)
 
 double MaxEdge(std::span<const Vec3> p) {
     double m = 0;
-    for (size_t i = 0; i < p.size(); ++i) m = std::max(m, Dist(p[i], p[(i + 1) % p.size()]));
+    for (size_t i = 0; i < p.size(); ++i)
+        m = std::max(m, Dist(p[i], p[(i + 1) % p.size()]));
     return m;
 }
 
@@ -62,9 +63,9 @@ double OffPlane(std::span<const Vec3> p, const DVec& n, double area) {
     DVec u{n.x / (2 * area), n.y / (2 * area), n.z / (2 * area)};
     double off = 0;
     for (const Vec3& v : p) {
-        off = std::max(off, std::abs((double(v.x) - p[0].x) * u.x +
-                                     (double(v.y) - p[0].y) * u.y +
-                                     (double(v.z) - p[0].z) * u.z));
+        off = std::max(
+            off, std::abs((double(v.x) - p[0].x) * u.x + (double(v.y) - p[0].y) * u.y +
+                          (double(v.z) - p[0].z) * u.z));
     }
     return off;
 }
@@ -135,7 +136,8 @@ void SplitFan(const std::vector<DVec>& poly, double max_edge, const AddPatch& ad
 }  // namespace
 
 size_t Scene::MemoryBytes() const {
-    return patches_.capacity() * sizeof(Patch) + triangles_.capacity() * sizeof(Triangle) +
+    return patches_.capacity() * sizeof(Patch) +
+           triangles_.capacity() * sizeof(Triangle) +
            triangle_patch_.capacity() * sizeof(uint32_t) +
            triangle_vertices_.capacity() * sizeof(std::array<uint32_t, 3>) +
            vertices_.capacity() * sizeof(Vec3) +
@@ -173,7 +175,8 @@ void SceneBuilder::AddFace(std::span<const Vec3> polygon, uint32_t material,
         if (!IsFinite(v)) ThrowInvalid(where + ": face has a vertex that is not finite");
     }
     // Convexity: every turn must agree with the face normal. Collinear vertices (zero
-    // turns) are allowed; a fold is not, because the fan split and the sampling assume it.
+    // turns) are allowed; a fold is not, because the fan split and the sampling assume
+    // it.
     DVec n = NewellNormal(polygon);
     double len = Norm(n);
     if (len > 0) {
@@ -185,8 +188,8 @@ void SceneBuilder::AddFace(std::span<const Vec3> polygon, uint32_t material,
             Vec3 c = Cross(a, b);
             double turn = (c.x * n.x + c.y * n.y + c.z * n.z) / len;
             if (turn < -1e-6 * scale * scale) {
-                ThrowInvalid(where + ": face is not convex (vertex " + std::to_string(i + 2) +
-                             " of " + std::to_string(k) +
+                ThrowInvalid(where + ": face is not convex (vertex " +
+                             std::to_string(i + 2) + " of " + std::to_string(k) +
                              " turns the wrong way); split it into convex faces");
             }
         }
@@ -207,7 +210,7 @@ struct SceneBuilder::FacePlan {
 // Appends patches to the scene being built: each patch's outline, its triangle fan with
 // what sampling needs, and its material's R and E.
 class SceneBuilder::PatchMaker {
-public:
+  public:
     PatchMaker(const std::vector<Material>& materials, size_t patch_count, Scene* s)
         : materials_(materials), s_(*s) {
         s_.patches_.reserve(patch_count);
@@ -238,7 +241,7 @@ public:
         s_.emission_.push_back(materials_[material].emission);
     }
 
-private:
+  private:
     // Adds the patch's triangle fan (collinear fan vertices add nothing) with each
     // triangle's cumulative area fraction; returns the patch's area.
     double AddFan(const std::vector<DVec>& poly, Patch* patch) {

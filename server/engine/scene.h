@@ -1,11 +1,12 @@
 // File: scene.h
-// The scene as the walks see it: patches (planar convex polygons, each split into a triangle
-// fan for sampling and ray casting), their reflectance R and emitted radiosity E, and what is
-// derived from them once (areas, powers, bounds). A Scene is immutable after SceneBuilder
-// builds it, so any number of concurrent solves may share one instance read-only.
+// The scene as the walks see it: patches (planar convex polygons, each split into a
+// triangle fan for sampling and ray casting), their reflectance R and emitted radiosity
+// E, and what is derived from them once (areas, powers, bounds). A Scene is immutable
+// after SceneBuilder builds it, so any number of concurrent solves may share one instance
+// read-only.
 //
-// Sidedness: patches are one-sided. A patch emits and reflects only into the hemisphere its
-// normal points to; the normal follows the right-hand rule over the vertex order
+// Sidedness: patches are one-sided. A patch emits and reflects only into the hemisphere
+// its normal points to; the normal follows the right-hand rule over the vertex order
 // (counter-clockwise seen from the front). A ray that reaches a patch from behind is
 // absorbed there: the path ends and the hit is counted as a back-face hit.
 #pragma once
@@ -32,20 +33,20 @@ struct Material {
 // the walk reads it at every bounce. Which patch it belongs to and its vertex indices are
 // kept apart (Scene::triangle_patch, Scene::triangle_vertices).
 struct alignas(64) Triangle {
-    Vec3 p0, e1, e2;            // point = p0 + u e1 + v e2, u, v >= 0, u + v <= 1
-    Vec3 normal;                // unit normal of the front side
-    Vec3 tangent;               // unit, in the plane; bitangent = normal x tangent
-    float cdf = 1;              // cumulative area fraction within the patch, ends at 1
+    Vec3 p0, e1, e2;  // point = p0 + u e1 + v e2, u, v >= 0, u + v <= 1
+    Vec3 normal;      // unit normal of the front side
+    Vec3 tangent;     // unit, in the plane; bitangent = normal x tangent
+    float cdf = 1;    // cumulative area fraction within the patch, ends at 1
 };
 static_assert(sizeof(Triangle) == 64);
 
 struct Patch {
-    uint32_t face = 0;       // index of the source face, 0-based, in input order
-    uint32_t material = 0;   // index into Scene::materials()
+    uint32_t face = 0;      // index of the source face, 0-based, in input order
+    uint32_t material = 0;  // index into Scene::materials()
     uint32_t first_triangle = 0, triangle_count = 0;
     uint32_t first_vertex = 0, vertex_count = 0;  // polygon outline in Scene::vertices()
-    float area = 0;          // m^2 (scene units squared)
-    Vec3 normal;             // unit normal of the front side (Newell's method)
+    float area = 0;                               // m^2 (scene units squared)
+    Vec3 normal;  // unit normal of the front side (Newell's method)
     Vec3 centroid;
 };
 
@@ -56,7 +57,7 @@ struct Camera {
 };
 
 class Scene {
-public:
+  public:
     const std::string& name() const { return name_; }
     size_t num_patches() const { return patches_.size(); }
     size_t num_faces() const { return num_faces_; }
@@ -96,10 +97,11 @@ public:
     size_t dropped_faces() const { return dropped_faces_; }
     const std::vector<std::string>& warnings() const { return warnings_; }
 
-    // Approximate resident bytes of this scene's own arrays (not counting the ray caster).
+    // Approximate resident bytes of this scene's own arrays (not counting the ray
+    // caster).
     size_t MemoryBytes() const;
 
-private:
+  private:
     friend class SceneBuilder;
     Scene() = default;
 
@@ -123,17 +125,19 @@ private:
 };
 
 struct BuildOptions {
-    // Split faces until no patch edge is longer than this (scene units); 0 = no subdivision.
+    // Split faces until no patch edge is longer than this (scene units); 0 = no
+    // subdivision.
     double max_edge = 0;
     // Refuse to build scenes with more patches than this.
     size_t max_patches = 20'000'000;
 };
 
-// Collects validated materials and faces, then builds a Scene or throws rad::Error. Errors
-// name the place they come from (`where`, e.g. "box.obj:12") and what is wrong; nothing is
-// built until every face has been checked, so a bad input never yields a partial scene.
+// Collects validated materials and faces, then builds a Scene or throws rad::Error.
+// Errors name the place they come from (`where`, e.g. "box.obj:12") and what is wrong;
+// nothing is built until every face has been checked, so a bad input never yields a
+// partial scene.
 class SceneBuilder {
-public:
+  public:
     explicit SceneBuilder(std::string name) : name_(std::move(name)) {}
 
     // Returns the material's index. Throws if R is outside [0,1) or E is negative or not
@@ -141,12 +145,13 @@ public:
     uint32_t AddMaterial(const Material& m, const std::string& where);
     // Adds one input face (a convex planar polygon, vertices counter-clockwise seen from
     // its front). The face index is the number of faces added before it.
-    void AddFace(std::span<const Vec3> polygon, uint32_t material, const std::string& where);
+    void AddFace(std::span<const Vec3> polygon, uint32_t material,
+                 const std::string& where);
     void SetCamera(const Camera& camera) { camera_ = camera; }
 
     Scene Build(const BuildOptions& options) &&;
 
-private:
+  private:
     struct PendingFace {
         uint32_t first_vertex, vertex_count, material;
         std::string where;

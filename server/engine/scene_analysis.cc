@@ -6,11 +6,13 @@
 
 namespace rad {
 
-SceneAnalysis::SceneAnalysis(const Scene& scene, const RayCaster& caster, size_t max_bytes)
+SceneAnalysis::SceneAnalysis(const Scene& scene, const RayCaster& caster,
+                             size_t max_bytes)
     : scene_(scene), caster_(caster), max_bytes_(max_bytes) {}
 
 uint32_t SceneAnalysis::PolicyRaysPerPatch(size_t patches) {
-    return uint32_t(std::clamp<double>(4e6 / double(std::max<size_t>(1, patches)), 16, 1024));
+    return uint32_t(
+        std::clamp<double>(4e6 / double(std::max<size_t>(1, patches)), 16, 1024));
 }
 
 const SparseRows& SceneAnalysis::FormFactorsOnce(std::unique_ptr<SparseRows>* slot,
@@ -47,7 +49,8 @@ std::vector<double> ReceivedImportance(const Scene& scene, const SparseRows& f,
     std::vector<double> v(n, 0.0), r(n);
     for (uint32_t i : region) v[i] = 1;
     for (size_t i = 0; i < n; ++i) r[i] = scene.reflectance(i).MaxComponent();
-    std::vector<double> importance = SolveNeumann(f, r, v, 1e-10, kMaxNeumannIterations, stop);
+    std::vector<double> importance =
+        SolveNeumann(f, r, v, 1e-10, kMaxNeumannIterations, stop);
     for (size_t i = 0; i < n; ++i) importance[i] -= v[i];
     return importance;
 }

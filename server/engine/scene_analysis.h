@@ -22,22 +22,22 @@
 #include <vector>
 
 #include "engine/linear_solve.h"
-#include "engine/sparse_form_factors.h"
 #include "engine/ray_caster.h"
 #include "engine/scene.h"
+#include "engine/sparse_form_factors.h"
 #include "engine/survival.h"
 
 namespace rad {
 
-// The received importance I - V per patch (largest channel of R), with I = V + diag(R) F I
-// and V = 1 on `region`: what a particle that survives at a patch can still add to the
+// The received importance I - V per patch (largest channel of R), with I = V + diag(R) F
+// I and V = 1 on `region`: what a particle that survives at a patch can still add to the
 // region (the paper's shooting policy for a region of interest).
 std::vector<double> ReceivedImportance(const Scene& scene, const SparseRows& f,
                                        std::span<const uint32_t> region,
                                        std::stop_token stop = {});
 
 class SceneAnalysis {
-public:
+  public:
     // `max_bytes` bounds each sparse F (FormFactorOptions::max_bytes).
     SceneAnalysis(const Scene& scene, const RayCaster& caster,
                   size_t max_bytes = size_t(4) << 30);
@@ -65,7 +65,7 @@ public:
     // Bytes held by what has been computed so far.
     size_t MemoryBytes() const;
 
-private:
+  private:
     const SparseRows& FormFactorsOnce(std::unique_ptr<SparseRows>* slot, std::mutex* mu,
                                       uint32_t rays_per_patch, std::stop_token stop);
 

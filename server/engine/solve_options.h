@@ -1,8 +1,8 @@
 // File: solve_options.h
 // What a progressive solve is asked to do and what it reports, as plain data shared by
-// every front end: the offline command fills SolveOptions from its flags, the service from
-// a StartSolve request, and both present a SolveProgress the same way. The solve itself is
-// ProgressiveSolve (progressive_solve.h).
+// every front end: the offline command fills SolveOptions from its flags, the service
+// from a StartSolve request, and both present a SolveProgress the same way. The solve
+// itself is ProgressiveSolve (progressive_solve.h).
 #pragma once
 
 #include <cstdint>
@@ -17,16 +17,16 @@ namespace rad {
 // When a solve stops by itself; zero fields are rules not in force.
 struct StoppingRule {
     uint64_t max_paths = 0;
-    double max_seconds = 0;             // running seconds (time paused does not count)
-    double target_relative_error = 0;   // of SolveProgress::relative_error
+    double max_seconds = 0;            // running seconds (time paused does not count)
+    double target_relative_error = 0;  // of SolveProgress::relative_error
     bool any() const {
         return max_paths > 0 || max_seconds > 0 || target_relative_error > 0;
     }
 };
 
 struct SolveOptions {
-    // Estimator, starts, transition and seed. start_patches is filled from `region` by the
-    // solve (gathering starts only there); leave it empty.
+    // Estimator, starts, transition and seed. start_patches is filled from `region` by
+    // the solve (gathering starts only there); leave it empty.
     WalkOptions walk;
     // The survival policy as parsed (PolicySpec::Parse); a file:PATH policy may be read
     // by the front end into a kArray spec so that a remote solve gets the same values.
@@ -45,9 +45,9 @@ struct SolveOptions {
 struct VarianceVerdict {
     bool pending = true;  // the check is still running; the fields below are not set yet
     double rho = 0, rho_fourth = 0;
-    bool estimated = false;    // radii estimated on a sparse F, not the per-patch bounds
-    bool unreliable = false;   // the reported variance cannot be trusted
-    std::string warning;       // empty unless `unreliable`
+    bool estimated = false;   // radii estimated on a sparse F, not the per-patch bounds
+    bool unreliable = false;  // the reported variance cannot be trusted
+    std::string warning;      // empty unless `unreliable`
     bool variance_exists() const { return rho < 1; }
     bool estimate_reliable() const { return rho_fourth < 1; }
 };
@@ -64,7 +64,7 @@ struct SolveProgress {
     double region_relative_error = 0;
     std::string region;  // the region in force, as given
     size_t region_patches = 0;
-    std::string policy;  // the policy in force, e.g. "constant:0.5, clamped"
+    std::string policy;         // the policy in force, e.g. "constant:0.5, clamped"
     double ratio_ave = 0;       // (R^2/alpha)_ave of the policy in force
     uint32_t policy_epoch = 0;  // 0 for the first policy, +1 for every change
     uint64_t epoch_paths = 0;   // paths played in this epoch

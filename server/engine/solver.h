@@ -21,17 +21,18 @@
 namespace rad {
 
 class Solver {
-public:
+  public:
     Solver(const Scene& scene, const RayCaster& caster, const WalkOptions& options,
            SurvivalPolicy policy);
 
-    // Plays the next `paths` paths (path indices continue from the previous batch). Returns
-    // the number played, fewer only if `stop` was requested.
+    // Plays the next `paths` paths (path indices continue from the previous batch).
+    // Returns the number played, fewer only if `stop` was requested.
     uint64_t RunBatch(uint64_t paths, std::stop_token stop = {},
                       const std::function<void(uint64_t)>& on_chunk = {});
 
-    // Replaces the survival policy from the next batch on. Samples already taken are kept:
-    // every policy's paths are unbiased for the same b, so they pool (accumulator.h).
+    // Replaces the survival policy from the next batch on. Samples already taken are
+    // kept: every policy's paths are unbiased for the same b, so they pool
+    // (accumulator.h).
     void SetPolicy(SurvivalPolicy policy);
     // Replaces the estimator (or its starts, region, transition) from the next batch on;
     // the samples pool as above. Path indices go on from where they were.
@@ -50,7 +51,7 @@ public:
     std::vector<RgbD> ReflectedEstimate() const;
     std::vector<PatchResult> Results() const;
 
-private:
+  private:
     const Scene& scene_;
     const RayCaster& caster_;
     std::unique_ptr<Walker> walker_;

@@ -17,18 +17,21 @@ bool ParseDouble(std::string_view s, double* v) {
     return ec == std::errc() && ptr == s.data() + s.size() && std::isfinite(*v);
 }
 
-
 // The lowest alpha an adaptive policy gives a patch: R^(4/3) + eps keeps R^4/alpha^3 < 1
-// patch by patch, which bounds the fourth moment as R^2/alpha < 1 bounds the second, so the
-// variance the solve reports stays trustworthy. (With only R^2 + eps, a nearly closed room
-// of high R can push rho(diag(R^4/alpha^3) F) past 1, and the sample variance then jumps
-// from seed to seed.)
-double AdaptiveFloor(double r) { return std::min(1.0, std::pow(r, 4.0 / 3.0) + kClampEpsilon); }
+// patch by patch, which bounds the fourth moment as R^2/alpha < 1 bounds the second, so
+// the variance the solve reports stays trustworthy. (With only R^2 + eps, a nearly closed
+// room of high R can push rho(diag(R^4/alpha^3) F) past 1, and the sample variance then
+// jumps from seed to seed.)
+double AdaptiveFloor(double r) {
+    return std::min(1.0, std::pow(r, 4.0 / 3.0) + kClampEpsilon);
+}
 
 // alpha_i = clamp(c q_i, AdaptiveFloor(R_i), 1), with the one free constant c chosen so
-// that the area-average alpha equals the area-average R: survival moves to where q is high
-// at the same mean cost per path as alpha = R (plain q / max q starves most of the scene).
-std::vector<float> ScaleToMeanReflectance(const Scene& scene, const std::vector<double>& q,
+// that the area-average alpha equals the area-average R: survival moves to where q is
+// high at the same mean cost per path as alpha = R (plain q / max q starves most of the
+// scene).
+std::vector<float> ScaleToMeanReflectance(const Scene& scene,
+                                          const std::vector<double>& q,
                                           const PolicySpec& spec) {
     const size_t n = scene.num_patches();
     double top = 0, target = 0;
@@ -71,18 +74,20 @@ std::vector<double> AdaptiveInput(const Scene& scene, const PolicySpec& spec,
     std::vector<double> q(n);
     if (spec.kind == PolicySpec::Kind::kImportanceDriven) {
         if (!context.importance || context.importance->size() != n) {
-            throw Error(ErrorCode::kFailedPrecondition,
-                        "policy '" + spec.text +
-                            "' needs the received importance of its region, solved on the "
-                            "scene's form factors");
+            throw Error(
+                ErrorCode::kFailedPrecondition,
+                "policy '" + spec.text +
+                    "' needs the received importance of its region, solved on the "
+                    "scene's form factors");
         }
         return *context.importance;
     }
     if (!context.reflected || context.reflected->size() != n) {
-        throw Error(ErrorCode::kFailedPrecondition,
-                    "policy '" + spec.text +
-                        "' needs a coarse solution: give one as radiosity-driven:RESULT.csv, or "
-                        "switch to it during a solve that already has samples");
+        throw Error(
+            ErrorCode::kFailedPrecondition,
+            "policy '" + spec.text +
+                "' needs a coarse solution: give one as radiosity-driven:RESULT.csv, or "
+                "switch to it during a solve that already has samples");
     }
     for (size_t i = 0; i < n; ++i) q[i] = (*context.reflected)[i].MaxComponent();
     return q;
@@ -102,8 +107,8 @@ std::vector<float> ReadPolicyFile(const std::string& path) {
         while (tokens >> token) {
             double v;
             if (!ParseDouble(token, &v)) {
-                ThrowInvalid("policy file " + path + ":" + std::to_string(number) + ": '" +
-                             token + "' is not a finite number");
+                ThrowInvalid("policy file " + path + ":" + std::to_string(number) +
+                             ": '" + token + "' is not a finite number");
             }
             values.push_back(float(v));
         }
@@ -124,8 +129,10 @@ PolicySpec PolicySpec::Parse(std::string_view text) {
         spec.kind = Kind::kReflectance;
     } else if (name == "constant") {
         spec.kind = Kind::kConstant;
-        if (!ParseDouble(arg, &spec.constant) || !(spec.constant > 0 && spec.constant <= 1)) {
-            ThrowInvalid("policy '" + spec.text + "': C must be a number in (0, 1]" + usage);
+        if (!ParseDouble(arg, &spec.constant) ||
+            !(spec.constant > 0 && spec.constant <= 1)) {
+            ThrowInvalid("policy '" + spec.text + "': C must be a number in (0, 1]" +
+                         usage);
         }
     } else if (name == "infinite") {
         spec.kind = Kind::kInfinite;
@@ -186,15 +193,17 @@ SurvivalPolicy MakeSurvivalPolicy(const Scene& scene, const PolicySpec& spec, bo
             break;
         case PolicySpec::Kind::kFile:
         case PolicySpec::Kind::kArray: {
-            std::vector<float> values =
-                spec.kind == PolicySpec::Kind::kFile ? ReadPolicyFile(spec.path) : spec.values;
+            std::vector<float> values = spec.kind == PolicySpec::Kind::kFile
+                                            ? ReadPolicyFile(spec.path)
+                                            : spec.values;
             const std::string what = spec.kind == PolicySpec::Kind::kFile
                                          ? "policy file " + spec.path
                                          : std::string("per-patch policy");
             if (values.size() != n) {
-                ThrowInvalid(what + ": has " + std::to_string(values.size()) +
-                             " values; the scene has " + std::to_string(n) +
-                             " patches (one survival probability per patch, in patch order)");
+                ThrowInvalid(
+                    what + ": has " + std::to_string(values.size()) +
+                    " values; the scene has " + std::to_string(n) +
+                    " patches (one survival probability per patch, in patch order)");
             }
             for (size_t i = 0; i < n; ++i) {
                 if (!(values[i] > 0 && values[i] <= 1)) {

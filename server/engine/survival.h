@@ -1,12 +1,12 @@
 // File: survival.h
-// Survival ("not absorption") probabilities alpha_i, one scalar per patch (README.md, "The
-// method"). After arriving at patch i a path goes on with probability alpha_i and its weight
-// is multiplied by R_i / alpha_i per channel.
+// Survival ("not absorption") probabilities alpha_i, one scalar per patch (README.md,
+// "The method"). After arriving at patch i a path goes on with probability alpha_i and
+// its weight is multiplied by R_i / alpha_i per channel.
 //
 // The scalar R used wherever a policy needs one (alpha = R, the clamp, R^2/alpha) is the
 // largest of the three channels. With alpha >= max R the per-channel weight factor
-// R_c/alpha never exceeds 1, so no channel's weight can grow along a path, and R^2/alpha for
-// the worst channel is the one that decides whether the variance exists.
+// R_c/alpha never exceeds 1, so no channel's weight can grow along a path, and R^2/alpha
+// for the worst channel is the one that decides whether the variance exists.
 #pragma once
 
 #include <cstdint>
@@ -29,12 +29,12 @@ struct PolicySpec {
         kImportanceDriven,  // alpha proportional to received importance (shooting)
     };
     Kind kind = Kind::kReflectance;
-    double constant = 0;          // kConstant
-    uint32_t max_length = 0;      // kInfinite: rays per path at most
-    std::string path;             // kFile; kRadiosityDriven: a result CSV (or empty)
-    std::string region;           // kImportanceDriven: the region of interest
-    std::vector<float> values;    // kArray (and kFile once read): one alpha per patch
-    std::string text;             // as the user wrote it, for messages
+    double constant = 0;        // kConstant
+    uint32_t max_length = 0;    // kInfinite: rays per path at most
+    std::string path;           // kFile; kRadiosityDriven: a result CSV (or empty)
+    std::string region;         // kImportanceDriven: the region of interest
+    std::vector<float> values;  // kArray (and kFile once read): one alpha per patch
+    std::string text;           // as the user wrote it, for messages
 
     // Parses reflectance | constant:C | infinite:L | file:PATH | radiosity-driven[:CSV] |
     // importance-driven:REGION; throws rad::Error.
@@ -63,13 +63,13 @@ inline constexpr float kClampEpsilon = 1e-3f;
 inline constexpr double kRatioWarning = 0.9;
 
 struct SurvivalPolicy {
-    std::string description;            // e.g. "constant:0.3, clamped"
-    std::vector<float> alpha;           // per patch, in [0, 1]; 0 only where R = 0
-    std::vector<Rgb> weight_factor;     // per patch, R_i / alpha_i (0 where alpha_i = 0)
-    uint32_t max_length = 0;            // rays per path at most; 0 = no cap
+    std::string description;         // e.g. "constant:0.3, clamped"
+    std::vector<float> alpha;        // per patch, in [0, 1]; 0 only where R = 0
+    std::vector<Rgb> weight_factor;  // per patch, R_i / alpha_i (0 where alpha_i = 0)
+    uint32_t max_length = 0;         // rays per path at most; 0 = no cap
     bool clamp = true;
-    size_t clamped_patches = 0;         // patches the clamp raised
-    double ratio_ave = 0;               // (R^2/alpha)_ave, area-weighted, R = max channel
+    size_t clamped_patches = 0;  // patches the clamp raised
+    double ratio_ave = 0;        // (R^2/alpha)_ave, area-weighted, R = max channel
 
     // A length cap cuts off part of the Neumann series, so the estimate is biased low.
     bool biased() const { return max_length > 0; }
@@ -82,15 +82,15 @@ struct SurvivalPolicy {
 // value that is not a number (range checks are MakeSurvivalPolicy's).
 std::vector<float> ReadPolicyFile(const std::string& path);
 
-// Evaluates `spec` on `scene`. A patch with R = 0 always gets alpha = 0: its weight factor is
-// zero, so ending the path there changes no score. Throws rad::Error for values outside
-// (0, 1], a file that does not hold one value per patch, and the like.
+// Evaluates `spec` on `scene`. A patch with R = 0 always gets alpha = 0: its weight
+// factor is zero, so ending the path there changes no score. Throws rad::Error for values
+// outside (0, 1], a file that does not hold one value per patch, and the like.
 //
 // The adaptive policies (radiosity-driven, importance-driven) set alpha_i proportional to
 // q_i, the coarse reflected radiosity or the received importance I - V (largest channel),
-// kept in [R_i^(4/3) + eps, 1] whatever `clamp` (so that both the variance and its estimate
-// exist), with the constant of proportionality chosen so that the area-average alpha equals
-// that of alpha = R (the same mean cost per path).
+// kept in [R_i^(4/3) + eps, 1] whatever `clamp` (so that both the variance and its
+// estimate exist), with the constant of proportionality chosen so that the area-average
+// alpha equals that of alpha = R (the same mean cost per path).
 SurvivalPolicy MakeSurvivalPolicy(const Scene& scene, const PolicySpec& spec, bool clamp,
                                   const PolicyContext& context = {});
 

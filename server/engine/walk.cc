@@ -1,10 +1,10 @@
 #include "engine/walk.h"
 
+#include <pmmintrin.h>
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_pipeline.h>
 #include <tbb/task_arena.h>
 #include <xmmintrin.h>
-#include <pmmintrin.h>
 
 #include <algorithm>
 #include <array>
@@ -29,17 +29,18 @@ void WalkStats::Merge(const WalkStats& o) {
 
 namespace {
 
-// Flush-to-zero and denormals-are-zero while tracing (Embree's advice for speed), restoring
-// the thread's previous mode afterwards so that nothing else on a pool thread changes.
+// Flush-to-zero and denormals-are-zero while tracing (Embree's advice for speed),
+// restoring the thread's previous mode afterwards so that nothing else on a pool thread
+// changes.
 class FlushDenormals {
-public:
+  public:
     FlushDenormals() : saved_(_mm_getcsr()) {
         _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
         _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
     }
     ~FlushDenormals() { _mm_setcsr(saved_); }
 
-private:
+  private:
     unsigned saved_;
 };
 
@@ -51,7 +52,8 @@ struct PathScore {
 
 // What one chunk of paths produced: per patch touched, the chunk's sums in path order
 // (starting from the accumulator's open sums when the chunk continues an open block).
-// Results of chunks played at the same time on different threads never share a cache line.
+// Results of chunks played at the same time on different threads never share a cache
+// line.
 struct alignas(64) ChunkResult {
     std::vector<BlockEntry> entries;
     bool closes_block = false;
@@ -64,7 +66,7 @@ struct alignas(64) ChunkResult {
 // forgetting every patch costs nothing. Stamp and index share 8 bytes: a lookup, and the
 // Set() after it, is at most one cache miss.
 class PatchIndex {
-public:
+  public:
     static constexpr uint32_t kNone = ~0u;
 
     // Forgets every patch (and sizes the array on first use).
@@ -85,7 +87,7 @@ public:
     void Set(uint32_t patch, uint32_t index) { slots_[patch] = Slot{serial_, index}; }
     void Prefetch(uint32_t patch) const { __builtin_prefetch(&slots_[patch], 1); }
 
-private:
+  private:
     struct Slot {
         uint32_t serial = 0, index = 0;
     };
@@ -95,11 +97,11 @@ private:
 
 // The chunk's entries, one per patch touched, found through a PatchIndex.
 class ChunkSlots {
-public:
+  public:
     void Begin(size_t num_patches) { index_.Reset(num_patches); }
-    // Adds one path's score for `patch` (and `paths` gathering paths) to the chunk's entry
-    // for it. A new entry, which starts from `init`'s open sums, is written once with the
-    // score already added: in a large scene nearly every entry is new.
+    // Adds one path's score for `patch` (and `paths` gathering paths) to the chunk's
+    // entry for it. A new entry, which starts from `init`'s open sums, is written once
+    // with the score already added: in a large scene nearly every entry is new.
     [[gnu::always_inline]] void Add(uint32_t patch, uint32_t paths, const RgbD& score,
                                     ChunkResult* out, const Accumulator* init) {
         const uint32_t k = index_.Get(patch);
@@ -122,7 +124,7 @@ public:
     }
     void Prefetch(uint32_t patch) const { index_.Prefetch(patch); }
 
-private:
+  private:
     PatchIndex index_;
 };
 
@@ -132,7 +134,7 @@ private:
 // thread the first time it is needed. The list keeps its own length so that appending is
 // a store, not a call.
 class PathScores {
-public:
+  public:
     void Begin() {
         size_ = 0;
         dense_ = false;
@@ -161,13 +163,16 @@ public:
     std::span<const PathScore> list() const { return {list_.data(), size_}; }
     void Resize(size_t num_patches) { num_patches_ = num_patches; }
 
-private:
+  private:
     static constexpr size_t kListLimit = 24;
     [[gnu::always_inline]] void Append(uint32_t patch, const RgbD& s) {
-        if (size_ == list_.size()) [[unlikely]] Grow();
+        if (size_ == list_.size()) [[unlikely]]
+            Grow();
         list_[size_++] = PathScore{patch, s};
     }
-    [[gnu::noinline]] void Grow() { list_.resize(std::max<size_t>(2 * size_, 2 * kListLimit)); }
+    [[gnu::noinline]] void Grow() {
+        list_.resize(std::max<size_t>(2 * size_, 2 * kListLimit));
+    }
     void GoDense() {
         index_.Reset(num_patches_);
         for (size_t k = 0; k < size_; ++k) index_.Set(list_[k].patch, uint32_t(k));
@@ -181,26 +186,28 @@ private:
 };
 
 // What the walk reads at every hit of a triangle: its patch's data, copied into one
-// 32-byte record per triangle. Indexed by the hit triangle itself, it is fetched at the same
-// time as the triangles the next ray leaves from, rather than after a patch lookup.
+// 32-byte record per triangle. Indexed by the hit triangle itself, it is fetched at the
+// same time as the triangles the next ray leaves from, rather than after a patch lookup.
 struct alignas(32) WalkTriangle {
-    float alpha;          // survival probability of the patch
-    Rgb weight_factor;    // R / alpha
-    Rgb score_factor;     // shooting: R / A (score = w R / A); gathering: E (score = w E)
+    float alpha;        // survival probability of the patch
+    Rgb weight_factor;  // R / alpha
+    Rgb score_factor;   // shooting: R / A (score = w R / A); gathering: E (score = w E)
     uint32_t first_triangle;  // of the patch
 };
 static_assert(sizeof(WalkTriangle) == 32);
 
-// Paths a thread keeps in flight in a large scene. After a ray is cast, the path needs the
-// hit triangle's record and the triangles its next ray leaves from, which are then not in
-// cache. Their fetch is started at once, and the thread casts the other paths' rays before
-// it comes back, so that the misses overlap ray casting instead of stalling the thread.
-// A scene whose data fits in cache is played one path at a time, which costs less.
+// Paths a thread keeps in flight in a large scene. After a ray is cast, the path needs
+// the hit triangle's record and the triangles its next ray leaves from, which are then
+// not in cache. Their fetch is started at once, and the thread casts the other paths'
+// rays before it comes back, so that the misses overlap ray casting instead of stalling
+// the thread. A scene whose data fits in cache is played one path at a time, which costs
+// less.
 inline constexpr size_t kLaneFootprint = size_t(4) << 20;  // bytes
 
 // How one path of a chunk ended, kept until the chunk's paths are summed in index order.
 struct PathOutcome {
-    uint32_t first_score = 0, num_scores = 0;  // shooting: its span of ChunkScratch::scores
+    uint32_t first_score = 0,
+             num_scores = 0;  // shooting: its span of ChunkScratch::scores
     bool escaped = false;
     RgbD escaped_weight;
     RgbD total;          // gathering: the path's score for its start patch
@@ -218,11 +225,12 @@ struct ChunkScratch {
 }  // namespace
 
 struct Walker::Impl {
-    // Shooting: sources by power, as a CDF over the emitters, and each one's start weight.
+    // Shooting: sources by power, as a CDF over the emitters, and each one's start
+    // weight.
     CdfTable sources;
-    std::vector<RgbD> source_weight;  // Phi_s / p_s per channel
+    std::vector<RgbD> source_weight;        // Phi_s / p_s per channel
     std::vector<uint32_t> source_triangle;  // each source's first triangle
-    HugeVector<WalkTriangle> records;  // per triangle
+    HugeVector<WalkTriangle> records;       // per triangle
     tbb::enumerable_thread_specific<ChunkScratch> scratch;
     // Chunk results already merged, kept for reuse so that their entry arrays need not
     // grow again for every chunk. Taken and returned once per chunk.
@@ -251,7 +259,8 @@ Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& o
     // measurement, from about 10,000 patches of the Cornell box on; below, one at a time
     // is up to 5% faster.
     const size_t footprint =
-        triangle_patch.size() * (sizeof(Triangle) + sizeof(WalkTriangle) + sizeof(uint32_t)) +
+        triangle_patch.size() *
+            (sizeof(Triangle) + sizeof(WalkTriangle) + sizeof(uint32_t)) +
         caster.MemoryBytes();
     if (options.lanes == 0) {
         lanes_ = footprint > kLaneFootprint ? kMaxLanes : 1;
@@ -259,13 +268,14 @@ Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& o
         lanes_ = options.lanes;
     } else {
         throw Error(ErrorCode::kInvalidArgument,
-                    "paths in flight per thread must be 1 or " + std::to_string(kMaxLanes) +
-                        ", not " + std::to_string(options.lanes));
+                    "paths in flight per thread must be 1 or " +
+                        std::to_string(kMaxLanes) + ", not " +
+                        std::to_string(options.lanes));
     }
 
     if (options.estimator == Estimator::kShooting) {
-        // p_s = Phi_s / Phi_T with the channels' powers summed: one path carries all three
-        // channels, and its start weight Phi_s / p_s makes every channel unbiased.
+        // p_s = Phi_s / Phi_T with the channels' powers summed: one path carries all
+        // three channels, and its start weight Phi_s / p_s makes every channel unbiased.
         double total = 0;
         for (uint32_t s : scene.emitters()) total += scene.power(s).Sum();
         std::vector<double> cdf;
@@ -284,7 +294,8 @@ Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& o
         // to area, rounded, and at least 1 (so every patch gets an estimate).
         std::vector<char> starts(n, options.start_patches.empty() ? 1 : 0);
         for (uint32_t i : options.start_patches) {
-            if (i >= n) throw Error(ErrorCode::kInvalidArgument, "start patch out of range");
+            if (i >= n)
+                throw Error(ErrorCode::kInvalidArgument, "start patch out of range");
             starts[i] = 1;
         }
         sweep_offsets_.resize(n + 1, 0);
@@ -345,26 +356,31 @@ struct Lane {
     Pcg32 rng{0, 0};
     Ray ray;
     Hit hit;
-    const Triangle* tri = nullptr;  // the triangle the ray left from
+    const Triangle* tri = nullptr;    // the triangle the ray left from
     const Triangle* start = nullptr;  // a ray to launch: its patch's first triangle
-    RgbD w;                         // the path's weight, carried by the ray
-    RgbD total;                     // gathering: the path's score so far
-    uint32_t length = 0;            // rays cast
-    uint32_t slot = 0;              // path index within the chunk
+    RgbD w;                           // the path's weight, carried by the ray
+    RgbD total;                       // gathering: the path's score so far
+    uint32_t length = 0;              // rays cast
+    uint32_t slot = 0;                // path index within the chunk
 };
 
 // Plays the paths [c0, c1) of one chunk (the walks of walk.h), kLanes at a time, and adds
 // what each path scored to `out` in path order. Each path has its own random stream and
-// the interleaving only decides when its steps run, so what a path does, and the sums, are
-// those of playing the paths one after another.
+// the interleaving only decides when its steps run, so what a path does, and the sums,
+// are those of playing the paths one after another.
 template <bool kShooting, Transition kTransition, int kLanes>
 class ChunkPlayer {
     static_assert(kLanes >= 1 && kLanes <= kMaxLanes);
 
-public:
+  public:
     ChunkPlayer(const WalkContext& ctx, const Walker& walker, ChunkScratch& scratch,
                 ChunkResult* out, const Accumulator* init, const std::stop_token& stop)
-        : ctx_(ctx), walker_(walker), scratch_(scratch), out_(out), init_(init), stop_(stop) {}
+        : ctx_(ctx),
+          walker_(walker),
+          scratch_(scratch),
+          out_(out),
+          init_(init),
+          stop_(stop) {}
 
     // Returns the end of the paths played: c1, or less if a stop was seen.
     uint64_t Play(uint64_t c0, uint64_t c1) {
@@ -394,12 +410,14 @@ public:
             // In path order; in a large scene the patches' slots are fetched a few paths
             // ahead, so that their misses overlap.
             constexpr size_t kAhead = 4;
-            const std::span<const PathOutcome> outcomes(scratch_.outcomes.data(), end_ - c0);
+            const std::span<const PathOutcome> outcomes(scratch_.outcomes.data(),
+                                                        end_ - c0);
             const std::span<const PathScore> scores(scratch_.scores);
             for (size_t i = 0; i < outcomes.size(); ++i) {
                 if (kShooting && i + kAhead < outcomes.size()) {
                     const PathOutcome& o = outcomes[i + kAhead];
-                    for (const PathScore& e : scores.subspan(o.first_score, o.num_scores)) {
+                    for (const PathScore& e :
+                         scores.subspan(o.first_score, o.num_scores)) {
                         scratch_.slots.Prefetch(e.patch);
                     }
                 }
@@ -411,7 +429,7 @@ public:
         return end_;
     }
 
-private:
+  private:
     // Starts the chunk's next path that casts a ray in `lane`; false when none is left.
     // With several lanes the start patch's triangles are only fetched here, and the path
     // is launched at the lane's next step.
@@ -477,14 +495,14 @@ private:
         if (lane.hit.miss()) return;
         const uint32_t t = lane.hit.triangle;
         // In a large scene (several lanes) these lines are seldom read again before they
-        // would leave the caches: fetch them non-temporally, so that they displace less of
-        // the BVH, which the other rays need.
+        // would leave the caches: fetch them non-temporally, so that they displace less
+        // of the BVH, which the other rays need.
         constexpr int kLocality = kLanes > 1 ? 0 : 3;
         __builtin_prefetch(ctx_.records + t, 0, kLocality);
         __builtin_prefetch(ctx_.triangle_patch + t);
         // The next ray leaves from the hit patch's triangles, stored next to the hit one.
-        // A discrete walk fetches the hit triangle's aligned pair, which is the whole patch
-        // for a quad at an even index (every quad, in a scene of quads).
+        // A discrete walk fetches the hit triangle's aligned pair, which is the whole
+        // patch for a quad at an even index (every quad, in a scene of quads).
         if constexpr (kTransition == Transition::kDiscrete) {
             __builtin_prefetch(ctx_.triangles + (t & ~1u), 0, kLocality);
             __builtin_prefetch(ctx_.triangles + (t | 1u), 0, kLocality);
@@ -493,8 +511,8 @@ private:
         }
     }
 
-    // Scores the lane's hit, plays the survival test there and, if the path goes on, casts
-    // its next ray. False when the path has ended.
+    // Scores the lane's hit, plays the survival test there and, if the path goes on,
+    // casts its next ray. False when the path has ended.
     bool Step(Lane& lane, int k) {
         if constexpr (kLanes > 1) {
             if (lane.start != nullptr) {
@@ -548,8 +566,8 @@ private:
         }
     }
 
-    // The path of `lane` has ended. With one lane, paths end in index order and are summed
-    // at once; otherwise what they scored is kept until the chunk is summed.
+    // The path of `lane` has ended. With one lane, paths end in index order and are
+    // summed at once; otherwise what they scored is kept until the chunk is summed.
     void Finish(const Lane& lane, int k) {
         PathOutcome& o = Outcome(lane);
         if constexpr (!kShooting) o.total = lane.total;
@@ -590,9 +608,11 @@ private:
 }  // namespace
 
 uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats* stats,
-                     std::stop_token stop, const std::function<void(uint64_t)>& on_chunk) {
+                     std::stop_token stop,
+                     const std::function<void(uint64_t)>& on_chunk) {
     if (acc->size() != scene_.num_patches()) {
-        throw Error(ErrorCode::kInternal, "walker: the accumulator does not fit the scene");
+        throw Error(ErrorCode::kInternal,
+                    "walker: the accumulator does not fit the scene");
     }
     const uint64_t end = first + count;
     uint64_t next = first;
@@ -624,15 +644,15 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
         }
         if (!result) result = std::make_unique<ChunkResult>();
         result->entries.clear();
-        // Only a batch's first chunk can continue a block; the accumulator's open sums are
-        // not touched until that chunk is merged, so reading them here is safe.
+        // Only a batch's first chunk can continue a block; the accumulator's open sums
+        // are not touched until that chunk is merged, so reading them here is safe.
         const Accumulator* init = c0 % kChunkPaths != 0 ? acc : nullptr;
         ChunkScratch& scratch = impl.scratch.local();
         for (PathScores& s : scratch.lane_scores) s.Resize(scene_.num_patches());
         auto play = [&]<bool kShooting, Transition kTransition>() {
             if (lanes_ > 1) {
-                return ChunkPlayer<kShooting, kTransition, kMaxLanes>(ctx, *this, scratch,
-                                                                      result.get(), init, stop)
+                return ChunkPlayer<kShooting, kTransition, kMaxLanes>(
+                           ctx, *this, scratch, result.get(), init, stop)
                     .Play(c0, c1);
             } else {
                 return ChunkPlayer<kShooting, kTransition, 1>(ctx, *this, scratch,
@@ -642,11 +662,13 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
         };
         uint64_t played_end;
         if (shooting) {
-            played_end = continuous ? play.template operator()<true, Transition::kContinuous>()
-                                    : play.template operator()<true, Transition::kDiscrete>();
+            played_end = continuous
+                             ? play.template operator()<true, Transition::kContinuous>()
+                             : play.template operator()<true, Transition::kDiscrete>();
         } else {
-            played_end = continuous ? play.template operator()<false, Transition::kContinuous>()
-                                    : play.template operator()<false, Transition::kDiscrete>();
+            played_end = continuous
+                             ? play.template operator()<false, Transition::kContinuous>()
+                             : play.template operator()<false, Transition::kDiscrete>();
         }
         // A chunk cut by a stop leaves its block open, as the end of a batch would.
         result->cut = played_end != c1;

@@ -1,20 +1,21 @@
 // File: walk.h
-// The random walks of the paper (README.md, "The method") and the parallel batch runner that plays them.
+// The random walks of the paper (README.md, "The method") and the parallel batch runner
+// that plays them.
 //
 // Shooting (collision estimator): a path leaves a source s drawn with probability p_s
-// proportional to its power (summed over the channels) with weight w = Phi_s / p_s, and at
-// every hit of patch i scores w R_i / A_i to b_i before the survival test at i.
-// Gathering: a path for patch i leaves i with weight w = R_i, scores w E_j at every hit of
-// patch j, then plays the survival test at j; its total is an estimate of b_i.
+// proportional to its power (summed over the channels) with weight w = Phi_s / p_s, and
+// at every hit of patch i scores w R_i / A_i to b_i before the survival test at i.
+// Gathering: a path for patch i leaves i with weight w = R_i, scores w E_j at every hit
+// of patch j, then plays the survival test at j; its total is an estimate of b_i.
 //
-// Paths run in chunks: the accumulator's blocks of kChunkPaths consecutive path indices (or
-// the part of one that a batch covers, or that a stop cut short). A chunk is played by one
-// thread with its own scratch, one path at a time or, in a large scene, kMaxLanes paths
-// interleaved so that one path's cache misses overlap the others' ray casts; either way it
-// sums, path by path in index order, what its paths add to each patch. Chunks are merged
-// into the accumulator strictly in index order, one entry per patch touched.
-// With each path's random stream a function of (seed, path index) only, the sums are those
-// of one thread playing every path in order: the same, bit for bit, for any thread count and
+// Paths run in chunks: the accumulator's blocks of kChunkPaths consecutive path indices
+// (or the part of one that a batch covers, or that a stop cut short). A chunk is played
+// by one thread with its own scratch, one path at a time or, in a large scene, kMaxLanes
+// paths interleaved so that one path's cache misses overlap the others' ray casts; either
+// way it sums, path by path in index order, what its paths add to each patch. Chunks are
+// merged into the accumulator strictly in index order, one entry per patch touched. With
+// each path's random stream a function of (seed, path index) only, the sums are those of
+// one thread playing every path in order: the same, bit for bit, for any thread count and
 // any split into batches.
 #pragma once
 
@@ -35,24 +36,24 @@ namespace rad {
 struct WalkStats {
     uint64_t paths = 0;
     uint64_t rays = 0;
-    uint64_t escaped = 0;      // rays that left the scene (open scenes)
-    uint64_t back_faces = 0;   // rays that reached a patch from behind (absorbed there)
-    uint64_t truncated = 0;    // paths cut by a length cap
-    RgbD escaped_power;        // shooting: mean over paths of the weight carried out, in W
-                               // (as a sum over paths; divide by paths)
+    uint64_t escaped = 0;     // rays that left the scene (open scenes)
+    uint64_t back_faces = 0;  // rays that reached a patch from behind (absorbed there)
+    uint64_t truncated = 0;   // paths cut by a length cap
+    RgbD escaped_power;       // shooting: mean over paths of the weight carried out, in W
+                              // (as a sum over paths; divide by paths)
     void Merge(const WalkStats& o);
     double mean_path_length() const { return paths ? double(rays) / paths : 0; }
 };
 
 inline constexpr uint64_t kChunkPaths = kBlockPaths;
-// A chunk polls the stop token after every kStopPollPaths of its paths (the pipeline polls
-// it before handing the chunk out), so a stop that comes while a chunk is played ends the
-// batch inside that chunk's block.
+// A chunk polls the stop token after every kStopPollPaths of its paths (the pipeline
+// polls it before handing the chunk out), so a stop that comes while a chunk is played
+// ends the batch inside that chunk's block.
 inline constexpr uint64_t kStopPollPaths = 64;
 inline constexpr int kMaxLanes = 4;
 
 class Walker {
-public:
+  public:
     Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& options);
     ~Walker();
     Walker(const Walker&) = delete;
@@ -65,7 +66,9 @@ public:
     // start_patch(p % sweep_paths()).
     // Paths each thread keeps in flight (WalkOptions::lanes, resolved).
     int lanes() const { return lanes_; }
-    uint64_t sweep_paths() const { return sweep_offsets_.empty() ? 1 : sweep_offsets_.back(); }
+    uint64_t sweep_paths() const {
+        return sweep_offsets_.empty() ? 1 : sweep_offsets_.back();
+    }
     uint64_t starts_per_sweep(size_t patch) const;
     uint32_t start_patch(uint64_t path) const;
 
@@ -74,22 +77,22 @@ public:
 
     // Plays paths [first, first + count), adding to `acc` and `stats`. Returns the number
     // of paths played, always a prefix of the range: all of them, unless `stop` was
-    // requested, in which case no chunk is handed out any more, each one in flight ends at
-    // its next poll (a multiple of kStopPollPaths paths) and the batch at the first chunk
-    // so cut (later ones are dropped, to be replayed by the next run, bit for bit).
+    // requested, in which case no chunk is handed out any more, each one in flight ends
+    // at its next poll (a multiple of kStopPollPaths paths) and the batch at the first
+    // chunk so cut (later ones are dropped, to be replayed by the next run, bit for bit).
     // `on_chunk(paths_done)` is called after each chunk is merged (from one thread at a
     // time).
     uint64_t Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats* stats,
                  std::stop_token stop = {},
                  const std::function<void(uint64_t)>& on_chunk = {});
 
-private:
+  private:
     struct Impl;
     const Scene& scene_;
     const RayCaster& caster_;
     WalkOptions options_;
     uint32_t max_length_ = 0;
-    int lanes_ = 1;  // paths in flight per thread
+    int lanes_ = 1;                        // paths in flight per thread
     std::vector<uint64_t> sweep_offsets_;  // gathering: prefix sums of starts per sweep
     std::unique_ptr<Impl> impl_;
 };

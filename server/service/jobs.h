@@ -13,7 +13,7 @@
 namespace rad::service {
 
 class JobRunner {
-public:
+  public:
     JobRunner() = default;
     ~JobRunner() { Join(); }
     JobRunner(const JobRunner&) = delete;
@@ -24,7 +24,7 @@ public:
     // Waits for every job started so far.
     void Join();
 
-private:
+  private:
     struct Job {
         std::thread thread;
         bool done = false;

@@ -52,14 +52,14 @@ std::string DescribePrediction(const PredictionReport& report);
 // The sample statistics of the current policy epoch alone: the accumulator pools all
 // epochs, so the epoch's own sums are the pooled ones minus those at its start.
 class EpochObserver {
-public:
+  public:
     // Remembers the sums at the start of an epoch (O(patches) memory).
     void Begin(const rad::Solver& solver);
     // Fills progress->epoch_paths, observed_area_variance and observed_cost with the
     // figures of the paths since Begin (see Progress in the proto for the definitions).
     void Measure(const rad::Solver& solver, Progress* progress) const;
 
-private:
+  private:
     std::vector<rad::RgbD> sum_, sum_sq_;
     std::vector<uint64_t> paths_;
     uint64_t rays_ = 0, paths_done_ = 0;

@@ -31,7 +31,6 @@ grpc::ServerWriteReactor<Message>* FailStream(const char* rpc) {
     return new FailedStream<Message>(ToGrpcStatus(std::current_exception(), rpc));
 }
 
-
 int DefaultThreads(int threads) {
     return threads > 0 ? threads : int(std::max(1u, std::thread::hardware_concurrency()));
 }

@@ -25,7 +25,7 @@ namespace rad::service {
 namespace pb = ::radiosity::v1;
 
 class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService {
-public:
+  public:
     explicit RadiosityServiceImpl(const Limits& limits);
     ~RadiosityServiceImpl() override;
 
@@ -77,7 +77,7 @@ public:
         grpc::CallbackServerContext* context,
         const pb::ExportResultRequest* request) override;
 
-private:
+  private:
     void CheckServing() const { context_.CheckServing(); }
     std::shared_ptr<Solve> FindSolve(const std::string& id) const;
     void PruneFinishedLocked();
@@ -86,8 +86,8 @@ private:
     SceneStore scenes_;
     ThreadShares shares_;
     std::atomic<bool> shutting_down_{false};
-    // What the reactors see of this service (jobs_ is bound by reference, not used, before
-    // it is constructed).
+    // What the reactors see of this service (jobs_ is bound by reference, not used,
+    // before it is constructed).
     ServiceContext context_;
 
     mutable std::mutex mu_;

@@ -33,13 +33,13 @@ namespace rad::service {
 // A stream that fails at once (bad request, unknown id).
 template <typename Message>
 class FailedStream : public grpc::ServerWriteReactor<Message> {
-public:
+  public:
     explicit FailedStream(const grpc::Status& status) { this->Finish(status); }
     void OnDone() override { delete this; }
 };
 
 class SnapshotStream : public grpc::ServerWriteReactor<pb::SolveUpdate> {
-public:
+  public:
     // `once`: send one snapshot with per-patch values (or the final one), then finish.
     SnapshotStream(std::shared_ptr<Solve> solve, Selection selection, double min_interval,
                    bool once);
@@ -47,7 +47,7 @@ public:
     void OnCancel() override;
     void OnDone() override;
 
-private:
+  private:
     class Sink;
     // What to do once no lock is held: gRPC calls are never made under a lock, so that a
     // reaction gRPC might run on this thread cannot deadlock. Once `writing_` or
@@ -77,14 +77,14 @@ private:
 };
 
 class ExportStream : public grpc::ServerWriteReactor<pb::ExportChunk> {
-public:
+  public:
     ExportStream(const ServiceContext* service, std::shared_ptr<Solve> solve,
                  const pb::ExportResultRequest& request);
     void OnWriteDone(bool ok) override;
     void OnCancel() override {}
     void OnDone() override { delete this; }
 
-private:
+  private:
     void WriteNext();
 
     std::string data_;
@@ -94,14 +94,14 @@ private:
 };
 
 class UploadStream : public grpc::ServerReadReactor<pb::UploadSceneRequest> {
-public:
+  public:
     UploadStream(const ServiceContext* service, grpc::CallbackServerContext* context,
                  pb::SceneInfo* response);
     void OnReadDone(bool ok) override;
     void OnCancel() override {}
     void OnDone() override { delete this; }
 
-private:
+  private:
     void Take(const pb::UploadSceneRequest& request);
 
     const ServiceContext* const service_;

@@ -1,6 +1,6 @@
 // File: resource_id.h
-// Ids of server-side resources are "PREFIX-N" ("scene-3", "solve-12"). One parser for all,
-// so that every RPC turns a malformed id into the same NOT_FOUND.
+// Ids of server-side resources are "PREFIX-N" ("scene-3", "solve-12"). One parser for
+// all, so that every RPC turns a malformed id into the same NOT_FOUND.
 #pragma once
 
 #include <cstdint>
@@ -11,7 +11,8 @@ namespace rad::service {
 
 // N of "PREFIX-N" (prefix including the dash); 0 when `id` is not of that form.
 inline uint64_t ResourceNumber(std::string_view prefix, const std::string& id) {
-    if (id.rfind(prefix, 0) != 0 || id.size() == prefix.size() || id.size() > prefix.size() + 19) {
+    if (id.rfind(prefix, 0) != 0 || id.size() == prefix.size() ||
+        id.size() > prefix.size() + 19) {
         return 0;
     }
     uint64_t n = 0;

@@ -36,7 +36,6 @@ rad::BuildOptions BuildOptionsFor(double max_edge, const Limits& limits) {
     throw;
 }
 
-
 }  // namespace
 
 LoadedScene::LoadedScene(std::string id_, rad::Scene scene_, double max_edge_)

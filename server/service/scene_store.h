@@ -50,7 +50,7 @@ struct LoadedScene {
     size_t base_bytes = 0;               // scene arrays + ray caster
     mutable std::atomic<int> solves{0};  // solves holding it
 
-private:
+  private:
     mutable std::mutex form_factors_mu_;  // held while they are built
     mutable std::unique_ptr<rad::SparseRows> form_factors_;
     mutable std::atomic<size_t> form_factor_bytes_{0};  // readable while they are built
@@ -67,7 +67,7 @@ struct UploadedFiles {
 };
 
 class SceneStore {
-public:
+  public:
     explicit SceneStore(const Limits& limits) : limits_(limits) {}
 
     // Build a scene and add it; throw rad::Error (INVALID_ARGUMENT for a bad scene,
@@ -82,7 +82,7 @@ public:
     void Delete(const std::string& id);
     std::vector<std::shared_ptr<const LoadedScene>> List() const;
 
-private:
+  private:
     void CheckRoom() const;
     std::shared_ptr<const LoadedScene> Add(rad::Scene scene, double max_edge,
                                            std::chrono::steady_clock::time_point t0);

@@ -24,7 +24,7 @@ struct ServerOptions {
 };
 
 class RadiosityServer {
-public:
+  public:
     // Starts serving; throws rad::Error (kInvalidArgument) if it cannot listen.
     explicit RadiosityServer(const ServerOptions& options);
     ~RadiosityServer();  // Shutdown()
@@ -43,7 +43,7 @@ public:
     // Blocks until Shutdown has run (from another thread).
     void Wait();
 
-private:
+  private:
     ServerOptions options_;
     std::unique_ptr<RadiosityServiceImpl> service_;
     std::unique_ptr<grpc::Server> server_;

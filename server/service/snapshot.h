@@ -104,7 +104,7 @@ struct Snapshot {
 };
 
 class SnapshotListener {
-public:
+  public:
     virtual ~SnapshotListener() = default;
     // Whether snapshots should carry per-patch values while this listener is subscribed.
     virtual bool WantsPatches() const = 0;
@@ -114,7 +114,7 @@ public:
 };
 
 class SnapshotHub {
-public:
+  public:
     SnapshotHub();
     ~SnapshotHub();  // closes the hub
     SnapshotHub(const SnapshotHub&) = delete;
@@ -144,7 +144,7 @@ public:
     // ignored.
     void Close();
 
-private:
+  private:
     void FanOut();
 
     mutable std::mutex mu_;

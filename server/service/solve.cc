@@ -322,7 +322,8 @@ bool Solve::HandleNotices() {
                 AddEvent(EventKind::kWarning, std::move(n.text), n.paths, n.epoch);
                 break;
             case Kind::kWalkChanged:
-                spdlog::info("solve walk changed id={} epoch={} \"{}\"", id_, n.epoch, n.text);
+                spdlog::info("solve walk changed id={} epoch={} \"{}\"", id_, n.epoch,
+                             n.text);
                 AddEvent(EventKind::kWalkChanged, std::move(n.text), n.paths, n.epoch);
                 break;
             case Kind::kPolicyChanged:
@@ -414,8 +415,10 @@ void Solve::PublishSnapshot(bool with_patches) {
     }
     if (with_patches) {
         const rad::Solver& solver = core_->solver();
-        snap->results = std::make_shared<const std::vector<rad::PatchResult>>(solver.Results());
-        auto paths = std::make_shared<std::vector<uint64_t>>(solver.scene().num_patches());
+        snap->results =
+            std::make_shared<const std::vector<rad::PatchResult>>(solver.Results());
+        auto paths =
+            std::make_shared<std::vector<uint64_t>>(solver.scene().num_patches());
         for (size_t i = 0; i < paths->size(); ++i) {
             (*paths)[i] = solver.accumulator().paths(i);
         }
@@ -471,8 +474,8 @@ bool Solve::ApplyRequests(std::unique_lock<std::mutex>& lock) {
             rad::SolveChange change = std::move(*pending_change_);
             pending_change_.reset();
             // The core applies it at its path count (now, if that has passed): evaluating
-            // a policy is O(patches), and ray casting for importance, so without the lock,
-            // which gRPC threads take.
+            // a policy is O(patches), and ray casting for importance, so without the
+            // lock, which gRPC threads take.
             lock.unlock();
             core_->ScheduleChange(std::move(change));
             lock.lock();

@@ -37,7 +37,7 @@ namespace rad::service {
 // Splits the server's worker threads evenly between the solves that are running: each
 // gets max(1, total / running), recomputed at every batch boundary.
 class ThreadShares {
-public:
+  public:
     explicit ThreadShares(int total);
     int total() const { return total_; }
     void Enter();
@@ -45,7 +45,7 @@ public:
     // The share of one running solve, at most `cap` (0 = no cap of its own).
     int ShareFor(int cap) const;
 
-private:
+  private:
     const int total_;
     mutable std::mutex mu_;
     int running_ = 0;
@@ -70,7 +70,7 @@ struct PolicyRequest {
 
 struct SolveSettings {
     rad::WalkOptions walk;
-    rad::PolicySpec policy;  // validated
+    rad::PolicySpec policy;    // validated
     uint64_t batch_paths = 0;  // 0 = automatic
     int threads = 0;           // cap; 0 = the fair share
     StoppingRule stopping;
@@ -85,7 +85,7 @@ struct SolveSettings {
 };
 
 class Solve {
-public:
+  public:
     // `warnings` are the scene's, shown to users. Throws rad::Error for options the
     // scene cannot take.
     Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
@@ -129,7 +129,7 @@ public:
     // Waits for the worker to end (after a final state).
     void Join();
 
-private:
+  private:
     void Run();
     void RunLoop();
     // mu_ held: turns the core's notices into events, warnings and epochs; whether there
@@ -145,13 +145,13 @@ private:
     bool ApplyRequests(std::unique_lock<std::mutex>& lock);
     void AddEvent(EventKind kind, std::string description);  // mu_ held
     void AddEvent(EventKind kind, std::string description, uint64_t paths,
-                  uint32_t epoch);  // mu_ held
-    void PublishSnapshot(bool with_patches);                 // mu_ not held
-    double RunningSeconds() const;                           // mu_ held
-    void CheckActive(const char* what) const;                // mu_ held
-    void Finish(SolveState state, std::string reason);       // mu_ held
-    void EnterRunning();                                     // mu_ held
-    void LeaveRunning();                                     // mu_ held
+                  uint32_t epoch);                      // mu_ held
+    void PublishSnapshot(bool with_patches);            // mu_ not held
+    double RunningSeconds() const;                      // mu_ held
+    void CheckActive(const char* what) const;           // mu_ held
+    void Finish(SolveState state, std::string reason);  // mu_ held
+    void EnterRunning();                                // mu_ held
+    void LeaveRunning();                                // mu_ held
 
     const std::string id_;
     const std::shared_ptr<const LoadedScene> scene_;

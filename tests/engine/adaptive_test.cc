@@ -5,8 +5,8 @@
 #include <cmath>
 
 #include "engine/error.h"
-#include "engine/scene_analysis.h"
 #include "engine/region.h"
+#include "engine/scene_analysis.h"
 #include "engine/sparse_form_factors.h"
 #include "exact_box.h"
 #include "test_util.h"
@@ -40,7 +40,8 @@ SparseRows Rows(const Loaded& l, uint32_t rays) {
 TEST(Region, ParsesEveryForm) {
     Loaded l = LoadForTest("builtin:cornell", 0.1);
     const Scene& s = *l.scene;
-    EXPECT_EQ(ParseRegion(s, "patches:0-4,7,3").patches, (std::vector<uint32_t>{0, 1, 2, 3, 4, 7}));
+    EXPECT_EQ(ParseRegion(s, "patches:0-4,7,3").patches,
+              (std::vector<uint32_t>{0, 1, 2, 3, 4, 7}));
     Region light = ParseRegion(s, "material:light");
     for (uint32_t i : light.patches) EXPECT_FALSE(s.emission(i).IsZero());
     Region walls = ParseRegion(s, "material:red+green");
@@ -62,7 +63,8 @@ TEST(Region, Errors) {
     };
     expect("patches:19", "patch 19 is out of range (the scene has 19 patches)");
     expect("patches:x", "'x' is not an index");
-    expect("material:blue", "no material named 'blue' (the scene has: white, red, green, light)");
+    expect("material:blue",
+           "no material named 'blue' (the scene has: white, red, green, light)");
     expect("patches:", "expected patches:LIST");
     expect("walls", "expected patches:LIST, faces:LIST or material:NAME");
 }
@@ -73,11 +75,13 @@ TEST(Adaptive, RadiosityDrivenFollowsBAtTheCostOfAlphaEqualR) {
     std::vector<RgbD> b = ExactReflected(s);
     PolicyContext ctx;
     ctx.reflected = &b;
-    SurvivalPolicy p = MakeSurvivalPolicy(s, PolicySpec::Parse("radiosity-driven"), false, ctx);
+    SurvivalPolicy p =
+        MakeSurvivalPolicy(s, PolicySpec::Parse("radiosity-driven"), false, ctx);
     double mean_alpha = 0, mean_r = 0;
     for (size_t i = 0; i < 6; ++i) {
         const float r = s.reflectance(i).MaxComponent();
-        EXPECT_GE(p.alpha[i], std::min(1.0f, std::pow(r, 4.0f / 3) + kClampEpsilon) - 1e-6f);
+        EXPECT_GE(p.alpha[i],
+                  std::min(1.0f, std::pow(r, 4.0f / 3) + kClampEpsilon) - 1e-6f);
         EXPECT_LE(p.alpha[i], 1.0f);
         mean_alpha += s.area(i) * p.alpha[i];
         mean_r += s.area(i) * r;
@@ -126,8 +130,9 @@ TEST(Adaptive, AdaptivePoliciesAreUnbiased) {
 
 TEST(Adaptive, ShootCoarseThenGatherOnTheRegion) {
     // A coarse shooting solve with alpha = R, then radiosity-driven gathering from the
-    // region {floor, ceiling} with alpha from the running estimate: the pooled estimate is
-    // unbiased on every patch (the region pools both estimators, the rest keeps shooting).
+    // region {floor, ceiling} with alpha from the running estimate: the pooled estimate
+    // is unbiased on every patch (the region pools both estimators, the rest keeps
+    // shooting).
     Loaded l = LoadForTest(kBox);
     const Scene& s = *l.scene;
     WalkOptions shoot;
@@ -143,7 +148,8 @@ TEST(Adaptive, ShootCoarseThenGatherOnTheRegion) {
     PolicyContext ctx;
     ctx.reflected = &coarse;
     solver.SetWalkOptions(gather);
-    solver.SetPolicy(MakeSurvivalPolicy(s, PolicySpec::Parse("radiosity-driven"), true, ctx));
+    solver.SetPolicy(
+        MakeSurvivalPolicy(s, PolicySpec::Parse("radiosity-driven"), true, ctx));
     arena.execute([&] { solver.RunBatch(300000); });
     EXPECT_EQ(solver.accumulator().paths(0), 300000u + 150000u);
     EXPECT_EQ(solver.accumulator().paths(3), 300000u);
@@ -165,12 +171,12 @@ double InverseEfficiency(const Solver& solver, const Region& region) {
 }
 
 TEST(Adaptive, ImportanceDrivenShootingBeatsAlphaEqualROnTheRegion) {
-    // builtin:rooms (the paper's Figure 2): the region of interest is the far wall of room
-    // b; room a, with R = 0.9, holds half the light but sends little of it through the
-    // window. With alpha = R a shooting path from room a bounces ~10 times there for
-    // nothing; importance-driven survival cuts those paths short and lets paths live where
-    // they can still reach the region. Measured: 1.17x the efficiency of alpha = R for
-    // seeds 1, 2, 3 and 31 (400k paths each; the closed forms on the sparse F predict
+    // builtin:rooms (the paper's Figure 2): the region of interest is the far wall of
+    // room b; room a, with R = 0.9, holds half the light but sends little of it through
+    // the window. With alpha = R a shooting path from room a bounces ~10 times there for
+    // nothing; importance-driven survival cuts those paths short and lets paths live
+    // where they can still reach the region. Measured: 1.17x the efficiency of alpha = R
+    // for seeds 1, 2, 3 and 31 (400k paths each; the closed forms on the sparse F predict
     // 1.17x; rho(diag(R^4/alpha^3) F) = 0.92 < 1, so the variance estimates are reliable,
     // with ~1% relative error): 1.1x is the bound.
     Loaded l = LoadForTest("builtin:rooms", 0.25);
@@ -184,7 +190,8 @@ TEST(Adaptive, ImportanceDrivenShootingBeatsAlphaEqualROnTheRegion) {
     wo.seed = 31;
     double inv_eff[2];
     std::vector<PatchResult> results[2];
-    const std::string policies[2] = {"reflectance", "importance-driven:material:far_wall"};
+    const std::string policies[2] = {"reflectance",
+                                     "importance-driven:material:far_wall"};
     for (int k = 0; k < 2; ++k) {
         Solver solver(s, *l.caster, wo,
                       MakeSurvivalPolicy(s, PolicySpec::Parse(policies[k]), true, ctx));

@@ -32,8 +32,7 @@ bool SameSums(const Accumulator& a, const Accumulator& b) {
     for (size_t i = 0; i < a.size(); ++i) {
         const RgbD sa = a.sum(i), sb = b.sum(i), qa = a.sum_sq(i), qb = b.sum_sq(i);
         if (std::memcmp(&sa, &sb, sizeof(RgbD)) != 0 ||
-            std::memcmp(&qa, &qb, sizeof(RgbD)) != 0 ||
-            a.paths(i) != b.paths(i)) {
+            std::memcmp(&qa, &qb, sizeof(RgbD)) != 0 || a.paths(i) != b.paths(i)) {
             return false;
         }
     }
@@ -53,7 +52,8 @@ TEST_P(DeterminismTest, SameResultForAnyThreadCount) {
     for (int threads : {2, 3, 8}) {
         s.threads = threads;
         auto many = SolveForTest(l, s);
-        EXPECT_TRUE(SameSums(one->accumulator(), many->accumulator())) << threads << " threads";
+        EXPECT_TRUE(SameSums(one->accumulator(), many->accumulator()))
+            << threads << " threads";
         EXPECT_EQ(Csv(*one), Csv(*many)) << threads << " threads";
         EXPECT_EQ(one->stats().rays, many->stats().rays);
     }
@@ -65,7 +65,8 @@ TEST_P(DeterminismTest, SameResultForAnyBatchSplit) {
     WalkOptions wo;
     wo.estimator = GetParam();
     wo.seed = 4;
-    SurvivalPolicy p = MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("reflectance"), true);
+    SurvivalPolicy p =
+        MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("reflectance"), true);
     Solver whole(*l.scene, *l.caster, wo, p);
     Solver split(*l.scene, *l.caster, wo, p);
     tbb::task_arena(2).execute([&] {
@@ -116,18 +117,17 @@ TEST(PathsInFlight, SameSumsAsOneAtATime) {
                 s.walk.lanes = kMaxLanes;
                 s.threads = 2;
                 auto many = SolveForTest(l, s);
-                const std::string what = std::string(e == Estimator::kShooting ? "shooting "
-                                                                               : "gathering ") +
-                                         (t == Transition::kDiscrete ? "discrete " : "continuous ") +
-                                         policy;
+                const std::string what =
+                    std::string(e == Estimator::kShooting ? "shooting " : "gathering ") +
+                    (t == Transition::kDiscrete ? "discrete " : "continuous ") + policy;
                 EXPECT_EQ(one->walker().lanes(), 1) << what;
                 EXPECT_EQ(many->walker().lanes(), kMaxLanes) << what;
                 EXPECT_TRUE(SameSums(one->accumulator(), many->accumulator())) << what;
                 EXPECT_EQ(one->stats().rays, many->stats().rays) << what;
                 EXPECT_EQ(one->stats().escaped, many->stats().escaped) << what;
                 EXPECT_EQ(one->stats().truncated, many->stats().truncated) << what;
-                EXPECT_EQ(std::memcmp(&one->stats().escaped_power, &many->stats().escaped_power,
-                                      sizeof(RgbD)),
+                EXPECT_EQ(std::memcmp(&one->stats().escaped_power,
+                                      &many->stats().escaped_power, sizeof(RgbD)),
                           0)
                     << what;
             }
@@ -146,9 +146,11 @@ TEST(PathsInFlight, BlackStartsCount) {
         s.paths = 3000;
         auto solver = SolveForTest(l, s);
         const uint64_t sweeps = s.paths / solver->walker().sweep_paths();
-        ASSERT_EQ(s.paths % solver->walker().sweep_paths(), 0u) << "whole sweeps expected";
+        ASSERT_EQ(s.paths % solver->walker().sweep_paths(), 0u)
+            << "whole sweeps expected";
         for (size_t i = 0; i < l.scene->num_patches(); ++i) {
-            EXPECT_EQ(solver->accumulator().paths(i), sweeps * solver->walker().starts_per_sweep(i))
+            EXPECT_EQ(solver->accumulator().paths(i),
+                      sweeps * solver->walker().starts_per_sweep(i))
                 << "patch " << i << ", " << lanes << " lanes";
         }
     }
@@ -178,8 +180,9 @@ TEST(Cancellation, StopsWithinChunks) {
             if (d >= 10 * kChunkPaths) stop.request_stop();
         });
     });
-    // Chunks in flight end at their next poll; the batch ends at the first one so cut, and
-    // only chunks finished before it (at most the pipeline's 4 tokens per thread) count.
+    // Chunks in flight end at their next poll; the batch ends at the first one so cut,
+    // and only chunks finished before it (at most the pipeline's 4 tokens per thread)
+    // count.
     EXPECT_GE(done, 10 * kChunkPaths);
     EXPECT_LE(done, 18 * kChunkPaths);
     EXPECT_EQ(done % kStopPollPaths, 0u);
@@ -187,8 +190,8 @@ TEST(Cancellation, StopsWithinChunks) {
 }
 
 // A stop cuts chunks mid-block, on whichever paths were in flight; the solve continued to
-// the same number of paths has the same sums, bit for bit, as one that never stopped. Both
-// estimators, one path and several paths in flight per thread.
+// the same number of paths has the same sums, bit for bit, as one that never stopped.
+// Both estimators, one path and several paths in flight per thread.
 TEST(Cancellation, StoppedAndContinuedEqualsUninterrupted) {
     Loaded l = LoadForTest("builtin:cornell", 0.1);
     int stops = 0, cuts = 0;  // cuts: stops that left a block open

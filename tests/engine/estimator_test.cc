@@ -3,9 +3,9 @@
 // Every comparison is a z-test: |B_estimate - B_exact| / sqrt(reported variance) < 5 for
 // every patch and channel. For an unbiased estimator with a well-estimated variance the
 // chance of |z| >= 5 is 5.7e-7 per comparison; a test makes at most ~50 of them, so a
-// correct engine fails one with odds below 3e-5 for a fresh seed (and the seeds are fixed,
-// so the suite never flakes). Each test also demands a relative standard error below 1%, so
-// that passing is not the trivial result of a huge variance.
+// correct engine fails one with odds below 3e-5 for a fresh seed (and the seeds are
+// fixed, so the suite never flakes). Each test also demands a relative standard error
+// below 1%, so that passing is not the trivial result of a huge variance.
 #include <gtest/gtest.h>
 
 #include "exact_box.h"
@@ -72,23 +72,22 @@ TEST_P(ExactBoxTest, DiscreteWalkConvergesToTheExactSolution) {
 
 INSTANTIATE_TEST_SUITE_P(
     Estimators, ExactBoxTest,
-    ::testing::Values(
-        Case{"ShootingReflectance", Estimator::kShooting, Starts::kUniform, "reflectance",
-             400000, kClosed},
-        Case{"ShootingConstant07", Estimator::kShooting, Starts::kUniform, "constant:0.7",
-             400000, kClosed},
-        Case{"ShootingConstant095", Estimator::kShooting, Starts::kUniform, "constant:0.95",
-             200000, kClosed},
-        Case{"ShootingOpenBox", Estimator::kShooting, Starts::kUniform, "reflectance",
-             400000, kOpen},
-        Case{"GatheringUniformReflectance", Estimator::kGathering, Starts::kUniform,
-             "reflectance", 600000, kClosed},
-        Case{"GatheringUniformConstant06", Estimator::kGathering, Starts::kUniform,
-             "constant:0.6", 600000, kClosed},
-        Case{"GatheringAreaReflectance", Estimator::kGathering, Starts::kArea, "reflectance",
-             600000, kClosed},
-        Case{"GatheringOpenBox", Estimator::kGathering, Starts::kUniform, "constant:0.8",
-             500000, kOpen}),
+    ::testing::Values(Case{"ShootingReflectance", Estimator::kShooting, Starts::kUniform,
+                           "reflectance", 400000, kClosed},
+                      Case{"ShootingConstant07", Estimator::kShooting, Starts::kUniform,
+                           "constant:0.7", 400000, kClosed},
+                      Case{"ShootingConstant095", Estimator::kShooting, Starts::kUniform,
+                           "constant:0.95", 200000, kClosed},
+                      Case{"ShootingOpenBox", Estimator::kShooting, Starts::kUniform,
+                           "reflectance", 400000, kOpen},
+                      Case{"GatheringUniformReflectance", Estimator::kGathering,
+                           Starts::kUniform, "reflectance", 600000, kClosed},
+                      Case{"GatheringUniformConstant06", Estimator::kGathering,
+                           Starts::kUniform, "constant:0.6", 600000, kClosed},
+                      Case{"GatheringAreaReflectance", Estimator::kGathering,
+                           Starts::kArea, "reflectance", 600000, kClosed},
+                      Case{"GatheringOpenBox", Estimator::kGathering, Starts::kUniform,
+                           "constant:0.8", 500000, kOpen}),
     [](const ::testing::TestParamInfo<Case>& info) { return info.param.name; });
 
 TEST(Estimators, PerPatchSurvivalArray) {
@@ -117,7 +116,8 @@ TEST(Estimators, FurnaceBothEstimatorsBothTransitions) {
             s.walk.seed = 3;
             s.paths = 200000;
             auto solver = SolveForTest(l, s);
-            SCOPED_TRACE(::testing::Message() << "estimator " << int(e) << " transition " << int(t));
+            SCOPED_TRACE(::testing::Message()
+                         << "estimator " << int(e) << " transition " << int(t));
             ExpectMatches(*solver, Constant(6, 2.0));
             EXPECT_EQ(solver->stats().escaped, 0u);
         }
@@ -146,7 +146,8 @@ TEST(Estimators, ContinuousWalkDiffersFromTheDiscreteSystemInABox) {
     s.paths = 400000;
     auto solver = SolveForTest(l, s);
     ZStats z = CompareWithExact(*solver, ExactB(*l.scene, kClosed));
-    ::testing::Test::RecordProperty("continuous_vs_discrete_max_z", std::to_string(z.max_abs_z));
+    ::testing::Test::RecordProperty("continuous_vs_discrete_max_z",
+                                    std::to_string(z.max_abs_z));
     EXPECT_GT(z.max_abs_z, 10.0);
 }
 
@@ -170,9 +171,9 @@ TEST(Estimators, ClosedBoxDoesNotLeak) {
 
 TEST(Estimators, OpenSceneEnergyBalance) {
     // Emitted power = absorbed + escaped. Absorbed power at patch i is A_i (1 - R_i) H_i
-    // with irradiance H_i = b_i / R_i taken from the estimate; escaped power is the weight
-    // the shooting paths carried out of the box. Both sides are estimates with ~0.2%
-    // relative error here; 1% is > 5 standard errors.
+    // with irradiance H_i = b_i / R_i taken from the estimate; escaped power is the
+    // weight the shooting paths carried out of the box. Both sides are estimates with
+    // ~0.2% relative error here; 1% is > 5 standard errors.
     Loaded l = LoadForTest(kOpen.spec());
     SolveSpec s;
     s.paths = 500000;
@@ -224,7 +225,8 @@ TEST(Estimators, InfinitePathsTerminateAtTheCapAndAreBiased) {
 
 TEST(Estimators, GatheringStartLayouts) {
     // Box 2 x 1 x 1: areas 2, 2, 2, 2, 1, 1 (total 10). Uniform: one start per patch per
-    // sweep. Area: a patch of mean area (10/6) gets 4, so 2 -> 4.8 -> 5 and 1 -> 2.4 -> 2.
+    // sweep. Area: a patch of mean area (10/6) gets 4, so 2 -> 4.8 -> 5 and 1 -> 2.4
+    // -> 2.
     Loaded l = LoadForTest("builtin:box:w=2,h=1,d=1");
     WalkOptions uniform;
     uniform.estimator = Estimator::kGathering;

@@ -279,7 +279,8 @@ inline double NonNegativeSpectralRadius(const Matrix& m, int iterations = 20000)
 }
 
 // ---------------------------------------------------------------------------------------
-// Radiosity and the random walks of the paper (README.md, "The method") (one colour channel).
+// Radiosity and the random walks of the paper (README.md, "The method") (one colour
+// channel).
 // ---------------------------------------------------------------------------------------
 
 namespace internal {
@@ -304,7 +305,8 @@ inline void CheckSurvival(const std::vector<double>& alpha) {
     }
 }
 
-// R'_k = R_k^2 / alpha_k, the reflectance of the "modified scene" of the paper (README.md, "The method").
+// R'_k = R_k^2 / alpha_k, the reflectance of the "modified scene" of the paper
+// (README.md, "The method").
 inline std::vector<double> ModifiedReflectance(const std::vector<double>& r,
                                                const std::vector<double>& alpha) {
     std::vector<double> rp(r.size());
@@ -395,7 +397,8 @@ inline double FourthMomentSpectralRadius(const Matrix& f, const std::vector<doub
     return NonNegativeSpectralRadius(ScaleRows(q, f));
 }
 
-// Variance of ONE shooting path's score for b_i (the paper's variances (README.md, "The method"), shooting):
+// Variance of ONE shooting path's score for b_i (the paper's variances (README.md, "The
+// method"), shooting):
 //   Var_i = alpha_i (1 + 2 R_i lambda_i) S_i - m_i^2,
 //   S_i = sum_{s: p_s > 0} Phi_s zeta_is / (A_i p_s),
 // for a path that picks source s with probability p_s and starts with weight
@@ -483,8 +486,8 @@ inline std::vector<double> GatheringVariance(const Matrix& f,
     return GatheringVariance(f, r, e, alpha, std::vector<double>(f.size(), 1.0));
 }
 
-// Expected number of rays cast by a path that leaves patch k (the paper's variances (README.md, "The method"),
-// expected cost):
+// Expected number of rays cast by a path that leaves patch k (the paper's variances
+// (README.md, "The method"), expected cost):
 //   h = (I - F diag(alpha))^-1 1,  i.e.  h_k = 1 + sum_l F_kl alpha_l h_l:
 // the path casts one ray from k, lands on l with probability F_kl (or escapes), survives
 // there with probability alpha_l and then is a path leaving l. There is no survival test

@@ -1,10 +1,10 @@
 // File: tests/engine/exact_box_test.cc
 //
-// Tests of tests/engine/exact_box.h, the exact answers the statistical tests of the estimators
-// rely on. The form factors are checked against closure, reciprocity, tabulated values
-// and quadrature; the variance and cost formulas of README.md ("The method") against a
-// brute-force simulation of the DISCRETE walk written here, independently of the
-// project's engine.
+// Tests of tests/engine/exact_box.h, the exact answers the statistical tests of the
+// estimators rely on. The form factors are checked against closure, reciprocity,
+// tabulated values and quadrature; the variance and cost formulas of README.md ("The
+// method") against a brute-force simulation of the DISCRETE walk written here,
+// independently of the project's engine.
 //
 // Statistical tolerances. Every comparison of a simulated quantity with its exact value
 // is a z-test, |estimate - exact| < 5 standard errors, the standard error estimated from

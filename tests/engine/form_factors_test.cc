@@ -75,7 +75,8 @@ TEST(FormFactors, MemoryLimitIsEnforced) {
         FAIL();
     } catch (const Error& e) {
         EXPECT_EQ(e.code(), ErrorCode::kResourceExhausted);
-        EXPECT_NE(std::string(e.what()).find("use fewer rays per patch"), std::string::npos);
+        EXPECT_NE(std::string(e.what()).find("use fewer rays per patch"),
+                  std::string::npos);
     }
 }
 
@@ -111,7 +112,8 @@ TEST(Predict, SpectralRadiusAgreesWithTheExactOne) {
     Loaded l = LoadForTest(kSpec);
     SparseRows f = BoxRows(l);
     Matrix exact = BoxFormFactors(kW, kH, kD, false);
-    SurvivalPolicy p = MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.6"), true);
+    SurvivalPolicy p =
+        MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.6"), true);
     double rho = 0, rho4 = 0;
     SpectralRadii(*l.scene, f, p, &rho, &rho4);
     double exact_rho = 0, exact_rho4 = 0;
@@ -134,7 +136,8 @@ void ExpectPredictionMatchesClosedForm(Estimator estimator, const std::string& p
     PredictOptions po;
     po.return_walks_per_patch = 200000;
     Prediction pred;
-    tbb::task_arena(2).execute([&] { pred = Predict(*l.scene, f, ref, p, estimator, po); });
+    tbb::task_arena(2).execute(
+        [&] { pred = Predict(*l.scene, f, ref, p, estimator, po); });
     Matrix exact = BoxFormFactors(kW, kH, kD, false);
     std::vector<double> alpha(p.alpha.begin(), p.alpha.end());
     const std::vector<double> area = Areas(*l.scene);
@@ -146,7 +149,8 @@ void ExpectPredictionMatchesClosedForm(Estimator estimator, const std::string& p
         // F noise (K = 2e5) and the Monte Carlo return counts move the prediction by well
         // under 1%; 2% is the bound.
         for (size_t i = 0; i < 6; ++i) {
-            EXPECT_NEAR(pred.variance[i][c] / v[i], 1.0, 0.02) << "patch " << i << " ch " << c;
+            EXPECT_NEAR(pred.variance[i][c] / v[i], 1.0, 0.02)
+                << "patch " << i << " ch " << c;
         }
     }
     std::vector<double> h = ExpectedCost(exact, alpha);
@@ -180,7 +184,8 @@ TEST(Predict, SurvivalBelowRSquaredHasNoVariance) {
     Loaded l = LoadForTest("builtin:furnace");
     SparseRows f = BoxRows(l, 20000);
     ReferenceSolution ref = SolveReference(*l.scene, f);
-    SurvivalPolicy p = MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.1"), false);
+    SurvivalPolicy p =
+        MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.1"), false);
     Prediction pred = Predict(*l.scene, f, ref, p, Estimator::kShooting);
     EXPECT_NEAR(pred.rho, 2.5, 1e-3);
     EXPECT_FALSE(pred.variance_exists());
@@ -188,7 +193,8 @@ TEST(Predict, SurvivalBelowRSquaredHasNoVariance) {
     EXPECT_NEAR(pred.cost, 1 / (1 - 0.1), 1e-6);
     // alpha = 0.3 > R^2: the variance exists, but its estimate does not
     // (R^4/alpha^3 = 0.0625 / 0.027 > 1).
-    SurvivalPolicy q = MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.3"), true);
+    SurvivalPolicy q =
+        MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.3"), true);
     Prediction pq = Predict(*l.scene, f, ref, q, Estimator::kShooting);
     EXPECT_TRUE(pq.variance_exists());
     EXPECT_FALSE(pq.variance_estimate_reliable());

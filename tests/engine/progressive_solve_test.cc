@@ -85,7 +85,8 @@ TEST(ProgressiveSolve, RadiosityDrivenStartsWithAPilotWhoseSamplesPool) {
     const uint64_t pilot = ProgressiveSolve::PilotPaths(budget);
     EXPECT_EQ(pilot, 6000u);
 
-    // The same by hand: the pilot's batch, then the walk and the policy from its estimate.
+    // The same by hand: the pilot's batch, then the walk and the policy from its
+    // estimate.
     WalkOptions walk;
     walk.seed = 7;
     Solver by_hand(*l.scene, *l.caster, walk,
@@ -96,8 +97,8 @@ TEST(ProgressiveSolve, RadiosityDrivenStartsWithAPilotWhoseSamplesPool) {
     context.reflected = &coarse;
     walk.estimator = Estimator::kGathering;
     by_hand.SetWalkOptions(walk);
-    by_hand.SetPolicy(
-        MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("radiosity-driven"), true, context));
+    by_hand.SetPolicy(MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("radiosity-driven"),
+                                         true, context));
     by_hand.RunBatch(budget - pilot);
     EXPECT_TRUE(SameBits(solve.Results(), by_hand.Results()));
 
@@ -137,7 +138,8 @@ TEST(ProgressiveSolve, AScheduledChangeLandsAtItsPathCount) {
     Solver by_hand(*l.scene, *l.caster, walk,
                    MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("reflectance"), true));
     by_hand.RunBatch(at);
-    by_hand.SetPolicy(MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.9"), true));
+    by_hand.SetPolicy(
+        MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.9"), true));
     by_hand.RunBatch(budget - at);
     EXPECT_TRUE(SameBits(solve.Results(), by_hand.Results()));
 }
@@ -154,7 +156,8 @@ TEST(ProgressiveSolve, AChangeThatCannotApplyIsDroppedWithAWarning) {
     const std::vector<SolveNotice> notices = solve.TakeNotices();
     ASSERT_EQ(notices.size(), 1u);
     EXPECT_EQ(notices[0].kind, SolveNotice::Kind::kWarning);
-    EXPECT_NE(notices[0].text.find("not applied (nor the walk change)"), std::string::npos)
+    EXPECT_NE(notices[0].text.find("not applied (nor the walk change)"),
+              std::string::npos)
         << notices[0].text;
     EXPECT_NE(notices[0].text.find("99"), std::string::npos) << notices[0].text;
     EXPECT_EQ(solve.Progress(0).policy_epoch, 0u);
@@ -217,7 +220,7 @@ TEST(ProgressiveSolve, VerdictsComeInBesideTheWalksAndSpoilThePool) {
     const VarianceVerdict v = solve.Progress(0).variance;
     EXPECT_FALSE(v.pending);
     EXPECT_DOUBLE_EQ(v.rho, 0.5);  // the policy in force: alpha = R, settled by bounds
-    EXPECT_TRUE(v.unreliable);      // but epoch 0's samples stay in the pool
+    EXPECT_TRUE(v.unreliable);     // but epoch 0's samples stay in the pool
     EXPECT_NE(v.warning.find("epoch 0"), std::string::npos) << v.warning;
     int infinite = 0;
     for (const SolveNotice& n : solve.TakeNotices()) {
@@ -231,7 +234,8 @@ TEST(ProgressiveSolve, VerdictsComeInBesideTheWalksAndSpoilThePool) {
     // The verdict is kept per scene and policy: the second check casts no ray.
     const size_t bytes = analysis.MemoryBytes();
     EXPECT_GT(bytes, 0u);
-    SurvivalPolicy p = MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.2"), false);
+    SurvivalPolicy p =
+        MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.2"), false);
     const VarianceCheck again = analysis.CheckVariance(p);
     EXPECT_TRUE(again.estimated);
     EXPECT_NEAR(again.rho, 1.25, 1e-3);
@@ -249,7 +253,8 @@ TEST(ProgressiveSolve, ReportedErrorPredictsTheMeasuredError) {
     Loaded l = LoadForTest(kBox);
     const Scene& s = *l.scene;
     SceneAnalysis analysis(s, *l.caster);
-    const std::vector<std::vector<double>> exact = ExactBoxRadiosity(s, 1.0, 0.8, 1.3, false);
+    const std::vector<std::vector<double>> exact =
+        ExactBoxRadiosity(s, 1.0, 0.8, 1.3, false);
     for (Estimator estimator : {Estimator::kShooting, Estimator::kGathering}) {
         double measured2 = 0, reported2 = 0;
         const int runs = 240;

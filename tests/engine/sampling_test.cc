@@ -1,6 +1,8 @@
-// The discrete choices a walk makes from uniform numbers: which source (CdfTable) and which
-// triangle of a patch (PickTriangle). Both must give exactly the index of a plain search,
-// for every u, so that a faster lookup never changes a result.
+// The discrete choices a walk makes from uniform numbers: which source (CdfTable) and
+// which triangle of a patch (PickTriangle). Both must give exactly the index of a plain
+// search, for every u, so that a faster lookup never changes a result.
+#include "engine/sampling.h"
+
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -8,22 +10,24 @@
 #include <vector>
 
 #include "engine/rng.h"
-#include "engine/sampling.h"
 
 namespace rad {
 namespace {
 
-// What the walk did before the table: the first sum above u, the last index for u past all.
+// What the walk did before the table: the first sum above u, the last index for u past
+// all.
 size_t Search(const std::vector<double>& cdf, float u) {
     size_t i = size_t(std::upper_bound(cdf.begin(), cdf.end(), double(u)) - cdf.begin());
     return std::min(i, cdf.size() - 1);
 }
 
-// Cumulative sums of n random weights, some of them zero (repeated sums), the last set to 1.
+// Cumulative sums of n random weights, some of them zero (repeated sums), the last set
+// to 1.
 std::vector<double> RandomCdf(size_t n, uint64_t seed) {
     Pcg32 rng(seed, 3);
     std::vector<double> w(n);
-    for (double& x : w) x = rng.Uniform() < 0.1f ? 0.0 : std::pow(double(rng.Uniform()), 4);
+    for (double& x : w)
+        x = rng.Uniform() < 0.1f ? 0.0 : std::pow(double(rng.Uniform()), 4);
     w[n - 1] += 1e-3;  // at least one positive weight
     double total = 0;
     for (double x : w) total += x;

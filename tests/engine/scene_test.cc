@@ -1,6 +1,6 @@
-// Scene construction: built-ins, subdivision, and the loader's handling of bad input. Every
-// bad-input case must give rad::Error with the right code and a message that names the
-// place (file:line) and what is wrong.
+// Scene construction: built-ins, subdivision, and the loader's handling of bad input.
+// Every bad-input case must give rad::Error with the right code and a message that names
+// the place (file:line) and what is wrong.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -43,8 +43,9 @@ void ExpectError(const std::function<void()>& load, ErrorCode code,
         FAIL() << "no error";
     } catch (const Error& e) {
         EXPECT_EQ(int(e.code()), int(code)) << e.what();
-        for (const auto& p : parts) EXPECT_NE(std::string(e.what()).find(p), std::string::npos)
-                                        << "message '" << e.what() << "' lacks '" << p << "'";
+        for (const auto& p : parts)
+            EXPECT_NE(std::string(e.what()).find(p), std::string::npos)
+                << "message '" << e.what() << "' lacks '" << p << "'";
     }
 }
 
@@ -64,7 +65,8 @@ TEST(Scene, LoadsPolygonsAsPatchesWithMaterials) {
 
 TEST(Scene, SubdivisionRespectsMaxEdgeAndRemembersFaces) {
     Scene s = LoadText(kQuad, kMtl, 0.3);
-    // Quad 1x1 -> 4x4 sub-quads; triangle with legs 1 (hypotenuse 1.414) -> 5^2 triangles.
+    // Quad 1x1 -> 4x4 sub-quads; triangle with legs 1 (hypotenuse 1.414) -> 5^2
+    // triangles.
     EXPECT_EQ(s.num_patches(), 16u + 25u);
     double quad_area = 0;
     for (size_t i = 0; i < s.num_patches(); ++i) {
@@ -122,12 +124,12 @@ TEST(Scene, BuiltinBoxParameters) {
 TEST(Scene, BuiltinErrors) {
     ExpectError([] { MakeBuiltinScene("builtin:teapot", {}); }, ErrorCode::kNotFound,
                 {"unknown built-in scene 'builtin:teapot'"});
-    ExpectError([] { MakeBuiltinScene("builtin:box:w=x", {}); }, ErrorCode::kInvalidArgument,
-                {"parameter w is not a number"});
+    ExpectError([] { MakeBuiltinScene("builtin:box:w=x", {}); },
+                ErrorCode::kInvalidArgument, {"parameter w is not a number"});
     ExpectError([] { MakeBuiltinScene("builtin:box:depth=2", {}); },
                 ErrorCode::kInvalidArgument, {"bad parameter 'depth=2'"});
-    ExpectError([] { MakeBuiltinScene("builtin:box:w=0", {}); }, ErrorCode::kInvalidArgument,
-                {"must be > 0"});
+    ExpectError([] { MakeBuiltinScene("builtin:box:w=0", {}); },
+                ErrorCode::kInvalidArgument, {"must be > 0"});
 }
 
 TEST(Scene, SubdivisionPastThePatchLimitIsRefused) {
@@ -145,7 +147,8 @@ TEST(Loader, MalformedNumber) {
 
 TEST(Loader, NanCoordinate) {
     ExpectError([] { LoadText("mtllib m.mtl\nv 0 0 0\nv nan 0 0\n", kMtl); },
-                ErrorCode::kInvalidArgument, {"test.obj:3", "'nan' is not a finite number"});
+                ErrorCode::kInvalidArgument,
+                {"test.obj:3", "'nan' is not a finite number"});
 }
 
 TEST(Loader, InfiniteCoordinate) {
@@ -154,25 +157,38 @@ TEST(Loader, InfiniteCoordinate) {
 }
 
 TEST(Loader, NegativeReflectance) {
-    std::map<std::string, std::string> m = {{"m.mtl", "newmtl lamp\nKd 0.5 -0.1 0.5\nKe 1 1 1\n"}};
-    ExpectError([&] { LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl lamp\nf 1 2 3\n", m); },
-                ErrorCode::kInvalidArgument,
-                {"m.mtl:1", "material 'lamp'", "reflectance (Kd) -0.1 in channel G",
-                 "[0, 1)"});
+    std::map<std::string, std::string> m = {
+        {"m.mtl", "newmtl lamp\nKd 0.5 -0.1 0.5\nKe 1 1 1\n"}};
+    ExpectError(
+        [&] {
+            LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl lamp\nf 1 2 3\n",
+                     m);
+        },
+        ErrorCode::kInvalidArgument,
+        {"m.mtl:1", "material 'lamp'", "reflectance (Kd) -0.1 in channel G", "[0, 1)"});
 }
 
 TEST(Loader, ReflectanceOfOneHasNoSolution) {
-    std::map<std::string, std::string> m = {{"m.mtl", "newmtl lamp\nKd 1 1 1\nKe 1 1 1\n"}};
-    ExpectError([&] { LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl lamp\nf 1 2 3\n", m); },
-                ErrorCode::kInvalidArgument, {"reflectance (Kd) 1 in channel R", "no radiosity solution"});
+    std::map<std::string, std::string> m = {
+        {"m.mtl", "newmtl lamp\nKd 1 1 1\nKe 1 1 1\n"}};
+    ExpectError(
+        [&] {
+            LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl lamp\nf 1 2 3\n",
+                     m);
+        },
+        ErrorCode::kInvalidArgument,
+        {"reflectance (Kd) 1 in channel R", "no radiosity solution"});
 }
 
 TEST(Loader, NegativeOrInfiniteEmission) {
-    std::map<std::string, std::string> neg = {{"m.mtl", "newmtl lamp\nKd 0.1 0.1 0.1\nKe 1 -2 1\n"}};
-    const std::string tri = "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl lamp\nf 1 2 3\n";
+    std::map<std::string, std::string> neg = {
+        {"m.mtl", "newmtl lamp\nKd 0.1 0.1 0.1\nKe 1 -2 1\n"}};
+    const std::string tri =
+        "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl lamp\nf 1 2 3\n";
     ExpectError([&] { LoadText(tri, neg); }, ErrorCode::kInvalidArgument,
                 {"emission (Ke) -2 in channel G", "finite and >= 0"});
-    std::map<std::string, std::string> inf = {{"m.mtl", "newmtl lamp\nKd 0.1 0.1 0.1\nKe inf 1 1\n"}};
+    std::map<std::string, std::string> inf = {
+        {"m.mtl", "newmtl lamp\nKd 0.1 0.1 0.1\nKe inf 1 1\n"}};
     ExpectError([&] { LoadText(tri, inf); }, ErrorCode::kInvalidArgument,
                 {"m.mtl:3", "Ke (emission) value 'inf' is not a finite number"});
 }
@@ -180,41 +196,49 @@ TEST(Loader, NegativeOrInfiniteEmission) {
 TEST(Loader, ZeroAreaFacesAreDroppedWithAWarning) {
     // Face 1 is degenerate (collinear vertices); face 0 and face 2 survive with their
     // original face indices.
-    std::string obj = kQuad + "v 2 0 0\nv 3 0 0\nv 4 0 0\nusemtl white\nf 8 9 10\nf 1 2 3\n";
+    std::string obj =
+        kQuad + "v 2 0 0\nv 3 0 0\nv 4 0 0\nusemtl white\nf 8 9 10\nf 1 2 3\n";
     Scene s = LoadText(obj, kMtl);
     EXPECT_EQ(s.num_faces(), 4u);
     EXPECT_EQ(s.dropped_faces(), 1u);
     ASSERT_EQ(s.num_patches(), 3u);
     EXPECT_EQ(s.patch(2).face, 3u);
     ASSERT_EQ(s.warnings().size(), 1u);
-    EXPECT_NE(s.warnings()[0].find("1 face(s) with (near-)zero area dropped"), std::string::npos);
+    EXPECT_NE(s.warnings()[0].find("1 face(s) with (near-)zero area dropped"),
+              std::string::npos);
 }
 
 TEST(Loader, NoEmitter) {
     std::map<std::string, std::string> m = {{"m.mtl", "newmtl white\nKd 0.5 0.5 0.5\n"}};
-    ExpectError([&] { LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl white\nf 1 2 3\n", m); },
-                ErrorCode::kInvalidArgument, {"test.obj", "no emitter"});
+    ExpectError(
+        [&] {
+            LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl white\nf 1 2 3\n",
+                     m);
+        },
+        ErrorCode::kInvalidArgument, {"test.obj", "no emitter"});
 }
 
 TEST(Loader, VertexIndexOutOfRange) {
-    ExpectError([] { LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nusemtl white\nf 1 2 3\n", kMtl); },
-                ErrorCode::kInvalidArgument,
-                {"test.obj:5", "refers to vertex 3 but only 2 vertices are defined"});
+    ExpectError(
+        [] { LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nusemtl white\nf 1 2 3\n", kMtl); },
+        ErrorCode::kInvalidArgument,
+        {"test.obj:5", "refers to vertex 3 but only 2 vertices are defined"});
 }
 
 TEST(Loader, FaceWithTwoVertices) {
-    ExpectError([] { LoadText("v 0 0 0\nv 1 0 0\nf 1 2\n", kMtl); }, ErrorCode::kInvalidArgument,
-                {"test.obj:3", "face has 2 vertices"});
+    ExpectError([] { LoadText("v 0 0 0\nv 1 0 0\nf 1 2\n", kMtl); },
+                ErrorCode::kInvalidArgument, {"test.obj:3", "face has 2 vertices"});
 }
 
 TEST(Loader, MissingMaterialLibrary) {
-    ExpectError([] { LoadText("mtllib nowhere.mtl\nv 0 0 0\n", kMtl); }, ErrorCode::kNotFound,
-                {"material library 'nowhere.mtl'"});
+    ExpectError([] { LoadText("mtllib nowhere.mtl\nv 0 0 0\n", kMtl); },
+                ErrorCode::kNotFound, {"material library 'nowhere.mtl'"});
 }
 
 TEST(Loader, FaceWithoutMaterial) {
-    ExpectError([] { LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\n\nf 1 2 3\n", kMtl); },
-                ErrorCode::kInvalidArgument, {"test.obj:6", "face has no material"});
+    ExpectError(
+        [] { LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\n\nf 1 2 3\n", kMtl); },
+        ErrorCode::kInvalidArgument, {"test.obj:6", "face has no material"});
 }
 
 TEST(Loader, NonConvexFace) {
@@ -234,7 +258,8 @@ TEST(Loader, ThirdPartyCornellBox) {
     // The Williams College OBJ, kept as published (tests/data/README.md): its blocks have
     // Kd 0 (they are specular only), so they are black here, and its quads are slightly
     // warped, which draws a warning rather than an error.
-    Scene s = LoadObjFile(std::string(RADIOSITY_TEST_DATA) + "/CornellBox-Original.obj", {});
+    Scene s =
+        LoadObjFile(std::string(RADIOSITY_TEST_DATA) + "/CornellBox-Original.obj", {});
     EXPECT_EQ(s.num_faces(), 18u);
     EXPECT_EQ(s.num_patches(), 18u);
     EXPECT_EQ(s.emitters().size(), 1u);

@@ -13,7 +13,8 @@ namespace {
 
 TEST(Stability, SurvivalBelowRSquaredIsFlagged) {
     Loaded l = LoadForTest("builtin:furnace");
-    SurvivalPolicy below = MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.2"), false);
+    SurvivalPolicy below =
+        MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.2"), false);
     VarianceCheck c = CheckVariance(*l.scene, *l.caster, below);
     EXPECT_TRUE(c.estimated);
     EXPECT_NEAR(c.rho, 1.25, 1e-3);  // R^2/alpha on every patch of a closed box
@@ -21,13 +22,15 @@ TEST(Stability, SurvivalBelowRSquaredIsFlagged) {
     ASSERT_EQ(c.Warnings().size(), 1u);
     EXPECT_NE(c.Warnings()[0].find("INFINITE"), std::string::npos);
     // The clamp lifts alpha to R^2 + eps: the variance exists, its estimate does not.
-    SurvivalPolicy clamped = MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.2"), true);
+    SurvivalPolicy clamped =
+        MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.2"), true);
     VarianceCheck cc = CheckVariance(*l.scene, *l.caster, clamped);
     EXPECT_TRUE(cc.variance_exists());
     EXPECT_FALSE(cc.variance_estimate_reliable());
     EXPECT_NE(cc.Warnings()[0].find("UNRELIABLE"), std::string::npos);
     // alpha = R needs no ray: both bounds are max R < 1.
-    SurvivalPolicy r = MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("reflectance"), true);
+    SurvivalPolicy r =
+        MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("reflectance"), true);
     VarianceCheck cr = CheckVariance(*l.scene, *l.caster, r);
     EXPECT_FALSE(cr.estimated);
     EXPECT_TRUE(cr.Warnings().empty());
@@ -36,9 +39,10 @@ TEST(Stability, SurvivalBelowRSquaredIsFlagged) {
 TEST(Stability, ReportedVarianceDoesNotSettleBelowRSquared) {
     // With rho = 1.25 a path's score has infinite variance: the running estimate of the
     // variance of one path (reported variance x paths) keeps growing as rare heavy paths
-    // arrive, instead of settling as it does for alpha = R. Paths double from 10k to 1.28M.
-    // Measured on patch 0 (seeds 1, 2, 3): alpha = R moves by at most 3% over the run;
-    // alpha = 0.2 grows by a factor 2.8, 1.6 and 13.7. Bounds: 5% and 1.4 (seed 1).
+    // arrive, instead of settling as it does for alpha = R. Paths double from 10k
+    // to 1.28M. Measured on patch 0 (seeds 1, 2, 3): alpha = R moves by at most 3% over
+    // the run; alpha = 0.2 grows by a factor 2.8, 1.6 and 13.7. Bounds: 5% and 1.4 (seed
+    // 1).
     Loaded l = LoadForTest("builtin:furnace");
     auto growth = [&](const std::string& policy) {
         Solver s(*l.scene, *l.caster, WalkOptions{},
@@ -58,8 +62,8 @@ TEST(Stability, ReportedVarianceDoesNotSettleBelowRSquared) {
 }
 
 TEST(Stability, ReflectanceNearOne) {
-    // R = 0.99, alpha = R: paths are 1/(1-R) = 100 rays long on average, B = 1/(1-R) = 100,
-    // and the estimate is still unbiased (|z| < 5).
+    // R = 0.99, alpha = R: paths are 1/(1-R) = 100 rays long on average, B = 1/(1-R) =
+    // 100, and the estimate is still unbiased (|z| < 5).
     Loaded l = LoadForTest("builtin:furnace:r=0.99");
     SolveSpec s;
     s.paths = 40000;
@@ -72,10 +76,10 @@ TEST(Stability, ReflectanceNearOne) {
 
 TEST(Stability, GatheringFailsWithATinyLight) {
     // Cornell box with the light's side scaled by 0.1 at the same power: a gathering path
-    // reaches the light 100 times less often and scores 100 times more when it does, so at
-    // equal paths its relative error grows ~10x while shooting's barely changes. Measured
-    // (200k paths, the reported relative errors): gathering / shooting 10.9 at S = 1 and 92
-    // at S = 0.1, a factor 8.5 worse; the bound is 5.
+    // reaches the light 100 times less often and scores 100 times more when it does, so
+    // at equal paths its relative error grows ~10x while shooting's barely changes.
+    // Measured (200k paths, the reported relative errors): gathering / shooting 10.9 at S
+    // = 1 and 92 at S = 0.1, a factor 8.5 worse; the bound is 5.
     auto ratio = [](const std::string& spec) {
         Loaded l = LoadForTest(spec);
         SolveSpec s;
@@ -87,7 +91,8 @@ TEST(Stability, GatheringFailsWithATinyLight) {
         }
         return rse[1] / rse[0];
     };
-    const double big = ratio("builtin:cornell"), tiny = ratio("builtin:cornell:light=0.1");
+    const double big = ratio("builtin:cornell"),
+                 tiny = ratio("builtin:cornell:light=0.1");
     ::testing::Test::RecordProperty("ratio_light_1", std::to_string(big));
     ::testing::Test::RecordProperty("ratio_light_0.1", std::to_string(tiny));
     EXPECT_GT(tiny, 5 * big);

@@ -1,4 +1,6 @@
 // Survival policies: parsing, the clamp, the (R^2/alpha)_ave figure and its warning.
+#include "engine/survival.h"
+
 #include <gtest/gtest.h>
 
 #include <cstdio>
@@ -6,7 +8,6 @@
 
 #include "engine/builtin_scenes.h"
 #include "engine/error.h"
-#include "engine/survival.h"
 
 namespace rad {
 namespace {
@@ -79,7 +80,8 @@ TEST(Survival, RatioAverageAndWarning) {
 }
 
 TEST(Survival, InfinitePolicyIsMarkedBiased) {
-    SurvivalPolicy p = MakeSurvivalPolicy(Furnace(), PolicySpec::Parse("infinite:12"), true);
+    SurvivalPolicy p =
+        MakeSurvivalPolicy(Furnace(), PolicySpec::Parse("infinite:12"), true);
     EXPECT_TRUE(p.biased());
     EXPECT_FLOAT_EQ(p.alpha[3], 1.0f);
     bool found = false;
@@ -92,8 +94,10 @@ TEST(Survival, BlackPatchesEndPaths) {
     Scene s = MakeBuiltinScene("builtin:cornell", {});
     SurvivalPolicy p = MakeSurvivalPolicy(s, PolicySpec::Parse("constant:0.5"), true);
     for (size_t i = 0; i < s.num_patches(); ++i) {
-        if (s.reflectance(i).MaxComponent() == 0) EXPECT_EQ(p.alpha[i], 0.0f);
-        else EXPECT_GT(p.alpha[i], 0.0f);
+        if (s.reflectance(i).MaxComponent() == 0)
+            EXPECT_EQ(p.alpha[i], 0.0f);
+        else
+            EXPECT_GT(p.alpha[i], 0.0f);
     }
 }
 
@@ -116,7 +120,8 @@ TEST(Survival, FilePolicy) {
         FAIL();
     } catch (const Error& e) {
         EXPECT_NE(std::string(e.what()).find("has 2 values; the scene has 6 patches"),
-                  std::string::npos) << e.what();
+                  std::string::npos)
+            << e.what();
     }
     {
         std::ofstream f(path);
@@ -126,7 +131,8 @@ TEST(Survival, FilePolicy) {
         MakeSurvivalPolicy(s, PolicySpec::Parse("file:" + path), true);
         FAIL();
     } catch (const Error& e) {
-        EXPECT_NE(std::string(e.what()).find(":2: 'x' is not a finite number"), std::string::npos)
+        EXPECT_NE(std::string(e.what()).find(":2: 'x' is not a finite number"),
+                  std::string::npos)
             << e.what();
     }
     {
@@ -138,7 +144,8 @@ TEST(Survival, FilePolicy) {
         FAIL();
     } catch (const Error& e) {
         EXPECT_NE(std::string(e.what()).find("value 0 for patch 4 is not in (0, 1]"),
-                  std::string::npos) << e.what();
+                  std::string::npos)
+            << e.what();
     }
     std::remove(path.c_str());
 }

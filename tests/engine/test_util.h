@@ -1,6 +1,6 @@
 // File: tests/engine/test_util.h
-// Shared set-up for the engine tests: load a scene, solve it with given options on a given
-// number of threads, and compare estimates with exact values by z-score.
+// Shared set-up for the engine tests: load a scene, solve it with given options on a
+// given number of threads, and compare estimates with exact values by z-score.
 #pragma once
 
 #include <gtest/gtest.h>
@@ -12,10 +12,10 @@
 #include <vector>
 
 #include "engine/obj_loader.h"
-#include "exact_box.h"
 #include "engine/ray_caster.h"
 #include "engine/solver.h"
 #include "engine/survival.h"
+#include "exact_box.h"
 
 namespace rad::testing {
 
@@ -81,7 +81,8 @@ inline ZStats CompareWithExact(const Solver& solver,
     return z;
 }
 
-// One channel of a scene's reflectance and emission, as the exact_box.h formulas take them.
+// One channel of a scene's reflectance and emission, as the exact_box.h formulas take
+// them.
 struct Channel {
     std::vector<double> r, e;
 };
@@ -103,8 +104,8 @@ inline std::vector<double> Areas(const Scene& s) {
 
 // The exact B per channel of a builtin:box scene (one patch per face) of the given size,
 // from its closed-form form factors.
-inline std::vector<std::vector<double>> ExactBoxRadiosity(const Scene& s, double w, double h,
-                                                          double d, bool open) {
+inline std::vector<std::vector<double>> ExactBoxRadiosity(const Scene& s, double w,
+                                                          double h, double d, bool open) {
     Matrix f = BoxFormFactors(w, h, d, open);
     std::vector<std::vector<double>> b(3);
     for (int c = 0; c < 3; ++c) {

@@ -1,5 +1,6 @@
-// The reported variance of B against (a) the closed forms of the paper, evaluated exactly on
-// the box with its analytic form factors, and (b) the observed spread of independent runs.
+// The reported variance of B against (a) the closed forms of the paper, evaluated exactly
+// on the box with its analytic form factors, and (b) the observed spread of independent
+// runs.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -16,7 +17,8 @@ const std::string kSpec = "builtin:box:w=1.0,h=0.8,d=1.3";
 // Reported variance x paths (the variance of one path's score) over the predicted one.
 // With n = 1e6 paths the sample variance of one score has a relative standard error of
 // sqrt((kurtosis - 1) / n), below 0.5% on this box (measured by the exact_box tests for
-// these estimators); a 3% bound is more than 6 standard errors, false-failure odds < 1e-9.
+// these estimators); a 3% bound is more than 6 standard errors, false-failure odds <
+// 1e-9.
 void ExpectVarianceMatchesClosedForm(Estimator estimator, const std::string& policy) {
     Loaded l = LoadForTest(kSpec);
     SolveSpec s;
@@ -27,17 +29,17 @@ void ExpectVarianceMatchesClosedForm(Estimator estimator, const std::string& pol
     auto solver = SolveForTest(l, s);
     const Scene& scene = *l.scene;
     Matrix f = BoxFormFactors(kW, kH, kD, false);
-    std::vector<double> alpha(solver->policy().alpha.begin(), solver->policy().alpha.end());
+    std::vector<double> alpha(solver->policy().alpha.begin(),
+                              solver->policy().alpha.end());
     const std::vector<double> area = Areas(scene);
     double worst = 0;
     for (int c = 0; c < 3; ++c) {
         Channel ch = ChannelOf(scene, c);
         ASSERT_LT(FourthMomentSpectralRadius(f, ch.r, alpha), 1.0)
             << "the variance estimate itself would not be reliable";
-        std::vector<double> predicted =
-            estimator == Estimator::kShooting
-                ? ShootingVariance(f, ch.r, ch.e, area, alpha)
-                : GatheringVariance(f, ch.r, ch.e, alpha);
+        std::vector<double> predicted = estimator == Estimator::kShooting
+                                            ? ShootingVariance(f, ch.r, ch.e, area, alpha)
+                                            : GatheringVariance(f, ch.r, ch.e, alpha);
         for (size_t i = 0; i < scene.num_patches(); ++i) {
             PatchResult r = solver->Result(i);
             double per_path = r.variance[c] * solver->accumulator().paths(i);
@@ -65,9 +67,10 @@ TEST(Variance, GatheringConstantMatchesClosedForm) {
 TEST(Variance, ReportedVarianceMatchesSpreadOfIndependentRuns) {
     // K = 40 runs with different seeds. For each patch and channel the sample variance of
     // the 40 means over the mean reported variance is ~ chi^2_39 / 39: its 1e-5 and
-    // 1 - 1e-5 quantiles are about 0.37 and 2.05, and the average of the 18 ratios (strongly
-    // correlated across channels, about 6 independent ones) stays within [0.7, 1.3] with
-    // false-failure odds below 1e-3. The seeds are fixed, so the test is deterministic.
+    // 1 - 1e-5 quantiles are about 0.37 and 2.05, and the average of the 18 ratios
+    // (strongly correlated across channels, about 6 independent ones) stays within
+    // [0.7, 1.3] with false-failure odds below 1e-3. The seeds are fixed, so the test is
+    // deterministic.
     Loaded l = LoadForTest(kSpec);
     const int kRuns = 40;
     const size_t n = l.scene->num_patches();
@@ -101,17 +104,19 @@ TEST(Variance, ReportedVarianceMatchesSpreadOfIndependentRuns) {
 }
 
 TEST(Variance, PooledPolicyEpochsStayUnbiasedWithTheRightVariance) {
-    // Half the paths with alpha = R, half with alpha = 0.9: the pooled estimate must still
-    // pass the z-test against the exact answer, and its reported variance must match the
-    // exact variance of the pooled mean, (n1 Var1 + n2 Var2) / n^2, within 3%.
+    // Half the paths with alpha = R, half with alpha = 0.9: the pooled estimate must
+    // still pass the z-test against the exact answer, and its reported variance must
+    // match the exact variance of the pooled mean, (n1 Var1 + n2 Var2) / n^2, within 3%.
     Loaded l = LoadForTest(kSpec);
     const Scene& scene = *l.scene;
     WalkOptions wo;
     wo.seed = 8;
     Solver solver(scene, *l.caster, wo,
                   MakeSurvivalPolicy(scene, PolicySpec::Parse("reflectance"), true));
-    SurvivalPolicy second = MakeSurvivalPolicy(scene, PolicySpec::Parse("constant:0.9"), true);
-    std::vector<double> alpha1(solver.policy().alpha.begin(), solver.policy().alpha.end());
+    SurvivalPolicy second =
+        MakeSurvivalPolicy(scene, PolicySpec::Parse("constant:0.9"), true);
+    std::vector<double> alpha1(solver.policy().alpha.begin(),
+                               solver.policy().alpha.end());
     std::vector<double> alpha2(second.alpha.begin(), second.alpha.end());
     const uint64_t n1 = 500000, n2 = 500000;
     tbb::task_arena(2).execute([&] {

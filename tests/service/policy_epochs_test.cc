@@ -1,10 +1,11 @@
 // File: tests/service/policy_epochs_test.cc
 // A survival-policy change in the middle of a served solve keeps the estimate unbiased
-// and its reported variance right, checked against exact answers (tests/engine/exact_box.h): the
-// closed furnace (B = 2 everywhere) and the closed unit box of `builtin:box`, whose form
-// factors have closed forms. The second policy is a constant, a per-patch array, or one
-// of the region-of-interest policies (importance-driven from a region, radiosity-driven
-// from the solve's own estimate at the switch).
+// and its reported variance right, checked against exact answers
+// (tests/engine/exact_box.h): the closed furnace (B = 2 everywhere) and the closed unit
+// box of `builtin:box`, whose form factors have closed forms. The second policy is a
+// constant, a per-patch array, or one of the region-of-interest policies
+// (importance-driven from a region, radiosity-driven from the solve's own estimate at the
+// switch).
 //
 // The service pools every epoch's samples (sum and sum of squares per patch), so the
 // reported B is E plus the pooled mean and its variance the pooled sample variance over

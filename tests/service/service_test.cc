@@ -50,9 +50,9 @@ class EndToEnd : public ::testing::TestWithParam<Transport> {
 };
 
 // The uploaded room, chunked into 100-byte pieces, solved in batches of 1000 paths (not a
-// multiple of the engine's 1,024-path chunk) to a budget that is a multiple of neither: the
-// watched final snapshot, GetResult and the CSV export all equal the offline solve with
-// the same seed, bit for bit.
+// multiple of the engine's 1,024-path chunk) to a budget that is a multiple of neither:
+// the watched final snapshot, GetResult and the CSV export all equal the offline solve
+// with the same seed, bit for bit.
 TEST_P(EndToEnd, UploadSolveWatchMatchesOfflineBitForBit) {
     RemoteClient client = Client();
     pb::SceneInfo scene = UploadRoom(client, /*max_edge=*/0.5, /*chunk_bytes=*/100);
@@ -325,8 +325,8 @@ TEST(Service, SlowWatcherDoesNotStallTheSolveOrOtherWatchers) {
     EXPECT_EQ(slow_last, pb::SOLVE_STATE_DONE);
 }
 
-// A solve with one huge batch stops within 64 paths per thread of the cancel: measured from
-// the CancelSolve call to the final update's arrival at a watcher.
+// A solve with one huge batch stops within 64 paths per thread of the cancel: measured
+// from the CancelSolve call to the final update's arrival at a watcher.
 TEST(Service, CancelStopsWithinAFewPaths) {
     TestServer server;
     RemoteClient client = server.Tcp();

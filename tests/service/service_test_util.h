@@ -36,7 +36,7 @@ inline Limits TestLimits() {
 }
 
 class TestServer {
-public:
+  public:
     explicit TestServer(Limits limits = TestLimits()) {
         ServerOptions options;
         options.listen = "127.0.0.1:0";
@@ -49,7 +49,7 @@ public:
     RemoteClient Tcp() const { return RemoteClient(address()); }
     RemoteClient InProcess() { return RemoteClient(server_->InProcessChannel()); }
 
-private:
+  private:
     std::unique_ptr<RadiosityServer> server_;
 };
 

@@ -11,12 +11,12 @@
 // per-patch bounds, no ray cast). These are deterministic checks, no tolerance.
 //
 // Predicted against observed, and against exact. On the closed box the exact area
-// variance and cost follow from the closed-form form factors (tests/engine/exact_box.h). The
-// server's prediction uses ray-cast form factors (4096 quasi-random rays per patch, fixed
-// seed) and, for shooting, 2000 return walks per patch, so it is a fixed approximation of
-// the exact figure: deterministic, the same rays every run. The observed figure is a
-// sample variance over about a million paths of one seed.
-// Tolerances, with what was measured while writing this test:
+// variance and cost follow from the closed-form form factors (tests/engine/exact_box.h).
+// The server's prediction uses ray-cast form factors (4096 quasi-random rays per patch,
+// fixed seed) and, for shooting, 2000 return walks per patch, so it is a fixed
+// approximation of the exact figure: deterministic, the same rays every run. The observed
+// figure is a sample variance over about a million paths of one seed. Tolerances, with
+// what was measured while writing this test:
 //   predicted / exact area variance within 1%  (largest deviation 0.28%, region case);
 //   predicted / exact cost within 0.5%         (largest 0.05%);
 //   observed / predicted area variance within 2%: over 40 seeds per case (the same
@@ -204,8 +204,8 @@ TEST(VarianceFlags, FollowTheEpochsAndStaySetForAnUnreliableEpochsSamples) {
 // constant:0.7 on the 1,093-patch Cornell box took 2.7 s, the spectral radii on a fresh
 // sparse F, against a few milliseconds for alpha = R). The walks start at once and the
 // verdict comes with a later update; a second solve with the same policy on the scene
-// gets it at once from the scene's analysis. The bound, 3x the start of an alpha = R solve
-// plus 0.25 s, is far above the noise of a start (milliseconds) and far below the
+// gets it at once from the scene's analysis. The bound, 3x the start of an alpha = R
+// solve plus 0.25 s, is far above the noise of a start (milliseconds) and far below the
 // check (seconds on this scene).
 TEST(VarianceFlags, StartingASolveDoesNotWaitForTheVarianceCheck) {
     TestServer server;
@@ -226,8 +226,9 @@ TEST(VarianceFlags, StartingASolveDoesNotWaitForTheVarianceCheck) {
     const pb::SolveStatus b = start("constant:0.7", &checked);
     EXPECT_LT(checked, 3 * plain + 0.25) << "alpha = R started in " << plain << " s";
     // The verdict arrives while the solve runs and the final update carries it.
-    RemoteSnapshot last = WatchToEnd(client, b.solve_id(), [](const RemoteSnapshot&) {},
-                                     /*patches=*/false);
+    RemoteSnapshot last = WatchToEnd(
+        client, b.solve_id(), [](const RemoteSnapshot&) {},
+        /*patches=*/false);
     EXPECT_FALSE(last.head.progress().variance_pending());
     EXPECT_TRUE(last.head.progress().rho_estimated());
     const double rho = last.head.progress().rho();
@@ -236,8 +237,10 @@ TEST(VarianceFlags, StartingASolveDoesNotWaitForTheVarianceCheck) {
     const pb::SolveStatus c = start("constant:0.7", &again);
     EXPECT_FALSE(c.progress().variance_pending());
     EXPECT_EQ(c.progress().rho(), rho);
-    WatchToEnd(client, a.solve_id(), [](const RemoteSnapshot&) {}, false);
-    WatchToEnd(client, c.solve_id(), [](const RemoteSnapshot&) {}, false);
+    WatchToEnd(
+        client, a.solve_id(), [](const RemoteSnapshot&) {}, false);
+    WatchToEnd(
+        client, c.solve_id(), [](const RemoteSnapshot&) {}, false);
 }
 
 struct PredictCase {

@@ -7,8 +7,8 @@
 // unbiased, and the run must be the offline engine's, bit for bit.
 //
 // Tolerances and odds. Each patch and channel of the final estimate is compared with the
-// exact B of the box (closed-form form factors, tests/engine/exact_box.h): |B - B_exact| < 5
-// reported standard deviations, 18 comparisons per test, 36 in all. Under the normal
+// exact B of the box (closed-form form factors, tests/engine/exact_box.h): |B - B_exact|
+// < 5 reported standard deviations, 18 comparisons per test, 36 in all. Under the normal
 // approximation a correct service fails one with probability below 36 * 5.7e-7 = 2e-5;
 // over 40 seeds per test, measured with the same calls while writing this test, the
 // largest |z| of 720 per test was 3.1. The seeds and the switch paths are fixed, so every
