@@ -54,9 +54,12 @@ class ProgressLine {
   public:
     explicit ProgressLine(double delay) : delay_(delay), tty_(isatty(STDERR_FILENO)) {}
     ~ProgressLine() { End(); }
-    void Show(const std::string& text) {
+    // Shows `text` unless the line was rewritten less than a second (0.1 s on a terminal)
+    // ago; the `final` update of a solve is always shown once the delay has passed.
+    void Show(const std::string& text, bool final = false) {
         const double t = Seconds(t0_);
-        if (t < delay_ || (!tty_ && t < last_ + 1.0) || (tty_ && t < last_ + 0.1)) return;
+        if (t < delay_) return;
+        if (!final && ((!tty_ && t < last_ + 1.0) || (tty_ && t < last_ + 0.1))) return;
         last_ = t;
         if (tty_) {
             std::fprintf(stderr, "\r%s\033[K", text.c_str());
@@ -241,7 +244,10 @@ pb::SolveUpdate WatchToEnd(RemoteClient& client, const std::string& id,
             warned = p.variance_warning();
             line.Note("warning: " + warned);
         }
-        line.Show(ProgressText(p, max_paths));
+        const pb::SolveState state = s.head.state();
+        line.Show(ProgressText(p, max_paths), state == pb::SOLVE_STATE_DONE ||
+                                                  state == pb::SOLVE_STATE_CANCELLED ||
+                                                  state == pb::SOLVE_STATE_FAILED);
         if (interrupt && interrupt->interrupted() && !cancel_sent) {
             cancel_sent = true;
             line.Note("cancelling " + id + " (Ctrl-C again quits at once)");
