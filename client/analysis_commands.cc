@@ -183,6 +183,9 @@ MethodRun RunMethod(const Loaded& l, const Reference& ref, const Method& method,
     o.batch_paths = 2048;
     o.batch_growth = 1.3;
     ProgressiveSolve solve(scene, *l.caster, *l.analysis, o);
+    // The variance check's rays are not the method's: they would share the cores with its
+    // walks while the clock runs.
+    solve.WaitForVerdicts();
     bool switched = !pilot;
     const auto t0 = Clock::now();
     for (double t = 0; solve.StopReason(t).empty();) {
