@@ -476,6 +476,10 @@ int PredictCommand(const PredictArgs& a) {
     const PolicySpec spec = PolicySpec::Parse(a.policy);
     std::vector<double> importance;
     PolicyContext ctx;
+    // radiosity-driven follows the given result, or else the reference.
+    if (spec.kind == PolicySpec::Kind::kRadiosityDriven && !spec.path.empty()) {
+        b = ReadReflectedCsv(spec.path, l.scene);
+    }
     ctx.reflected = &b;
     if (spec.needs_importance()) {
         importance =

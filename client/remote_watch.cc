@@ -110,7 +110,7 @@ rad::SolveProgress FromProto(const pb::Progress& p) {
                            ? rad::Estimator::kGathering
                            : rad::Estimator::kShooting;
     s.walk_text = p.walk();
-    s.variance.pending = false;
+    s.variance.pending = p.variance_pending();
     s.variance.rho = p.rho();
     s.variance.rho_fourth = p.rho_fourth();
     s.variance.estimated = p.rho_estimated();

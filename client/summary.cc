@@ -3,17 +3,7 @@
 #include "client/console.h"
 
 namespace rad::cli {
-namespace {
-
-const char* EstimatorName(rad::Estimator e) {
-    return e == rad::Estimator::kGathering ? "gathering" : "shooting";
-}
-
-const char* TransitionName(rad::Transition t) {
-    return t == rad::Transition::kContinuous ? "continuous" : "discrete";
-}
-
-}  // namespace
+namespace {}  // namespace
 
 std::string VerdictText(const rad::VarianceVerdict& v) {
     if (v.pending) return "pending (the variance check has not finished)";
@@ -39,9 +29,9 @@ void PrintSummary(FILE* out, const SceneLine& scene, const rad::SolveProgress& p
         "wall time %.3f s (walks), %.3f s (total), %s rays/s\n",
         scene.name.c_str(), (unsigned long long)scene.patches,
         (unsigned long long)scene.faces, (unsigned long long)scene.emitters,
-        EstimatorName(p.walk.estimator), TransitionName(p.walk.transition),
-        p.policy.c_str(), (unsigned long long)p.paths, (unsigned long long)p.rays,
-        p.mean_path_length, (unsigned long long)p.escaped_rays,
+        rad::Name(p.walk.estimator), rad::Name(p.walk.transition), p.policy.c_str(),
+        (unsigned long long)p.paths, (unsigned long long)p.rays, p.mean_path_length,
+        (unsigned long long)p.escaped_rays,
         p.rays ? double(p.escaped_rays) / p.rays : 0.0,
         (unsigned long long)p.back_face_hits, (unsigned long long)p.truncated_paths,
         p.ratio_ave, p.relative_error, VerdictText(p.variance).c_str(), p.elapsed_seconds,

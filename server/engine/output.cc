@@ -131,6 +131,14 @@ void WriteCsvFile(const std::string& path, const Scene& scene,
     file.Close();
 }
 
+std::vector<RgbD> ReadReflectedCsv(const std::string& path, const Scene& scene) {
+    const std::vector<PatchResult> results = ReadCsvFile(path, scene);
+    std::vector<RgbD> b(results.size());
+    for (size_t i = 0; i < b.size(); ++i)
+        b[i] = results[i].radiosity - RgbD(scene.emission(i));
+    return b;
+}
+
 std::vector<PatchResult> ReadCsvFile(const std::string& path, const Scene& scene) {
     std::ifstream in(path);
     if (!in) throw Error(ErrorCode::kNotFound, "result file " + path + ": cannot open");

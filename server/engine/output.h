@@ -35,6 +35,9 @@ void WriteCsvFile(const std::string& path, const Scene& scene,
 // Reads a CSV written by WriteCsv for `scene` (one row per patch, in order); throws
 // rad::Error naming the line of anything malformed or a patch count that does not fit.
 std::vector<PatchResult> ReadCsvFile(const std::string& path, const Scene& scene);
+// The reflected radiosity b = B - E of such a file (what radiosity-driven:RESULT.csv
+// survival follows).
+std::vector<RgbD> ReadReflectedCsv(const std::string& path, const Scene& scene);
 
 struct RenderOptions {
     int width = 512, height = 512;

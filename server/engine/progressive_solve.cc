@@ -19,10 +19,6 @@ double SecondsSince(Clock::time_point t0) {
     return std::chrono::duration<double>(Clock::now() - t0).count();
 }
 
-const char* EstimatorName(Estimator e) {
-    return e == Estimator::kShooting ? "shooting" : "gathering";
-}
-
 VarianceVerdict VerdictOf(const VarianceCheck& check, const std::string& policy) {
     VarianceVerdict v;
     v.pending = false;
@@ -95,19 +91,26 @@ ProgressiveSolve::ProgressiveSolve(const Scene& scene, const RayCaster& caster,
             MakeSurvivalPolicy(scene_, PolicySpec::Parse("reflectance"), true));
     } else {
         solver_ = std::make_unique<Solver>(scene_, caster_, walk,
-                                           MakePolicy(spec, options_.clamp));
+                                           MakePolicy(spec, options_.clamp, {}));
     }
-    const bool gathering = solver_->walker().options().estimator == Estimator::kGathering;
-    const uint64_t sweep = solver_->walker().sweep_paths();
+    // The walk asked for decides (not a pilot's): gathering needs a sweep of its own.
+    const bool gathering = walk.estimator == Estimator::kGathering;
+    const uint64_t sweep = pilot_paths_ > 0 && gathering
+                               ? Walker(scene_, caster_, walk).sweep_paths()
+                               : solver_->walker().sweep_paths();
     const uint64_t budget = options_.stopping.max_paths;
-    if (gathering && budget > 0 && budget < sweep) {
+    if (gathering && budget > 0 && budget < pilot_paths_ + sweep) {
         ThrowInvalid("gathering on this scene needs a path budget of at least " +
-                     std::to_string(sweep) +
-                     " paths, so that every patch gets a path (got " +
-                     std::to_string(budget) + ")");
+                     std::to_string(pilot_paths_ + sweep) +
+                     " paths, so that every patch gets a path" +
+                     (pilot_paths_ > 0
+                          ? " after the pilot's " + std::to_string(pilot_paths_)
+                          : std::string()) +
+                     " (got " + std::to_string(budget) + ")");
     }
     // A variance needs two paths per patch; before that the error would read as zero.
-    min_paths_for_target_ = gathering ? 2 * sweep : kMinShootingPathsForTarget;
+    min_paths_for_target_ =
+        pilot_paths_ + (gathering ? 2 * sweep : kMinShootingPathsForTarget);
     BeginEpoch(/*announce_policy_warnings=*/true);
 }
 
@@ -118,17 +121,14 @@ ProgressiveSolve::~ProgressiveSolve() {
     }
 }
 
-SurvivalPolicy ProgressiveSolve::MakePolicy(const PolicySpec& spec, bool clamp) const {
+SurvivalPolicy ProgressiveSolve::MakePolicy(const PolicySpec& spec, bool clamp,
+                                            std::stop_token stop) const {
     PolicyContext context;
     std::vector<RgbD> reflected;
     std::vector<double> importance;
     if (spec.kind == PolicySpec::Kind::kRadiosityDriven) {
         if (!spec.path.empty()) {
-            const std::vector<PatchResult> results = ReadCsvFile(spec.path, scene_);
-            reflected.resize(results.size());
-            for (size_t i = 0; i < results.size(); ++i) {
-                reflected[i] = results[i].radiosity - RgbD(scene_.emission(i));
-            }
+            reflected = ReadReflectedCsv(spec.path, scene_);
             context.reflected = &reflected;
         } else if (solver_) {
             reflected = solver_->ReflectedEstimate();
@@ -136,8 +136,7 @@ SurvivalPolicy ProgressiveSolve::MakePolicy(const PolicySpec& spec, bool clamp) 
         }
     } else if (spec.kind == PolicySpec::Kind::kImportanceDriven) {
         const Region region = ParseRegion(scene_, spec.region);
-        importance =
-            analysis_.ReceivedImportance(region.patches, checks_stop_.get_token());
+        importance = analysis_.ReceivedImportance(region.patches, stop);
         context.importance = &importance;
     }
     return MakeSurvivalPolicy(scene_, spec, clamp, context);
@@ -150,7 +149,12 @@ void ProgressiveSolve::BeginEpoch(bool announce_policy_warnings) {
     e.first_path = solver_->paths_done();
     e.policy = p.description;
     const VarianceCheck bounds = VarianceBounds(scene_, p);
-    if (bounds.variance_exists() && bounds.variance_estimate_reliable()) {
+    if (!announce_policy_warnings && !epochs_.empty()) {
+        // The policy in force goes on (a walk change alone): so does its verdict.
+        e.verdict = epochs_.back().verdict;
+        e.check = epochs_.back().check;
+        e.announced = epochs_.back().announced;
+    } else if (bounds.variance_exists() && bounds.variance_estimate_reliable()) {
         e.verdict = VerdictOf(bounds, p.description);
     } else if (std::optional<VarianceCheck> known = analysis_.KnownVariance(p)) {
         e.verdict = VerdictOf(*known, p.description);  // an earlier solve's
@@ -170,8 +174,9 @@ void ProgressiveSolve::BeginEpoch(bool announce_policy_warnings) {
         // Spectral radii on a sparse F: seconds on a large scene, so the walks do not
         // wait.
         e.check = std::async(std::launch::async, [&analysis = analysis_, policy = p,
-                                                  stop = checks_stop_.get_token()] {
-                      return analysis.CheckVariance(policy, stop);
+                                                  stop = checks_stop_.get_token(),
+                                                  threads = options_.threads] {
+                      return analysis.CheckVariance(policy, stop, threads);
                   }).share();
     }
     epochs_.push_back(std::move(e));
@@ -194,7 +199,7 @@ void ProgressiveSolve::PollVerdicts() {
             e.check.wait_for(std::chrono::seconds(0)) == std::future_status::ready) {
             try {
                 e.verdict = VerdictOf(e.check.get(), e.policy);
-            } catch (const Error& error) {
+            } catch (const std::exception& error) {
                 // Stopped with the solve, or the sparse F would not fit: say so, once.
                 e.verdict.pending = false;
                 e.verdict.unreliable = true;
@@ -221,6 +226,13 @@ void ProgressiveSolve::PollVerdicts() {
             }
         }
     }
+}
+
+bool ProgressiveSolve::verdict_pending() const {
+    for (const Epoch& e : epochs_) {
+        if (e.verdict.pending) return true;
+    }
+    return false;
 }
 
 void ProgressiveSolve::WaitForVerdicts(std::stop_token stop) {
@@ -278,6 +290,7 @@ uint64_t ProgressiveSolve::NextBatchPaths() const {
 
 uint64_t ProgressiveSolve::RunBatch(std::stop_token stop, double running_seconds) {
     const uint64_t n = NextBatchPaths();
+    if (n == 0) return 0;  // the path budget is played
     const double max_seconds = options_.stopping.max_seconds;
     std::stop_source batch_stop;
     std::stop_callback forward(stop, [&batch_stop] { batch_stop.request_stop(); });
@@ -304,36 +317,40 @@ uint64_t ProgressiveSolve::RunBatch(std::stop_token stop, double running_seconds
                                            kChunkPaths, kMaxAutoBatch);
     }
     latest_error_ = RelativeError();
-    if (pilot_paths_ > 0 && solver_->paths_done() >= pilot_paths_) EndPilot();
-    if (ChangeDue()) ApplyChange(*std::exchange(pending_, std::nullopt));
+    if (pilot_paths_ > 0 && solver_->paths_done() >= pilot_paths_) EndPilot(stop);
+    if (ChangeDue()) ApplyChange(*std::exchange(pending_, std::nullopt), stop);
     PollVerdicts();
     return played;
 }
 
-void ProgressiveSolve::EndPilot() {
+void ProgressiveSolve::EndPilot(std::stop_token stop) {
     const uint64_t pilot = std::exchange(pilot_paths_, 0);
+    const uint64_t budget = options_.stopping.max_paths;
+    if (budget > 0 && pilot >= budget) return;  // nothing is left for the policy to play
     // The walk asked for (the pilot shot) and the policy from the pilot's estimate. A
     // policy the estimate cannot give (zero everywhere) ends the solve: it was asked for.
     WalkOptions walk = options_.walk;
     walk.start_patches = region_patches_;
-    SurvivalPolicy policy = MakePolicy(options_.policy, options_.clamp);
+    SurvivalPolicy policy = MakePolicy(options_.policy, options_.clamp, stop);
     std::ostringstream s;
     s << pilot << " pilot paths (shooting, alpha = R) gave the coarse solution for "
       << options_.policy.text << "; their samples are kept";
     Notice(SolveNotice::Kind::kNote, s.str());
-    ApplyChangeNow(std::move(policy), /*kept=*/false, walk);
+    const bool walk_changes = walk.estimator != Estimator::kShooting;
+    ApplyChangeNow(std::move(policy), /*kept=*/false,
+                   walk_changes ? std::optional<WalkOptions>(walk) : std::nullopt);
 }
 
 bool ProgressiveSolve::ChangeDue() const {
     return pending_ && solver_->paths_done() >= pending_->at_paths;
 }
 
-void ProgressiveSolve::ScheduleChange(SolveChange change) {
+void ProgressiveSolve::ScheduleChange(SolveChange change, std::stop_token stop) {
     pending_ = std::move(change);
-    if (ChangeDue()) ApplyChange(*std::exchange(pending_, std::nullopt));
+    if (ChangeDue()) ApplyChange(*std::exchange(pending_, std::nullopt), stop);
 }
 
-void ProgressiveSolve::ApplyChange(SolveChange change) {
+void ProgressiveSolve::ApplyChange(SolveChange change, std::stop_token stop) {
     const std::string text =
         change.policy ? change.policy->text : std::string("in force");
     WalkOptions walk = solver_->walker().options();
@@ -358,7 +375,7 @@ void ProgressiveSolve::ApplyChange(SolveChange change) {
                 walk.start_patches = region_patches;
             }
         }
-        if (change.policy) policy = MakePolicy(*change.policy, change.clamp);
+        if (change.policy) policy = MakePolicy(*change.policy, change.clamp, stop);
     } catch (const Error& e) {
         Notice(SolveNotice::Kind::kWarning,
                "policy " + text + " not applied" +
@@ -459,7 +476,7 @@ std::string ProgressiveSolve::WalkText() const {
     const WalkOptions& w = solver_->walker().options();
     std::ostringstream s;
     const bool gathering = w.estimator == Estimator::kGathering;
-    s << EstimatorName(w.estimator);
+    s << Name(w.estimator);
     if (gathering)
         s << (w.starts == Starts::kArea ? ", area starts" : ", uniform starts");
     s << (w.transition == Transition::kContinuous ? ", continuous transitions"

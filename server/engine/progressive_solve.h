@@ -138,7 +138,9 @@ class ProgressiveSolve {
     // Schedules a change (replacing one not yet applied); applies it at once when it is
     // already due. A change that cannot be applied (a policy the estimate cannot give, a
     // bad region) is dropped with a warning notice; the solve goes on as it was.
-    void ScheduleChange(SolveChange change);
+    // Evaluating the policy can cast rays (importance-driven on a new scene): `stop` ends
+    // that, and the change is then dropped with a warning.
+    void ScheduleChange(SolveChange change, std::stop_token stop = {});
     bool change_pending() const { return pending_.has_value(); }
 
     // The reported error: the estimated relative L2 error of B,
@@ -162,8 +164,9 @@ class ProgressiveSolve {
     const Solver& solver() const { return *solver_; }
     const Scene& scene() const { return scene_; }
     uint64_t paths_done() const { return solver_->paths_done(); }
-    const std::string& region_text() const { return region_text_; }
-    const std::vector<uint32_t>& region_patches() const { return region_patches_; }
+    // Whether a variance verdict is still being computed (a front end that waits for
+    // something else should look again now and then).
+    bool verdict_pending() const;
     bool pilot_running() const { return pilot_paths_ > 0; }
 
   private:
@@ -176,12 +179,13 @@ class ProgressiveSolve {
         bool announced = false;
     };
 
-    SurvivalPolicy MakePolicy(const PolicySpec& spec, bool clamp) const;
+    SurvivalPolicy MakePolicy(const PolicySpec& spec, bool clamp,
+                              std::stop_token stop) const;
     // Starts an epoch for the policy in force: its verdict job and warnings.
     void BeginEpoch(bool announce_policy_warnings);
-    void EndPilot();
+    void EndPilot(std::stop_token stop);
     bool ChangeDue() const;
-    void ApplyChange(SolveChange change);
+    void ApplyChange(SolveChange change, std::stop_token stop);
     // Puts `policy` (and `walk`) in force from the next path on: a new epoch.
     void ApplyChangeNow(SurvivalPolicy policy, bool kept,
                         std::optional<WalkOptions> walk);

@@ -1,6 +1,9 @@
 #include "engine/scene_analysis.h"
 
+#include <tbb/task_arena.h>
+
 #include <algorithm>
+#include <chrono>
 
 #include "engine/error.h"
 
@@ -61,32 +64,88 @@ std::vector<double> SceneAnalysis::ReceivedImportance(std::span<const uint32_t> 
 }
 
 VarianceCheck SceneAnalysis::CheckVariance(const SurvivalPolicy& policy,
-                                           std::stop_token stop) {
-    VarianceCheck check = rad::VarianceBounds(scene_, policy);
-    if (check.variance_exists() && check.variance_estimate_reliable()) return check;
-    {
-        std::lock_guard lock(mu_);
-        if (auto it = checks_.find(policy.alpha); it != checks_.end()) return it->second;
+                                           std::stop_token stop, int threads) {
+    VarianceCheck bounds = VarianceBounds(scene_, policy);
+    if (bounds.variance_exists() && bounds.variance_estimate_reliable()) return bounds;
+    for (;;) {
+        std::promise<VarianceCheck> promise;
+        Verdict verdict;
+        bool mine = false;
+        {
+            std::lock_guard lock(mu_);
+            auto it = checks_.find(policy.alpha);
+            if (it == checks_.end()) {
+                verdict = promise.get_future().share();
+                checks_.emplace(policy.alpha, verdict);
+                order_.push_back(policy.alpha);
+                bytes_ += policy.alpha.size() * sizeof(float) + sizeof(VarianceCheck);
+                mine = true;
+            } else {
+                verdict = it->second;
+            }
+        }
+        if (!mine) {
+            // Another solve computes it: wait for that, as long as this caller may.
+            while (verdict.wait_for(std::chrono::milliseconds(20)) !=
+                   std::future_status::ready) {
+                if (stop.stop_requested()) {
+                    throw Error(ErrorCode::kCancelled,
+                                "variance check: stopped while waiting");
+                }
+            }
+            try {
+                return verdict.get();
+            } catch (const Error& e) {
+                if (e.code() != ErrorCode::kCancelled) throw;
+                continue;  // the other caller was stopped; compute it here
+            }
+        }
+        try {
+            VarianceCheck check = bounds;
+            tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
+            arena.execute([&] {
+                const SparseRows& f = FormFactorsOnce(
+                    &check_f_, &check_f_mu_,
+                    VarianceCheckRaysPerPatch(scene_.num_patches()), stop);
+                SpectralRadii(scene_, f, policy, &check.rho, &check.rho_fourth, stop);
+            });
+            check.estimated = true;
+            promise.set_value(check);
+            std::lock_guard lock(mu_);
+            while (order_.size() > kKeptVerdicts) {
+                bytes_ -= order_.front().size() * sizeof(float) + sizeof(VarianceCheck);
+                checks_.erase(order_.front());
+                order_.pop_front();
+            }
+            return check;
+        } catch (...) {
+            // Not kept: waiters get the error, a later call computes it again.
+            {
+                std::lock_guard lock(mu_);
+                if (checks_.erase(policy.alpha) > 0) {
+                    std::erase(order_, policy.alpha);
+                    bytes_ -= policy.alpha.size() * sizeof(float) + sizeof(VarianceCheck);
+                }
+            }
+            promise.set_exception(std::current_exception());
+            throw;
+        }
     }
-    const SparseRows& f = FormFactorsOnce(
-        &check_f_, &check_f_mu_, VarianceCheckRaysPerPatch(scene_.num_patches()), stop);
-    SpectralRadii(scene_, f, policy, &check.rho, &check.rho_fourth, stop);
-    if (stop.stop_requested()) {
-        throw Error(ErrorCode::kCancelled, "variance check: stopped before it was done");
-    }
-    check.estimated = true;
-    std::lock_guard lock(mu_);
-    if (checks_.emplace(policy.alpha, check).second) {
-        bytes_ += policy.alpha.size() * sizeof(float) + sizeof(check);
-    }
-    return check;
 }
 
 std::optional<VarianceCheck> SceneAnalysis::KnownVariance(
     const SurvivalPolicy& policy) const {
     std::lock_guard lock(mu_);
-    if (auto it = checks_.find(policy.alpha); it != checks_.end()) return it->second;
-    return std::nullopt;
+    auto it = checks_.find(policy.alpha);
+    if (it == checks_.end() ||
+        it->second.wait_for(std::chrono::seconds(0)) != std::future_status::ready) {
+        return std::nullopt;
+    }
+    try {
+        return it->second.get();
+    } catch (...) {
+        return std::nullopt;
+    }
 }
 
 size_t SceneAnalysis::MemoryBytes() const {

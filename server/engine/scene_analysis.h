@@ -6,13 +6,17 @@
 // service keeps one beside each loaded scene, so the second solve with the same policy on
 // a scene starts without casting a ray for it.
 //
-// Thread-safe: concurrent calls for the same item wait for one computation; a call whose
-// stop token is requested while it computes throws rad::Error (kCancelled) and leaves the
-// item to be computed by a later call.
+// Thread-safe: concurrent calls for the same item (a sparse F, the verdict on one policy)
+// wait for one computation; a call whose stop token is requested while it computes throws
+// rad::Error (kCancelled) and leaves the item to be computed by a later call. Verdicts
+// are kept for the last kKeptVerdicts policies (a radiosity-driven policy, evaluated from
+// a running estimate, is new every time).
 #pragma once
 
 #include <cstddef>
 #include <cstdint>
+#include <deque>
+#include <future>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -57,8 +61,11 @@ class SceneAnalysis {
 
     // What CheckVariance says of `policy`, from the per-patch bounds when they settle it
     // (no ray cast) and otherwise from spectral radii on a sparse F of 16 to 256 rays per
-    // patch, built once per scene; the verdict is kept per policy (its alphas).
-    VarianceCheck CheckVariance(const SurvivalPolicy& policy, std::stop_token stop = {});
+    // patch, built once per scene; the verdict is kept per policy (its alphas). The radii
+    // run in a task arena of `threads` (0 = all), the share of the solve that asks.
+    static constexpr size_t kKeptVerdicts = 64;
+    VarianceCheck CheckVariance(const SurvivalPolicy& policy, std::stop_token stop = {},
+                                int threads = 0);
     // The verdict kept for `policy`, if any (no computation).
     std::optional<VarianceCheck> KnownVariance(const SurvivalPolicy& policy) const;
 
@@ -74,8 +81,11 @@ class SceneAnalysis {
     const size_t max_bytes_;
     std::mutex policy_f_mu_, check_f_mu_;  // each held while its F is built
     std::unique_ptr<SparseRows> policy_f_, check_f_;
+    // A verdict being computed or kept, by policy; `order` the keys oldest first.
+    using Verdict = std::shared_future<VarianceCheck>;
     mutable std::mutex mu_;  // the pointers above once built, the verdicts, the sizes
-    std::map<std::vector<float>, VarianceCheck> checks_;
+    std::map<std::vector<float>, Verdict> checks_;
+    std::deque<std::vector<float>> order_;
     size_t bytes_ = 0;
 };
 

@@ -38,6 +38,9 @@ struct SolveOptions {
     // With batch_paths: each batch this many times the one before (> 1), as convergence
     // charts want samples spread evenly over log time; 0 = every batch batch_paths.
     double batch_growth = 0;
+    // Threads the solve's side computations (the variance check's sparse F and radii) may
+    // use beside its walks; 0 = all.
+    int threads = 0;
 };
 
 // Where the policy in force stands on the existence of its variance (CheckVariance), and

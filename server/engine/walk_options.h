@@ -14,6 +14,16 @@ enum class Estimator { kShooting, kGathering };
 enum class Starts { kUniform, kArea };
 enum class Transition { kDiscrete, kContinuous };
 
+// The names the command line and the reports use: "shooting", "gathering"; "uniform",
+// "area"; "discrete", "continuous".
+inline const char* Name(Estimator e) {
+    return e == Estimator::kGathering ? "gathering" : "shooting";
+}
+inline const char* Name(Starts s) { return s == Starts::kArea ? "area" : "uniform"; }
+inline const char* Name(Transition t) {
+    return t == Transition::kContinuous ? "continuous" : "discrete";
+}
+
 struct WalkOptions {
     Estimator estimator = Estimator::kShooting;
     Starts starts = Starts::kUniform;  // gathering only

@@ -149,9 +149,7 @@ WalkRequest WalkRequestFromProto(const pb::WalkChange& w, const rad::Scene& scen
 void SetRegion(const std::string& region, const rad::Scene& scene, SolveSettings* s) {
     if (region.empty()) return;
     rad::Region r = ParseRegionField("options.region", region, scene);
-    s->region_text = r.text;
-    s->region_patches = r.patches;
-    s->walk.start_patches = std::move(r.patches);
+    s->region_text = r.text;  // validated here; the solve core parses it again
 }
 
 StoppingRule StoppingFromProto(const pb::StoppingRule& s) {

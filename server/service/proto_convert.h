@@ -39,7 +39,7 @@ PolicyRequest PolicyFromProto(const pb::SurvivalPolicy& policy, const rad::Scene
 // A walk change, with its region parsed on `scene`; throws INVALID_ARGUMENT naming the
 // field.
 WalkRequest WalkRequestFromProto(const pb::WalkChange& walk, const rad::Scene& scene);
-// SolveOptions.region parsed on `scene` into `settings` (gathering starts there).
+// SolveOptions.region validated on `scene` (naming the field) into `settings`.
 void SetRegion(const std::string& region, const rad::Scene& scene,
                SolveSettings* settings);
 

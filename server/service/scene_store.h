@@ -27,10 +27,11 @@ namespace rad::service {
 struct LoadedScene {
     LoadedScene(std::string id, rad::Scene scene, double max_edge);
 
-    // Ray-cast sparse form factors (what importance-driven survival and predictions
-    // solve with), built on first use, once per scene, then shared; throws rad::Error
-    // when they would need more than `max_bytes`, or (kCancelled) when `stop` is
-    // requested while this call builds them, in which case a later call builds them.
+    // Ray-cast sparse form factors of 4096 rays per patch (what predictions solve with;
+    // the policies' and the variance check's are in `analysis`), built on first use, once
+    // per scene, then shared; throws rad::Error when they would need more than
+    // `max_bytes`, or (kCancelled) when `stop` is requested while this call builds them,
+    // in which case a later call builds them.
     const rad::SparseRows& FormFactors(size_t max_bytes, std::stop_token stop = {}) const;
     // The reference solution B = E + R F B on those form factors (what predictions take
     // b from), solved once per scene on first use; throws as FormFactors.

@@ -19,10 +19,6 @@ double SecondsSince(Clock::time_point t0) {
     return std::chrono::duration<double>(Clock::now() - t0).count();
 }
 
-const char* EstimatorName(rad::Estimator e) {
-    return e == rad::Estimator::kShooting ? "shooting" : "gathering";
-}
-
 std::string DescribeStopping(const StoppingRule& r) {
     std::ostringstream s;
     const char* sep = "";
@@ -61,13 +57,14 @@ Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
              ThreadShares* shares)
     : id_(std::move(id)), scene_(std::move(scene)), settings_(settings), shares_(shares) {
     rad::SolveOptions options;
-    options.walk = settings_.walk;
-    options.walk.start_patches.clear();  // the core takes them from the region
+    options.walk = settings_.walk;  // the core takes the start patches from the region
     options.policy = settings_.policy;
     options.clamp = !settings_.no_clamp;
     options.region = settings_.region_text;
     options.stopping = settings_.stopping;
     options.batch_paths = settings_.batch_paths;
+    // The variance check shares the solve's threads with its walks.
+    options.threads = shares_->ShareFor(settings_.threads);
     core_ = std::make_unique<rad::ProgressiveSolve>(scene_->scene, *scene_->caster,
                                                     *scene_->analysis, options);
     stopping_ = settings_.stopping;
@@ -75,7 +72,7 @@ Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
     state_ = settings_.start_paused ? SolveState::kPaused : SolveState::kRunning;
     const rad::SurvivalPolicy& p = core_->solver().policy();
     std::ostringstream start;
-    start << "started: " << EstimatorName(settings_.walk.estimator) << ", policy "
+    start << "started: " << rad::Name(settings_.walk.estimator) << ", policy "
           << p.description << " ((R^2/alpha)_ave " << p.ratio_ave << ")";
     if (core_->pilot_running()) {
         start << " as the pilot of " << settings_.policy.text << " (shooting, "
@@ -101,6 +98,7 @@ Solve::~Solve() {
             cancel_wanted_ = true;
             cancel_reason_ = "the solve was dropped";
             batch_stop_.request_stop();
+            change_stop_.request_stop();
         }
         predictor_quit_ = true;
     }
@@ -121,7 +119,7 @@ void Solve::Start() {
     spdlog::info(
         "solve started id={} scene={} patches={} estimator={} policy=\"{}\" seed={} "
         "batch_paths={} threads={} stopping=\"{}\"",
-        id_, scene_->id, s.num_patches(), EstimatorName(settings_.walk.estimator),
+        id_, scene_->id, s.num_patches(), rad::Name(settings_.walk.estimator),
         core_->solver().policy().description, settings_.walk.seed, settings_.batch_paths,
         settings_.threads, DescribeStopping(stopping_));
     if (settings_.predict) predictor_ = std::thread([this] { PredictLoop(); });
@@ -253,6 +251,7 @@ void Solve::Cancel(const std::string& reason) {
         cancel_wanted_ = true;
         cancel_reason_ = reason;
         batch_stop_.request_stop();
+        change_stop_.request_stop();
     }
     wake_.notify_all();
 }
@@ -312,7 +311,7 @@ void Solve::AddEvent(EventKind kind, std::string description, uint64_t paths,
 }
 
 bool Solve::HandleNotices() {
-    bool any = false;
+    bool any = false, new_epoch = false;
     for (rad::SolveNotice& n : core_->TakeNotices()) {
         any = true;
         using Kind = rad::SolveNotice::Kind;
@@ -330,7 +329,7 @@ bool Solve::HandleNotices() {
                 spdlog::info("solve policy changed id={} epoch={} \"{}\"", id_, n.epoch,
                              n.text);
                 AddEvent(EventKind::kPolicyChanged, std::move(n.text), n.paths, n.epoch);
-                BeginEpoch();
+                new_epoch = true;
                 break;
             case Kind::kNote:
             case Kind::kVerdict:
@@ -338,6 +337,9 @@ bool Solve::HandleNotices() {
                 break;
         }
     }
+    // Once per boundary, for the epoch now in force (a pilot's end and a scheduled change
+    // can land on the same one).
+    if (new_epoch) BeginEpoch();
     return any;
 }
 
@@ -473,11 +475,14 @@ bool Solve::ApplyRequests(std::unique_lock<std::mutex>& lock) {
         if (pending_change_) {
             rad::SolveChange change = std::move(*pending_change_);
             pending_change_.reset();
+            // A cancel stops the evaluation (it requests the same source).
+            change_stop_ = std::stop_source();
+            const std::stop_source stop = change_stop_;
             // The core applies it at its path count (now, if that has passed): evaluating
             // a policy is O(patches), and ray casting for importance, so without the
             // lock, which gRPC threads take.
             lock.unlock();
-            core_->ScheduleChange(std::move(change));
+            core_->ScheduleChange(std::move(change), stop.get_token());
             lock.lock();
             HandleNotices();
             changed = true;
@@ -510,10 +515,17 @@ bool Solve::ApplyRequests(std::unique_lock<std::mutex>& lock) {
                 lock.lock();
                 changed = false;
             }
-            wake_.wait(lock, [&] {
+            auto woken = [&] {
                 return cancel_wanted_ || resume_wanted_ || pending_change_ ||
                        stopping_changed_ || prediction_arrived_;
-            });
+            };
+            if (core_->verdict_pending()) {
+                // A verdict computed beside the (paused) walks is published when it
+                // comes.
+                wake_.wait_for(lock, std::chrono::milliseconds(100), woken);
+            } else {
+                wake_.wait(lock, woken);
+            }
             if (resume_wanted_) {
                 resume_wanted_ = false;
                 state_ = SolveState::kRunning;

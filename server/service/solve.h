@@ -77,10 +77,9 @@ struct SolveSettings {
     bool start_paused = false;
     std::string policy_text;  // the initial policy as requested, for status reports
     bool no_clamp = false;
-    std::string region_text;  // SolveOptions.region as given; its patches are in `walk`
-    std::vector<uint32_t> region_patches;  // for reports (any estimator)
-    bool predict = false;                  // StartSolveRequest.predict
-    size_t max_predict_patches = 0;        // the server's limits, for predictions
+    std::string region_text;  // SolveOptions.region, validated (the core parses it)
+    bool predict = false;     // StartSolveRequest.predict
+    size_t max_predict_patches = 0;  // the server's limits, for predictions
     size_t max_form_factor_bytes = 0;
 };
 
@@ -173,6 +172,7 @@ class Solve {
     StoppingRule stopping_;  // as clients last set it; the worker reads it at boundaries
     bool stopping_changed_ = false;
     std::stop_source batch_stop_;
+    std::stop_source change_stop_;  // a change's evaluation in the core (cancel stops it)
     std::vector<SolveEvent> events_;
     std::shared_ptr<const std::vector<SolveEvent>> events_view_;
     std::vector<std::string> warnings_;

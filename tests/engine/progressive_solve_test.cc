@@ -117,6 +117,33 @@ TEST(ProgressiveSolve, RadiosityDrivenStartsWithAPilotWhoseSamplesPool) {
     EXPECT_EQ(solve.Progress(0).walk.estimator, Estimator::kGathering);
 }
 
+// A budget the pilot uses up leaves nothing for the policy: no switch (and no verdict to
+// wait for); the run is the pilot's, alpha = R.
+TEST(ProgressiveSolve, APilotThatIsTheWholeBudgetSwitchesToNothing) {
+    Loaded l = LoadForTest(kBox);
+    SceneAnalysis analysis(*l.scene, *l.caster);
+    ProgressiveSolve solve(*l.scene, *l.caster, analysis,
+                           Options(Estimator::kShooting, "radiosity-driven", 500));
+    RunToEnd(solve);
+    EXPECT_EQ(solve.paths_done(), 500u);
+    EXPECT_EQ(solve.Progress(0).policy_epoch, 0u);
+    EXPECT_EQ(solve.Progress(0).policy, "reflectance");
+    SolveSpec spec;
+    spec.walk.seed = 7;
+    spec.paths = 500;
+    EXPECT_TRUE(SameBits(solve.Results(), SolveForTest(l, spec)->Results()));
+    // Gathering after a pilot needs a sweep beyond it.
+    try {
+        ProgressiveSolve(*l.scene, *l.caster, analysis,
+                         Options(Estimator::kGathering, "radiosity-driven", 1000));
+        ADD_FAILURE() << "a gathering budget the pilot uses up was accepted";
+    } catch (const Error& e) {
+        EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
+        EXPECT_NE(std::string(e.what()).find("after the pilot's 1000"), std::string::npos)
+            << e.what();
+    }
+}
+
 TEST(ProgressiveSolve, AScheduledChangeLandsAtItsPathCount) {
     Loaded l = LoadForTest("builtin:cornell", 0.2);
     SceneAnalysis analysis(*l.scene, *l.caster);

@@ -129,6 +129,32 @@ TEST(VarianceFlags, ReflectanceIsNotFlagged) {
     }
 }
 
+// A verdict that comes in while the solve is paused is published then, not at the next
+// batch: the solve is created paused and never resumed.
+TEST(VarianceFlags, AVerdictReachesWatchersOfAPausedSolve) {
+    TestServer server;
+    RemoteClient client = server.Tcp();
+    pb::SceneInfo info = client.LoadBuiltin("builtin:furnace", 0);
+    pb::StartSolveRequest start =
+        SolveRequest(info.scene_id(), 1, 8 * kBatch, kBatch, "constant:0.2");
+    start.mutable_options()->mutable_policy()->set_no_clamp(true);
+    start.set_start_paused(true);
+    const pb::SolveStatus st = client.StartSolve(start);
+    pb::WatchSolveRequest watch;
+    watch.set_solve_id(st.solve_id());
+    watch.mutable_patches()->set_none(true);
+    pb::Progress seen;
+    client.Watch(watch, [&](const RemoteSnapshot& s) {
+        seen = s.head.progress();
+        return seen.variance_pending();  // until the verdict is in
+    });
+    EXPECT_FALSE(seen.variance_pending());
+    EXPECT_EQ(seen.paths(), 0u);  // still paused
+    EXPECT_NEAR(seen.rho(), 1.25, 1e-3);
+    EXPECT_TRUE(seen.rho_estimated());
+    client.CancelSolve(st.solve_id());
+}
+
 TEST(VarianceFlags, FollowTheEpochsAndStaySetForAnUnreliableEpochsSamples) {
     TestServer server;
     RemoteClient client = server.Tcp();
