@@ -146,7 +146,7 @@ void EpochObserver::Measure(const rad::Solver& solver, Progress* progress) const
     const rad::Accumulator& acc = solver.accumulator();
     const rad::Scene& scene = solver.scene();
     const uint64_t epoch_paths = solver.paths_done() - paths_done_;
-    progress->epoch_paths = epoch_paths;
+    progress->solve.epoch_paths = epoch_paths;
     progress->observed_cost =
         epoch_paths ? double(solver.stats().rays - rays_) / double(epoch_paths) : 0;
     double area = 0;

@@ -289,25 +289,26 @@ pb::SolveState ToProto(SolveState state) {
     return pb::SOLVE_STATE_UNSPECIFIED;
 }
 
-void ToProto(const Progress& p, pb::Progress* out) {
+void ToProto(const Progress& progress, pb::Progress* out) {
+    const rad::SolveProgress& p = progress.solve;
     out->set_batch_index(p.batch_index);
     out->set_paths(p.paths);
     out->set_rays(p.rays);
     out->set_elapsed_seconds(p.elapsed_seconds);
     const double t = p.elapsed_seconds;
-    out->set_rays_per_second(t > 0 ? p.rays / t : 0);
+    out->set_rays_per_second(p.rays_per_second());
     out->set_paths_per_second(t > 0 ? p.paths / t : 0);
-    out->set_mean_path_length(p.paths ? double(p.rays) / p.paths : 0);
+    out->set_mean_path_length(p.mean_path_length);
     out->set_escaped_rays(p.escaped_rays);
     out->set_back_face_hits(p.back_face_hits);
     out->set_truncated_paths(p.truncated_paths);
-    out->set_relative_standard_error(p.relative_standard_error);
+    out->set_relative_standard_error(p.relative_error);
     out->set_eta_seconds(p.eta_seconds);
     out->set_policy(p.policy);
     out->set_ratio_ave(p.ratio_ave);
     out->set_policy_epoch(p.policy_epoch);
-    out->set_threads(p.threads);
-    out->set_snapshot_unix_nanos(p.unix_nanos);
+    out->set_threads(progress.threads);
+    out->set_snapshot_unix_nanos(progress.unix_nanos);
     out->set_rho(p.variance.rho);
     out->set_rho_fourth(p.variance.rho_fourth);
     out->set_rho_estimated(p.variance.estimated);
@@ -315,17 +316,17 @@ void ToProto(const Progress& p, pb::Progress* out) {
     out->set_variance_warning(p.variance.warning);
     out->set_variance_pending(p.variance.pending);
     out->set_biased(p.biased);
-    out->set_estimator(ToProto(p.estimator));
-    out->set_walk(p.walk);
+    out->set_estimator(ToProto(p.walk.estimator));
+    out->set_walk(p.walk_text);
     out->set_region(p.region);
     out->set_region_patches(p.region_patches);
-    out->set_region_relative_standard_error(p.region_relative_standard_error);
-    if (p.prediction.state != PredictionReport::State::kNotAsked) {
-        ToProto(p.prediction, out->mutable_prediction());
+    out->set_region_relative_standard_error(p.region_relative_error);
+    if (progress.prediction.state != PredictionReport::State::kNotAsked) {
+        ToProto(progress.prediction, out->mutable_prediction());
     }
     out->set_epoch_paths(p.epoch_paths);
-    out->set_observed_area_variance(p.observed_area_variance);
-    out->set_observed_cost(p.observed_cost);
+    out->set_observed_area_variance(progress.observed_area_variance);
+    out->set_observed_cost(progress.observed_cost);
 }
 
 void ToProto(const SolveEvent& e, pb::SolveEvent* out) {

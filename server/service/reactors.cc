@@ -165,9 +165,10 @@ ExportStream::ExportStream(const ServiceContext* service, std::shared_ptr<Solve>
                 data_ =
                     ExportPng(scene.scene, *scene.caster, *snap->results, width, height);
             } else {
-                data_ = ExportPly(scene.scene, *snap->results,
-                                  solve->id() + " of " + scene.scene.name() + ", " +
-                                      std::to_string(snap->progress.paths) + " paths");
+                data_ =
+                    ExportPly(scene.scene, *snap->results,
+                              solve->id() + " of " + scene.scene.name() + ", " +
+                                  std::to_string(snap->progress.solve.paths) + " paths");
             }
         } catch (...) {
             Finish(ToGrpcStatus(std::current_exception(), "ExportResult"));

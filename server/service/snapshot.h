@@ -67,26 +67,13 @@ struct PredictionReport {
     double seconds = 0;
 };
 
+// What a snapshot says besides the per-patch values: the solve core's progress, and what
+// the service adds to it.
 struct Progress {
-    uint64_t batch_index = 0, paths = 0, rays = 0;
-    double elapsed_seconds = 0;  // running time, paused time excluded
-    uint64_t escaped_rays = 0, back_face_hits = 0, truncated_paths = 0;
-    double relative_standard_error = 0;
-    double eta_seconds = -1;  // -1: unknown
-    std::string policy;
-    double ratio_ave = 0;
-    uint32_t policy_epoch = 0;
-    uint32_t threads = 0;
+    rad::SolveProgress solve;
+    uint32_t threads = 0;    // the last batch ran on
     int64_t unix_nanos = 0;  // when the snapshot was taken
-    VarianceStatus variance;
-    bool biased = false;  // a length cap is in force: B is biased low
-    rad::Estimator estimator = rad::Estimator::kShooting;
-    std::string walk;    // the walk in force, for people
-    std::string region;  // the region of interest's text; empty = none
-    uint64_t region_patches = 0;
-    double region_relative_standard_error = 0;
     PredictionReport prediction;
-    uint64_t epoch_paths = 0;
     double observed_area_variance = 0;  // with a prediction asked for
     double observed_cost = 0;
 };

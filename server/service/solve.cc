@@ -390,27 +390,9 @@ void Solve::PublishSnapshot(bool with_patches) {
         std::lock_guard lock(mu_);
         running_seconds = RunningSeconds();
     }
-    const rad::SolveProgress c = core_->Progress(running_seconds);
-    p.batch_index = batch_index_;
-    p.paths = c.paths;
-    p.rays = c.rays;
-    p.escaped_rays = c.escaped_rays;
-    p.back_face_hits = c.back_face_hits;
-    p.truncated_paths = c.truncated_paths;
-    p.relative_standard_error = c.relative_error;
-    p.policy = c.policy;
-    p.ratio_ave = c.ratio_ave;
-    p.policy_epoch = c.policy_epoch;
+    p.solve = core_->Progress(running_seconds);
+    p.solve.batch_index = batch_index_;
     p.threads = uint32_t(threads_);
-    p.variance = c.variance;
-    p.biased = c.biased;
-    p.estimator = c.walk.estimator;
-    p.walk = c.walk_text;
-    p.region = c.region;
-    p.region_patches = c.region_patches;
-    p.epoch_paths = c.epoch_paths;
-    p.region_relative_standard_error = c.region_relative_error;
-    p.elapsed_seconds = running_seconds;
     if (settings_.predict &&
         scene_->scene.num_patches() <= settings_.max_predict_patches) {
         observer_.Measure(core_->solver(), &p);
@@ -433,7 +415,7 @@ void Solve::PublishSnapshot(bool with_patches) {
         snap->state = state_;
         snap->stop_reason = stop_reason_;
         snap->events = events_view_;
-        p.eta_seconds = rad::service::IsFinal(state_) ? 0 : c.eta_seconds;
+        if (rad::service::IsFinal(state_)) p.solve.eta_seconds = 0;
     }
     hub_.Publish(std::move(snap));
     publish_seconds_ = SecondsSince(t0);
