@@ -62,13 +62,19 @@ std::vector<pb::Progress> WatchProgress(RemoteClient& client, const std::string&
     return all;
 }
 
+// alpha = 0.2 < R^2 = 0.25 on the furnace, unclamped: an infinite variance, 8 batches.
+pb::StartSolveRequest BelowSquaredReflectance(const std::string& scene_id) {
+    pb::StartSolveRequest start =
+        SolveRequest(scene_id, 1, 8 * kBatch, kBatch, "constant:0.2");
+    start.mutable_options()->mutable_policy()->set_no_clamp(true);
+    return start;
+}
+
 TEST(VarianceFlags, InfiniteVarianceIsFlaggedInEveryUpdateAndTheStatus) {
     TestServer server;
     RemoteClient client = server.Tcp();
     pb::SceneInfo info = client.LoadBuiltin("builtin:furnace", 0);
-    pb::StartSolveRequest start =
-        SolveRequest(info.scene_id(), 1, 8 * kBatch, kBatch, "constant:0.2");
-    start.mutable_options()->mutable_policy()->set_no_clamp(true);
+    pb::StartSolveRequest start = BelowSquaredReflectance(info.scene_id());
     const pb::SolveStatus st = client.StartSolve(start);
     // The StartSolve response flags it at once: the bounds max R^2/alpha = 1.25 and max
     // R^4/alpha^3 = 7.8 fail, so the verdict is pending (the radii are being estimated
@@ -135,9 +141,7 @@ TEST(VarianceFlags, AVerdictReachesWatchersOfAPausedSolve) {
     TestServer server;
     RemoteClient client = server.Tcp();
     pb::SceneInfo info = client.LoadBuiltin("builtin:furnace", 0);
-    pb::StartSolveRequest start =
-        SolveRequest(info.scene_id(), 1, 8 * kBatch, kBatch, "constant:0.2");
-    start.mutable_options()->mutable_policy()->set_no_clamp(true);
+    pb::StartSolveRequest start = BelowSquaredReflectance(info.scene_id());
     start.set_start_paused(true);
     const pb::SolveStatus st = client.StartSolve(start);
     pb::WatchSolveRequest watch;
