@@ -157,7 +157,7 @@ struct MethodRun {
     Method method;
     std::vector<Sample> samples;
     bool flagged = false;  // variance infinite or its estimate unreliable
-    std::string note;
+    std::string note;  // the variance warning, a switch that did not apply (for the log)
 };
 
 // Plays `method` for `seconds`, sampling the error after every batch (batches growing
@@ -207,6 +207,13 @@ MethodRun RunMethod(const Loaded& l, const Reference& ref, const Method& method,
     const VarianceVerdict verdict = solve.Progress(Seconds(t0)).variance;
     run.flagged = verdict.unreliable;
     if (run.flagged) run.note = verdict.warning;
+    for (const SolveNotice& n : solve.TakeNotices()) {
+        // A switch that could not apply leaves the run to its first policy: say so.
+        if (n.kind == SolveNotice::Kind::kWarning &&
+            n.text.find("not applied") != std::string::npos) {
+            run.note += (run.note.empty() ? "" : "; ") + n.text;
+        }
+    }
     return run;
 }
 
@@ -269,6 +276,9 @@ std::vector<MethodRun> Chart(const ChartArgs& a, std::ostream& log) {
     for (const std::string& m : methods) {
         runs.push_back(RunMethod(l, ref, ParseMethod(m), a.seconds, a.seed,
                                  region ? &*region : nullptr));
+        if (!runs.back().note.empty()) {
+            log << "  " << runs.back().method.name << ": " << runs.back().note << "\n";
+        }
     }
     namespace fs = std::filesystem;
     fs::create_directories(a.out);
@@ -661,17 +671,22 @@ void ChartsBelowR2(const ChartsArgs& a, std::ostream& md) {
     std::ofstream dat(fs::path(a.out) / "stability_below_r2.dat");
     std::string flags;
     for (std::string pol : {"reflectance", "constant:0.2"}) {
-        Solver s(l.scene, *l.caster, WalkOptions{},
-                 MakeSurvivalPolicy(l.scene, PolicySpec::Parse(pol), false));
-        VarianceCheck check = CheckVariance(l.scene, *l.caster, s.policy());
-        for (const auto& w : check.Warnings()) flags += pol + ": " + w + "; ";
-        for (int k = 0; k < 60; ++k) {
-            s.RunBatch(20000);
-            PatchResult r = s.Result(0);
-            dat << pol << ',' << s.paths_done() << ',' << r.radiosity[0] << ','
+        SolveOptions o;
+        o.policy = PolicySpec::Parse(pol);
+        o.clamp = false;
+        o.batch_paths = 20000;
+        o.stopping.max_paths = 60 * o.batch_paths;
+        ProgressiveSolve solve(l.scene, *l.caster, *l.analysis, o);
+        while (solve.StopReason(0).empty()) {
+            solve.RunBatch();
+            const PatchResult r = solve.solver().Result(0);
+            dat << pol << ',' << solve.paths_done() << ',' << r.radiosity[0] << ','
                 << std::sqrt(r.variance[0]) << '\n';
         }
         dat << "\n\n";
+        solve.WaitForVerdicts();
+        const VarianceVerdict v = solve.Progress(0).variance;
+        if (v.unreliable) flags += v.warning + "; ";
     }
     md << "- **alpha below R²** (furnace, R = 0.5, alpha = 0.2, `--no-clamp`): " << flags
        << "the running estimate and its reported error jump instead of settling "

@@ -9,9 +9,8 @@
 //     starts with a pilot (shooting, alpha = R) whose estimate it then follows;
 //   - policy epochs: changes of policy and walk scheduled for a path count and applied at
 //     the batch boundary there, so a run with changes is as reproducible as one without;
-//   - the variance verdict of each epoch's policy (CheckVariance), computed off the
-//   solve's
-//     thread while the walks already run, and reused per scene x policy (SceneAnalysis);
+//   - the variance verdict of each epoch's policy (CheckVariance), computed beside the
+//     walks, off the solve's thread, and reused per scene x policy (SceneAnalysis);
 //   - batch sizing, the stopping rules (paths, running time, target error) and the ETA;
 //   - the reported error (RelativeError) and a plain SolveProgress.
 // What remains to a front end is presentation and, in the service, the state machine
