@@ -19,10 +19,16 @@ uint32_t SceneAnalysis::PolicyRaysPerPatch(size_t patches) {
 }
 
 const SparseRows& SceneAnalysis::FormFactorsOnce(std::unique_ptr<SparseRows>* slot,
-                                                 std::mutex* build_mu,
+                                                 std::timed_mutex* build_mu,
                                                  uint32_t rays_per_patch,
                                                  std::stop_token stop) {
-    std::lock_guard build(*build_mu);
+    // Another caller may be building it: wait, but not past this caller's stop.
+    std::unique_lock build(*build_mu, std::defer_lock);
+    while (!build.try_lock_for(std::chrono::milliseconds(20))) {
+        if (stop.stop_requested()) {
+            throw Error(ErrorCode::kCancelled, "form factors: stopped while waiting");
+        }
+    }
     {
         std::lock_guard lock(mu_);
         if (*slot) return **slot;

@@ -73,13 +73,15 @@ class SceneAnalysis {
     size_t MemoryBytes() const;
 
   private:
-    const SparseRows& FormFactorsOnce(std::unique_ptr<SparseRows>* slot, std::mutex* mu,
-                                      uint32_t rays_per_patch, std::stop_token stop);
+    const SparseRows& FormFactorsOnce(std::unique_ptr<SparseRows>* slot,
+                                      std::timed_mutex* mu, uint32_t rays_per_patch,
+                                      std::stop_token stop);
 
     const Scene& scene_;
     const RayCaster& caster_;
     const size_t max_bytes_;
-    std::mutex policy_f_mu_, check_f_mu_;  // each held while its F is built
+    // Each held while its F is built; waited for with the caller's stop token in view.
+    std::timed_mutex policy_f_mu_, check_f_mu_;
     std::unique_ptr<SparseRows> policy_f_, check_f_;
     // A verdict being computed or kept, by policy; `order` the keys oldest first.
     using Verdict = std::shared_future<VarianceCheck>;

@@ -177,14 +177,17 @@ TEST(VarianceFlags, FollowTheEpochsAndStaySetForAnUnreliableEpochsSamples) {
     change.set_policy_at_paths(2 * kBatch);
     change.set_action(pb::UpdateSolveRequest::ACTION_RESUME);
     client.UpdateSolve(change);
-    // An update in epoch 1 comes after a batch of it, so the epoch has played paths.
+    // The update of the boundary where epoch 1 begins already shows it, with no path of it
+    // played: wait for one of its batches, so that the epoch has played paths.
     auto wait_for = [&](const std::function<bool(const pb::SolveUpdate&)>& done) {
         pb::WatchSolveRequest watch;
         watch.set_solve_id(st.solve_id());
         watch.mutable_patches()->set_none(true);
         client.Watch(watch, [&](const RemoteSnapshot& s) { return !done(s.head); });
     };
-    wait_for([](const pb::SolveUpdate& u) { return u.progress().policy_epoch() >= 1; });
+    wait_for([](const pb::SolveUpdate& u) {
+        return u.progress().policy_epoch() >= 1 && u.progress().epoch_paths() > 0;
+    });
     pb::UpdateSolveRequest pause;
     pause.set_solve_id(st.solve_id());
     pause.set_action(pb::UpdateSolveRequest::ACTION_PAUSE);
@@ -215,7 +218,8 @@ TEST(VarianceFlags, FollowTheEpochsAndStaySetForAnUnreliableEpochsSamples) {
             << p.variance_warning();
     }
     // The history: epoch 0 was fine, epoch 1 drew the warning once its verdict came in
-    // (computed beside the walks, so at its first boundary or a later one).
+    // (computed beside the walks, so at its first boundary or a later one, possibly after
+    // the epoch ended).
     const pb::SolveStatus done = client.GetSolve(st.solve_id());
     int infinite_warnings = 0;
     for (const pb::SolveEvent& e : done.events()) {
@@ -224,7 +228,6 @@ TEST(VarianceFlags, FollowTheEpochsAndStaySetForAnUnreliableEpochsSamples) {
             ++infinite_warnings;
             EXPECT_EQ(e.policy_epoch(), 1u);
             EXPECT_GE(e.paths(), 2 * kBatch);
-            EXPECT_LE(e.paths(), paused_at);
         }
     }
     EXPECT_EQ(infinite_warnings, 1);
