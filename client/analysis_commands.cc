@@ -193,8 +193,8 @@ MethodRun RunMethod(const Loaded& l, const Reference& ref, const Method& method,
         t = Seconds(t0);
         run.samples.push_back(
             {t, RelativeRmsError(scene, solve.solver(), ref.solution, measured),
-             region ? solve.RelativeError(region->patches) : solve.RelativeError(),
-             solve.solver().stats().paths, solve.solver().stats().rays});
+             RelativeError(solve.solver(), measured), solve.solver().stats().paths,
+             solve.solver().stats().rays});
         if (!switched && t >= 0.2 * seconds) {
             SolveChange change;
             change.policy = spec;

@@ -166,7 +166,8 @@ class ProgressiveSolve {
     // Whether a variance verdict is still being computed (a front end that waits for
     // something else should look again now and then).
     bool verdict_pending() const;
-    bool pilot_running() const { return pilot_paths_ > 0; }
+    // While the radiosity-driven pilot runs: the path count where it ends; else 0.
+    uint64_t pilot_paths() const { return pilot_paths_; }
 
   private:
     struct Epoch {

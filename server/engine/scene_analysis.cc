@@ -1,5 +1,6 @@
 #include "engine/scene_analysis.h"
 
+#include <spdlog/spdlog.h>
 #include <tbb/task_arena.h>
 
 #include <algorithm>
@@ -18,32 +19,65 @@ uint32_t SceneAnalysis::PolicyRaysPerPatch(size_t patches) {
         std::clamp<double>(4e6 / double(std::max<size_t>(1, patches)), 16, 1024));
 }
 
+namespace {
+
+// Locks `mu`, waiting for another caller's computation, but not past `stop`.
+std::unique_lock<std::timed_mutex> LockUnlessStopped(std::timed_mutex* mu,
+                                                     std::stop_token stop) {
+    std::unique_lock lock(*mu, std::defer_lock);
+    while (!lock.try_lock_for(std::chrono::milliseconds(20))) {
+        if (stop.stop_requested()) {
+            throw Error(ErrorCode::kCancelled, "scene analysis: stopped while waiting");
+        }
+    }
+    return lock;
+}
+
+}  // namespace
+
 const SparseRows& SceneAnalysis::FormFactorsOnce(std::unique_ptr<SparseRows>* slot,
                                                  std::timed_mutex* build_mu,
                                                  uint32_t rays_per_patch,
                                                  std::stop_token stop) {
-    // Another caller may be building it: wait, but not past this caller's stop.
-    std::unique_lock build(*build_mu, std::defer_lock);
-    while (!build.try_lock_for(std::chrono::milliseconds(20))) {
-        if (stop.stop_requested()) {
-            throw Error(ErrorCode::kCancelled, "form factors: stopped while waiting");
-        }
-    }
+    const auto build = LockUnlessStopped(build_mu, stop);
     {
         std::lock_guard lock(mu_);
         if (*slot) return **slot;
     }
+    const auto t0 = std::chrono::steady_clock::now();
     FormFactorOptions o;
     o.rays_per_patch = rays_per_patch;
     o.max_bytes = max_bytes_;
+    // Throws kCancelled when stopped, leaving the slot empty.
     auto f = std::make_unique<SparseRows>(EstimateFormFactors(scene_, caster_, o, stop));
-    if (stop.stop_requested()) {
-        throw Error(ErrorCode::kCancelled, "form factors: stopped before they were done");
-    }
+    spdlog::debug(
+        "scene form factors rays_per_patch={} nonzeros={} bytes={} seconds={:.3f}",
+        rays_per_patch, f->nonzeros(), f->MemoryBytes(),
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
     std::lock_guard lock(mu_);
     bytes_ += f->MemoryBytes();
     *slot = std::move(f);
     return **slot;
+}
+
+const SparseRows& SceneAnalysis::PredictionFormFactors(std::stop_token stop) {
+    return FormFactorsOnce(&prediction_f_, &prediction_f_mu_,
+                           FormFactorOptions{}.rays_per_patch, stop);
+}
+
+const ReferenceSolution& SceneAnalysis::Reference(std::stop_token stop) {
+    const auto solve = LockUnlessStopped(&reference_mu_, stop);
+    {
+        std::lock_guard lock(mu_);
+        if (reference_) return *reference_;
+    }
+    const SparseRows& f = PredictionFormFactors(stop);
+    auto reference =
+        std::make_unique<ReferenceSolution>(SolveReference(scene_, f, 1e-12, stop));
+    std::lock_guard lock(mu_);
+    bytes_ += reference->radiosity.size() * sizeof(RgbD);
+    reference_ = std::move(reference);
+    return *reference_;
 }
 
 const SparseRows& SceneAnalysis::PolicyFormFactors(std::stop_token stop) {

@@ -55,6 +55,12 @@ class SceneAnalysis {
     static uint32_t PolicyRaysPerPatch(size_t patches);
     const SparseRows& PolicyFormFactors(std::stop_token stop = {});
 
+    // The form factors of the closed-form predictions: 4096 rays per patch (the default
+    // FormFactorOptions), finer than the policies' since a variance is a sum over F.
+    const SparseRows& PredictionFormFactors(std::stop_token stop = {});
+    // The reference solution B = E + R F B on those (what predictions take b from).
+    const ReferenceSolution& Reference(std::stop_token stop = {});
+
     // ReceivedImportance on PolicyFormFactors.
     std::vector<double> ReceivedImportance(std::span<const uint32_t> region,
                                            std::stop_token stop = {});
@@ -81,8 +87,9 @@ class SceneAnalysis {
     const RayCaster& caster_;
     const size_t max_bytes_;
     // Each held while its F is built; waited for with the caller's stop token in view.
-    std::timed_mutex policy_f_mu_, check_f_mu_;
-    std::unique_ptr<SparseRows> policy_f_, check_f_;
+    std::timed_mutex policy_f_mu_, check_f_mu_, prediction_f_mu_, reference_mu_;
+    std::unique_ptr<SparseRows> policy_f_, check_f_, prediction_f_;
+    std::unique_ptr<ReferenceSolution> reference_;
     // A verdict being computed or kept, by policy; `order` the keys oldest first.
     using Verdict = std::shared_future<VarianceCheck>;
     mutable std::mutex mu_;  // the pointers above once built, the verdicts, the sizes

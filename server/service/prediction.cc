@@ -67,9 +67,8 @@ PredictionReport ComputePrediction(const LoadedScene& loaded, const PredictionJo
     PredictionReport r;
     r.epoch = job.epoch;
     try {
-        const rad::SparseRows& f = loaded.FormFactors(limits.max_form_factor_bytes, stop);
-        const rad::ReferenceSolution& reference =
-            loaded.Reference(limits.max_form_factor_bytes, stop);
+        const rad::SparseRows& f = loaded.analysis->PredictionFormFactors(stop);
+        const rad::ReferenceSolution& reference = loaded.analysis->Reference(stop);
         const rad::Prediction even =
             rad::Predict(scene, f, reference, job.policy, job.estimator, {}, stop);
         // Predict spreads a gathering budget evenly over all patches; other start counts

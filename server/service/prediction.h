@@ -36,7 +36,6 @@ PredictionJob MakePredictionJob(const rad::Solver& solver);
 
 struct PredictionLimits {
     size_t max_patches = 0;
-    size_t max_form_factor_bytes = 0;
 };
 
 // Builds the scene's form factors and reference on first use (shared by every solve on

@@ -215,9 +215,6 @@ SolveSettings SettingsFromProto(const pb::SolveOptions& o,
     s.stopping = StoppingFromProto(stopping);
     s.start_paused = start_paused;
     const pb::SurvivalPolicy& p = o.policy();
-    s.policy_text = p.alpha_size() > 0
-                        ? (p.label().empty() ? "per-patch alpha" : p.label())
-                        : (p.spec().empty() ? "reflectance" : p.spec());
     s.no_clamp = p.no_clamp();
     return s;
 }
@@ -351,7 +348,7 @@ void ToProto(const Solve& solve, bool with_events, pb::SolveStatus* out) {
     o->set_transition(s.walk.transition == rad::Transition::kDiscrete
                           ? pb::TRANSITION_DISCRETE
                           : pb::TRANSITION_CONTINUOUS);
-    o->mutable_policy()->set_spec(s.policy_text);
+    o->mutable_policy()->set_spec(s.policy.text);
     o->mutable_policy()->set_no_clamp(s.no_clamp);
     o->set_seed(s.walk.seed);
     o->set_batch_paths(s.batch_paths);

@@ -157,7 +157,6 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::StartSolve(
                                      request->start_paused());
         settings.predict = request->predict();
         settings.max_predict_patches = limits_.max_predict_patches;
-        settings.max_form_factor_bytes = limits_.max_form_factor_bytes;
         std::lock_guard lock(mu_);
         PruneFinishedLocked();
         size_t active = starting_;

@@ -41,45 +41,8 @@ rad::BuildOptions BuildOptionsFor(double max_edge, const Limits& limits) {
 LoadedScene::LoadedScene(std::string id_, rad::Scene scene_, double max_edge_)
     : id(std::move(id_)), scene(std::move(scene_)), max_edge(max_edge_) {}
 
-const rad::SparseRows& LoadedScene::FormFactors(size_t max_bytes,
-                                                std::stop_token stop) const {
-    std::lock_guard lock(form_factors_mu_);
-    if (!form_factors_) {
-        const auto t0 = Clock::now();
-        rad::FormFactorOptions options;
-        options.max_bytes = max_bytes;
-        form_factors_ = std::make_unique<rad::SparseRows>(
-            rad::EstimateFormFactors(scene, *caster, options, stop));
-        form_factor_bytes_ = form_factors_->MemoryBytes();
-        spdlog::info(
-            "scene form factors id={} rays_per_patch={} nonzeros={} bytes={} "
-            "seconds={:.3f}",
-            id, options.rays_per_patch, form_factors_->nonzeros(),
-            form_factors_->MemoryBytes(),
-            std::chrono::duration<double>(Clock::now() - t0).count());
-    }
-    return *form_factors_;
-}
-
-const rad::ReferenceSolution& LoadedScene::Reference(size_t max_bytes,
-                                                     std::stop_token stop) const {
-    std::lock_guard lock(reference_mu_);
-    if (!reference_) {
-        const rad::SparseRows& f = FormFactors(max_bytes, stop);
-        const auto t0 = Clock::now();
-        reference_ = std::make_unique<rad::ReferenceSolution>(
-            rad::SolveReference(scene, f, 1e-12, stop));
-        reference_bytes_ = reference_->radiosity.size() * sizeof(rad::RgbD);
-        spdlog::info("scene reference id={} iterations={} seconds={:.3f}", id,
-                     reference_->iterations,
-                     std::chrono::duration<double>(Clock::now() - t0).count());
-    }
-    return *reference_;
-}
-
 size_t LoadedScene::MemoryBytes() const {
-    return base_bytes + form_factor_bytes_.load() + reference_bytes_.load() +
-           (analysis ? analysis->MemoryBytes() : 0);
+    return base_bytes + (analysis ? analysis->MemoryBytes() : 0);
 }
 
 void SceneStore::CheckRoom() const {

@@ -11,15 +11,12 @@
 #include <map>
 #include <memory>
 #include <mutex>
-#include <stop_token>
 #include <string>
 #include <vector>
 
-#include "engine/linear_solve.h"
 #include "engine/ray_caster.h"
 #include "engine/scene.h"
 #include "engine/scene_analysis.h"
-#include "engine/sparse_form_factors.h"
 #include "service/limits.h"
 
 namespace rad::service {
@@ -27,37 +24,20 @@ namespace rad::service {
 struct LoadedScene {
     LoadedScene(std::string id, rad::Scene scene, double max_edge);
 
-    // Ray-cast sparse form factors of 4096 rays per patch (what predictions solve with;
-    // the policies' and the variance check's are in `analysis`), built on first use, once
-    // per scene, then shared; throws rad::Error when they would need more than
-    // `max_bytes`, or (kCancelled) when `stop` is requested while this call builds them,
-    // in which case a later call builds them.
-    const rad::SparseRows& FormFactors(size_t max_bytes, std::stop_token stop = {}) const;
-    // The reference solution B = E + R F B on those form factors (what predictions take
-    // b from), solved once per scene on first use; throws as FormFactors.
-    const rad::ReferenceSolution& Reference(size_t max_bytes,
-                                            std::stop_token stop = {}) const;
-    // Scene arrays + ray caster + form factors and reference, if built.
+    // Scene arrays + ray caster + what the analysis has computed so far.
     size_t MemoryBytes() const;
 
     std::string id;
     rad::Scene scene;
     std::unique_ptr<rad::RayCaster> caster;
-    // What the solves' policies and variance checks are computed from (shared by every
-    // solve on the scene; SceneAnalysis is thread-safe).
+    // What the solves' policies, variance checks and predictions are computed from
+    // (sparse F, reference), built on first use and shared by every solve on the scene
+    // (SceneAnalysis is thread-safe).
     std::unique_ptr<rad::SceneAnalysis> analysis;
     double max_edge = 0;
     double load_seconds = 0;
     size_t base_bytes = 0;               // scene arrays + ray caster
     mutable std::atomic<int> solves{0};  // solves holding it
-
-  private:
-    mutable std::mutex form_factors_mu_;  // held while they are built
-    mutable std::unique_ptr<rad::SparseRows> form_factors_;
-    mutable std::atomic<size_t> form_factor_bytes_{0};  // readable while they are built
-    mutable std::mutex reference_mu_;                   // held while it is solved
-    mutable std::unique_ptr<rad::ReferenceSolution> reference_;
-    mutable std::atomic<size_t> reference_bytes_{0};
 };
 
 // The files of one upload: the OBJ's name and every file's bytes by name.

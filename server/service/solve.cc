@@ -74,10 +74,9 @@ Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
     std::ostringstream start;
     start << "started: " << rad::Name(settings_.walk.estimator) << ", policy "
           << p.description << " ((R^2/alpha)_ave " << p.ratio_ave << ")";
-    if (core_->pilot_running()) {
+    if (core_->pilot_paths() > 0) {
         start << " as the pilot of " << settings_.policy.text << " (shooting, "
-              << rad::ProgressiveSolve::PilotPaths(settings_.stopping.max_paths)
-              << " paths)";
+              << core_->pilot_paths() << " paths)";
     }
     start << ", seed " << settings_.walk.seed << ", " << DescribeStopping(stopping_)
           << (settings_.region_text.empty() ? "" : ", region " + settings_.region_text)
@@ -134,10 +133,8 @@ void Solve::BeginEpoch() {
         // Says why at once; no baseline either, as nothing would be compared with it.
         PredictionJob job;
         job.epoch = epoch;
-        prediction_ = ComputePrediction(*scene_, job,
-                                        PredictionLimits{settings_.max_predict_patches,
-                                                         settings_.max_form_factor_bytes},
-                                        {});
+        prediction_ = ComputePrediction(
+            *scene_, job, PredictionLimits{settings_.max_predict_patches}, {});
         prediction_arrived_ = true;
         return;
     }
@@ -152,8 +149,7 @@ void Solve::BeginEpoch() {
 bool Solve::PredictionBusy() const { return prediction_job_ || prediction_running_; }
 
 void Solve::PredictLoop() {
-    const PredictionLimits limits{settings_.max_predict_patches,
-                                  settings_.max_form_factor_bytes};
+    const PredictionLimits limits{settings_.max_predict_patches};
     std::unique_lock lock(mu_);
     for (;;) {
         predictor_wake_.wait(lock, [&] { return predictor_quit_ || prediction_job_; });

@@ -70,17 +70,15 @@ struct PolicyRequest {
 
 struct SolveSettings {
     rad::WalkOptions walk;
-    rad::PolicySpec policy;    // validated
+    rad::PolicySpec policy;    // validated; its text is the policy as requested
     uint64_t batch_paths = 0;  // 0 = automatic
     int threads = 0;           // cap; 0 = the fair share
     StoppingRule stopping;
     bool start_paused = false;
-    std::string policy_text;  // the initial policy as requested, for status reports
     bool no_clamp = false;
     std::string region_text;  // SolveOptions.region, validated (the core parses it)
     bool predict = false;     // StartSolveRequest.predict
     size_t max_predict_patches = 0;  // the server's limits, for predictions
-    size_t max_form_factor_bytes = 0;
 };
 
 class Solve {

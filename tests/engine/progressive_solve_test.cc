@@ -79,7 +79,7 @@ TEST(ProgressiveSolve, RadiosityDrivenStartsWithAPilotWhoseSamplesPool) {
     const uint64_t budget = 60000;
     ProgressiveSolve solve(*l.scene, *l.caster, analysis,
                            Options(Estimator::kGathering, "radiosity-driven", budget));
-    EXPECT_TRUE(solve.pilot_running());
+    EXPECT_EQ(solve.pilot_paths(), ProgressiveSolve::PilotPaths(budget));
     EXPECT_EQ(solve.Progress(0).walk.estimator, Estimator::kShooting);
     RunToEnd(solve);
     const uint64_t pilot = ProgressiveSolve::PilotPaths(budget);
