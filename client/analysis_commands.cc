@@ -524,9 +524,11 @@ int PredictCommand(const PredictArgs& a) {
     }
     if (a.measure > 0) {
         // Measured variance of one path's score (reported variance x paths) over the
-        // predicted one, per patch and channel: area-weighted mean and the median.
+        // predicted one, per patch and channel: area-weighted mean and the median. The
+        // closed forms are for independent paths, so these are pseudo-random.
         WalkOptions wo;
         wo.estimator = est;
+        wo.sampler = Sampler::kRandom;
         Solver solver(l.scene, *l.caster, wo, policy);
         auto t0 = Clock::now();
         solver.RunBatch(a.measure);
@@ -884,7 +886,9 @@ AnalysisCommandsPtr AddAnalysisCommands(CLI::App& app) {
     c->predict->add_option("--csv", c->predict_args.csv,
                            "write predicted variance per patch");
     AddCountOption(c->predict, "--measure", &c->predict_args.measure,
-                   "also solve with this many paths and compare the variances", 1,
+                   "also solve with this many pseudo-random paths and compare the "
+                   "variances",
+                   1,
                    1'000'000'000'000);
 
     c->chart = app.add_subcommand(

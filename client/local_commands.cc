@@ -105,21 +105,25 @@ int Bench(const BenchArgs& a) {
         scene.name().c_str(), scene.num_patches(), scene.triangles().size(),
         rows.empty() ? 0 : rows[0].walk_lanes,
         !rows.empty() && rows[0].walk_lanes == 1 ? "" : "s");
-    std::printf("%8s %16s %16s %12s\n", "threads", "raw rays/s", "walk rays/s",
-                "walk/raw");
+    std::printf("%8s %16s %16s %16s %12s %12s\n", "threads", "raw rays/s",
+                "walk rays/s", "rqmc rays/s", "walk/raw", "rqmc/raw");
     for (const auto& r : rows) {
-        std::printf("%8d %16.0f %16.0f %12.3f\n", r.threads, r.raw_rays_per_second,
-                    r.walk_rays_per_second,
-                    r.walk_rays_per_second / r.raw_rays_per_second);
+        std::printf("%8d %16.0f %16.0f %16.0f %12.3f %12.3f\n", r.threads,
+                    r.raw_rays_per_second, r.walk_rays_per_second, r.rqmc_rays_per_second,
+                    r.walk_rays_per_second / r.raw_rays_per_second,
+                    r.rqmc_rays_per_second / r.raw_rays_per_second);
     }
     if (rows.size() == 2) {
         double raw_scaling = rows[1].raw_rays_per_second / rows[0].raw_rays_per_second;
         double walk_scaling = rows[1].walk_rays_per_second / rows[0].walk_rays_per_second;
         std::printf("2-thread scaling: raw %.3f, walk %.3f, walk/raw %.3f\n", raw_scaling,
                     walk_scaling, walk_scaling / raw_scaling);
-        std::printf("bench: raw_1t=%.0f walk_1t=%.0f raw_2t=%.0f walk_2t=%.0f\n",
-                    rows[0].raw_rays_per_second, rows[0].walk_rays_per_second,
-                    rows[1].raw_rays_per_second, rows[1].walk_rays_per_second);
+        std::printf(
+            "bench: raw_1t=%.0f walk_1t=%.0f raw_2t=%.0f walk_2t=%.0f rqmc_1t=%.0f "
+            "rqmc_2t=%.0f\n",
+            rows[0].raw_rays_per_second, rows[0].walk_rays_per_second,
+            rows[1].raw_rays_per_second, rows[1].walk_rays_per_second,
+            rows[0].rqmc_rays_per_second, rows[1].rqmc_rays_per_second);
     }
     return 0;
 }

@@ -109,6 +109,8 @@ rad::SolveProgress FromProto(const pb::Progress& p) {
     s.walk.estimator = p.estimator() == pb::ESTIMATOR_GATHERING
                            ? rad::Estimator::kGathering
                            : rad::Estimator::kShooting;
+    s.walk.sampler =
+        p.sampler() == pb::SAMPLER_RQMC ? rad::Sampler::kRqmc : rad::Sampler::kRandom;
     s.walk_text = p.walk();
     s.variance.pending = p.variance_pending();
     s.variance.rho = p.rho();

@@ -108,6 +108,12 @@ void AddSolveFlags(CLI::App* solve, SolveArgs* s, bool with_outputs) {
                     "do not raise alpha to R^2 + eps (experiments)");
     solve->add_option("--transition", s->transition, "discrete or continuous")
         ->check(CLI::IsMember({"discrete", "continuous"}));
+    solve
+        ->add_option("--sampler", s->sampler,
+                     "random numbers of a path: random (independent streams), rqmc "
+                     "(scrambled Sobol' points; shooting only) or auto (rqmc for "
+                     "shooting, random for gathering)")
+        ->check(CLI::IsMember({"auto", "random", "rqmc"}));
     AddCountOption(solve, "--paths", &s->paths, "number of paths", 1, kMaxPaths)
         ->each([s](const std::string&) { s->paths_given = true; });
     solve->add_option("--seed", s->seed, "random seed");
@@ -162,6 +168,12 @@ rad::Transition TransitionFromFlag(const std::string& flag) {
                                 : rad::Transition::kDiscrete;
 }
 
+rad::Sampler SamplerFromFlag(const std::string& flag) {
+    return flag == "rqmc"     ? rad::Sampler::kRqmc
+           : flag == "random" ? rad::Sampler::kRandom
+                              : rad::Sampler::kAuto;
+}
+
 rad::PolicySpec PolicyFromFlag(const std::string& flag) {
     rad::PolicySpec spec = rad::PolicySpec::Parse(flag);
     if (spec.kind == rad::PolicySpec::Kind::kFile) {
@@ -180,6 +192,7 @@ rad::SolveOptions ToSolveOptions(const SolveArgs& a, const RemoteSolveArgs* remo
     o.walk.estimator = EstimatorFromFlag(a.estimator);
     o.walk.starts = StartsFromFlag(a.starts);
     o.walk.transition = TransitionFromFlag(a.transition);
+    o.walk.sampler = SamplerFromFlag(a.sampler);
     o.walk.seed = a.seed;
     o.policy = PolicyFromFlag(a.policy);
     o.clamp = !a.no_clamp;
@@ -209,6 +222,17 @@ pb::Transition ToProto(rad::Transition transition) {
                                                       : pb::TRANSITION_DISCRETE;
 }
 
+pb::Sampler ToProto(rad::Sampler sampler) {
+    switch (sampler) {
+        case rad::Sampler::kRandom:
+            return pb::SAMPLER_RANDOM;
+        case rad::Sampler::kRqmc:
+            return pb::SAMPLER_RQMC;
+        default:
+            return pb::SAMPLER_UNSPECIFIED;
+    }
+}
+
 void ToProto(const rad::PolicySpec& spec, bool clamp, pb::SurvivalPolicy* out) {
     out->Clear();
     out->set_no_clamp(!clamp);
@@ -231,6 +255,7 @@ pb::StartSolveRequest ToStartRequest(const rad::SolveOptions& options,
     o->set_estimator(ToProto(options.walk.estimator));
     o->set_starts(ToProto(options.walk.starts));
     o->set_transition(ToProto(options.walk.transition));
+    o->set_sampler(ToProto(options.walk.sampler));
     ToProto(options.policy, options.clamp, o->mutable_policy());
     o->set_seed(options.walk.seed);
     o->set_batch_paths(options.batch_paths);

@@ -32,6 +32,7 @@ struct SolveArgs {
     std::string policy = "reflectance";
     bool no_clamp = false;
     std::string transition = "discrete";
+    std::string sampler = "auto";
     uint64_t paths = 1'000'000;
     bool paths_given = false;  // --paths was on the command line (not the default)
     uint64_t seed = 1;
@@ -79,6 +80,7 @@ void CheckLocalSolve(const CLI::App* solve);
 rad::Estimator EstimatorFromFlag(const std::string& flag);
 rad::Starts StartsFromFlag(const std::string& flag);
 rad::Transition TransitionFromFlag(const std::string& flag);
+rad::Sampler SamplerFromFlag(const std::string& flag);
 
 // A --policy value as the engine takes it: PolicySpec::Parse, and a file:PATH policy
 // read here (rad::ReadPolicyFile) into a kArray spec whose text stays "file:PATH", so
@@ -101,5 +103,6 @@ void ToProto(const rad::PolicySpec& spec, bool clamp, pb::SurvivalPolicy* out);
 pb::Estimator ToProto(rad::Estimator estimator);
 pb::Starts ToProto(rad::Starts starts);
 pb::Transition ToProto(rad::Transition transition);
+pb::Sampler ToProto(rad::Sampler sampler);
 
 }  // namespace rad::cli

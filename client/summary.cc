@@ -1,9 +1,18 @@
 #include "client/summary.h"
 
 #include "client/console.h"
+#include "engine/accumulator.h"
 
 namespace rad::cli {
-namespace {}  // namespace
+namespace {
+
+// "rqmc (8 randomizations)" or "random".
+std::string SamplerText(const rad::WalkOptions& walk) {
+    if (rad::Resolved(walk) != rad::Sampler::kRqmc) return "random";
+    return "rqmc (" + std::to_string(rad::kRqmcReplicates) + " randomizations)";
+}
+
+}  // namespace
 
 std::string VerdictText(const rad::VarianceVerdict& v) {
     if (v.pending) return "pending (the variance check has not finished)";
@@ -22,14 +31,15 @@ void PrintSummary(FILE* out, const SceneLine& scene, const rad::SolveProgress& p
     std::fprintf(
         out,
         "scene %s: %llu patches from %llu faces, %llu emitters\n"
-        "estimator %s, transition %s, policy %s\n"
+        "estimator %s, transition %s, sampler %s, policy %s\n"
         "paths %llu, rays %llu, mean path length %.4f rays, escaped rays %llu (%.3g), "
         "back-face hits %llu, truncated paths %llu\n"
         "(R^2/alpha)_ave %.4f, relative standard error %.4g, variance %s\n"
         "wall time %.3f s (walks), %.3f s (total), %s rays/s\n",
         scene.name.c_str(), (unsigned long long)scene.patches,
         (unsigned long long)scene.faces, (unsigned long long)scene.emitters,
-        rad::Name(p.walk.estimator), rad::Name(p.walk.transition), p.policy.c_str(),
+        rad::Name(p.walk.estimator), rad::Name(p.walk.transition),
+        SamplerText(p.walk).c_str(), p.policy.c_str(),
         (unsigned long long)p.paths, (unsigned long long)p.rays, p.mean_path_length,
         (unsigned long long)p.escaped_rays,
         p.rays ? double(p.escaped_rays) / p.rays : 0.0,

@@ -11,6 +11,7 @@ add_library(radiosity_engine STATIC
   engine/region.cc
   engine/scene.cc
   engine/scene_analysis.cc
+  engine/sobol.cc
   engine/solver.cc
   engine/sparse_form_factors.cc
   engine/survival.cc

@@ -4,7 +4,75 @@
 
 namespace rad {
 
-void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_block) {
+void Accumulator::CountPaths(uint64_t n, int replicate) {
+    paths_ += n;
+    if (replicate >= 0) {
+        replicate_paths_[size_t(replicate)] += n;
+        rqmc_paths_ += n;
+    }
+}
+
+RgbD Accumulator::sum(size_t i) const {
+    RgbD s = closed_[i].sum + open_[i].sum;
+    if (!replicate_sum_.empty()) {
+        for (int r = 0; r < kRqmcReplicates; ++r) s += replicate_sum_[i * kRqmcReplicates + r];
+    }
+    return s;
+}
+
+RgbD Accumulator::sum_sq(size_t i) const {
+    RgbD s = closed_[i].sum_sq + open_[i].sum_sq;
+    if (!rqmc_sum_sq_.empty()) s += rqmc_sum_sq_[i];
+    return s;
+}
+
+void Accumulator::CloseInto(uint32_t patch, const RgbD& sum, const RgbD& sum_sq,
+                            int replicate) {
+    replicate_sum_[size_t(patch) * kRqmcReplicates + size_t(replicate)] += sum;
+    rqmc_sum_sq_[patch] += sum_sq;
+}
+
+void Accumulator::CloseOpenBlock() {
+    for (uint32_t p : open_patches_) {
+        Sums& o = open_[p];
+        if (open_replicate_ >= 0) {
+            CloseInto(p, o.sum, o.sum_sq, open_replicate_);
+        } else {
+            closed_[p].sum += o.sum;
+            closed_[p].sum_sq += o.sum_sq;
+        }
+        o = Sums{};
+        open_mark_[p] = 0;
+    }
+    open_patches_.clear();
+    open_replicate_ = -1;
+}
+
+void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_block,
+                               int replicate) {
+    open_replicate_ = replicate;
+    if (replicate >= 0 && replicate_sum_.empty()) {
+        replicate_sum_.resize(size() * kRqmcReplicates);
+        rqmc_sum_sq_.resize(size());
+    }
+    if (closes_block && replicate >= 0) {
+        // A block of quasi-random paths closes into its randomization's sums; the open
+        // patches it does not mention close with their open sums as they are.
+        for (const BlockEntry& e : entries) {
+            if (e.paths != 0) count_[e.patch] += e.paths;
+            CloseInto(e.patch, e.sum, e.sum_sq, replicate);
+            if (open_mark_[e.patch]) open_[e.patch] = Sums{};
+        }
+        for (uint32_t p : open_patches_) {
+            Sums& o = open_[p];
+            if (!o.sum.IsZero() || !o.sum_sq.IsZero()) CloseInto(p, o.sum, o.sum_sq, replicate);
+            o = Sums{};
+            open_mark_[p] = 0;
+        }
+        open_patches_.clear();
+        open_replicate_ = -1;
+        return;
+    }
     if (closes_block) {
         // Entries already hold the open sums of their patches; the open patches they do
         // not mention close with their open sums as they are. In a large scene the
@@ -53,6 +121,7 @@ PatchEstimate Accumulator::Estimate(size_t i) const {
     PatchEstimate e;
     e.paths = paths(i);
     if (e.paths == 0) return e;
+    if (rqmc_paths_ != 0) return PooledEstimate(i);
     const double n = double(e.paths);
     const RgbD s = sum(i), s2 = sum_sq(i);
     for (int c = 0; c < 3; ++c) {
@@ -63,6 +132,62 @@ PatchEstimate Accumulator::Estimate(size_t i) const {
             double ss = std::max(0.0, s2[c] - s[c] * mean);
             e.variance[c] = ss / (n - 1) / n;
         }
+    }
+    return e;
+}
+
+// The variance of the pooled mean over n paths, n_q of them quasi-random and n_o = n -
+// n_q independent: (n_o^2 V_o + n_q^2 V_q) / n^2, with V_o the independent paths' sample
+// variance over n_o, and V_q that of the quasi-random paths' mean. With K >= 2
+// randomizations holding paths, V_q comes from their means m_r over n_r paths each:
+// n_q V_q = sum_r n_r (m_r - m_q)^2 / (K - 1), which for equal n_r is the textbook
+// sum_r (m_r - m_q)^2 / (K (K - 1)) times n_q. With fewer it falls back to the paths'
+// own sample variance, as if they were independent (an overestimate for well-spread
+// points).
+PatchEstimate Accumulator::PooledEstimate(size_t i) const {
+    PatchEstimate e;
+    e.paths = paths(i);
+    const double n = double(e.paths);
+    const uint64_t nq_paths = rqmc_paths_;
+    const uint64_t no_paths = e.paths - nq_paths;
+    const double nq = double(nq_paths), no = double(no_paths);
+    // The randomizations' sums, with the open block in its own.
+    std::array<RgbD, kRqmcReplicates> rs;
+    for (int r = 0; r < kRqmcReplicates; ++r) rs[r] = replicate_sum_[i * kRqmcReplicates + r];
+    RgbD so = closed_[i].sum, s2o = closed_[i].sum_sq, s2q = rqmc_sum_sq_[i];
+    if (open_replicate_ >= 0) {
+        rs[size_t(open_replicate_)] += open_[i].sum;
+        s2q += open_[i].sum_sq;
+    } else {
+        so += open_[i].sum;
+        s2o += open_[i].sum_sq;
+    }
+    int k = 0;
+    for (uint64_t c : replicate_paths_) k += c != 0;
+    for (int c = 0; c < 3; ++c) {
+        double sq = 0;
+        for (const RgbD& r : rs) sq += r[c];
+        e.mean[c] = (so[c] + sq) / n;
+        double var_q = 0;  // n_q^2 V_q
+        const double mq = sq / nq;
+        if (k >= 2) {
+            double spread = 0;
+            for (int r = 0; r < kRqmcReplicates; ++r) {
+                const double nr = double(replicate_paths_[r]);
+                if (nr == 0) continue;
+                const double d = rs[r][c] / nr - mq;
+                spread += nr * d * d;
+            }
+            var_q = nq * spread / (k - 1);
+        } else if (nq_paths > 1) {
+            var_q = nq * std::max(0.0, s2q[c] - sq * mq) / (nq - 1);
+        }
+        double var_o = 0;  // n_o^2 V_o
+        if (no_paths > 1) {
+            const double mo = so[c] / no;
+            var_o = no * std::max(0.0, s2o[c] - so[c] * mo) / (no - 1);
+        }
+        e.variance[c] = (var_q + var_o) / (n * n);
     }
     return e;
 }

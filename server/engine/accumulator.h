@@ -16,8 +16,17 @@
 // accumulator: each path's score is unbiased for the same b_i, so the pooled mean is
 // unbiased, and the pooled sample variance over n paths estimates sum_e n_e Var_e / n,
 // the variance of one pooled path, so that dividing by n gives the variance of the mean.
+//
+// Randomized quasi-Monte Carlo paths (sobol.h) are not independent of one another: the
+// paths of one scramble are spread evenly on purpose. Their blocks belong to one of
+// kRqmcReplicates independent randomizations (walk.h says which), and their sums are
+// kept per randomization as well, so that the variance of their mean comes from the
+// spread of the randomizations' means (Estimate()). A patch's estimate may pool such
+// paths with independent ones (a walk switched to gathering, say): the variance of the
+// pooled mean then adds the two parts' variances, each weighted by its share of paths.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <span>
 #include <vector>
@@ -30,6 +39,11 @@ namespace rad {
 // merged per path few; small enough that a batch of a few thousand paths still spreads
 // over the threads (a block is played by one thread).
 inline constexpr uint64_t kBlockPaths = 1024;
+
+// Independent randomizations of the quasi-random paths: block b of them belongs to
+// randomization b mod kRqmcReplicates. Their means' spread has kRqmcReplicates - 1
+// degrees of freedom per patch and channel.
+inline constexpr int kRqmcReplicates = 8;
 
 struct PatchEstimate {
     RgbD mean;      // mean score over paths: the estimate of the reflected radiosity b
@@ -63,22 +77,42 @@ class Accumulator {
     const RgbD& open_sum_sq(size_t i) const { return open_[i].sum_sq; }
     // Adds one part of a block. A part that continues an open block must have started
     // its sums from open_sum()/open_sum_sq(); `closes_block` when it reaches the block's
-    // end.
-    void AddBlockPart(std::span<const BlockEntry> entries, bool closes_block);
-    // Counts n paths for every patch (shooting).
-    void CountPaths(uint64_t n) { paths_ += n; }
+    // end. `replicate` is the randomization of a block of quasi-random paths, in [0,
+    // kRqmcReplicates), or -1 for independent paths; every part of a block has the same.
+    void AddBlockPart(std::span<const BlockEntry> entries, bool closes_block,
+                      int replicate = -1);
+    // Closes the open block where it is: the next part starts a block of its own (the
+    // walker's next path index must then be a multiple of kBlockPaths). For a change
+    // between quasi-random and independent paths, which must not share a block.
+    void CloseOpenBlock();
+    // Counts n paths for every patch (shooting), of randomization `replicate` or
+    // independent (-1).
+    void CountPaths(uint64_t n, int replicate = -1);
 
     PatchEstimate Estimate(size_t i) const;
-    RgbD sum(size_t i) const { return closed_[i].sum + open_[i].sum; }
-    RgbD sum_sq(size_t i) const { return closed_[i].sum_sq + open_[i].sum_sq; }
+    // Sums over every path, of the scores and of their squares.
+    RgbD sum(size_t i) const;
+    RgbD sum_sq(size_t i) const;
+    // Quasi-random paths counted so far.
+    uint64_t rqmc_paths() const { return rqmc_paths_; }
 
   private:
     // A patch's two sums side by side: adding a block to them is one or two cache lines.
     struct Sums {
         RgbD sum, sum_sq;
     };
-    std::vector<Sums> closed_;  // closed blocks
+    PatchEstimate PooledEstimate(size_t i) const;
+    void CloseInto(uint32_t patch, const RgbD& sum, const RgbD& sum_sq, int replicate);
+
+    std::vector<Sums> closed_;  // closed blocks of independent paths
     std::vector<Sums> open_;    // the open block
+    int open_replicate_ = -1;   // the open block's randomization, or -1
+    // Closed blocks of quasi-random paths: per patch the sums of each randomization
+    // (patch-major), and the sum of their paths' squared scores.
+    std::vector<RgbD> replicate_sum_;
+    std::vector<RgbD> rqmc_sum_sq_;
+    std::array<uint64_t, kRqmcReplicates> replicate_paths_{};
+    uint64_t rqmc_paths_ = 0;
     std::vector<char> open_mark_;
     std::vector<uint32_t> open_patches_;
     std::vector<uint64_t> count_;

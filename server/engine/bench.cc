@@ -67,6 +67,7 @@ std::vector<BenchRow> RunBenchmark(const Scene& scene, const RayCaster& caster,
 
                 WalkOptions wo;
                 wo.seed = options.seed + rep;
+                wo.sampler = Sampler::kRandom;
                 if (walk_paths == 0) {
                     Solver pilot(scene, caster, wo, policy);
                     pilot.RunBatch(16 * kChunkPaths);
@@ -74,12 +75,17 @@ std::vector<BenchRow> RunBenchmark(const Scene& scene, const RayCaster& caster,
                     walk_paths = std::max<uint64_t>(
                         kChunkPaths, uint64_t(options.rays / std::max(per_path, 1.0)));
                 }
-                Solver solver(scene, caster, wo, policy);
-                t0 = std::chrono::steady_clock::now();
-                solver.RunBatch(walk_paths);
-                row.walk_rays_per_second =
-                    std::max(row.walk_rays_per_second, solver.stats().rays / Seconds(t0));
-                row.walk_lanes = solver.walker().lanes();
+                // The same walk with each sampler, one after the other.
+                for (Sampler sampler : {Sampler::kRandom, Sampler::kRqmc}) {
+                    wo.sampler = sampler;
+                    Solver solver(scene, caster, wo, policy);
+                    t0 = std::chrono::steady_clock::now();
+                    solver.RunBatch(walk_paths);
+                    double& best = sampler == Sampler::kRqmc ? row.rqmc_rays_per_second
+                                                             : row.walk_rays_per_second;
+                    best = std::max(best, solver.stats().rays / Seconds(t0));
+                    row.walk_lanes = solver.walker().lanes();
+                }
             });
         }
         rows.push_back(row);

@@ -24,7 +24,8 @@ struct BenchOptions {
 struct BenchRow {
     int threads = 0;
     double raw_rays_per_second = 0;
-    double walk_rays_per_second = 0;
+    double walk_rays_per_second = 0;  // pseudo-random paths (Sampler::kRandom)
+    double rqmc_rays_per_second = 0;  // quasi-random paths (Sampler::kRqmc)
     int walk_lanes = 0;  // paths each thread kept in flight (Walker::lanes)
 };
 

@@ -363,6 +363,11 @@ void ProgressiveSolve::ApplyChange(SolveChange change, std::stop_token stop) {
             if (w.estimator) walk.estimator = *w.estimator;
             if (w.starts) walk.starts = *w.starts;
             if (w.transition) walk.transition = *w.transition;
+            if (walk.sampler == Sampler::kRqmc && walk.estimator != Estimator::kShooting) {
+                ThrowInvalid(
+                    "the rqmc sampler is for shooting only; this solve was started with "
+                    "it, so it cannot switch to gathering");
+            }
             if (w.region) {
                 if (w.region->empty()) {
                     region_text.clear();
@@ -485,6 +490,7 @@ std::string ProgressiveSolve::WalkText() const {
         s << (gathering ? ", from region " : ", region ") << region_text_ << " ("
           << region_patches_.size() << " patches" << (gathering ? ")" : ", for reports)");
     }
+    s << (Resolved(w) == Sampler::kRqmc ? ", quasi-random paths" : ", pseudo-random paths");
     return s.str();
 }
 

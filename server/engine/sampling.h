@@ -30,13 +30,16 @@ inline const Triangle& PickTriangle(const Scene& scene, const Patch& patch, floa
 }
 // The same pick for a quasi-random u, whose digits are too precious to spend on the
 // choice alone: `rescaled` gets u's position within the chosen triangle's slice of [0,
-// 1), to place the point on it.
-inline const Triangle& PickTriangleReusing(const Triangle* first, double u,
-                                           float* rescaled) {
-    const Triangle& t = PickTriangle(first, float(u));
-    const double lo = &t == first ? 0.0 : (&t - 1)->cdf;
-    *rescaled = float(std::min(0.99999994, (u - lo) / (t.cdf - lo)));
-    return t;
+// 1), to place the point on it. The choice compares u in double, as the rescaling does,
+// so that the position is always in [0, 1).
+[[gnu::always_inline]] inline const Triangle& PickTriangleReusing(const Triangle* first,
+                                                                  double u,
+                                                                  float* rescaled) {
+    const Triangle* t = first;
+    while (u >= double(t->cdf) && t->cdf < 1.0f) ++t;
+    const double lo = t == first ? 0.0 : double((t - 1)->cdf);
+    *rescaled = float(std::clamp((u - lo) / (double(t->cdf) - lo), 0.0, 0.99999994));
+    return *t;
 }
 
 // Draws an index from a discrete distribution given as its cumulative sums (the last one
@@ -63,6 +66,17 @@ class CdfTable {
         size_t i = guide_[size_t(std::min(x, 1.0) * double(size_t(1) << bits_))];
         while (i < cdf_.size() && cdf_[i] <= x) ++i;
         return std::min(i, cdf_.size() - 1);
+    }
+
+    // The same draw for a quasi-random u in [0, 1), whose position within the chosen
+    // index's slice of [0, 1) is returned in `rescaled`, to be spent on what follows.
+    [[gnu::always_inline]] size_t SampleReusing(double u, double* rescaled) const {
+        size_t i = guide_[size_t(std::min(u, 1.0) * double(size_t(1) << bits_))];
+        while (i < cdf_.size() && cdf_[i] <= u) ++i;
+        i = std::min(i, cdf_.size() - 1);
+        const double lo = i == 0 ? 0.0 : cdf_[i - 1];
+        *rescaled = std::clamp((u - lo) / (cdf_[i] - lo), 0.0, 0x1.fffffffffffffp-1);
+        return i;
     }
 
   private:
@@ -96,20 +110,24 @@ inline Vec3 UniformPointOnTriangle(const Triangle& t, float u1, float u2) {
 // The same density from two numbers without rejection (Shirley and Chiu's concentric map
 // of the square onto the disk, then lifted): for stratified or quasi-random samples,
 // whose structure rejection would scramble.
-inline Vec3 CosineDirection(const Triangle& t, float u1, float u2) {
+[[gnu::always_inline]] inline Vec3 CosineDirection(const Triangle& t, float u1, float u2) {
     float a = 2 * u1 - 1, b = 2 * u2 - 1;
     float x = 0, y = 0;
     if (a != 0 || b != 0) {
-        float r, phi;
-        if (std::abs(a) > std::abs(b)) {
-            r = a;
-            phi = float(M_PI / 4) * (b / a);
-        } else {
-            r = b;
-            phi = float(M_PI / 2) - float(M_PI / 4) * (a / b);
-        }
-        x = r * std::cos(phi);
-        y = r * std::sin(phi);
+        // r (cos phi, sin phi) with phi = (pi/4)(b/a) when |a| > |b|; otherwise phi =
+        // pi/2 - (pi/4)(a/b), that is r (sin theta, cos theta) for theta = (pi/4)(a/b).
+        // Both angles lie in [-pi/4, pi/4], where short polynomials are exact in float.
+        const bool wide = std::abs(a) > std::abs(b);
+        const float r = wide ? a : b;
+        const float theta = float(M_PI / 4) * (wide ? b / a : a / b);
+        const float t2 = theta * theta;
+        const float s =
+            theta *
+            (1 + t2 * (-1.0f / 6 + t2 * (1.0f / 120 + t2 * (-1.0f / 5040 + t2 / 362880))));
+        const float c =
+            1 + t2 * (-0.5f + t2 * (1.0f / 24 + t2 * (-1.0f / 720 + t2 * (1.0f / 40320))));
+        x = r * (wide ? c : s);
+        y = r * (wide ? s : c);
     }
     float z = std::sqrt(std::max(0.0f, 1 - x * x - y * y));
     return t.tangent * x + Cross(t.normal, t.tangent) * y + t.normal * z;

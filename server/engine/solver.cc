@@ -15,8 +15,13 @@ Solver::Solver(const Scene& scene, const RayCaster& caster, const WalkOptions& o
 }
 
 void Solver::SetWalkOptions(const WalkOptions& options) {
-    walker_ = std::make_unique<Walker>(scene_, caster_, options);
-    walker_->SetPolicy(policy_);
+    auto walker = std::make_unique<Walker>(scene_, caster_, options);
+    walker->SetPolicy(policy_);
+    if (walker->quasi_random() != walker_->quasi_random() && next_path_ % kBlockPaths != 0) {
+        acc_.CloseOpenBlock();
+        next_path_ = (next_path_ / kBlockPaths + 1) * kBlockPaths;
+    }
+    walker_ = std::move(walker);
 }
 
 std::vector<RgbD> Solver::ReflectedEstimate() const {
@@ -29,6 +34,7 @@ uint64_t Solver::RunBatch(uint64_t paths, std::stop_token stop,
                           const std::function<void(uint64_t)>& on_chunk) {
     uint64_t done = walker_->Run(next_path_, paths, &acc_, &stats_, stop, on_chunk);
     next_path_ += done;
+    paths_done_ += done;
     return done;
 }
 

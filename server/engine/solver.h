@@ -35,7 +35,8 @@ class Solver {
     // (accumulator.h).
     void SetPolicy(SurvivalPolicy policy);
     // Replaces the estimator (or its starts, region, transition) from the next batch on;
-    // the samples pool as above. Path indices go on from where they were.
+    // the samples pool as above. Path indices go on from where they were (from the next
+    // block, when the change is between quasi-random and independent paths).
     void SetWalkOptions(const WalkOptions& options);
     const SurvivalPolicy& policy() const { return policy_; }
     int policy_epoch() const { return epoch_; }
@@ -44,7 +45,7 @@ class Solver {
     const Walker& walker() const { return *walker_; }
     const Accumulator& accumulator() const { return acc_; }
     const WalkStats& stats() const { return stats_; }
-    uint64_t paths_done() const { return next_path_; }
+    uint64_t paths_done() const { return paths_done_; }
 
     PatchResult Result(size_t patch) const;
     // The running estimate of b = B - E (zero where a patch has no samples yet).
@@ -58,6 +59,9 @@ class Solver {
     SurvivalPolicy policy_;
     Accumulator acc_;
     WalkStats stats_;
+    uint64_t paths_done_ = 0;
+    // The next path's index: paths_done_, or further on after a change between
+    // quasi-random and independent paths, which start a block of their own.
     uint64_t next_path_ = 0;
     int epoch_ = 0;
 };

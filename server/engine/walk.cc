@@ -15,6 +15,7 @@
 #include "engine/error.h"
 #include "engine/rng.h"
 #include "engine/sampling.h"
+#include "engine/sobol.h"
 
 namespace rad {
 
@@ -58,6 +59,7 @@ struct alignas(64) ChunkResult {
     std::vector<BlockEntry> entries;
     bool closes_block = false;
     bool cut = false;  // a stop ended it early: it played a prefix of its range
+    int replicate = -1;  // quasi-random paths: their randomization
     WalkStats stats;
 };
 
@@ -273,6 +275,12 @@ Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& o
                         std::to_string(options.lanes));
     }
 
+    quasi_random_ = Resolved(options) == Sampler::kRqmc;
+    if (quasi_random_ && options.estimator != Estimator::kShooting) {
+        throw Error(ErrorCode::kInvalidArgument,
+                    "the rqmc sampler is for shooting only: a gathering path's sequence "
+                    "would have to be its start patch's own; use --sampler random");
+    }
     if (options.estimator == Estimator::kShooting) {
         // p_s = Phi_s / Phi_T with the channels' powers summed: one path carries all
         // three channels, and its start weight Phi_s / p_s makes every channel unbiased.
@@ -349,11 +357,16 @@ struct WalkContext {
     uint64_t seed;
     uint32_t max_length;
     float offset;
+    const SobolMatrix& sobol;
 };
+
 
 // One path in flight: the ray it cast last and what that ray hit.
 struct Lane {
     Pcg32 rng{0, 0};
+    std::array<uint32_t, kSobolDims> point;  // quasi-random: the path's shifted point
+    int dim = 0;                             // its next unused dimension
+    double carry = 0;  // quasi-random: the first ray's number left by the source choice
     Ray ray;
     Hit hit;
     const Triangle* tri = nullptr;    // the triangle the ray left from
@@ -368,9 +381,10 @@ struct Lane {
 // what each path scored to `out` in path order. Each path has its own random stream and
 // the interleaving only decides when its steps run, so what a path does, and the sums,
 // are those of playing the paths one after another.
-template <bool kShooting, Transition kTransition, int kLanes>
+template <bool kShooting, Transition kTransition, int kLanes, bool kQmc>
 class ChunkPlayer {
     static_assert(kLanes >= 1 && kLanes <= kMaxLanes);
+    static_assert(kShooting || !kQmc);
 
   public:
     ChunkPlayer(const WalkContext& ctx, const Walker& walker, ChunkScratch& scratch,
@@ -387,6 +401,21 @@ class ChunkPlayer {
         c0_ = c0;
         next_ = c0;
         end_ = c1;
+        if constexpr (kQmc) {
+            const uint64_t block = c0 / kBlockPaths;
+            const uint64_t r = block % kRqmcReplicates;
+            // Points are taken in Gray-code order, g(k) = k ^ (k >> 1): the same set for
+            // every aligned power-of-two run of k, one XOR apart from one to the next
+            // (the shift, XORed into the first, carries over).
+            const uint64_t index =
+                (block / kRqmcReplicates) * kBlockPaths + c0 % kBlockPaths;
+            index_ = uint32_t(index);
+            SobolPoint(ctx_.sobol, index_ ^ (index_ >> 1), point_);
+            for (int d = 0; d < kSobolDims; ++d) {
+                point_[d] ^= DigitalShift(ctx_.seed, r, d, index >> 32);
+            }
+            out_->replicate = int(r);
+        }
         scratch_.slots.Begin(ctx_.scene.num_patches());
         if constexpr (kLanes > 1) {
             scratch_.scores.clear();
@@ -446,8 +475,21 @@ class ChunkPlayer {
             lane.length = 0;
             ++stats_.paths;
             Outcome(lane) = PathOutcome{};
+            if constexpr (kQmc) {
+                if (path != c0_) {
+                    const auto& row = ctx_.sobol.rows[__builtin_ctz(++index_)];
+                    for (int d = 0; d < kSobolDims; ++d) point_[d] ^= row[d];
+                }
+                lane.point = point_;
+                lane.dim = 0;
+            }
             if constexpr (kShooting) {
-                const size_t s = ctx_.sources.Sample(lane.rng.Uniform());
+                size_t s;
+                if constexpr (kQmc) {
+                    s = ctx_.sources.SampleReusing(NextDouble(lane), &lane.carry);
+                } else {
+                    s = ctx_.sources.Sample(lane.rng.Uniform());
+                }
                 lane.start = ctx_.triangles + ctx_.source_triangle[s];
                 lane.w = ctx_.source_weight[s];
                 scratch_.lane_scores[k].Begin();
@@ -478,17 +520,61 @@ class ChunkPlayer {
     // Casts a ray from a uniform point of the patch whose first triangle is lane.start: a
     // new path's first ray, or a discrete walk's next one.
     void Launch(Lane& lane) {
-        lane.tri = &PickTriangle(lane.start, lane.rng.Uniform());
-        lane.start = nullptr;
-        float a = lane.rng.Uniform(), b = lane.rng.Uniform();
-        Cast(lane, UniformPointOnTriangle(*lane.tri, a, b));
+        if constexpr (kQmc) {
+            // The first ray's triangle and first coordinate come from what the source
+            // choice left of its number; a bounce's from a number of its own.
+            float a;
+            const double u = lane.length == 0 ? lane.carry : NextDouble(lane);
+            lane.tri = &PickTriangleReusing(lane.start, u, &a);
+            lane.start = nullptr;
+            const float b = Next(lane);
+            Cast(lane, UniformPointOnTriangle(*lane.tri, a, b));
+        } else {
+            lane.tri = &PickTriangle(lane.start, lane.rng.Uniform());
+            lane.start = nullptr;
+            float a = lane.rng.Uniform(), b = lane.rng.Uniform();
+            Cast(lane, UniformPointOnTriangle(*lane.tri, a, b));
+        }
+    }
+
+    // The lane's next random number: the next dimension of its quasi-random point, or
+    // of its pseudo-random stream past them.
+    [[gnu::always_inline]] double NextDouble(Lane& lane) {
+        if constexpr (kQmc) {
+            if (lane.dim < kSobolDims) {
+                const int d = lane.dim++;
+                return double(lane.point[d]) * 0x1p-32;
+            }
+        }
+        return lane.rng.Uniform();
+    }
+    // The same as a float in [0, 1) (24 bits: a double near 1 could round up to 1).
+    [[gnu::always_inline]] float Next(Lane& lane) {
+        if constexpr (kQmc) {
+            if (lane.dim < kSobolDims) {
+                const int d = lane.dim++;
+                return float(lane.point[d] >> 8) * 0x1p-24f;
+            }
+        }
+        return lane.rng.Uniform();
+    }
+    // A cosine-distributed direction about lane.tri's normal: from two quasi-random
+    // numbers by the concentric map, which keeps their spread; past them, by rejection.
+    [[gnu::always_inline]] Vec3 Direction(Lane& lane) {
+        if constexpr (kQmc) {
+            if (lane.dim + 2 <= kSobolDims) {
+                const float u1 = Next(lane), u2 = Next(lane);
+                return CosineDirection(*lane.tri, u1, u2);
+            }
+            lane.dim = kSobolDims;
+        }
+        return CosineDirection(*lane.tri, lane.rng);
     }
 
     // Casts the lane's next ray from `origin` on lane.tri, and starts fetching what the
     // step after it will read.
     void Cast(Lane& lane, const Vec3& origin) {
-        lane.ray = Ray{origin + lane.tri->normal * ctx_.offset,
-                       CosineDirection(*lane.tri, lane.rng)};
+        lane.ray = Ray{origin + lane.tri->normal * ctx_.offset, Direction(lane)};
         lane.hit = ctx_.caster.Intersect(lane.ray);
         ++lane.length;
         ++stats_.rays;
@@ -544,7 +630,7 @@ class ChunkPlayer {
             return false;
         }
         // Survival test; on survival the weight is corrected by R / alpha.
-        if (lane.rng.Uniform() >= p.alpha) return false;
+        if (Next(lane) >= p.alpha) return false;
         lane.w *= RgbD(p.weight_factor);
         if constexpr (kTransition == Transition::kContinuous) {
             const Vec3 origin = lane.ray.origin + lane.ray.direction * hit.t;
@@ -601,6 +687,10 @@ class ChunkPlayer {
     // Run's token, by reference: a copy per chunk would bump its shared reference count.
     const std::stop_token& stop_;
     uint64_t c0_ = 0, next_ = 0, end_ = 0;
+    // Quasi-random: the sequence index and shifted Sobol' point of the path started
+    // last.
+    uint32_t index_ = 0;
+    std::array<uint32_t, kSobolDims> point_{};
     PathOutcome single_;  // one lane: the path in flight
     WalkStats stats_;     // counted here, on the playing thread's stack
 };
@@ -630,7 +720,8 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
                           impl.source_triangle,
                           options_.seed,
                           max_length_,
-                          scene_.ray_offset()};
+                          scene_.ray_offset(),
+                          Sobol()};
 
     auto play_chunk = [&](uint64_t c0, uint64_t c1) {
         FlushDenormals ftz;
@@ -649,19 +740,25 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
         const Accumulator* init = c0 % kChunkPaths != 0 ? acc : nullptr;
         ChunkScratch& scratch = impl.scratch.local();
         for (PathScores& s : scratch.lane_scores) s.Resize(scene_.num_patches());
-        auto play = [&]<bool kShooting, Transition kTransition>() {
+        result->replicate = -1;
+        auto play = [&]<bool kShooting, Transition kTransition, bool kQmc = false>() {
             if (lanes_ > 1) {
-                return ChunkPlayer<kShooting, kTransition, kMaxLanes>(
+                return ChunkPlayer<kShooting, kTransition, kMaxLanes, kQmc>(
                            ctx, *this, scratch, result.get(), init, stop)
                     .Play(c0, c1);
             } else {
-                return ChunkPlayer<kShooting, kTransition, 1>(ctx, *this, scratch,
-                                                              result.get(), init, stop)
+                return ChunkPlayer<kShooting, kTransition, 1, kQmc>(
+                           ctx, *this, scratch, result.get(), init, stop)
                     .Play(c0, c1);
             }
         };
         uint64_t played_end;
-        if (shooting) {
+        if (shooting && quasi_random_) {
+            played_end =
+                continuous
+                    ? play.template operator()<true, Transition::kContinuous, true>()
+                    : play.template operator()<true, Transition::kDiscrete, true>();
+        } else if (shooting) {
             played_end = continuous
                              ? play.template operator()<true, Transition::kContinuous>()
                              : play.template operator()<true, Transition::kDiscrete>();
@@ -681,8 +778,8 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
     bool cut = false;
     auto merge_chunk = [&](std::unique_ptr<ChunkResult> r) {
         if (!cut) {
-            acc->AddBlockPart(r->entries, r->closes_block);
-            if (shooting) acc->CountPaths(r->stats.paths);
+            acc->AddBlockPart(r->entries, r->closes_block, r->replicate);
+            if (shooting) acc->CountPaths(r->stats.paths, r->replicate);
             stats->Merge(r->stats);
             done += r->stats.paths;
             cut = r->cut;

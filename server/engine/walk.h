@@ -17,6 +17,18 @@
 // each path's random stream a function of (seed, path index) only, the sums are those of
 // one thread playing every path in order: the same, bit for bit, for any thread count and
 // any split into batches.
+//
+// Quasi-random paths (Sampler::kRqmc, shooting only). A path's first kSobolDims random
+// numbers come from a scrambled Sobol' point (sobol.h), the rest from its pseudo-random
+// stream. Path p lies in block b = p / kBlockPaths, which belongs to randomization r = b
+// mod kRqmcReplicates; within it the path takes point (b / kRqmcReplicates) kBlockPaths +
+// p mod kBlockPaths of r's sequence, so each randomization plays a prefix of its own
+// sequence, in runs of one block, and every block is a net. Each randomization scrambles
+// every dimension with its own key, drawn from (seed, r, dimension): the randomizations
+// are independent, and the accumulator estimates the variance from their spread. The
+// dimensions are spent in a fixed order: the first ray's source and point on it (one
+// number, then one more), its direction (two); then per bounce the survival test (one),
+// the discrete walk's new point (two) and the direction (two).
 #pragma once
 
 #include <cstdint>
@@ -60,6 +72,8 @@ class Walker {
     Walker& operator=(const Walker&) = delete;
 
     const WalkOptions& options() const { return options_; }
+    // Whether paths are quasi-random (the options' sampler, resolved).
+    bool quasi_random() const { return quasi_random_; }
     // Gathering plays sweeps: one sweep starts sweep_paths() paths, patch i getting
     // starts_per_sweep(i) of them (1 each for uniform starts; for area starts about
     // proportional to area, 4 for a patch of mean area, at least 1). Path p starts at
@@ -93,6 +107,7 @@ class Walker {
     WalkOptions options_;
     uint32_t max_length_ = 0;
     int lanes_ = 1;                        // paths in flight per thread
+    bool quasi_random_ = false;
     std::vector<uint64_t> sweep_offsets_;  // gathering: prefix sums of starts per sweep
     std::unique_ptr<Impl> impl_;
 };

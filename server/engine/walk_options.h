@@ -13,6 +13,10 @@ namespace rad {
 enum class Estimator { kShooting, kGathering };
 enum class Starts { kUniform, kArea };
 enum class Transition { kDiscrete, kContinuous };
+// Where a path's random numbers come from: independent pseudo-random streams, or
+// randomized quasi-Monte Carlo points (sobol.h; shooting only) for its first dimensions.
+// kAuto is kRqmc for shooting and kRandom for gathering.
+enum class Sampler { kAuto, kRandom, kRqmc };
 
 // The names the command line and the reports use: "shooting", "gathering"; "uniform",
 // "area"; "discrete", "continuous".
@@ -23,11 +27,16 @@ inline const char* Name(Starts s) { return s == Starts::kArea ? "area" : "unifor
 inline const char* Name(Transition t) {
     return t == Transition::kContinuous ? "continuous" : "discrete";
 }
+// "auto", "random", "rqmc".
+inline const char* Name(Sampler s) {
+    return s == Sampler::kRqmc ? "rqmc" : s == Sampler::kRandom ? "random" : "auto";
+}
 
 struct WalkOptions {
     Estimator estimator = Estimator::kShooting;
     Starts starts = Starts::kUniform;  // gathering only
     Transition transition = Transition::kDiscrete;
+    Sampler sampler = Sampler::kAuto;
     uint64_t seed = 1;
     // Gathering: start paths only from these patches (a region of interest); empty = all.
     // The others get no estimate of their own.
@@ -36,5 +45,11 @@ struct WalkOptions {
     // scene's size (see walk.cc). It changes the speed only, never a result.
     int lanes = 0;
 };
+
+// The sampler a walk uses: kAuto resolved by the estimator.
+inline Sampler Resolved(const WalkOptions& o) {
+    if (o.sampler != Sampler::kAuto) return o.sampler;
+    return o.estimator == Estimator::kShooting ? Sampler::kRqmc : Sampler::kRandom;
+}
 
 }  // namespace rad

@@ -200,6 +200,25 @@ SolveSettings SettingsFromProto(const pb::SolveOptions& o,
             ThrowInvalid("options.transition: unknown value " +
                          std::to_string(o.transition()));
     }
+    switch (o.sampler()) {
+        case pb::SAMPLER_UNSPECIFIED:
+            s.walk.sampler = rad::Sampler::kAuto;
+            break;
+        case pb::SAMPLER_RANDOM:
+            s.walk.sampler = rad::Sampler::kRandom;
+            break;
+        case pb::SAMPLER_RQMC:
+            if (s.walk.estimator != rad::Estimator::kShooting) {
+                ThrowInvalid(
+                    "options.sampler: rqmc is for shooting only (a gathering path's "
+                    "sequence would have to be its start patch's own); use "
+                    "SAMPLER_RANDOM or leave it unset");
+            }
+            s.walk.sampler = rad::Sampler::kRqmc;
+            break;
+        default:
+            ThrowInvalid("options.sampler: unknown value " + std::to_string(o.sampler()));
+    }
     s.walk.seed = o.has_seed() ? o.seed() : 1;
     if (o.batch_paths() > kMaxBatchPaths) {
         ThrowInvalid("options.batch_paths " + std::to_string(o.batch_paths()) +
@@ -314,6 +333,8 @@ void ToProto(const Progress& progress, pb::Progress* out) {
     out->set_variance_pending(p.variance.pending);
     out->set_biased(p.biased);
     out->set_estimator(ToProto(p.walk.estimator));
+    out->set_sampler(rad::Resolved(p.walk) == rad::Sampler::kRqmc ? pb::SAMPLER_RQMC
+                                                                  : pb::SAMPLER_RANDOM);
     out->set_walk(p.walk_text);
     out->set_region(p.region);
     out->set_region_patches(p.region_patches);
@@ -350,6 +371,9 @@ void ToProto(const Solve& solve, bool with_events, pb::SolveStatus* out) {
                           : pb::TRANSITION_CONTINUOUS);
     o->mutable_policy()->set_spec(s.policy.text);
     o->mutable_policy()->set_no_clamp(s.no_clamp);
+    o->set_sampler(s.walk.sampler == rad::Sampler::kRqmc     ? pb::SAMPLER_RQMC
+                   : s.walk.sampler == rad::Sampler::kRandom ? pb::SAMPLER_RANDOM
+                                                             : pb::SAMPLER_UNSPECIFIED);
     o->set_seed(s.walk.seed);
     o->set_batch_paths(s.batch_paths);
     o->set_threads(uint32_t(s.threads));

@@ -49,7 +49,7 @@ add_test(NAME cli.cornell_writes_csv_and_png
 add_test(NAME cli.bench_prints_machine_line
   COMMAND ${RADIOSITY_BIN} bench builtin:furnace --rays 20000 --repetitions 1)
 set_tests_properties(cli.bench_prints_machine_line PROPERTIES
-  PASS_REGULAR_EXPRESSION "bench: raw_1t=[0-9]+ walk_1t=[0-9]+ raw_2t=[0-9]+ walk_2t=[0-9]+")
+  PASS_REGULAR_EXPRESSION "bench: raw_1t=[0-9]+ walk_1t=[0-9]+ raw_2t=[0-9]+ walk_2t=[0-9]+ rqmc_1t=[0-9]+ rqmc_2t=[0-9]+")
 
 # Speed against accuracy: the variance flags of every solve and the analysis commands.
 add_test(NAME cli.solve_flags_infinite_variance

@@ -330,7 +330,8 @@ TEST(Summary, PrintsTheSolvesSummaryAndWarnsOfBiasFromTheFlag) {
     EXPECT_EQ(
         out,
         "scene builtin:furnace: 6 patches from 6 faces, 6 emitters\n"
-        "estimator shooting, transition discrete, policy infinite:8\n"
+        "estimator shooting, transition discrete, sampler rqmc (8 randomizations), "
+        "policy infinite:8\n"
         "paths 20000, rays 40000, mean path length 2.0000 rays, escaped rays 0 (0), "
         "back-face hits 0, truncated paths 0\n"
         "(R^2/alpha)_ave 0.2500, relative standard error 0.005, variance ok (rho "

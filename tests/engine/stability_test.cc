@@ -45,7 +45,9 @@ TEST(Stability, ReportedVarianceDoesNotSettleBelowRSquared) {
     // 1).
     Loaded l = LoadForTest("builtin:furnace");
     auto growth = [&](const std::string& policy) {
-        Solver s(*l.scene, *l.caster, WalkOptions{},
+        WalkOptions walk;
+        walk.sampler = Sampler::kRandom;  // the running sample variance of one path
+        Solver s(*l.scene, *l.caster, walk,
                  MakeSurvivalPolicy(*l.scene, PolicySpec::Parse(policy), false));
         double first = 0, last = 0;
         tbb::task_arena(2).execute([&] {

@@ -23,6 +23,7 @@ void ExpectVarianceMatchesClosedForm(Estimator estimator, const std::string& pol
     Loaded l = LoadForTest(kSpec);
     SolveSpec s;
     s.walk.estimator = estimator;
+    s.walk.sampler = Sampler::kRandom;  // the closed forms are for independent paths
     s.walk.seed = 21;
     s.policy = policy;
     s.paths = 1'000'000;
@@ -64,13 +65,15 @@ TEST(Variance, GatheringConstantMatchesClosedForm) {
     ExpectVarianceMatchesClosedForm(Estimator::kGathering, "constant:0.5");
 }
 
-TEST(Variance, ReportedVarianceMatchesSpreadOfIndependentRuns) {
-    // K = 40 runs with different seeds. For each patch and channel the sample variance of
-    // the 40 means over the mean reported variance is ~ chi^2_39 / 39: its 1e-5 and
-    // 1 - 1e-5 quantiles are about 0.37 and 2.05, and the average of the 18 ratios
-    // (strongly correlated across channels, about 6 independent ones) stays within
-    // [0.7, 1.3] with false-failure odds below 1e-3. The seeds are fixed, so the test is
-    // deterministic.
+// K = 40 runs with different seeds. For each patch and channel the sample variance of
+// the 40 means over the mean reported variance is ~ chi^2_39 / 39: its 1e-5 and 1 - 1e-5
+// quantiles are about 0.37 and 2.05, and the average of the 18 ratios (strongly
+// correlated across channels, about 6 independent ones) stays within [0.7, 1.3] with
+// false-failure odds below 1e-3. Quasi-random paths report the spread of their 8
+// randomizations, itself a chi^2_7 / 7 estimate: averaged over 40 runs its relative
+// error is about 8%, which the bounds absorb. The seeds are fixed, so the test is
+// deterministic.
+void ExpectReportedVarianceMatchesSpread(Sampler sampler, uint64_t paths) {
     Loaded l = LoadForTest(kSpec);
     const int kRuns = 40;
     const size_t n = l.scene->num_patches();
@@ -78,7 +81,8 @@ TEST(Variance, ReportedVarianceMatchesSpreadOfIndependentRuns) {
     for (int k = 0; k < kRuns; ++k) {
         SolveSpec s;
         s.walk.seed = 1000 + k;
-        s.paths = 20000;
+        s.walk.sampler = sampler;
+        s.paths = paths;
         auto solver = SolveForTest(l, s);
         for (size_t i = 0; i < n; ++i) {
             PatchResult r = solver->Result(i);
@@ -103,6 +107,15 @@ TEST(Variance, ReportedVarianceMatchesSpreadOfIndependentRuns) {
     ::testing::Test::RecordProperty("mean_ratio", std::to_string(mean_ratio));
 }
 
+TEST(Variance, ReportedVarianceMatchesSpreadOfIndependentRuns) {
+    ExpectReportedVarianceMatchesSpread(Sampler::kRandom, 20000);
+}
+
+TEST(Variance, QuasiRandomReportedVarianceMatchesSpreadOfIndependentRuns) {
+    // 16 blocks per randomization.
+    ExpectReportedVarianceMatchesSpread(Sampler::kRqmc, 16 * kRqmcReplicates * kBlockPaths);
+}
+
 TEST(Variance, PooledPolicyEpochsStayUnbiasedWithTheRightVariance) {
     // Half the paths with alpha = R, half with alpha = 0.9: the pooled estimate must
     // still pass the z-test against the exact answer, and its reported variance must
@@ -111,6 +124,7 @@ TEST(Variance, PooledPolicyEpochsStayUnbiasedWithTheRightVariance) {
     const Scene& scene = *l.scene;
     WalkOptions wo;
     wo.seed = 8;
+    wo.sampler = Sampler::kRandom;  // the closed forms are for independent paths
     Solver solver(scene, *l.caster, wo,
                   MakeSurvivalPolicy(scene, PolicySpec::Parse("reflectance"), true));
     SurvivalPolicy second =

@@ -74,6 +74,8 @@ TEST_P(PolicyEpochs, MidRunChangeKeepsThePooledEstimateUnbiasedWithTheRightVaria
     pb::SceneInfo info = client.LoadBuiltin(k.scene, 0);
     pb::StartSolveRequest start = SolveRequest(info.scene_id(), k.seed, kPaths, kBatch);
     start.mutable_options()->set_estimator(k.estimator);
+    // The exact variances below are those of independent paths.
+    start.mutable_options()->set_sampler(pb::SAMPLER_RANDOM);
     start.set_start_paused(true);
     pb::SolveStatus st = client.StartSolve(start);
 
@@ -131,6 +133,7 @@ TEST_P(PolicyEpochs, MidRunChangeKeepsThePooledEstimateUnbiasedWithTheRightVaria
         arena.execute([&] {
             rad::WalkOptions walk;
             walk.seed = k.seed;
+            walk.sampler = rad::Sampler::kRandom;
             walk.estimator = k.estimator == pb::ESTIMATOR_GATHERING
                                  ? rad::Estimator::kGathering
                                  : rad::Estimator::kShooting;

@@ -175,7 +175,7 @@ TEST(WalkSwitch, AWalkChangeAloneKeepsThePolicyInANewEpoch) {
     EXPECT_EQ(p.policy_epoch(), 1u);
     EXPECT_EQ(p.policy(), st.progress().policy());  // the same policy, a new epoch
     EXPECT_EQ(p.region(), "");
-    EXPECT_EQ(p.walk(), "gathering, uniform starts, discrete transitions");
+    EXPECT_EQ(p.walk(), "gathering, uniform starts, discrete transitions, pseudo-random paths");
     EXPECT_EQ(p.estimator(), pb::ESTIMATOR_GATHERING);
 
     ASSERT_EQ(last.paths.size(), 6u);
