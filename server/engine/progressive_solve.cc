@@ -69,6 +69,11 @@ ProgressiveSolve::ProgressiveSolve(const Scene& scene, const RayCaster& caster,
                                    SceneAnalysis& analysis, SolveOptions options)
     : scene_(scene), caster_(caster), analysis_(analysis), options_(std::move(options)) {
     WalkOptions walk = options_.walk;
+    if (walk.light_sampling && walk.estimator == Estimator::kShooting) {
+        ThrowInvalid(
+            "light sampling is a variant of gathering: it cannot be used with shooting "
+            "(choose the gathering estimator, or drop light sampling)");
+    }
     if (!options_.region.empty()) {
         Region region = ParseRegion(scene_, options_.region);
         region_text_ = region.text;
@@ -86,6 +91,7 @@ ProgressiveSolve::ProgressiveSolve(const Scene& scene, const RayCaster& caster,
         pilot_paths_ = PilotPaths(options_.stopping.max_paths);
         WalkOptions pilot = walk;
         pilot.estimator = Estimator::kShooting;
+        pilot.light_sampling = false;
         solver_ = std::make_unique<Solver>(
             scene_, caster_, pilot,
             MakeSurvivalPolicy(scene_, PolicySpec::Parse("reflectance"), true));
@@ -361,6 +367,9 @@ void ProgressiveSolve::ApplyChange(SolveChange change, std::stop_token stop) {
         if (change.walk) {
             const WalkChange& w = *change.walk;
             if (w.estimator) walk.estimator = *w.estimator;
+            // Light sampling belongs to gathering: a switch to shooting ends it (and a
+            // later switch back to gathering does not bring it back).
+            if (walk.estimator == Estimator::kShooting) walk.light_sampling = false;
             if (w.starts) walk.starts = *w.starts;
             if (w.transition) walk.transition = *w.transition;
             if (w.region) {
@@ -479,6 +488,7 @@ std::string ProgressiveSolve::WalkText() const {
     s << Name(w.estimator);
     if (gathering)
         s << (w.starts == Starts::kArea ? ", area starts" : ", uniform starts");
+    if (w.light_sampling) s << ", " << LightSamplingName(true);
     s << (w.transition == Transition::kContinuous ? ", continuous transitions"
                                                   : ", discrete transitions");
     if (!region_text_.empty()) {
@@ -494,6 +504,7 @@ SolveProgress ProgressiveSolve::Progress(double running_seconds) const {
     p.batch_index = batch_index_;
     p.paths = solver_->paths_done();
     p.rays = st.rays;
+    p.shadow_rays = st.shadow_rays;
     p.escaped_rays = st.escaped;
     p.back_face_hits = st.back_faces;
     p.truncated_paths = st.truncated;

@@ -59,6 +59,7 @@ struct VarianceVerdict {
 struct SolveProgress {
     uint64_t batch_index = 0;  // batches played
     uint64_t paths = 0, rays = 0;
+    uint64_t shadow_rays = 0;  // light sampling's, beside the walk's rays
     uint64_t escaped_rays = 0, back_face_hits = 0, truncated_paths = 0;
     double mean_path_length = 0;  // rays per path
     // The estimated relative L2 error of B (ProgressiveSolve::RelativeError), over the
@@ -77,8 +78,9 @@ struct SolveProgress {
     VarianceVerdict variance;
     double elapsed_seconds = 0;  // running time
     double eta_seconds = -1;     // to the first stopping rule that will hold; -1 unknown
+    // Every ray cast, the walk's and the shadow rays.
     double rays_per_second() const {
-        return elapsed_seconds > 0 ? double(rays) / elapsed_seconds : 0;
+        return elapsed_seconds > 0 ? double(rays + shadow_rays) / elapsed_seconds : 0;
     }
 };
 

@@ -21,6 +21,7 @@ namespace rad {
 void WalkStats::Merge(const WalkStats& o) {
     paths += o.paths;
     rays += o.rays;
+    shadow_rays += o.shadow_rays;
     escaped += o.escaped;
     back_faces += o.back_faces;
     truncated += o.truncated;
@@ -225,11 +226,14 @@ struct ChunkScratch {
 }  // namespace
 
 struct Walker::Impl {
-    // Shooting: sources by power, as a CDF over the emitters, and each one's start
-    // weight.
+    // Shooting, and gathering's light sampling: sources by power, as a CDF over the
+    // emitters, and each one's start weight.
     CdfTable sources;
     std::vector<RgbD> source_weight;        // Phi_s / p_s per channel
     std::vector<uint32_t> source_triangle;  // each source's first triangle
+    // Light sampling: per patch, the density p_s / A_s of a light sample's point on it
+    // (0 for a patch that does not emit).
+    std::vector<float> light_density;
     HugeVector<WalkTriangle> records;       // per triangle
     tbb::enumerable_thread_specific<ChunkScratch> scratch;
     // Chunk results already merged, kept for reuse so that their entry arrays need not
@@ -273,7 +277,13 @@ Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& o
                         std::to_string(options.lanes));
     }
 
-    if (options.estimator == Estimator::kShooting) {
+    if (options.light_sampling && options.estimator == Estimator::kShooting) {
+        throw Error(ErrorCode::kInvalidArgument,
+                    "light sampling is a variant of gathering: it cannot be used with "
+                    "shooting (choose the gathering estimator, or drop light sampling)");
+    }
+    if (options.estimator == Estimator::kShooting ||
+        (options.light_sampling && !scene.emitters().empty())) {
         // p_s = Phi_s / Phi_T with the channels' powers summed: one path carries all
         // three channels, and its start weight Phi_s / p_s makes every channel unbiased.
         double total = 0;
@@ -289,7 +299,15 @@ Walker::Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& o
         }
         cdf.back() = 1.0;
         impl_->sources = CdfTable(std::move(cdf));
-    } else {
+        if (options.light_sampling) {
+            impl_->light_density.assign(n, 0.0f);
+            for (uint32_t s : scene.emitters()) {
+                impl_->light_density[s] =
+                    float(scene.power(s).Sum() / total / scene.area(s));
+            }
+        }
+    }
+    if (options.estimator == Estimator::kGathering) {
         // Area starts: a patch of mean area gets 4 starts per sweep, others in proportion
         // to area, rounded, and at least 1 (so every patch gets an estimate).
         std::vector<char> starts(n, options.start_patches.empty() ? 1 : 0);
@@ -346,6 +364,7 @@ struct WalkContext {
     const CdfTable& sources;
     const std::vector<RgbD>& source_weight;
     const std::vector<uint32_t>& source_triangle;
+    const float* light_density;  // light sampling: p_s / A_s per patch
     uint64_t seed;
     uint32_t max_length;
     float offset;
@@ -368,9 +387,10 @@ struct Lane {
 // what each path scored to `out` in path order. Each path has its own random stream and
 // the interleaving only decides when its steps run, so what a path does, and the sums,
 // are those of playing the paths one after another.
-template <bool kShooting, Transition kTransition, int kLanes>
+template <bool kShooting, Transition kTransition, int kLanes, bool kLight = false>
 class ChunkPlayer {
     static_assert(kLanes >= 1 && kLanes <= kMaxLanes);
+    static_assert(!(kShooting && kLight), "light sampling is for gathering only");
 
   public:
     ChunkPlayer(const WalkContext& ctx, const Walker& walker, ChunkScratch& scratch,
@@ -478,6 +498,13 @@ class ChunkPlayer {
     // Casts a ray from a uniform point of the patch whose first triangle is lane.start: a
     // new path's first ray, or a discrete walk's next one.
     void Launch(Lane& lane) {
+        if constexpr (kLight) {
+            // The shadow ray leaves a point of its own, so that the light sample is
+            // independent of the ray that follows.
+            const Triangle& t = PickTriangle(lane.start, lane.rng.Uniform());
+            float a = lane.rng.Uniform(), b = lane.rng.Uniform();
+            LightSample(lane, t, UniformPointOnTriangle(t, a, b));
+        }
         lane.tri = &PickTriangle(lane.start, lane.rng.Uniform());
         lane.start = nullptr;
         float a = lane.rng.Uniform(), b = lane.rng.Uniform();
@@ -536,6 +563,12 @@ class ChunkPlayer {
         if constexpr (kShooting) {
             scratch_.lane_scores[k].Add(ctx_.triangle_patch[hit.triangle],
                                         lane.w * RgbD(p.score_factor));
+        } else if constexpr (kLight) {
+            // On an emitter the ray's score shares the emission with the light samples:
+            // its balance-heuristic weight (README.md, "Gathering with light sampling").
+            if (!p.score_factor.IsZero()) {
+                lane.total += lane.w * RgbD(p.score_factor) * BounceWeight(lane);
+            }
         } else {
             lane.total += lane.w * RgbD(p.score_factor);
         }
@@ -549,12 +582,64 @@ class ChunkPlayer {
         if constexpr (kTransition == Transition::kContinuous) {
             const Vec3 origin = lane.ray.origin + lane.ray.direction * hit.t;
             lane.tri = &ctx_.triangles[hit.triangle];
+            // A continuous walk's vertex is the hit point: its light sample leaves there.
+            if constexpr (kLight) LightSample(lane, *lane.tri, origin);
             Cast(lane, origin);
         } else {
             lane.start = ctx_.triangles + p.first_triangle;
             Launch(lane);
         }
         return true;
+    }
+
+    // The geometry term G(x, y) = cos_x cos_y / (pi r^2) between a point x of triangle
+    // tx and a point y of ty: the density, in area measure, of a cosine ray from x first
+    // hitting y when y is visible; 0 when either side faces away.
+    static double Geometry(const Triangle& tx, const Vec3& x, const Triangle& ty,
+                           const Vec3& y) {
+        const Vec3 d = y - x;
+        const float r2 = Dot(d, d);
+        const float cx = Dot(tx.normal, d), cy = -Dot(ty.normal, d);
+        if (!(cx > 0 && cy > 0 && r2 > 0)) return 0;
+        return double(cx) * cy / (M_PI * double(r2) * r2);
+    }
+
+    // The light sample of the vertex x (on triangle tx) that the lane's next ray leaves
+    // from: an emitter s with probability p_s, a uniform point y of it, and the score
+    // w E_s G V / (p_s / A_s + G), the balance heuristic's share of the estimate
+    // E_s G V / (p_s / A_s) of the emission reaching x (README.md, "Gathering with light
+    // sampling").
+    void LightSample(Lane& lane, const Triangle& tx, const Vec3& x) {
+        if (ctx_.sources.size() == 0) return;  // nothing emits
+        const size_t s = ctx_.sources.Sample(lane.rng.Uniform());
+        const uint32_t patch = ctx_.scene.emitters()[s];
+        const Triangle& ty =
+            PickTriangle(ctx_.triangles + ctx_.source_triangle[s], lane.rng.Uniform());
+        float a = lane.rng.Uniform(), b = lane.rng.Uniform();
+        const Vec3 y = UniformPointOnTriangle(ty, a, b);
+        const double g = Geometry(tx, x, ty, y);
+        if (g == 0) return;  // emitters are one-sided
+        // Visible when the first thing the segment from x (offset as the walk's rays
+        // are) meets is s, at y: t = 1 in the units of the unnormalised direction.
+        const Vec3 origin = x + tx.normal * ctx_.offset;
+        const Hit h = ctx_.caster.Intersect(Ray{origin, y - origin});
+        ++stats_.shadow_rays;
+        if (h.miss() || ctx_.triangle_patch[h.triangle] != patch || h.t < 0.999f) return;
+        const double p_light = ctx_.light_density[patch];
+        lane.total +=
+            lane.w * RgbD(ctx_.scene.emission(patch)) * (g / (p_light + g));
+    }
+
+    // The balance-heuristic weight G / (p_s / A_s + G) of the lane's ray that has just
+    // hit an emitter, G taken between the ray's vertex and the hit point.
+    double BounceWeight(const Lane& lane) const {
+        const Hit& hit = lane.hit;
+        const double p_light = ctx_.light_density[ctx_.triangle_patch[hit.triangle]];
+        if (p_light == 0) return 1;
+        const Vec3 x = lane.ray.origin - lane.tri->normal * ctx_.offset;
+        const Vec3 y = lane.ray.origin + lane.ray.direction * hit.t;
+        const double g = Geometry(*lane.tri, x, ctx_.triangles[hit.triangle], y);
+        return g / (p_light + g);
     }
 
     // Where the path of `lane` keeps how it ended.
@@ -628,6 +713,7 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
                           impl.sources,
                           impl.source_weight,
                           impl.source_triangle,
+                          impl.light_density.data(),
                           options_.seed,
                           max_length_,
                           scene_.ray_offset()};
@@ -649,19 +735,24 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
         const Accumulator* init = c0 % kChunkPaths != 0 ? acc : nullptr;
         ChunkScratch& scratch = impl.scratch.local();
         for (PathScores& s : scratch.lane_scores) s.Resize(scene_.num_patches());
-        auto play = [&]<bool kShooting, Transition kTransition>() {
+        auto play = [&]<bool kShooting, Transition kTransition, bool kLight = false>() {
             if (lanes_ > 1) {
-                return ChunkPlayer<kShooting, kTransition, kMaxLanes>(
+                return ChunkPlayer<kShooting, kTransition, kMaxLanes, kLight>(
                            ctx, *this, scratch, result.get(), init, stop)
                     .Play(c0, c1);
             } else {
-                return ChunkPlayer<kShooting, kTransition, 1>(ctx, *this, scratch,
-                                                              result.get(), init, stop)
+                return ChunkPlayer<kShooting, kTransition, 1, kLight>(
+                           ctx, *this, scratch, result.get(), init, stop)
                     .Play(c0, c1);
             }
         };
         uint64_t played_end;
-        if (shooting) {
+        if (options_.light_sampling) {
+            played_end =
+                continuous
+                    ? play.template operator()<false, Transition::kContinuous, true>()
+                    : play.template operator()<false, Transition::kDiscrete, true>();
+        } else if (shooting) {
             played_end = continuous
                              ? play.template operator()<true, Transition::kContinuous>()
                              : play.template operator()<true, Transition::kDiscrete>();

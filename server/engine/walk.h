@@ -7,6 +7,10 @@
 // at every hit of patch i scores w R_i / A_i to b_i before the survival test at i.
 // Gathering: a path for patch i leaves i with weight w = R_i, scores w E_j at every hit
 // of patch j, then plays the survival test at j; its total is an estimate of b_i.
+// Gathering with light sampling (README.md, "Gathering with light sampling") also casts
+// one shadow ray from every vertex a ray leaves, to an emitter chosen by power, and
+// weighs that estimate of the emission reaching the vertex and the ray's own by the
+// balance heuristic.
 //
 // Paths run in chunks: the accumulator's blocks of kChunkPaths consecutive path indices
 // (or the part of one that a batch covers, or that a stop cut short). A chunk is played
@@ -35,7 +39,8 @@ namespace rad {
 
 struct WalkStats {
     uint64_t paths = 0;
-    uint64_t rays = 0;
+    uint64_t rays = 0;         // rays of the walk (one per step)
+    uint64_t shadow_rays = 0;  // light sampling: shadow rays towards an emitter
     uint64_t escaped = 0;     // rays that left the scene (open scenes)
     uint64_t back_faces = 0;  // rays that reached a patch from behind (absorbed there)
     uint64_t truncated = 0;   // paths cut by a length cap

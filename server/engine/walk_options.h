@@ -1,6 +1,6 @@
 // File: walk_options.h
 // How a solve walks: the estimator, where gathering paths start, the transition between
-// rays, the seed and the region to start from. Apart from walk.h so that what only names
+// rays, whether gathering also samples the light, the seed and the region to start from. Apart from walk.h so that what only names
 // these choices (predictions, reports, the service's settings) does not pull in the
 // walker, its accumulator and its thread machinery.
 #pragma once
@@ -23,11 +23,20 @@ inline const char* Name(Starts s) { return s == Starts::kArea ? "area" : "unifor
 inline const char* Name(Transition t) {
     return t == Transition::kContinuous ? "continuous" : "discrete";
 }
+// "light sampling" when set, "" otherwise (a walk without it needs no word).
+inline const char* LightSamplingName(bool light_sampling) {
+    return light_sampling ? "light sampling" : "";
+}
 
 struct WalkOptions {
     Estimator estimator = Estimator::kShooting;
     Starts starts = Starts::kUniform;  // gathering only
     Transition transition = Transition::kDiscrete;
+    // Gathering only (README.md, "Gathering with light sampling"): every vertex a ray
+    // leaves from also casts one shadow ray to a point of an emitter chosen by power, and
+    // the two estimates of the emission reaching it are combined by multiple importance
+    // sampling. A walker refuses it with shooting.
+    bool light_sampling = false;
     uint64_t seed = 1;
     // Gathering: start paths only from these patches (a region of interest); empty = all.
     // The others get no estimate of their own.
