@@ -507,6 +507,171 @@ inline std::vector<double> ExpectedCost(const Matrix& f,
     return SolveLinear(std::move(a), std::vector<double>(f.size(), 1.0));
 }
 
+// ---------------------------------------------------------------------------------------
+// Gathering with light sampling (README.md, "Gathering with light sampling").
+// ---------------------------------------------------------------------------------------
+
+// A face of the box as the scene builds it (builtin_scenes.cc, BoxQuads): corner o, edges
+// e1 and e2 (the quad is o, o + e1, o + e1 + e2, o + e2), unit normal n = e1 x e2 / |..|
+// facing the interior.
+struct BoxRect {
+    double o[3], e1[3], e2[3], n[3];
+    double area;
+};
+
+// The faces of the box in patch order.
+inline std::vector<BoxRect> BoxRects(double w, double h, double d, bool open) {
+    // Corner, first edge, second edge per face, as BoxQuads lists them.
+    const double quads[6][3][3] = {
+        {{0, 0, 0}, {0, 0, d}, {w, 0, 0}},  // floor, normal +y
+        {{0, h, 0}, {w, 0, 0}, {0, 0, d}},  // ceiling, normal -y
+        {{0, 0, 0}, {w, 0, 0}, {0, h, 0}},  // back z = 0, normal +z
+        {{0, 0, d}, {0, h, 0}, {w, 0, 0}},  // front z = d, normal -z
+        {{0, 0, 0}, {0, h, 0}, {0, 0, d}},  // left x = 0, normal +x
+        {{w, 0, 0}, {0, 0, d}, {0, h, 0}},  // right x = w, normal -x
+    };
+    std::vector<BoxRect> rects;
+    for (int f = 0; f < 6; ++f) {
+        if (open && f == kFront) continue;
+        BoxRect r;
+        for (int c = 0; c < 3; ++c) {
+            r.o[c] = quads[f][0][c];
+            r.e1[c] = quads[f][1][c];
+            r.e2[c] = quads[f][2][c];
+        }
+        const double cr[3] = {r.e1[1] * r.e2[2] - r.e1[2] * r.e2[1],
+                              r.e1[2] * r.e2[0] - r.e1[0] * r.e2[2],
+                              r.e1[0] * r.e2[1] - r.e1[1] * r.e2[0]};
+        r.area = std::sqrt(cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]);
+        for (int c = 0; c < 3; ++c) r.n[c] = cr[c] / r.area;
+        rects.push_back(r);
+    }
+    return rects;
+}
+
+// Gauss-Legendre nodes and weights on [0, 1], n points (Newton's method on P_n).
+inline std::pair<std::vector<double>, std::vector<double>> GaussLegendre01(int n) {
+    std::vector<double> x(n), w(n);
+    for (int i = 0; i < n; ++i) {
+        double z = std::cos(std::numbers::pi * (i + 0.75) / (n + 0.5));
+        double dp = 0;
+        for (int it = 0; it < 100; ++it) {
+            double p0 = 1, p1 = z;  // P_0, P_1
+            for (int k = 2; k <= n; ++k) {
+                const double p2 = ((2.0 * k - 1) * z * p1 - (k - 1.0) * p0) / k;
+                p0 = p1;
+                p1 = p2;
+            }
+            dp = n * (z * p1 - p0) / (z * z - 1);
+            const double step = p1 / dp;
+            z -= step;
+            if (std::abs(step) < 1e-15) break;
+        }
+        x[i] = 0.5 * (1 - z);
+        w[i] = 1.0 / ((1 - z * z) * dp * dp);  // 2 / ((1 - z^2) P_n'^2), halved for [0, 1]
+    }
+    return {x, w};
+}
+
+// (1/A_x) \int_x \int_y g(G(p, q)) dq dp over two faces of the (convex) box, where
+// G = cos_p cos_q / (pi r^2) (every point of one face sees every point of another) and
+// g(G) is bounded by a constant: a tensor Gauss-Legendre rule of n points per coordinate
+// after the map t -> 3t^2 - 2t^3, which crowds the points towards the faces' edges (where
+// two adjacent faces meet, G is unbounded and g(G) varies fastest).
+template <typename Fn>
+double BoxPairIntegral(const BoxRect& x, const BoxRect& y, int n, Fn g) {
+    const auto [t, wt] = GaussLegendre01(n);
+    std::vector<double> s(n), ws(n);
+    for (int i = 0; i < n; ++i) {
+        s[i] = t[i] * t[i] * (3 - 2 * t[i]);
+        ws[i] = wt[i] * 6 * t[i] * (1 - t[i]);
+    }
+    double sum = 0;
+    for (int a = 0; a < n; ++a) {
+        for (int b = 0; b < n; ++b) {
+            double p[3];
+            for (int c = 0; c < 3; ++c) p[c] = x.o[c] + s[a] * x.e1[c] + s[b] * x.e2[c];
+            const double wp = ws[a] * ws[b];
+            for (int u = 0; u < n; ++u) {
+                for (int v = 0; v < n; ++v) {
+                    double dv[3], r2 = 0, cp = 0, cq = 0;
+                    for (int c = 0; c < 3; ++c) {
+                        dv[c] = y.o[c] + s[u] * y.e1[c] + s[v] * y.e2[c] - p[c];
+                        r2 += dv[c] * dv[c];
+                        cp += x.n[c] * dv[c];
+                        cq -= y.n[c] * dv[c];
+                    }
+                    if (!(cp > 0 && cq > 0 && r2 > 0)) continue;
+                    const double geometry = cp * cq / (std::numbers::pi * r2 * r2);
+                    sum += wp * ws[u] * ws[v] * g(geometry);
+                }
+            }
+        }
+    }
+    return sum * y.area;  // (1/A_x) * A_x * A_y from the unit-square parameters
+}
+
+// The light sample's share of the form factors, L[k][s] = (1/A_k) \int_k \int_s
+// G p_s' / (p_s' + G) dy dx with p_s' = p_s / A_s the light sample's density on s: the
+// part of F_ks that light sampling accounts for, and F_ks - L_ks the part left to the
+// walk's own rays (their balance-heuristic weight G / (p_s' + G) integrated). Zero for a
+// patch that does not emit. `p` is the emitter-selection probability per patch.
+inline Matrix BoxLightShares(double w, double h, double d, bool open,
+                             const std::vector<double>& p, int n = 24) {
+    const std::vector<BoxRect> rects = BoxRects(w, h, d, open);
+    const std::size_t m = rects.size();
+    if (p.size() != m) throw std::invalid_argument("BoxLightShares: size mismatch");
+    Matrix l(m, std::vector<double>(m, 0.0));
+    for (std::size_t k = 0; k < m; ++k) {
+        for (std::size_t s = 0; s < m; ++s) {
+            if (k == s || !(p[s] > 0)) continue;
+            const double density = p[s] / rects[s].area;
+            l[k][s] = BoxPairIntegral(rects[k], rects[s], n, [density](double g) {
+                return g * density / (density + g);
+            });
+        }
+    }
+    return l;
+}
+
+// Variance of ONE light-sampling gathering path's score for b_i (the path always starts
+// at i), README.md, "Gathering with light sampling". With the bounce's share
+// P = F - L (L from BoxLightShares), m = F (E + b) (so b = R m), and per patch
+//   e_k = sum_s P_ks E_s          (mean emission score of the walk's ray from k)
+//   l_k = sum_s L_ks E_s          (mean light-sample score at k)
+//   c_k = sum_s P_ks E_s^2 + 2 l_k (e_k + sum_j F_kj b_j) + 2 sum_j P_kj E_j b_j,
+// the second moment of the score of a path leaving k with unit weight is
+//   M = (I - F diag(R^2/alpha))^-1 c,
+// and Var_i = R_i^2 M_i - b_i^2. It is finite iff rho(diag(R^2/alpha) F) < 1, as for
+// plain gathering. With L = 0 (no light sampling) c = F diag(E) (E + 2b) and this is
+// GatheringVariance.
+inline std::vector<double> LightSamplingGatheringVariance(
+    const Matrix& f, const Matrix& light_share, const std::vector<double>& r,
+    const std::vector<double>& e, const std::vector<double>& alpha) {
+    internal::CheckSizes(f, {r.size(), e.size(), alpha.size(), light_share.size()});
+    internal::CheckSurvival(alpha);
+    const std::size_t n = f.size();
+    const std::vector<double> b = ReflectedRadiosity(f, r, e);
+    std::vector<double> c(n, 0.0);
+    for (std::size_t k = 0; k < n; ++k) {
+        double e_k = 0, l_k = 0, fb = 0, square = 0, cross = 0;
+        for (std::size_t j = 0; j < n; ++j) {
+            const double pk = f[k][j] - light_share[k][j];
+            e_k += pk * e[j];
+            l_k += light_share[k][j] * e[j];
+            fb += f[k][j] * b[j];
+            square += pk * e[j] * e[j];
+            cross += pk * e[j] * b[j];
+        }
+        c[k] = square + 2 * l_k * (e_k + fb) + 2 * cross;
+    }
+    const Matrix frp = ScaleColumns(f, internal::ModifiedReflectance(r, alpha));
+    const std::vector<double> m = Multiply(InverseOfIdentityMinus(frp), c);
+    std::vector<double> var(n);
+    for (std::size_t i = 0; i < n; ++i) var[i] = r[i] * r[i] * m[i] - b[i] * b[i];
+    return var;
+}
+
 }  // namespace rad::testing
 
 #endif  // RAD_TESTS_EXACT_BOX_H_
