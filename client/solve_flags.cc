@@ -108,6 +108,10 @@ void AddSolveFlags(CLI::App* solve, SolveArgs* s, bool with_outputs) {
                     "do not raise alpha to R^2 + eps (experiments)");
     solve->add_option("--transition", s->transition, "discrete or continuous")
         ->check(CLI::IsMember({"discrete", "continuous"}));
+    solve->add_flag("--light-sampling", s->light_sampling,
+                    "gathering: also cast a shadow ray to an emitter from every vertex, "
+                    "combined with the walk's rays by multiple importance sampling "
+                    "(for small lights)");
     AddCountOption(solve, "--paths", &s->paths, "number of paths", 1, kMaxPaths)
         ->each([s](const std::string&) { s->paths_given = true; });
     solve->add_option("--seed", s->seed, "random seed");
@@ -180,6 +184,10 @@ rad::SolveOptions ToSolveOptions(const SolveArgs& a, const RemoteSolveArgs* remo
     o.walk.estimator = EstimatorFromFlag(a.estimator);
     o.walk.starts = StartsFromFlag(a.starts);
     o.walk.transition = TransitionFromFlag(a.transition);
+    o.walk.light_sampling = a.light_sampling;
+    if (o.walk.light_sampling && o.walk.estimator != rad::Estimator::kGathering) {
+        ThrowInvalid("--light-sampling needs --estimator gathering");
+    }
     o.walk.seed = a.seed;
     o.policy = PolicyFromFlag(a.policy);
     o.clamp = !a.no_clamp;
@@ -231,6 +239,7 @@ pb::StartSolveRequest ToStartRequest(const rad::SolveOptions& options,
     o->set_estimator(ToProto(options.walk.estimator));
     o->set_starts(ToProto(options.walk.starts));
     o->set_transition(ToProto(options.walk.transition));
+    o->set_light_sampling(options.walk.light_sampling);
     ToProto(options.policy, options.clamp, o->mutable_policy());
     o->set_seed(options.walk.seed);
     o->set_batch_paths(options.batch_paths);

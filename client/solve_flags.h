@@ -32,6 +32,7 @@ struct SolveArgs {
     std::string policy = "reflectance";
     bool no_clamp = false;
     std::string transition = "discrete";
+    bool light_sampling = false;  // gathering: --light-sampling
     uint64_t paths = 1'000'000;
     bool paths_given = false;  // --paths was on the command line (not the default)
     uint64_t seed = 1;

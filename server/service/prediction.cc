@@ -30,6 +30,7 @@ PredictionJob MakePredictionJob(const rad::Solver& solver) {
     job.policy = solver.policy();
     const rad::Walker& walker = solver.walker();
     job.estimator = walker.options().estimator;
+    job.light_sampling = walker.options().light_sampling;
     const bool every_patch_once = walker.options().start_patches.empty() &&
                                   walker.options().starts == rad::Starts::kUniform;
     if (job.estimator == rad::Estimator::kGathering && !every_patch_once) {
@@ -53,6 +54,13 @@ PredictionReport ComputePrediction(const LoadedScene& loaded, const PredictionJo
                                     " patches, above the server's limit for "
                                     "predictions (--max-predict-patches " +
                                     std::to_string(limits.max_patches) + ")");
+    }
+    if (job.light_sampling) {
+        // Its variance needs per-pair integrals of the MIS weights (README.md, "Gathering
+        // with light sampling") that the sparse form factors do not give; a prediction
+        // of plain gathering would be wrong by orders of magnitude on small lights.
+        return Unavailable(job,
+                           "the closed-form prediction does not model light sampling");
     }
     const bool shooting = job.estimator == rad::Estimator::kShooting;
     if (shooting && scene.emitters().empty()) {

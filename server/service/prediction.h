@@ -27,6 +27,9 @@ struct PredictionJob {
     uint32_t epoch = 0;
     rad::SurvivalPolicy policy;
     rad::Estimator estimator = rad::Estimator::kShooting;
+    // Gathering with light sampling: the closed forms of the engine's predictions do not
+    // model it, so the prediction is unavailable.
+    bool light_sampling = false;
     // Gathering: the fraction of paths that start at each patch. Empty when every patch
     // starts equally many (the case the engine's closed forms are written for).
     std::vector<double> start_share;

@@ -200,6 +200,11 @@ SolveSettings SettingsFromProto(const pb::SolveOptions& o,
             ThrowInvalid("options.transition: unknown value " +
                          std::to_string(o.transition()));
     }
+    s.walk.light_sampling = o.light_sampling();
+    if (s.walk.light_sampling && s.walk.estimator != rad::Estimator::kGathering) {
+        ThrowInvalid(
+            "options.light_sampling is for the gathering estimator only, not shooting");
+    }
     s.walk.seed = o.has_seed() ? o.seed() : 1;
     if (o.batch_paths() > kMaxBatchPaths) {
         ThrowInvalid("options.batch_paths " + std::to_string(o.batch_paths()) +
@@ -350,6 +355,7 @@ void ToProto(const Solve& solve, bool with_events, pb::SolveStatus* out) {
                           : pb::TRANSITION_CONTINUOUS);
     o->mutable_policy()->set_spec(s.policy.text);
     o->mutable_policy()->set_no_clamp(s.no_clamp);
+    o->set_light_sampling(s.walk.light_sampling);
     o->set_seed(s.walk.seed);
     o->set_batch_paths(s.batch_paths);
     o->set_threads(uint32_t(s.threads));

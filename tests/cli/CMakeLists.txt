@@ -46,6 +46,18 @@ add_test(NAME cli.csv_same_for_any_thread_count
 add_test(NAME cli.cornell_writes_csv_and_png
   COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_cornell
           -P ${CMAKE_CURRENT_SOURCE_DIR}/cornell_outputs.cmake)
+# Gathering with light sampling end to end: the flag reaches the walk (the summary names
+# it and counts its shadow rays), and with shooting it is refused as bad input.
+add_test(NAME cli.light_sampling_gathering
+  COMMAND ${RADIOSITY_BIN} solve builtin:cornell:light=0.05 --estimator gathering
+          --light-sampling --paths 20000 --threads 2)
+set_tests_properties(cli.light_sampling_gathering PROPERTIES
+  PASS_REGULAR_EXPRESSION "estimator gathering with light sampling.*shadow rays [1-9][0-9]* \\(")
+add_test(NAME cli.light_sampling_refused_with_shooting
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;builtin:cornell;--light-sampling"
+          "-DEXPECT_ERROR=^radiosity: error: --light-sampling needs --estimator gathering"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
 add_test(NAME cli.bench_prints_machine_line
   COMMAND ${RADIOSITY_BIN} bench builtin:furnace --rays 20000 --repetitions 1)
 set_tests_properties(cli.bench_prints_machine_line PROPERTIES

@@ -110,6 +110,27 @@ TEST(FlagMapping, WalkFlagsAndSeed) {
     EXPECT_EQ(r.options().threads(), 3u);
 }
 
+TEST(FlagMapping, LightSamplingWithGatheringOnly) {
+    EXPECT_FALSE(Options({}).walk.light_sampling);
+    EXPECT_FALSE(Request({}).options().light_sampling());
+    const std::vector<std::string> flags = {"--estimator", "gathering",
+                                            "--light-sampling"};
+    EXPECT_TRUE(Options(flags).walk.light_sampling);
+    EXPECT_EQ(Options(flags).walk.estimator, rad::Estimator::kGathering);
+    const pb::StartSolveRequest r = Request(flags);
+    EXPECT_TRUE(r.options().light_sampling());
+    EXPECT_EQ(r.options().estimator(), pb::ESTIMATOR_GATHERING);
+    // With shooting (the default estimator) the flag is refused, naming what it needs.
+    try {
+        Options({"--light-sampling"});
+        FAIL() << "--light-sampling with shooting was accepted";
+    } catch (const rad::Error& e) {
+        EXPECT_EQ(e.code(), rad::ErrorCode::kInvalidArgument);
+        EXPECT_NE(std::string(e.what()).find("--estimator gathering"), std::string::npos)
+            << e.what();
+    }
+}
+
 TEST(FlagMapping, PolicyKindsAsTheEngineParsesThem) {
     rad::SolveOptions o = Options({"--policy", "constant:0.5"});
     EXPECT_EQ(o.policy.kind, Kind::kConstant);

@@ -101,6 +101,14 @@ TEST(Errors, InvalidArgumentNamesWhatIsWrong) {
               }),
               StatusCode::INVALID_ARGUMENT);
     EXPECT_TRUE(Contains(m, "at least 19")) << m;
+    EXPECT_EQ(start([](auto& r) { r.mutable_options()->set_light_sampling(true); }),
+              StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(Contains(m, "light_sampling") && Contains(m, "shooting")) << m;
+    EXPECT_EQ(start([](auto& r) {
+                  r.mutable_options()->set_estimator(pb::ESTIMATOR_GATHERING);
+                  r.mutable_options()->set_light_sampling(true);
+              }),
+              StatusCode::OK);
     // Region-of-interest policies: the server reads no result files, and a region must
     // exist. (A radiosity-driven policy without a file is fine: the solve starts with a
     // pilot, as offline.)
