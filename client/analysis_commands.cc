@@ -125,6 +125,7 @@ struct Method {
     std::string name;  // as given, e.g. "shooting/reflectance"
     Estimator estimator = Estimator::kShooting;
     Starts starts = Starts::kUniform;
+    bool light_sampling = false;  // gathering-light
     std::string policy = "reflectance";
 };
 
@@ -136,13 +137,14 @@ Method ParseMethod(const std::string& text) {
     if (slash != std::string::npos) m.policy = text.substr(slash + 1);
     if (est == "shooting") {
         m.estimator = Estimator::kShooting;
-    } else if (est == "gathering" || est == "gathering-area") {
+    } else if (est == "gathering" || est == "gathering-area" || est == "gathering-light") {
         m.estimator = Estimator::kGathering;
-        m.starts = est == "gathering" ? Starts::kUniform : Starts::kArea;
+        m.starts = est == "gathering-area" ? Starts::kArea : Starts::kUniform;
+        m.light_sampling = est == "gathering-light";
     } else {
-        ThrowInvalid(
-            "method '" + text +
-            "': expected shooting/POLICY, gathering/POLICY or gathering-area/POLICY");
+        ThrowInvalid("method '" + text +
+                     "': expected shooting/POLICY, gathering/POLICY, "
+                     "gathering-area/POLICY or gathering-light/POLICY");
     }
     PolicySpec::Parse(m.policy);  // validate early
     return m;
@@ -150,7 +152,7 @@ Method ParseMethod(const std::string& text) {
 
 struct Sample {
     double seconds, error, reported;
-    uint64_t paths, rays;
+    uint64_t paths, rays;  // rays: the walk's and the shadow rays
 };
 
 struct MethodRun {
@@ -176,6 +178,7 @@ MethodRun RunMethod(const Loaded& l, const Reference& ref, const Method& method,
     SolveOptions o;
     o.walk.estimator = pilot ? Estimator::kShooting : method.estimator;
     o.walk.starts = method.starts;
+    o.walk.light_sampling = !pilot && method.light_sampling;
     o.walk.seed = seed;
     o.policy = pilot ? PolicySpec::Parse("reflectance") : spec;
     if (region) o.region = region->text;
@@ -194,11 +197,12 @@ MethodRun RunMethod(const Loaded& l, const Reference& ref, const Method& method,
         run.samples.push_back(
             {t, RelativeRmsError(scene, solve.solver(), ref.solution, measured),
              RelativeError(solve.solver(), measured), solve.solver().stats().paths,
-             solve.solver().stats().rays});
+             solve.solver().stats().rays + solve.solver().stats().shadow_rays});
         if (!switched && t >= 0.2 * seconds) {
             SolveChange change;
             change.policy = spec;
-            change.walk = WalkChange{method.estimator, method.starts, {}, {}};
+            change.walk = WalkChange{method.estimator, method.starts, {}, {},
+                                     method.light_sampling};
             solve.ScheduleChange(std::move(change));
             switched = true;
         }
@@ -897,7 +901,7 @@ AnalysisCommandsPtr AddAnalysisCommands(CLI::App& app) {
         ->check(CLI::Range(0.1, 3600.0));
     c->chart->add_option(
         "--method", c->chart_args.methods,
-        "ESTIMATOR/POLICY, repeatable (shooting, gathering, gathering-area)");
+        "ESTIMATOR/POLICY, repeatable (shooting, gathering, gathering-area, gathering-light)");
     c->chart->add_option("--region", c->chart_args.region,
                          "measure errors on this region (and gather only from it)");
     c->chart->add_option("--out", c->chart_args.out, "output folder");

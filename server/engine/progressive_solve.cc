@@ -372,6 +372,7 @@ void ProgressiveSolve::ApplyChange(SolveChange change, std::stop_token stop) {
             if (walk.estimator == Estimator::kShooting) walk.light_sampling = false;
             if (w.starts) walk.starts = *w.starts;
             if (w.transition) walk.transition = *w.transition;
+            if (w.light_sampling) walk.light_sampling = *w.light_sampling;
             if (w.region) {
                 if (w.region->empty()) {
                     region_text.clear();

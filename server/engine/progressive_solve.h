@@ -47,6 +47,8 @@ struct WalkChange {
     std::optional<Starts> starts;
     std::optional<Transition> transition;
     std::optional<std::string> region;  // "" = none (every patch starts)
+    // Gathering's light sampling; a change to shooting turns it off whatever this says.
+    std::optional<bool> light_sampling;
 };
 
 // A change of policy and/or walk. Without `policy` the policy in force goes on into a new
