@@ -93,6 +93,7 @@ rad::SolveProgress FromProto(const pb::Progress& p) {
     s.batch_index = p.batch_index();
     s.paths = p.paths();
     s.rays = p.rays();
+    s.shadow_rays = p.shadow_rays();
     s.escaped_rays = p.escaped_rays();
     s.back_face_hits = p.back_face_hits();
     s.truncated_paths = p.truncated_paths();
@@ -109,6 +110,7 @@ rad::SolveProgress FromProto(const pb::Progress& p) {
     s.walk.estimator = p.estimator() == pb::ESTIMATOR_GATHERING
                            ? rad::Estimator::kGathering
                            : rad::Estimator::kShooting;
+    s.walk.light_sampling = p.light_sampling();
     s.walk_text = p.walk();
     s.variance.pending = p.variance_pending();
     s.variance.rho = p.rho();

@@ -296,6 +296,7 @@ void ToProto(const Progress& progress, pb::Progress* out) {
     out->set_batch_index(p.batch_index);
     out->set_paths(p.paths);
     out->set_rays(p.rays);
+    out->set_shadow_rays(p.shadow_rays);
     out->set_elapsed_seconds(p.elapsed_seconds);
     const double t = p.elapsed_seconds;
     out->set_rays_per_second(p.rays_per_second());
@@ -319,6 +320,7 @@ void ToProto(const Progress& progress, pb::Progress* out) {
     out->set_variance_pending(p.variance.pending);
     out->set_biased(p.biased);
     out->set_estimator(ToProto(p.walk.estimator));
+    out->set_light_sampling(p.walk.light_sampling);
     out->set_walk(p.walk_text);
     out->set_region(p.region);
     out->set_region_patches(p.region_patches);

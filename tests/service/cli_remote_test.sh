@@ -1,8 +1,8 @@
 #!/bin/bash
 # The client's contract against a real radiosity-server process: `radiosity solve ...
 # --server` writes the same CSV bytes as the local run (built-in scene, uploaded OBJ+MTL
-# with subdivision and gathering, a file: policy read on the client, and every other
-# policy kind), the same summary apart from the times; the remote subcommands work,
+# with subdivision and gathering, a file: policy read on the client, every other policy
+# kind, and gathering with light sampling), the same summary apart from the times; the remote subcommands work,
 # walk switches and predictions included, and an infinite variance is shown loudly; refused requests exit 2 and an
 # unreachable server 1; SIGTERM stops the server with status 0.
 #
@@ -48,6 +48,13 @@ same_solve importance_driven builtin:rooms --max-edge 0.5 --region material:far_
 same_solve constant builtin:cornell --policy constant:0.6 --paths 100000 --seed 8
 same_solve infinite builtin:furnace --policy infinite:6 --paths 50000 --seed 9
 same_solve unclamped builtin:furnace --policy constant:0.3 --no-clamp --paths 50000 --seed 11
+# Gathering with light sampling: SolveOptions.light_sampling carries the flag.
+same_solve light_sampling builtin:cornell:light=0.05 --estimator gathering --light-sampling \
+    --paths 60000 --seed 12
+grep -q "estimator gathering with light sampling" "$out/light_sampling.remote.txt" ||
+    fail "light_sampling: the remote summary does not name it"
+grep -q "^shadow rays [1-9]" "$out/light_sampling.remote.txt" ||
+    fail "light_sampling: the remote summary counts no shadow rays"
 
 # The management subcommands.
 scene=$(r upload builtin:box --server "$addr" | head -n 1)
