@@ -137,7 +137,8 @@ Method ParseMethod(const std::string& text) {
     if (slash != std::string::npos) m.policy = text.substr(slash + 1);
     if (est == "shooting") {
         m.estimator = Estimator::kShooting;
-    } else if (est == "gathering" || est == "gathering-area" || est == "gathering-light") {
+    } else if (est == "gathering" || est == "gathering-area" ||
+               est == "gathering-light") {
         m.estimator = Estimator::kGathering;
         m.starts = est == "gathering-area" ? Starts::kArea : Starts::kUniform;
         m.light_sampling = est == "gathering-light";
@@ -201,8 +202,8 @@ MethodRun RunMethod(const Loaded& l, const Reference& ref, const Method& method,
         if (!switched && t >= 0.2 * seconds) {
             SolveChange change;
             change.policy = spec;
-            change.walk = WalkChange{method.estimator, method.starts, {}, {},
-                                     method.light_sampling};
+            change.walk = WalkChange{
+                method.estimator, method.starts, {}, {}, method.light_sampling};
             solve.ScheduleChange(std::move(change));
             switched = true;
         }
@@ -899,9 +900,9 @@ AnalysisCommandsPtr AddAnalysisCommands(CLI::App& app) {
         ->check(CLI::PositiveNumber);
     c->chart->add_option("--seconds", c->chart_args.seconds, "time budget per method")
         ->check(CLI::Range(0.1, 3600.0));
-    c->chart->add_option(
-        "--method", c->chart_args.methods,
-        "ESTIMATOR/POLICY, repeatable (shooting, gathering, gathering-area, gathering-light)");
+    c->chart->add_option("--method", c->chart_args.methods,
+                         "ESTIMATOR/POLICY, repeatable (shooting, gathering, "
+                         "gathering-area, gathering-light)");
     c->chart->add_option("--region", c->chart_args.region,
                          "measure errors on this region (and gather only from it)");
     c->chart->add_option("--out", c->chart_args.out, "output folder");

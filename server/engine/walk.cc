@@ -234,7 +234,7 @@ struct Walker::Impl {
     // Light sampling: per patch, the density p_s / A_s of a light sample's point on it
     // (0 for a patch that does not emit).
     std::vector<float> light_density;
-    HugeVector<WalkTriangle> records;       // per triangle
+    HugeVector<WalkTriangle> records;  // per triangle
     tbb::enumerable_thread_specific<ChunkScratch> scratch;
     // Chunk results already merged, kept for reuse so that their entry arrays need not
     // grow again for every chunk. Taken and returned once per chunk.
@@ -626,8 +626,7 @@ class ChunkPlayer {
         ++stats_.shadow_rays;
         if (h.miss() || ctx_.triangle_patch[h.triangle] != patch || h.t < 0.999f) return;
         const double p_light = ctx_.light_density[patch];
-        lane.total +=
-            lane.w * RgbD(ctx_.scene.emission(patch)) * (g / (p_light + g));
+        lane.total += lane.w * RgbD(ctx_.scene.emission(patch)) * (g / (p_light + g));
     }
 
     // The balance-heuristic weight G / (p_s / A_s + G) of the lane's ray that has just

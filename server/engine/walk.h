@@ -41,11 +41,11 @@ struct WalkStats {
     uint64_t paths = 0;
     uint64_t rays = 0;         // rays of the walk (one per step)
     uint64_t shadow_rays = 0;  // light sampling: shadow rays towards an emitter
-    uint64_t escaped = 0;     // rays that left the scene (open scenes)
-    uint64_t back_faces = 0;  // rays that reached a patch from behind (absorbed there)
-    uint64_t truncated = 0;   // paths cut by a length cap
-    RgbD escaped_power;       // shooting: mean over paths of the weight carried out, in W
-                              // (as a sum over paths; divide by paths)
+    uint64_t escaped = 0;      // rays that left the scene (open scenes)
+    uint64_t back_faces = 0;   // rays that reached a patch from behind (absorbed there)
+    uint64_t truncated = 0;    // paths cut by a length cap
+    RgbD escaped_power;  // shooting: mean over paths of the weight carried out, in W
+                         // (as a sum over paths; divide by paths)
     void Merge(const WalkStats& o);
     double mean_path_length() const { return paths ? double(rays) / paths : 0; }
 };

@@ -1,8 +1,9 @@
 // File: walk_options.h
 // How a solve walks: the estimator, where gathering paths start, the transition between
-// rays, whether gathering also samples the light, the seed and the region to start from. Apart from walk.h so that what only names
-// these choices (predictions, reports, the service's settings) does not pull in the
-// walker, its accumulator and its thread machinery.
+// rays, whether gathering also samples the light, the seed and the region to start from.
+// Apart from walk.h so that what only names these choices (predictions, reports, the
+// service's settings) does not pull in the walker, its accumulator and its thread
+// machinery.
 #pragma once
 
 #include <cstdint>

@@ -568,7 +568,8 @@ inline std::pair<std::vector<double>, std::vector<double>> GaussLegendre01(int n
             if (std::abs(step) < 1e-15) break;
         }
         x[i] = 0.5 * (1 - z);
-        w[i] = 1.0 / ((1 - z * z) * dp * dp);  // 2 / ((1 - z^2) P_n'^2), halved for [0, 1]
+        w[i] =
+            1.0 / ((1 - z * z) * dp * dp);  // 2 / ((1 - z^2) P_n'^2), halved for [0, 1]
     }
     return {x, w};
 }

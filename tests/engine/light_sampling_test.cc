@@ -25,9 +25,9 @@ namespace {
 const double kW = 1.0, kH = 0.8, kD = 1.3;
 const std::string kSpec = "builtin:box:w=1.0,h=0.8,d=1.3";
 
-std::unique_ptr<Solver> LightSamplingSolve(const Loaded& l, const std::string& policy,
-                                           uint64_t paths, uint64_t seed,
-                                           Transition transition = Transition::kDiscrete) {
+std::unique_ptr<Solver> LightSamplingSolve(
+    const Loaded& l, const std::string& policy, uint64_t paths, uint64_t seed,
+    Transition transition = Transition::kDiscrete) {
     SolveSpec s;
     s.walk.estimator = Estimator::kGathering;
     s.walk.light_sampling = true;
