@@ -449,5 +449,29 @@ TEST(Prediction, UnavailableAboveThePatchLimitAndTheFormFactorLimit) {
     }
 }
 
+TEST(Prediction, UnavailableForLightSamplingAndSaysWhy) {
+    // The closed forms are plain gathering's: for a solve with light sampling the service
+    // says it has no prediction rather than showing the wrong one. The solve itself runs
+    // with light sampling (its progress names it and counts shadow rays).
+    TestServer server;
+    RemoteClient client = server.Tcp();
+    pb::SceneInfo info = client.LoadBuiltin("builtin:box", 0);
+    pb::StartSolveRequest start = SolveRequest(info.scene_id(), 5, 6 * kBatch, kBatch);
+    start.mutable_options()->set_estimator(pb::ESTIMATOR_GATHERING);
+    start.mutable_options()->set_light_sampling(true);
+    start.set_predict(true);
+    const pb::SolveStatus st = client.StartSolve(start);
+    EXPECT_TRUE(st.options().light_sampling());
+    const RemoteSnapshot last = WatchToEnd(client, st.solve_id(), {}, false);
+    ASSERT_EQ(last.head.state(), pb::SOLVE_STATE_DONE);
+    const pb::Progress& p = last.head.progress();
+    EXPECT_TRUE(p.light_sampling());
+    EXPECT_GT(p.shadow_rays(), 0u);
+    EXPECT_NE(p.walk().find("light sampling"), std::string::npos) << p.walk();
+    EXPECT_EQ(p.prediction().state(), pb::Prediction::STATE_UNAVAILABLE);
+    EXPECT_NE(p.prediction().note().find("light sampling"), std::string::npos)
+        << p.prediction().note();
+}
+
 }  // namespace
 }  // namespace rad::service::testing
