@@ -32,6 +32,7 @@ class RemoteCommands {
     double interval = 0;
     std::string policy;
     std::string estimator, starts, transition, region;  // refine: a walk change
+    std::string light_sampling;                         // refine: "on" or "off"
     bool no_clamp = false, pause = false, resume = false;
     uint64_t paths = 0, at_paths = 0;
     double time_budget = 0, target_error = 0;
@@ -273,6 +274,9 @@ void AddRefine(CLI::App* cmd, RemoteCommands* c) {
     cmd->add_option("--transition", c->transition,
                     "switch the transitions: discrete or continuous")
         ->check(CLI::IsMember({"discrete", "continuous"}));
+    cmd->add_option("--light-sampling", c->light_sampling,
+                    "gathering's light sampling from then on: on or off")
+        ->check(CLI::IsMember({"on", "off"}));
     cmd->add_option("--region", c->region,
                     "gathering starts only from this region from then on (patches:LIST, "
                     "faces:LIST, material:A+B); 'all' = every patch again");
@@ -295,7 +299,8 @@ int RunRefine(RemoteCommands& c, const CLI::App& cmd, RemoteClient& client) {
     pb::UpdateSolveRequest request;
     request.set_solve_id(c.id);
     const bool walk = cmd.count("--estimator") || cmd.count("--starts") ||
-                      cmd.count("--transition") || cmd.count("--region");
+                      cmd.count("--transition") || cmd.count("--region") ||
+                      cmd.count("--light-sampling");
     if (walk) {
         pb::WalkChange* w = request.mutable_walk();
         if (!c.estimator.empty())
@@ -305,6 +310,7 @@ int RunRefine(RemoteCommands& c, const CLI::App& cmd, RemoteClient& client) {
             w->set_transition(ToProto(TransitionFromFlag(c.transition)));
         }
         if (cmd.count("--region")) w->set_region(c.region == "all" ? "" : c.region);
+        if (!c.light_sampling.empty()) w->set_light_sampling(c.light_sampling == "on");
     }
     if (cmd.count("--policy")) {
         ToProto(PolicyFromFlag(c.policy), !c.no_clamp, request.mutable_policy());

@@ -372,7 +372,14 @@ void ProgressiveSolve::ApplyChange(SolveChange change, std::stop_token stop) {
             if (walk.estimator == Estimator::kShooting) walk.light_sampling = false;
             if (w.starts) walk.starts = *w.starts;
             if (w.transition) walk.transition = *w.transition;
-            if (w.light_sampling) walk.light_sampling = *w.light_sampling;
+            if (w.light_sampling) {
+                if (*w.light_sampling && walk.estimator == Estimator::kShooting) {
+                    ThrowInvalid(
+                        "light sampling is for gathering, and the walk would be "
+                        "shooting");
+                }
+                walk.light_sampling = *w.light_sampling;
+            }
             if (w.region) {
                 if (w.region->empty()) {
                     region_text.clear();

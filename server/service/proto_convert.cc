@@ -100,6 +100,14 @@ void CheckStoppingValue(const char* field, double value) {
 
 WalkRequest WalkRequestFromProto(const pb::WalkChange& w, const rad::Scene& scene) {
     WalkRequest r;
+    if (w.has_light_sampling()) {
+        r.light_sampling = w.light_sampling();
+        if (w.light_sampling() && w.estimator() == pb::ESTIMATOR_SHOOTING) {
+            ThrowInvalid(
+                "walk.light_sampling is for the gathering estimator only, not "
+                "shooting");
+        }
+    }
     switch (w.estimator()) {
         case pb::ESTIMATOR_UNSPECIFIED:
             break;

@@ -258,7 +258,8 @@ void Solve::ChangePolicy(PolicyRequest policy, std::optional<uint64_t> at_paths)
     change.clamp = policy.clamp;
     if (policy.walk) {
         const WalkRequest& w = *policy.walk;
-        change.walk = rad::WalkChange{w.estimator, w.starts, w.transition, {}};
+        change.walk =
+            rad::WalkChange{w.estimator, w.starts, w.transition, {}, w.light_sampling};
         if (w.region) change.walk->region = w.region->text;
     }
     change.at_paths = at_paths.value_or(0);

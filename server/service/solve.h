@@ -56,7 +56,8 @@ struct WalkRequest {
     std::optional<rad::Estimator> estimator;
     std::optional<rad::Starts> starts;
     std::optional<rad::Transition> transition;
-    std::optional<rad::Region> region;  // an empty region: none (every patch starts)
+    std::optional<rad::Region> region;   // an empty region: none (every patch starts)
+    std::optional<bool> light_sampling;  // gathering only
 };
 
 // A survival policy a client asked for, validated (ProgressiveSolve::ValidatePolicy) and

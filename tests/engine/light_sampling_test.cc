@@ -215,7 +215,8 @@ TEST(LightSampling, RefusedWithShooting) {
     }
 }
 
-TEST(LightSampling, WalkChangeToShootingEndsLightSampling) {
+TEST(LightSampling, WalkChanges) {
+    // A switch to shooting ends light sampling; a switch to gathering can turn it on.
     Loaded l = LoadForTest(kSpec);
     SceneAnalysis analysis(*l.scene, *l.caster);
     SolveOptions o;
@@ -233,6 +234,22 @@ TEST(LightSampling, WalkChangeToShootingEndsLightSampling) {
     const SolveProgress p = solve.Progress(0);
     EXPECT_EQ(p.walk.estimator, Estimator::kShooting);
     EXPECT_FALSE(p.walk.light_sampling);
+    // Turning it on while shooting is in force is not applied (with a warning)...
+    solve.TakeNotices();
+    change.walk = WalkChange{{}, {}, {}, {}, true};
+    solve.ScheduleChange(change);
+    bool warned = false;
+    for (const SolveNotice& n : solve.TakeNotices()) {
+        warned = warned || (n.kind == SolveNotice::Kind::kWarning &&
+                            n.text.find("light sampling") != std::string::npos);
+    }
+    EXPECT_TRUE(warned);
+    EXPECT_FALSE(solve.Progress(0).walk.light_sampling);
+    // ... and with a switch back to gathering it is.
+    change.walk = WalkChange{Estimator::kGathering, {}, {}, {}, true};
+    solve.ScheduleChange(change);
+    EXPECT_TRUE(solve.Progress(0).walk.light_sampling);
+    EXPECT_EQ(solve.Progress(0).walk.estimator, Estimator::kGathering);
     // And a solve asked for shooting with light sampling is refused up front.
     o.walk.estimator = Estimator::kShooting;
     EXPECT_THROW(ProgressiveSolve(*l.scene, *l.caster, analysis, o), Error);

@@ -94,6 +94,15 @@ grep -q "prediction for epoch 1: rho" "$out/walk.txt" || fail "watch shows no pr
 r status "$solve" --server "$addr" >"$out/walk_status.txt"
 grep -q "observed/predicted variance" "$out/walk_status.txt" || fail "status: prediction"
 r delete-solve "$solve" --server "$addr"
+# Light sampling switched on by a walk change (with gathering) at a fixed path.
+solve=$(r start "$scene" --paths 300000 --batch-paths 65536 --paused --server "$addr")
+r refine "$solve" --estimator gathering --light-sampling on --at-paths 65536 \
+    --server "$addr" >/dev/null
+r refine "$solve" --resume --server "$addr" >/dev/null
+r watch "$solve" --server "$addr" 2>"$out/light_walk.txt" || fail "watch light sampling"
+grep -q "walk gathering, uniform starts, light sampling, discrete transitions" \
+    "$out/light_walk.txt" || fail "watch shows no switch to light sampling"
+r delete-solve "$solve" --server "$addr"
 r delete-scene "$scene" --server "$addr"
 r solve builtin:furnace --policy constant:0.2 --no-clamp --paths 100000 --server "$addr" \
     >"$out/furnace.txt" 2>"$out/furnace_err.txt"

@@ -140,6 +140,13 @@ TEST(Errors, InvalidArgumentNamesWhatIsWrong) {
     EXPECT_EQ(CodeOf([&] { client.UpdateSolve(nothing); }, &m),
               StatusCode::INVALID_ARGUMENT);
     EXPECT_TRUE(Contains(m, "nothing to change")) << m;
+    pb::UpdateSolveRequest shoot_with_light;
+    shoot_with_light.set_solve_id(st.solve_id());
+    shoot_with_light.mutable_walk()->set_estimator(pb::ESTIMATOR_SHOOTING);
+    shoot_with_light.mutable_walk()->set_light_sampling(true);
+    EXPECT_EQ(CodeOf([&] { client.UpdateSolve(shoot_with_light); }, &m),
+              StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(Contains(m, "walk.light_sampling") && Contains(m, "shooting")) << m;
 }
 
 TEST(Errors, NotFoundForUnknownIds) {
