@@ -456,7 +456,7 @@ TEST(Prediction, UnavailableForLightSamplingAndSaysWhy) {
     TestServer server;
     RemoteClient client = server.Tcp();
     pb::SceneInfo info = client.LoadBuiltin("builtin:box", 0);
-    pb::StartSolveRequest start = SolveRequest(info.scene_id(), 5, 6 * kBatch, kBatch);
+    pb::StartSolveRequest start = SolveRequest(info.scene_id(), 5, 2 * kBatch, kBatch);
     start.mutable_options()->set_estimator(pb::ESTIMATOR_GATHERING);
     start.mutable_options()->set_light_sampling(true);
     start.set_predict(true);
