@@ -33,6 +33,7 @@ struct SolveArgs {
     bool no_clamp = false;
     std::string transition = "discrete";
     std::string sampler = "auto";
+    bool light_sampling = false;  // gathering: --light-sampling
     uint64_t paths = 1'000'000;
     bool paths_given = false;  // --paths was on the command line (not the default)
     uint64_t seed = 1;

@@ -100,6 +100,14 @@ void CheckStoppingValue(const char* field, double value) {
 
 WalkRequest WalkRequestFromProto(const pb::WalkChange& w, const rad::Scene& scene) {
     WalkRequest r;
+    if (w.has_light_sampling()) {
+        r.light_sampling = w.light_sampling();
+        if (w.light_sampling() && w.estimator() == pb::ESTIMATOR_SHOOTING) {
+            ThrowInvalid(
+                "walk.light_sampling is for the gathering estimator only, not "
+                "shooting");
+        }
+    }
     switch (w.estimator()) {
         case pb::ESTIMATOR_UNSPECIFIED:
             break;
@@ -219,6 +227,11 @@ SolveSettings SettingsFromProto(const pb::SolveOptions& o,
         default:
             ThrowInvalid("options.sampler: unknown value " + std::to_string(o.sampler()));
     }
+    s.walk.light_sampling = o.light_sampling();
+    if (s.walk.light_sampling && s.walk.estimator != rad::Estimator::kGathering) {
+        ThrowInvalid(
+            "options.light_sampling is for the gathering estimator only, not shooting");
+    }
     s.walk.seed = o.has_seed() ? o.seed() : 1;
     if (o.batch_paths() > kMaxBatchPaths) {
         ThrowInvalid("options.batch_paths " + std::to_string(o.batch_paths()) +
@@ -310,6 +323,7 @@ void ToProto(const Progress& progress, pb::Progress* out) {
     out->set_batch_index(p.batch_index);
     out->set_paths(p.paths);
     out->set_rays(p.rays);
+    out->set_shadow_rays(p.shadow_rays);
     out->set_elapsed_seconds(p.elapsed_seconds);
     const double t = p.elapsed_seconds;
     out->set_rays_per_second(p.rays_per_second());
@@ -335,6 +349,7 @@ void ToProto(const Progress& progress, pb::Progress* out) {
     out->set_estimator(ToProto(p.walk.estimator));
     out->set_sampler(rad::Resolved(p.walk) == rad::Sampler::kRqmc ? pb::SAMPLER_RQMC
                                                                   : pb::SAMPLER_RANDOM);
+    out->set_light_sampling(p.walk.light_sampling);
     out->set_walk(p.walk_text);
     out->set_region(p.region);
     out->set_region_patches(p.region_patches);
@@ -374,6 +389,7 @@ void ToProto(const Solve& solve, bool with_events, pb::SolveStatus* out) {
     o->set_sampler(s.walk.sampler == rad::Sampler::kRqmc     ? pb::SAMPLER_RQMC
                    : s.walk.sampler == rad::Sampler::kRandom ? pb::SAMPLER_RANDOM
                                                              : pb::SAMPLER_UNSPECIFIED);
+    o->set_light_sampling(s.walk.light_sampling);
     o->set_seed(s.walk.seed);
     o->set_batch_paths(s.batch_paths);
     o->set_threads(uint32_t(s.threads));

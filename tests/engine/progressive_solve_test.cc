@@ -178,7 +178,7 @@ TEST(ProgressiveSolve, AChangeThatCannotApplyIsDroppedWithAWarning) {
                            Options(Estimator::kShooting, "reflectance", 10000));
     solve.TakeNotices();
     SolveChange change;
-    change.walk = WalkChange{Estimator::kGathering, {}, {}, std::string("patches:99")};
+    change.walk = WalkChange{Estimator::kGathering, {}, {}, std::string("patches:99"), {}};
     solve.ScheduleChange(change);  // due at once
     const std::vector<SolveNotice> notices = solve.TakeNotices();
     ASSERT_EQ(notices.size(), 1u);
