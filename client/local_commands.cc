@@ -128,4 +128,20 @@ int Bench(const BenchArgs& a) {
     return 0;
 }
 
+int Compare(const CompareArgs& a) {
+    rad::Scene scene = LoadWithWarnings(a.scene, a.max_edge);
+    const std::vector<rad::PatchResult> result = rad::ReadCsvFile(a.result, scene);
+    const std::vector<rad::PatchResult> reference = rad::ReadCsvFile(a.reference, scene);
+    const std::vector<uint32_t> patches = a.region.empty()
+                                              ? rad::NonEmittingPatches(scene)
+                                              : rad::ParseRegion(scene, a.region).patches;
+    std::printf(
+        "%s against %s over %zu %s: measured relative L2 error %.6g, reported %.6g\n",
+        a.result.c_str(), a.reference.c_str(), patches.size(),
+        a.region.empty() ? "non-emitting patches" : "region patches",
+        rad::MeasuredError(scene, result, reference, patches),
+        rad::RelativeError(scene, result, patches));
+    return 0;
+}
+
 }  // namespace rad::cli

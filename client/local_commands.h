@@ -18,9 +18,19 @@ struct BenchArgs {
     int repetitions = 3;
 };
 
+struct CompareArgs {
+    std::string scene;
+    double max_edge = 0;
+    std::string result, reference;  // CSV files as `solve --csv` and `reference --csv` write
+    std::string region;             // measure on it instead of the non-emitting patches
+};
+
 // Each returns the process exit status; rad::Error escapes for the caller to report.
 // `remote` carries the stopping rules and batch size, which the local solve takes too.
 int Solve(const SolveArgs& args, const RemoteSolveArgs& remote);
 int Bench(const BenchArgs& args);
+// Prints the measured error of a result against a reference and the error the result
+// reported (README, "The reported error").
+int Compare(const CompareArgs& args);
 
 }  // namespace rad::cli

@@ -57,6 +57,18 @@ int main(int argc, char** argv) {
     bench->add_option("--repetitions", b.repetitions, "best of this many runs")
         ->check(CLI::Range(1, 100));
 
+    CompareArgs cmp;
+    CLI::App* compare = app.add_subcommand(
+        "compare", "Measured error of a result CSV against a reference CSV");
+    compare->add_option("SCENE", cmp.scene, "the scene both CSV files are of")->required();
+    compare->add_option("RESULT", cmp.result, "CSV of `radiosity solve --csv`")->required();
+    compare->add_option("REFERENCE", cmp.reference, "CSV of `radiosity reference --csv`")
+        ->required();
+    compare->add_option("--max-edge", cmp.max_edge, "subdivide faces, as the solve did")
+        ->check(CLI::PositiveNumber);
+    compare->add_option("--region", cmp.region,
+                        "measure on this region instead of the non-emitting patches");
+
     AnalysisCommandsPtr analysis_commands = AddAnalysisCommands(app);
     RemoteCommandsPtr remote_commands = AddRemoteCommands(app);
 
@@ -72,6 +84,7 @@ int main(int argc, char** argv) {
         int rc = 0;
         if (RunAnalysisCommand(*analysis_commands, &rc)) return rc;
         if (RunRemoteCommand(*remote_commands, &rc)) return rc;
+        if (compare->parsed()) return Compare(cmp);
         if (solve->parsed() && !remote.server.empty()) return RemoteSolve(s, remote);
         if (solve->parsed()) {
             CheckLocalSolve(solve);

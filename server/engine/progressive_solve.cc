@@ -481,17 +481,47 @@ double ProgressiveSolve::RelativeError(std::span<const uint32_t> patches) const 
     return rad::RelativeError(*solver_, patches);
 }
 
-double RelativeError(const Solver& solver, std::span<const uint32_t> patches) {
+namespace {
+
+template <typename ResultOf>
+double ReportedError(const Scene& scene, std::span<const uint32_t> patches,
+                     ResultOf result_of) {
     double variance = 0, square = 0;
     for (uint32_t i : patches) {
-        const PatchResult r = solver.Result(i);
-        const double a = solver.scene().area(i);
+        const PatchResult r = result_of(i);
+        const double a = scene.area(i);
         for (int c = 0; c < 3; ++c) {
             variance += a * r.variance[c];
             square += a * r.radiosity[c] * r.radiosity[c];
         }
     }
     return square > 0 ? std::sqrt(variance / square) : 0;
+}
+
+}  // namespace
+
+double RelativeError(const Solver& solver, std::span<const uint32_t> patches) {
+    return ReportedError(solver.scene(), patches,
+                         [&](uint32_t i) { return solver.Result(i); });
+}
+
+double RelativeError(const Scene& scene, std::span<const PatchResult> results,
+                     std::span<const uint32_t> patches) {
+    return ReportedError(scene, patches, [&](uint32_t i) { return results[i]; });
+}
+
+double MeasuredError(const Scene& scene, std::span<const PatchResult> results,
+                     std::span<const PatchResult> reference,
+                     std::span<const uint32_t> patches) {
+    double num = 0, den = 0;
+    for (uint32_t i : patches) {
+        for (int c = 0; c < 3; ++c) {
+            const double d = results[i].radiosity[c] - reference[i].radiosity[c];
+            num += scene.area(i) * d * d;
+            den += scene.area(i) * reference[i].radiosity[c] * reference[i].radiosity[c];
+        }
+    }
+    return den > 0 ? std::sqrt(num / den) : 0;
 }
 
 std::string ProgressiveSolve::WalkText() const {

@@ -97,6 +97,14 @@ std::vector<uint32_t> NonEmittingPatches(const Scene& scene);
 // The reported error of a solve's estimate (see ProgressiveSolve::RelativeError), over
 // `patches`.
 double RelativeError(const Solver& solver, std::span<const uint32_t> patches);
+// The same for results read back (a CSV): sqrt(sum A Var B / sum A B^2) over `patches`.
+double RelativeError(const Scene& scene, std::span<const PatchResult> results,
+                     std::span<const uint32_t> patches);
+// The measured error against a reference: sqrt(sum_i A_i |B_i - B*_i|^2 / sum_i A_i
+// |B*_i|^2) over `patches`, |.| over the channels; what the reported error predicts.
+double MeasuredError(const Scene& scene, std::span<const PatchResult> results,
+                     std::span<const PatchResult> reference,
+                     std::span<const uint32_t> patches);
 
 class ProgressiveSolve {
   public:

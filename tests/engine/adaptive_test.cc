@@ -116,7 +116,7 @@ TEST(Adaptive, AdaptivePoliciesAreUnbiased) {
     for (auto [estimator, policy] :
          {std::pair{Estimator::kGathering, std::string("radiosity-driven")},
           std::pair{Estimator::kShooting, std::string("importance-driven:patches:0")}}) {
-        WalkOptions wo;
+        WalkOptions wo = PseudoRandomWalk();
         wo.estimator = estimator;
         wo.seed = 17;
         Solver solver(s, *l.caster, wo,

@@ -1,5 +1,6 @@
 // The same seed gives the same sums, bit for bit, for any thread count and any way of
-// cutting the paths into batches.
+// cutting the paths into batches, stopping them or changing the policy or walk between
+// them: for pseudo-random and quasi-random paths alike.
 #include <gtest/gtest.h>
 
 #include <chrono>
@@ -39,12 +40,24 @@ bool SameSums(const Accumulator& a, const Accumulator& b) {
     return true;
 }
 
-class DeterminismTest : public ::testing::TestWithParam<Estimator> {};
+struct Walk {
+    const char* name;
+    Estimator estimator;
+    Sampler sampler;
+};
+void PrintTo(const Walk& w, std::ostream* os) { *os << w.name; }
+// Shooting's default sampler is quasi-random.
+const Walk kWalks[] = {{"Shooting", Estimator::kShooting, Sampler::kAuto},
+                       {"ShootingRandom", Estimator::kShooting, Sampler::kRandom},
+                       {"Gathering", Estimator::kGathering, Sampler::kAuto}};
+
+class DeterminismTest : public ::testing::TestWithParam<Walk> {};
 
 TEST_P(DeterminismTest, SameResultForAnyThreadCount) {
     Loaded l = LoadForTest("builtin:cornell", 0.1);
     SolveSpec s;
-    s.walk.estimator = GetParam();
+    s.walk.estimator = GetParam().estimator;
+    s.walk.sampler = GetParam().sampler;
     s.walk.seed = 99;
     s.paths = 150000;
     s.threads = 1;
@@ -63,7 +76,8 @@ TEST_P(DeterminismTest, SameResultForAnyBatchSplit) {
     Loaded l = LoadForTest("builtin:cornell", 0.1);
     const uint64_t total = 100000;
     WalkOptions wo;
-    wo.estimator = GetParam();
+    wo.estimator = GetParam().estimator;
+    wo.sampler = GetParam().sampler;
     wo.seed = 4;
     SurvivalPolicy p =
         MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("reflectance"), true);
@@ -82,7 +96,8 @@ TEST_P(DeterminismTest, SameResultForAnyBatchSplit) {
 TEST_P(DeterminismTest, DifferentSeedsDiffer) {
     Loaded l = LoadForTest("builtin:cornell");
     SolveSpec s;
-    s.walk.estimator = GetParam();
+    s.walk.estimator = GetParam().estimator;
+    s.walk.sampler = GetParam().sampler;
     s.paths = 20000;
     auto a = SolveForTest(l, s);
     s.walk.seed = 2;
@@ -90,12 +105,44 @@ TEST_P(DeterminismTest, DifferentSeedsDiffer) {
     EXPECT_NE(Csv(*a), Csv(*b));
 }
 
-INSTANTIATE_TEST_SUITE_P(Estimators, DeterminismTest,
-                         ::testing::Values(Estimator::kShooting, Estimator::kGathering),
-                         [](const auto& info) {
-                             return info.param == Estimator::kShooting ? "Shooting"
-                                                                       : "Gathering";
-                         });
+// A policy change, and walk changes between quasi-random shooting and pseudo-random
+// gathering (which close the open block and go on from the next), at the same path
+// counts but in batches cut differently and on other thread counts: the same sums.
+TEST(Determinism, SameResultAcrossPolicyAndWalkChanges) {
+    Loaded l = LoadForTest("builtin:cornell", 0.1);
+    WalkOptions shoot;
+    shoot.seed = 31;
+    WalkOptions gather = shoot;
+    gather.estimator = Estimator::kGathering;
+    const SurvivalPolicy p1 =
+        MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("reflectance"), true);
+    const SurvivalPolicy p2 =
+        MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.8"), true);
+    // Each run: (paths, threads) batches, with the changes after 30,500 and 61,000
+    // paths (inside blocks) and a switch back to shooting after 90,000.
+    auto run = [&](const std::vector<std::pair<uint64_t, int>>& batches) {
+        auto s = std::make_unique<Solver>(*l.scene, *l.caster, shoot, p1);
+        for (auto [paths, threads] : batches) {
+            tbb::task_arena(threads).execute([&] { s->RunBatch(paths); });
+            if (s->paths_done() == 30500) s->SetPolicy(p2);
+            if (s->paths_done() == 61000) s->SetWalkOptions(gather);
+            if (s->paths_done() == 90000) s->SetWalkOptions(shoot);
+        }
+        return s;
+    };
+    auto a = run({{30500, 1}, {30500, 2}, {29000, 2}, {30000, 1}});
+    auto b = run({{1000, 3}, {29500, 2}, {7, 1}, {30493, 3}, {14000, 2}, {15000, 1},
+                  {30000, 3}});
+    ASSERT_EQ(a->paths_done(), 120000u);
+    ASSERT_EQ(b->paths_done(), 120000u);
+    EXPECT_TRUE(a->walker().quasi_random());
+    EXPECT_EQ(a->accumulator().rqmc_paths(), 30500u + 30500u + 30000u);
+    EXPECT_TRUE(SameSums(a->accumulator(), b->accumulator()));
+    EXPECT_EQ(Csv(*a), Csv(*b));
+}
+
+INSTANTIATE_TEST_SUITE_P(Walks, DeterminismTest, ::testing::ValuesIn(kWalks),
+                         [](const auto& info) { return std::string(info.param.name); });
 
 // Several paths in flight per thread change only when each path's steps run: the sums
 // are those of one path at a time, for both transitions, a length cap, escapes (the
@@ -195,12 +242,13 @@ TEST(Cancellation, StopsWithinChunks) {
 TEST(Cancellation, StoppedAndContinuedEqualsUninterrupted) {
     Loaded l = LoadForTest("builtin:cornell", 0.1);
     int stops = 0, cuts = 0;  // cuts: stops that left a block open
-    for (Estimator est : {Estimator::kShooting, Estimator::kGathering}) {
+    for (const Walk& walk : kWalks) {
         for (int lanes : {1, kMaxLanes}) {
-            SCOPED_TRACE(::testing::PrintToString(est) + ", " + std::to_string(lanes) +
+            SCOPED_TRACE(std::string(walk.name) + ", " + std::to_string(lanes) +
                          " lane(s)");
             WalkOptions wo;
-            wo.estimator = est;
+            wo.estimator = walk.estimator;
+            wo.sampler = walk.sampler;
             wo.lanes = lanes;
             wo.seed = 12;
             SurvivalPolicy p =

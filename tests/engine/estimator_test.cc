@@ -6,6 +6,11 @@
 // correct engine fails one with odds below 3e-5 for a fresh seed (and the seeds are
 // fixed, so the suite never flakes). Each test also demands a relative standard error
 // below 1%, so that passing is not the trivial result of a huge variance.
+//
+// Quasi-random paths report the spread of 8 randomizations: 7 degrees of freedom, and
+// their z is Student's t_7, for which |t| >= 5 has odds 1.6e-3. Their cases therefore
+// pool 8 solves of different seeds (64 randomizations, t_63: odds 5e-6 per comparison,
+// below 3e-4 per test), each with an eighth of the paths.
 #include <gtest/gtest.h>
 
 #include "exact_box.h"
@@ -51,6 +56,7 @@ struct Case {
     std::string policy;
     uint64_t paths;
     Box box;
+    Sampler sampler = Sampler::kAuto;  // quasi-random for shooting
 };
 
 void PrintTo(const Case& c, std::ostream* os) { *os << c.name; }
@@ -63,11 +69,35 @@ TEST_P(ExactBoxTest, DiscreteWalkConvergesToTheExactSolution) {
     SolveSpec s;
     s.walk.estimator = c.estimator;
     s.walk.starts = c.starts;
+    s.walk.sampler = c.sampler;
     s.walk.seed = 11;
     s.policy = c.policy;
     s.paths = c.paths;
-    auto solver = SolveForTest(l, s);
-    ExpectMatches(*solver, ExactB(*l.scene, c.box));
+    const bool quasi_random = c.estimator == Estimator::kShooting &&
+                              c.sampler != Sampler::kRandom;
+    if (!quasi_random) {
+        auto solver = SolveForTest(l, s);
+        ExpectMatches(*solver, ExactB(*l.scene, c.box));
+        return;
+    }
+    // The mean of K solves and its variance, sum of the reported ones over K^2.
+    constexpr int kSolves = 8;
+    s.paths = c.paths / kSolves;
+    std::vector<PatchResult> pooled(l.scene->num_patches());
+    for (int k = 0; k < kSolves; ++k) {
+        s.walk.seed = 11 + k;
+        auto solver = SolveForTest(l, s);
+        ASSERT_TRUE(solver->walker().quasi_random());
+        for (size_t i = 0; i < pooled.size(); ++i) {
+            const PatchResult r = solver->Result(i);
+            pooled[i].radiosity += r.radiosity / double(kSolves);
+            pooled[i].variance += r.variance / double(kSolves * kSolves);
+        }
+    }
+    ZStats z = CompareWithExact(pooled, ExactB(*l.scene, c.box));
+    EXPECT_LT(z.max_abs_z, kMaxZ);
+    EXPECT_LT(z.max_rel_se, kMaxRelSe);
+    ::testing::Test::RecordProperty("max_abs_z", std::to_string(z.max_abs_z));
 }
 
 INSTANTIATE_TEST_SUITE_P(
@@ -80,6 +110,12 @@ INSTANTIATE_TEST_SUITE_P(
                            "constant:0.95", 200000, kClosed},
                       Case{"ShootingOpenBox", Estimator::kShooting, Starts::kUniform,
                            "reflectance", 400000, kOpen},
+                      Case{"ShootingReflectanceRandom", Estimator::kShooting,
+                           Starts::kUniform, "reflectance", 400000, kClosed,
+                           Sampler::kRandom},
+                      Case{"ShootingOpenBoxRandom", Estimator::kShooting,
+                           Starts::kUniform, "reflectance", 400000, kOpen,
+                           Sampler::kRandom},
                       Case{"GatheringUniformReflectance", Estimator::kGathering,
                            Starts::kUniform, "reflectance", 600000, kClosed},
                       Case{"GatheringUniformConstant06", Estimator::kGathering,
@@ -97,7 +133,7 @@ TEST(Estimators, PerPatchSurvivalArray) {
     spec.kind = PolicySpec::Kind::kArray;
     spec.text = "array";
     spec.values = {0.9f, 0.35f, 0.5f, 0.95f, 0.4f, 0.75f};
-    WalkOptions wo;
+    WalkOptions wo = PseudoRandomWalk();
     wo.seed = 5;
     Solver solver(*l.scene, *l.caster, wo, MakeSurvivalPolicy(*l.scene, spec, true));
     tbb::task_arena(2).execute([&] { solver.RunBatch(400000); });

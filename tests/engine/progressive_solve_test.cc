@@ -129,6 +129,7 @@ TEST(ProgressiveSolve, APilotThatIsTheWholeBudgetSwitchesToNothing) {
     EXPECT_EQ(solve.Progress(0).policy_epoch, 0u);
     EXPECT_EQ(solve.Progress(0).policy, "reflectance");
     SolveSpec spec;
+    spec.walk.sampler = Sampler::kAuto;  // as the solve's options
     spec.walk.seed = 7;
     spec.paths = 500;
     EXPECT_TRUE(SameBits(solve.Results(), SolveForTest(l, spec)->Results()));

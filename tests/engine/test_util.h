@@ -34,8 +34,17 @@ inline Loaded LoadForTest(const std::string& spec, double max_edge = 0) {
     return l;
 }
 
+// Pseudo-random paths unless a test names its sampler: the z-tests' false-failure odds
+// (estimator_test.cc) assume a variance estimated from many independent paths, and
+// quasi-random paths are tested where their cases say so.
+inline WalkOptions PseudoRandomWalk() {
+    WalkOptions w;
+    w.sampler = Sampler::kRandom;
+    return w;
+}
+
 struct SolveSpec {
-    WalkOptions walk;
+    WalkOptions walk = PseudoRandomWalk();
     std::string policy = "reflectance";
     bool clamp = true;
     uint64_t paths = 100000;
@@ -59,11 +68,11 @@ struct ZStats {
     double max_rel_se = 0;
 };
 
-inline ZStats CompareWithExact(const Solver& solver,
+inline ZStats CompareWithExact(const std::vector<PatchResult>& results,
                                const std::vector<std::vector<double>>& exact_by_channel) {
     ZStats z;
-    for (size_t i = 0; i < solver.scene().num_patches(); ++i) {
-        PatchResult r = solver.Result(i);
+    for (size_t i = 0; i < results.size(); ++i) {
+        const PatchResult& r = results[i];
         for (int c = 0; c < 3; ++c) {
             const double exact = exact_by_channel[c][i];
             const double se = std::sqrt(r.variance[c]);
@@ -79,6 +88,11 @@ inline ZStats CompareWithExact(const Solver& solver,
         }
     }
     return z;
+}
+
+inline ZStats CompareWithExact(const Solver& solver,
+                               const std::vector<std::vector<double>>& exact_by_channel) {
+    return CompareWithExact(solver.Results(), exact_by_channel);
 }
 
 // One channel of a scene's reflectance and emission, as the exact_box.h formulas take
