@@ -283,12 +283,22 @@ TEST(ProgressiveSolve, ReportedErrorPredictsTheMeasuredError) {
     SceneAnalysis analysis(s, *l.caster);
     const std::vector<std::vector<double>> exact =
         ExactBoxRadiosity(s, 1.0, 0.8, 1.3, false);
-    for (Estimator estimator : {Estimator::kShooting, Estimator::kGathering}) {
+    // Quasi-random shooting reports the spread of its 8 randomizations, a block each.
+    struct Walk {
+        Estimator estimator;
+        Sampler sampler;
+        uint64_t paths;
+    };
+    for (const Walk& w : {Walk{Estimator::kShooting, Sampler::kRandom, 4002},
+                          Walk{Estimator::kShooting, Sampler::kRqmc, 8 * kBlockPaths},
+                          Walk{Estimator::kGathering, Sampler::kRandom, 4002}}) {
+        const Estimator estimator = w.estimator;
         double measured2 = 0, reported2 = 0;
         const int runs = 240;
         for (int run = 0; run < runs; ++run) {
-            ProgressiveSolve solve(s, *l.caster, analysis,
-                                   Options(estimator, "reflectance", 4002, 1000 + run));
+            SolveOptions o = Options(estimator, "reflectance", w.paths, 1000 + run);
+            o.walk.sampler = w.sampler;
+            ProgressiveSolve solve(s, *l.caster, analysis, o);
             RunToEnd(solve);
             double num = 0, den = 0;
             const std::vector<PatchResult> r = solve.Results();
@@ -304,9 +314,11 @@ TEST(ProgressiveSolve, ReportedErrorPredictsTheMeasuredError) {
             reported2 += e * e;
         }
         const double ratio = std::sqrt(reported2 / measured2);
+        std::printf("%s %s: reported / measured RMS error %.3f\n", Name(estimator),
+                    Name(w.sampler), ratio);
         EXPECT_NEAR(ratio, 1.0, 0.10)
-            << (estimator == Estimator::kShooting ? "shooting" : "gathering")
-            << ": reported RMS " << std::sqrt(reported2 / runs) << ", measured RMS "
+            << (estimator == Estimator::kShooting ? "shooting" : "gathering") << " "
+            << Name(w.sampler) << ": reported RMS " << std::sqrt(reported2 / runs) << ", measured RMS "
             << std::sqrt(measured2 / runs);
     }
 }
