@@ -28,18 +28,6 @@ std::string Csv(const Solver& s) {
     return out.str();
 }
 
-bool SameSums(const Accumulator& a, const Accumulator& b) {
-    if (a.size() != b.size()) return false;
-    for (size_t i = 0; i < a.size(); ++i) {
-        const RgbD sa = a.sum(i), sb = b.sum(i), qa = a.sum_sq(i), qb = b.sum_sq(i);
-        if (std::memcmp(&sa, &sb, sizeof(RgbD)) != 0 ||
-            std::memcmp(&qa, &qb, sizeof(RgbD)) != 0 || a.paths(i) != b.paths(i)) {
-            return false;
-        }
-    }
-    return true;
-}
-
 struct Walk {
     const char* name;
     Estimator estimator;

@@ -148,18 +148,6 @@ TEST(LightSampling, ClosedFormDiffersFromPlainGathering) {
     for (size_t i = 0; i < 6; ++i) EXPECT_NEAR(same[i], plain[i], 1e-12 * plain[i]);
 }
 
-bool SameSums(const Accumulator& a, const Accumulator& b) {
-    if (a.size() != b.size()) return false;
-    for (size_t i = 0; i < a.size(); ++i) {
-        const RgbD sa = a.sum(i), sb = b.sum(i), qa = a.sum_sq(i), qb = b.sum_sq(i);
-        if (std::memcmp(&sa, &sb, sizeof(RgbD)) != 0 ||
-            std::memcmp(&qa, &qb, sizeof(RgbD)) != 0 || a.paths(i) != b.paths(i)) {
-            return false;
-        }
-    }
-    return true;
-}
-
 TEST(LightSampling, SameSumsForAnyThreadCountBatchSplitAndLanes) {
     Loaded l = LoadForTest("builtin:cornell:light=0.05", 0.1);
     WalkOptions wo;

@@ -7,6 +7,7 @@
 #include <tbb/task_arena.h>
 
 #include <cmath>
+#include <cstring>
 #include <memory>
 #include <string>
 #include <vector>
@@ -32,6 +33,19 @@ inline Loaded LoadForTest(const std::string& spec, double max_edge = 0) {
     l.scene = std::make_unique<Scene>(LoadScene(spec, build));
     l.caster = MakeEmbreeRayCaster(*l.scene);
     return l;
+}
+
+// The same sums, bit for bit, and the same path counts on every patch.
+inline bool SameSums(const Accumulator& a, const Accumulator& b) {
+    if (a.size() != b.size()) return false;
+    for (size_t i = 0; i < a.size(); ++i) {
+        const RgbD sa = a.sum(i), sb = b.sum(i), qa = a.sum_sq(i), qb = b.sum_sq(i);
+        if (std::memcmp(&sa, &sb, sizeof(RgbD)) != 0 ||
+            std::memcmp(&qa, &qb, sizeof(RgbD)) != 0 || a.paths(i) != b.paths(i)) {
+            return false;
+        }
+    }
+    return true;
 }
 
 // Pseudo-random paths unless a test names its sampler: the z-tests' false-failure odds
