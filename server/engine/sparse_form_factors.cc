@@ -113,9 +113,14 @@ SparseRows EstimateFormFactors(const Scene& scene, const RayCaster& caster,
     // both patches.
     double emitter_area = 0;
     for (uint32_t s : scene.emitters()) emitter_area += scene.area(s);
-    const double pair_budget = 4e7;
+    // Pairs per emitter column: 4,096, or a quarter of the rays per patch when that is
+    // more, so that the columns' error keeps falling with K (with a fixed 4,096 the
+    // reference's own error stopped at 0.07% on the 993-patch box, from 3e5 rays per
+    // patch on); at most 4e7 pairs in all, or n K / 4 when that is more.
+    const double pair_budget = std::max(4e7, 0.25 * double(n) * double(k));
     const uint32_t pair_samples = uint32_t(std::min<double>(
-        4096, pair_budget / (double(n) * std::max<size_t>(1, scene.emitters().size()))));
+        std::max(4096.0, 0.25 * double(k)),
+        pair_budget / (double(n) * std::max<size_t>(1, scene.emitters().size()))));
     const bool sample_emitters = options.sample_emitters &&
                                  emitter_area < 0.1 * scene.total_area() &&
                                  pair_samples >= 64;
