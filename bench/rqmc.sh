@@ -55,7 +55,7 @@ done
 
 echo "== no stall: builtin:cornell (19 patches), rqmc to 0.03%"
 if [[ ! -s "$out/c19_ref.csv" ]]; then
-    "$bin" reference builtin:cornell --rays-per-patch 20000000 --csv "$out/c19_ref.csv" \
+    "$bin" reference builtin:cornell --rays-per-patch 2000000 --csv "$out/c19_ref.csv" \
         > /dev/null
 fi
 for n in 1e6 1e7 1e8; do

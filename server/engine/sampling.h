@@ -36,6 +36,7 @@ inline const Triangle& PickTriangle(const Scene& scene, const Patch& patch, floa
                                                                   double u,
                                                                   float* rescaled) {
     const Triangle* t = first;
+    t += int(u >= double(t->cdf)) & int(t->cdf < 1.0f);  // no branch, as PickTriangle
     while (u >= double(t->cdf) && t->cdf < 1.0f) ++t;
     const double lo = t == first ? 0.0 : double((t - 1)->cdf);
     *rescaled = float(std::clamp((u - lo) / (double(t->cdf) - lo), 0.0, 0.99999994));

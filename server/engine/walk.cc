@@ -385,6 +385,8 @@ struct Lane {
     Pcg32 rng{0, 0};
     std::array<uint32_t, kSobolDims> point;  // quasi-random: the path's shifted point
     int dim = 0;                             // its next unused dimension
+    uint64_t path = 0;                       // quasi-random: the path's index, and
+    bool rng_ready = false;                  // whether `rng` is seeded for it yet
     double carry = 0;  // quasi-random: the first ray's number left by the source choice
     Ray ray;
     Hit hit;
@@ -491,7 +493,13 @@ class ChunkPlayer {
                 return false;
             }
             const uint64_t path = next_++;
-            lane.rng = Pcg32::ForPath(ctx_.seed, path);
+            if constexpr (kQmc) {
+                // Its stream is needed only past kSobolDims numbers: seeded then.
+                lane.path = path;
+                lane.rng_ready = false;
+            } else {
+                lane.rng = Pcg32::ForPath(ctx_.seed, path);
+            }
             lane.slot = uint32_t(path - c0_);
             lane.length = 0;
             ++stats_.paths;
@@ -574,7 +582,7 @@ class ChunkPlayer {
                 return double(lane.point[d]) * 0x1p-32;
             }
         }
-        return lane.rng.Uniform();
+        return Rng(lane).Uniform();
     }
     // The same as a float in [0, 1) (24 bits: a double near 1 could round up to 1).
     [[gnu::always_inline]] float Next(Lane& lane) {
@@ -584,7 +592,17 @@ class ChunkPlayer {
                 return float(lane.point[d] >> 8) * 0x1p-24f;
             }
         }
-        return lane.rng.Uniform();
+        return Rng(lane).Uniform();
+    }
+    // The lane's pseudo-random stream, seeded on first use for a quasi-random path.
+    [[gnu::always_inline]] Pcg32& Rng(Lane& lane) {
+        if constexpr (kQmc) {
+            if (!lane.rng_ready) [[unlikely]] {
+                lane.rng = Pcg32::ForPath(ctx_.seed, lane.path);
+                lane.rng_ready = true;
+            }
+        }
+        return lane.rng;
     }
     // A cosine-distributed direction about lane.tri's normal: from two quasi-random
     // numbers by the concentric map, which keeps their spread; past them, by rejection.
@@ -596,7 +614,7 @@ class ChunkPlayer {
             }
             lane.dim = kSobolDims;
         }
-        return CosineDirection(*lane.tri, lane.rng);
+        return CosineDirection(*lane.tri, Rng(lane));
     }
 
     // Casts the lane's next ray from `origin` on lane.tri, and starts fetching what the
