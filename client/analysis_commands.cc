@@ -18,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include "client/convergence.h"
 #include "client/local_commands.h"
 #include "engine/error.h"
 #include "engine/linear_solve.h"
@@ -126,6 +127,9 @@ struct Method {
     Estimator estimator = Estimator::kShooting;
     Starts starts = Starts::kUniform;
     bool light_sampling = false;  // gathering-light
+    // kAuto: quasi-random shooting, pseudo-random gathering (walk_options.h);
+    // shooting-random asks for pseudo-random shooting.
+    Sampler sampler = Sampler::kAuto;
     std::string policy = "reflectance";
 };
 
@@ -135,8 +139,9 @@ Method ParseMethod(const std::string& text) {
     size_t slash = text.find('/');
     std::string est = text.substr(0, slash);
     if (slash != std::string::npos) m.policy = text.substr(slash + 1);
-    if (est == "shooting") {
+    if (est == "shooting" || est == "shooting-random") {
         m.estimator = Estimator::kShooting;
+        if (est == "shooting-random") m.sampler = Sampler::kRandom;
     } else if (est == "gathering" || est == "gathering-area" ||
                est == "gathering-light") {
         m.estimator = Estimator::kGathering;
@@ -144,7 +149,8 @@ Method ParseMethod(const std::string& text) {
         m.light_sampling = est == "gathering-light";
     } else {
         ThrowInvalid("method '" + text +
-                     "': expected shooting/POLICY, gathering/POLICY, "
+                     "': expected shooting/POLICY (quasi-random paths), "
+                     "shooting-random/POLICY (pseudo-random), gathering/POLICY, "
                      "gathering-area/POLICY or gathering-light/POLICY");
     }
     PolicySpec::Parse(m.policy);  // validate early
@@ -159,6 +165,11 @@ struct Sample {
 struct MethodRun {
     Method method;
     std::vector<Sample> samples;
+    // The rate of convergence (convergence.h), fitted over the samples after slope_after
+    // seconds: the first 10% of the run's time, and a pilot, are left out. NaN when too
+    // few samples remain.
+    double slope = 0;
+    double slope_after = 0;
     bool flagged = false;  // variance infinite or its estimate unreliable
     std::string note;  // the variance warning, a switch that did not apply (for the log)
 };
@@ -166,7 +177,9 @@ struct MethodRun {
 // Plays `method` for `seconds`, sampling the error after every batch (batches growing
 // 1.3-fold, evenly spread over log time). Gathering with radiosity-driven survival first
 // shoots (alpha = R) for a fifth of the time and then switches to its policy, evaluated
-// from the running estimate; both phases pool.
+// from the running estimate; both phases pool. The slope of the error is fitted after the
+// first tenth of the time, or after the pilot where there is one (its last pilot-only
+// sample), so that neither the start's few paths nor the switch bend it.
 MethodRun RunMethod(const Loaded& l, const Reference& ref, const Method& method,
                     double seconds, uint64_t seed, const Region* region) {
     const Scene& scene = l.scene;
@@ -180,6 +193,7 @@ MethodRun RunMethod(const Loaded& l, const Reference& ref, const Method& method,
     o.walk.estimator = pilot ? Estimator::kShooting : method.estimator;
     o.walk.starts = method.starts;
     o.walk.light_sampling = !pilot && method.light_sampling;
+    o.walk.sampler = method.sampler;
     o.walk.seed = seed;
     o.policy = pilot ? PolicySpec::Parse("reflectance") : spec;
     if (region) o.region = region->text;
@@ -191,6 +205,7 @@ MethodRun RunMethod(const Loaded& l, const Reference& ref, const Method& method,
     // walks while the clock runs.
     solve.WaitForVerdicts();
     bool switched = !pilot;
+    double pilot_end = 0;
     const auto t0 = Clock::now();
     for (double t = 0; solve.StopReason(t).empty();) {
         solve.RunBatch({}, t);
@@ -206,9 +221,14 @@ MethodRun RunMethod(const Loaded& l, const Reference& ref, const Method& method,
                 method.estimator, method.starts, {}, {}, method.light_sampling};
             solve.ScheduleChange(std::move(change));
             switched = true;
+            pilot_end = t;  // the change applies at the next boundary
         }
     }
     solve.WaitForVerdicts();
+    run.slope_after = std::max(0.1 * run.samples.back().seconds, pilot_end);
+    std::vector<TimedError> points;
+    for (const Sample& s : run.samples) points.push_back({s.seconds, s.error});
+    run.slope = ConvergenceSlope(points, run.slope_after);
     const VarianceVerdict verdict = solve.Progress(Seconds(t0)).variance;
     run.flagged = verdict.unreliable;
     if (run.flagged) run.note = verdict.warning;
@@ -259,16 +279,27 @@ struct ChartArgs {
 };
 
 const std::vector<std::string> kDefaultMethods = {
-    "shooting/reflectance",       "shooting/constant:0.5",      "shooting/constant:0.9",
-    "shooting/infinite:4",        "shooting/infinite:12",       "gathering/reflectance",
-    "gathering-area/reflectance", "gathering/radiosity-driven",
+    "shooting/reflectance",        "shooting-random/reflectance",
+    "shooting/constant:0.5",       "shooting/constant:0.9",
+    "shooting/infinite:4",         "shooting/infinite:12",
+    "gathering/reflectance",       "gathering-area/reflectance",
+    "gathering-light/reflectance", "gathering/radiosity-driven",
 };
+
+// "-0.52", or "—" where there is no slope.
+std::string SlopeText(double slope) {
+    return std::isnan(slope) ? "—" : Fmt("%.2f", slope);
+}
 
 // Runs the matrix, writes NAME.csv, NAME_efficiency.csv and two PNG charts into `out`,
 // and returns the runs (for summaries).
 std::vector<MethodRun> Chart(const ChartArgs& a, std::ostream& log) {
     BuildOptions build;
     build.max_edge = a.max_edge;
+    // A misspelt method fails before the reference is built.
+    std::vector<Method> methods;
+    for (const std::string& m : a.methods.empty() ? kDefaultMethods : a.methods)
+        methods.push_back(ParseMethod(m));
     Loaded l(LoadScene(a.scene, build));
     std::optional<Region> region;
     if (!a.region.empty()) region = ParseRegion(l.scene, a.region);
@@ -276,11 +307,10 @@ std::vector<MethodRun> Chart(const ChartArgs& a, std::ostream& log) {
     log << a.name << ": " << a.scene << " (" << l.scene.num_patches()
         << " patches), reference " << ref.rays_per_patch << " rays/patch, "
         << ref.f.nonzeros() << " form factors, " << Fmt("%.1f s", ref.seconds) << "\n";
-    std::vector<std::string> methods = a.methods.empty() ? kDefaultMethods : a.methods;
     std::vector<MethodRun> runs;
-    for (const std::string& m : methods) {
-        runs.push_back(RunMethod(l, ref, ParseMethod(m), a.seconds, a.seed,
-                                 region ? &*region : nullptr));
+    for (const Method& m : methods) {
+        runs.push_back(
+            RunMethod(l, ref, m, a.seconds, a.seed, region ? &*region : nullptr));
         if (!runs.back().note.empty()) {
             log << "  " << runs.back().method.name << ": " << runs.back().note << "\n";
         }
@@ -297,12 +327,17 @@ std::vector<MethodRun> Chart(const ChartArgs& a, std::ostream& log) {
             }
         }
         std::ofstream eff(fs::path(a.out) / (a.name + "_efficiency.csv"));
-        eff << "method,efficiency,rays_per_path,final_error,flagged\n";
+        // slope: of log error against log time after slope_after_s seconds (RunMethod);
+        // empty where too few samples remain.
+        eff << "method,efficiency,rays_per_path,final_error,flagged,slope,"
+               "slope_after_s\n";
         for (const auto& r : runs) {
             const Sample& s = r.samples.back();
             eff << '"' << r.method.name << "\"," << FinalEfficiency(r) << ','
                 << double(s.rays) / s.paths << ',' << s.error << ',' << int(r.flagged)
-                << '\n';
+                << ',';
+            if (!std::isnan(r.slope)) eff << r.slope;
+            eff << ',' << r.slope_after << '\n';
         }
     }
     // error vs time, log-log, one curve per method (reported error dashed)
@@ -327,7 +362,8 @@ std::vector<MethodRun> Chart(const ChartArgs& a, std::ostream& log) {
                 dat << s.seconds << ',' << s.error << ',' << s.reported << '\n';
             gp << (k ? ", " : "") << "'" << f << "' using 1:2 with lines lw 2 lc "
                << k + 1 << " title '" << runs[k].method.name
-               << (runs[k].flagged ? " (flagged)" : "") << "', '" << f
+               << (runs[k].flagged ? " (flagged)" : "") << ", slope "
+               << SlopeText(runs[k].slope) << "', '" << f
                << "' using 1:3 with lines dt 3 lc " << k + 1 << " notitle";
         }
         gp << "\n";
@@ -346,16 +382,17 @@ std::vector<MethodRun> Chart(const ChartArgs& a, std::ostream& log) {
 }
 
 void PrintRuns(const std::vector<MethodRun>& runs, std::ostream& out) {
-    out << "| method | paths | rays/path | error | reported | efficiency | to 1% | to "
-           "0.5% |\n"
-        << "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n";
+    out << "| method | paths | rays/path | error | reported | efficiency | slope | to 1% "
+           "| to 0.5% |\n"
+        << "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n";
     for (const auto& r : runs) {
         const Sample& s = r.samples.back();
         auto t1 = TimeToReach(r, 0.01), t05 = TimeToReach(r, 0.005);
         out << "| " << r.method.name << (r.flagged ? " ⚠" : "") << " | " << s.paths
             << " | " << Fmt("%.2f", double(s.rays) / s.paths) << " | "
             << Fmt("%.3g", s.error) << " | " << Fmt("%.3g", s.reported) << " | "
-            << Fmt("%.3g", FinalEfficiency(r)) << " | " << (t1 ? Fmt("%.2f s", *t1) : "—")
+            << Fmt("%.3g", FinalEfficiency(r)) << " | " << SlopeText(r.slope) << " | "
+            << (t1 ? Fmt("%.2f s", *t1) : "—")
             << " | " << (t05 ? Fmt("%.2f s", *t05) : "—") << " |\n";
     }
 }
@@ -380,6 +417,8 @@ std::vector<Figure3Point> Figure3(double r, uint64_t rays, uint64_t seed) {
         double alpha = std::exp(lo + (hi - lo) * k / steps);
         WalkOptions wo;
         wo.seed = seed + k;
+        // The paper's figure and its closed form are for independent paths.
+        wo.sampler = Sampler::kRandom;
         Solver solver(
             l.scene, *l.caster, wo,
             MakeSurvivalPolicy(
@@ -608,8 +647,11 @@ void ChartsRooms(const ChartsArgs& a, std::ostream& md, std::ostream& log) {
     rooms.name = "rooms";
     rooms.region = "material:far_wall";
     rooms.methods = {"shooting/reflectance",
+                     "shooting-random/reflectance",
                      "shooting/importance-driven:material:far_wall",
-                     "gathering/reflectance", "gathering/radiosity-driven"};
+                     "gathering/reflectance",
+                     "gathering-light/reflectance",
+                     "gathering/radiosity-driven"};
     auto runs = Chart(rooms, log);
     md << "\n### Region of interest: far wall of builtin:rooms, " << a.seconds
        << " s per method (errors on the region)\n\n";
@@ -776,7 +818,8 @@ void ChartsOpenScene(std::ostream& md) {
        << ".\n";
 }
 
-// A tiny light: gathering against shooting at the same time budget.
+// A tiny light: gathering, with and without light sampling, against shooting at the
+// same time budget.
 void ChartsTinyLight(const ChartsArgs& a, std::ostream& md) {
     namespace fs = std::filesystem;
     std::ofstream dat(fs::path(a.out) / "stability_tiny_light.dat");
@@ -790,15 +833,17 @@ void ChartsTinyLight(const ChartsArgs& a, std::ostream& md) {
         BuildOptions build;
         Loaded l(LoadScene(c.scene, build));
         Reference ref = MakeReference(l, 200000, 0x5eed);
-        double err[2];
+        double err[3];
         int k = 0;
-        for (const char* m : {"shooting/reflectance", "gathering/reflectance"}) {
+        for (const char* m : {"shooting/reflectance", "gathering/reflectance",
+                              "gathering-light/reflectance"}) {
             MethodRun run = RunMethod(l, ref, ParseMethod(m), a.seconds / 3, 1, nullptr);
             err[k++] = run.samples.back().error;
         }
-        dat << sc << ',' << err[0] << ',' << err[1] << '\n';
+        dat << sc << ',' << err[0] << ',' << err[1] << ',' << err[2] << '\n';
         md << "S = " << sc << ": shooting " << Fmt("%.2g", err[0]) << ", gathering "
-           << Fmt("%.2g", err[1]) << "; ";
+           << Fmt("%.2g", err[1]) << ", with light sampling " << Fmt("%.2g", err[2])
+           << "; ";
     }
     md << "(`stability_tiny_light.png`).\n";
     std::ofstream gp(fs::path(a.out) / "stability_tiny_light.gp");
@@ -808,10 +853,11 @@ void ChartsTinyLight(const ChartsArgs& a, std::ostream& md) {
           "set xlabel 'light size S (side, relative to the published light)'\n"
           "set ylabel 'relative RMS error of B'\n"
           "set title 'Cornell box, equal time: gathering fails as the light "
-          "shrinks'\nplot '"
+          "shrinks, unless it samples the light'\nplot '"
        << (fs::path(a.out) / "stability_tiny_light.dat").string()
        << "' using 1:2 with linespoints lw 2 title 'shooting', '' using 1:3 with "
-          "linespoints lw 2 title 'gathering'\n";
+          "linespoints lw 2 title 'gathering', '' using 1:4 with linespoints lw 2 "
+          "title 'gathering with light sampling'\n";
     dat.close();  // gnuplot reads the whole data and script
     gp.close();
     RunGnuplot(fs::path(a.out) / "stability_tiny_light.gp");
@@ -905,8 +951,9 @@ AnalysisCommandsPtr AddAnalysisCommands(CLI::App& app) {
     c->chart->add_option("--seconds", c->chart_args.seconds, "time budget per method")
         ->check(CLI::Range(0.1, 3600.0));
     c->chart->add_option("--method", c->chart_args.methods,
-                         "ESTIMATOR/POLICY, repeatable (shooting, gathering, "
-                         "gathering-area, gathering-light)");
+                         "ESTIMATOR/POLICY, repeatable: shooting (quasi-random "
+                         "paths), shooting-random (pseudo-random), gathering, "
+                         "gathering-area, gathering-light");
     c->chart->add_option("--region", c->chart_args.region,
                          "measure errors on this region (and gather only from it)");
     c->chart->add_option("--out", c->chart_args.out, "output folder");

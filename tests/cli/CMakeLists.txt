@@ -100,6 +100,20 @@ set_tests_properties(cli.predict_matches_measurement PROPERTIES
 add_test(NAME cli.chart_writes_csv_and_png
   COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_chart
           -P ${CMAKE_CURRENT_SOURCE_DIR}/chart_outputs.cmake)
+# A chart method names its sampler: shooting-random is pseudo-random shooting, and its
+# row carries a slope; a method of no known form is refused, before any reference is
+# built, with the forms listed.
+add_test(NAME cli.chart_shooting_random
+  COMMAND ${RADIOSITY_BIN} chart builtin:box --seconds 0.3 --reference-rays 20000
+          --method shooting-random/reflectance --out ${CMAKE_CURRENT_BINARY_DIR}/cli_chart_random
+          --name box)
+set_tests_properties(cli.chart_shooting_random PROPERTIES
+  PASS_REGULAR_EXPRESSION "\\| shooting-random/reflectance \\| [0-9]+ \\|[^\n]*\\| -?[0-9]+\\.[0-9][0-9] \\| [^|]+ \\| [^|]+ \\|\n")
+add_test(NAME cli.chart_bad_method_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=chart;builtin:box;--method;shooting-qmc/reflectance"
+          "-DEXPECT_ERROR=^radiosity: error: method 'shooting-qmc/reflectance': expected shooting/POLICY \\(quasi-random paths\\), shooting-random/POLICY \\(pseudo-random\\), gathering/POLICY, gathering-area/POLICY or gathering-light/POLICY"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
 
 # Counts of paths in floating form (defect 8): every path-count option takes an exact
 # integer written as 2e4 or 2.5e6, and refuses a non-integer or an out-of-range count with
