@@ -392,8 +392,8 @@ void PrintRuns(const std::vector<MethodRun>& runs, std::ostream& out) {
             << " | " << Fmt("%.2f", double(s.rays) / s.paths) << " | "
             << Fmt("%.3g", s.error) << " | " << Fmt("%.3g", s.reported) << " | "
             << Fmt("%.3g", FinalEfficiency(r)) << " | " << SlopeText(r.slope) << " | "
-            << (t1 ? Fmt("%.2f s", *t1) : "—")
-            << " | " << (t05 ? Fmt("%.2f s", *t05) : "—") << " |\n";
+            << (t1 ? Fmt("%.2f s", *t1) : "—") << " | "
+            << (t05 ? Fmt("%.2f s", *t05) : "—") << " |\n";
     }
 }
 
