@@ -343,7 +343,10 @@ std::vector<MethodRun> Chart(const ChartArgs& a, std::ostream& log) {
     // error vs time, log-log, one curve per method (reported error dashed)
     {
         std::ofstream gp(fs::path(a.out) / (a.name + ".gp"));
-        gp << "set terminal pngcairo size 1000,650 font 'sans,10'\n"
+        // gnuplot's colours repeat after eight, and the default matrix has ten methods.
+        gp << "set terminal pngcairo size 1200,650 font 'sans,10'\n"
+           << "set linetype 9 lc rgb '#8b4513'\nset linetype 10 lc rgb '#ff69b4'\n"
+           << "set linetype 11 lc rgb '#808080'\nset linetype 12 lc rgb '#6b8e23'\n"
            << "set output '" << (fs::path(a.out) / (a.name + "_error.png")).string()
            << "'\n"
            << "set datafile separator ','\nset logscale xy\nset grid\nset key outside "
