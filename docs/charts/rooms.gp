@@ -1,4 +1,8 @@
-set terminal pngcairo size 1000,650 font 'sans,10'
+set terminal pngcairo size 1200,650 font 'sans,10'
+set linetype 9 lc rgb '#8b4513'
+set linetype 10 lc rgb '#ff69b4'
+set linetype 11 lc rgb '#808080'
+set linetype 12 lc rgb '#6b8e23'
 set output 'docs/charts/rooms_error.png'
 set datafile separator ','
 set logscale xy
@@ -7,7 +11,7 @@ set key outside right
 set xlabel 'wall time (s, 2 threads)'
 set ylabel 'area-weighted relative RMS error of B on the region'
 set title 'builtin:rooms, 808 patches: error against the reference (solid), reported (dotted)'
-plot 'docs/charts/rooms_shooting_reflectance.dat' using 1:2 with lines lw 2 lc 1 title 'shooting/reflectance', 'docs/charts/rooms_shooting_reflectance.dat' using 1:3 with lines dt 3 lc 1 notitle, 'docs/charts/rooms_shooting_importance_driven_material_far_wall.dat' using 1:2 with lines lw 2 lc 2 title 'shooting/importance-driven:material:far_wall', 'docs/charts/rooms_shooting_importance_driven_material_far_wall.dat' using 1:3 with lines dt 3 lc 2 notitle, 'docs/charts/rooms_gathering_reflectance.dat' using 1:2 with lines lw 2 lc 3 title 'gathering/reflectance', 'docs/charts/rooms_gathering_reflectance.dat' using 1:3 with lines dt 3 lc 3 notitle, 'docs/charts/rooms_gathering_radiosity_driven__after_20__shooting_.dat' using 1:2 with lines lw 2 lc 4 title 'gathering/radiosity-driven (after 20% shooting)', 'docs/charts/rooms_gathering_radiosity_driven__after_20__shooting_.dat' using 1:3 with lines dt 3 lc 4 notitle
+plot 'docs/charts/rooms_shooting_reflectance.dat' using 1:2 with lines lw 2 lc 1 title 'shooting/reflectance, slope -0.40', 'docs/charts/rooms_shooting_reflectance.dat' using 1:3 with lines dt 3 lc 1 notitle, 'docs/charts/rooms_shooting_random_reflectance.dat' using 1:2 with lines lw 2 lc 2 title 'shooting-random/reflectance, slope -0.51', 'docs/charts/rooms_shooting_random_reflectance.dat' using 1:3 with lines dt 3 lc 2 notitle, 'docs/charts/rooms_shooting_importance_driven_material_far_wall.dat' using 1:2 with lines lw 2 lc 3 title 'shooting/importance-driven:material:far_wall, slope -0.47', 'docs/charts/rooms_shooting_importance_driven_material_far_wall.dat' using 1:3 with lines dt 3 lc 3 notitle, 'docs/charts/rooms_gathering_reflectance.dat' using 1:2 with lines lw 2 lc 4 title 'gathering/reflectance, slope -0.63', 'docs/charts/rooms_gathering_reflectance.dat' using 1:3 with lines dt 3 lc 4 notitle, 'docs/charts/rooms_gathering_light_reflectance.dat' using 1:2 with lines lw 2 lc 5 title 'gathering-light/reflectance, slope -0.57', 'docs/charts/rooms_gathering_light_reflectance.dat' using 1:3 with lines dt 3 lc 5 notitle, 'docs/charts/rooms_gathering_radiosity_driven__after_20__shooting_.dat' using 1:2 with lines lw 2 lc 6 title 'gathering/radiosity-driven (after 20% shooting), slope -0.04', 'docs/charts/rooms_gathering_radiosity_driven__after_20__shooting_.dat' using 1:3 with lines dt 3 lc 6 notitle
 set output 'docs/charts/rooms_efficiency.png'
 unset logscale
 set logscale y
