@@ -363,10 +363,11 @@ std::vector<MethodRun> Chart(const ChartArgs& a, std::ostream& log) {
             std::ofstream dat(f);
             for (const auto& s : runs[k].samples)
                 dat << s.seconds << ',' << s.error << ',' << s.reported << '\n';
+            // noenhanced: a region's name (far_wall) is not a subscript.
             gp << (k ? ", " : "") << "'" << f << "' using 1:2 with lines lw 2 lc "
                << k + 1 << " title '" << runs[k].method.name
                << (runs[k].flagged ? " (flagged)" : "") << ", slope "
-               << SlopeText(runs[k].slope) << "', '" << f
+               << SlopeText(runs[k].slope) << "' noenhanced, '" << f
                << "' using 1:3 with lines dt 3 lc " << k + 1 << " notitle";
         }
         gp << "\n";
@@ -374,8 +375,8 @@ std::vector<MethodRun> Chart(const ChartArgs& a, std::ostream& log) {
            << "'\n"
            << "unset logscale\nset logscale y\nset style fill solid 0.6\nset boxwidth "
               "0.7\n"
-           << "set key off\nset xtics rotate by -30\nset ylabel 'efficiency 1/(error^2 x "
-              "time)'\n"
+           << "set key off\nset xtics rotate by -30 noenhanced\n"
+           << "set ylabel 'efficiency 1/(error^2 x time)'\n"
            << "set xlabel ''\nset title '" << a.scene << ": efficiency per method'\n"
            << "plot '" << (fs::path(a.out) / (a.name + "_efficiency.csv")).string()
            << "' every ::1 using 0:2:xtic(1) with boxes lc 3\n";
