@@ -38,8 +38,8 @@ inline const Triangle& PickTriangle(const Scene& scene, const Patch& patch, floa
     const Triangle* t = first;
     t += int(u >= double(t->cdf)) & int(t->cdf < 1.0f);  // no branch, as PickTriangle
     while (u >= double(t->cdf) && t->cdf < 1.0f) ++t;
-    const double lo = t == first ? 0.0 : double((t - 1)->cdf);
-    *rescaled = float(std::clamp((u - lo) / (double(t->cdf) - lo), 0.0, 0.99999994));
+    const float lo = t == first ? 0.0f : (t - 1)->cdf;
+    *rescaled = std::clamp((float(u) - lo) / (t->cdf - lo), 0.0f, 0.99999994f);
     return *t;
 }
 
@@ -54,6 +54,11 @@ class CdfTable {
     explicit CdfTable(std::vector<double> cdf) : cdf_(std::move(cdf)) {
         while (bits_ < 16 && (size_t(1) << bits_) < 2 * cdf_.size()) ++bits_;
         guide_.resize((size_t(1) << bits_) + 1);
+        inverse_width_.resize(cdf_.size());
+        for (size_t i = 0; i < cdf_.size(); ++i) {
+            const double w = cdf_[i] - (i == 0 ? 0.0 : cdf_[i - 1]);
+            inverse_width_[i] = w > 0 ? 1 / w : 0;  // an empty slice is never chosen
+        }
         for (size_t b = 0; b < guide_.size(); ++b) {
             const double edge = std::ldexp(double(b), -bits_);
             guide_[b] =
@@ -76,13 +81,14 @@ class CdfTable {
         while (i < cdf_.size() && cdf_[i] <= u) ++i;
         i = std::min(i, cdf_.size() - 1);
         const double lo = i == 0 ? 0.0 : cdf_[i - 1];
-        *rescaled = std::clamp((u - lo) / (cdf_[i] - lo), 0.0, 0x1.fffffffffffffp-1);
+        *rescaled = std::clamp((u - lo) * inverse_width_[i], 0.0, 0x1.fffffffffffffp-1);
         return i;
     }
 
   private:
     std::vector<double> cdf_;
     std::vector<uint32_t> guide_;
+    std::vector<double> inverse_width_;  // 1 / (cdf_[i] - cdf_[i - 1])
     int bits_ = 0;
 };
 
