@@ -23,13 +23,14 @@
 // any split into batches.
 //
 // Quasi-random paths (Sampler::kRqmc, shooting only). A path's first kSobolDims random
-// numbers come from a scrambled Sobol' point (sobol.h), the rest from its pseudo-random
-// stream. Path p lies in block b = p / kBlockPaths, which belongs to randomization r = b
-// mod kRqmcReplicates; within it the path takes point (b / kRqmcReplicates) kBlockPaths +
-// p mod kBlockPaths of r's sequence, so each randomization plays a prefix of its own
-// sequence, in runs of one block, and every block is a net. Each randomization scrambles
-// every dimension with its own key, drawn from (seed, r, dimension): the randomizations
-// are independent, and the accumulator estimates the variance from their spread. The
+// numbers come from a shifted Sobol' point (sobol.h), the rest from its pseudo-random
+// stream, seeded only if the path gets that far. Path p lies in block b = p / kBlockPaths,
+// which belongs to randomization r = b mod kRqmcReplicates; within it the path takes point
+// g(k) of r's sequence, k = (b / kRqmcReplicates) kBlockPaths + p mod kBlockPaths and g the
+// Gray code, so each randomization plays a prefix of its own sequence, in runs of one
+// block, and every block is a net. Each randomization shifts every dimension digitally by
+// its own random number, drawn from (seed, r, dimension): the randomizations are
+// independent, and the accumulator estimates the variance from their spread. The
 // dimensions are spent in a fixed order: the first ray's source and point on it (one
 // number, then one more), its direction (two); then per bounce the survival test (one),
 // the discrete walk's new point (two) and the direction (two).
