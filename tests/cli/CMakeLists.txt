@@ -58,6 +58,12 @@ add_test(NAME cli.light_sampling_refused_with_shooting
           "-DARGS=solve;builtin:cornell;--light-sampling"
           "-DEXPECT_ERROR=^radiosity: error: --light-sampling needs --estimator gathering"
           -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
+# Quasi-random paths are for shooting: asked for with gathering, bad input.
+add_test(NAME cli.rqmc_refused_with_gathering
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;builtin:cornell;--estimator;gathering;--sampler;rqmc"
+          "-DEXPECT_ERROR=^radiosity: error: the rqmc sampler is for shooting only"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
 add_test(NAME cli.bench_prints_machine_line
   COMMAND ${RADIOSITY_BIN} bench builtin:furnace --rays 20000 --repetitions 1)
 set_tests_properties(cli.bench_prints_machine_line PROPERTIES

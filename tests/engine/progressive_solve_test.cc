@@ -192,6 +192,39 @@ TEST(ProgressiveSolve, AChangeThatCannotApplyIsDroppedWithAWarning) {
     EXPECT_EQ(solve.Progress(0).walk.estimator, Estimator::kShooting);
 }
 
+// A solve started with quasi-random paths asked for by name cannot turn to gathering,
+// which has none: the walk change is dropped, and says why; with the default sampler the
+// same change applies, gathering pseudo-randomly.
+TEST(ProgressiveSolve, AnRqmcSolveRefusesToGather) {
+    Loaded l = LoadForTest(kBox);
+    SceneAnalysis analysis(*l.scene, *l.caster);
+    for (Sampler sampler : {Sampler::kRqmc, Sampler::kAuto}) {
+        SolveOptions o = Options(Estimator::kShooting, "reflectance", 10000);
+        o.walk.sampler = sampler;
+        ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
+        RunToEnd(solve);
+        EXPECT_TRUE(solve.solver().walker().quasi_random());
+        solve.TakeNotices();
+        SolveChange change;
+        change.walk = WalkChange{Estimator::kGathering, {}, {}, {}, {}};
+        solve.ScheduleChange(change);  // due at once
+        const std::vector<SolveNotice> notices = solve.TakeNotices();
+        ASSERT_FALSE(notices.empty());
+        if (sampler == Sampler::kRqmc) {
+            EXPECT_EQ(notices[0].kind, SolveNotice::Kind::kWarning);
+            EXPECT_NE(notices[0].text.find("rqmc sampler is for shooting only"),
+                      std::string::npos)
+                << notices[0].text;
+            EXPECT_EQ(solve.Progress(0).walk.estimator, Estimator::kShooting);
+        } else {
+            EXPECT_EQ(solve.Progress(0).walk.estimator, Estimator::kGathering);
+            EXPECT_FALSE(solve.solver().walker().quasi_random());
+            EXPECT_NE(solve.Progress(0).walk_text.find("pseudo-random paths"),
+                      std::string::npos);
+        }
+    }
+}
+
 TEST(ProgressiveSolve, StoppingRulesAndTheEta) {
     Loaded l = LoadForTest(kBox);
     SceneAnalysis analysis(*l.scene, *l.caster);

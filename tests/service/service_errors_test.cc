@@ -72,6 +72,18 @@ TEST(Errors, InvalidArgumentNamesWhatIsWrong) {
     EXPECT_EQ(start([](auto& r) { r.mutable_options()->set_threads(5000); }),
               StatusCode::INVALID_ARGUMENT);
     EXPECT_TRUE(Contains(m, "threads 5000")) << m;
+    // Quasi-random paths are for shooting; a sampler the server does not know.
+    EXPECT_EQ(start([](auto& r) {
+                  r.mutable_options()->set_estimator(pb::ESTIMATOR_GATHERING);
+                  r.mutable_options()->set_sampler(pb::SAMPLER_RQMC);
+              }),
+              StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(Contains(m, "options.sampler") && Contains(m, "shooting only")) << m;
+    EXPECT_EQ(start([](auto& r) {
+                  r.mutable_options()->set_sampler(static_cast<pb::Sampler>(9));
+              }),
+              StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(Contains(m, "options.sampler: unknown value 9")) << m;
     EXPECT_EQ(start([](auto& r) {
                   r.mutable_options()->mutable_policy()->set_spec("constant:2");
               }),
