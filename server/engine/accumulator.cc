@@ -50,27 +50,16 @@ void Accumulator::CloseOpenBlock() {
 
 void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_block,
                                int replicate) {
-    open_replicate_ = replicate;
     if (replicate >= 0 && replicate_sum_.empty()) {
         replicate_sum_.resize(size() * kRqmcReplicates);
         rqmc_sum_sq_.resize(size());
     }
-    if (closes_block && replicate >= 0) {
-        // A block of quasi-random paths closes into its randomization's sums; the open
-        // patches it does not mention close with their open sums as they are.
-        for (const BlockEntry& e : entries) {
-            if (e.paths != 0) count_[e.patch] += e.paths;
-            CloseInto(e.patch, e.sum, e.sum_sq, replicate);
-            if (open_mark_[e.patch]) open_[e.patch] = Sums{};
-        }
-        for (uint32_t p : open_patches_) {
-            Sums& o = open_[p];
-            if (!o.sum.IsZero() || !o.sum_sq.IsZero()) CloseInto(p, o.sum, o.sum_sq, replicate);
-            o = Sums{};
-            open_mark_[p] = 0;
-        }
-        open_patches_.clear();
-        open_replicate_ = -1;
+    open_replicate_ = replicate;
+    if (replicate >= 0) {
+        // A part of a quasi-random block goes into the open sums; at the block's end they
+        // close into its randomization's.
+        AddToOpen(entries);
+        if (closes_block) CloseOpenBlock();
         return;
     }
     if (closes_block) {
@@ -107,6 +96,10 @@ void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_
         open_patches_.clear();
         return;
     }
+    AddToOpen(entries);
+}
+
+void Accumulator::AddToOpen(std::span<const BlockEntry> entries) {
     for (const BlockEntry& e : entries) {
         if (e.paths != 0) count_[e.patch] += e.paths;
         open_[e.patch] = Sums{e.sum, e.sum_sq};

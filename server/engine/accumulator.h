@@ -101,6 +101,8 @@ class Accumulator {
     struct Sums {
         RgbD sum, sum_sq;
     };
+    // A part that leaves its block open: its entries become the open sums.
+    void AddToOpen(std::span<const BlockEntry> entries);
     PatchEstimate PooledEstimate(size_t i) const;
     void CloseInto(uint32_t patch, const RgbD& sum, const RgbD& sum_sq, int replicate);
 
