@@ -87,23 +87,6 @@ std::vector<uint32_t> MeasuredPatches(const Scene& scene, const Region* region) 
     return region ? region->patches : NonEmittingPatches(scene);
 }
 
-// Area-weighted relative RMS error of B against the reference over `patches`:
-// sqrt(sum_i A_i |B_i - B*_i|^2 / sum_i A_i |B*_i|^2), |.| over the RGB channels.
-double RelativeRmsError(const Scene& scene, const Solver& solver,
-                        const ReferenceSolution& ref,
-                        const std::vector<uint32_t>& patches) {
-    double num = 0, den = 0;
-    for (uint32_t i : patches) {
-        PatchResult r = solver.Result(i);
-        for (int c = 0; c < 3; ++c) {
-            double d = r.radiosity[c] - ref.radiosity[i][c];
-            num += scene.area(i) * d * d;
-            den += scene.area(i) * ref.radiosity[i][c] * ref.radiosity[i][c];
-        }
-    }
-    return den > 0 ? std::sqrt(num / den) : 0;
-}
-
 void RunGnuplot(const std::filesystem::path& script) {
     std::string cmd = "gnuplot '" + script.string() + "'";
     int rc = std::system(cmd.c_str());
@@ -211,7 +194,7 @@ MethodRun RunMethod(const Loaded& l, const Reference& ref, const Method& method,
         solve.RunBatch({}, t);
         t = Seconds(t0);
         run.samples.push_back(
-            {t, RelativeRmsError(scene, solve.solver(), ref.solution, measured),
+            {t, MeasuredError(scene, solve.solver().Results(), ref.solution.radiosity, measured),
              RelativeError(solve.solver(), measured), solve.solver().stats().paths,
              solve.solver().stats().rays + solve.solver().stats().shadow_rays});
         if (!switched && t >= 0.2 * seconds) {

@@ -131,7 +131,10 @@ int Bench(const BenchArgs& a) {
 int Compare(const CompareArgs& a) {
     rad::Scene scene = LoadWithWarnings(a.scene, a.max_edge);
     const std::vector<rad::PatchResult> result = rad::ReadCsvFile(a.result, scene);
-    const std::vector<rad::PatchResult> reference = rad::ReadCsvFile(a.reference, scene);
+    std::vector<rad::RgbD> reference;
+    for (const rad::PatchResult& r : rad::ReadCsvFile(a.reference, scene)) {
+        reference.push_back(r.radiosity);
+    }
     const std::vector<uint32_t> patches = a.region.empty()
                                               ? rad::NonEmittingPatches(scene)
                                               : rad::ParseRegion(scene, a.region).patches;

@@ -511,14 +511,13 @@ double RelativeError(const Scene& scene, std::span<const PatchResult> results,
 }
 
 double MeasuredError(const Scene& scene, std::span<const PatchResult> results,
-                     std::span<const PatchResult> reference,
-                     std::span<const uint32_t> patches) {
+                     std::span<const RgbD> reference, std::span<const uint32_t> patches) {
     double num = 0, den = 0;
     for (uint32_t i : patches) {
         for (int c = 0; c < 3; ++c) {
-            const double d = results[i].radiosity[c] - reference[i].radiosity[c];
+            const double d = results[i].radiosity[c] - reference[i][c];
             num += scene.area(i) * d * d;
-            den += scene.area(i) * reference[i].radiosity[c] * reference[i].radiosity[c];
+            den += scene.area(i) * reference[i][c] * reference[i][c];
         }
     }
     return den > 0 ? std::sqrt(num / den) : 0;

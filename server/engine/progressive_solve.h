@@ -103,8 +103,7 @@ double RelativeError(const Scene& scene, std::span<const PatchResult> results,
 // The measured error against a reference: sqrt(sum_i A_i |B_i - B*_i|^2 / sum_i A_i
 // |B*_i|^2) over `patches`, |.| over the channels; what the reported error predicts.
 double MeasuredError(const Scene& scene, std::span<const PatchResult> results,
-                     std::span<const PatchResult> reference,
-                     std::span<const uint32_t> patches);
+                     std::span<const RgbD> reference, std::span<const uint32_t> patches);
 
 class ProgressiveSolve {
   public:
