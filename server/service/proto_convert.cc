@@ -45,6 +45,12 @@ pb::EventKind ToProto(EventKind k) {
     return pb::EVENT_KIND_UNSPECIFIED;
 }
 
+pb::Sampler ToProto(rad::Sampler s) {
+    return s == rad::Sampler::kRqmc     ? pb::SAMPLER_RQMC
+           : s == rad::Sampler::kRandom ? pb::SAMPLER_RANDOM
+                                        : pb::SAMPLER_UNSPECIFIED;
+}
+
 pb::Estimator ToProto(rad::Estimator e) {
     return e == rad::Estimator::kShooting ? pb::ESTIMATOR_SHOOTING
                                           : pb::ESTIMATOR_GATHERING;
@@ -347,8 +353,7 @@ void ToProto(const Progress& progress, pb::Progress* out) {
     out->set_variance_pending(p.variance.pending);
     out->set_biased(p.biased);
     out->set_estimator(ToProto(p.walk.estimator));
-    out->set_sampler(rad::Resolved(p.walk) == rad::Sampler::kRqmc ? pb::SAMPLER_RQMC
-                                                                  : pb::SAMPLER_RANDOM);
+    out->set_sampler(ToProto(rad::Resolved(p.walk)));
     out->set_light_sampling(p.walk.light_sampling);
     out->set_walk(p.walk_text);
     out->set_region(p.region);
@@ -386,9 +391,7 @@ void ToProto(const Solve& solve, bool with_events, pb::SolveStatus* out) {
                           : pb::TRANSITION_CONTINUOUS);
     o->mutable_policy()->set_spec(s.policy.text);
     o->mutable_policy()->set_no_clamp(s.no_clamp);
-    o->set_sampler(s.walk.sampler == rad::Sampler::kRqmc     ? pb::SAMPLER_RQMC
-                   : s.walk.sampler == rad::Sampler::kRandom ? pb::SAMPLER_RANDOM
-                                                             : pb::SAMPLER_UNSPECIFIED);
+    o->set_sampler(ToProto(s.walk.sampler));
     o->set_light_sampling(s.walk.light_sampling);
     o->set_seed(s.walk.seed);
     o->set_batch_paths(s.batch_paths);
