@@ -3,6 +3,7 @@ add_library(radiosity_engine STATIC
   engine/accumulator.cc
   engine/bench.cc
   engine/builtin_scenes.cc
+  engine/elements.cc
   engine/embree_ray_caster.cc
   engine/linear_solve.cc
   engine/obj_loader.cc
@@ -11,6 +12,7 @@ add_library(radiosity_engine STATIC
   engine/region.cc
   engine/scene.cc
   engine/scene_analysis.cc
+  engine/scene_grouping.cc
   engine/sobol.cc
   engine/solver.cc
   engine/sparse_form_factors.cc

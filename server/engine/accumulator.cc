@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include "engine/error.h"
+
 namespace rad {
 
 void Accumulator::CountPaths(uint64_t n, int replicate) {
@@ -110,11 +112,37 @@ void Accumulator::AddToOpen(std::span<const BlockEntry> entries) {
     }
 }
 
-PatchEstimate Accumulator::Estimate(size_t i) const {
+void Accumulator::Grow(size_t n) {
+    if (has_open_block()) throw Error(ErrorCode::kInternal, "accumulator: grown with a block open");
+    if (n <= size()) return;
+    closed_.resize(n);
+    open_.resize(n);
+    open_mark_.resize(n, 0);
+    count_.resize(n, 0);
+    if (!replicate_sum_.empty()) {
+        replicate_sum_.resize(n * kRqmcReplicates);
+        rqmc_sum_sq_.resize(n);
+    }
+}
+
+void Accumulator::CopySums(size_t from, size_t to) {
+    if (has_open_block()) throw Error(ErrorCode::kInternal, "accumulator: copied with a block open");
+    closed_[to].sum += closed_[from].sum;
+    closed_[to].sum_sq += closed_[from].sum_sq;
+    count_[to] += count_[from];
+    if (!replicate_sum_.empty()) {
+        for (int r = 0; r < kRqmcReplicates; ++r) {
+            replicate_sum_[to * kRqmcReplicates + r] += replicate_sum_[from * kRqmcReplicates + r];
+        }
+        rqmc_sum_sq_[to] += rqmc_sum_sq_[from];
+    }
+}
+
+PatchEstimate Accumulator::Estimate(size_t i, const PathMark& since) const {
     PatchEstimate e;
-    e.paths = paths(i);
+    e.paths = paths(i) - since.paths;
     if (e.paths == 0) return e;
-    if (rqmc_paths_ != 0) return PooledEstimate(i);
+    if (rqmc_paths_ != since.rqmc_paths) return PooledEstimate(i, since);
     const double n = double(e.paths);
     const RgbD s = sum(i), s2 = sum_sq(i);
     for (int c = 0; c < 3; ++c) {
@@ -137,11 +165,11 @@ PatchEstimate Accumulator::Estimate(size_t i) const {
 // sum_r (m_r - m_q)^2 / (K (K - 1)) times n_q. With fewer it falls back to the paths'
 // own sample variance, as if they were independent (an overestimate for well-spread
 // points).
-PatchEstimate Accumulator::PooledEstimate(size_t i) const {
+PatchEstimate Accumulator::PooledEstimate(size_t i, const PathMark& since) const {
     PatchEstimate e;
-    e.paths = paths(i);
+    e.paths = paths(i) - since.paths;
     const double n = double(e.paths);
-    const uint64_t nq_paths = rqmc_paths_;
+    const uint64_t nq_paths = rqmc_paths_ - since.rqmc_paths;
     const uint64_t no_paths = e.paths - nq_paths;
     const double nq = double(nq_paths), no = double(no_paths);
     // The randomizations' sums, with the open block in its own.
@@ -155,8 +183,12 @@ PatchEstimate Accumulator::PooledEstimate(size_t i) const {
         so += open_[i].sum;
         s2o += open_[i].sum_sq;
     }
+    std::array<uint64_t, kRqmcReplicates> rp;
+    for (int r = 0; r < kRqmcReplicates; ++r) {
+        rp[r] = replicate_paths_[r] - since.replicate_paths[r];
+    }
     int k = 0;
-    for (uint64_t c : replicate_paths_) k += c != 0;
+    for (uint64_t c : rp) k += c != 0;
     for (int c = 0; c < 3; ++c) {
         double sq = 0;
         for (const RgbD& r : rs) sq += r[c];
@@ -166,7 +198,7 @@ PatchEstimate Accumulator::PooledEstimate(size_t i) const {
         if (k >= 2) {
             double spread = 0;
             for (int r = 0; r < kRqmcReplicates; ++r) {
-                const double nr = double(replicate_paths_[r]);
+                const double nr = double(rp[r]);
                 if (nr == 0) continue;
                 const double d = rs[r][c] / nr - mq;
                 spread += nr * d * d;

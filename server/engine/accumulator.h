@@ -89,7 +89,25 @@ class Accumulator {
     // independent (-1).
     void CountPaths(uint64_t n, int replicate = -1);
 
-    PatchEstimate Estimate(size_t i) const;
+    PatchEstimate Estimate(size_t i) const { return Estimate(i, PathMark{}); }
+
+    // The path counts at one moment: sums started then (adaptive elements made at a
+    // refinement pass) are estimated over the paths since, Estimate(i, mark).
+    struct PathMark {
+        uint64_t paths = 0, rqmc_paths = 0;
+        std::array<uint64_t, kRqmcReplicates> replicate_paths{};
+    };
+    PathMark Mark() const { return {paths_, rqmc_paths_, replicate_paths_}; }
+    // The estimate of index i whose sums started at `since` (shooting paths only: no
+    // per-index counts).
+    PatchEstimate Estimate(size_t i, const PathMark& since) const;
+    // Whether a block is open (a part was added that did not close it).
+    bool has_open_block() const { return !open_patches_.empty(); }
+    // Grows the index space to n (new indices have no sums). No block may be open.
+    void Grow(size_t n);
+    // Adds the closed sums of index `from` to those of `to` (adaptive elements: a child
+    // starts from its parent's quadrant). No block may be open.
+    void CopySums(size_t from, size_t to);
     // Sums over every path, of the scores and of their squares.
     RgbD sum(size_t i) const;
     RgbD sum_sq(size_t i) const;
@@ -103,7 +121,7 @@ class Accumulator {
     };
     // A part that leaves its block open: its entries become the open sums.
     void AddToOpen(std::span<const BlockEntry> entries);
-    PatchEstimate PooledEstimate(size_t i) const;
+    PatchEstimate PooledEstimate(size_t i, const PathMark& since) const;
     void CloseInto(uint32_t patch, const RgbD& sum, const RgbD& sum_sq, int replicate);
 
     std::vector<Sums> closed_;  // closed blocks of independent paths

@@ -74,6 +74,19 @@ ProgressiveSolve::ProgressiveSolve(const Scene& scene, const RayCaster& caster,
             "light sampling is a variant of gathering: it cannot be used with shooting "
             "(choose the gathering estimator, or drop light sampling)");
     }
+    if (options_.adaptive.enabled) {
+        if (walk.estimator != Estimator::kShooting ||
+            walk.transition != Transition::kContinuous) {
+            ThrowInvalid(
+                "adaptive elements need the shooting estimator with continuous "
+                "transitions (a hit is binned where it lands); gathering would need a "
+                "start per element");
+        }
+        if (options_.adaptive.target_error == 0) {
+            options_.adaptive.target_error = options_.stopping.target_relative_error;
+        }
+        next_refinement_ = options_.adaptive.first_pass_paths;
+    }
     if (!options_.region.empty()) {
         Region region = ParseRegion(scene_, options_.region);
         region_text_ = region.text;
@@ -94,10 +107,12 @@ ProgressiveSolve::ProgressiveSolve(const Scene& scene, const RayCaster& caster,
         pilot.light_sampling = false;
         solver_ = std::make_unique<Solver>(
             scene_, caster_, pilot,
-            MakeSurvivalPolicy(scene_, PolicySpec::Parse("reflectance"), true));
+            MakeSurvivalPolicy(scene_, PolicySpec::Parse("reflectance"), true),
+            options_.adaptive);
     } else {
         solver_ = std::make_unique<Solver>(scene_, caster_, walk,
-                                           MakePolicy(spec, options_.clamp, {}));
+                                           MakePolicy(spec, options_.clamp, {}),
+                                           options_.adaptive);
     }
     // The walk asked for decides (not a pilot's): gathering needs a sweep of its own.
     const bool gathering = walk.estimator == Estimator::kGathering;
@@ -291,6 +306,7 @@ uint64_t ProgressiveSolve::NextBatchPaths() const {
     if (budget > 0) n = std::min(n, budget > done ? budget - done : 0);
     if (pilot_paths_ > done) n = std::min(n, pilot_paths_ - done);
     if (pending_ && pending_->at_paths > done) n = std::min(n, pending_->at_paths - done);
+    if (next_refinement_ > done) n = std::min(n, next_refinement_ - done);
     return n;
 }
 
@@ -321,6 +337,12 @@ uint64_t ProgressiveSolve::RunBatch(std::stop_token stop, double running_seconds
         const double want = std::min(double(8 * auto_batch_), played / seconds * target);
         auto_batch_ = std::clamp<uint64_t>(uint64_t(want) / kChunkPaths * kChunkPaths,
                                            kChunkPaths, kMaxAutoBatch);
+    }
+    if (next_refinement_ != 0 && solver_->paths_done() == next_refinement_) {
+        // Passes at fixed path counts, so that the same seed makes the same splits for
+        // any thread count and any batch sizes.
+        solver_->Refine();
+        next_refinement_ *= 2;
     }
     latest_error_ = RelativeError();
     if (pilot_paths_ > 0 && solver_->paths_done() >= pilot_paths_) EndPilot(stop);
@@ -372,6 +394,14 @@ void ProgressiveSolve::ApplyChange(SolveChange change, std::stop_token stop) {
             if (walk.estimator == Estimator::kShooting) walk.light_sampling = false;
             if (w.starts) walk.starts = *w.starts;
             if (w.transition) walk.transition = *w.transition;
+            if (solver_->elements() && (walk.estimator != Estimator::kShooting ||
+                                        walk.transition != Transition::kContinuous)) {
+                ThrowInvalid(
+                    "this solve refines adaptive elements, which need shooting with "
+                    "continuous transitions; it cannot switch to " +
+                    std::string(Name(walk.estimator)) + " with " +
+                    Name(walk.transition) + " transitions");
+            }
             if (walk.sampler == Sampler::kRqmc && walk.estimator != Estimator::kShooting) {
                 ThrowInvalid(
                     "the rqmc sampler is for shooting only; this solve was started with "
@@ -477,6 +507,11 @@ double ProgressiveSolve::EtaSeconds(double running_seconds) const {
 
 double ProgressiveSolve::RelativeError() const { return RelativeError(measured_); }
 
+std::vector<PatchResult> ProgressiveSolve::ElementResults() const {
+    const ElementMesh* e = solver_->elements();
+    return e ? e->Results(solver_->accumulator()) : std::vector<PatchResult>{};
+}
+
 double ProgressiveSolve::RelativeError(std::span<const uint32_t> patches) const {
     return rad::RelativeError(*solver_, patches);
 }
@@ -501,6 +536,7 @@ double ReportedError(const Scene& scene, std::span<const uint32_t> patches,
 }  // namespace
 
 double RelativeError(const Solver& solver, std::span<const uint32_t> patches) {
+    if (solver.elements()) return solver.elements()->RelativeError(solver.accumulator(), patches);
     return ReportedError(solver.scene(), patches,
                          [&](uint32_t i) { return solver.Result(i); });
 }
@@ -568,6 +604,11 @@ SolveProgress ProgressiveSolve::Progress(double running_seconds) const {
     p.walk_text = WalkText();
     p.variance = PooledVerdict();
     p.elapsed_seconds = running_seconds;
+    if (const ElementMesh* e = solver_->elements()) {
+        p.elements = e->size();
+        p.leaves = e->num_leaves();
+        p.refinement_passes = uint32_t(e->passes().size() - 1);
+    }
     p.eta_seconds = EtaSeconds(running_seconds);
     return p;
 }

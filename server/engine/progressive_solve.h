@@ -163,6 +163,9 @@ class ProgressiveSolve {
 
     SolveProgress Progress(double running_seconds) const;
     std::vector<PatchResult> Results() const { return solver_->Results(); }
+    // Adaptive elements: B on every element (ElementMesh::Results); empty otherwise.
+    std::vector<PatchResult> ElementResults() const;
+    const ElementMesh* elements() const { return solver_->elements(); }
     // Notices since the last call, in order.
     std::vector<SolveNotice> TakeNotices();
     // Waits for every epoch's variance verdict (for a final summary); returns early,
@@ -218,6 +221,7 @@ class ProgressiveSolve {
     uint64_t fixed_batch_ = 0;  // options.batch_paths, grown by batch_growth
     double overhead_seconds_ = 0;
     uint64_t batch_index_ = 0;
+    uint64_t next_refinement_ = 0;  // adaptive elements: the next pass's path count
     double latest_error_ = 0;  // RelativeError() after the latest batch
     std::vector<Epoch> epochs_;
     std::vector<SolveNotice> notices_;

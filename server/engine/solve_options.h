@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "engine/elements.h"
 #include "engine/survival.h"
 #include "engine/walk.h"
 
@@ -38,6 +39,9 @@ struct SolveOptions {
     // With batch_paths: each batch this many times the one before (> 1), as convergence
     // charts want samples spread evenly over log time; 0 = every batch batch_paths.
     double batch_growth = 0;
+    // Adaptive elements (elements.h): shooting with continuous transitions only. Without
+    // a target error of its own, refinement aims at the stopping rule's.
+    AdaptiveOptions adaptive;
     // Threads the solve's side computations (the variance check's sparse F and radii) may
     // use beside its walks; 0 = all.
     int threads = 0;
@@ -76,6 +80,9 @@ struct SolveProgress {
     WalkOptions walk;           // the walk in force (start_patches left empty)
     std::string walk_text;      // e.g. "gathering, uniform starts, discrete transitions"
     VarianceVerdict variance;
+    // Adaptive elements: elements made, leaves now, refinement passes made.
+    size_t elements = 0, leaves = 0;
+    uint32_t refinement_passes = 0;
     double elapsed_seconds = 0;  // running time
     double eta_seconds = -1;     // to the first stopping rule that will hold; -1 unknown
     // Every ray cast, the walk's and the shadow rays.

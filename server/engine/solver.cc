@@ -2,21 +2,34 @@
 
 #include <cmath>
 
+#include "engine/error.h"
+
 namespace rad {
 
 Solver::Solver(const Scene& scene, const RayCaster& caster, const WalkOptions& options,
-               SurvivalPolicy policy)
+               SurvivalPolicy policy, const AdaptiveOptions& adaptive)
     : scene_(scene),
       caster_(caster),
+      elements_(adaptive.enabled ? std::make_unique<ElementMesh>(scene, adaptive) : nullptr),
       walker_(std::make_unique<Walker>(scene, caster, options)),
       policy_(std::move(policy)),
-      acc_(scene.num_patches()) {
+      acc_(elements_ ? elements_->num_slots() : scene.num_patches()) {
     walker_->SetPolicy(policy_);
+    walker_->SetElements(elements_.get());
+}
+
+size_t Solver::Refine() {
+    if (!elements_) return 0;
+    if (next_path_ % kBlockPaths != 0 || acc_.has_open_block()) {
+        throw Error(ErrorCode::kInternal, "solver: refinement inside a block");
+    }
+    return elements_->Refine(&acc_, paths_done_);
 }
 
 void Solver::SetWalkOptions(const WalkOptions& options) {
     auto walker = std::make_unique<Walker>(scene_, caster_, options);
     walker->SetPolicy(policy_);
+    walker->SetElements(elements_.get());
     if (walker->quasi_random() != walker_->quasi_random() && next_path_ % kBlockPaths != 0) {
         acc_.CloseOpenBlock();
         next_path_ = (next_path_ / kBlockPaths + 1) * kBlockPaths;
@@ -26,6 +39,11 @@ void Solver::SetWalkOptions(const WalkOptions& options) {
 
 std::vector<RgbD> Solver::ReflectedEstimate() const {
     std::vector<RgbD> b(scene_.num_patches());
+    if (elements_) {
+        const std::vector<PatchResult> r = elements_->PatchResults(acc_);
+        for (size_t i = 0; i < b.size(); ++i) b[i] = r[i].radiosity - RgbD(scene_.emission(i));
+        return b;
+    }
     for (size_t i = 0; i < b.size(); ++i) b[i] = acc_.Estimate(i).mean;
     return b;
 }
@@ -45,11 +63,13 @@ void Solver::SetPolicy(SurvivalPolicy policy) {
 }
 
 PatchResult Solver::Result(size_t i) const {
+    if (elements_) return elements_->PatchResults(acc_)[i];
     PatchEstimate e = acc_.Estimate(i);
     return {RgbD(scene_.emission(i)) + e.mean, e.variance};
 }
 
 std::vector<PatchResult> Solver::Results() const {
+    if (elements_) return elements_->PatchResults(acc_);
     std::vector<PatchResult> out(scene_.num_patches());
     for (size_t i = 0; i < out.size(); ++i) out[i] = Result(i);
     return out;

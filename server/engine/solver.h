@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "engine/accumulator.h"
+#include "engine/elements.h"
 #include "engine/patch_result.h"
 #include "engine/ray_caster.h"
 #include "engine/scene.h"
@@ -22,8 +23,11 @@ namespace rad {
 
 class Solver {
   public:
+    // With `adaptive` enabled, shooting paths score on adaptive elements (elements.h)
+    // and the accumulator holds the elements' slots; the results per patch are then the
+    // area-weighted means of their elements.
     Solver(const Scene& scene, const RayCaster& caster, const WalkOptions& options,
-           SurvivalPolicy policy);
+           SurvivalPolicy policy, const AdaptiveOptions& adaptive = {});
 
     // Plays the next `paths` paths (path indices continue from the previous batch).
     // Returns the number played, fewer only if `stop` was requested.
@@ -43,6 +47,11 @@ class Solver {
 
     const Scene& scene() const { return scene_; }
     const Walker& walker() const { return *walker_; }
+    // The adaptive elements, or null.
+    const ElementMesh* elements() const { return elements_.get(); }
+    // A refinement pass of the elements at the paths played (which must end a block);
+    // returns the splits made.
+    size_t Refine();
     const Accumulator& accumulator() const { return acc_; }
     const WalkStats& stats() const { return stats_; }
     uint64_t paths_done() const { return paths_done_; }
@@ -55,6 +64,7 @@ class Solver {
   private:
     const Scene& scene_;
     const RayCaster& caster_;
+    std::unique_ptr<ElementMesh> elements_;
     std::unique_ptr<Walker> walker_;
     SurvivalPolicy policy_;
     Accumulator acc_;

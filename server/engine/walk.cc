@@ -12,6 +12,7 @@
 #include <mutex>
 #include <span>
 
+#include "engine/elements.h"
 #include "engine/error.h"
 #include "engine/rng.h"
 #include "engine/sampling.h"
@@ -350,6 +351,15 @@ void Walker::SetPolicy(const SurvivalPolicy& policy) {
     max_length_ = policy.max_length;
 }
 
+void Walker::SetElements(const ElementMesh* elements) {
+    if (elements && (options_.estimator != Estimator::kShooting ||
+                     options_.transition != Transition::kContinuous)) {
+        throw Error(ErrorCode::kInvalidArgument,
+                    "adaptive elements need shooting with continuous transitions");
+    }
+    elements_ = elements;
+}
+
 uint64_t Walker::starts_per_sweep(size_t patch) const {
     return sweep_offsets_.empty() ? 0 : sweep_offsets_[patch + 1] - sweep_offsets_[patch];
 }
@@ -377,6 +387,9 @@ struct WalkContext {
     uint32_t max_length;
     float offset;
     const SobolMatrix& sobol;
+    // Adaptive elements (shooting): hits score to the leaf and quadrant they land in.
+    const ElementMesh* elements;
+    size_t score_slots;  // patches, or the elements' slots
 };
 
 
@@ -439,7 +452,7 @@ class ChunkPlayer {
             }
             out_->replicate = int(r);
         }
-        scratch_.slots.Begin(ctx_.scene.num_patches());
+        scratch_.slots.Begin(ctx_.score_slots);
         if constexpr (kLanes > 1) {
             scratch_.scores.clear();
             scratch_.outcomes.resize(c1 - c0);
@@ -666,8 +679,19 @@ class ChunkPlayer {
         }
         const WalkTriangle& p = ctx_.records[hit.triangle];
         if constexpr (kShooting) {
-            scratch_.lane_scores[k].Add(ctx_.triangle_patch[hit.triangle],
-                                        lane.w * RgbD(p.score_factor));
+            const uint32_t patch = ctx_.triangle_patch[hit.triangle];
+            if (ctx_.elements != nullptr) {
+                // The power the hit leaves, w R, to its leaf and the leaf's quadrant;
+                // the elements divide by their areas (elements.h).
+                const Vec3 x = lane.ray.origin + lane.ray.direction * hit.t;
+                const ElementHit e = ctx_.elements->Locate(patch, x);
+                const RgbD power = lane.w * RgbD(ctx_.scene.reflectance(patch));
+                scratch_.lane_scores[k].Add(ElementMesh::OwnSlot(e.leaf), power);
+                scratch_.lane_scores[k].Add(ElementMesh::QuadrantSlot(e.leaf, e.quadrant),
+                                            power);
+            } else {
+                scratch_.lane_scores[k].Add(patch, lane.w * RgbD(p.score_factor));
+            }
         } else if constexpr (kLight) {
             // On an emitter the ray's score shares the emission with the light samples:
             // its balance-heuristic weight (README.md, "Gathering with light sampling").
@@ -803,7 +827,8 @@ class ChunkPlayer {
 uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats* stats,
                      std::stop_token stop,
                      const std::function<void(uint64_t)>& on_chunk) {
-    if (acc->size() != scene_.num_patches()) {
+    const size_t score_slots = elements_ ? elements_->num_slots() : scene_.num_patches();
+    if (acc->size() != score_slots) {
         throw Error(ErrorCode::kInternal,
                     "walker: the accumulator does not fit the scene");
     }
@@ -825,7 +850,9 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
                           options_.seed,
                           max_length_,
                           scene_.ray_offset(),
-                          Sobol()};
+                          Sobol(),
+                          elements_,
+                          score_slots};
 
     auto play_chunk = [&](uint64_t c0, uint64_t c1) {
         FlushDenormals ftz;
@@ -843,7 +870,7 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
         // are not touched until that chunk is merged, so reading them here is safe.
         const Accumulator* init = c0 % kChunkPaths != 0 ? acc : nullptr;
         ChunkScratch& scratch = impl.scratch.local();
-        for (PathScores& s : scratch.lane_scores) s.Resize(scene_.num_patches());
+        for (PathScores& s : scratch.lane_scores) s.Resize(score_slots);
         result->replicate = -1;
         auto play = [&]<bool kShooting, Transition kTransition, bool kQmc = false,
                         bool kLight = false>() {

@@ -50,6 +50,8 @@
 
 namespace rad {
 
+class ElementMesh;
+
 struct WalkStats {
     uint64_t paths = 0;
     uint64_t rays = 0;         // rays of the walk (one per step)
@@ -94,6 +96,10 @@ class Walker {
 
     // Sets the survival policy for the following runs (it must fit the scene).
     void SetPolicy(const SurvivalPolicy& policy);
+    // Shooting on adaptive elements (elements.h): hits score to `elements`' slots, which
+    // the accumulator must then have, instead of to the patches; null = patches. The mesh
+    // may be refined between runs, never during one.
+    void SetElements(const ElementMesh* elements);
 
     // Plays paths [first, first + count), adding to `acc` and `stats`. Returns the number
     // of paths played, always a prefix of the range: all of them, unless `stop` was
@@ -115,6 +121,7 @@ class Walker {
     int lanes_ = 1;                        // paths in flight per thread
     bool quasi_random_ = false;
     std::vector<uint64_t> sweep_offsets_;  // gathering: prefix sums of starts per sweep
+    const ElementMesh* elements_ = nullptr;
     std::unique_ptr<Impl> impl_;
 };
 

@@ -1,0 +1,667 @@
+#include "engine/elements.h"
+
+#include <algorithm>
+#include <cmath>
+#include <compare>
+#include <map>
+#include <tuple>
+
+#include "engine/error.h"
+
+namespace rad {
+
+namespace {
+
+using Point2 = std::array<double, 2>;
+
+constexpr double kLatticeUnits = double(uint32_t(1) << kLatticeBits);
+// A quadrant whose clipped area is below this share of its cell is treated as outside
+// the patch: only a rounding error can put a hit there.
+constexpr double kEmptyShare = 1e-9;
+
+double Cross2(const Point2& a, const Point2& b) { return a[0] * b[1] - a[1] * b[0]; }
+
+double PolygonArea(const std::vector<Point2>& p) {
+    double a = 0;
+    for (size_t k = 0; k < p.size(); ++k) a += Cross2(p[k], p[(k + 1) % p.size()]);
+    return 0.5 * a;
+}
+
+// Sutherland-Hodgman: the part of convex polygon `p` where coordinate `axis` is >= `at`
+// (`keep_above`) or <= it.
+std::vector<Point2> ClipAxis(const std::vector<Point2>& p, int axis, double at,
+                             bool keep_above) {
+    std::vector<Point2> out;
+    if (p.empty()) return out;
+    auto inside = [&](const Point2& q) { return keep_above ? q[axis] >= at : q[axis] <= at; };
+    for (size_t k = 0; k < p.size(); ++k) {
+        const Point2& a = p[k];
+        const Point2& b = p[(k + 1) % p.size()];
+        const bool ia = inside(a), ib = inside(b);
+        if (ia) out.push_back(a);
+        if (ia != ib) {
+            const double t = (at - a[axis]) / (b[axis] - a[axis]);
+            Point2 c;
+            c[axis] = at;
+            c[1 - axis] = a[1 - axis] + t * (b[1 - axis] - a[1 - axis]);
+            out.push_back(c);
+        }
+    }
+    return out;
+}
+
+// The chi-square quantiles at 1 - 1e-3 for 1, 2 and 3 degrees of freedom: a leaf whose
+// quadrants' means are equal splits with probability 1e-3 at a pass.
+constexpr std::array<double, 4> kChiSquare999{0, 10.828, 13.816, 16.266};
+
+}  // namespace
+
+ElementMesh::ElementMesh(const Scene& scene, const AdaptiveOptions& options)
+    : scene_(scene), options_(options) {
+    if (!(options.min_edge >= 0) || !std::isfinite(options.min_edge)) {
+        ThrowInvalid("adaptive elements: the smallest element edge must be >= 0");
+    }
+    if (!(options.initial_edge >= 0) || !std::isfinite(options.initial_edge)) {
+        ThrowInvalid("adaptive elements: the initial element edge must be >= 0");
+    }
+    if (!(options.target_error >= 0) || !std::isfinite(options.target_error)) {
+        ThrowInvalid("adaptive elements: the target error must be >= 0");
+    }
+    if (options.max_elements == 0) {
+        ThrowInvalid("adaptive elements: the element budget must be at least 1");
+    }
+    if (options.first_pass_paths == 0 || options.first_pass_paths % kBlockPaths != 0) {
+        ThrowInvalid("adaptive elements: the first refinement pass must be a positive "
+                     "multiple of " + std::to_string(kBlockPaths) + " paths");
+    }
+    min_edge_ = options.min_edge > 0 ? options.min_edge : scene.diagonal() / 256.0;
+    const auto& vertices = scene.vertices();
+    frames_.resize(scene.num_patches());
+    for (uint32_t p = 0; p < scene.num_patches(); ++p) {
+        const Patch& patch = scene.patch(p);
+        std::vector<Vec3> poly(vertices.begin() + patch.first_vertex,
+                               vertices.begin() + patch.first_vertex + patch.vertex_count);
+        // The frame of the smallest bounding rectangle: one of its sides lies along an
+        // edge of the (convex) polygon.
+        double best = INFINITY;
+        Frame f;
+        double umin = 0, vmin = 0, umax = 0, vmax = 0;
+        for (size_t k = 0; k < poly.size(); ++k) {
+            Vec3 edge = poly[(k + 1) % poly.size()] - poly[k];
+            if (Length(edge) <= 0) continue;
+            const Vec3 au = Normalize(edge);
+            const Vec3 av = Normalize(Cross(patch.normal, au));
+            double u0 = INFINITY, u1 = -INFINITY, v0 = INFINITY, v1 = -INFINITY;
+            for (const Vec3& q : poly) {
+                const double u = Dot(q - poly[0], au), v = Dot(q - poly[0], av);
+                u0 = std::min(u0, u), u1 = std::max(u1, u);
+                v0 = std::min(v0, v), v1 = std::max(v1, v);
+            }
+            const double a = (u1 - u0) * (v1 - v0);
+            if (a < best * (1 - 1e-9)) {
+                best = a;
+                f.axis_u = au, f.axis_v = av;
+                umin = u0, umax = u1, vmin = v0, vmax = v1;
+            }
+        }
+        const double w = std::max(umax - umin, 1e-30), h = std::max(vmax - vmin, 1e-30);
+        f.origin = poly[0] + f.axis_u * float(umin) + f.axis_v * float(vmin);
+        const double h0 = options.initial_edge > 0 ? options.initial_edge : std::min(w, h);
+        f.nx = uint32_t(std::max(1.0, std::ceil(w / h0 - 1e-9)));
+        f.ny = uint32_t(std::max(1.0, std::ceil(h / h0 - 1e-9)));
+        if (f.nx > 4096 || f.ny > 4096 || size_t(f.nx) * f.ny > (size_t(1) << 22)) {
+            ThrowInvalid("adaptive elements: initial edge " + std::to_string(h0) +
+                         " would make " + std::to_string(size_t(f.nx) * f.ny) +
+                         " top cells on patch " + std::to_string(p) +
+                         "; use a larger initial edge");
+        }
+        f.cell_u = w / f.nx, f.cell_v = h / f.ny;
+        f.scale_u = float(kLatticeUnits / f.cell_u);
+        f.scale_v = float(kLatticeUnits / f.cell_v);
+        for (const Vec3& q : poly) {
+            const Vec3 d = q - f.origin;
+            f.outline.push_back({double(Dot(d, f.axis_u)) * kLatticeUnits / f.cell_u,
+                                 double(Dot(d, f.axis_v)) * kLatticeUnits / f.cell_v});
+        }
+        if (PolygonArea(f.outline) < 0) std::reverse(f.outline.begin(), f.outline.end());
+        f.first_top = uint32_t(top_.size());
+        frames_[p] = std::move(f);
+        const Frame& fr = frames_[p];
+        for (uint32_t cy = 0; cy < fr.ny; ++cy) {
+            for (uint32_t cx = 0; cx < fr.nx; ++cx) {
+                top_.push_back(AddElement(p, Element::kNone, 0, cx << kLatticeBits,
+                                          cy << kLatticeBits, 0));
+            }
+        }
+        // A top cell outside the patch (a rounding error's only destination) aliases the
+        // nearest one inside it.
+        for (uint32_t cy = 0; cy < fr.ny; ++cy) {
+            for (uint32_t cx = 0; cx < fr.nx; ++cx) {
+                const uint32_t e = top_[fr.first_top + cy * fr.nx + cx];
+                if (!elements_[e].empty()) continue;
+                double best_d = INFINITY;
+                for (uint32_t k = 0; k < fr.nx * fr.ny; ++k) {
+                    const uint32_t o = top_[fr.first_top + k];
+                    if (elements_[o].empty()) continue;
+                    const double dx = double(k % fr.nx) - cx, dy = double(k / fr.nx) - cy;
+                    if (dx * dx + dy * dy < best_d) {
+                        best_d = dx * dx + dy * dy;
+                        nodes_[e].alias = o;
+                    }
+                }
+            }
+        }
+    }
+    for (const Element& e : elements_) num_leaves_ += !e.empty();
+    if (num_leaves_ > options.max_elements) {
+        ThrowInvalid("adaptive elements: the scene starts with " +
+                     std::to_string(num_leaves_) + " elements, more than the budget of " +
+                     std::to_string(options.max_elements) +
+                     " (raise --max-patches or the initial edge)");
+    }
+}
+
+std::vector<Point2> ElementMesh::ClippedCell(uint32_t patch, uint32_t level, uint32_t i0,
+                                             uint32_t j0) const {
+    const double s = double(uint32_t(1) << (kLatticeBits - level));
+    std::vector<Point2> p = frames_[patch].outline;
+    p = ClipAxis(p, 0, double(i0), true);
+    p = ClipAxis(p, 0, double(i0) + s, false);
+    p = ClipAxis(p, 1, double(j0), true);
+    p = ClipAxis(p, 1, double(j0) + s, false);
+    return p;
+}
+
+double ElementMesh::ClippedArea(uint32_t patch, uint32_t level, uint32_t i0,
+                                uint32_t j0) const {
+    const Frame& f = frames_[patch];
+    const double lattice_area = PolygonArea(ClippedCell(patch, level, i0, j0));
+    return std::max(0.0, lattice_area) * (f.cell_u / kLatticeUnits) *
+           (f.cell_v / kLatticeUnits);
+}
+
+uint32_t ElementMesh::AddElement(uint32_t patch, uint32_t parent, uint32_t level,
+                                 uint32_t i0, uint32_t j0, uint32_t pass) {
+    Element e;
+    e.patch = patch, e.parent = parent, e.level = level, e.i0 = i0, e.j0 = j0;
+    e.pass = pass;
+    const Frame& f = frames_[patch];
+    const double cell_area = f.cell_u * f.cell_v / double(uint64_t(1) << (2 * level));
+    if (parent == Element::kNone) {
+        e.area = ClippedArea(patch, level, i0, j0);
+        if (e.area < kEmptyShare * cell_area) e.area = 0;
+    } else {
+        const Element& p = elements_[parent];
+        const uint32_t q = ((i0 - p.i0) != 0 ? 1 : 0) | ((j0 - p.j0) != 0 ? 2 : 0);
+        e.area = p.quadrant_area[q];
+    }
+    Node node;
+    node.alias = uint32_t(elements_.size());
+    if (e.area > 0 && level + 1 <= kLatticeBits - 1) {
+        const uint32_t half = e.side() / 2;
+        double largest = -1;
+        uint8_t largest_q = 0;
+        for (uint32_t q = 0; q < 4; ++q) {
+            e.quadrant_area[q] = ClippedArea(patch, level + 1, i0 + (q & 1) * half,
+                                             j0 + (q >> 1) * half);
+            if (e.quadrant_area[q] > largest) largest = e.quadrant_area[q], largest_q = uint8_t(q);
+        }
+        // Empty quadrants give their (rounding-sized) area and their hits to the largest
+        // one, so that the quadrants' areas still add up to the element's.
+        double empty_area = 0;
+        for (uint32_t q = 0; q < 4; ++q) {
+            if (e.quadrant_area[q] < kEmptyShare * cell_area / 4) {
+                empty_area += e.quadrant_area[q];
+                e.quadrant_area[q] = 0;
+                node.quadrant_alias[q] = largest_q;
+            }
+        }
+        e.quadrant_area[largest_q] += empty_area;
+        // The element's area is its quadrants' sum, so that a split conserves it.
+        if (parent == Element::kNone) {
+            e.area = e.quadrant_area[0] + e.quadrant_area[1] + e.quadrant_area[2] +
+                     e.quadrant_area[3];
+        }
+    }
+    elements_.push_back(e);
+    nodes_.push_back(node);
+    return node.alias;
+}
+
+std::vector<uint32_t> ElementMesh::Leaves() const {
+    std::vector<uint32_t> out;
+    out.reserve(num_leaves_);
+    for (uint32_t e = 0; e < elements_.size(); ++e) {
+        if (elements_[e].leaf() && !elements_[e].empty()) out.push_back(e);
+    }
+    return out;
+}
+
+PatchEstimate ElementMesh::Estimate(const Accumulator& acc, uint32_t e) const {
+    const Element& el = elements_[e];
+    const uint32_t born = el.parent == Element::kNone ? 0 : elements_[el.parent].pass;
+    PatchEstimate pe = acc.Estimate(OwnSlot(e), pass_marks_[born]);
+    if (el.area <= 0) return PatchEstimate{};
+    pe.mean = pe.mean / el.area;
+    pe.variance = pe.variance / (el.area * el.area);
+    return pe;
+}
+
+PatchEstimate ElementMesh::QuadrantEstimate(const Accumulator& acc, uint32_t e,
+                                            uint32_t q) const {
+    const Element& el = elements_[e];
+    PatchEstimate pe = acc.Estimate(QuadrantSlot(e, q), pass_marks_[el.pass]);
+    const double a = el.quadrant_area[q];
+    if (a <= 0) return PatchEstimate{};
+    pe.mean = pe.mean / a;
+    pe.variance = pe.variance / (a * a);
+    return pe;
+}
+
+std::vector<PatchResult> ElementMesh::Results(const Accumulator& acc) const {
+    std::vector<PatchResult> out(elements_.size());
+    // Children come after their parent: inner elements are summed from the back.
+    for (size_t k = elements_.size(); k-- > 0;) {
+        const Element& el = elements_[k];
+        const RgbD e(scene_.emission(el.patch));
+        if (el.empty()) {
+            out[k] = {e, RgbD()};
+        } else if (el.leaf()) {
+            const PatchEstimate pe = Estimate(acc, uint32_t(k));
+            out[k] = {e + pe.mean, pe.variance};
+        } else {
+            RgbD b, var;
+            for (uint32_t q = 0; q < 4; ++q) {
+                const Element& c = elements_[el.first_child + q];
+                if (c.empty()) continue;
+                const double share = c.area / el.area;
+                b += out[el.first_child + q].radiosity * share;
+                var += out[el.first_child + q].variance * (share * share);
+            }
+            out[k] = {b, var};
+        }
+    }
+    return out;
+}
+
+std::vector<PatchResult> ElementMesh::PatchResults(const Accumulator& acc) const {
+    const std::vector<PatchResult> all = Results(acc);
+    std::vector<PatchResult> out(scene_.num_patches());
+    for (uint32_t p = 0; p < scene_.num_patches(); ++p) {
+        const Frame& f = frames_[p];
+        RgbD b, var;
+        double area = 0;
+        for (uint32_t k = 0; k < f.nx * f.ny; ++k) {
+            const uint32_t e = top_[f.first_top + k];
+            const double a = elements_[e].area;
+            if (a <= 0) continue;
+            area += a;
+            b += all[e].radiosity * a;
+            var += all[e].variance * (a * a);
+        }
+        if (area > 0) out[p] = {b / area, var / (area * area)};
+        else out[p] = {RgbD(scene_.emission(p)), RgbD()};
+    }
+    return out;
+}
+
+double ElementMesh::RelativeError(const Accumulator& acc,
+                                  std::span<const uint32_t> patches) const {
+    std::vector<char> in(scene_.num_patches(), 0);
+    for (uint32_t p : patches) in[p] = 1;
+    double num = 0, den = 0;
+    for (uint32_t e = 0; e < elements_.size(); ++e) {
+        const Element& el = elements_[e];
+        if (!el.leaf() || el.empty() || !in[el.patch]) continue;
+        const PatchEstimate pe = Estimate(acc, e);
+        const RgbD b = RgbD(scene_.emission(el.patch)) + pe.mean;
+        num += el.area * pe.variance.Sum();
+        den += el.area * (b * b).Sum();
+    }
+    return den > 0 ? std::sqrt(num / den) : 0;
+}
+
+double ElementMesh::MinEdgeLattice(uint32_t patch) const {
+    const Frame& f = frames_[patch];
+    return min_edge_ / std::max(f.cell_u, f.cell_v) * kLatticeUnits;
+}
+
+void ElementMesh::Split(uint32_t e, uint32_t pass) {
+    const Element parent = elements_[e];
+    const uint32_t half = parent.side() / 2;
+    const uint32_t first = uint32_t(elements_.size());
+    for (uint32_t q = 0; q < 4; ++q) {
+        AddElement(parent.patch, e, parent.level + 1, parent.i0 + (q & 1) * half,
+                   parent.j0 + (q >> 1) * half, pass);
+    }
+    // An empty child (outside the patch) sends what lands in it to its largest sibling.
+    for (uint32_t q = 0; q < 4; ++q) {
+        nodes_[first + q].alias = first + nodes_[e].quadrant_alias[q];
+        num_leaves_ += !elements_[first + q].empty();
+    }
+    --num_leaves_;
+    elements_[e].first_child = first;
+    nodes_[e].first_child = first;
+}
+
+size_t ElementMesh::Refine(Accumulator* acc, uint64_t paths) {
+    if (acc->has_open_block()) {
+        throw Error(ErrorCode::kInternal, "elements: refined with a block open");
+    }
+    const uint32_t pass = uint32_t(pass_paths_.size());
+    struct Candidate {
+        double gain;
+        uint32_t element;
+    };
+    std::vector<Candidate> candidates;
+    // The target's share of squared error per unit area: (t / 2)^2 sum A |B|^2 / A_T.
+    double budget_density = 0;
+    if (options_.target_error > 0) {
+        double energy = 0;
+        for (uint32_t e = 0; e < elements_.size(); ++e) {
+            const Element& el = elements_[e];
+            if (!el.leaf() || el.empty()) continue;
+            const PatchEstimate pe = Estimate(*acc, e);
+            const RgbD b = RgbD(scene_.emission(el.patch)) + pe.mean;
+            energy += el.area * (b * b).Sum();
+        }
+        const double t = options_.target_error / 2;
+        budget_density = t * t * energy / scene_.total_area();
+    }
+    for (uint32_t e = 0; e < elements_.size(); ++e) {
+        const Element& el = elements_[e];
+        if (!el.leaf() || el.empty()) continue;
+        const bool can_split = el.level + 1 <= kLatticeBits - 1 &&
+                               double(el.side() / 2) >= MinEdgeLattice(el.patch);
+        if (options_.split_all) {
+            if (can_split) candidates.push_back({1, e});
+            continue;
+        }
+        // The quadrants' means of b, their standard errors, and the chi-square statistic
+        // of their differences from the quadrants' area-weighted mean (the channels
+        // summed, as one luminance-like value).
+        std::array<PatchEstimate, 4> qe;
+        std::array<double, 4> share{};
+        int nonempty = 0;
+        for (uint32_t q = 0; q < 4; ++q) {
+            if (el.quadrant_area[q] <= 0) continue;
+            qe[q] = QuadrantEstimate(*acc, e, q);
+            share[q] = el.quadrant_area[q] / el.area;
+            ++nonempty;
+        }
+        if (nonempty < 2 || qe[nodes_[e].quadrant_alias[0]].paths < 2 * kBlockPaths) {
+            continue;
+        }
+        // A quadrant's variance is floored at the element's own, scaled to its area (a
+        // quadrant without hits yet has a sample variance of 0, not a known mean).
+        const PatchEstimate own = Estimate(*acc, e);
+        RgbD mean_all;
+        for (uint32_t q = 0; q < 4; ++q) mean_all += qe[q].mean * share[q];
+        std::array<RgbD, 4> var{};
+        for (uint32_t q = 0; q < 4; ++q) {
+            if (share[q] <= 0) continue;
+            for (int c = 0; c < 3; ++c) {
+                var[q][c] = std::max(qe[q].variance[c], own.variance[c] / share[q]);
+            }
+        }
+        double chi = 0, gain = 0;
+        for (uint32_t q = 0; q < 4; ++q) {
+            if (share[q] <= 0) continue;
+            // Var(m_q - mean_all) for independent quadrant means.
+            RgbD v = var[q] * (1 - 2 * share[q]);
+            for (uint32_t k = 0; k < 4; ++k) v += var[k] * (share[k] * share[k]);
+            const RgbD d = qe[q].mean - mean_all;
+            // The channels' means come from the same paths and are correlated: the
+            // variance of their sum is bounded by (sum of the standard errors)^2.
+            const double sd = std::sqrt(v[0]) + std::sqrt(v[1]) + std::sqrt(v[2]);
+            const double vy = sd * sd;
+            if (vy > 0) chi += d.Sum() * d.Sum() / vy;
+            gain += share[q] * ((d * d).Sum() - v.Sum());
+        }
+        gain *= el.area;
+        if (chi <= kChiSquare999[size_t(nonempty - 1)] || gain <= 0) continue;
+        if (!can_split) {
+            elements_[e].discontinuous = true;
+            continue;
+        }
+        if (gain <= budget_density * el.area) continue;
+        candidates.push_back({gain, e});
+    }
+    std::stable_sort(candidates.begin(), candidates.end(),
+                     [](const Candidate& a, const Candidate& b) { return a.gain > b.gain; });
+    size_t splits = 0;
+    for (const Candidate& c : candidates) {
+        const Element& el = elements_[c.element];
+        int nonempty = 0;
+        for (double a : el.quadrant_area) nonempty += a > 0;
+        if (num_leaves_ + size_t(nonempty) - 1 > options_.max_elements) continue;
+        Split(c.element, pass);
+        ++splits;
+    }
+    pass_paths_.push_back(paths);
+    pass_marks_.push_back(acc->Mark());
+    if (splits == 0) return 0;
+    // The new elements' slots, and the children's sums from their parents' quadrants.
+    acc->Grow(num_slots());
+    for (const Candidate& c : candidates) {
+        const Element& el = elements_[c.element];
+        if (el.leaf()) continue;
+        for (uint32_t q = 0; q < 4; ++q) {
+            if (elements_[el.first_child + q].empty()) continue;
+            acc->CopySums(QuadrantSlot(c.element, q), OwnSlot(el.first_child + q));
+        }
+    }
+    return splits;
+}
+
+Vec3 ElementMesh::LatticePoint(uint32_t patch, double i, double j) const {
+    const Frame& f = frames_[patch];
+    return f.origin + f.axis_u * float(i / kLatticeUnits * f.cell_u) +
+           f.axis_v * float(j / kLatticeUnits * f.cell_v);
+}
+
+std::vector<Vec3> ElementMesh::Polygon(uint32_t e) const {
+    const Element& el = elements_[e];
+    std::vector<Vec3> out;
+    for (const Point2& p : ClippedCell(el.patch, el.level, el.i0, el.j0)) {
+        out.push_back(LatticePoint(el.patch, p[0], p[1]));
+    }
+    return out;
+}
+
+namespace {
+
+struct VertexKey {
+    uint32_t patch, i, j;
+    auto operator<=>(const VertexKey&) const = default;
+};
+
+struct VertexValue {
+    RgbD weighted;  // sum of A B of the leaves around it
+    double area = 0;
+    bool anchored = false;  // set from a larger leaf's edge
+    RgbD anchored_value;
+    RgbD value() const {
+        if (anchored) return anchored_value;
+        return area > 0 ? weighted / area : RgbD();
+    }
+};
+
+}  // namespace
+
+SmoothField ElementMesh::Smooth(const std::vector<PatchResult>& results) const {
+    SmoothField field;
+    field.corners.resize(elements_.size());
+    std::map<VertexKey, VertexValue> vertices;
+    auto corner_key = [&](const Element& el, uint32_t c) {
+        return VertexKey{el.patch, el.i0 + (c & 1) * el.side(),
+                         el.j0 + (c >> 1) * el.side()};
+    };
+    std::vector<uint32_t> leaves = Leaves();
+    for (uint32_t e : leaves) {
+        const Element& el = elements_[e];
+        if (el.discontinuous) continue;
+        for (uint32_t c = 0; c < 4; ++c) {
+            VertexValue& v = vertices[corner_key(el, c)];
+            v.weighted += results[e].radiosity * el.area;
+            v.area += el.area;
+        }
+    }
+    // Larger leaves first: a vertex inside a larger leaf's edge takes that edge's linear
+    // value, and its own ends are final by then (they can only hang on larger leaves).
+    std::stable_sort(leaves.begin(), leaves.end(), [&](uint32_t a, uint32_t b) {
+        return elements_[a].level < elements_[b].level;
+    });
+    for (uint32_t e : leaves) {
+        const Element& el = elements_[e];
+        if (el.discontinuous) continue;
+        std::array<RgbD, 4> ends;
+        for (uint32_t c = 0; c < 4; ++c) ends[c] = vertices[corner_key(el, c)].value();
+        const uint32_t s = el.side();
+        // The four edges: (corner a, corner b, axis along, fixed coordinate outside).
+        const std::array<std::tuple<uint32_t, uint32_t, int>, 4> edges{
+            std::tuple{0u, 1u, 0}, std::tuple{2u, 3u, 0}, std::tuple{0u, 2u, 1},
+            std::tuple{1u, 3u, 1}};
+        for (const auto& [a, b, axis] : edges) {
+            const Frame& f = frames_[el.patch];
+            const uint64_t lim_along = uint64_t(axis == 0 ? f.nx : f.ny) << kLatticeBits;
+            const uint64_t lim_across = uint64_t(axis == 0 ? f.ny : f.nx) << kLatticeBits;
+            const uint32_t start = axis == 0 ? el.i0 : el.j0;
+            const uint32_t fixed = axis == 0 ? (a == 0 ? el.j0 : el.j0 + s)
+                                             : (a == 0 ? el.i0 : el.i0 + s);
+            // The lattice row just outside the edge.
+            const int64_t outside = (a == 0) ? int64_t(fixed) - 1 : int64_t(fixed);
+            if (outside < 0 || uint64_t(outside) >= lim_across) continue;
+            for (uint64_t t = start; t < uint64_t(start) + s && t < lim_along;) {
+                const uint32_t i = axis == 0 ? uint32_t(t) : uint32_t(outside);
+                const uint32_t j = axis == 0 ? uint32_t(outside) : uint32_t(t);
+                // The deepest element over (i, j), empty ones included.
+                uint32_t n = top_[f.first_top + (j >> kLatticeBits) * f.nx +
+                                  (i >> kLatticeBits)];
+                int shift = kLatticeBits - 1;
+                while (elements_[n].first_child != Element::kNone) {
+                    const uint32_t q = ((i >> shift) & 1) | (((j >> shift) & 1) << 1);
+                    n = elements_[n].first_child + q;
+                    --shift;
+                }
+                const Element& nb = elements_[n];
+                const uint64_t end = uint64_t(axis == 0 ? nb.i0 : nb.j0) + nb.side();
+                if (end < uint64_t(start) + s && !nb.empty() && nb.side() < s) {
+                    const double w = double(end - start) / s;
+                    const VertexKey key = axis == 0 ? VertexKey{el.patch, uint32_t(end), fixed}
+                                                    : VertexKey{el.patch, fixed, uint32_t(end)};
+                    VertexValue& v = vertices[key];
+                    v.anchored = true;
+                    v.anchored_value = ends[a] * (1 - w) + ends[b] * w;
+                }
+                t = end;
+            }
+        }
+    }
+    for (uint32_t e : leaves) {
+        const Element& el = elements_[e];
+        for (uint32_t c = 0; c < 4; ++c) {
+            field.corners[e][c] = el.discontinuous ? results[e].radiosity
+                                                   : vertices[corner_key(el, c)].value();
+        }
+    }
+    return field;
+}
+
+RgbD ElementMesh::EvaluateAt(const SmoothField& field, uint32_t leaf, double s,
+                             double t) const {
+    s = std::clamp(s, 0.0, 1.0), t = std::clamp(t, 0.0, 1.0);
+    const auto& c = field.corners[leaf];
+    return c[0] * ((1 - s) * (1 - t)) + c[1] * (s * (1 - t)) + c[2] * ((1 - s) * t) +
+           c[3] * (s * t);
+}
+
+RgbD ElementMesh::Evaluate(const SmoothField& field, uint32_t patch, const Vec3& x) const {
+    const Frame& f = frames_[patch];
+    const Vec3 d = x - f.origin;
+    const double i = std::clamp(double(Dot(d, f.axis_u)) * kLatticeUnits / f.cell_u, 0.0,
+                                double(uint64_t(f.nx) << kLatticeBits) - 1);
+    const double j = std::clamp(double(Dot(d, f.axis_v)) * kLatticeUnits / f.cell_v, 0.0,
+                                double(uint64_t(f.ny) << kLatticeBits) - 1);
+    const ElementHit h = LocateLattice(patch, uint32_t(i), uint32_t(j));
+    const Element& el = elements_[h.leaf];
+    return EvaluateAt(field, h.leaf, (i - el.i0) / el.side(), (j - el.j0) / el.side());
+}
+
+std::vector<ElementMesh::MeshFace> ElementMesh::LeafMesh(
+    const std::vector<PatchResult>& results, const SmoothField& field) const {
+    std::vector<MeshFace> out;
+    for (uint32_t e : Leaves()) {
+        const Element& el = elements_[e];
+        const double s = el.side();
+        std::vector<Point2> cell = ClippedCell(el.patch, el.level, el.i0, el.j0);
+        const Frame& f = frames_[el.patch];
+        const double full = s * s;
+        const bool whole = PolygonArea(cell) >= full * (1 - 1e-9);
+        if (whole) {
+            // The whole cell: its outline with the corners of smaller neighbours on its
+            // edges, so that the mesh has no T-junction gaps.
+            cell.clear();
+            const std::array<Point2, 4> corner{Point2{double(el.i0), double(el.j0)},
+                                               Point2{el.i0 + s, double(el.j0)},
+                                               Point2{el.i0 + s, el.j0 + s},
+                                               Point2{double(el.i0), el.j0 + s}};
+            for (int k = 0; k < 4; ++k) {
+                const Point2 a = corner[k], b = corner[(k + 1) % 4];
+                cell.push_back(a);
+                // Walk the lattice row just outside this edge, from a to b.
+                const int axis = a[1] == b[1] ? 0 : 1;
+                const double dir = b[axis] > a[axis] ? 1 : -1;
+                // Outside: below the bottom edge, right of the right edge, above the
+                // top, left of the left.
+                const double out_off = k == 0 ? -1 : k == 1 ? 0 : k == 2 ? 0 : -1;
+                const double fixed = a[1 - axis] + out_off;
+                const uint64_t lim_across =
+                    uint64_t(axis == 0 ? f.ny : f.nx) << kLatticeBits;
+                if (fixed < 0 || fixed >= double(lim_across)) continue;
+                std::vector<double> inner;
+                const double lo = std::min(a[axis], b[axis]), hi = std::max(a[axis], b[axis]);
+                for (double t = lo; t < hi;) {
+                    const uint32_t i = axis == 0 ? uint32_t(t) : uint32_t(fixed);
+                    const uint32_t j = axis == 0 ? uint32_t(fixed) : uint32_t(t);
+                    uint32_t n = top_[f.first_top + (j >> kLatticeBits) * f.nx +
+                                      (i >> kLatticeBits)];
+                    int shift = kLatticeBits - 1;
+                    while (elements_[n].first_child != Element::kNone) {
+                        const uint32_t q = ((i >> shift) & 1) | (((j >> shift) & 1) << 1);
+                        n = elements_[n].first_child + q;
+                        --shift;
+                    }
+                    const Element& nb = elements_[n];
+                    const double end = double(axis == 0 ? nb.i0 : nb.j0) + nb.side();
+                    if (end < hi && !nb.empty()) inner.push_back(end);
+                    t = end;
+                }
+                if (dir < 0) std::reverse(inner.begin(), inner.end());
+                for (double t : inner) {
+                    Point2 p = a;
+                    p[axis] = t;
+                    cell.push_back(p);
+                }
+            }
+        }
+        MeshFace face;
+        face.element = e;
+        face.radiosity = results[e].radiosity;
+        for (const Point2& p : cell) {
+            face.points.push_back(LatticePoint(el.patch, p[0], p[1]));
+            face.values.push_back(EvaluateAt(field, e, (p[0] - el.i0) / s, (p[1] - el.j0) / s));
+        }
+        out.push_back(std::move(face));
+    }
+    return out;
+}
+
+size_t ElementMesh::MemoryBytes() const {
+    size_t bytes = elements_.capacity() * sizeof(Element) + nodes_.capacity() * sizeof(Node) +
+                   top_.capacity() * sizeof(uint32_t) + frames_.capacity() * sizeof(Frame);
+    for (const Frame& f : frames_) bytes += f.outline.capacity() * sizeof(Point2);
+    return bytes;
+}
+
+}  // namespace rad

@@ -1,0 +1,27 @@
+// File: scene_grouping.h
+// Over-tessellated input solved at the resolution its lighting needs: neighbouring
+// coplanar faces of one material whose union is a convex polygon become one face (that
+// polygon). An adaptive solve runs on the grouped scene, so that both its rays (a few
+// large triangles instead of thousands) and its elements (refined only where the light
+// varies) ignore how finely the input was modelled.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "engine/scene.h"
+
+namespace rad {
+
+struct Grouping {
+    Scene scene;                      // one patch per group
+    std::vector<uint32_t> patch_group;  // per patch of the input: its patch in `scene`
+    size_t merged_faces = 0;          // input patches that joined a larger group
+};
+
+// Groups the patches of `scene` (each taken as a face; build it without subdivision).
+// Patches are neighbours when they share a vertex position; a group whose union is not
+// convex (within 1e-6 of its area) stays as its patches.
+Grouping GroupCoplanarPatches(const Scene& scene);
+
+}  // namespace rad
