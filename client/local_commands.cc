@@ -11,6 +11,7 @@
 
 #include "client/summary.h"
 #include "engine/bench.h"
+#include "engine/element_output.h"
 #include "engine/error.h"
 #include "engine/obj_loader.h"
 #include "engine/output.h"
@@ -18,6 +19,7 @@
 #include "engine/ray_caster.h"
 #include "engine/region.h"
 #include "engine/scene_analysis.h"
+#include "engine/scene_grouping.h"
 #include "engine/survival.h"
 
 namespace rad::cli {
@@ -49,7 +51,19 @@ void ShowNotices(rad::ProgressiveSolve& solve) {
 
 int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
     const auto t_start = Clock::now();
-    rad::Scene scene = LoadWithWarnings(a.scene, a.max_edge);
+    rad::Scene loaded = LoadWithWarnings(a.scene, a.max_edge);
+    // Adaptive elements work on the scene with coplanar neighbouring faces grouped, as
+    // the service does for an adaptive solve, so that both play the same paths.
+    std::optional<rad::Grouping> grouping;
+    if (a.adaptive) {
+        grouping.emplace(rad::GroupCoplanarPatches(loaded));
+        if (grouping->merged_faces > 0) {
+            std::cerr << "radiosity: note: adaptive elements: " << loaded.num_patches()
+                      << " patches grouped into " << grouping->scene.num_patches()
+                      << " (coplanar neighbours of one material)\n";
+        }
+    }
+    const rad::Scene& scene = grouping ? grouping->scene : loaded;
     auto caster = rad::MakeEmbreeRayCaster(scene);
     rad::SceneAnalysis analysis(scene, *caster);
     rad::ProgressiveSolve solve(scene, *caster, analysis, ToSolveOptions(a, &r));
@@ -86,9 +100,17 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
                  SceneLine{scene.name(), scene.num_patches(), scene.num_faces(),
                            scene.emitters().size()},
                  solve.Progress(wall), Seconds(t_start));
+    if (const rad::ElementMesh* mesh = solve.elements()) {
+        const auto results = solve.ElementResults();
+        if (!a.csv.empty()) rad::WriteElementCsvFile(a.csv, *mesh, results);
+        if (!a.png.empty()) rad::WriteElementPng(a.png, *caster, *mesh, results, a.flat);
+        if (!a.ply.empty()) rad::WriteElementPlyFile(a.ply, *mesh, results);
+        return 0;
+    }
     auto results = solve.Results();
     if (!a.csv.empty()) rad::WriteCsvFile(a.csv, scene, results);
     if (!a.png.empty()) rad::WritePng(a.png, scene, *caster, results);
+    if (!a.ply.empty()) rad::WritePlyFile(a.ply, scene, results);
     return 0;
 }
 

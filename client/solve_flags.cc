@@ -107,7 +107,8 @@ void AddSolveFlags(CLI::App* solve, SolveArgs* s, bool with_outputs) {
     solve->add_flag("--no-clamp", s->no_clamp,
                     "do not raise alpha to R^2 + eps (experiments)");
     solve->add_option("--transition", s->transition, "discrete or continuous")
-        ->check(CLI::IsMember({"discrete", "continuous"}));
+        ->check(CLI::IsMember({"discrete", "continuous"}))
+        ->each([s](const std::string&) { s->transition_given = true; });
     solve
         ->add_option("--sampler", s->sampler,
                      "random numbers of a path: random (independent streams), rqmc "
@@ -123,14 +124,34 @@ void AddSolveFlags(CLI::App* solve, SolveArgs* s, bool with_outputs) {
     solve->add_option("--seed", s->seed, "random seed");
     solve->add_option("--threads", s->threads, "worker threads (default: all cores)")
         ->check(CLI::Range(1, 1024));
-    solve->add_option("--max-edge", s->max_edge, "subdivide faces to this edge length")
+    solve->add_option("--max-edge", s->max_edge,
+                      "subdivide faces to this edge length (with --adaptive: the largest "
+                      "edge of the elements it starts from)")
+        ->check(CLI::PositiveNumber);
+    solve->add_flag("--adaptive", s->adaptive,
+                    "adaptive elements: split elements where the estimate varies more "
+                    "than its noise explains (shooting, continuous transitions; see the "
+                    "README)");
+    AddCountOption(solve, "--max-patches", &s->max_patches,
+                   "with --adaptive: at most this many elements (default 10000)", 1,
+                   10'000'000)
+        ->each([s](const std::string&) { s->max_patches_given = true; });
+    solve->add_option("--min-element", s->min_element,
+                      "with --adaptive: smallest element edge (default: 1/256 of the "
+                      "scene's diagonal)")
         ->check(CLI::PositiveNumber);
     solve->add_option("--region", s->region,
                       "region of interest (patches:LIST, faces:LIST, material:A+B): "
                       "gathering starts only there; the summary reports its error");
     if (with_outputs) {
         solve->add_option("--csv", s->csv, "write per-patch results here");
-        solve->add_option("--png", s->png, "write a picture of the solution here");
+        solve->add_option("--png", s->png,
+                          "write a picture of the solution here (smooth: radiosity "
+                          "interpolated between vertices; --flat for one value a patch)");
+        solve->add_option("--ply", s->ply,
+                          "write the mesh here: binary PLY with float B_r B_g B_b per "
+                          "vertex and per face (with --adaptive, the leaf elements)");
+        solve->add_flag("--flat", s->flat, "flat-shaded --png: one value per patch or element");
     }
 }
 
@@ -205,6 +226,25 @@ rad::SolveOptions ToSolveOptions(const SolveArgs& a, const RemoteSolveArgs* remo
     o.policy = PolicyFromFlag(a.policy);
     o.clamp = !a.no_clamp;
     o.region = a.region;
+    if (!a.adaptive && (a.max_patches_given || a.min_element > 0)) {
+        ThrowInvalid(std::string(a.max_patches_given ? "--max-patches" : "--min-element") +
+                     " needs --adaptive");
+    }
+    if (a.adaptive) {
+        if (o.walk.estimator != rad::Estimator::kShooting) {
+            ThrowInvalid("--adaptive needs the shooting estimator: hits are binned into "
+                         "the elements where they land");
+        }
+        if (a.transition_given && o.walk.transition != rad::Transition::kContinuous) {
+            ThrowInvalid("--adaptive needs continuous transitions: a discrete walk leaves "
+                         "from a uniform point of the patch, which no element can bin");
+        }
+        o.walk.transition = rad::Transition::kContinuous;
+        o.adaptive.enabled = true;
+        o.adaptive.max_elements = a.max_patches;
+        o.adaptive.min_edge = a.min_element;
+        o.adaptive.initial_edge = a.max_edge;
+    }
     const bool other_rule =
         remote && (remote->time_budget > 0 || remote->target_error > 0);
     if (a.paths_given || !other_rule) o.stopping.max_paths = a.paths;
@@ -270,6 +310,14 @@ pb::StartSolveRequest ToStartRequest(const rad::SolveOptions& options,
     o->set_batch_paths(options.batch_paths);
     o->set_threads(uint32_t(threads));
     o->set_region(options.region);
+    if (options.adaptive.enabled) {
+        pb::AdaptiveElements* a = o->mutable_adaptive();
+        a->set_enabled(true);
+        a->set_max_elements(options.adaptive.max_elements);
+        a->set_min_edge(options.adaptive.min_edge);
+        a->set_initial_edge(options.adaptive.initial_edge);
+        a->set_target_error(options.adaptive.target_error);
+    }
     request.set_predict(predict);
     pb::StoppingRule* s = request.mutable_stopping();
     s->set_max_paths(options.stopping.max_paths);

@@ -40,7 +40,15 @@ struct SolveArgs {
     int threads = 0;
     double max_edge = 0;
     std::string region;  // gathering starts only here; both estimators report on it
-    std::string csv, png;
+    bool transition_given = false;  // --transition was on the command line
+    // Adaptive elements: --adaptive, --max-patches (the leaf budget), --min-element.
+    // --max-edge is then the top cells' largest edge.
+    bool adaptive = false;
+    uint64_t max_patches = 10'000;
+    bool max_patches_given = false;
+    double min_element = 0;
+    std::string csv, png, ply;
+    bool flat = false;  // --flat: the PNG flat-shaded (per patch or element)
 };
 
 // What `solve` takes beyond the offline flags when it runs on a server (and `start`).

@@ -52,6 +52,13 @@ void PrintSummary(FILE* out, const SceneLine& scene, const rad::SolveProgress& p
                      (unsigned long long)p.shadow_rays,
                      p.paths ? double(p.shadow_rays) / p.paths : 0.0);
     }
+    if (p.leaves > 0) {
+        std::fprintf(out,
+                     "adaptive elements: %llu leaves (%llu elements made), %u refinement "
+                     "passes\n",
+                     (unsigned long long)p.leaves, (unsigned long long)p.elements,
+                     p.refinement_passes);
+    }
     if (p.biased) Warn("the reported B is biased low by the length cap");
     const rad::VarianceVerdict& v = p.variance;
     if (v.unreliable && v.variance_exists() && v.estimate_reliable()) {

@@ -184,17 +184,15 @@ Camera DefaultCamera(const Scene& scene) {
     return {center + Vec3(0, 0, dist), center, Vec3(0, 1, 0), fov};
 }
 
-std::vector<unsigned char> RenderRgb8(const Scene& scene, const RayCaster& caster,
-                                      const std::vector<PatchResult>& results,
-                                      const RenderOptions& options) {
+std::vector<unsigned char> RenderShaded(const Scene& scene, const RayCaster& caster,
+                                        float exposure, const Shader& shade,
+                                        const RenderOptions& options) {
     const Camera cam = scene.camera().value_or(DefaultCamera(scene));
     const Vec3 forward = Normalize(cam.look_at - cam.eye);
     const Vec3 right = Normalize(Cross(forward, cam.up));
     const Vec3 up = Cross(right, forward);
     const float tan_half = std::tan(cam.vertical_fov_degrees * 0.5f * float(M_PI) / 180);
     const float aspect = float(options.width) / float(options.height);
-
-    const float exposure = Exposure(scene, results);
 
     std::vector<unsigned char> image(size_t(options.width) * options.height * 3);
     const int spa = std::max(1, options.samples_per_axis);
@@ -212,13 +210,12 @@ std::vector<unsigned char> RenderRgb8(const Scene& scene, const RayCaster& caste
                         Hit hit = caster.Intersect(ray);
                         if (hit.miss()) break;
                         const Triangle& t = scene.triangles()[hit.triangle];
+                        const Vec3 at = ray.origin + ray.direction * hit.t;
                         if (Dot(ray.direction, t.normal) < 0) {
-                            sum += Rgb(
-                                results[scene.triangle_patch(hit.triangle)].radiosity);
+                            sum += Rgb(shade(scene.triangle_patch(hit.triangle), at));
                             break;
                         }
-                        ray.origin = ray.origin + ray.direction * hit.t +
-                                     Normalize(ray.direction) * scene.ray_offset();
+                        ray.origin = at + Normalize(ray.direction) * scene.ray_offset();
                     }
                 }
             }
@@ -230,9 +227,16 @@ std::vector<unsigned char> RenderRgb8(const Scene& scene, const RayCaster& caste
     return image;
 }
 
-void WritePng(const std::string& path, const Scene& scene, const RayCaster& caster,
-              const std::vector<PatchResult>& results, const RenderOptions& options) {
-    auto image = RenderRgb8(scene, caster, results, options);
+std::vector<unsigned char> RenderRgb8(const Scene& scene, const RayCaster& caster,
+                                      const std::vector<PatchResult>& results,
+                                      const RenderOptions& options) {
+    return RenderShaded(
+        scene, caster, Exposure(scene, results),
+        [&](uint32_t patch, const Vec3&) { return results[patch].radiosity; }, options);
+}
+
+void WritePngImage(const std::string& path, const std::vector<unsigned char>& image,
+                   const RenderOptions& options) {
     std::string png;
     auto sink = [](void* context, void* data, int size) {
         auto* out = static_cast<std::string*>(context);
@@ -243,6 +247,11 @@ void WritePng(const std::string& path, const Scene& scene, const RayCaster& cast
         throw Error(ErrorCode::kInternal, "cannot encode the PNG for " + path);
     }
     WriteFileBytes(path, png);
+}
+
+void WritePng(const std::string& path, const Scene& scene, const RayCaster& caster,
+              const std::vector<PatchResult>& results, const RenderOptions& options) {
+    WritePngImage(path, RenderRgb8(scene, caster, results, options), options);
 }
 
 std::string PlyBytes(const Scene& scene, const std::vector<PatchResult>& results,
@@ -265,12 +274,14 @@ std::string PlyBytes(const Scene& scene, const std::vector<PatchResult>& results
            << "element vertex " << vertices << "\n"
            << "property float x\nproperty float y\nproperty float z\n"
            << "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+           << "property float B_r\nproperty float B_g\nproperty float B_b\n"
            << "element face " << scene.num_patches() << "\n"
            << "property list " << (short_lists ? "uchar" : "uint")
            << " uint vertex_indices\n"
+           << "property float B_r\nproperty float B_g\nproperty float B_b\n"
            << "end_header\n";
     std::string out = std::move(header).str();
-    out.reserve(out.size() + vertices * 15 + scene.num_patches() * (1 + 4 * 4));
+    out.reserve(out.size() + vertices * 27 + scene.num_patches() * (1 + 4 * 4 + 12));
     const std::vector<Vec3>& v = scene.vertices();
     for (size_t i = 0; i < scene.num_patches(); ++i) {
         const Patch& p = scene.patch(i);
@@ -283,16 +294,19 @@ std::string PlyBytes(const Scene& scene, const std::vector<PatchResult>& results
             Append(&out, x.y);
             Append(&out, x.z);
             out.append(reinterpret_cast<const char*>(rgb), 3);
+            for (int c = 0; c < 3; ++c) Append(&out, float(results[i].radiosity[c]));
         }
     }
     uint32_t next = 0;
-    for (const Patch& p : scene.patches()) {
+    for (size_t i = 0; i < scene.num_patches(); ++i) {
+        const Patch& p = scene.patch(i);
         if (short_lists) {
             Append(&out, uint8_t(p.vertex_count));
         } else {
             Append(&out, p.vertex_count);
         }
         for (uint32_t k = 0; k < p.vertex_count; ++k) Append(&out, next++);
+        for (int c = 0; c < 3; ++c) Append(&out, float(results[i].radiosity[c]));
     }
     return out;
 }

@@ -10,6 +10,7 @@
 // shortest form that reads back to the same double, so equal results give equal bytes.
 #pragma once
 
+#include <functional>
 #include <ostream>
 #include <string>
 #include <string_view>
@@ -52,6 +53,17 @@ unsigned char ToSrgb8(float linear);
 // A camera that frames the whole scene from its +z side (used when the scene has none).
 Camera DefaultCamera(const Scene& scene);
 
+// What a picture shows at a point of a patch: its radiosity B there.
+using Shader = std::function<RgbD(uint32_t patch, const Vec3& point)>;
+// Renders the scene from its camera (or the default one) with `shade`, scaled by
+// `exposure` and sRGB encoded; back faces are see-through.
+std::vector<unsigned char> RenderShaded(const Scene& scene, const RayCaster& caster,
+                                        float exposure, const Shader& shade,
+                                        const RenderOptions& options);
+// Encodes an RGB8 image as PNG and writes it; throws rad::Error kInternal on failure.
+void WritePngImage(const std::string& path, const std::vector<unsigned char>& image,
+                   const RenderOptions& options);
+
 // Renders patches flat-shaded with their radiosity B from the scene's camera (or the
 // default one). Back faces are see-through, so a closed box shows its inside. Exposure
 // maps the area-weighted mean B of the non-emitting patches to mid grey; sRGB encoded.
@@ -65,7 +77,8 @@ void WritePng(const std::string& path, const Scene& scene, const RayCaster& cast
 
 // Binary little-endian PLY. Every patch is one polygon with vertices of its own (patches
 // are flat-shaded, so neighbours do not share colours), each coloured with the patch's B
-// under the PNG's exposure and sRGB curve, so the mesh looks like the picture. A
+// under the PNG's exposure and sRGB curve, so the mesh looks like the picture, and
+// carrying B itself as float properties B_r B_g B_b, on every vertex and every face. A
 // non-empty `comment` becomes the header's first comment line.
 std::string PlyBytes(const Scene& scene, const std::vector<PatchResult>& results,
                      const std::string& comment = "");

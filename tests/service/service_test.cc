@@ -127,7 +127,7 @@ TEST(Service, GatheringWithAlphaArrayAndExports) {
     EXPECT_NE(header.find("element vertex 76"), std::string::npos);  // 19 quads
     EXPECT_NE(header.find("element face 19"), std::string::npos);
     // 76 vertices of 3 floats and 3 colour bytes, 19 faces of a count byte and 4 indices.
-    EXPECT_EQ(ply.size() - header_end - 11, 76u * 15 + 19u * 17);
+    EXPECT_EQ(ply.size() - header_end - 11, 76u * 27 + 19u * 29);
 }
 
 // Per-patch arrays are split into parts of at most max_patches_per_message, and subsets

@@ -1,0 +1,268 @@
+#include "engine/element_output.h"
+
+#include <bit>
+#include <charconv>
+#include <cstring>
+#include <map>
+#include <sstream>
+#include <tuple>
+
+#include "engine/error.h"
+
+namespace rad {
+
+namespace {
+
+void Put(std::ostream& out, double v) {
+    char buf[32];
+    auto [end, ec] = std::to_chars(buf, buf + sizeof(buf), v);
+    out.write(buf, end - buf);
+}
+
+template <typename T>
+void Append(std::string* out, T value) {
+    char bytes[sizeof(T)];
+    std::memcpy(bytes, &value, sizeof(T));
+    out->append(bytes, sizeof(T));
+}
+
+}  // namespace
+
+void WriteElementCsv(std::ostream& out, const ElementMesh& mesh,
+                     const std::vector<PatchResult>& results) {
+    out << "element,parent,patch,level,area,B_r,B_g,B_b,var_r,var_g,var_b\n";
+    for (uint32_t e : mesh.Leaves()) {
+        const Element& el = mesh.element(e);
+        out << e << ',';
+        if (el.parent != Element::kNone) out << el.parent;
+        out << ',' << el.patch << ',' << el.level << ',';
+        Put(out, el.area);
+        for (int c = 0; c < 3; ++c) out << ',', Put(out, results[e].radiosity[c]);
+        for (int c = 0; c < 3; ++c) out << ',', Put(out, results[e].variance[c]);
+        out << '\n';
+    }
+}
+
+void WriteElementCsvFile(const std::string& path, const ElementMesh& mesh,
+                         const std::vector<PatchResult>& results) {
+    std::ostringstream s;
+    WriteElementCsv(s, mesh, results);
+    WriteFileBytes(path, s.str());
+}
+
+std::string ElementPlyBytes(const ElementMesh& mesh, const std::vector<PatchResult>& results,
+                            const std::string& comment) {
+    static_assert(std::endian::native == std::endian::little,
+                  "the PLY writer copies little-endian values as they are in memory");
+    const Scene& scene = mesh.scene();
+    // The tone map of the pictures, from the patches' means of their leaves.
+    std::vector<PatchResult> per_patch(scene.num_patches());
+    {
+        std::vector<double> area(scene.num_patches(), 0);
+        for (uint32_t e : mesh.Leaves()) {
+            const Element& el = mesh.element(e);
+            per_patch[el.patch].radiosity += results[e].radiosity * el.area;
+            area[el.patch] += el.area;
+        }
+        for (size_t p = 0; p < per_patch.size(); ++p) {
+            if (area[p] > 0) per_patch[p].radiosity = per_patch[p].radiosity / area[p];
+        }
+    }
+    const float exposure = Exposure(scene, per_patch);
+    const SmoothField field = mesh.Smooth(results);
+    const std::vector<ElementMesh::MeshFace> faces = mesh.LeafMesh(results, field);
+    // Vertices shared by position and value, numbered in first use.
+    using Key = std::tuple<float, float, float, float, float, float>;
+    std::map<Key, uint32_t> index;
+    std::vector<std::pair<Vec3, Rgb>> vertices;
+    std::vector<std::vector<uint32_t>> lists;
+    size_t widest = 0;
+    for (const ElementMesh::MeshFace& f : faces) {
+        std::vector<uint32_t> list;
+        for (size_t k = 0; k < f.points.size(); ++k) {
+            const Vec3& p = f.points[k];
+            const Rgb v(f.values[k]);
+            const Key key{p.x, p.y, p.z, v[0], v[1], v[2]};
+            auto [it, added] = index.try_emplace(key, uint32_t(vertices.size()));
+            if (added) vertices.push_back({p, v});
+            list.push_back(it->second);
+        }
+        widest = std::max(widest, list.size());
+        lists.push_back(std::move(list));
+    }
+    const bool short_lists = widest <= 255;
+    std::ostringstream header;
+    header << "ply\nformat binary_little_endian 1.0\n";
+    if (!comment.empty()) header << "comment " << comment << "\n";
+    header << "comment adaptive elements: " << faces.size() << " leaves; vertex colours: "
+           << "interpolated radiosity B, exposure " << exposure << ", sRGB\n"
+           << "element vertex " << vertices.size() << "\n"
+           << "property float x\nproperty float y\nproperty float z\n"
+           << "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+           << "property float B_r\nproperty float B_g\nproperty float B_b\n"
+           << "element face " << faces.size() << "\n"
+           << "property list " << (short_lists ? "uchar" : "uint") << " uint vertex_indices\n"
+           << "property float B_r\nproperty float B_g\nproperty float B_b\n"
+           << "end_header\n";
+    std::string out = std::move(header).str();
+    for (const auto& [p, v] : vertices) {
+        Append(&out, p.x), Append(&out, p.y), Append(&out, p.z);
+        for (int c = 0; c < 3; ++c) Append(&out, ToSrgb8(v[c] * exposure));
+        for (int c = 0; c < 3; ++c) Append(&out, v[c]);
+    }
+    for (size_t k = 0; k < faces.size(); ++k) {
+        if (short_lists) {
+            Append(&out, uint8_t(lists[k].size()));
+        } else {
+            Append(&out, uint32_t(lists[k].size()));
+        }
+        for (uint32_t i : lists[k]) Append(&out, i);
+        for (int c = 0; c < 3; ++c) Append(&out, float(faces[k].radiosity[c]));
+    }
+    return out;
+}
+
+void WriteElementPlyFile(const std::string& path, const ElementMesh& mesh,
+                         const std::vector<PatchResult>& results, const std::string& comment) {
+    WriteFileBytes(path, ElementPlyBytes(mesh, results, comment));
+}
+
+void WriteElementPng(const std::string& path, const RayCaster& caster,
+                     const ElementMesh& mesh, const std::vector<PatchResult>& results,
+                     bool flat, const RenderOptions& options) {
+    const Scene& scene = mesh.scene();
+    std::vector<PatchResult> per_patch(scene.num_patches());
+    std::vector<double> area(scene.num_patches(), 0);
+    for (uint32_t e : mesh.Leaves()) {
+        const Element& el = mesh.element(e);
+        per_patch[el.patch].radiosity += results[e].radiosity * el.area;
+        area[el.patch] += el.area;
+    }
+    for (size_t p = 0; p < per_patch.size(); ++p) {
+        if (area[p] > 0) per_patch[p].radiosity = per_patch[p].radiosity / area[p];
+    }
+    const SmoothField field = mesh.Smooth(results);
+    const Shader shade = [&](uint32_t patch, const Vec3& x) {
+        if (flat) return results[mesh.Locate(patch, x).leaf].radiosity;
+        return mesh.Evaluate(field, patch, x);
+    };
+    WritePngImage(path, RenderShaded(scene, caster, Exposure(scene, per_patch), shade, options),
+                  options);
+}
+
+namespace {
+
+// A cursor over the PLY's bytes.
+class Reader {
+  public:
+    explicit Reader(std::string_view bytes) : bytes_(bytes) {}
+    std::string_view Line() {
+        const size_t end = bytes_.find('\n', at_);
+        if (end == std::string_view::npos) ThrowInvalid("PLY: the header does not end");
+        std::string_view line = bytes_.substr(at_, end - at_);
+        at_ = end + 1;
+        return line;
+    }
+    template <typename T>
+    T Get() {
+        if (bytes_.size() - at_ < sizeof(T)) ThrowInvalid("PLY: the data ends early");
+        T v;
+        std::memcpy(&v, bytes_.data() + at_, sizeof(T));
+        at_ += sizeof(T);
+        return v;
+    }
+    bool done() const { return at_ == bytes_.size(); }
+
+  private:
+    std::string_view bytes_;
+    size_t at_ = 0;
+};
+
+struct Property {
+    std::string type, name;
+    std::string list_count, list_item;  // for a list property
+};
+
+double ReadScalar(Reader& r, const std::string& type) {
+    if (type == "float") return r.Get<float>();
+    if (type == "uchar") return r.Get<uint8_t>();
+    if (type == "uint") return r.Get<uint32_t>();
+    if (type == "int") return r.Get<int32_t>();
+    ThrowInvalid("PLY: unsupported property type " + type);
+}
+
+}  // namespace
+
+PlyMesh ReadPly(std::string_view bytes) {
+    Reader r(bytes);
+    if (r.Line() != "ply") ThrowInvalid("PLY: not a PLY file (no 'ply' line)");
+    if (r.Line() != "format binary_little_endian 1.0") {
+        ThrowInvalid("PLY: only binary_little_endian 1.0 is read");
+    }
+    struct ElementSpec {
+        std::string name;
+        size_t count = 0;
+        std::vector<Property> properties;
+    };
+    std::vector<ElementSpec> specs;
+    for (;;) {
+        std::istringstream line{std::string(r.Line())};
+        std::string word;
+        line >> word;
+        if (word == "end_header") break;
+        if (word == "comment" || word.empty()) continue;
+        if (word == "element") {
+            ElementSpec s;
+            if (!(line >> s.name >> s.count)) ThrowInvalid("PLY: malformed element line");
+            if (s.count > bytes.size()) ThrowInvalid("PLY: element count past the file's size");
+            specs.push_back(s);
+        } else if (word == "property") {
+            if (specs.empty()) ThrowInvalid("PLY: a property before any element");
+            Property p;
+            line >> p.type;
+            if (p.type == "list") line >> p.list_count >> p.list_item;
+            if (!(line >> p.name)) ThrowInvalid("PLY: malformed property line");
+            specs.back().properties.push_back(p);
+        } else {
+            ThrowInvalid("PLY: unexpected header line '" + word + "'");
+        }
+    }
+    PlyMesh mesh;
+    for (const ElementSpec& s : specs) {
+        for (size_t k = 0; k < s.count; ++k) {
+            Vec3 p;
+            Rgb b;
+            std::vector<uint32_t> list;
+            for (const Property& prop : s.properties) {
+                if (!prop.list_count.empty()) {
+                    const size_t n = size_t(ReadScalar(r, prop.list_count));
+                    for (size_t i = 0; i < n; ++i) {
+                        list.push_back(uint32_t(ReadScalar(r, prop.list_item)));
+                    }
+                    continue;
+                }
+                const float v = float(ReadScalar(r, prop.type));
+                if (prop.name == "x") p.x = v;
+                if (prop.name == "y") p.y = v;
+                if (prop.name == "z") p.z = v;
+                if (prop.name == "B_r") b[0] = v;
+                if (prop.name == "B_g") b[1] = v;
+                if (prop.name == "B_b") b[2] = v;
+            }
+            if (s.name == "vertex") {
+                mesh.positions.push_back(p);
+                mesh.vertex_radiosity.push_back(b);
+            } else if (s.name == "face") {
+                for (uint32_t i : list) {
+                    if (i >= mesh.positions.size()) ThrowInvalid("PLY: a face index out of range");
+                }
+                mesh.faces.push_back(std::move(list));
+                mesh.face_radiosity.push_back(b);
+            }
+        }
+    }
+    if (!r.done()) ThrowInvalid("PLY: bytes after the last element");
+    return mesh;
+}
+
+}  // namespace rad
