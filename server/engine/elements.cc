@@ -152,6 +152,10 @@ ElementMesh::ElementMesh(const Scene& scene, const AdaptiveOptions& options)
             }
         }
     }
+    for (const Frame& f : frames_) {
+        locators_.push_back({f.origin, f.axis_u, f.axis_v, f.scale_u, f.scale_v, f.nx, f.ny,
+                             f.first_top});
+    }
     for (const Element& e : elements_) num_leaves_ += !e.empty();
     if (num_leaves_ > options.max_elements) {
         ThrowInvalid("adaptive elements: the scene starts with " +
@@ -659,7 +663,8 @@ std::vector<ElementMesh::MeshFace> ElementMesh::LeafMesh(
 
 size_t ElementMesh::MemoryBytes() const {
     size_t bytes = elements_.capacity() * sizeof(Element) + nodes_.capacity() * sizeof(Node) +
-                   top_.capacity() * sizeof(uint32_t) + frames_.capacity() * sizeof(Frame);
+                   top_.capacity() * sizeof(uint32_t) + frames_.capacity() * sizeof(Frame) +
+                   locators_.capacity() * sizeof(Locator);
     for (const Frame& f : frames_) bytes += f.outline.capacity() * sizeof(Point2);
     return bytes;
 }

@@ -128,29 +128,17 @@ class ElementMesh {
 
     // The leaf and quadrant of a point x of `patch` (a hit of it). A point a rounding
     // error outside the patch goes to a neighbouring element, never outside.
-    ElementHit Locate(uint32_t patch, const Vec3& x) const {
-        const Frame& f = frames_[patch];
+    [[gnu::always_inline]] ElementHit Locate(uint32_t patch, const Vec3& x) const {
+        const Locator& f = locators_[patch];
         const Vec3 d = x - f.origin;
-        const int64_t lim_i = int64_t(f.nx) << kLatticeBits;
-        const int64_t lim_j = int64_t(f.ny) << kLatticeBits;
         const int64_t i = std::clamp<int64_t>(int64_t(Dot(d, f.axis_u) * f.scale_u), 0,
-                                              lim_i - 1);
+                                              (int64_t(f.nx) << kLatticeBits) - 1);
         const int64_t j = std::clamp<int64_t>(int64_t(Dot(d, f.axis_v) * f.scale_v), 0,
-                                              lim_j - 1);
-        return LocateLattice(patch, uint32_t(i), uint32_t(j));
+                                              (int64_t(f.ny) << kLatticeBits) - 1);
+        return Descend(f, uint32_t(i), uint32_t(j));
     }
     ElementHit LocateLattice(uint32_t patch, uint32_t i, uint32_t j) const {
-        const Frame& f = frames_[patch];
-        uint32_t e =
-            nodes_[top_[f.first_top + (j >> kLatticeBits) * f.nx + (i >> kLatticeBits)]].alias;
-        int shift = kLatticeBits - 1;
-        for (;;) {
-            const Node& n = nodes_[e];
-            const uint32_t q = ((i >> shift) & 1) | (((j >> shift) & 1) << 1);
-            if (n.first_child == Element::kNone) return {e, n.quadrant_alias[q]};
-            e = nodes_[n.first_child + q].alias;
-            --shift;
-        }
+        return Descend(locators_[patch], i, j);
     }
     // The slots a hit scores to.
     static uint32_t OwnSlot(uint32_t e) { return e * kSlotsPerElement; }
@@ -213,13 +201,32 @@ class ElementMesh {
         uint32_t nx = 1, ny = 1, first_top = 0;
         std::vector<std::array<double, 2>> outline;  // the patch in lattice coordinates
     };
-    // What Locate reads per element: 8 bytes per node and per quadrant alias.
+    // What Locate reads of a patch's frame, in one cache line.
+    struct alignas(64) Locator {
+        Vec3 origin, axis_u, axis_v;
+        float scale_u = 0, scale_v = 0;
+        uint32_t nx = 1, ny = 1, first_top = 0;
+    };
+    // What Locate reads per element: 12 bytes.
     struct Node {
         uint32_t first_child = Element::kNone;
         uint32_t alias = 0;  // itself, or for an empty element a non-empty sibling
         std::array<uint8_t, 4> quadrant_alias{0, 1, 2, 3};  // empty quadrant -> another
     };
 
+    [[gnu::always_inline]] ElementHit Descend(const Locator& f, uint32_t i,
+                                              uint32_t j) const {
+        uint32_t e =
+            nodes_[top_[f.first_top + (j >> kLatticeBits) * f.nx + (i >> kLatticeBits)]].alias;
+        int shift = kLatticeBits - 1;
+        for (;;) {
+            const Node& n = nodes_[e];
+            const uint32_t q = ((i >> shift) & 1) | (((j >> shift) & 1) << 1);
+            if (n.first_child == Element::kNone) return {e, n.quadrant_alias[q]};
+            e = nodes_[n.first_child + q].alias;
+            --shift;
+        }
+    }
     uint32_t AddElement(uint32_t patch, uint32_t parent, uint32_t level, uint32_t i0,
                         uint32_t j0, uint32_t pass);
     double ClippedArea(uint32_t patch, uint32_t level, uint32_t i0, uint32_t j0) const;
@@ -231,6 +238,7 @@ class ElementMesh {
     const Scene& scene_;
     AdaptiveOptions options_;
     std::vector<Frame> frames_;
+    std::vector<Locator> locators_;  // per patch, from frames_
     std::vector<uint32_t> top_;  // per top cell of every patch: its element (or alias)
     std::vector<Element> elements_;
     std::vector<Node> nodes_;

@@ -64,6 +64,30 @@ add_test(NAME cli.rqmc_refused_with_gathering
           "-DARGS=solve;builtin:cornell;--estimator;gathering;--sampler;rqmc"
           "-DEXPECT_ERROR=^radiosity: error: the rqmc sampler is for shooting only"
           -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
+# Adaptive elements: outputs and determinism, and the walks they cannot bin refused.
+add_test(NAME cli.adaptive_outputs
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_adaptive
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/adaptive_outputs.cmake)
+add_test(NAME cli.adaptive_refused_with_gathering
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;builtin:cornell;--adaptive;--estimator;gathering"
+          "-DEXPECT_ERROR=^radiosity: error: --adaptive needs the shooting estimator"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
+add_test(NAME cli.adaptive_refused_with_discrete_transitions
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;builtin:cornell;--adaptive;--transition;discrete"
+          "-DEXPECT_ERROR=^radiosity: error: --adaptive needs continuous transitions"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
+add_test(NAME cli.max_patches_needs_adaptive
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;builtin:cornell;--max-patches;500"
+          "-DEXPECT_ERROR=^radiosity: error: --max-patches needs --adaptive"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
+add_test(NAME cli.adaptive_budget_below_the_start
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
+          "-DARGS=solve;builtin:cornell;--adaptive;--max-patches;5"
+          "-DEXPECT_ERROR=^radiosity: error: adaptive elements: the scene starts with [0-9]+ elements, more than the budget of 5"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
 add_test(NAME cli.bench_prints_machine_line
   COMMAND ${RADIOSITY_BIN} bench builtin:furnace --rays 20000 --repetitions 1)
 set_tests_properties(cli.bench_prints_machine_line PROPERTIES

@@ -11,6 +11,8 @@
 #include <cmath>
 #include <numbers>
 
+#include "engine/element_output.h"
+#include "engine/error.h"
 #include "engine/elements.h"
 #include "engine/progressive_solve.h"
 #include "engine/rng.h"
@@ -357,6 +359,68 @@ TEST(Elements, SmoothPictureHasNoCracks) {
         }
     }
     EXPECT_GT(compared, 500u);
+}
+
+// The leaf mesh's PLY reads back: one face per leaf with the leaf's B, every vertex with
+// the smooth value at its position, and shared vertices where the picture is continuous.
+TEST(Elements, PlyRoundTrip) {
+    Loaded l = LoadForTest("builtin:cornell");
+    SceneAnalysis analysis(*l.scene, *l.caster);
+    SolveOptions o;
+    o.walk = ContinuousShooting(6);
+    o.adaptive.enabled = true;
+    o.adaptive.first_pass_paths = 4 * kBlockPaths;
+    o.stopping.max_paths = 200'000;
+    ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
+    while (solve.StopReason(0).empty()) solve.RunBatch();
+    const ElementMesh& mesh = *solve.elements();
+    const std::vector<PatchResult> results = solve.ElementResults();
+    const PlyMesh ply = ReadPly(ElementPlyBytes(mesh, results, "test"));
+    const std::vector<uint32_t> leaves = mesh.Leaves();
+    ASSERT_EQ(ply.faces.size(), leaves.size());
+    const SmoothField field = mesh.Smooth(results);
+    size_t points = 0;
+    for (size_t k = 0; k < leaves.size(); ++k) {
+        const uint32_t e = leaves[k];
+        for (int c = 0; c < 3; ++c) {
+            EXPECT_EQ(ply.face_radiosity[k][c], float(results[e].radiosity[c]));
+        }
+        ASSERT_GE(ply.faces[k].size(), 3u);
+        points += ply.faces[k].size();
+        // At a vertex the picture is continuous (but at a discontinuous leaf's, which
+        // keep their own value); the float position moves it by a rounding error.
+        if (mesh.element(e).discontinuous) continue;
+        for (uint32_t v : ply.faces[k]) {
+            const RgbD at = mesh.Evaluate(field, mesh.element(e).patch, ply.positions[v]);
+            for (int c = 0; c < 3; ++c) {
+                EXPECT_NEAR(ply.vertex_radiosity[v][c], at[c], 2e-3 * (at[c] + 1e-3));
+            }
+        }
+    }
+    // Neighbouring leaves share their vertices: far fewer vertices than face corners.
+    EXPECT_LT(ply.positions.size(), points / 2);
+}
+
+// The patch PLY carries B as floats too, per vertex and per face.
+TEST(Output, PatchPlyRoundTrip) {
+    Loaded l = LoadForTest("builtin:cornell", 0.2);
+    SolveSpec spec;
+    spec.paths = 20'000;
+    auto solver = SolveForTest(l, spec);
+    const std::vector<PatchResult> results = solver->Results();
+    const PlyMesh ply = ReadPly(PlyBytes(*l.scene, results));
+    ASSERT_EQ(ply.faces.size(), l.scene->num_patches());
+    for (size_t i = 0; i < results.size(); ++i) {
+        ASSERT_EQ(ply.faces[i].size(), l.scene->patch(i).vertex_count);
+        for (int c = 0; c < 3; ++c) {
+            EXPECT_EQ(ply.face_radiosity[i][c], float(results[i].radiosity[c]));
+            EXPECT_EQ(ply.vertex_radiosity[ply.faces[i][0]][c], float(results[i].radiosity[c]));
+        }
+    }
+    EXPECT_THROW(ReadPly("ply\nformat ascii 1.0\nend_header\n"), Error);
+    EXPECT_THROW(ReadPly("ply\nformat binary_little_endian 1.0\nelement vertex 3\n"
+                         "property float x\nend_header\n"),
+                 Error);
 }
 
 // Over-tessellated input: a face pre-split into many coplanar triangles is grouped back
