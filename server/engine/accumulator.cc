@@ -58,6 +58,15 @@ void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_
     }
     open_replicate_ = replicate;
     if (replicate >= 0) {
+        if (closes_block && open_patches_.empty()) {
+            // A whole block: its sums close at once (what the open sums would hold).
+            for (const BlockEntry& e : entries) {
+                if (e.paths != 0) count_[e.patch] += e.paths;
+                CloseInto(e.patch, e.sum, e.sum_sq, replicate);
+            }
+            open_replicate_ = -1;
+            return;
+        }
         // A part of a quasi-random block goes into the open sums; at the block's end they
         // close into its randomization's.
         AddToOpen(entries);

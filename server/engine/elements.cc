@@ -4,7 +4,6 @@
 #include <cmath>
 #include <compare>
 #include <map>
-#include <tuple>
 
 #include "engine/error.h"
 
@@ -493,6 +492,40 @@ struct VertexValue {
 
 }  // namespace
 
+uint32_t ElementMesh::Deepest(uint32_t patch, uint32_t i, uint32_t j) const {
+    const Frame& f = frames_[patch];
+    uint32_t n = top_[f.first_top + (j >> kLatticeBits) * f.nx + (i >> kLatticeBits)];
+    int shift = kLatticeBits - 1;
+    while (elements_[n].first_child != Element::kNone) {
+        const uint32_t q = ((i >> shift) & 1) | (((j >> shift) & 1) << 1);
+        n = elements_[n].first_child + q;
+        --shift;
+    }
+    return n;
+}
+
+std::vector<uint32_t> ElementMesh::EdgePoints(uint32_t e, int axis, bool high) const {
+    const Element& el = elements_[e];
+    const Frame& f = frames_[el.patch];
+    const uint32_t s = el.side();
+    const uint64_t across_limit = uint64_t(axis == 0 ? f.ny : f.nx) << kLatticeBits;
+    const uint32_t start = axis == 0 ? el.i0 : el.j0;
+    const uint32_t fixed = (axis == 0 ? el.j0 : el.i0) + (high ? s : 0);
+    // The lattice row just outside the edge.
+    const int64_t outside = high ? int64_t(fixed) : int64_t(fixed) - 1;
+    std::vector<uint32_t> points;
+    if (outside < 0 || uint64_t(outside) >= across_limit) return points;
+    for (uint64_t t = start; t < uint64_t(start) + s;) {
+        const uint32_t n = axis == 0 ? Deepest(el.patch, uint32_t(t), uint32_t(outside))
+                                     : Deepest(el.patch, uint32_t(outside), uint32_t(t));
+        const Element& nb = elements_[n];
+        const uint64_t end = uint64_t(axis == 0 ? nb.i0 : nb.j0) + nb.side();
+        if (end < uint64_t(start) + s && !nb.empty()) points.push_back(uint32_t(end));
+        t = end;
+    }
+    return points;
+}
+
 SmoothField ElementMesh::Smooth(const std::vector<PatchResult>& results) const {
     SmoothField field;
     field.corners.resize(elements_.size());
@@ -512,7 +545,8 @@ SmoothField ElementMesh::Smooth(const std::vector<PatchResult>& results) const {
         }
     }
     // Larger leaves first: a vertex inside a larger leaf's edge takes that edge's linear
-    // value, and its own ends are final by then (they can only hang on larger leaves).
+    // value, and the edge's own ends are final by then (they can only lie inside still
+    // larger leaves' edges).
     std::stable_sort(leaves.begin(), leaves.end(), [&](uint32_t a, uint32_t b) {
         return elements_[a].level < elements_[b].level;
     });
@@ -521,44 +555,20 @@ SmoothField ElementMesh::Smooth(const std::vector<PatchResult>& results) const {
         if (el.discontinuous) continue;
         std::array<RgbD, 4> ends;
         for (uint32_t c = 0; c < 4; ++c) ends[c] = vertices[corner_key(el, c)].value();
-        const uint32_t s = el.side();
-        // The four edges: (corner a, corner b, axis along, fixed coordinate outside).
-        const std::array<std::tuple<uint32_t, uint32_t, int>, 4> edges{
-            std::tuple{0u, 1u, 0}, std::tuple{2u, 3u, 0}, std::tuple{0u, 2u, 1},
-            std::tuple{1u, 3u, 1}};
-        for (const auto& [a, b, axis] : edges) {
-            const Frame& f = frames_[el.patch];
-            const uint64_t lim_along = uint64_t(axis == 0 ? f.nx : f.ny) << kLatticeBits;
-            const uint64_t lim_across = uint64_t(axis == 0 ? f.ny : f.nx) << kLatticeBits;
-            const uint32_t start = axis == 0 ? el.i0 : el.j0;
-            const uint32_t fixed = axis == 0 ? (a == 0 ? el.j0 : el.j0 + s)
-                                             : (a == 0 ? el.i0 : el.i0 + s);
-            // The lattice row just outside the edge.
-            const int64_t outside = (a == 0) ? int64_t(fixed) - 1 : int64_t(fixed);
-            if (outside < 0 || uint64_t(outside) >= lim_across) continue;
-            for (uint64_t t = start; t < uint64_t(start) + s && t < lim_along;) {
-                const uint32_t i = axis == 0 ? uint32_t(t) : uint32_t(outside);
-                const uint32_t j = axis == 0 ? uint32_t(outside) : uint32_t(t);
-                // The deepest element over (i, j), empty ones included.
-                uint32_t n = top_[f.first_top + (j >> kLatticeBits) * f.nx +
-                                  (i >> kLatticeBits)];
-                int shift = kLatticeBits - 1;
-                while (elements_[n].first_child != Element::kNone) {
-                    const uint32_t q = ((i >> shift) & 1) | (((j >> shift) & 1) << 1);
-                    n = elements_[n].first_child + q;
-                    --shift;
-                }
-                const Element& nb = elements_[n];
-                const uint64_t end = uint64_t(axis == 0 ? nb.i0 : nb.j0) + nb.side();
-                if (end < uint64_t(start) + s && !nb.empty() && nb.side() < s) {
-                    const double w = double(end - start) / s;
-                    const VertexKey key = axis == 0 ? VertexKey{el.patch, uint32_t(end), fixed}
-                                                    : VertexKey{el.patch, fixed, uint32_t(end)};
-                    VertexValue& v = vertices[key];
+        for (int axis = 0; axis < 2; ++axis) {
+            for (bool high : {false, true}) {
+                // The edge's corners, low end first.
+                const uint32_t a = axis == 0 ? (high ? 2 : 0) : (high ? 1 : 0);
+                const uint32_t b = a + (axis == 0 ? 1 : 2);
+                const uint32_t start = axis == 0 ? el.i0 : el.j0;
+                const uint32_t fixed = (axis == 0 ? el.j0 : el.i0) + (high ? el.side() : 0);
+                for (uint32_t t : EdgePoints(e, axis, high)) {
+                    const double w = double(t - start) / el.side();
+                    VertexValue& v = vertices[axis == 0 ? VertexKey{el.patch, t, fixed}
+                                                        : VertexKey{el.patch, fixed, t}];
                     v.anchored = true;
                     v.anchored_value = ends[a] * (1 - w) + ends[b] * w;
                 }
-                t = end;
             }
         }
     }
@@ -599,62 +609,30 @@ std::vector<ElementMesh::MeshFace> ElementMesh::LeafMesh(
         const Element& el = elements_[e];
         const double s = el.side();
         std::vector<Point2> cell = ClippedCell(el.patch, el.level, el.i0, el.j0);
-        const Frame& f = frames_[el.patch];
-        const double full = s * s;
-        const bool whole = PolygonArea(cell) >= full * (1 - 1e-9);
-        if (whole) {
-            // The whole cell: its outline with the corners of smaller neighbours on its
-            // edges, so that the mesh has no T-junction gaps.
+        if (PolygonArea(cell) >= s * s * (1 - 1e-9)) {
+            // The whole cell: its outline, counter-clockwise from (i0, j0), with the
+            // corners of smaller neighbours on its edges, so that the mesh has no
+            // T-junction gaps.
+            const double i0 = el.i0, j0 = el.j0;
             cell.clear();
-            const std::array<Point2, 4> corner{Point2{double(el.i0), double(el.j0)},
-                                               Point2{el.i0 + s, double(el.j0)},
-                                               Point2{el.i0 + s, el.j0 + s},
-                                               Point2{double(el.i0), el.j0 + s}};
-            for (int k = 0; k < 4; ++k) {
-                const Point2 a = corner[k], b = corner[(k + 1) % 4];
-                cell.push_back(a);
-                // Walk the lattice row just outside this edge, from a to b.
-                const int axis = a[1] == b[1] ? 0 : 1;
-                const double dir = b[axis] > a[axis] ? 1 : -1;
-                // Outside: below the bottom edge, right of the right edge, above the
-                // top, left of the left.
-                const double out_off = k == 0 ? -1 : k == 1 ? 0 : k == 2 ? 0 : -1;
-                const double fixed = a[1 - axis] + out_off;
-                const uint64_t lim_across =
-                    uint64_t(axis == 0 ? f.ny : f.nx) << kLatticeBits;
-                if (fixed < 0 || fixed >= double(lim_across)) continue;
-                std::vector<double> inner;
-                const double lo = std::min(a[axis], b[axis]), hi = std::max(a[axis], b[axis]);
-                for (double t = lo; t < hi;) {
-                    const uint32_t i = axis == 0 ? uint32_t(t) : uint32_t(fixed);
-                    const uint32_t j = axis == 0 ? uint32_t(fixed) : uint32_t(t);
-                    uint32_t n = top_[f.first_top + (j >> kLatticeBits) * f.nx +
-                                      (i >> kLatticeBits)];
-                    int shift = kLatticeBits - 1;
-                    while (elements_[n].first_child != Element::kNone) {
-                        const uint32_t q = ((i >> shift) & 1) | (((j >> shift) & 1) << 1);
-                        n = elements_[n].first_child + q;
-                        --shift;
-                    }
-                    const Element& nb = elements_[n];
-                    const double end = double(axis == 0 ? nb.i0 : nb.j0) + nb.side();
-                    if (end < hi && !nb.empty()) inner.push_back(end);
-                    t = end;
-                }
-                if (dir < 0) std::reverse(inner.begin(), inner.end());
-                for (double t : inner) {
-                    Point2 p = a;
-                    p[axis] = t;
-                    cell.push_back(p);
-                }
-            }
+            cell.push_back({i0, j0});
+            for (uint32_t t : EdgePoints(e, 0, false)) cell.push_back({double(t), j0});
+            cell.push_back({i0 + s, j0});
+            for (uint32_t t : EdgePoints(e, 1, true)) cell.push_back({i0 + s, double(t)});
+            cell.push_back({i0 + s, j0 + s});
+            const std::vector<uint32_t> top = EdgePoints(e, 0, true);
+            for (auto t = top.rbegin(); t != top.rend(); ++t) cell.push_back({double(*t), j0 + s});
+            cell.push_back({i0, j0 + s});
+            const std::vector<uint32_t> left = EdgePoints(e, 1, false);
+            for (auto t = left.rbegin(); t != left.rend(); ++t) cell.push_back({i0, double(*t)});
         }
         MeshFace face;
         face.element = e;
         face.radiosity = results[e].radiosity;
         for (const Point2& p : cell) {
             face.points.push_back(LatticePoint(el.patch, p[0], p[1]));
-            face.values.push_back(EvaluateAt(field, e, (p[0] - el.i0) / s, (p[1] - el.j0) / s));
+            face.values.push_back(
+                EvaluateAt(field, e, (p[0] - el.i0) / s, (p[1] - el.j0) / s));
         }
         out.push_back(std::move(face));
     }

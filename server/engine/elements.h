@@ -233,6 +233,12 @@ class ElementMesh {
     std::vector<std::array<double, 2>> ClippedCell(uint32_t patch, uint32_t level,
                                                    uint32_t i0, uint32_t j0) const;
     void Split(uint32_t e, uint32_t pass);
+    // The deepest element (empty ones too) whose cell holds lattice point (i, j).
+    uint32_t Deepest(uint32_t patch, uint32_t i, uint32_t j) const;
+    // The lattice positions strictly inside one edge of leaf e where smaller non-empty
+    // neighbours have corners, in increasing order: the edge along `axis` (0: the frame's
+    // first) on its low or `high` side.
+    std::vector<uint32_t> EdgePoints(uint32_t e, int axis, bool high) const;
     double MinEdgeLattice(uint32_t patch) const;
 
     const Scene& scene_;
