@@ -49,9 +49,9 @@ std::vector<Point2> ClipAxis(const std::vector<Point2>& p, int axis, double at,
     return out;
 }
 
-// The chi-square quantiles at 1 - 1e-3 for 1, 2 and 3 degrees of freedom: a leaf whose
-// quadrants' means are equal splits with probability 1e-3 at a pass.
-constexpr std::array<double, 4> kChiSquare999{0, 10.828, 13.816, 16.266};
+// The chi-square quantiles at 1 - 1e-3 for 1 to 4 degrees of freedom: a leaf whose
+// quadrants' means are what the test expects splits with probability 1e-3 at a pass.
+constexpr std::array<double, 5> kChiSquare999{0, 10.828, 13.816, 16.266, 18.467};
 
 }  // namespace
 
@@ -105,7 +105,10 @@ ElementMesh::ElementMesh(const Scene& scene, const AdaptiveOptions& options)
         }
         const double w = std::max(umax - umin, 1e-30), h = std::max(vmax - vmin, 1e-30);
         f.origin = poly[0] + f.axis_u * float(umin) + f.axis_v * float(vmin);
-        const double h0 = options.initial_edge > 0 ? options.initial_edge : std::min(w, h);
+        // By default two cells across the shorter side: a peak at a cell's centre (a
+        // light straight above the patch) leaves its quadrants alike, and only a
+        // neighbour's view of it can start the refinement.
+        const double h0 = options.initial_edge > 0 ? options.initial_edge : std::min(w, h) / 2;
         f.nx = uint32_t(std::max(1.0, std::ceil(w / h0 - 1e-9)));
         f.ny = uint32_t(std::max(1.0, std::ceil(h / h0 - 1e-9)));
         if (f.nx > 4096 || f.ny > 4096 || size_t(f.nx) * f.ny > (size_t(1) << 22)) {
@@ -371,6 +374,10 @@ size_t ElementMesh::Refine(Accumulator* acc, uint64_t paths) {
         const double t = options_.target_error / 2;
         budget_density = t * t * energy / scene_.total_area();
     }
+    // The picture shown now, which the quadrants are compared with.
+    const bool smooth = !options_.split_all && options_.gain == AdaptiveOptions::Gain::kSmooth;
+    const std::vector<PatchResult> shown = smooth ? Results(*acc) : std::vector<PatchResult>{};
+    const SmoothField field = smooth ? Smooth(shown) : SmoothField{};
     for (uint32_t e = 0; e < elements_.size(); ++e) {
         const Element& el = elements_[e];
         if (!el.leaf() || el.empty()) continue;
@@ -408,21 +415,32 @@ size_t ElementMesh::Refine(Accumulator* acc, uint64_t paths) {
             }
         }
         double chi = 0, gain = 0;
+        // The channels' means come from the same paths and are correlated: the variance
+        // of their sum is bounded by (sum of the standard errors)^2.
+        auto add = [&](double weight, const RgbD& d, const RgbD& v) {
+            const double sd = std::sqrt(v[0]) + std::sqrt(v[1]) + std::sqrt(v[2]);
+            if (sd > 0) chi += d.Sum() * d.Sum() / (sd * sd);
+            gain += weight * ((d * d).Sum() - v.Sum());
+        };
         for (uint32_t q = 0; q < 4; ++q) {
             if (share[q] <= 0) continue;
-            // Var(m_q - mean_all) for independent quadrant means.
-            RgbD v = var[q] * (1 - 2 * share[q]);
-            for (uint32_t k = 0; k < 4; ++k) v += var[k] * (share[k] * share[k]);
-            const RgbD d = qe[q].mean - mean_all;
-            // The channels' means come from the same paths and are correlated: the
-            // variance of their sum is bounded by (sum of the standard errors)^2.
-            const double sd = std::sqrt(v[0]) + std::sqrt(v[1]) + std::sqrt(v[2]);
-            const double vy = sd * sd;
-            if (vy > 0) chi += d.Sum() * d.Sum() / vy;
-            gain += share[q] * ((d * d).Sum() - v.Sum());
+            if (smooth) {
+                // The picture's mean over the quadrant (bilinear: its value at the
+                // quadrant's centre), as b; its own noise is about the leaf's.
+                const RgbD shown_b =
+                    EvaluateAt(field, e, 0.25 + 0.5 * (q & 1), 0.25 + 0.5 * (q >> 1)) -
+                    RgbD(scene_.emission(el.patch));
+                add(share[q], qe[q].mean - shown_b, var[q] + own.variance);
+            } else {
+                // Var(m_q - mean_all) for independent quadrant means.
+                RgbD v = var[q] * (1 - 2 * share[q]);
+                for (uint32_t k = 0; k < 4; ++k) v += var[k] * (share[k] * share[k]);
+                add(share[q], qe[q].mean - mean_all, v);
+            }
         }
         gain *= el.area;
-        if (chi <= kChiSquare999[size_t(nonempty - 1)] || gain <= 0) continue;
+        const int dof = smooth ? nonempty : nonempty - 1;
+        if (chi <= kChiSquare999[size_t(dof)] || gain <= 0) continue;
         if (!can_split) {
             elements_[e].discontinuous = true;
             continue;

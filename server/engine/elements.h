@@ -27,11 +27,12 @@
 // made its element), and its mean and variance are over the paths played since then
 // (Accumulator::Estimate with a PathMark), so every one is an exact sample statistic.
 //
-// Refinement criterion (Refine): a leaf splits when its quadrants' means differ more than
-// their standard errors explain (a chi-square test at false-split odds 1e-3 per test) and
-// splitting removes the most squared L2 error from the flat picture, estimated without the
-// noise's share; leaves at the smallest size that still test as varying are marked
-// discontinuous (an edge, typically a shadow's, that the mesh cannot resolve).
+// Refinement criterion (Refine): a leaf splits when its quadrants' means differ from the
+// smooth picture shown now over them more than their standard errors explain (a chi-square
+// test at false-split odds 1e-3 per test), in order of the squared L2 error of the picture
+// the split removes, estimated without the noise's share; leaves at the smallest size that
+// still test as varying are marked discontinuous (an edge, typically a shadow's, that the
+// mesh cannot resolve).
 #pragma once
 
 #include <algorithm>
@@ -55,8 +56,8 @@ struct AdaptiveOptions {
     // An element is not split below this edge (scene units); 0 = 1/256 of the scene's
     // diagonal.
     double min_edge = 0;
-    // Top cells' largest edge (scene units); 0 = each patch's shorter side, so that top
-    // cells are close to square.
+    // Top cells' largest edge (scene units); 0 = half of each patch's shorter side, so
+    // that top cells are close to square and every patch starts with 2 x 2 at least.
     double initial_edge = 0;
     // Stops splitting once the estimated error of the picture's discretization is below
     // half of this relative L2 error (the other half is left to the noise); 0 = no target.
@@ -64,6 +65,11 @@ struct AdaptiveOptions {
     // Paths before the first refinement pass; passes follow at twice the paths of the
     // one before. A multiple of kBlockPaths.
     uint64_t first_pass_paths = 16 * kBlockPaths;
+    // What a split is measured against: the smooth picture shown now (the quadrants'
+    // means against the interpolated B over them), or the leaf's flat value (their
+    // spread about their mean). README.md, "Adaptive elements", compares the two.
+    enum class Gain { kSmooth, kFlat };
+    Gain gain = Gain::kSmooth;
     // Tests only: split every leaf that is not at the smallest size at every pass,
     // whatever its estimate, so that the splits do not depend on the samples.
     bool split_all = false;
