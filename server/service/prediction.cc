@@ -28,6 +28,7 @@ PredictionJob MakePredictionJob(const rad::Solver& solver) {
     PredictionJob job;
     job.epoch = uint32_t(solver.policy_epoch());
     job.policy = solver.policy();
+    job.adaptive = solver.elements() != nullptr;
     const rad::Walker& walker = solver.walker();
     job.estimator = walker.options().estimator;
     job.light_sampling = walker.options().light_sampling;
@@ -49,6 +50,11 @@ PredictionReport ComputePrediction(const LoadedScene& loaded, const PredictionJo
     const auto t0 = Clock::now();
     const rad::Scene& scene = loaded.scene;
     const size_t n = scene.num_patches();
+    if (job.adaptive) {
+        return Unavailable(job,
+                           "the closed-form prediction is of per-patch estimates; an "
+                           "adaptive solve estimates B on its elements");
+    }
     if (n > limits.max_patches) {
         return Unavailable(job, "the scene has " + std::to_string(n) +
                                     " patches, above the server's limit for "

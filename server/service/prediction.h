@@ -33,6 +33,9 @@ struct PredictionJob {
     // Gathering: the fraction of paths that start at each patch. Empty when every patch
     // starts equally many (the case the engine's closed forms are written for).
     std::vector<double> start_share;
+    // The solve refines adaptive elements: the closed forms, per patch of the discrete
+    // system, do not describe it, so the prediction is unavailable.
+    bool adaptive = false;
 };
 // The job for the walk and policy `solver` has now.
 PredictionJob MakePredictionJob(const rad::Solver& solver);

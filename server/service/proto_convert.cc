@@ -104,6 +104,20 @@ void CheckStoppingValue(const char* field, double value) {
     }
 }
 
+void CheckAdaptiveWalk(const pb::WalkChange& w) {
+    // The engine would drop such a change at the boundary with a warning; refusing it
+    // here tells the client at once.
+    const char* why =
+        ": this solve refines adaptive elements, which need shooting with continuous "
+        "transitions";
+    if (w.estimator() == pb::ESTIMATOR_GATHERING)
+        ThrowInvalid(std::string("walk.estimator gathering") + why);
+    if (w.transition() == pb::TRANSITION_DISCRETE)
+        ThrowInvalid(std::string("walk.transition discrete") + why);
+    if (w.has_light_sampling() && w.light_sampling())
+        ThrowInvalid(std::string("walk.light_sampling (gathering's)") + why);
+}
+
 WalkRequest WalkRequestFromProto(const pb::WalkChange& w, const rad::Scene& scene) {
     WalkRequest r;
     if (w.has_light_sampling()) {
@@ -166,6 +180,54 @@ void SetRegion(const std::string& region, const rad::Scene& scene, SolveSettings
     s->region_text = r.text;  // validated here; the solve core parses it again
 }
 
+namespace {
+
+// SolveOptions.adaptive, validated, with its defaults filled in.
+rad::AdaptiveOptions AdaptiveFromProto(const pb::AdaptiveElements& a,
+                                       const rad::WalkOptions& walk, size_t max_patches) {
+    rad::AdaptiveOptions r;
+    if (!a.enabled()) {
+        if (a.max_elements() != 0 || a.min_edge() != 0 || a.initial_edge() != 0 ||
+            a.target_error() != 0) {
+            ThrowInvalid(
+                "options.adaptive: its fields are set but not options.adaptive.enabled; "
+                "set enabled to solve on adaptive elements");
+        }
+        return r;
+    }
+    if (walk.estimator != rad::Estimator::kShooting) {
+        ThrowInvalid(
+            "options.adaptive needs options.estimator shooting (not gathering): hits are "
+            "binned into the elements where they land");
+    }
+    if (walk.transition != rad::Transition::kContinuous) {
+        ThrowInvalid(
+            "options.adaptive needs options.transition continuous (not discrete): a "
+            "discrete walk leaves from a uniform point of the patch, which no element "
+            "can bin");
+    }
+    auto length = [](const char* field, double v, const char* zero) {
+        if (!std::isfinite(v) || v < 0) {
+            ThrowInvalid(std::string("options.adaptive.") + field +
+                         " must be a finite number >= 0 (0 = " + zero + "), got " +
+                         Number(v));
+        }
+        return v;
+    };
+    r.enabled = true;
+    r.min_edge = length("min_edge", a.min_edge(), "1/256 of the scene's diagonal");
+    r.initial_edge =
+        length("initial_edge", a.initial_edge(), "each patch's shorter side");
+    r.target_error =
+        length("target_error", a.target_error(), "the stopping rule's target");
+    // Leaves are the unknowns of an adaptive solve, as patches are of the others.
+    r.max_elements =
+        std::min<uint64_t>(a.max_elements() ? a.max_elements() : 10'000, max_patches);
+    return r;
+}
+
+}  // namespace
+
 StoppingRule StoppingFromProto(const pb::StoppingRule& s) {
     CheckStoppingValue("stopping.max_seconds", s.max_seconds());
     CheckStoppingValue("stopping.target_relative_error", s.target_relative_error());
@@ -177,7 +239,8 @@ StoppingRule StoppingFromProto(const pb::StoppingRule& s) {
 }
 
 SolveSettings SettingsFromProto(const pb::SolveOptions& o,
-                                const pb::StoppingRule& stopping, bool start_paused) {
+                                const pb::StoppingRule& stopping, bool start_paused,
+                                size_t max_patches) {
     SolveSettings s;
     switch (o.estimator()) {
         case pb::ESTIMATOR_UNSPECIFIED:
@@ -204,6 +267,11 @@ SolveSettings SettingsFromProto(const pb::SolveOptions& o,
     }
     switch (o.transition()) {
         case pb::TRANSITION_UNSPECIFIED:
+            // Adaptive elements need continuous transitions, so that is what an adaptive
+            // request leaves unsaid (as `--adaptive` without `--transition`).
+            s.walk.transition = o.adaptive().enabled() ? rad::Transition::kContinuous
+                                                       : rad::Transition::kDiscrete;
+            break;
         case pb::TRANSITION_DISCRETE:
             s.walk.transition = rad::Transition::kDiscrete;
             break;
@@ -254,6 +322,7 @@ SolveSettings SettingsFromProto(const pb::SolveOptions& o,
     s.start_paused = start_paused;
     const pb::SurvivalPolicy& p = o.policy();
     s.no_clamp = p.no_clamp();
+    s.adaptive = AdaptiveFromProto(o.adaptive(), s.walk, max_patches);
     return s;
 }
 
@@ -287,11 +356,11 @@ PolicyRequest PolicyFromProto(const pb::SurvivalPolicy& p, const rad::Scene& sce
     return request;
 }
 
-void ToProto(const LoadedScene& loaded, pb::SceneInfo* out) {
-    const rad::Scene& s = loaded.scene;
-    out->set_scene_id(loaded.id);
+namespace {
+
+// What a SceneInfo says of the scene itself.
+void SceneFacts(const rad::Scene& s, pb::SceneInfo* out) {
     out->set_name(s.name());
-    out->set_max_edge(loaded.max_edge);
     out->set_patch_count(s.num_patches());
     out->set_face_count(s.num_faces());
     out->set_triangle_count(s.triangles().size());
@@ -301,9 +370,17 @@ void ToProto(const LoadedScene& loaded, pb::SceneInfo* out) {
     SetVec3(s.bounds_max(), out->mutable_bounds_max());
     const rad::RgbD power = s.total_power();
     for (int c = 0; c < 3; ++c) out->add_total_power(power[c]);
-    out->set_memory_bytes(loaded.MemoryBytes());
     out->set_dropped_faces(s.dropped_faces());
     for (const std::string& w : s.warnings()) out->add_warnings(w);
+}
+
+}  // namespace
+
+void ToProto(const LoadedScene& loaded, pb::SceneInfo* out) {
+    SceneFacts(loaded.scene, out);
+    out->set_scene_id(loaded.id);
+    out->set_max_edge(loaded.max_edge);
+    out->set_memory_bytes(loaded.MemoryBytes());
     out->set_solves(uint32_t(std::max(0, loaded.solves.load())));
     out->set_load_seconds(loaded.load_seconds);
 }
@@ -365,6 +442,9 @@ void ToProto(const Progress& progress, pb::Progress* out) {
     out->set_epoch_paths(p.epoch_paths);
     out->set_observed_area_variance(progress.observed_area_variance);
     out->set_observed_cost(progress.observed_cost);
+    out->set_elements(p.elements);
+    out->set_leaves(p.leaves);
+    out->set_refinement_passes(p.refinement_passes);
 }
 
 void ToProto(const SolveEvent& e, pb::SolveEvent* out) {
@@ -397,6 +477,14 @@ void ToProto(const Solve& solve, bool with_events, pb::SolveStatus* out) {
     o->set_batch_paths(s.batch_paths);
     o->set_threads(uint32_t(s.threads));
     o->set_region(s.region_text);
+    if (s.adaptive.enabled) {
+        pb::AdaptiveElements* a = o->mutable_adaptive();
+        a->set_enabled(true);
+        a->set_max_elements(s.adaptive.max_elements);
+        a->set_min_edge(s.adaptive.min_edge);
+        a->set_initial_edge(s.adaptive.initial_edge);
+        a->set_target_error(s.adaptive.target_error);
+    }
     out->mutable_stopping()->set_max_paths(st.stopping.max_paths);
     out->mutable_stopping()->set_max_seconds(st.stopping.max_seconds);
     out->mutable_stopping()->set_target_relative_error(st.stopping.target_relative_error);
@@ -408,12 +496,14 @@ void ToProto(const Solve& solve, bool with_events, pb::SolveStatus* out) {
         }
     }
     for (const std::string& w : st.warnings) out->add_warnings(w);
-    out->set_patch_count(solve.scene().scene.num_patches());
-}
-
-uint32_t Selection::parts(bool has_patches) const {
-    const uint64_t n = has_patches ? size() : 0;
-    return n == 0 ? 1 : uint32_t((n + per_message - 1) / per_message);
+    out->set_patch_count(solve.solve_scene().num_patches());
+    if (const GroupedScene* g = solve.grouped()) {
+        pb::SceneInfo* info = out->mutable_grouped_scene();
+        SceneFacts(g->grouping.scene, info);
+        info->set_scene_id(solve.scene().id);
+        info->set_memory_bytes(g->MemoryBytes());
+        info->set_load_seconds(g->build_seconds);
+    }
 }
 
 Selection SelectionFromProto(const pb::PatchSelection& p, uint32_t per_message,
@@ -448,8 +538,79 @@ Selection SelectionFromProto(const pb::PatchSelection& p, uint32_t per_message,
     return s;
 }
 
+UpdatePlan PlanUpdate(const Snapshot& snap, const Selection& sel,
+                      uint32_t elements_sent) {
+    UpdatePlan plan;
+    const uint64_t per = sel.per_message;
+    plan.has_patches = snap.results && !sel.none;
+    if (plan.has_patches) plan.patch_parts = uint32_t((sel.size() + per - 1) / per);
+    if (!snap.mesh || sel.none) return plan;
+    const MeshView& mesh = *snap.mesh;
+    plan.first_element = elements_sent;
+    uint64_t weight = 0;
+    for (uint32_t e = elements_sent; e < mesh.size(); ++e) {
+        const uint64_t w = 2 + mesh.at(e).polygon.size();
+        if (weight > 0 && weight + w > per) {
+            plan.element_ends.push_back(e);
+            weight = 0;
+        }
+        weight += w;
+    }
+    if (weight > 0) plan.element_ends.push_back(uint32_t(mesh.size()));
+    plan.has_leaf_values = snap.element_results != nullptr;
+    if (plan.has_leaf_values) {
+        plan.leaf_parts = uint32_t((mesh.leaves.size() + per - 1) / per);
+    }
+    return plan;
+}
+
+namespace {
+
+void AddElements(const MeshView& mesh, uint32_t begin, uint32_t end,
+                 pb::SolveUpdate* out) {
+    out->mutable_elements()->Reserve(int(end - begin));
+    for (uint32_t id = begin; id < end; ++id) {
+        const ElementGeometry& g = mesh.at(id);
+        pb::Element* e = out->add_elements();
+        e->set_id(id);
+        if (g.parent != rad::Element::kNone) e->set_parent(g.parent);
+        e->set_patch(g.patch);
+        e->set_level(g.level);
+        e->set_area(g.area);
+        auto* polygon = e->mutable_polygon();
+        polygon->Reserve(int(3 * g.polygon.size()));
+        for (const rad::Vec3& v : g.polygon) {
+            polygon->AddAlreadyReserved(v.x);
+            polygon->AddAlreadyReserved(v.y);
+            polygon->AddAlreadyReserved(v.z);
+        }
+    }
+}
+
+void AddLeafValues(const Snapshot& snap, uint64_t begin, uint64_t end,
+                   pb::SolveUpdate* out) {
+    const std::vector<uint32_t>& leaves = snap.mesh->leaves;
+    const std::vector<rad::PatchResult>& r = *snap.element_results;
+    out->set_leaf_offset(begin);
+    auto* ids = out->mutable_leaf_ids();
+    auto* b = out->mutable_leaf_radiosity();
+    auto* v = out->mutable_leaf_variance();
+    ids->Reserve(int(end - begin));
+    b->Reserve(int(3 * (end - begin)));
+    v->Reserve(int(3 * (end - begin)));
+    for (uint64_t k = begin; k < end; ++k) {
+        const uint32_t e = leaves[k];
+        ids->AddAlreadyReserved(e);
+        for (int c = 0; c < 3; ++c) b->AddAlreadyReserved(r[e].radiosity[c]);
+        for (int c = 0; c < 3; ++c) v->AddAlreadyReserved(r[e].variance[c]);
+    }
+}
+
+}  // namespace
+
 void FillUpdate(const std::string& solve_id, const Snapshot& snap, const Selection& sel,
-                uint32_t part, uint32_t events_sent, pb::SolveUpdate* out) {
+                const UpdatePlan& plan, uint32_t part, uint32_t events_sent,
+                pb::SolveUpdate* out) {
     out->Clear();
     out->set_solve_id(solve_id);
     out->set_state(ToProto(snap.state));
@@ -461,11 +622,26 @@ void FillUpdate(const std::string& solve_id, const Snapshot& snap, const Selecti
             if (e.sequence > events_sent) ToProto(e, out->add_events());
         }
     }
-    const bool has_patches = snap.results && !sel.none;
     out->set_part_index(part);
-    out->set_part_count(sel.parts(has_patches));
-    out->set_has_patches(has_patches);
-    if (!has_patches) return;
+    out->set_part_count(plan.parts());
+    out->set_has_patches(plan.has_patches);
+    out->set_has_leaf_values(plan.has_leaf_values);
+    if (part >= plan.patch_parts) {
+        const uint32_t k = part - plan.patch_parts;
+        const uint32_t element_parts = uint32_t(plan.element_ends.size());
+        if (k < element_parts) {
+            AddElements(*snap.mesh,
+                        k == 0 ? plan.first_element : plan.element_ends[k - 1],
+                        plan.element_ends[k], out);
+        } else if (k - element_parts < plan.leaf_parts) {
+            const uint64_t begin = uint64_t(k - element_parts) * sel.per_message;
+            AddLeafValues(
+                snap, begin,
+                std::min<uint64_t>(snap.mesh->leaves.size(), begin + sel.per_message),
+                out);
+        }
+        return;
+    }
     const std::vector<rad::PatchResult>& r = *snap.results;
     const uint64_t begin = uint64_t(part) * sel.per_message;
     const uint64_t end = std::min<uint64_t>(sel.size(), begin + sel.per_message);

@@ -4,6 +4,7 @@
 // wrong, so that handlers only have to pass the error on.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -28,8 +29,10 @@ inline constexpr uint32_t kDefaultPatchesPerMessage = 32768;
 // Largest batch a client may ask for (a batch is the unit of refinement and of updates).
 inline constexpr uint64_t kMaxBatchPaths = uint64_t(1) << 32;
 
+// `max_patches`: the server's patch limit, which also bounds an adaptive solve's leaves.
 SolveSettings SettingsFromProto(const pb::SolveOptions& options,
-                                const pb::StoppingRule& stopping, bool start_paused);
+                                const pb::StoppingRule& stopping, bool start_paused,
+                                size_t max_patches);
 StoppingRule StoppingFromProto(const pb::StoppingRule& stopping);
 void CheckStoppingValue(const char* field, double value);
 // A policy request validated on `scene` (what can be checked without large
@@ -39,6 +42,9 @@ PolicyRequest PolicyFromProto(const pb::SurvivalPolicy& policy, const rad::Scene
 // A walk change, with its region parsed on `scene`; throws INVALID_ARGUMENT naming the
 // field.
 WalkRequest WalkRequestFromProto(const pb::WalkChange& walk, const rad::Scene& scene);
+// For a solve that refines adaptive elements: throws INVALID_ARGUMENT naming the field of
+// a change away from shooting with continuous transitions.
+void CheckAdaptiveWalk(const pb::WalkChange& walk);
 // SolveOptions.region validated on `scene` (naming the field) into `settings`.
 void SetRegion(const std::string& region, const rad::Scene& scene,
                SolveSettings* settings);
@@ -57,16 +63,35 @@ struct Selection {
     uint32_t per_message = kDefaultPatchesPerMessage;
 
     uint64_t size() const { return none ? 0 : indices.empty() ? count : indices.size(); }
-    // Messages one snapshot takes (at least one, for progress and events).
-    uint32_t parts(bool has_patches) const;
 };
 Selection SelectionFromProto(const pb::PatchSelection& patches, uint32_t per_message,
                              size_t num_patches);
 
-// Part `part` of `snapshot` for a stream with `selection`: progress and state in every
-// part, events newer than `events_sent` in part 0 only.
+// How one snapshot goes out on one stream: its parts, in order, per-patch values first,
+// then the elements the stream has not sent yet (an adaptive solve's), then the values on
+// the leaves. A part carries one kind; a snapshot with nothing of them takes one part.
+struct UpdatePlan {
+    bool has_patches = false, has_leaf_values = false;
+    uint32_t patch_parts = 0;
+    // The elements sent, first_element .. element_ends.back() - 1; part k of them ends
+    // before element_ends[k]. An element weighs 2 + its polygon's vertices, and a part
+    // holds at most per_message of weight (but at least one element).
+    uint32_t first_element = 0;
+    std::vector<uint32_t> element_ends;
+    uint32_t leaf_parts = 0;
+    uint32_t parts() const {
+        return std::max<uint32_t>(
+            1, patch_parts + uint32_t(element_ends.size()) + leaf_parts);
+    }
+};
+// `elements_sent`: the elements the stream has sent in earlier snapshots.
+UpdatePlan PlanUpdate(const Snapshot& snapshot, const Selection& selection,
+                      uint32_t elements_sent);
+
+// Part `part` of `snapshot` as `plan` cuts it for a stream with `selection`: progress and
+// state in every part, events newer than `events_sent` in part 0 only.
 void FillUpdate(const std::string& solve_id, const Snapshot& snapshot,
-                const Selection& selection, uint32_t part, uint32_t events_sent,
-                pb::SolveUpdate* out);
+                const Selection& selection, const UpdatePlan& plan, uint32_t part,
+                uint32_t events_sent, pb::SolveUpdate* out);
 
 }  // namespace rad::service

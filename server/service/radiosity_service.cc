@@ -31,6 +31,24 @@ grpc::ServerWriteReactor<Message>* FailStream(const char* rpc) {
     return new FailedStream<Message>(ToGrpcStatus(std::current_exception(), rpc));
 }
 
+// Runs `fn`, which reads a request's patches, regions or per-patch values on the scene an
+// adaptive solve runs on (`grouped`, null for other solves); a refusal then says which
+// scene that is, as a client may have counted the loaded scene's patches.
+template <typename Fn>
+auto OnSolvedScene(const GroupedScene* grouped, const LoadedScene& loaded, Fn&& fn) {
+    try {
+        return fn();
+    } catch (const rad::Error& e) {
+        if (!grouped || e.code() != ErrorCode::kInvalidArgument) throw;
+        throw rad::Error(e.code(),
+                         std::string(e.what()) +
+                             " (an adaptive solve runs on the grouped scene: " +
+                             std::to_string(grouped->grouping.scene.num_patches()) +
+                             " patches from the loaded scene's " +
+                             std::to_string(loaded.scene.num_patches()) + ")");
+    }
+}
+
 int DefaultThreads(int threads) {
     return threads > 0 ? threads : int(std::max(1u, std::thread::hardware_concurrency()));
 }
@@ -154,7 +172,7 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::StartSolve(
         CheckServing();
         scene = scenes_.Get(request->scene_id());
         settings = SettingsFromProto(request->options(), request->stopping(),
-                                     request->start_paused());
+                                     request->start_paused(), limits_.max_patches);
         settings.predict = request->predict();
         settings.max_predict_patches = limits_.max_predict_patches;
         std::lock_guard lock(mu_);
@@ -184,13 +202,20 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::StartSolve(
                     --self->starting_;
                 }
             } release{this};
-            SetRegion(request->options().region(), scene->scene, &settings);
+            // An adaptive solve runs on the grouped scene (built here on the first one),
+            // and whatever names patches is read on it, as offline.
+            std::shared_ptr<const GroupedScene> grouped;
+            if (settings.adaptive.enabled) grouped = scene->Grouped();
+            const rad::Scene& solved = grouped ? grouped->grouping.scene : scene->scene;
+            OnSolvedScene(grouped.get(), *scene, [&] {
+                SetRegion(request->options().region(), solved, &settings);
+                settings.policy =
+                    *PolicyFromProto(request->options().policy(), solved).spec;
+            });
             std::vector<std::string> warnings;
             for (const std::string& w : scene->scene.warnings()) {
                 warnings.push_back(scene->scene.name() + ": " + w);
             }
-            settings.policy =
-                *PolicyFromProto(request->options().policy(), scene->scene).spec;
             uint64_t number;
             {
                 std::lock_guard lock(mu_);
@@ -261,6 +286,7 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::UpdateSolve(
         if (r.has_policy_at_paths() && !r.has_policy() && !r.has_walk()) {
             ThrowInvalid("policy_at_paths needs a policy or a walk");
         }
+        if (r.has_walk() && solve->adaptive()) CheckAdaptiveWalk(r.walk());
         if (r.has_max_seconds()) CheckStoppingValue("max_seconds", r.max_seconds());
         if (r.has_target_relative_error()) {
             CheckStoppingValue("target_relative_error", r.target_relative_error());
@@ -274,13 +300,15 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::UpdateSolve(
         FinishWith(reactor, "UpdateSolve", [&] {
             const pb::UpdateSolveRequest& r = *request;
             std::optional<PolicyRequest> policy;
-            if (r.has_policy()) {
-                policy = PolicyFromProto(r.policy(), solve->scene().scene);
-            }
-            if (r.has_walk()) {
-                if (!policy) policy.emplace();  // the policy in force goes on
-                policy->walk = WalkRequestFromProto(r.walk(), solve->scene().scene);
-            }
+            OnSolvedScene(solve->grouped(), solve->scene(), [&] {
+                if (r.has_policy()) {
+                    policy = PolicyFromProto(r.policy(), solve->solve_scene());
+                }
+                if (r.has_walk()) {
+                    if (!policy) policy.emplace();  // the policy in force goes on
+                    policy->walk = WalkRequestFromProto(r.walk(), solve->solve_scene());
+                }
+            });
             // The action first: if the state forbids it, nothing else changes either.
             if (r.action() == pb::UpdateSolveRequest::ACTION_PAUSE) solve->Pause();
             if (r.action() == pb::UpdateSolveRequest::ACTION_RESUME) solve->Resume();
@@ -346,7 +374,7 @@ grpc::ServerWriteReactor<pb::SolveUpdate>* RadiosityServiceImpl::WatchSolve(
         }
         Selection selection =
             SelectionFromProto(request->patches(), request->max_patches_per_message(),
-                               solve->scene().scene.num_patches());
+                               solve->solve_scene().num_patches());
         return new SnapshotStream(std::move(solve), std::move(selection), interval,
                                   /*once=*/false);
     } catch (...) {
@@ -360,7 +388,7 @@ grpc::ServerWriteReactor<pb::SolveUpdate>* RadiosityServiceImpl::GetResult(
         std::shared_ptr<Solve> solve = FindSolve(request->solve_id());
         Selection selection =
             SelectionFromProto(request->patches(), request->max_patches_per_message(),
-                               solve->scene().scene.num_patches());
+                               solve->solve_scene().num_patches());
         return new SnapshotStream(std::move(solve), std::move(selection), 0,
                                   /*once=*/true);
     } catch (...) {

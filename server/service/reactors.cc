@@ -95,10 +95,13 @@ SnapshotStream::Action SnapshotStream::Pump() {
         if (!pending_ || !Due(*pending_)) return Action::kNone;
         current_ = std::move(pending_);
         next_part_ = 0;
-        parts_ = selection_.parts(current_->results != nullptr);
+        plan_ = PlanUpdate(*current_, selection_, elements_sent_);
+        parts_ = plan_.parts();
+        if (!plan_.element_ends.empty()) elements_sent_ = plan_.element_ends.back();
         last_start_ = std::chrono::steady_clock::now();
     }
-    FillUpdate(solve_->id(), *current_, selection_, next_part_, events_sent_, &message_);
+    FillUpdate(solve_->id(), *current_, selection_, plan_, next_part_, events_sent_,
+               &message_);
     if (next_part_ == 0 && current_->events && !current_->events->empty()) {
         events_sent_ = std::max(events_sent_, current_->events->back().sequence);
     }
@@ -158,16 +161,28 @@ ExportStream::ExportStream(const ServiceContext* service, std::shared_ptr<Solve>
                 throw rad::Error(ErrorCode::kFailedPrecondition,
                                  solve->id() + " has no estimate to export");
             }
-            const LoadedScene& scene = solve->scene();
-            if (format == pb::EXPORT_FORMAT_CSV) {
-                data_ = ExportCsv(scene.scene, *snap->results);
+            const rad::Scene& scene = solve->solve_scene();
+            if (snap->element_results) {
+                // An adaptive solve: its files are of the mesh at the snapshot.
+                const rad::ElementMesh& mesh = *snap->mesh->mesh;
+                const std::vector<rad::PatchResult>& r = *snap->element_results;
+                if (format == pb::EXPORT_FORMAT_CSV) {
+                    data_ = ExportElementCsv(mesh, r);
+                } else if (format == pb::EXPORT_FORMAT_PNG) {
+                    data_ =
+                        ExportElementPng(solve->solve_caster(), mesh, r, width, height);
+                } else {
+                    data_ = ExportElementPly(mesh, r);
+                }
+            } else if (format == pb::EXPORT_FORMAT_CSV) {
+                data_ = ExportCsv(scene, *snap->results);
             } else if (format == pb::EXPORT_FORMAT_PNG) {
-                data_ =
-                    ExportPng(scene.scene, *scene.caster, *snap->results, width, height);
+                data_ = ExportPng(scene, solve->solve_caster(), *snap->results, width,
+                                  height);
             } else {
                 data_ =
-                    ExportPly(scene.scene, *snap->results,
-                              solve->id() + " of " + scene.scene.name() + ", " +
+                    ExportPly(scene, *snap->results,
+                              solve->id() + " of " + scene.name() + ", " +
                                   std::to_string(snap->progress.solve.paths) + " paths");
             }
         } catch (...) {

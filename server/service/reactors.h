@@ -5,7 +5,9 @@
 // reach it from the solve's hub; while a write is in flight only the newest one is kept
 // (`pending_`), so a slow client coalesces to the latest estimate and never makes the
 // solve, the hub or other watchers wait. A snapshot is sent whole, part after part,
-// before the next one starts, so a client always assembles a consistent estimate.
+// before the next one starts, so a client always assembles a consistent estimate. Of an
+// adaptive solve's mesh a stream sends what it has not sent yet: all of it first, then
+// the elements each refinement pass made (the mesh only grows).
 //
 // ExportStream (ExportResult) waits on a background job for an estimate with per-patch
 // values, writes the file into memory there, then streams it in 1 MiB chunks.
@@ -66,7 +68,9 @@ class SnapshotStream : public grpc::ServerWriteReactor<pb::SolveUpdate> {
 
     std::mutex mu_;
     std::shared_ptr<const Snapshot> current_;  // being sent, part by part
+    UpdatePlan plan_;                          // its parts
     uint32_t next_part_ = 0, parts_ = 0;
+    uint32_t elements_sent_ = 0;  // elements of the mesh sent, current_'s included
     std::shared_ptr<const Snapshot> pending_;  // the newest not yet started
     uint64_t newest_seen_ = 0;
     uint32_t events_sent_ = 0;

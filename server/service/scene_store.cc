@@ -38,11 +38,47 @@ rad::BuildOptions BuildOptionsFor(double max_edge, const Limits& limits) {
 
 }  // namespace
 
+GroupedScene::GroupedScene(const rad::Scene& input, size_t max_form_factor_bytes)
+    : grouping(rad::GroupCoplanarPatches(input)),
+      caster(rad::MakeEmbreeRayCaster(grouping.scene)),
+      analysis(std::make_unique<rad::SceneAnalysis>(grouping.scene, *caster,
+                                                    max_form_factor_bytes)) {
+    base_bytes = grouping.scene.MemoryBytes() + caster->MemoryBytes() +
+                 grouping.patch_group.size() * sizeof(uint32_t);
+}
+
+size_t GroupedScene::MemoryBytes() const { return base_bytes + analysis->MemoryBytes(); }
+
 LoadedScene::LoadedScene(std::string id_, rad::Scene scene_, double max_edge_)
     : id(std::move(id_)), scene(std::move(scene_)), max_edge(max_edge_) {}
 
 size_t LoadedScene::MemoryBytes() const {
-    return base_bytes + (analysis ? analysis->MemoryBytes() : 0);
+    const std::shared_ptr<const GroupedScene> grouped = GroupedIfBuilt();
+    return base_bytes + (analysis ? analysis->MemoryBytes() : 0) +
+           (grouped ? grouped->MemoryBytes() : 0);
+}
+
+std::shared_ptr<const GroupedScene> LoadedScene::GroupedIfBuilt() const {
+    std::lock_guard lock(grouped_mu_);
+    return grouped_;
+}
+
+std::shared_ptr<const GroupedScene> LoadedScene::Grouped() const {
+    // One build at a time, outside grouped_mu_, so that describing the scene (its memory)
+    // does not wait for a build.
+    std::lock_guard build(build_mu_);
+    if (std::shared_ptr<const GroupedScene> built = GroupedIfBuilt()) return built;
+    const auto t0 = Clock::now();
+    auto grouped = std::make_shared<GroupedScene>(scene, max_form_factor_bytes);
+    grouped->build_seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+    spdlog::info(
+        "scene grouped id={} patches={} grouped_patches={} merged_faces={} bytes={} "
+        "seconds={:.3f}",
+        id, scene.num_patches(), grouped->grouping.scene.num_patches(),
+        grouped->grouping.merged_faces, grouped->base_bytes, grouped->build_seconds);
+    std::lock_guard lock(grouped_mu_);
+    grouped_ = grouped;
+    return grouped;
 }
 
 void SceneStore::CheckRoom() const {
@@ -123,6 +159,7 @@ std::shared_ptr<const LoadedScene> SceneStore::Add(rad::Scene scene, double max_
     loaded->analysis = std::make_unique<rad::SceneAnalysis>(
         loaded->scene, *loaded->caster, limits_.max_form_factor_bytes);
     loaded->base_bytes = loaded->scene.MemoryBytes() + loaded->caster->MemoryBytes();
+    loaded->max_form_factor_bytes = limits_.max_form_factor_bytes;
     loaded->load_seconds = std::chrono::duration<double>(Clock::now() - t0).count();
     {
         std::lock_guard lock(mu_);

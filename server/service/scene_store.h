@@ -2,7 +2,9 @@
 // The scenes a server holds. A LoadedScene is the engine's immutable Scene plus its ray
 // caster, built once and shared read-only by every solve on it (shared_ptr): deleting a
 // scene only removes it from the store, and its memory goes when the last solve that
-// holds it is deleted.
+// holds it is deleted. Adaptive solves run on the scene's grouped version (coplanar
+// neighbouring faces of one material as one patch, scene_grouping.h), which the scene
+// builds on the first adaptive solve and shares with the later ones.
 #pragma once
 
 #include <atomic>
@@ -17,15 +19,41 @@
 #include "engine/ray_caster.h"
 #include "engine/scene.h"
 #include "engine/scene_analysis.h"
+#include "engine/scene_grouping.h"
 #include "service/limits.h"
 
 namespace rad::service {
 
-struct LoadedScene {
-    LoadedScene(std::string id, rad::Scene scene, double max_edge);
+// A scene's grouped version with what solves need beside it, as the loaded scene has
+// them. Immutable once built (the analysis is thread-safe), and not movable: the caster
+// and the analysis refer to the scene.
+struct GroupedScene {
+    GroupedScene(const rad::Scene& input, size_t max_form_factor_bytes);
+    GroupedScene(const GroupedScene&) = delete;
+    GroupedScene& operator=(const GroupedScene&) = delete;
 
     // Scene arrays + ray caster + what the analysis has computed so far.
     size_t MemoryBytes() const;
+
+    rad::Grouping grouping;  // grouping.scene is the scene solves run on
+    std::unique_ptr<rad::RayCaster> caster;
+    std::unique_ptr<rad::SceneAnalysis> analysis;
+    size_t base_bytes = 0;  // scene arrays + ray caster
+    double build_seconds = 0;
+};
+
+struct LoadedScene {
+    LoadedScene(std::string id, rad::Scene scene, double max_edge);
+
+    // Scene arrays + ray caster + what the analysis has computed so far, and the same of
+    // the grouped version once it is built.
+    size_t MemoryBytes() const;
+
+    // The grouped version, built on the first call (by one caller; others wait for it)
+    // and shared afterwards. Throws what building it throws (the next call tries again).
+    std::shared_ptr<const GroupedScene> Grouped() const;
+    // The grouped version if it has been built, else null; never waits.
+    std::shared_ptr<const GroupedScene> GroupedIfBuilt() const;
 
     std::string id;
     rad::Scene scene;
@@ -37,7 +65,13 @@ struct LoadedScene {
     double max_edge = 0;
     double load_seconds = 0;
     size_t base_bytes = 0;               // scene arrays + ray caster
+    size_t max_form_factor_bytes = 0;    // the server's limit, for the grouped analysis
     mutable std::atomic<int> solves{0};  // solves holding it
+
+  private:
+    mutable std::mutex build_mu_;    // held while the grouped version is built
+    mutable std::mutex grouped_mu_;  // guards grouped_ (held only to read or set it)
+    mutable std::shared_ptr<const GroupedScene> grouped_;
 };
 
 // The files of one upload: the OBJ's name and every file's bytes by name.

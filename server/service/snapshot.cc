@@ -1,6 +1,7 @@
 #include "service/snapshot.h"
 
 #include <algorithm>
+#include <iterator>
 
 namespace rad::service {
 
@@ -18,6 +19,17 @@ const char* StateName(SolveState s) {
             return "FAILED";
     }
     return "?";
+}
+
+const ElementGeometry& MeshView::at(uint32_t id) const {
+    // The last block whose first id is at or below `id`.
+    auto it =
+        std::upper_bound(blocks.begin(), blocks.end(), id,
+                         [](uint32_t i, const std::shared_ptr<const ElementBlock>& b) {
+                             return i < b->first;
+                         });
+    const ElementBlock& block = **std::prev(it);
+    return block.elements[id - block.first];
 }
 
 SnapshotHub::SnapshotHub() : fan_out_([this] { FanOut(); }) {}

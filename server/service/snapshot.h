@@ -6,6 +6,10 @@
 // one until it can take the newest. The SnapshotHub of a solve keeps the latest snapshot
 // and hands new ones to its listeners from its own fan-out thread, so the solve's worker
 // never waits for a watcher, and serialising messages never runs on the solve's threads.
+//
+// An adaptive solve's snapshots also hold its mesh (MeshView): the geometry of its
+// elements, made once per refinement pass on the solve's worker and shared by every later
+// snapshot, so that a stream sends each element once and serialises it from memory.
 #pragma once
 
 #include <condition_variable>
@@ -16,8 +20,10 @@
 #include <thread>
 #include <vector>
 
+#include "engine/elements.h"
 #include "engine/solve_options.h"
 #include "engine/solver.h"
+#include "engine/vec.h"
 
 namespace rad::service {
 
@@ -78,6 +84,41 @@ struct Progress {
     double observed_cost = 0;
 };
 
+// One element as streams send it (pb::Element): what ElementMesh holds of it, and its
+// polygon.
+struct ElementGeometry {
+    uint32_t parent = rad::Element::kNone;
+    uint32_t patch = 0, level = 0;
+    double area = 0;
+    std::vector<rad::Vec3> polygon;  // ElementMesh::Polygon; empty for an empty element
+};
+
+// The elements made at one refinement pass (or the top cells, at the start).
+struct ElementBlock {
+    uint32_t first = 0;  // id of elements[0]
+    std::vector<ElementGeometry> elements;
+};
+
+// An adaptive solve's mesh as it stood at one refinement pass; shared by the snapshots
+// until the next pass.
+struct MeshView {
+    // Blocks of consecutive ids covering 0 .. size() - 1, in order; blocks are shared
+    // with the views of earlier passes.
+    std::vector<std::shared_ptr<const ElementBlock>> blocks;
+    // A copy of the mesh at this pass, for exports (the solve's own keeps changing), and
+    // the scene it refers to, kept alive with it.
+    std::shared_ptr<const rad::Scene> scene;
+    std::shared_ptr<const rad::ElementMesh> mesh;
+    // Its non-empty leaves, in id order (ElementMesh::Leaves).
+    std::vector<uint32_t> leaves;
+
+    size_t size() const {
+        return blocks.empty() ? 0 : blocks.back()->first + blocks.back()->elements.size();
+    }
+    // Element `id` (< size()).
+    const ElementGeometry& at(uint32_t id) const;
+};
+
 struct Snapshot {
     uint64_t sequence = 0;  // 1, 2, ... per solve
     SolveState state = SolveState::kRunning;
@@ -86,8 +127,13 @@ struct Snapshot {
     std::shared_ptr<const std::vector<SolveEvent>> events;  // the whole history
     // B and its variance per patch; null when no one asked for them at this batch.
     std::shared_ptr<const std::vector<rad::PatchResult>> results;
-    // Paths each patch's estimate is over; set with `results`.
+    // Paths each patch's estimate is over; set with `results` (not for an adaptive
+    // solve).
     std::shared_ptr<const std::vector<uint64_t>> paths;
+    // Adaptive solves: the mesh at this snapshot (in every snapshot), and with `results`
+    // B and its variance per element (ElementMesh::Results on mesh->mesh).
+    std::shared_ptr<const MeshView> mesh;
+    std::shared_ptr<const std::vector<rad::PatchResult>> element_results;
 };
 
 class SnapshotListener {

@@ -55,7 +55,11 @@ int ThreadShares::ShareFor(int cap) const {
 Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
              SolveSettings settings, std::vector<std::string> warnings,
              ThreadShares* shares)
-    : id_(std::move(id)), scene_(std::move(scene)), settings_(settings), shares_(shares) {
+    : id_(std::move(id)),
+      scene_(std::move(scene)),
+      settings_(settings),
+      grouped_(settings_.adaptive.enabled ? scene_->Grouped() : nullptr),
+      shares_(shares) {
     rad::SolveOptions options;
     options.walk = settings_.walk;  // the core takes the start patches from the region
     options.policy = settings_.policy;
@@ -63,10 +67,12 @@ Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
     options.region = settings_.region_text;
     options.stopping = settings_.stopping;
     options.batch_paths = settings_.batch_paths;
+    options.adaptive = settings_.adaptive;
     // The variance check shares the solve's threads with its walks.
     options.threads = shares_->ShareFor(settings_.threads);
-    core_ = std::make_unique<rad::ProgressiveSolve>(scene_->scene, *scene_->caster,
-                                                    *scene_->analysis, options);
+    core_ = std::make_unique<rad::ProgressiveSolve>(
+        solve_scene(), solve_caster(), grouped_ ? *grouped_->analysis : *scene_->analysis,
+        options);
     stopping_ = settings_.stopping;
     warnings_ = std::move(warnings);
     state_ = settings_.start_paused ? SolveState::kPaused : SolveState::kRunning;
@@ -77,6 +83,11 @@ Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
     if (core_->pilot_paths() > 0) {
         start << " as the pilot of " << settings_.policy.text << " (shooting, "
               << core_->pilot_paths() << " paths)";
+    }
+    if (grouped_) {
+        start << ", adaptive elements (at most " << settings_.adaptive.max_elements
+              << " leaves) on the grouped scene (" << solve_scene().num_patches()
+              << " patches from " << scene_->scene.num_patches() << ")";
     }
     start << ", seed " << settings_.walk.seed << ", " << DescribeStopping(stopping_)
           << (settings_.region_text.empty() ? "" : ", region " + settings_.region_text)
@@ -114,14 +125,18 @@ void Solve::Start() {
     // A solve created paused publishes nothing until it is resumed, so its first snapshot
     // carries the (empty) per-patch estimate for whoever asks.
     PublishSnapshot(/*with_patches=*/settings_.start_paused);
-    const rad::Scene& s = scene_->scene;
+    const rad::Scene& s = solve_scene();
     spdlog::info(
         "solve started id={} scene={} patches={} estimator={} policy=\"{}\" seed={} "
-        "batch_paths={} threads={} stopping=\"{}\"",
+        "batch_paths={} threads={} stopping=\"{}\" adaptive={}",
         id_, scene_->id, s.num_patches(), rad::Name(settings_.walk.estimator),
         core_->solver().policy().description, settings_.walk.seed, settings_.batch_paths,
-        settings_.threads, DescribeStopping(stopping_));
-    if (settings_.predict) predictor_ = std::thread([this] { PredictLoop(); });
+        settings_.threads, DescribeStopping(stopping_), adaptive());
+    // An adaptive solve's prediction is unavailable from the start (BeginEpoch): no job
+    // ever comes.
+    if (settings_.predict && !adaptive()) {
+        predictor_ = std::thread([this] { PredictLoop(); });
+    }
     worker_ = std::thread([this] { Run(); });
 }
 
@@ -129,10 +144,11 @@ void Solve::BeginEpoch() {
     if (!settings_.predict) return;
     const uint32_t epoch = uint32_t(core_->solver().policy_epoch());
     prediction_arrived_ = false;
-    if (scene_->scene.num_patches() > settings_.max_predict_patches) {
+    if (adaptive() || scene_->scene.num_patches() > settings_.max_predict_patches) {
         // Says why at once; no baseline either, as nothing would be compared with it.
         PredictionJob job;
         job.epoch = epoch;
+        job.adaptive = adaptive();
         prediction_ = ComputePrediction(
             *scene_, job, PredictionLimits{settings_.max_predict_patches}, {});
         prediction_arrived_ = true;
@@ -390,20 +406,31 @@ void Solve::PublishSnapshot(bool with_patches) {
     p.solve = core_->Progress(running_seconds);
     p.solve.batch_index = batch_index_;
     p.threads = uint32_t(threads_);
-    if (settings_.predict &&
+    if (settings_.predict && !adaptive() &&
         scene_->scene.num_patches() <= settings_.max_predict_patches) {
         observer_.Measure(core_->solver(), &p);
+    }
+    if (adaptive()) {
+        UpdateMeshView();
+        snap->mesh = mesh_view_;
     }
     if (with_patches) {
         const rad::Solver& solver = core_->solver();
         snap->results =
             std::make_shared<const std::vector<rad::PatchResult>>(solver.Results());
-        auto paths =
-            std::make_shared<std::vector<uint64_t>>(solver.scene().num_patches());
-        for (size_t i = 0; i < paths->size(); ++i) {
-            (*paths)[i] = solver.accumulator().paths(i);
+        // An element's estimate is over the paths since its parent was split, so an
+        // adaptive solve has no one path count per patch.
+        if (adaptive()) {
+            snap->element_results = std::make_shared<const std::vector<rad::PatchResult>>(
+                core_->ElementResults());
+        } else {
+            auto paths =
+                std::make_shared<std::vector<uint64_t>>(solver.scene().num_patches());
+            for (size_t i = 0; i < paths->size(); ++i) {
+                (*paths)[i] = solver.accumulator().paths(i);
+            }
+            snap->paths = std::move(paths);
         }
-        snap->paths = std::move(paths);
     }
     {
         std::lock_guard lock(mu_);
@@ -416,6 +443,37 @@ void Solve::PublishSnapshot(bool with_patches) {
     }
     hub_.Publish(std::move(snap));
     publish_seconds_ = SecondsSince(t0);
+}
+
+void Solve::UpdateMeshView() {
+    const rad::ElementMesh* mesh = core_->elements();
+    // The mesh changes only at a refinement pass (splits, and leaves marked
+    // discontinuous), so a view serves every snapshot until the next one.
+    if (!mesh || (mesh_view_ && mesh->passes().size() == mesh_passes_)) return;
+    auto view = std::make_shared<MeshView>();
+    if (mesh_view_) view->blocks = mesh_view_->blocks;
+    const uint32_t first = uint32_t(view->size());
+    if (first < mesh->size()) {
+        auto block = std::make_shared<ElementBlock>();
+        block->first = first;
+        block->elements.reserve(mesh->size() - first);
+        for (uint32_t e = first; e < mesh->size(); ++e) {
+            const rad::Element& el = mesh->element(e);
+            ElementGeometry g;
+            g.parent = el.parent;
+            g.patch = el.patch;
+            g.level = el.level;
+            g.area = el.area;
+            if (!el.empty()) g.polygon = mesh->Polygon(e);
+            block->elements.push_back(std::move(g));
+        }
+        view->blocks.push_back(std::move(block));
+    }
+    view->scene = std::shared_ptr<const rad::Scene>(grouped_, &grouped_->grouping.scene);
+    view->mesh = std::make_shared<const rad::ElementMesh>(*mesh);
+    view->leaves = mesh->Leaves();
+    mesh_passes_ = mesh->passes().size();
+    mesh_view_ = std::move(view);
 }
 
 void Solve::Run() {

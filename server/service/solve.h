@@ -7,6 +7,11 @@
 // to the core at batch boundaries, events, predictions and publishing a Snapshot through
 // the solve's SnapshotHub.
 //
+// An adaptive solve (SolveSettings::adaptive) runs on its scene's grouped version
+// (LoadedScene::Grouped) with that version's caster and analysis: everything per patch
+// (policies, regions, per-patch values) is then of the grouped scene, and its snapshots
+// carry the mesh (snapshot.h, MeshView).
+//
 // Determinism: the engine seeds each path by (seed, path index) and sums paths in index
 // order whatever the batches (walk.h), so a solve that ends exactly at its path budget is
 // bit-identical to an offline solve with the same seed, options and budget, however it
@@ -80,6 +85,7 @@ struct SolveSettings {
     std::string region_text;  // SolveOptions.region, validated (the core parses it)
     bool predict = false;     // StartSolveRequest.predict
     size_t max_predict_patches = 0;  // the server's limits, for predictions
+    rad::AdaptiveOptions adaptive;   // validated, max_elements resolved
 };
 
 class Solve {
@@ -99,6 +105,17 @@ class Solve {
     const LoadedScene& scene() const { return *scene_; }
     const SolveSettings& settings() const { return settings_; }
     SnapshotHub& hub() { return hub_; }
+    // Whether it refines adaptive elements; it then runs on grouped().
+    bool adaptive() const { return grouped_ != nullptr; }
+    const GroupedScene* grouped() const { return grouped_.get(); }
+    // The scene the solve runs on, and its caster: the loaded scene's, or for an
+    // adaptive solve the grouped version's. Requests naming patches are of this scene.
+    const rad::Scene& solve_scene() const {
+        return grouped_ ? grouped_->grouping.scene : scene_->scene;
+    }
+    const rad::RayCaster& solve_caster() const {
+        return grouped_ ? *grouped_->caster : *scene_->caster;
+    }
 
     // Refinements. Each throws rad::Error with kFailedPrecondition when the solve's state
     // does not allow it; they take effect at the next batch boundary.
@@ -145,6 +162,7 @@ class Solve {
     void AddEvent(EventKind kind, std::string description, uint64_t paths,
                   uint32_t epoch);                      // mu_ held
     void PublishSnapshot(bool with_patches);            // mu_ not held
+    void UpdateMeshView();                              // the worker's
     double RunningSeconds() const;                      // mu_ held
     void CheckActive(const char* what) const;           // mu_ held
     void Finish(SolveState state, std::string reason);  // mu_ held
@@ -154,6 +172,7 @@ class Solve {
     const std::string id_;
     const std::shared_ptr<const LoadedScene> scene_;
     const SolveSettings settings_;
+    const std::shared_ptr<const GroupedScene> grouped_;  // adaptive solves only
     ThreadShares* const shares_;
     // The worker's (and the constructor's); freed when the solve ends.
     std::unique_ptr<rad::ProgressiveSolve> core_;
@@ -184,6 +203,9 @@ class Solve {
     uint64_t batch_index_ = 0;    // the worker's
     double publish_seconds_ = 0;  // the worker's: time the latest snapshot took
     EpochObserver observer_;      // with settings_.predict
+    // The worker's: the mesh as last published, and the refinement passes it had.
+    std::shared_ptr<const MeshView> mesh_view_;
+    size_t mesh_passes_ = 0;
 
     // Predictions (settings_.predict): jobs from the worker to the predictor thread,
     // reports back; all under mu_.
