@@ -63,6 +63,10 @@ bool SnapshotAssembler::Add(const pb::SolveUpdate& u) {
         (u.paths_size() > 0 && 3 * u.paths_size() != u.radiosity_size())) {
         BadStream("per-patch array sizes");
     }
+    if (u.leaf_radiosity_size() != 3 * u.leaf_ids_size() ||
+        u.leaf_variance_size() != 3 * u.leaf_ids_size()) {
+        BadStream("leaf array sizes");
+    }
     if (next_part_ == 0) {
         building_ = RemoteSnapshot();
         building_.head = u;
@@ -70,8 +74,31 @@ bool SnapshotAssembler::Add(const pb::SolveUpdate& u) {
         building_.head.clear_variance();
         building_.head.clear_patch_indices();
         building_.head.clear_paths();
+        building_.head.clear_elements();
+        building_.head.clear_leaf_ids();
+        building_.head.clear_leaf_radiosity();
+        building_.head.clear_leaf_variance();
         building_.has_patches = u.has_patches();
+        building_.has_leaf_values = u.has_leaf_values();
+        grown_.reset();
     }
+    if (u.elements_size() > 0) {
+        if (!grown_) {
+            grown_ = mesh_ ? std::make_shared<std::vector<pb::Element>>(*mesh_)
+                           : std::make_shared<std::vector<pb::Element>>();
+        }
+        for (const pb::Element& e : u.elements()) {
+            if (e.id() != grown_->size()) BadStream("elements out of order");
+            if (e.polygon_size() % 3 != 0) BadStream("an element's polygon size");
+            grown_->push_back(e);
+        }
+    }
+    building_.leaf_ids.insert(building_.leaf_ids.end(), u.leaf_ids().begin(),
+                              u.leaf_ids().end());
+    building_.leaf_radiosity.insert(building_.leaf_radiosity.end(),
+                                    u.leaf_radiosity().begin(), u.leaf_radiosity().end());
+    building_.leaf_variance.insert(building_.leaf_variance.end(),
+                                   u.leaf_variance().begin(), u.leaf_variance().end());
     const int n = u.radiosity_size() / 3;
     for (int k = 0; k < n; ++k) {
         building_.patches.push_back(u.patch_indices_size() > 0
@@ -85,6 +112,8 @@ bool SnapshotAssembler::Add(const pb::SolveUpdate& u) {
     building_.paths.insert(building_.paths.end(), u.paths().begin(), u.paths().end());
     if (++next_part_ < u.part_count()) return false;
     next_part_ = 0;
+    if (grown_) mesh_ = std::move(grown_);
+    building_.elements = mesh_;
     done_ = std::move(building_);
     return true;
 }

@@ -44,12 +44,20 @@ struct RemoteSnapshot {
     std::vector<uint32_t> patches;
     std::vector<double> radiosity, variance;  // 3 per patch
     // Paths each patch's estimate is over, one per patch (empty from a server that does
-    // not send them).
+    // not send them, and for an adaptive solve).
     std::vector<uint64_t> paths;
+    // Adaptive solves: every element the stream has sent so far, in id order (the whole
+    // mesh at this snapshot; shared with earlier snapshots until the mesh grows), and,
+    // when has_leaf_values, the current leaves' ids with their B and variance (RGB).
+    std::shared_ptr<const std::vector<pb::Element>> elements;
+    bool has_leaf_values = false;
+    std::vector<uint32_t> leaf_ids;
+    std::vector<double> leaf_radiosity, leaf_variance;  // 3 per leaf
 };
 
-// Puts the parts of streamed snapshots together; throws RemoteError (DATA_LOSS) on a
-// stream that breaks the part protocol.
+// Puts the parts of streamed snapshots together, and an adaptive solve's mesh from the
+// elements each snapshot adds; throws RemoteError (DATA_LOSS) on a stream that breaks
+// the part protocol or sends elements out of order.
 class SnapshotAssembler {
   public:
     // Returns true when `update` completed a snapshot; it is then in snapshot().
@@ -59,6 +67,8 @@ class SnapshotAssembler {
   private:
     RemoteSnapshot building_, done_;
     uint32_t next_part_ = 0;
+    std::shared_ptr<const std::vector<pb::Element>> mesh_;  // as of the last snapshot
+    std::shared_ptr<std::vector<pb::Element>> grown_;       // this snapshot's, if it adds
 };
 
 class RemoteClient {

@@ -122,6 +122,9 @@ rad::SolveProgress FromProto(const pb::Progress& p) {
     s.variance.warning = p.variance_warning();
     s.elapsed_seconds = p.elapsed_seconds();
     s.eta_seconds = p.eta_seconds();
+    s.elements = size_t(p.elements());
+    s.leaves = size_t(p.leaves());
+    s.refinement_passes = p.refinement_passes();
     return s;
 }
 
@@ -153,6 +156,13 @@ std::string ProgressText(const pb::Progress& p, uint64_t max_paths) {
                   p.relative_standard_error(), Duration(p.eta_seconds()).c_str(),
                   Duration(p.elapsed_seconds()).c_str());
     line += buf;
+    if (p.leaves() > 0) {
+        // An adaptive solve: how far its mesh has been refined.
+        std::snprintf(buf, sizeof buf, "  leaves %s (%s elements, %u passes)",
+                      Human(double(p.leaves())).c_str(),
+                      Human(double(p.elements())).c_str(), p.refinement_passes());
+        line += buf;
+    }
     if (const double ratio = ObservedOverPredicted(p); ratio > 0) {
         std::snprintf(buf, sizeof buf, "  var obs/pred %.3f", ratio);
         line += buf;

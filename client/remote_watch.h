@@ -24,7 +24,8 @@ namespace rad::cli {
 rad::SolveProgress FromProto(const pb::Progress& progress);
 
 const char* StateName(pb::SolveState state);
-// "paths 1.2M/10M  rays ...  rel.err ...  ETA ...  elapsed ..." (max_paths 0: no budget).
+// "paths 1.2M/10M  rays ...  rel.err ...  ETA ...  elapsed ..." (max_paths 0: no budget),
+// with "leaves ... (... elements, ... passes)" for an adaptive solve.
 std::string ProgressText(const pb::Progress& progress, uint64_t max_paths);
 // The prediction and what was observed beside it, one or two lines of text ("" when no
 // prediction was asked for).
