@@ -1,8 +1,8 @@
 # Service tests: end to end over loopback TCP (and the in-process channel), statistics of
 # policy epochs and walk switches against exact answers, variance flags and predicted
-# against observed variance, every error code; the CLI contract (remote solve
-# gives the same CSV as the local one) and the README's demo script; and the service
-# benchmark (built, not run by ctest).
+# against observed variance, every error code, adaptive solves' streamed mesh against
+# the in-process solve; the CLI contract (remote solve gives the same CSV as the local
+# one) and the README's demo script; and the service benchmark (built, not run by ctest).
 # radiosity_service_test(NAME [LOG_LEVEL spdlog-level]): the server's log level while the
 # test runs, warn unless given (see test_main.cc).
 function(radiosity_service_test name)
@@ -26,6 +26,7 @@ radiosity_service_test(policy_epochs_test)
 radiosity_service_test(service_errors_test LOG_LEVEL off)
 radiosity_service_test(variance_report_test)
 radiosity_service_test(walk_switch_test)
+radiosity_service_test(adaptive_service_test)
 
 add_test(NAME service.cli_remote_solve_same_csv
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_remote_test.sh

@@ -2,9 +2,11 @@
 # The client's contract against a real radiosity-server process: `radiosity solve ...
 # --server` writes the same CSV bytes as the local run (built-in scene, uploaded OBJ+MTL
 # with subdivision and gathering, a file: policy read on the client, every other policy
-# kind, and gathering with light sampling), the same summary apart from the times; the remote subcommands work,
-# walk switches and predictions included, and an infinite variance is shown loudly; refused requests exit 2 and an
-# unreachable server 1; SIGTERM stops the server with status 0.
+# kind, and gathering with light sampling), the same summary apart from the times; an
+# adaptive solve writes the same CSV, PNG and PLY bytes and summary; the remote
+# subcommands work, walk switches and predictions included, watching an adaptive solve
+# shows its element counts, and an infinite variance is shown loudly; refused requests
+# exit 2 and an unreachable server 1; SIGTERM stops the server with status 0.
 #
 #   cli_remote_test.sh BIN_DIR DATA_DIR OUT_DIR
 set -euo pipefail
@@ -55,6 +57,27 @@ grep -q "estimator gathering with light sampling" "$out/light_sampling.remote.tx
     fail "light_sampling: the remote summary does not name it"
 grep -q "^shadow rays [1-9]" "$out/light_sampling.remote.txt" ||
     fail "light_sampling: the remote summary counts no shadow rays"
+
+# Adaptive elements on the grouped scene: the elements' CSV, the smooth PNG and the leaf
+# mesh's PLY are the same bytes, and so is the whole summary but for the wall times.
+adaptive=(builtin:cornell --max-edge 0.1 --adaptive --max-patches 3000 --paths 200000 --seed 13)
+for side in local remote; do
+    server_flag=()
+    [ $side = remote ] && server_flag=(--server "$addr")
+    r solve "${adaptive[@]}" --csv "$out/adaptive.$side.csv" --png "$out/adaptive.$side.png" \
+        --ply "$out/adaptive.$side.ply" "${server_flag[@]}" >"$out/adaptive.$side.txt" \
+        2>"$out/adaptive.$side.err"
+done
+for f in csv png ply; do
+    cmp "$out/adaptive.local.$f" "$out/adaptive.remote.$f" || fail "adaptive: ${f}s differ"
+done
+diff <(grep -v '^wall time' "$out/adaptive.local.txt") \
+    <(grep -v '^wall time' "$out/adaptive.remote.txt") || fail "adaptive: summaries differ"
+grep -q "^adaptive elements: [0-9]* leaves" "$out/adaptive.remote.txt" ||
+    fail "adaptive: the remote summary has no elements line"
+grep -q "300 patches grouped into" "$out/adaptive.remote.err" ||
+    fail "adaptive: the remote solve does not say the scene was grouped"
+echo "ok: adaptive"
 
 # The management subcommands.
 scene=$(r upload builtin:box --server "$addr" | head -n 1)
@@ -113,6 +136,18 @@ r start builtin:furnace --policy constant:0.2 --no-clamp --paths 300000 --watch 
 grep -q "INFINITE VARIANCE" "$out/furnace_watch.txt" || fail "progress line: no flag"
 echo "ok: walk switch, predictions, variance flags"
 
+# Watching an adaptive solve shows its mesh's counts.
+solve=$(r start builtin:cornell --adaptive --paths 200000 --server "$addr")
+r watch "$solve" --server "$addr" 2>"$out/adaptive_watch.txt" || fail "watch adaptive"
+grep -q "leaves [0-9.k]* ([0-9.k]* elements, [0-9]* passes)" "$out/adaptive_watch.txt" ||
+    fail "watch shows no element counts"
+r status "$solve" --server "$addr" | grep -q "leaves" || fail "status shows no leaves"
+r result "$solve" --csv "$out/adaptive_result.csv" --server "$addr"
+head -n 1 "$out/adaptive_result.csv" | grep -q "^element,parent,patch" ||
+    fail "result: not the elements' CSV"
+r delete-solve "$solve" --server "$addr"
+echo "ok: adaptive watch"
+
 # Exit statuses.
 set +e
 r solve builtin:cornell --policy constant:7 --paths 1000 --server "$addr" 2>"$out/err.txt"
@@ -124,6 +159,9 @@ r health --server 127.0.0.1:1 --timeout 1 >/dev/null
 [ $? -eq 1 ] || fail "unreachable: exit status"
 r solve builtin:cornell --predict 2>/dev/null
 [ $? -eq 2 ] || fail "--predict without --server"
+r solve builtin:cornell --adaptive --png "$out/flat.png" --flat --server "$addr" 2>"$out/err.txt"
+[ $? -eq 2 ] || fail "--flat with --adaptive --server: exit status"
+grep -q -- "--flat" "$out/err.txt" || fail "--flat with --server: message"
 set -e
 echo "ok: exit statuses"
 

@@ -5,6 +5,7 @@
 #include <grpcpp/generic/generic_stub.h>
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <thread>
 
 #include "service_test_util.h"
@@ -159,6 +160,94 @@ TEST(Errors, InvalidArgumentNamesWhatIsWrong) {
     EXPECT_EQ(CodeOf([&] { client.UpdateSolve(shoot_with_light); }, &m),
               StatusCode::INVALID_ARGUMENT);
     EXPECT_TRUE(Contains(m, "walk.light_sampling") && Contains(m, "shooting")) << m;
+}
+
+// Adaptive requests the engine cannot take are refused at StartSolve, naming the field;
+// per-patch values are of the grouped scene, and the refusal says so; walk changes that
+// leave shooting with continuous transitions are refused; the server goes on serving.
+TEST(Errors, BadAdaptiveRequestsNameTheFieldAndTheServerGoesOn) {
+    TestServer server;
+    RemoteClient client = server.Tcp();
+    std::string m;
+    pb::SceneInfo scene = client.LoadBuiltin("builtin:cornell", 0.1);
+    ASSERT_EQ(scene.patch_count(), 300u);
+    auto start = [&](auto&& edit) {
+        pb::StartSolveRequest r = SolveRequest(scene.scene_id(), 1, 20'000);
+        r.mutable_options()->set_transition(pb::TRANSITION_CONTINUOUS);
+        r.mutable_options()->mutable_adaptive()->set_enabled(true);
+        edit(r);
+        return CodeOf([&] { client.StartSolve(r); }, &m);
+    };
+    EXPECT_EQ(start([](auto& r) {
+                  r.mutable_options()->set_estimator(pb::ESTIMATOR_GATHERING);
+              }),
+              StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(Contains(m, "options.adaptive needs options.estimator shooting")) << m;
+    EXPECT_EQ(start([](auto& r) {
+                  r.mutable_options()->set_transition(pb::TRANSITION_DISCRETE);
+              }),
+              StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(Contains(m, "options.adaptive needs options.transition continuous")) << m;
+    EXPECT_EQ(start([](auto& r) {
+                  r.mutable_options()->mutable_adaptive()->set_min_edge(std::nan(""));
+              }),
+              StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(Contains(m, "options.adaptive.min_edge") && Contains(m, "nan")) << m;
+    EXPECT_EQ(start([](auto& r) {
+                  r.mutable_options()->mutable_adaptive()->set_initial_edge(-0.5);
+              }),
+              StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(Contains(m, "options.adaptive.initial_edge") && Contains(m, "-0.5")) << m;
+    EXPECT_EQ(start([](auto& r) {
+                  r.mutable_options()->mutable_adaptive()->set_target_error(INFINITY);
+              }),
+              StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(Contains(m, "options.adaptive.target_error")) << m;
+    EXPECT_EQ(start([](auto& r) {
+                  r.mutable_options()->mutable_adaptive()->set_enabled(false);
+                  r.mutable_options()->mutable_adaptive()->set_max_elements(500);
+              }),
+              StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(Contains(m, "options.adaptive") && Contains(m, "enabled")) << m;
+    // One alpha per loaded patch does not fit the grouped scene the solve runs on.
+    EXPECT_EQ(start([](auto& r) {
+                  auto* p = r.mutable_options()->mutable_policy();
+                  p->set_spec("");
+                  for (int i = 0; i < 300; ++i) p->add_alpha(0.9f);
+              }),
+              StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(Contains(m, "300 values") && Contains(m, "grouped scene")) << m;
+
+    // Still serving: a good adaptive solve runs, and refuses walk changes it cannot take.
+    pb::StartSolveRequest good = SolveRequest(scene.scene_id(), 2, 0, 8192);
+    good.mutable_options()->mutable_adaptive()->set_enabled(true);
+    good.set_start_paused(true);
+    pb::SolveStatus st = client.StartSolve(good);
+    EXPECT_EQ(st.options().transition(), pb::TRANSITION_CONTINUOUS);
+    auto refine = [&](auto&& edit) {
+        pb::UpdateSolveRequest u;
+        u.set_solve_id(st.solve_id());
+        edit(*u.mutable_walk());
+        return CodeOf([&] { client.UpdateSolve(u); }, &m);
+    };
+    EXPECT_EQ(refine([](auto& w) { w.set_estimator(pb::ESTIMATOR_GATHERING); }),
+              StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(Contains(m, "walk.estimator") && Contains(m, "adaptive")) << m;
+    EXPECT_EQ(refine([](auto& w) { w.set_transition(pb::TRANSITION_DISCRETE); }),
+              StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(Contains(m, "walk.transition") && Contains(m, "adaptive")) << m;
+    EXPECT_EQ(refine([](auto& w) { w.set_region("patches:200"); }),
+              StatusCode::INVALID_ARGUMENT);
+    EXPECT_TRUE(Contains(m, "walk.region") && Contains(m, "grouped scene")) << m;
+    pb::UpdateSolveRequest go;
+    go.set_solve_id(st.solve_id());
+    go.set_action(pb::UpdateSolveRequest::ACTION_RESUME);
+    go.set_max_paths(50'000);
+    client.UpdateSolve(go);
+    RemoteSnapshot last = WatchToEnd(client, st.solve_id(), {}, false);
+    EXPECT_EQ(last.head.state(), pb::SOLVE_STATE_DONE) << last.head.stop_reason();
+    EXPECT_GT(last.head.progress().leaves(), 0u);
+    EXPECT_EQ(client.ListScenes().size(), 1u);
 }
 
 TEST(Errors, NotFoundForUnknownIds) {
