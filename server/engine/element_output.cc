@@ -127,9 +127,9 @@ void WriteElementPlyFile(const std::string& path, const ElementMesh& mesh,
     WriteFileBytes(path, ElementPlyBytes(mesh, results, comment));
 }
 
-void WriteElementPng(const std::string& path, const RayCaster& caster,
-                     const ElementMesh& mesh, const std::vector<PatchResult>& results,
-                     bool flat, const RenderOptions& options) {
+std::string ElementPngBytes(const RayCaster& caster, const ElementMesh& mesh,
+                            const std::vector<PatchResult>& results, bool flat,
+                            const RenderOptions& options) {
     const Scene& scene = mesh.scene();
     std::vector<PatchResult> per_patch(scene.num_patches());
     std::vector<double> area(scene.num_patches(), 0);
@@ -146,8 +146,14 @@ void WriteElementPng(const std::string& path, const RayCaster& caster,
         if (flat) return results[mesh.Locate(patch, x).leaf].radiosity;
         return mesh.Evaluate(field, patch, x);
     };
-    WritePngImage(path, RenderShaded(scene, caster, Exposure(scene, per_patch), shade, options),
-                  options);
+    return PngBytes(RenderShaded(scene, caster, Exposure(scene, per_patch), shade, options),
+                    options);
+}
+
+void WriteElementPng(const std::string& path, const RayCaster& caster,
+                     const ElementMesh& mesh, const std::vector<PatchResult>& results,
+                     bool flat, const RenderOptions& options) {
+    WriteFileBytes(path, ElementPngBytes(caster, mesh, results, flat, options));
 }
 
 namespace {

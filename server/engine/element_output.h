@@ -38,6 +38,9 @@ void WriteElementPlyFile(const std::string& path, const ElementMesh& mesh,
 
 // A picture of an adaptive solve from the scene's camera: smooth (the interpolated B of
 // ElementMesh::Smooth, Gouraud-like), or each leaf flat with its own B.
+std::string ElementPngBytes(const RayCaster& caster, const ElementMesh& mesh,
+                            const std::vector<PatchResult>& results, bool flat,
+                            const RenderOptions& options = {});
 void WriteElementPng(const std::string& path, const RayCaster& caster,
                      const ElementMesh& mesh, const std::vector<PatchResult>& results,
                      bool flat, const RenderOptions& options = {});

@@ -290,24 +290,44 @@ std::vector<PatchResult> ElementMesh::Results(const Accumulator& acc) const {
     return out;
 }
 
-std::vector<PatchResult> ElementMesh::PatchResults(const Accumulator& acc) const {
-    const std::vector<PatchResult> all = Results(acc);
-    std::vector<PatchResult> out(scene_.num_patches());
-    for (uint32_t p = 0; p < scene_.num_patches(); ++p) {
-        const Frame& f = frames_[p];
-        RgbD b, var;
-        double area = 0;
-        for (uint32_t k = 0; k < f.nx * f.ny; ++k) {
-            const uint32_t e = top_[f.first_top + k];
-            const double a = elements_[e].area;
-            if (a <= 0) continue;
-            area += a;
-            b += all[e].radiosity * a;
-            var += all[e].variance * (a * a);
-        }
-        if (area > 0) out[p] = {b / area, var / (area * area)};
-        else out[p] = {RgbD(scene_.emission(p)), RgbD()};
+PatchResult ElementMesh::SubtreeResult(const Accumulator& acc, uint32_t e) const {
+    const Element& el = elements_[e];
+    if (el.leaf()) {
+        const PatchEstimate pe = Estimate(acc, e);
+        return {RgbD(scene_.emission(el.patch)) + pe.mean, pe.variance};
     }
+    RgbD b, var;
+    for (uint32_t q = 0; q < 4; ++q) {
+        const Element& c = elements_[el.first_child + q];
+        if (c.empty()) continue;
+        const double share = c.area / el.area;
+        const PatchResult r = SubtreeResult(acc, el.first_child + q);
+        b += r.radiosity * share;
+        var += r.variance * (share * share);
+    }
+    return {b, var};
+}
+
+PatchResult ElementMesh::PatchResultOf(const Accumulator& acc, uint32_t p) const {
+    const Frame& f = frames_[p];
+    RgbD b, var;
+    double area = 0;
+    for (uint32_t k = 0; k < f.nx * f.ny; ++k) {
+        const uint32_t e = top_[f.first_top + k];
+        const double a = elements_[e].area;
+        if (a <= 0) continue;
+        const PatchResult r = SubtreeResult(acc, e);
+        area += a;
+        b += r.radiosity * a;
+        var += r.variance * (a * a);
+    }
+    if (area <= 0) return {RgbD(scene_.emission(p)), RgbD()};
+    return {b / area, var / (area * area)};
+}
+
+std::vector<PatchResult> ElementMesh::PatchResults(const Accumulator& acc) const {
+    std::vector<PatchResult> out(scene_.num_patches());
+    for (uint32_t p = 0; p < scene_.num_patches(); ++p) out[p] = PatchResultOf(acc, p);
     return out;
 }
 

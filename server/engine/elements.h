@@ -161,7 +161,8 @@ class ElementMesh {
     // B = E + b on every element (leaves and, frozen at their split, inner ones).
     std::vector<PatchResult> Results(const Accumulator& acc) const;
     // Per patch: the area-weighted mean of its leaves' B, and the variance of that mean
-    // (the leaves taken as independent).
+    // (the leaves taken as independent); for one patch, or for all.
+    PatchResult PatchResultOf(const Accumulator& acc, uint32_t patch) const;
     std::vector<PatchResult> PatchResults(const Accumulator& acc) const;
     // sqrt(sum A Var B / sum A |B|^2) over the non-empty leaves of `patches`.
     double RelativeError(const Accumulator& acc, std::span<const uint32_t> patches) const;
@@ -246,6 +247,8 @@ class ElementMesh {
     // first) on its low or `high` side.
     std::vector<uint32_t> EdgePoints(uint32_t e, int axis, bool high) const;
     double MinEdgeLattice(uint32_t patch) const;
+    // B and its variance on element e: a leaf's estimate, or its children's combined.
+    PatchResult SubtreeResult(const Accumulator& acc, uint32_t e) const;
 
     const Scene& scene_;
     AdaptiveOptions options_;

@@ -235,8 +235,7 @@ std::vector<unsigned char> RenderRgb8(const Scene& scene, const RayCaster& caste
         [&](uint32_t patch, const Vec3&) { return results[patch].radiosity; }, options);
 }
 
-void WritePngImage(const std::string& path, const std::vector<unsigned char>& image,
-                   const RenderOptions& options) {
+std::string PngBytes(const std::vector<unsigned char>& image, const RenderOptions& options) {
     std::string png;
     auto sink = [](void* context, void* data, int size) {
         auto* out = static_cast<std::string*>(context);
@@ -244,14 +243,14 @@ void WritePngImage(const std::string& path, const std::vector<unsigned char>& im
     };
     if (!stbi_write_png_to_func(sink, &png, options.width, options.height, 3,
                                 image.data(), options.width * 3)) {
-        throw Error(ErrorCode::kInternal, "cannot encode the PNG for " + path);
+        throw Error(ErrorCode::kInternal, "PNG encoding failed");
     }
-    WriteFileBytes(path, png);
+    return png;
 }
 
 void WritePng(const std::string& path, const Scene& scene, const RayCaster& caster,
               const std::vector<PatchResult>& results, const RenderOptions& options) {
-    WritePngImage(path, RenderRgb8(scene, caster, results, options), options);
+    WriteFileBytes(path, PngBytes(RenderRgb8(scene, caster, results, options), options));
 }
 
 std::string PlyBytes(const Scene& scene, const std::vector<PatchResult>& results,

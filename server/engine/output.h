@@ -60,9 +60,9 @@ using Shader = std::function<RgbD(uint32_t patch, const Vec3& point)>;
 std::vector<unsigned char> RenderShaded(const Scene& scene, const RayCaster& caster,
                                         float exposure, const Shader& shade,
                                         const RenderOptions& options);
-// Encodes an RGB8 image as PNG and writes it; throws rad::Error kInternal on failure.
-void WritePngImage(const std::string& path, const std::vector<unsigned char>& image,
-                   const RenderOptions& options);
+// Encodes an RGB8 image of options.width x options.height as PNG; throws rad::Error
+// kInternal on failure.
+std::string PngBytes(const std::vector<unsigned char>& image, const RenderOptions& options);
 
 // Renders patches flat-shaded with their radiosity B from the scene's camera (or the
 // default one). Back faces are see-through, so a closed box shows its inside. Exposure

@@ -63,7 +63,7 @@ void Solver::SetPolicy(SurvivalPolicy policy) {
 }
 
 PatchResult Solver::Result(size_t i) const {
-    if (elements_) return elements_->PatchResults(acc_)[i];
+    if (elements_) return elements_->PatchResultOf(acc_, uint32_t(i));
     PatchEstimate e = acc_.Estimate(i);
     return {RgbD(scene_.emission(i)) + e.mean, e.variance};
 }

@@ -18,7 +18,7 @@ target_include_directories(radiosity_service PUBLIC ${PROJECT_SOURCE_DIR}/server
 target_compile_features(radiosity_service PUBLIC cxx_std_20)
 target_link_libraries(radiosity_service
   PUBLIC radiosity_engine radiosity_proto gRPC::grpc++
-  PRIVATE gRPC::grpc++_reflection spdlog::spdlog PkgConfig::STB radiosity_warnings)
+  PRIVATE gRPC::grpc++_reflection spdlog::spdlog radiosity_warnings)
 
 add_executable(radiosity-server server_main.cc)
 target_link_libraries(radiosity-server
