@@ -49,9 +49,19 @@ std::vector<Point2> ClipAxis(const std::vector<Point2>& p, int axis, double at,
     return out;
 }
 
-// The chi-square quantiles at 1 - 1e-3 for 1 to 4 degrees of freedom: a leaf whose
-// quadrants' means are what the test expects splits with probability 1e-3 at a pass.
-constexpr std::array<double, 5> kChiSquare999{0, 10.828, 13.816, 16.266, 18.467};
+// The chi-square distribution's upper quantile: the x with P(X > x) = odds for k degrees
+// of freedom, by the Wilson-Hilferty cube-root approximation (within 3% of the exact
+// quantile for k >= 1 at odds from 1e-4 to 0.5), with the normal quantile by bisection.
+double ChiSquareQuantile(int k, double odds) {
+    double lo = -10, hi = 10;
+    for (int it = 0; it < 100; ++it) {
+        const double mid = 0.5 * (lo + hi);
+        (0.5 * std::erfc(mid / std::sqrt(2.0)) > odds ? lo : hi) = mid;
+    }
+    const double z = 0.5 * (lo + hi), a = 2.0 / (9.0 * k);
+    const double c = 1 - a + z * std::sqrt(a);
+    return k * c * c * c;
+}
 
 }  // namespace
 
@@ -73,6 +83,10 @@ ElementMesh::ElementMesh(const Scene& scene, const AdaptiveOptions& options)
         ThrowInvalid("adaptive elements: the first refinement pass must be a positive "
                      "multiple of " + std::to_string(kBlockPaths) + " paths");
     }
+    if (!(options.split_odds > 0 && options.split_odds <= 0.5)) {
+        ThrowInvalid("adaptive elements: the split test's odds must be in (0, 0.5]");
+    }
+    for (int k = 1; k <= 4; ++k) chi_square_[size_t(k)] = ChiSquareQuantile(k, options.split_odds);
     min_edge_ = options.min_edge > 0 ? options.min_edge : scene.diagonal() / 256.0;
     const auto& vertices = scene.vertices();
     frames_.resize(scene.num_patches());
@@ -136,19 +150,31 @@ ElementMesh::ElementMesh(const Scene& scene, const AdaptiveOptions& options)
             }
         }
         // A top cell outside the patch (a rounding error's only destination) aliases the
-        // nearest one inside it.
+        // nearest one inside it, searched in growing square rings.
+        auto inside = [&](int64_t cx, int64_t cy) {
+            if (cx < 0 || cy < 0 || cx >= int64_t(fr.nx) || cy >= int64_t(fr.ny)) {
+                return Element::kNone;
+            }
+            const uint32_t e = top_[fr.first_top + uint32_t(cy) * fr.nx + uint32_t(cx)];
+            return elements_[e].empty() ? Element::kNone : e;
+        };
         for (uint32_t cy = 0; cy < fr.ny; ++cy) {
             for (uint32_t cx = 0; cx < fr.nx; ++cx) {
                 const uint32_t e = top_[fr.first_top + cy * fr.nx + cx];
                 if (!elements_[e].empty()) continue;
                 double best_d = INFINITY;
-                for (uint32_t k = 0; k < fr.nx * fr.ny; ++k) {
-                    const uint32_t o = top_[fr.first_top + k];
-                    if (elements_[o].empty()) continue;
-                    const double dx = double(k % fr.nx) - cx, dy = double(k / fr.nx) - cy;
-                    if (dx * dx + dy * dy < best_d) {
-                        best_d = dx * dx + dy * dy;
-                        nodes_[e].alias = o;
+                for (int64_t r = 1; best_d == INFINITY && r < int64_t(std::max(fr.nx, fr.ny));
+                     ++r) {
+                    for (int64_t dy = -r; dy <= r; ++dy) {
+                        for (int64_t dx = -r; dx <= r; ++dx) {
+                            if (std::max(std::abs(dx), std::abs(dy)) != r) continue;
+                            const uint32_t o = inside(int64_t(cx) + dx, int64_t(cy) + dy);
+                            const double d = double(dx * dx + dy * dy);
+                            if (o != Element::kNone && d < best_d) {
+                                best_d = d;
+                                nodes_[e].alias = o;
+                            }
+                        }
                     }
                 }
             }
@@ -460,7 +486,7 @@ size_t ElementMesh::Refine(Accumulator* acc, uint64_t paths) {
         }
         gain *= el.area;
         const int dof = smooth ? nonempty : nonempty - 1;
-        if (chi <= kChiSquare999[size_t(dof)] || gain <= 0) continue;
+        if (chi <= chi_square_[size_t(dof)] || gain <= 0) continue;
         if (!can_split) {
             elements_[e].discontinuous = true;
             continue;

@@ -70,6 +70,9 @@ struct AdaptiveOptions {
     // spread about their mean). README.md, "Adaptive elements", compares the two.
     enum class Gain { kSmooth, kFlat };
     Gain gain = Gain::kSmooth;
+    // The odds that the test splits a leaf whose quadrants agree with what it compares
+    // them with, per leaf and pass, in (0, 0.5].
+    double split_odds = 1e-3;
     // Tests only: split every leaf that is not at the smallest size at every pass,
     // whatever its estimate, so that the splits do not depend on the samples.
     bool split_all = false;
@@ -261,6 +264,7 @@ class ElementMesh {
     std::vector<Accumulator::PathMark> pass_marks_{Accumulator::PathMark{}};
     size_t num_leaves_ = 0;
     double min_edge_ = 0;
+    std::array<double, 5> chi_square_{};  // the test's thresholds by degrees of freedom
 };
 
 }  // namespace rad
