@@ -51,15 +51,57 @@ void AddQuads(SceneBuilder& b, const std::vector<Quad>& quads, uint32_t material
     for (const Quad& q : quads) b.AddFace(q, material, where);
 }
 
+// Adds convex face q as the triangles of its fan from q[0], each split into k^2 similar
+// triangles in q's orientation: 2 k^2 triangles for a quad, on the very surfaces that the
+// face's own patch casts rays against (a face that is slightly warped, as the Cornell
+// box's red wall is, stays on its fan's two planes). A point is the sum of its
+// triangle's corners weighted by integer ratios, computed in double, so that a point on
+// an edge depends on that edge's two corners alone and comes out bit for bit the same
+// for both faces (or fan triangles) that share the edge: the split scene is as watertight
+// as the unsplit one.
+void AddSplitFace(SceneBuilder& b, const Quad& q, int k, uint32_t material,
+                  const std::string& where) {
+    for (size_t f = 1; f + 1 < q.size(); ++f) {
+        const std::array<Vec3, 3> corner{q[0], q[f], q[f + 1]};
+        auto at = [&](int i, int j) {
+            const std::array<double, 3> w{double(k - i - j) / k, double(i) / k,
+                                          double(j) / k};
+            double p[3] = {0, 0, 0};
+            for (int c = 0; c < 3; ++c) {
+                for (int v = 0; v < 3; ++v) p[c] += double(corner[v][c]) * w[v];
+            }
+            return Vec3(float(p[0]), float(p[1]), float(p[2]));
+        };
+        for (int j = 0; j < k; ++j) {
+            for (int i = 0; i + j < k; ++i) {
+                b.AddFace(std::vector<Vec3>{at(i, j), at(i + 1, j), at(i, j + 1)}, material,
+                          where);
+                if (i + j + 1 < k) {
+                    b.AddFace(std::vector<Vec3>{at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)},
+                              material, where);
+                }
+            }
+        }
+    }
+}
+
 Scene Cornell(std::string_view params, const BuildOptions& options) {
     // light=S scales the light's side by S about its centre at the same power (E / S^2):
     // a small light is where gathering fails.
-    auto params_map = ParseParams("cornell", params, {"light"});
+    // split=K models every face as 2 K^2 triangles (over-tessellated input: the same
+    // surfaces as many more faces).
+    auto params_map = ParseParams("cornell", params, {"light", "split"});
     const float light_scale =
         float(params_map.count("light") ? params_map["light"] : 1.0);
     if (!(light_scale > 0 && light_scale <= 1)) {
         ThrowInvalid("builtin:cornell: light must be in (0, 1]");
     }
+    const double split_param = params_map.count("split") ? params_map["split"] : 0;
+    if (params_map.count("split") &&
+        !(split_param >= 1 && split_param <= 256 && split_param == std::floor(split_param))) {
+        ThrowInvalid("builtin:cornell: split must be a whole number in [1, 256]");
+    }
+    const int split = int(split_param);
     // Published Cornell box data (graphics.cornell.edu), converted from mm to m. Every
     // face is listed counter-clockwise as seen from the inside of the box.
     auto v = [](float x, float y, float z) {
@@ -67,6 +109,12 @@ Scene Cornell(std::string_view params, const BuildOptions& options) {
     };
     SceneBuilder b("builtin:cornell");
     const std::string w = "builtin:cornell";
+    auto add_quads = [&](const std::vector<Quad>& quads, uint32_t material) {
+        for (const Quad& q : quads) {
+            if (split > 0) AddSplitFace(b, q, split, material, w);
+            else b.AddFace(q, material, w);
+        }
+    };
     // Reflectances: the usual RGB reductions of the measured spectra. The light's E is
     // chosen so that the lit walls come out near B ~ 1 W/m^2 per channel.
     uint32_t white = b.AddMaterial({"white", Rgb(0.725f, 0.71f, 0.68f), Rgb(0)}, w);
@@ -79,8 +127,7 @@ Scene Cornell(std::string_view params, const BuildOptions& options) {
     const float lx0 = 278 - 65 * light_scale, lx1 = 278 + 65 * light_scale;
     const float lz0 = 279.5f - 52.5f * light_scale, lz1 = 279.5f + 52.5f * light_scale;
 
-    AddQuads(
-        b,
+    add_quads(
         {// floor
          {v(552.8f, 0, 0), v(0, 0, 0), v(0, 0, 559.2f), v(549.6f, 0, 559.2f)},
          // ceiling, with the light's square cut out as four quads around it
@@ -94,16 +141,14 @@ Scene Cornell(std::string_view params, const BuildOptions& options) {
          // back wall
          {v(549.6f, 0, 559.2f), v(0, 0, 559.2f), v(0, 548.8f, 559.2f),
           v(556, 548.8f, 559.2f)}},
-        white, w);
+        white);
     // right wall (x = 0, green) and left wall (x ~ 550, red), as seen by the camera
-    b.AddFace(std::vector<Vec3>{v(0, 0, 559.2f), v(0, 0, 0), v(0, 548.8f, 0),
-                                v(0, 548.8f, 559.2f)},
-              green, w);
-    b.AddFace(std::vector<Vec3>{v(552.8f, 0, 0), v(549.6f, 0, 559.2f),
-                                v(556, 548.8f, 559.2f), v(556, 548.8f, 0)},
-              red, w);
-    AddQuads(b,
-             {// short block: top and four sides
+    add_quads({{v(0, 0, 559.2f), v(0, 0, 0), v(0, 548.8f, 0), v(0, 548.8f, 559.2f)}},
+              green);
+    add_quads({{v(552.8f, 0, 0), v(549.6f, 0, 559.2f), v(556, 548.8f, 559.2f),
+                v(556, 548.8f, 0)}},
+              red);
+    add_quads({// short block: top and four sides
               {v(130, 165, 65), v(82, 165, 225), v(240, 165, 272), v(290, 165, 114)},
               {v(290, 0, 114), v(290, 165, 114), v(240, 165, 272), v(240, 0, 272)},
               {v(130, 0, 65), v(130, 165, 65), v(290, 165, 114), v(290, 0, 114)},
@@ -115,12 +160,12 @@ Scene Cornell(std::string_view params, const BuildOptions& options) {
               {v(472, 0, 406), v(472, 330, 406), v(314, 330, 456), v(314, 0, 456)},
               {v(314, 0, 456), v(314, 330, 456), v(265, 330, 296), v(265, 0, 296)},
               {v(265, 0, 296), v(265, 330, 296), v(423, 330, 247), v(423, 0, 247)}},
-             white, w);
+              white);
     // The light fills the hole in the ceiling, facing down; shared edges keep it
     // watertight.
-    b.AddFace(std::vector<Vec3>{v(lx1, 548.8f, lz0), v(lx1, 548.8f, lz1),
-                                v(lx0, 548.8f, lz1), v(lx0, 548.8f, lz0)},
-              light, w);
+    add_quads({{v(lx1, 548.8f, lz0), v(lx1, 548.8f, lz1), v(lx0, 548.8f, lz1),
+                v(lx0, 548.8f, lz0)}},
+              light);
     // Published camera: 35 mm focal length, 25 mm film, at (278, 273, -800) looking +z.
     b.SetCamera({v(278, 273, -800), v(278, 273, 0), Vec3(0, 1, 0),
                  float(2 * std::atan(12.5 / 35.0) * 180 / M_PI)});
@@ -251,7 +296,7 @@ Scene MakeBuiltinScene(std::string_view spec, const BuildOptions& options) {
     if (name == "box") return Box(params, options);
     if (name == "rooms") return Rooms(params, options);
     throw Error(ErrorCode::kNotFound, "unknown built-in scene '" + std::string(spec) +
-                                          "' (known: builtin:cornell, builtin:furnace, "
+                                          "' (known: builtin:cornell[:light=..,split=..], builtin:furnace, "
                                           "builtin:box[:w=..,h=..,d=..,open=1], "
                                           "builtin:rooms[:window=..,ra=..,rb=..])");
 }

@@ -4,7 +4,11 @@
 //   metres;
 //            open at the front, z = 0, as the real box is), white/red/green/light
 //            materials, diffuse white blocks, and the published camera. Key light=S (0 <
-//            S <= 1) shrinks the light's side by S at the same power.
+//            S <= 1) shrinks the light's side by S at the same power. Key split=K (a
+//            whole number, 1 to 256) models it over-tessellated: every face becomes the
+//            2 K^2 triangles of its fan, each fan triangle split into K^2 similar ones,
+//            as separate input faces on the same surfaces (split=16: 9,728 triangles),
+//            for measuring how a solve copes with input finer than its lighting.
 //   furnace  a closed unit cube, every patch R = 0.5 (key r) and E = 1, so B = 1/(1-R).
 //   box      an empty axis-aligned box [0,w]x[0,h]x[0,d] of six one-sided rectangles
 //   facing

@@ -3,6 +3,7 @@
 // the place (file:line) and what is wrong.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <map>
 #include <string>
@@ -10,6 +11,7 @@
 #include "engine/builtin_scenes.h"
 #include "engine/error.h"
 #include "engine/obj_loader.h"
+#include "engine/scene_grouping.h"
 
 namespace rad {
 namespace {
@@ -106,6 +108,89 @@ TEST(Scene, CornellBuiltinFacesInwardAndIsOpenAtTheFront) {
     EXPECT_NEAR(s.bounds_min().z, 0.0f, 1e-6f);
 }
 
+// builtin:cornell:split=K is the same box as 2 K^2 triangles per face: the same area,
+// bounds, materials and light, and no crack where faces meet (every edge of a triangle
+// is shared by another triangle or lies on the box's open front, its light's rim or a
+// block's foot, as in the unsplit box).
+TEST(Scene, CornellSplitIsTheSameBoxAsTriangles) {
+    const Scene plain = MakeBuiltinScene("builtin:cornell", {});
+    const int k = 16;
+    const Scene split = MakeBuiltinScene("builtin:cornell:split=" + std::to_string(k), {});
+    ASSERT_EQ(split.num_patches(), plain.num_patches() * 2 * k * k);
+    EXPECT_EQ(split.num_faces(), split.num_patches());
+    EXPECT_TRUE(split.warnings().empty());
+    EXPECT_NEAR(split.total_area(), plain.total_area(), 1e-6 * plain.total_area());
+    for (int c = 0; c < 3; ++c) {
+        EXPECT_NEAR(split.total_power()[c], plain.total_power()[c],
+                    1e-5 * plain.total_power()[c]);
+        EXPECT_EQ(split.bounds_min()[c], plain.bounds_min()[c]);
+        EXPECT_EQ(split.bounds_max()[c], plain.bounds_max()[c]);
+    }
+    EXPECT_EQ(split.materials().size(), plain.materials().size());
+    // Face f of the plain box is faces [f 2k^2, (f+1) 2k^2) of the split one, with its
+    // material, area and facing.
+    for (size_t f = 0; f < plain.num_patches(); ++f) {
+        double area = 0;
+        for (size_t t = f * 2 * k * k; t < (f + 1) * 2 * k * k; ++t) {
+            const Patch& p = split.patch(t);
+            EXPECT_EQ(p.vertex_count, 3u);
+            EXPECT_EQ(p.material, plain.patch(f).material) << "face " << f;
+            EXPECT_GT(Dot(p.normal, plain.patch(f).normal), 0.999f) << "face " << f;
+            area += p.area;
+        }
+        EXPECT_NEAR(area, plain.area(f), 1e-5 * plain.area(f)) << "face " << f;
+    }
+    // Edges shared bit for bit: an interior edge of a face is used twice, once each way.
+    std::map<std::array<float, 6>, int> edges;
+    for (size_t t = 0; t < split.num_patches(); ++t) {
+        const Patch& p = split.patch(t);
+        for (uint32_t e = 0; e < 3; ++e) {
+            const Vec3 a = split.vertices()[p.first_vertex + e];
+            const Vec3 b = split.vertices()[p.first_vertex + (e + 1) % 3];
+            ++edges[{a.x, a.y, a.z, b.x, b.y, b.z}];
+        }
+    }
+    size_t paired = 0;
+    for (const auto& [e, n] : edges) {
+        paired += edges.count({e[3], e[4], e[5], e[0], e[1], e[2]}) > 0;
+    }
+    // Unpaired, as in the unsplit box: the open front (the floor's, the ceiling's and
+    // both side walls' front edges) and the blocks' eight feet, k segments each.
+    EXPECT_EQ(edges.size() - paired, size_t(k) * (4 + 8));
+}
+
+// Grouping the over-tessellated box gives back its faces: one patch of the face's area
+// for each planar face whose coplanar neighbours of its material make a convex union,
+// and the two planes of the slightly warped red wall's fan. (The ceiling is four quads
+// around the light: their union has a hole, so GroupCoplanarPatches keeps that group as
+// its patches; no count is asserted for it.)
+TEST(Scene, CornellSplitGroupsBackIntoItsFaces) {
+    const Scene plain = MakeBuiltinScene("builtin:cornell", {});
+    const int k = 16;
+    const Scene split = MakeBuiltinScene("builtin:cornell:split=" + std::to_string(k), {});
+    const Grouping g = GroupCoplanarPatches(split);
+    double area = 0;
+    for (size_t p = 0; p < g.scene.num_patches(); ++p) area += g.scene.area(p);
+    EXPECT_NEAR(area, plain.total_area(), 1e-6 * plain.total_area());
+    const std::string red = "red";
+    for (size_t f = 0; f < plain.num_patches(); ++f) {
+        if (f >= 1 && f <= 4) continue;  // the ceiling
+        std::map<uint32_t, int> groups;
+        for (size_t t = f * 2 * k * k; t < (f + 1) * 2 * k * k; ++t) {
+            ++groups[g.patch_group[t]];
+        }
+        const bool warped = plain.materials()[plain.patch(f).material].name == red;
+        ASSERT_EQ(groups.size(), warped ? 2u : 1u) << "face " << f;
+        double face_area = 0;
+        for (const auto& [group, n] : groups) {
+            EXPECT_EQ(n, k * k * (warped ? 1 : 2)) << "face " << f;
+            EXPECT_EQ(g.scene.patch(group).material, plain.patch(f).material);
+            face_area += g.scene.area(group);
+        }
+        EXPECT_NEAR(face_area, plain.area(f), 1e-5 * plain.area(f)) << "face " << f;
+    }
+}
+
 TEST(Scene, BuiltinBoxParameters) {
     Scene closed = MakeBuiltinScene("builtin:box:w=2,h=1,d=3", {});
     EXPECT_EQ(closed.num_patches(), 6u);
@@ -126,6 +211,8 @@ TEST(Scene, BuiltinErrors) {
                 {"unknown built-in scene 'builtin:teapot'"});
     ExpectError([] { MakeBuiltinScene("builtin:box:w=x", {}); },
                 ErrorCode::kInvalidArgument, {"parameter w is not a number"});
+    ExpectError([] { MakeBuiltinScene("builtin:cornell:split=2.5", {}); },
+                ErrorCode::kInvalidArgument, {"split must be a whole number in [1, 256]"});
     ExpectError([] { MakeBuiltinScene("builtin:box:depth=2", {}); },
                 ErrorCode::kInvalidArgument, {"bad parameter 'depth=2'"});
     ExpectError([] { MakeBuiltinScene("builtin:box:w=0", {}); },
