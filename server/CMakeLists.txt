@@ -3,6 +3,7 @@ add_library(radiosity_engine STATIC
   engine/accumulator.cc
   engine/bench.cc
   engine/builtin_scenes.cc
+  engine/displayed_error.cc
   engine/element_output.cc
   engine/elements.cc
   engine/embree_ray_caster.cc
