@@ -15,7 +15,7 @@ target_link_libraries(radiosity_client
 
 add_library(radiosity_cli STATIC
   console.cc solve_flags.cc summary.cc local_commands.cc analysis_commands.cc
-  convergence.cc remote_watch.cc remote_solve.cc remote_commands.cc)
+  chart_util.cc convergence.cc element_charts.cc remote_watch.cc remote_solve.cc remote_commands.cc)
 target_link_libraries(radiosity_cli
   PUBLIC radiosity_client radiosity_engine CLI11::CLI11
   PRIVATE radiosity_warnings)

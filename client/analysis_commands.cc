@@ -18,7 +18,9 @@
 #include <string>
 #include <vector>
 
+#include "client/chart_util.h"
 #include "client/convergence.h"
+#include "client/element_charts.h"
 #include "client/local_commands.h"
 #include "engine/error.h"
 #include "engine/linear_solve.h"
@@ -85,22 +87,6 @@ Reference MakeReference(const Loaded& l, uint32_t rays_per_patch, uint64_t seed)
 // dominate the norm), or every patch when all emit.
 std::vector<uint32_t> MeasuredPatches(const Scene& scene, const Region* region) {
     return region ? region->patches : NonEmittingPatches(scene);
-}
-
-void RunGnuplot(const std::filesystem::path& script) {
-    std::string cmd = "gnuplot '" + script.string() + "'";
-    int rc = std::system(cmd.c_str());
-    if (rc != 0) {
-        throw Error(ErrorCode::kFailedPrecondition,
-                    "gnuplot failed on " + script.string() +
-                        " (install gnuplot-nox; the CSV files are written)");
-    }
-}
-
-std::string Fmt(const char* f, double v) {
-    char buf[64];
-    std::snprintf(buf, sizeof buf, f, v);
-    return buf;
 }
 
 // ---------------------------------------------------------------- methods for the chart
@@ -605,6 +591,8 @@ int PredictCommand(const PredictArgs& a) {
 struct ChartsArgs {
     std::string out = "docs/charts";
     double seconds = 6;
+    bool adaptive_only = false;  // only the adaptive elements' measurement
+    bool quick = false;          // that measurement small and short (element_charts.h)
 };
 
 // The steps of `charts`, one per chart or figure; each appends its part of summary.md
@@ -856,17 +844,25 @@ int ChartsCommand(const ChartsArgs& a) {
     std::ostringstream md;
     std::ostream& log = std::cerr;
 
-    ChartsCornell(a, md, log);
-    ChartsRooms(a, md, log);
-    ChartsFigure3(a, md);
+    if (!a.adaptive_only) {
+        ChartsCornell(a, md, log);
+        ChartsRooms(a, md, log);
+        ChartsFigure3(a, md);
 
-    // Where the methods fail.
-    md << "\n### Stability\n\n";
-    ChartsBelowR2(a, md);
-    ChartsReflectanceNearOne(a, md);
-    ChartsOpenScene(md);
-    ChartsTinyLight(a, md);
-    std::ofstream(fs::path(a.out) / "summary.md") << md.str();
+        // Where the methods fail.
+        md << "\n### Stability\n\n";
+        ChartsBelowR2(a, md);
+        ChartsReflectanceNearOne(a, md);
+        ChartsOpenScene(md);
+        ChartsTinyLight(a, md);
+    }
+    // Adaptive elements against uniform meshes (issue 11), also on its own in
+    // adaptive.md, so that `charts --adaptive` can regenerate it alone.
+    std::ostringstream adaptive;
+    ChartsElements(ElementChartsArgs{a.out, a.seconds, a.quick}, adaptive, log);
+    std::ofstream(fs::path(a.out) / "adaptive.md") << adaptive.str();
+    md << adaptive.str();
+    if (!a.adaptive_only) std::ofstream(fs::path(a.out) / "summary.md") << md.str();
     std::cout << md.str();
     return 0;
 }
@@ -954,6 +950,15 @@ AnalysisCommandsPtr AddAnalysisCommands(CLI::App& app) {
     c->charts->add_option("--out", c->charts_args.out, "output folder");
     c->charts->add_option("--seconds", c->charts_args.seconds, "time budget per method")
         ->check(CLI::Range(0.1, 3600.0));
+    CLI::Option* adaptive = c->charts->add_flag(
+        "--adaptive", c->charts_args.adaptive_only,
+        "only adaptive elements against uniform meshes (writes adaptive.md, not "
+        "summary.md)");
+    c->charts
+        ->add_flag("--quick", c->charts_args.quick,
+                   "with --adaptive: small meshes and short runs, to check the files (not "
+                   "a measurement)")
+        ->needs(adaptive);
     return c;
 }
 
