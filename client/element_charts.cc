@@ -66,19 +66,24 @@ struct Sizes {
     uint32_t points_per_side;     // n^2 sample points per reference triangle
     double initial_edge;          // adaptive: the top cells' edge
     std::vector<size_t> budgets;  // adaptive: element budgets
-    std::vector<double> edges;    // uniform element meshes and classic solves
+    std::vector<double> edges;    // uniform element meshes
+    std::vector<double> classic;  // classic solves' --max-edge
     uint64_t first_batch;         // paths; batches grow 1.3-fold
 };
 
 // The full run (docs/charts): the reference at 0.0175 m (7,816 patches on the Cornell
-// box, each at least twice finer than every uniform mesh measured), 4 points per
-// reference triangle (about 62,000 points), element budgets from 500 to 4,000, and
-// uniform meshes from 0.2 m (about 50 elements) to 0.025 m (about 3,900).
+// box), 4 points per reference triangle (about 62,000 points), element budgets from 500
+// to 8,000, uniform meshes from 0.2 m (about 75 elements) to 0.0125 m (about 13,000, so
+// that a budget of 4,000 has a uniform mesh of 4x its elements; the finest is finer than
+// the reference, so its error is measured only to the reference's resolution), and
+// classic solves down to 0.025 m (a classic solve on the reference's own mesh would
+// measure the reference against itself).
 Sizes FullSizes() {
-    return {0.0175, 8000, 2, 0.1, {500, 1000, 2000, 4000},
+    return {0.0175, 8000, 2, 0.1, {500, 1000, 2000, 4000, 8000},
+            {0.2, 0.14, 0.1, 0.07, 0.05, 0.035, 0.025, 0.0125},
             {0.2, 0.14, 0.1, 0.07, 0.05, 0.035, 0.025}, 65536};
 }
-Sizes QuickSizes() { return {0.1, 2000, 1, 0.2, {150}, {0.2, 0.1}, 8192}; }
+Sizes QuickSizes() { return {0.1, 2000, 1, 0.2, {150}, {0.2, 0.1}, {0.2, 0.1}, 8192}; }
 
 struct ChartScene {
     std::string name;      // files: adaptive_<name>.*
@@ -161,10 +166,12 @@ struct Run {
         if (series == "uniform") return "uniform elements, edge " + Fmt("%g", parameter);
         return "classic --max-edge " + Fmt("%g", parameter);
     }
-    std::vector<CurvePoint> Curve(bool by_paths) const {
+    // Error (the projected measure, or the pointwise one) against paths or seconds.
+    std::vector<CurvePoint> Curve(bool by_paths, bool pointwise = false) const {
         std::vector<CurvePoint> c;
         for (const RunSample& s : samples) {
-            c.push_back({by_paths ? double(s.paths) : s.seconds, s.error});
+            c.push_back({by_paths ? double(s.paths) : s.seconds,
+                         pointwise ? s.pointwise : s.error});
         }
         return c;
     }
@@ -240,15 +247,18 @@ struct AtPaths {
     double error = 0;
     size_t elements = 0;
 };
-AtPaths At(const Run& r, double paths) {
-    AtPaths a{LogLogAt(r.Curve(true), paths), r.samples.front().elements};
+AtPaths At(const Run& r, double paths, bool pointwise = false) {
+    AtPaths a{LogLogAt(r.Curve(true, pointwise), paths), r.samples.front().elements};
     for (const RunSample& s : r.samples) {
         if (double(s.paths) <= paths) a.elements = s.elements;
     }
     return a;
 }
 
+// "0.83", or "—" for no value (a NaN: out of the measured range, or not reached).
 std::string Ratio(double v) { return std::isfinite(v) ? Fmt("%.2f", v) : "—"; }
+// "0.0123", or "—" as Ratio.
+std::string Value(double v) { return std::isfinite(v) ? Fmt("%.3g", v) : "—"; }
 
 struct SceneRuns {
     ChartScene scene;
@@ -315,14 +325,14 @@ void WriteFiles(const ElementChartsArgs& a, const SceneRuns& sr) {
         gp << (k ? ", " : "") << "'" << base.string() << "_time.dat' index " << k
            << " using 1:2 with lines ";
         if (r.series == "adaptive") {
-            gp << "lw 2 lc rgb '" << std::vector<std::string>{"#c00000", "#e07000", "#a0a000",
-                                                          "#008000", "#00a0a0"}[(adaptive_colour++ - 1) % 5]
-               << "'";
+            static const std::vector<std::string> warm = {"#c00000", "#e07000", "#a0a000",
+                                                          "#008000", "#00a0a0", "#a000a0"};
+            gp << "lw 2 lc rgb '" << warm[(adaptive_colour++ - 1) % warm.size()] << "'";
         } else if (r.series == "uniform") {
-            gp << "lw 1 dt 2 lc rgb '" << std::vector<std::string>{"#000080", "#3030c0", "#6060ff",
-                                                               "#8080ff", "#a0a0ff", "#b0b0ff",
-                                                               "#c8c8ff"}[(uniform_colour++ - 1) % 7]
-               << "'";
+            static const std::vector<std::string> blues = {
+                "#000060", "#1c1c9c", "#3838d0", "#5a5aff", "#7a7aff",
+                "#9898ff", "#b4b4ff", "#000000", "#606060"};
+            gp << "lw 1 dt 2 lc rgb '" << blues[(uniform_colour++ - 1) % blues.size()] << "'";
         } else {
             gp << "lw 1 dt 3 lc rgb '#909090'";
         }
@@ -334,7 +344,7 @@ void WriteFiles(const ElementChartsArgs& a, const SceneRuns& sr) {
     RunGnuplot(base.string() + ".gp");
 }
 
-void Summarize(const SceneRuns& sr, const FineReference& ref, std::ostream& md) {
+void Summarize(const SceneRuns& sr, std::ostream& md) {
     md << "\n#### " << sr.scene.spec << " (" << sr.input_patches << " input faces, "
        << sr.grouped_patches << " after grouping)\n\n"
        << "| mesh | elements | paths | seconds | error | pointwise | reported | error at "
@@ -345,66 +355,113 @@ void Summarize(const SceneRuns& sr, const FineReference& ref, std::ostream& md) 
         md << "| " << r.Label() << " | " << s.elements << " | " << s.paths << " | "
            << Fmt("%.2f", s.seconds) << " | " << Fmt("%.3g", s.error) << " | "
            << Fmt("%.3g", s.pointwise) << " | " << Fmt("%.3g", s.reported) << " | "
-           << (r.series == "classic" ? "—" : Fmt("%.3g", At(r, sr.common_paths).error))
+           << (r.series == "classic" ? "—" : Value(At(r, sr.common_paths).error))
            << " |\n";
     }
-    (void)ref;
 }
 
-// The first two targets on one scene: equal element count (against a uniform
-// mesh of 4x the elements, at the common path count) and equal wall time (against the
-// best uniform mesh at each time, over the samples after the first tenth of the run).
-void Targets(const SceneRuns& sr, std::ostream& md) {
+// The first target on one scene, by one measure: at equal element count, the
+// adaptive run against uniform meshes of the same and of 4x its elements, all at the
+// scene's common path count.
+struct CountRatios {
+    size_t elements = 0;
+    double error = 0, same = 0, four = 0;  // adaptive; uniform at 1x and 4x its elements
+};
+CountRatios AtEqualCount(const SceneRuns& sr, const Run& r, bool pointwise) {
     std::vector<CurvePoint> uniform;
-    for (const Run& r : sr.runs) {
-        if (r.series != "uniform") continue;
-        const AtPaths p = At(r, sr.common_paths);
+    for (const Run& u : sr.runs) {
+        if (u.series != "uniform") continue;
+        const AtPaths p = At(u, sr.common_paths, pointwise);
         if (std::isfinite(p.error)) uniform.push_back({double(p.elements), p.error});
     }
     std::sort(uniform.begin(), uniform.end(),
               [](const CurvePoint& a, const CurvePoint& b) { return a.x < b.x; });
+    const AtPaths p = At(r, sr.common_paths, pointwise);
+    return {p.elements, p.error, LogLogAt(uniform, double(p.elements)),
+            LogLogAt(uniform, 4.0 * double(p.elements))};
+}
+
+// The second: at equal wall time (or equal paths), the lowest error of any adaptive
+// budget against the lowest of any uniform mesh, at 21 times spread evenly in log time
+// over the last decade before the shortest element run's end; the worst ratio and the
+// one at that end.
+struct EnvelopeRatios {
+    double worst = NAN, end = NAN;
+};
+EnvelopeRatios AtEqualTime(const SceneRuns& sr, bool by_paths, bool pointwise) {
+    auto lowest = [&](const std::string& series, double x) {
+        double best = INFINITY;
+        for (const Run& r : sr.runs) {
+            if (r.series != series) continue;
+            const double v = LogLogAt(r.Curve(by_paths, pointwise), x);
+            if (std::isfinite(v)) best = std::min(best, v);
+        }
+        return best;
+    };
+    double last = INFINITY;
+    for (const Run& r : sr.runs) {
+        if (r.series == "classic") continue;
+        const RunSample& s = r.samples.back();
+        last = std::min(last, by_paths ? double(s.paths) : s.seconds);
+    }
+    EnvelopeRatios e;
+    if (!std::isfinite(last)) return e;
+    for (int k = 20; k >= 0; --k) {
+        const double x = last * std::pow(10.0, -k / 20.0);
+        const double ratio = lowest("adaptive", x) / lowest("uniform", x);
+        if (!std::isfinite(ratio)) continue;
+        e.worst = std::isfinite(e.worst) ? std::max(e.worst, ratio) : ratio;
+        if (k == 0) e.end = ratio;
+    }
+    return e;
+}
+
+void Targets(const SceneRuns& sr, std::ostream& md) {
+    auto both = [](double a, double b) { return Ratio(a) + " (" + Ratio(b) + ")"; };
     md << "\n| adaptive budget | elements | error | uniform, same elements | uniform, 4× "
-          "elements | ratio to 4× (target ≤ 1) | worst ratio to the best uniform at equal "
-          "time (target < 1) |\n| ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n";
+          "elements | ratio to 4× (target ≤ 1) |\n| ---: | ---: | ---: | ---: | ---: | ---: "
+          "|\n";
     for (const Run& r : sr.runs) {
         if (r.series != "adaptive") continue;
-        const AtPaths p = At(r, sr.common_paths);
-        const double same = LogLogAt(uniform, double(p.elements));
-        const double four = LogLogAt(uniform, 4.0 * double(p.elements));
-        const double end = r.samples.back().seconds;
-        double worst = 0;
-        for (const RunSample& s : r.samples) {
-            if (s.seconds < 0.1 * end) continue;
-            double best = std::numeric_limits<double>::infinity();
-            for (const Run& u : sr.runs) {
-                if (u.series != "uniform") continue;
-                const double v = LogLogAt(u.Curve(false), s.seconds);
-                if (std::isfinite(v)) best = std::min(best, v);
-            }
-            if (std::isfinite(best)) worst = std::max(worst, s.error / best);
-        }
-        md << "| " << Fmt("%.0f", r.parameter) << " | " << p.elements << " | "
-           << Fmt("%.3g", p.error) << " | " << Fmt("%.3g", same) << " | "
-           << Fmt("%.3g", four) << " | " << Ratio(p.error / four) << " | "
-           << (worst > 0 ? Ratio(worst) : "—") << " |\n";
+        const CountRatios t = AtEqualCount(sr, r, false), w = AtEqualCount(sr, r, true);
+        md << "| " << Fmt("%.0f", r.parameter) << " | " << t.elements << " | "
+           << Value(t.error) << " | " << Value(t.same) << " | " << Value(t.four) << " | "
+           << both(t.error / t.four, w.error / w.four) << " |\n";
     }
+    const EnvelopeRatios time = AtEqualTime(sr, false, false),
+                         time_w = AtEqualTime(sr, false, true),
+                         paths = AtEqualTime(sr, true, false),
+                         paths_w = AtEqualTime(sr, true, true);
+    md << "\nEqual wall time, the best adaptive budget against the best uniform mesh at "
+          "each time (target < 1): worst ratio "
+       << both(time.worst, time_w.worst) << ", at the end " << both(time.end, time_w.end)
+       << "; at equal paths instead: worst " << both(paths.worst, paths_w.worst)
+       << ", at the end " << both(paths.end, paths_w.end) << ".\n";
 }
 
 // The third target: the over-tessellated scene's adaptive runs against the unsplit
 // scene's of the same budget: the time to reach the error the unsplit run ends at, over
 // the unsplit run's time.
 void SplitTarget(const SceneRuns& split, const SceneRuns& coarse, std::ostream& md) {
-    md << "\n| adaptive budget | unsplit: error, seconds | split: seconds to that error | "
-          "time ratio (target ≤ 1.2) |\n| ---: | ---: | ---: | ---: |\n";
+    md << "\n| adaptive budget | unsplit: error, seconds, paths | split: seconds to that "
+          "error | time ratio (target ≤ 1.2) | path ratio |\n| ---: | ---: | ---: | ---: | "
+          "---: |\n";
     for (const Run& s : split.runs) {
         if (s.series != "adaptive") continue;
         for (const Run& c : coarse.runs) {
             if (c.series != "adaptive" || c.parameter != s.parameter) continue;
             const RunSample& end = c.samples.back();
             const std::optional<double> t = ReachesAt(s.Curve(false), end.error);
+            const std::optional<double> tw = ReachesAt(s.Curve(false, true), end.pointwise);
+            const std::optional<double> p = ReachesAt(s.Curve(true), end.error);
+            const std::optional<double> pw = ReachesAt(s.Curve(true, true), end.pointwise);
             md << "| " << Fmt("%.0f", s.parameter) << " | " << Fmt("%.3g", end.error) << ", "
-               << Fmt("%.2f s", end.seconds) << " | " << (t ? Fmt("%.2f s", *t) : "not reached")
-               << " | " << (t ? Ratio(*t / end.seconds) : "—") << " |\n";
+               << Fmt("%.2f s", end.seconds) << ", " << Fmt("%.3g", double(end.paths))
+               << " | " << (t ? Fmt("%.2f s", *t) : "not reached") << " | "
+               << Ratio(t ? *t / end.seconds : NAN) << " ("
+               << Ratio(tw ? *tw / end.seconds : NAN) << ") | "
+               << Ratio(p ? *p / double(end.paths) : NAN) << " ("
+               << Ratio(pw ? *pw / double(end.paths) : NAN) << ") |\n";
         }
     }
 }
@@ -418,7 +475,25 @@ void ChartsElements(const ElementChartsArgs& a, std::ostream& md, std::ostream& 
     const double run_seconds = a.quick ? std::min(a.seconds, 0.3) : a.seconds;
     std::map<std::string, std::unique_ptr<FineReference>> references;
     std::vector<SceneRuns> all;
-    md << "\n### Adaptive elements against uniform meshes\n\n";
+    md << "\n### Adaptive elements against uniform meshes\n\n"
+       << "The error of the displayed function (`server/engine/displayed_error.h`): the "
+          "relative L2 norm over the non-emitting surfaces of the displayed B minus a fine "
+          "reference. *error* is the projected measure (the displayed B's mean over each "
+          "reference patch against the reference's B), *pointwise* the same at "
+          "each sample point against the reference reconstructed linearly on its patch; "
+          "targets are by the projected measure, by the pointwise one in parentheses. "
+          "*Adaptive*: top cells of " << z.initial_edge << " m refined up to the element "
+          "budget (`solve --adaptive --max-edge " << z.initial_edge << " --max-patches N`, "
+          "on the input as given, grouped); *uniform elements*: the same elements, scoring "
+          "and smooth picture with refinement off (top cells of the edge, the first pass "
+          "beyond the run); *classic*: `solve --max-edge h` (discrete transitions) shown "
+          "flat. Every run: " << run_seconds << " s of walks (" << 2 * run_seconds
+       << " s on the over-tessellated box; measuring not counted), seed 1, batches "
+          "growing 1.3-fold from " << z.first_batch << " paths; *reported* is the solve's "
+          "own estimate of its noise. Equal element count compares at the scene's common "
+          "path count (the fewest any element run played), interpolating in log-log; equal "
+          "time takes the lowest error of any adaptive budget against the lowest of any "
+          "uniform mesh at each time over the last decade of the runs.\n";
     for (const ChartScene& cs : Scenes(a.quick)) {
         std::unique_ptr<FineReference>& ref = references[cs.surfaces];
         if (!ref) {
@@ -428,11 +503,11 @@ void ChartsElements(const ElementChartsArgs& a, std::ostream& md, std::ostream& 
                 << ref->rays_per_patch << " rays per patch x 2 seeds, own error "
                 << Fmt("%.3g", ref->own_error) << ", " << ref->samples.size()
                 << " sample points, " << Fmt("%.1f s", ref->seconds) << "\n";
-            md << "Reference for " << cs.surfaces << ": `radiosity reference --max-edge "
+            md << "\nReference for " << cs.surfaces << ": `radiosity reference --max-edge "
                << z.reference_edge << "` (" << ref->scene.num_patches() << " patches), the "
                << "mean of two seeds of " << ref->rays_per_patch
                << " rays per patch; its own error " << Fmt("%.3g", ref->own_error) << "; "
-               << ref->samples.size() << " sample points.\n\n";
+               << ref->samples.size() << " sample points.\n";
         }
         SceneRuns sr;
         sr.scene = cs;
@@ -444,7 +519,9 @@ void ChartsElements(const ElementChartsArgs& a, std::ostream& md, std::ostream& 
         const double seconds = run_seconds * cs.seconds_factor;
         for (size_t budget : z.budgets) {
             const SolveOptions o = ElementOptions(z.initial_edge, budget, true);
-            const size_t start = ElementMesh(grouped.scene, o.adaptive).num_leaves();
+            AdaptiveOptions unbounded = o.adaptive;  // the top cells, whatever the budget
+            unbounded.max_elements = std::numeric_limits<size_t>::max();
+            const size_t start = ElementMesh(grouped.scene, unbounded).num_leaves();
             if (start >= budget) {
                 log << "  " << cs.name << ": budget " << budget << " skipped: the top cells "
                     << "are already " << start << " elements\n";
@@ -457,7 +534,7 @@ void ChartsElements(const ElementChartsArgs& a, std::ostream& md, std::ostream& 
                                    z, "uniform", h));
         }
         if (cs.classic) {
-            for (double h : z.edges) {
+            for (double h : z.classic) {
                 BuildOptions build;
                 build.max_edge = h;
                 const Solvable classic(LoadScene(cs.spec, build), *ref);
@@ -476,7 +553,7 @@ void ChartsElements(const ElementChartsArgs& a, std::ostream& md, std::ostream& 
                 << ", reported " << Fmt("%.3g", s.reported) << ")\n";
         }
         WriteFiles(a, sr);
-        Summarize(sr, *ref, md);
+        Summarize(sr, md);
         Targets(sr, md);
         all.push_back(std::move(sr));
     }
