@@ -106,6 +106,10 @@ set_tests_properties(cli.predict_matches_measurement PROPERTIES
 add_test(NAME cli.chart_writes_csv_and_png
   COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_chart
           -P ${CMAKE_CURRENT_SOURCE_DIR}/chart_outputs.cmake)
+add_test(NAME cli.charts_adaptive_writes_its_files
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_charts_adaptive
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/adaptive_chart_outputs.cmake)
+set_tests_properties(cli.charts_adaptive_writes_its_files PROPERTIES TIMEOUT 120)
 # A chart method names its sampler: shooting-random is pseudo-random shooting, and its
 # row carries a slope; a method of no known form is refused, before any reference is
 # built, with the forms listed.
