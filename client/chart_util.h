@@ -11,8 +11,8 @@ namespace rad::cli {
 
 // `v` through printf format `f` (one conversion of a double), e.g. Fmt("%.3g", v).
 std::string Fmt(const char* f, double v);
-// Runs gnuplot on `script`; throws rad::Error (kFailedPrecondition) naming the script when
-// it fails (the data files are written by then).
+// Runs gnuplot on `script`; throws rad::Error (kFailedPrecondition) naming the script
+// when it fails (the data files are written by then).
 void RunGnuplot(const std::filesystem::path& script);
 
 }  // namespace rad::cli

@@ -79,14 +79,19 @@ struct Sizes {
 // classic solves down to 0.025 m (a classic solve on the reference's own mesh would
 // measure the reference against itself).
 Sizes FullSizes() {
-    return {0.0175, 8000, 2, 0.1, {500, 1000, 2000, 4000, 8000},
+    return {0.0175,
+            8000,
+            2,
+            0.1,
+            {500, 1000, 2000, 4000, 8000},
             {0.2, 0.14, 0.1, 0.07, 0.05, 0.035, 0.025, 0.0125},
-            {0.2, 0.14, 0.1, 0.07, 0.05, 0.035, 0.025}, 65536};
+            {0.2, 0.14, 0.1, 0.07, 0.05, 0.035, 0.025},
+            65536};
 }
 Sizes QuickSizes() { return {0.1, 2000, 1, 0.2, {150}, {0.2, 0.1}, {0.2, 0.1}, 8192}; }
 
 struct ChartScene {
-    std::string name;      // files: adaptive_<name>.*
+    std::string name;  // files: adaptive_<name>.*
     std::string spec;
     std::string surfaces;  // the scene whose fine uniform mesh is the reference
     double seconds_factor = 1;
@@ -119,7 +124,8 @@ struct FineReference {
     double seconds = 0;
 };
 
-std::unique_ptr<FineReference> MakeFineReference(const std::string& spec, const Sizes& z) {
+std::unique_ptr<FineReference> MakeFineReference(const std::string& spec,
+                                                 const Sizes& z) {
     const auto t0 = Clock::now();
     BuildOptions build;
     build.max_edge = z.reference_edge;
@@ -130,7 +136,8 @@ std::unique_ptr<FineReference> MakeFineReference(const std::string& spec, const 
         FormFactorOptions o;
         o.rays_per_patch = z.reference_rays;
         o.seed = seed;
-        b.push_back(SolveReference(r->scene, EstimateFormFactors(r->scene, *caster, o)).radiosity);
+        b.push_back(SolveReference(r->scene, EstimateFormFactors(r->scene, *caster, o))
+                        .radiosity);
     }
     r->rays_per_patch = z.reference_rays;
     std::vector<RgbD> mean(r->scene.num_patches());
@@ -158,7 +165,7 @@ struct RunSample {
 };
 
 struct Run {
-    std::string series;  // "adaptive", "uniform" or "classic"
+    std::string series;    // "adaptive", "uniform" or "classic"
     double parameter = 0;  // the element budget, or the edge in metres
     std::vector<RunSample> samples;
     std::string Label() const {
@@ -213,8 +220,8 @@ Run Play(const Solvable& s, const FineReference& ref, SolveOptions o, double sec
         std::vector<RgbD> shown;
         size_t elements = 0;
         if (const ElementMesh* mesh = solve.elements()) {
-            shown = SmoothAtSamples(*mesh, mesh->Smooth(solve.ElementResults()), ref.samples,
-                                    s.located);
+            shown = SmoothAtSamples(*mesh, mesh->Smooth(solve.ElementResults()),
+                                    ref.samples, s.located);
             elements = mesh->num_leaves();
         } else {
             shown = FlatAtSamples(solve.Results(), s.located);
@@ -276,9 +283,9 @@ void WriteFiles(const ElementChartsArgs& a, const SceneRuns& sr) {
                "reported_error\n";
         for (const Run& r : sr.runs) {
             for (const RunSample& s : r.samples) {
-                csv << r.series << ',' << r.parameter << ',' << s.seconds << ',' << s.paths
-                    << ',' << s.elements << ',' << s.error << ',' << s.pointwise << ','
-                    << s.reported << '\n';
+                csv << r.series << ',' << r.parameter << ',' << s.seconds << ','
+                    << s.paths << ',' << s.elements << ',' << s.error << ','
+                    << s.pointwise << ',' << s.reported << '\n';
             }
         }
     }
@@ -299,13 +306,15 @@ void WriteFiles(const ElementChartsArgs& a, const SceneRuns& sr) {
         std::ofstream time(base.string() + "_time.dat");
         for (const Run& r : sr.runs) {
             time << "# " << r.Label() << "\n";
-            for (const RunSample& s : r.samples) time << s.seconds << ',' << s.error << '\n';
+            for (const RunSample& s : r.samples)
+                time << s.seconds << ',' << s.error << '\n';
             time << "\n\n";
         }
     }
     std::ofstream gp(base.string() + ".gp");
     gp << "set terminal pngcairo size 1300,560 font 'sans,10'\nset output '"
-       << base.string() << ".png'\nset datafile separator ','\nset logscale xy\nset grid\n"
+       << base.string()
+       << ".png'\nset datafile separator ','\nset logscale xy\nset grid\n"
        << "set multiplot layout 1,2 title '" << sr.scene.spec
        << ": error of the displayed function against a fine reference' noenhanced\n"
        << "set xlabel 'elements (leaves; patches of a classic solve)'\n"
@@ -325,14 +334,15 @@ void WriteFiles(const ElementChartsArgs& a, const SceneRuns& sr) {
         gp << (k ? ", " : "") << "'" << base.string() << "_time.dat' index " << k
            << " using 1:2 with lines ";
         if (r.series == "adaptive") {
-            static const std::vector<std::string> warm = {"#c00000", "#e07000", "#a0a000",
-                                                          "#008000", "#00a0a0", "#a000a0"};
+            static const std::vector<std::string> warm = {
+                "#c00000", "#e07000", "#a0a000", "#008000", "#00a0a0", "#a000a0"};
             gp << "lw 2 lc rgb '" << warm[(adaptive_colour++ - 1) % warm.size()] << "'";
         } else if (r.series == "uniform") {
             static const std::vector<std::string> blues = {
                 "#000060", "#1c1c9c", "#3838d0", "#5a5aff", "#7a7aff",
                 "#9898ff", "#b4b4ff", "#000000", "#606060"};
-            gp << "lw 1 dt 2 lc rgb '" << blues[(uniform_colour++ - 1) % blues.size()] << "'";
+            gp << "lw 1 dt 2 lc rgb '" << blues[(uniform_colour++ - 1) % blues.size()]
+               << "'";
         } else {
             gp << "lw 1 dt 3 lc rgb '#909090'";
         }
@@ -419,7 +429,8 @@ EnvelopeRatios AtEqualTime(const SceneRuns& sr, bool by_paths, bool pointwise) {
 void Targets(const SceneRuns& sr, std::ostream& md) {
     auto both = [](double a, double b) { return Ratio(a) + " (" + Ratio(b) + ")"; };
     md << "\n| adaptive budget | elements | error | uniform, same elements | uniform, 4× "
-          "elements | ratio to 4× (target ≤ 1) |\n| ---: | ---: | ---: | ---: | ---: | ---: "
+          "elements | ratio to 4× (target ≤ 1) |\n| ---: | ---: | ---: | ---: | ---: | "
+          "---: "
           "|\n";
     for (const Run& r : sr.runs) {
         if (r.series != "adaptive") continue;
@@ -444,7 +455,8 @@ void Targets(const SceneRuns& sr, std::ostream& md) {
 // the unsplit run's time.
 void SplitTarget(const SceneRuns& split, const SceneRuns& coarse, std::ostream& md) {
     md << "\n| adaptive budget | unsplit: error, seconds, paths | split: seconds to that "
-          "error | time ratio (target ≤ 1.2) | path ratio |\n| ---: | ---: | ---: | ---: | "
+          "error | time ratio (target ≤ 1.2) | path ratio |\n| ---: | ---: | ---: | ---: "
+          "| "
           "---: |\n";
     for (const Run& s : split.runs) {
         if (s.series != "adaptive") continue;
@@ -452,12 +464,15 @@ void SplitTarget(const SceneRuns& split, const SceneRuns& coarse, std::ostream& 
             if (c.series != "adaptive" || c.parameter != s.parameter) continue;
             const RunSample& end = c.samples.back();
             const std::optional<double> t = ReachesAt(s.Curve(false), end.error);
-            const std::optional<double> tw = ReachesAt(s.Curve(false, true), end.pointwise);
+            const std::optional<double> tw =
+                ReachesAt(s.Curve(false, true), end.pointwise);
             const std::optional<double> p = ReachesAt(s.Curve(true), end.error);
-            const std::optional<double> pw = ReachesAt(s.Curve(true, true), end.pointwise);
-            md << "| " << Fmt("%.0f", s.parameter) << " | " << Fmt("%.3g", end.error) << ", "
-               << Fmt("%.2f s", end.seconds) << ", " << Fmt("%.3g", double(end.paths))
-               << " | " << (t ? Fmt("%.2f s", *t) : "not reached") << " | "
+            const std::optional<double> pw =
+                ReachesAt(s.Curve(true, true), end.pointwise);
+            md << "| " << Fmt("%.0f", s.parameter) << " | " << Fmt("%.3g", end.error)
+               << ", " << Fmt("%.2f s", end.seconds) << ", "
+               << Fmt("%.3g", double(end.paths)) << " | "
+               << (t ? Fmt("%.2f s", *t) : "not reached") << " | "
                << Ratio(t ? *t / end.seconds : NAN) << " ("
                << Ratio(tw ? *tw / end.seconds : NAN) << ") | "
                << Ratio(p ? *p / double(end.paths) : NAN) << " ("
@@ -477,21 +492,31 @@ void ChartsElements(const ElementChartsArgs& a, std::ostream& md, std::ostream& 
     std::vector<SceneRuns> all;
     md << "\n### Adaptive elements against uniform meshes\n\n"
        << "The error of the displayed function (`server/engine/displayed_error.h`): the "
-          "relative L2 norm over the non-emitting surfaces of the displayed B minus a fine "
+          "relative L2 norm over the non-emitting surfaces of the displayed B minus a "
+          "fine "
           "reference. *error* is the projected measure (the displayed B's mean over each "
           "reference patch against the reference's B), *pointwise* the same at "
           "each sample point against the reference reconstructed linearly on its patch; "
           "targets are by the projected measure, by the pointwise one in parentheses. "
-          "*Adaptive*: top cells of " << z.initial_edge << " m refined up to the element "
-          "budget (`solve --adaptive --max-edge " << z.initial_edge << " --max-patches N`, "
-          "on the input as given, grouped); *uniform elements*: the same elements, scoring "
+          "*Adaptive*: top cells of "
+       << z.initial_edge
+       << " m refined up to the element "
+          "budget (`solve --adaptive --max-edge "
+       << z.initial_edge
+       << " --max-patches N`, "
+          "on the input as given, grouped); *uniform elements*: the same elements, "
+          "scoring "
           "and smooth picture with refinement off (top cells of the edge, the first pass "
           "beyond the run); *classic*: `solve --max-edge h` (discrete transitions) shown "
-          "flat. Every run: " << run_seconds << " s of walks (" << 2 * run_seconds
+          "flat. Every run: "
+       << run_seconds << " s of walks (" << 2 * run_seconds
        << " s on the over-tessellated box; measuring not counted), seed 1, batches "
-          "growing 1.3-fold from " << z.first_batch << " paths; *reported* is the solve's "
+          "growing 1.3-fold from "
+       << z.first_batch
+       << " paths; *reported* is the solve's "
           "own estimate of its noise. Equal element count compares at the scene's common "
-          "path count (the fewest any element run played), interpolating in log-log; equal "
+          "path count (the fewest any element run played), interpolating in log-log; "
+          "equal "
           "time takes the lowest error of any adaptive budget against the lowest of any "
           "uniform mesh at each time over the last decade of the runs.\n";
     for (const ChartScene& cs : Scenes(a.quick)) {
@@ -503,8 +528,9 @@ void ChartsElements(const ElementChartsArgs& a, std::ostream& md, std::ostream& 
                 << ref->rays_per_patch << " rays per patch x 2 seeds, own error "
                 << Fmt("%.3g", ref->own_error) << ", " << ref->samples.size()
                 << " sample points, " << Fmt("%.1f s", ref->seconds) << "\n";
-            md << "\nReference for " << cs.surfaces << ": `radiosity reference --max-edge "
-               << z.reference_edge << "` (" << ref->scene.num_patches() << " patches), the "
+            md << "\nReference for " << cs.surfaces
+               << ": `radiosity reference --max-edge " << z.reference_edge << "` ("
+               << ref->scene.num_patches() << " patches), the "
                << "mean of two seeds of " << ref->rays_per_patch
                << " rays per patch; its own error " << Fmt("%.3g", ref->own_error) << "; "
                << ref->samples.size() << " sample points.\n";
@@ -523,34 +549,39 @@ void ChartsElements(const ElementChartsArgs& a, std::ostream& md, std::ostream& 
             unbounded.max_elements = std::numeric_limits<size_t>::max();
             const size_t start = ElementMesh(grouped.scene, unbounded).num_leaves();
             if (start >= budget) {
-                log << "  " << cs.name << ": budget " << budget << " skipped: the top cells "
+                log << "  " << cs.name << ": budget " << budget
+                    << " skipped: the top cells "
                     << "are already " << start << " elements\n";
                 continue;
             }
-            sr.runs.push_back(Play(grouped, *ref, o, seconds, z, "adaptive", double(budget)));
+            sr.runs.push_back(
+                Play(grouped, *ref, o, seconds, z, "adaptive", double(budget)));
         }
         for (double h : z.edges) {
-            sr.runs.push_back(Play(grouped, *ref, ElementOptions(h, 10'000'000, false), seconds,
-                                   z, "uniform", h));
+            sr.runs.push_back(Play(grouped, *ref, ElementOptions(h, 10'000'000, false),
+                                   seconds, z, "uniform", h));
         }
         if (cs.classic) {
             for (double h : z.classic) {
                 BuildOptions build;
                 build.max_edge = h;
                 const Solvable classic(LoadScene(cs.spec, build), *ref);
-                sr.runs.push_back(Play(classic, *ref, SolveOptions{}, seconds, z, "classic", h));
+                sr.runs.push_back(
+                    Play(classic, *ref, SolveOptions{}, seconds, z, "classic", h));
             }
         }
         sr.common_paths = std::numeric_limits<double>::infinity();
         for (const Run& r : sr.runs) {
             if (r.series != "classic") {
-                sr.common_paths = std::min(sr.common_paths, double(r.samples.back().paths));
+                sr.common_paths =
+                    std::min(sr.common_paths, double(r.samples.back().paths));
             }
             const RunSample& s = r.samples.back();
-            log << "  " << cs.name << ": " << r.Label() << ": " << s.elements << " elements, "
-                << s.paths << " paths, " << Fmt("%.2f s", s.seconds) << ", error "
-                << Fmt("%.3g", s.error) << " (pointwise " << Fmt("%.3g", s.pointwise)
-                << ", reported " << Fmt("%.3g", s.reported) << ")\n";
+            log << "  " << cs.name << ": " << r.Label() << ": " << s.elements
+                << " elements, " << s.paths << " paths, " << Fmt("%.2f s", s.seconds)
+                << ", error " << Fmt("%.3g", s.error) << " (pointwise "
+                << Fmt("%.3g", s.pointwise) << ", reported " << Fmt("%.3g", s.reported)
+                << ")\n";
         }
         WriteFiles(a, sr);
         Summarize(sr, md);
@@ -561,8 +592,8 @@ void ChartsElements(const ElementChartsArgs& a, std::ostream& md, std::ostream& 
         if (s.scene.spec.find("split=") == std::string::npos) continue;
         for (const SceneRuns& c : all) {
             if (c.scene.spec == s.scene.surfaces) {
-                md << "\nOver-tessellated input: " << s.scene.spec << " against " << c.scene.spec
-                   << ", adaptive runs of the same budget:\n";
+                md << "\nOver-tessellated input: " << s.scene.spec << " against "
+                   << c.scene.spec << ", adaptive runs of the same budget:\n";
                 SplitTarget(s, c, md);
             }
         }

@@ -74,11 +74,12 @@ void AddSplitFace(SceneBuilder& b, const Quad& q, int k, uint32_t material,
         };
         for (int j = 0; j < k; ++j) {
             for (int i = 0; i + j < k; ++i) {
-                b.AddFace(std::vector<Vec3>{at(i, j), at(i + 1, j), at(i, j + 1)}, material,
-                          where);
+                b.AddFace(std::vector<Vec3>{at(i, j), at(i + 1, j), at(i, j + 1)},
+                          material, where);
                 if (i + j + 1 < k) {
-                    b.AddFace(std::vector<Vec3>{at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)},
-                              material, where);
+                    b.AddFace(
+                        std::vector<Vec3>{at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)},
+                        material, where);
                 }
             }
         }
@@ -97,8 +98,8 @@ Scene Cornell(std::string_view params, const BuildOptions& options) {
         ThrowInvalid("builtin:cornell: light must be in (0, 1]");
     }
     const double split_param = params_map.count("split") ? params_map["split"] : 0;
-    if (params_map.count("split") &&
-        !(split_param >= 1 && split_param <= 256 && split_param == std::floor(split_param))) {
+    if (params_map.count("split") && !(split_param >= 1 && split_param <= 256 &&
+                                       split_param == std::floor(split_param))) {
         ThrowInvalid("builtin:cornell: split must be a whole number in [1, 256]");
     }
     const int split = int(split_param);
@@ -111,8 +112,11 @@ Scene Cornell(std::string_view params, const BuildOptions& options) {
     const std::string w = "builtin:cornell";
     auto add_quads = [&](const std::vector<Quad>& quads, uint32_t material) {
         for (const Quad& q : quads) {
-            if (split > 0) AddSplitFace(b, q, split, material, w);
-            else b.AddFace(q, material, w);
+            if (split > 0) {
+                AddSplitFace(b, q, split, material, w);
+            } else {
+                b.AddFace(q, material, w);
+            }
         }
     };
     // Reflectances: the usual RGB reductions of the measured spectra. The light's E is
@@ -148,19 +152,20 @@ Scene Cornell(std::string_view params, const BuildOptions& options) {
     add_quads({{v(552.8f, 0, 0), v(549.6f, 0, 559.2f), v(556, 548.8f, 559.2f),
                 v(556, 548.8f, 0)}},
               red);
-    add_quads({// short block: top and four sides
-              {v(130, 165, 65), v(82, 165, 225), v(240, 165, 272), v(290, 165, 114)},
-              {v(290, 0, 114), v(290, 165, 114), v(240, 165, 272), v(240, 0, 272)},
-              {v(130, 0, 65), v(130, 165, 65), v(290, 165, 114), v(290, 0, 114)},
-              {v(82, 0, 225), v(82, 165, 225), v(130, 165, 65), v(130, 0, 65)},
-              {v(240, 0, 272), v(240, 165, 272), v(82, 165, 225), v(82, 0, 225)},
-              // tall block: top and four sides
-              {v(423, 330, 247), v(265, 330, 296), v(314, 330, 456), v(472, 330, 406)},
-              {v(423, 0, 247), v(423, 330, 247), v(472, 330, 406), v(472, 0, 406)},
-              {v(472, 0, 406), v(472, 330, 406), v(314, 330, 456), v(314, 0, 456)},
-              {v(314, 0, 456), v(314, 330, 456), v(265, 330, 296), v(265, 0, 296)},
-              {v(265, 0, 296), v(265, 330, 296), v(423, 330, 247), v(423, 0, 247)}},
-              white);
+    add_quads(
+        {// short block: top and four sides
+         {v(130, 165, 65), v(82, 165, 225), v(240, 165, 272), v(290, 165, 114)},
+         {v(290, 0, 114), v(290, 165, 114), v(240, 165, 272), v(240, 0, 272)},
+         {v(130, 0, 65), v(130, 165, 65), v(290, 165, 114), v(290, 0, 114)},
+         {v(82, 0, 225), v(82, 165, 225), v(130, 165, 65), v(130, 0, 65)},
+         {v(240, 0, 272), v(240, 165, 272), v(82, 165, 225), v(82, 0, 225)},
+         // tall block: top and four sides
+         {v(423, 330, 247), v(265, 330, 296), v(314, 330, 456), v(472, 330, 406)},
+         {v(423, 0, 247), v(423, 330, 247), v(472, 330, 406), v(472, 0, 406)},
+         {v(472, 0, 406), v(472, 330, 406), v(314, 330, 456), v(314, 0, 456)},
+         {v(314, 0, 456), v(314, 330, 456), v(265, 330, 296), v(265, 0, 296)},
+         {v(265, 0, 296), v(265, 330, 296), v(423, 330, 247), v(423, 0, 247)}},
+        white);
     // The light fills the hole in the ceiling, facing down; shared edges keep it
     // watertight.
     add_quads({{v(lx1, 548.8f, lz0), v(lx1, 548.8f, lz1), v(lx0, 548.8f, lz1),
@@ -295,10 +300,11 @@ Scene MakeBuiltinScene(std::string_view spec, const BuildOptions& options) {
     if (name == "furnace") return Furnace(params, options);
     if (name == "box") return Box(params, options);
     if (name == "rooms") return Rooms(params, options);
-    throw Error(ErrorCode::kNotFound, "unknown built-in scene '" + std::string(spec) +
-                                          "' (known: builtin:cornell[:light=..,split=..], builtin:furnace, "
-                                          "builtin:box[:w=..,h=..,d=..,open=1], "
-                                          "builtin:rooms[:window=..,ra=..,rb=..])");
+    throw Error(ErrorCode::kNotFound,
+                "unknown built-in scene '" + std::string(spec) +
+                    "' (known: builtin:cornell[:light=..,split=..], builtin:furnace, "
+                    "builtin:box[:w=..,h=..,d=..,open=1], "
+                    "builtin:rooms[:window=..,ra=..,rb=..])");
 }
 
 }  // namespace rad

@@ -38,7 +38,8 @@ SurfaceSamples SampleSurfaces(const Scene& scene, uint32_t n) {
                              double(Length(Cross(tri.e1, tri.e2))) / triangles_area /
                              double(per_triangle);
             auto add = [&](double u, double v) {
-                s.points.push_back(tri.p0 + tri.e1 * float(u / n) + tri.e2 * float(v / n));
+                s.points.push_back(tri.p0 + tri.e1 * float(u / n) +
+                                   tri.e2 * float(v / n));
                 s.patch.push_back(p);
                 s.weight.push_back(w);
             };
@@ -63,19 +64,20 @@ std::vector<uint32_t> LocateSamples(const SurfaceSamples& samples, const Scene& 
     // subdivision are up to 0.8 mm apart), near enough not to reach another surface.
     const float offset = 2e-3f * std::max(sampled.diagonal(), scene.diagonal());
     std::vector<char> failed(samples.size(), 0);
-    tbb::parallel_for(tbb::blocked_range<size_t>(0, samples.size(), 4096),
-                      [&](const tbb::blocked_range<size_t>& r) {
-                          for (size_t k = r.begin(); k < r.end(); ++k) {
-                              const Vec3 n = sampled.patch(samples.patch[k]).normal;
-                              const Ray ray{samples.points[k] + n * offset, -n};
-                              const Hit h = caster.Intersect(ray);
-                              if (h.miss() || h.t > 2 * offset || Dot(ray.direction, h.ng) >= 0) {
-                                  failed[k] = 1;
-                                  continue;
-                              }
-                              located[k] = scene.triangle_patch(h.triangle);
-                          }
-                      });
+    tbb::parallel_for(
+        tbb::blocked_range<size_t>(0, samples.size(), 4096),
+        [&](const tbb::blocked_range<size_t>& r) {
+            for (size_t k = r.begin(); k < r.end(); ++k) {
+                const Vec3 n = sampled.patch(samples.patch[k]).normal;
+                const Ray ray{samples.points[k] + n * offset, -n};
+                const Hit h = caster.Intersect(ray);
+                if (h.miss() || h.t > 2 * offset || Dot(ray.direction, h.ng) >= 0) {
+                    failed[k] = 1;
+                    continue;
+                }
+                located[k] = scene.triangle_patch(h.triangle);
+            }
+        });
     for (size_t k = 0; k < samples.size(); ++k) {
         if (!failed[k]) continue;
         const Vec3& x = samples.points[k];
@@ -93,13 +95,15 @@ std::vector<RgbD> SmoothAtSamples(const ElementMesh& mesh, const SmoothField& fi
                                   std::span<const uint32_t> located) {
     if (located.size() != samples.size()) {
         ThrowInvalid("displayed error: " + std::to_string(located.size()) +
-                     " located points for " + std::to_string(samples.size()) + " samples");
+                     " located points for " + std::to_string(samples.size()) +
+                     " samples");
     }
     std::vector<RgbD> out(samples.size());
     tbb::parallel_for(tbb::blocked_range<size_t>(0, samples.size(), 4096),
                       [&](const tbb::blocked_range<size_t>& r) {
                           for (size_t k = r.begin(); k < r.end(); ++k) {
-                              out[k] = mesh.Evaluate(field, located[k], samples.points[k]);
+                              out[k] =
+                                  mesh.Evaluate(field, located[k], samples.points[k]);
                           }
                       });
     return out;
@@ -128,10 +132,11 @@ SampledReference SampleReference(const Scene& sampled, const SurfaceSamples& sam
     }
     // Neighbours: patches of the same face that share a vertex position (bit for bit, as
     // subdivision makes them).
-    std::map<std::tuple<uint32_t, uint32_t, uint32_t, uint32_t>, std::vector<uint32_t>> at;
+    std::map<std::tuple<uint32_t, uint32_t, uint32_t, uint32_t>, std::vector<uint32_t>>
+        at;
     auto key = [&](uint32_t face, const Vec3& v) {
-        return std::tuple{face, std::bit_cast<uint32_t>(v.x), std::bit_cast<uint32_t>(v.y),
-                          std::bit_cast<uint32_t>(v.z)};
+        return std::tuple{face, std::bit_cast<uint32_t>(v.x),
+                          std::bit_cast<uint32_t>(v.y), std::bit_cast<uint32_t>(v.z)};
     };
     for (uint32_t p = 0; p < sampled.num_patches(); ++p) {
         const Patch& patch = sampled.patch(p);
@@ -139,22 +144,25 @@ SampledReference SampleReference(const Scene& sampled, const SurfaceSamples& sam
             at[key(patch.face, sampled.vertices()[patch.first_vertex + k])].push_back(p);
         }
     }
-    // Area centroids from the points (the midpoint rule gives each triangle's exactly), so
-    // that R's mean over a patch is its B.
+    // Area centroids from the points (the midpoint rule gives each triangle's exactly),
+    // so that R's mean over a patch is its B.
     std::vector<std::array<double, 3>> sum(sampled.num_patches(), {0, 0, 0});
     std::vector<double> weight(sampled.num_patches(), 0);
     for (size_t k = 0; k < samples.size(); ++k) {
-        for (int c = 0; c < 3; ++c) sum[samples.patch[k]][c] += samples.weight[k] * samples.points[k][c];
+        for (int c = 0; c < 3; ++c)
+            sum[samples.patch[k]][c] += samples.weight[k] * samples.points[k][c];
         weight[samples.patch[k]] += samples.weight[k];
     }
     std::vector<Vec3> centroid(sampled.num_patches());
     for (uint32_t p = 0; p < sampled.num_patches(); ++p) {
-        centroid[p] = weight[p] > 0 ? Vec3(float(sum[p][0] / weight[p]), float(sum[p][1] / weight[p]),
+        centroid[p] = weight[p] > 0 ? Vec3(float(sum[p][0] / weight[p]),
+                                           float(sum[p][1] / weight[p]),
                                            float(sum[p][2] / weight[p]))
                                     : sampled.patch(p).centroid;
     }
     // Per patch: an orthonormal basis (u, v) of its plane and the least-squares gradient
-    // of each channel in it, from the differences to its neighbours' B at their centroids.
+    // of each channel in it, from the differences to its neighbours' B at their
+    // centroids.
     struct Linear {
         Vec3 u, v;
         std::array<double, 3> gu{}, gv{};
@@ -165,15 +173,16 @@ SampledReference SampleReference(const Scene& sampled, const SurfaceSamples& sam
         const Patch& patch = sampled.patch(p);
         near.clear();
         for (uint32_t k = 0; k < patch.vertex_count; ++k) {
-            for (uint32_t q : at[key(patch.face, sampled.vertices()[patch.first_vertex + k])]) {
+            for (uint32_t q :
+                 at[key(patch.face, sampled.vertices()[patch.first_vertex + k])]) {
                 if (q != p) near.push_back(q);
             }
         }
         std::sort(near.begin(), near.end());
         near.erase(std::unique(near.begin(), near.end()), near.end());
         Linear& l = linear[p];
-        const Vec3 edge =
-            sampled.vertices()[patch.first_vertex + 1] - sampled.vertices()[patch.first_vertex];
+        const Vec3 edge = sampled.vertices()[patch.first_vertex + 1] -
+                          sampled.vertices()[patch.first_vertex];
         l.u = Normalize(edge - patch.normal * Dot(edge, patch.normal));
         l.v = Cross(patch.normal, l.u);
         double suu = 0, suv = 0, svv = 0;
@@ -217,9 +226,10 @@ DisplayedError MeasureDisplayedError(const Scene& sampled, const SurfaceSamples&
         reference.patch.size() != sampled.num_patches()) {
         ThrowInvalid("displayed error: " + std::to_string(displayed.size()) +
                      " displayed values for " + std::to_string(samples.size()) +
-                     " samples and a reference of " + std::to_string(reference.point.size()) +
-                     " points and " + std::to_string(reference.patch.size()) +
-                     " patches for " + std::to_string(sampled.num_patches()) + " patches");
+                     " samples and a reference of " +
+                     std::to_string(reference.point.size()) + " points and " +
+                     std::to_string(reference.patch.size()) + " patches for " +
+                     std::to_string(sampled.num_patches()) + " patches");
     }
     std::vector<char> measured(sampled.num_patches(), 0);
     for (uint32_t p : NonEmittingPatches(sampled)) measured[p] = 1;

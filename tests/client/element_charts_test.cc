@@ -22,7 +22,8 @@ std::vector<CurvePoint> PowerLaw(double c, double k, int n) {
 TEST(LogLogAt, ExactBetweenPointsOfAPowerLaw) {
     const auto curve = PowerLaw(0.03, -0.5, 20);
     for (double x : {0.01, 0.0123, 0.05, 0.3, curve.back().x}) {
-        EXPECT_NEAR(LogLogAt(curve, x), 0.03 * std::pow(x, -0.5), 1e-12 * 0.03 / std::sqrt(x))
+        EXPECT_NEAR(LogLogAt(curve, x), 0.03 * std::pow(x, -0.5),
+                    1e-12 * 0.03 / std::sqrt(x))
             << x;
     }
 }
@@ -40,19 +41,22 @@ TEST(ReachesAt, InterpolatesTheCrossingOfAFallingCurve) {
     // 0.03 x^-0.5 = 0.1 at x = 0.09.
     ASSERT_TRUE(ReachesAt(curve, 0.1).has_value());
     EXPECT_NEAR(*ReachesAt(curve, 0.1), 0.09, 1e-12);
-    EXPECT_EQ(*ReachesAt(curve, 1.0), 0.01);        // below from the start
+    EXPECT_EQ(*ReachesAt(curve, 1.0), 0.01);            // below from the start
     EXPECT_FALSE(ReachesAt(curve, 0.001).has_value());  // never that low
 }
 
 TEST(ReachesAt, CountsOnlyTheLastCrossing) {
     // Below 0.5 at x = 2, above again at 3, below for good from between 3 and 4.
-    const std::vector<CurvePoint> curve = {{1, 1}, {2, 0.4}, {3, 0.8}, {4, 0.2}, {5, 0.1}};
+    const std::vector<CurvePoint> curve = {
+        {1, 1}, {2, 0.4}, {3, 0.8}, {4, 0.2}, {5, 0.1}};
     const double at = *ReachesAt(curve, 0.5);
     EXPECT_GT(at, 3);
     EXPECT_LT(at, 4);
     // log-log between (3, 0.8) and (4, 0.2).
-    EXPECT_NEAR(at, std::exp(std::log(3) + std::log(0.8 / 0.5) / std::log(4.0) * std::log(4.0 / 3)),
-                1e-12);
+    EXPECT_NEAR(
+        at,
+        std::exp(std::log(3) + std::log(0.8 / 0.5) / std::log(4.0) * std::log(4.0 / 3)),
+        1e-12);
     EXPECT_FALSE(ReachesAt({{1, 0.1}, {2, 0.6}}, 0.5).has_value());
 }
 

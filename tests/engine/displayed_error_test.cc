@@ -2,6 +2,8 @@
 // patch with its area, points are found on another mesh of the same surfaces, and both
 // measures give what they must for known differences (none, a constant offset, a
 // variation inside the reference's patches that only the pointwise measure sees).
+#include "engine/displayed_error.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -10,7 +12,6 @@
 #include <string>
 
 #include "engine/builtin_scenes.h"
-#include "engine/displayed_error.h"
 #include "engine/elements.h"
 #include "engine/error.h"
 #include "engine/progressive_solve.h"
@@ -21,7 +22,8 @@ namespace rad::testing {
 namespace {
 
 // Expects `f` to throw rad::Error with `code` and a message containing `part`.
-void ExpectRadError(const std::function<void()>& f, ErrorCode code, const std::string& part) {
+void ExpectRadError(const std::function<void()>& f, ErrorCode code,
+                    const std::string& part) {
     try {
         f();
         ADD_FAILURE() << "no error; expected one containing: " << part;
@@ -55,7 +57,8 @@ TEST(DisplayedError, SamplesCoverEveryPatchWithItsArea) {
             EXPECT_NEAR(Dot(s.points[k] - p.centroid, p.normal), 0, 1e-4);
         }
         for (size_t p = 0; p < area.size(); ++p) {
-            EXPECT_NEAR(area[p], l.scene->area(p), 1e-9 * l.scene->area(p)) << "patch " << p;
+            EXPECT_NEAR(area[p], l.scene->area(p), 1e-9 * l.scene->area(p))
+                << "patch " << p;
         }
     }
     ExpectRadError([&] { SampleSurfaces(*l.scene, 0); }, ErrorCode::kInvalidArgument,
@@ -154,7 +157,8 @@ TEST(DisplayedError, VariationInsideAReferencePatchIsSeenOnlyPointwise) {
 
 TEST(DisplayedError, PointsAreFoundOnAnotherMeshOfTheSameSurfaces) {
     const Loaded fine = LoadForTest("builtin:cornell", 0.05);
-    const Grouping g = GroupCoplanarPatches(MakeBuiltinScene("builtin:cornell:split=4", {}));
+    const Grouping g =
+        GroupCoplanarPatches(MakeBuiltinScene("builtin:cornell:split=4", {}));
     const auto caster = MakeEmbreeRayCaster(g.scene);
     const SurfaceSamples s = SampleSurfaces(*fine.scene, 2);
     const std::vector<uint32_t> located = LocateSamples(s, *fine.scene, g.scene, *caster);

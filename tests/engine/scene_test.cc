@@ -115,7 +115,8 @@ TEST(Scene, CornellBuiltinFacesInwardAndIsOpenAtTheFront) {
 TEST(Scene, CornellSplitIsTheSameBoxAsTriangles) {
     const Scene plain = MakeBuiltinScene("builtin:cornell", {});
     const int k = 16;
-    const Scene split = MakeBuiltinScene("builtin:cornell:split=" + std::to_string(k), {});
+    const Scene split =
+        MakeBuiltinScene("builtin:cornell:split=" + std::to_string(k), {});
     ASSERT_EQ(split.num_patches(), plain.num_patches() * 2 * k * k);
     EXPECT_EQ(split.num_faces(), split.num_patches());
     EXPECT_TRUE(split.warnings().empty());
@@ -167,7 +168,8 @@ TEST(Scene, CornellSplitIsTheSameBoxAsTriangles) {
 TEST(Scene, CornellSplitGroupsBackIntoItsFaces) {
     const Scene plain = MakeBuiltinScene("builtin:cornell", {});
     const int k = 16;
-    const Scene split = MakeBuiltinScene("builtin:cornell:split=" + std::to_string(k), {});
+    const Scene split =
+        MakeBuiltinScene("builtin:cornell:split=" + std::to_string(k), {});
     const Grouping g = GroupCoplanarPatches(split);
     double area = 0;
     for (size_t p = 0; p < g.scene.num_patches(); ++p) area += g.scene.area(p);
@@ -212,7 +214,8 @@ TEST(Scene, BuiltinErrors) {
     ExpectError([] { MakeBuiltinScene("builtin:box:w=x", {}); },
                 ErrorCode::kInvalidArgument, {"parameter w is not a number"});
     ExpectError([] { MakeBuiltinScene("builtin:cornell:split=2.5", {}); },
-                ErrorCode::kInvalidArgument, {"split must be a whole number in [1, 256]"});
+                ErrorCode::kInvalidArgument,
+                {"split must be a whole number in [1, 256]"});
     ExpectError([] { MakeBuiltinScene("builtin:box:depth=2", {}); },
                 ErrorCode::kInvalidArgument, {"bad parameter 'depth=2'"});
     ExpectError([] { MakeBuiltinScene("builtin:box:w=0", {}); },
