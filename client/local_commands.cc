@@ -51,9 +51,10 @@ void ShowNotices(rad::ProgressiveSolve& solve) {
 
 int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
     const auto t_start = Clock::now();
-    rad::Scene loaded = LoadWithWarnings(a.scene, a.max_edge);
-    // Adaptive elements work on the scene with coplanar neighbouring faces grouped, as
-    // the service does for an adaptive solve, so that both play the same paths.
+    // With --adaptive, --max-edge sizes the first elements, not the patches; the solve
+    // works on the scene with coplanar neighbouring faces grouped, as the service does
+    // for an adaptive solve, so that both play the same paths.
+    rad::Scene loaded = LoadWithWarnings(a.scene, a.adaptive ? 0 : a.max_edge);
     std::optional<rad::Grouping> grouping;
     if (a.adaptive) {
         grouping.emplace(rad::GroupCoplanarPatches(loaded));

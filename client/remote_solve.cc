@@ -28,7 +28,8 @@ int RemoteSolve(const SolveArgs& a, const RemoteSolveArgs& r) {
     // A policy that follows the solve's own estimate starts with a pilot on the server,
     // as offline (ProgressiveSolve): the same request, the same bytes.
     pb::StartSolveRequest start = ToStartRequest(options, "", a.threads, r.predict);
-    pb::SceneInfo scene = client.LoadScene(a.scene, a.max_edge);
+    // With --adaptive, --max-edge sizes the first elements, not the patches.
+    pb::SceneInfo scene = client.LoadScene(a.scene, a.adaptive ? 0 : a.max_edge);
     start.set_scene_id(scene.scene_id());
     pb::SolveStatus status;
     try {

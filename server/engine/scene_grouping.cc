@@ -30,19 +30,24 @@ double Cross(const P2& o, const P2& a, const P2& b) {
     return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
 }
 
-// Andrew's monotone chain, counter-clockwise, collinear points dropped.
+// Andrew's monotone chain, counter-clockwise. Points within rounding of the line through
+// their neighbours are dropped, so that the hull is convex in float coordinates too.
 std::vector<P2> ConvexHull(std::vector<P2> p) {
     std::sort(p.begin(), p.end());
     p.erase(std::unique(p.begin(), p.end()), p.end());
     if (p.size() < 3) return p;
+    const double dx = p.back()[0] - p.front()[0];
+    double ylo = p[0][1], yhi = p[0][1];
+    for (const P2& q : p) ylo = std::min(ylo, q[1]), yhi = std::max(yhi, q[1]);
+    const double tol = 1e-6 * (dx * dx + (yhi - ylo) * (yhi - ylo));
     std::vector<P2> h(2 * p.size());
     size_t k = 0;
     for (size_t i = 0; i < p.size(); ++i) {
-        while (k >= 2 && Cross(h[k - 2], h[k - 1], p[i]) <= 0) --k;
+        while (k >= 2 && Cross(h[k - 2], h[k - 1], p[i]) <= tol) --k;
         h[k++] = p[i];
     }
     for (size_t i = p.size() - 1, t = k + 1; i > 0; --i) {
-        while (k >= t && Cross(h[k - 2], h[k - 1], p[i - 1]) <= 0) --k;
+        while (k >= t && Cross(h[k - 2], h[k - 1], p[i - 1]) <= tol) --k;
         h[k++] = p[i - 1];
     }
     h.resize(k - 1);
@@ -101,44 +106,120 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
     // Groups in the order of their first patch, so that the grouped scene keeps the
     // input's order.
     for (const auto& [root, members] : groups) {
-        std::vector<Vec3> hull3;
-        if (members.size() > 1) {
-            const Patch& first = scene.patch(root);
-            const Vec3 o = vertices[first.first_vertex];
-            const Vec3 u = Normalize(vertices[first.first_vertex + 1] - o);
-            const Vec3 v = Normalize(Cross(first.normal, u));
-            std::vector<P2> points;
-            double area = 0;
-            for (uint32_t p : members) {
-                const Patch& patch = scene.patch(p);
-                area += patch.area;
-                for (uint32_t k = 0; k < patch.vertex_count; ++k) {
-                    const Vec3 d = vertices[patch.first_vertex + k] - o;
-                    points.push_back({Dot(d, u), Dot(d, v)});
-                }
+        // The group's plane, for the hulls.
+        const Patch& first = scene.patch(root);
+        const Vec3 o = vertices[first.first_vertex];
+        const Vec3 u = Normalize(vertices[first.first_vertex + 1] - o);
+        const Vec3 v = Normalize(Cross(first.normal, u));
+        auto points_of = [&](uint32_t p, std::vector<P2>* out) {
+            const Patch& patch = scene.patch(p);
+            for (uint32_t k = 0; k < patch.vertex_count; ++k) {
+                const Vec3 d = vertices[patch.first_vertex + k] - o;
+                out->push_back({Dot(d, u), Dot(d, v)});
             }
-            const std::vector<P2> hull = ConvexHull(points);
-            if (hull.size() >= 3 && std::abs(Area(hull) - area) <= 1e-6 * area) {
-                for (const P2& h : hull) hull3.push_back(o + u * float(h[0]) + v * float(h[1]));
+        };
+        // Members by the vertex positions they touch, to find neighbours.
+        std::map<std::array<int64_t, 3>, std::vector<uint32_t>> touching;
+        for (uint32_t m = 0; m < members.size(); ++m) {
+            const Patch& patch = scene.patch(members[m]);
+            for (uint32_t k = 0; k < patch.vertex_count; ++k) {
+                touching[key(vertices[patch.first_vertex + k])].push_back(m);
             }
         }
-        if (!hull3.empty()) {
-            builder.AddFace(hull3, scene.patch(root).material,
-                            scene.name() + ": group of " + std::to_string(members.size()) +
-                                " faces from patch " + std::to_string(root));
-            for (uint32_t p : members) patch_group[p] = next;
-            merged += members.size() - 1;
-            ++next;
-        } else {
-            for (uint32_t p : members) {
-                const Patch& patch = scene.patch(p);
-                std::vector<Vec3> poly(vertices.begin() + patch.first_vertex,
-                                       vertices.begin() + patch.first_vertex +
-                                           patch.vertex_count);
-                builder.AddFace(poly, patch.material,
-                                scene.name() + ": patch " + std::to_string(p));
-                patch_group[p] = next++;
+        // Convex pieces: every member starts as one, and two neighbouring pieces merge
+        // while their hull has the area of the two (so their union is that hull), in
+        // sweeps until none does. A group whose union is convex ends as one piece.
+        struct Piece {
+            std::vector<P2> hull;
+            double area = 0;
+            std::vector<uint32_t> members;
+        };
+        std::vector<Piece> pieces(members.size());
+        Dsu owner(members.size());
+        for (uint32_t m = 0; m < members.size(); ++m) {
+            points_of(members[m], &pieces[m].hull);
+            pieces[m].hull = ConvexHull(std::move(pieces[m].hull));
+            pieces[m].area = scene.patch(members[m]).area;
+            pieces[m].members = {m};
+        }
+        auto try_merge = [&](uint32_t i, uint32_t j) {
+            std::vector<P2> joined = pieces[i].hull;
+            joined.insert(joined.end(), pieces[j].hull.begin(), pieces[j].hull.end());
+            joined = ConvexHull(std::move(joined));
+            const double both = pieces[i].area + pieces[j].area;
+            if (std::abs(Area(joined) - both) > 1e-6 * both) return false;
+            pieces[i].hull = std::move(joined);
+            pieces[i].area = both;
+            pieces[i].members.insert(pieces[i].members.end(), pieces[j].members.begin(),
+                                     pieces[j].members.end());
+            pieces[j] = Piece{};
+            owner.Join(i, j);  // the smaller index, i, stays the owner
+            return true;
+        };
+        std::vector<uint32_t> all(members.size());
+        std::iota(all.begin(), all.end(), 0u);
+        {
+            // The whole group at once first: the common case of a face split up.
+            std::vector<P2> points;
+            double area = 0;
+            for (uint32_t m : all) {
+                points.insert(points.end(), pieces[m].hull.begin(), pieces[m].hull.end());
+                area += pieces[m].area;
             }
+            const std::vector<P2> hull = ConvexHull(std::move(points));
+            if (members.size() > 1 && std::abs(Area(hull) - area) <= 1e-6 * area) {
+                pieces[0].hull = hull;
+                pieces[0].area = area;
+                pieces[0].members = all;
+                for (uint32_t m = 1; m < members.size(); ++m) {
+                    pieces[m] = Piece{};
+                    owner.Join(0, m);
+                }
+            }
+        }
+        for (bool merged_any = members.size() > 1; merged_any;) {
+            merged_any = false;
+            for (uint32_t i = 0; i < pieces.size(); ++i) {
+                if (pieces[i].members.empty()) continue;
+                std::vector<uint32_t> next_to;
+                for (uint32_t m : pieces[i].members) {
+                    const Patch& at = scene.patch(members[m]);
+                    for (uint32_t k = 0; k < at.vertex_count; ++k) {
+                        for (uint32_t n : touching[key(vertices[at.first_vertex + k])]) {
+                            const uint32_t j = owner.Find(n);
+                            if (j != i) next_to.push_back(j);
+                        }
+                    }
+                }
+                std::sort(next_to.begin(), next_to.end());
+                next_to.erase(std::unique(next_to.begin(), next_to.end()), next_to.end());
+                for (uint32_t j : next_to) {
+                    if (j > i && !pieces[j].members.empty() && try_merge(i, j)) {
+                        merged_any = true;
+                    }
+                }
+            }
+        }
+        for (uint32_t seed = 0; seed < pieces.size(); ++seed) {
+            const Piece& pc = pieces[seed];
+            if (pc.members.empty()) continue;
+            const std::vector<P2>& hull = pc.hull;
+            std::vector<uint32_t> piece = pc.members;
+            std::sort(piece.begin(), piece.end());
+            std::vector<Vec3> polygon;
+            if (piece.size() > 1) {
+                for (const P2& h : hull) polygon.push_back(o + u * float(h[0]) + v * float(h[1]));
+            } else {
+                const Patch& patch = scene.patch(members[piece[0]]);
+                polygon.assign(vertices.begin() + patch.first_vertex,
+                               vertices.begin() + patch.first_vertex + patch.vertex_count);
+            }
+            builder.AddFace(polygon, first.material,
+                            scene.name() + ": group of " + std::to_string(piece.size()) +
+                                " faces from patch " + std::to_string(members[piece[0]]));
+            for (uint32_t m : piece) patch_group[members[m]] = next;
+            merged += piece.size() - 1;
+            ++next;
         }
     }
     Scene grouped = std::move(builder).Build(BuildOptions{});

@@ -1,7 +1,7 @@
 // File: scene_grouping.h
 // Over-tessellated input solved at the resolution its lighting needs: neighbouring
-// coplanar faces of one material whose union is a convex polygon become one face (that
-// polygon). An adaptive solve runs on the grouped scene, so that both its rays (a few
+// coplanar faces of one material are merged into convex polygons, each one face (the
+// whole group when its union is convex, else convex pieces grown face by face). An adaptive solve runs on the grouped scene, so that both its rays (a few
 // large triangles instead of thousands) and its elements (refined only where the light
 // varies) ignore how finely the input was modelled.
 #pragma once
@@ -20,8 +20,9 @@ struct Grouping {
 };
 
 // Groups the patches of `scene` (each taken as a face; build it without subdivision).
-// Patches are neighbours when they share a vertex position; a group whose union is not
-// convex (within 1e-6 of its area) stays as its patches.
+// Patches are neighbours when they share a vertex position; a group is split into convex
+// pieces, each grown from its first patch not yet taken by adding neighbours while the
+// union stays convex (its hull's area equal to the pieces' within 1e-6).
 Grouping GroupCoplanarPatches(const Scene& scene);
 
 }  // namespace rad
