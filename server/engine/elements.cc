@@ -433,8 +433,8 @@ size_t ElementMesh::Refine(Accumulator* acc, uint64_t paths) {
             if (can_split) candidates.push_back({1, e});
             continue;
         }
-        // The quadrants' means of b, their standard errors, and the chi-square statistic
-        // of their differences from the quadrants' area-weighted mean (the channels
+        // The quadrants' means of b and their standard errors, and the chi-square
+        // statistic of their differences from what they are compared with (the channels
         // summed, as one luminance-like value).
         std::array<PatchEstimate, 4> qe;
         std::array<double, 4> share{};
@@ -451,8 +451,6 @@ size_t ElementMesh::Refine(Accumulator* acc, uint64_t paths) {
         // A quadrant's variance is floored at the element's own, scaled to its area (a
         // quadrant without hits yet has a sample variance of 0, not a known mean).
         const PatchEstimate own = Estimate(*acc, e);
-        RgbD mean_all;
-        for (uint32_t q = 0; q < 4; ++q) mean_all += qe[q].mean * share[q];
         std::array<RgbD, 4> var{};
         for (uint32_t q = 0; q < 4; ++q) {
             if (share[q] <= 0) continue;
@@ -478,7 +476,10 @@ size_t ElementMesh::Refine(Accumulator* acc, uint64_t paths) {
                     RgbD(scene_.emission(el.patch));
                 add(share[q], qe[q].mean - shown_b, var[q] + own.variance);
             } else {
-                // Var(m_q - mean_all) for independent quadrant means.
+                // Against the quadrants' area-weighted mean; Var(m_q - mean_all) for
+                // independent quadrant means.
+                RgbD mean_all;
+                for (uint32_t k = 0; k < 4; ++k) mean_all += qe[k].mean * share[k];
                 RgbD v = var[q] * (1 - 2 * share[q]);
                 for (uint32_t k = 0; k < 4; ++k) v += var[k] * (share[k] * share[k]);
                 add(share[q], qe[q].mean - mean_all, v);

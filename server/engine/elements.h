@@ -27,12 +27,12 @@
 // made its element), and its mean and variance are over the paths played since then
 // (Accumulator::Estimate with a PathMark), so every one is an exact sample statistic.
 //
-// Refinement criterion (Refine): a leaf splits when its quadrants' means differ from the
-// smooth picture shown now over them more than their standard errors explain (a chi-square
-// test at false-split odds 1e-3 per test), in order of the squared L2 error of the picture
-// the split removes, estimated without the noise's share; leaves at the smallest size that
-// still test as varying are marked discontinuous (an edge, typically a shadow's, that the
-// mesh cannot resolve).
+// Refinement criterion (Refine): a leaf splits when its quadrants' means differ from their
+// area-weighted mean (or, with Gain::kSmooth, from the smooth picture shown over them) more
+// than their standard errors explain (a chi-square test at false-split odds 1e-3 per test),
+// in order of the squared L2 error of the picture the split removes, estimated without the
+// noise's share; leaves at the smallest size that still test as varying are marked
+// discontinuous (an edge, typically a shadow's, that the mesh cannot resolve).
 #pragma once
 
 #include <algorithm>
@@ -69,7 +69,7 @@ struct AdaptiveOptions {
     // means against the interpolated B over them), or the leaf's flat value (their
     // spread about their mean). README.md, "Adaptive elements", compares the two.
     enum class Gain { kSmooth, kFlat };
-    Gain gain = Gain::kSmooth;
+    Gain gain = Gain::kFlat;
     // The odds that the test splits a leaf whose quadrants agree with what it compares
     // them with, per leaf and pass, in (0, 0.5].
     double split_odds = 1e-3;

@@ -60,7 +60,7 @@ grep -q "^shadow rays [1-9]" "$out/light_sampling.remote.txt" ||
 
 # Adaptive elements on the grouped scene: the elements' CSV, the smooth PNG and the leaf
 # mesh's PLY are the same bytes, and so is the whole summary but for the wall times.
-adaptive=(builtin:cornell --max-edge 0.1 --adaptive --max-patches 3000 --paths 200000 --seed 13)
+adaptive=(builtin:cornell:split=2 --max-edge 0.1 --adaptive --max-patches 3000 --paths 200000 --seed 13)
 for side in local remote; do
     server_flag=()
     [ $side = remote ] && server_flag=(--server "$addr")
@@ -75,7 +75,7 @@ diff <(grep -v '^wall time' "$out/adaptive.local.txt") \
     <(grep -v '^wall time' "$out/adaptive.remote.txt") || fail "adaptive: summaries differ"
 grep -q "^adaptive elements: [0-9]* leaves" "$out/adaptive.remote.txt" ||
     fail "adaptive: the remote summary has no elements line"
-grep -q "300 patches grouped into" "$out/adaptive.remote.err" ||
+grep -q "152 patches grouped into" "$out/adaptive.remote.err" ||
     fail "adaptive: the remote solve does not say the scene was grouped"
 echo "ok: adaptive"
 
