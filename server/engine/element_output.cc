@@ -8,22 +8,30 @@
 #include <tuple>
 
 #include "engine/error.h"
+#include "engine/write_util.h"
 
 namespace rad {
 
 namespace {
 
-void Put(std::ostream& out, double v) {
-    char buf[32];
-    auto [end, ec] = std::to_chars(buf, buf + sizeof(buf), v);
-    out.write(buf, end - buf);
-}
+using write_util::AppendBytes;
+using write_util::PutShortest;
 
-template <typename T>
-void Append(std::string* out, T value) {
-    char bytes[sizeof(T)];
-    std::memcpy(bytes, &value, sizeof(T));
-    out->append(bytes, sizeof(T));
+// Per patch, the area-weighted mean of its leaves' B: what the pictures' tone map reads.
+std::vector<PatchResult> PatchMeans(const ElementMesh& mesh,
+                                    const std::vector<PatchResult>& results) {
+    const Scene& scene = mesh.scene();
+    std::vector<PatchResult> per_patch(scene.num_patches());
+    std::vector<double> area(scene.num_patches(), 0);
+    for (uint32_t e : mesh.Leaves()) {
+        const Element& el = mesh.element(e);
+        per_patch[el.patch].radiosity += results[e].radiosity * el.area;
+        area[el.patch] += el.area;
+    }
+    for (size_t p = 0; p < per_patch.size(); ++p) {
+        if (area[p] > 0) per_patch[p].radiosity = per_patch[p].radiosity / area[p];
+    }
+    return per_patch;
 }
 
 }  // namespace
@@ -36,9 +44,9 @@ void WriteElementCsv(std::ostream& out, const ElementMesh& mesh,
         out << e << ',';
         if (el.parent != Element::kNone) out << el.parent;
         out << ',' << el.patch << ',' << el.level << ',';
-        Put(out, el.area);
-        for (int c = 0; c < 3; ++c) out << ',', Put(out, results[e].radiosity[c]);
-        for (int c = 0; c < 3; ++c) out << ',', Put(out, results[e].variance[c]);
+        PutShortest(out, el.area);
+        for (int c = 0; c < 3; ++c) out << ',', PutShortest(out, results[e].radiosity[c]);
+        for (int c = 0; c < 3; ++c) out << ',', PutShortest(out, results[e].variance[c]);
         out << '\n';
     }
 }
@@ -55,20 +63,7 @@ std::string ElementPlyBytes(const ElementMesh& mesh, const std::vector<PatchResu
     static_assert(std::endian::native == std::endian::little,
                   "the PLY writer copies little-endian values as they are in memory");
     const Scene& scene = mesh.scene();
-    // The tone map of the pictures, from the patches' means of their leaves.
-    std::vector<PatchResult> per_patch(scene.num_patches());
-    {
-        std::vector<double> area(scene.num_patches(), 0);
-        for (uint32_t e : mesh.Leaves()) {
-            const Element& el = mesh.element(e);
-            per_patch[el.patch].radiosity += results[e].radiosity * el.area;
-            area[el.patch] += el.area;
-        }
-        for (size_t p = 0; p < per_patch.size(); ++p) {
-            if (area[p] > 0) per_patch[p].radiosity = per_patch[p].radiosity / area[p];
-        }
-    }
-    const float exposure = Exposure(scene, per_patch);
+    const float exposure = Exposure(scene, PatchMeans(mesh, results));
     const SmoothField field = mesh.Smooth(results);
     const std::vector<ElementMesh::MeshFace> faces = mesh.LeafMesh(results, field);
     // Vertices shared by position and value, numbered in first use.
@@ -106,18 +101,18 @@ std::string ElementPlyBytes(const ElementMesh& mesh, const std::vector<PatchResu
            << "end_header\n";
     std::string out = std::move(header).str();
     for (const auto& [p, v] : vertices) {
-        Append(&out, p.x), Append(&out, p.y), Append(&out, p.z);
-        for (int c = 0; c < 3; ++c) Append(&out, ToSrgb8(v[c] * exposure));
-        for (int c = 0; c < 3; ++c) Append(&out, v[c]);
+        AppendBytes(&out, p.x), AppendBytes(&out, p.y), AppendBytes(&out, p.z);
+        for (int c = 0; c < 3; ++c) AppendBytes(&out, ToSrgb8(v[c] * exposure));
+        for (int c = 0; c < 3; ++c) AppendBytes(&out, v[c]);
     }
     for (size_t k = 0; k < faces.size(); ++k) {
         if (short_lists) {
-            Append(&out, uint8_t(lists[k].size()));
+            AppendBytes(&out, uint8_t(lists[k].size()));
         } else {
-            Append(&out, uint32_t(lists[k].size()));
+            AppendBytes(&out, uint32_t(lists[k].size()));
         }
-        for (uint32_t i : lists[k]) Append(&out, i);
-        for (int c = 0; c < 3; ++c) Append(&out, float(faces[k].radiosity[c]));
+        for (uint32_t i : lists[k]) AppendBytes(&out, i);
+        for (int c = 0; c < 3; ++c) AppendBytes(&out, float(faces[k].radiosity[c]));
     }
     return out;
 }
@@ -131,23 +126,14 @@ std::string ElementPngBytes(const RayCaster& caster, const ElementMesh& mesh,
                             const std::vector<PatchResult>& results, bool flat,
                             const RenderOptions& options) {
     const Scene& scene = mesh.scene();
-    std::vector<PatchResult> per_patch(scene.num_patches());
-    std::vector<double> area(scene.num_patches(), 0);
-    for (uint32_t e : mesh.Leaves()) {
-        const Element& el = mesh.element(e);
-        per_patch[el.patch].radiosity += results[e].radiosity * el.area;
-        area[el.patch] += el.area;
-    }
-    for (size_t p = 0; p < per_patch.size(); ++p) {
-        if (area[p] > 0) per_patch[p].radiosity = per_patch[p].radiosity / area[p];
-    }
     const SmoothField field = mesh.Smooth(results);
     const Shader shade = [&](uint32_t patch, const Vec3& x) {
         if (flat) return results[mesh.Locate(patch, x).leaf].radiosity;
         return mesh.Evaluate(field, patch, x);
     };
-    return PngBytes(RenderShaded(scene, caster, Exposure(scene, per_patch), shade, options),
-                    options);
+    return PngBytes(
+        RenderShaded(scene, caster, Exposure(scene, PatchMeans(mesh, results)), shade, options),
+        options);
 }
 
 void WriteElementPng(const std::string& path, const RayCaster& caster,

@@ -16,15 +16,13 @@
 #include <utility>
 
 #include "engine/error.h"
+#include "engine/write_util.h"
 
 namespace rad {
 namespace {
 
-void Put(std::ostream& out, double v) {
-    char buf[32];
-    auto [end, ec] = std::to_chars(buf, buf + sizeof(buf), v);
-    out.write(buf, end - buf);
-}
+using write_util::AppendBytes;
+using write_util::PutShortest;
 
 // A file written through stdio, so that a failure leaves its reason in errno: at the
 // open, at a write, or at the close (where a full disk may first show). It is also an
@@ -78,14 +76,6 @@ class OutputFile : public std::streambuf {
     char buffer_[1 << 16];
 };
 
-// A value's bytes as they are in memory (PlyBytes checks that this is little-endian).
-template <typename T>
-void Append(std::string* out, T value) {
-    char bytes[sizeof(T)];
-    std::memcpy(bytes, &value, sizeof(T));
-    out->append(bytes, sizeof(T));
-}
-
 }  // namespace
 
 float Exposure(const Scene& scene, const std::vector<PatchResult>& results) {
@@ -110,9 +100,9 @@ void WriteCsv(std::ostream& out, const Scene& scene,
     out << "patch,face,area,B_r,B_g,B_b,var_r,var_g,var_b\n";
     for (size_t i = 0; i < results.size(); ++i) {
         out << i << ',' << scene.patch(i).face << ',';
-        Put(out, scene.area(i));
-        for (int c = 0; c < 3; ++c) out << ',', Put(out, results[i].radiosity[c]);
-        for (int c = 0; c < 3; ++c) out << ',', Put(out, results[i].variance[c]);
+        PutShortest(out, scene.area(i));
+        for (int c = 0; c < 3; ++c) out << ',', PutShortest(out, results[i].radiosity[c]);
+        for (int c = 0; c < 3; ++c) out << ',', PutShortest(out, results[i].variance[c]);
         out << '\n';
     }
 }
@@ -289,23 +279,23 @@ std::string PlyBytes(const Scene& scene, const std::vector<PatchResult>& results
             rgb[c] = ToSrgb8(float(results[i].radiosity[c]) * exposure);
         for (uint32_t k = 0; k < p.vertex_count; ++k) {
             const Vec3& x = v[p.first_vertex + k];
-            Append(&out, x.x);
-            Append(&out, x.y);
-            Append(&out, x.z);
+            AppendBytes(&out, x.x);
+            AppendBytes(&out, x.y);
+            AppendBytes(&out, x.z);
             out.append(reinterpret_cast<const char*>(rgb), 3);
-            for (int c = 0; c < 3; ++c) Append(&out, float(results[i].radiosity[c]));
+            for (int c = 0; c < 3; ++c) AppendBytes(&out, float(results[i].radiosity[c]));
         }
     }
     uint32_t next = 0;
     for (size_t i = 0; i < scene.num_patches(); ++i) {
         const Patch& p = scene.patch(i);
         if (short_lists) {
-            Append(&out, uint8_t(p.vertex_count));
+            AppendBytes(&out, uint8_t(p.vertex_count));
         } else {
-            Append(&out, p.vertex_count);
+            AppendBytes(&out, p.vertex_count);
         }
-        for (uint32_t k = 0; k < p.vertex_count; ++k) Append(&out, next++);
-        for (int c = 0; c < 3; ++c) Append(&out, float(results[i].radiosity[c]));
+        for (uint32_t k = 0; k < p.vertex_count; ++k) AppendBytes(&out, next++);
+        for (int c = 0; c < 3; ++c) AppendBytes(&out, float(results[i].radiosity[c]));
     }
     return out;
 }
