@@ -48,6 +48,21 @@ void PlayAdaptive(Solver* solver, uint64_t paths, uint64_t first_pass, int threa
     });
 }
 
+// An adaptive shooting solve of the Cornell box with passes from 4 blocks on, as the
+// solve core runs it.
+SolveOptions AdaptiveCornell(uint64_t seed, uint64_t max_paths) {
+    SolveOptions o;
+    o.walk = ContinuousShooting(seed);
+    o.adaptive.enabled = true;
+    o.adaptive.first_pass_paths = 4 * kBlockPaths;
+    o.stopping.max_paths = max_paths;
+    return o;
+}
+
+void RunToEnd(ProgressiveSolve* solve) {
+    while (solve->StopReason(0).empty()) solve->RunBatch();
+}
+
 AdaptiveOptions SplitAll(uint64_t first_pass) {
     AdaptiveOptions a;
     a.enabled = true;
@@ -283,18 +298,12 @@ TEST(Elements, SameSplitsAndSumsForAnyThreadsAndBatches) {
     Loaded l = LoadForTest("builtin:cornell");
     auto run = [&](int threads, uint64_t batch) {
         SceneAnalysis analysis(*l.scene, *l.caster);
-        SolveOptions o;
-        o.walk = ContinuousShooting(9);
+        SolveOptions o = AdaptiveCornell(9, 150'000);
         o.walk.sampler = Sampler::kRqmc;
-        o.adaptive.enabled = true;
-        o.adaptive.first_pass_paths = 4 * kBlockPaths;
-        o.stopping.max_paths = 150'000;
         o.batch_paths = batch;
         auto solve = std::make_unique<ProgressiveSolve>(*l.scene, *l.caster, analysis, o);
         tbb::task_arena arena(threads);
-        arena.execute([&] {
-            while (solve->StopReason(0).empty()) solve->RunBatch();
-        });
+        arena.execute([&] { RunToEnd(solve.get()); });
         return solve;
     };
     auto a = run(1, 0), b = run(2, 7001);
@@ -309,13 +318,8 @@ TEST(Elements, SameSplitsAndSumsForAnyThreadsAndBatches) {
 TEST(Elements, SmoothPictureHasNoCracks) {
     Loaded l = LoadForTest("builtin:cornell");
     SceneAnalysis analysis(*l.scene, *l.caster);
-    SolveOptions o;
-    o.walk = ContinuousShooting(4);
-    o.adaptive.enabled = true;
-    o.adaptive.first_pass_paths = 4 * kBlockPaths;
-    o.stopping.max_paths = 400'000;
-    ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
-    while (solve.StopReason(0).empty()) solve.RunBatch();
+    ProgressiveSolve solve(*l.scene, *l.caster, analysis, AdaptiveCornell(4, 400'000));
+    RunToEnd(&solve);
     const ElementMesh& mesh = *solve.elements();
     const std::vector<PatchResult> results = solve.ElementResults();
     const SmoothField field = mesh.Smooth(results);
@@ -366,13 +370,8 @@ TEST(Elements, SmoothPictureHasNoCracks) {
 TEST(Elements, PlyRoundTrip) {
     Loaded l = LoadForTest("builtin:cornell");
     SceneAnalysis analysis(*l.scene, *l.caster);
-    SolveOptions o;
-    o.walk = ContinuousShooting(6);
-    o.adaptive.enabled = true;
-    o.adaptive.first_pass_paths = 4 * kBlockPaths;
-    o.stopping.max_paths = 200'000;
-    ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
-    while (solve.StopReason(0).empty()) solve.RunBatch();
+    ProgressiveSolve solve(*l.scene, *l.caster, analysis, AdaptiveCornell(6, 200'000));
+    RunToEnd(&solve);
     const ElementMesh& mesh = *solve.elements();
     const std::vector<PatchResult> results = solve.ElementResults();
     const PlyMesh ply = ReadPly(ElementPlyBytes(mesh, results, "test"));
