@@ -11,6 +11,7 @@ add_subdirectory(engine)
 add_subdirectory(cli)
 add_subdirectory(client)
 add_subdirectory(service)
+add_subdirectory(soak)
 
 # The layout's contract: no include cycle inside server/engine or server/service.
 add_test(NAME layout.include_graph_has_no_cycle

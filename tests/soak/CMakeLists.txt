@@ -1,0 +1,16 @@
+# radiosity-soak: a load generator against a real radiosity-server process (README, "Soak
+# and load"). ctest runs 60 s of it at a size a 2-core CI machine holds (label `soak`, so
+# that `ctest -LE soak` skips it); the closing note's run is 10 minutes of 8 x 64.
+add_executable(radiosity-soak radiosity_soak.cc server_process.cc)
+target_compile_definitions(radiosity-soak PRIVATE
+  RADIOSITY_SOAK_DATA="${RADIOSITY_TEST_DATA_DIR}")
+target_link_libraries(radiosity-soak PRIVATE radiosity_client radiosity_proto CLI11::CLI11
+                      radiosity_warnings)
+add_dependencies(radiosity-soak radiosity-server)
+
+add_test(NAME soak.load_60s
+  COMMAND radiosity-soak --duration 60 --solves 3 --watchers 8 --phase 5 --stall 2
+          --server-bin $<TARGET_FILE:radiosity-server>
+          --server-log ${CMAKE_CURRENT_BINARY_DIR}/soak-server.log
+          --json ${CMAKE_CURRENT_BINARY_DIR}/soak.json)
+set_tests_properties(soak.load_60s PROPERTIES LABELS soak TIMEOUT 180)
