@@ -1509,6 +1509,13 @@ int Main(int argc, char** argv) {
     std::string address = o.server;
     if (address.empty()) {
         std::vector<std::string> args = {"--log-level", "warn"};
+        // One solve above the load's, so that a bad StartSolve gets its own code: at
+        // the limit the server answers some of them RESOURCE_EXHAUSTED first.
+        if (std::find(o.server_args.begin(), o.server_args.end(), "--max-solves") ==
+            o.server_args.end()) {
+            args.push_back("--max-solves");
+            args.push_back(std::to_string(o.solves + 1));
+        }
         args.insert(args.end(), o.server_args.begin(), o.server_args.end());
         try {
             server = std::make_unique<ServerProcess>(o.server_bin, args, o.server_log, 60);
