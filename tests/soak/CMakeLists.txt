@@ -9,8 +9,16 @@ target_link_libraries(radiosity-soak PRIVATE radiosity_client radiosity_proto CL
 add_dependencies(radiosity-soak radiosity-server)
 
 add_test(NAME soak.load_60s
-  COMMAND radiosity-soak --duration 60 --solves 3 --watchers 8 --phase 5 --stall 2
+  COMMAND radiosity-soak --duration 60 --solves 3 --watchers 8 --phase 5 --stall 2 --max-rss-growth 20
           --server-bin $<TARGET_FILE:radiosity-server>
           --server-log ${CMAKE_CURRENT_BINARY_DIR}/soak-server.log
           --json ${CMAKE_CURRENT_BINARY_DIR}/soak.json)
 set_tests_properties(soak.load_60s PROPERTIES LABELS soak TIMEOUT 180)
+
+# The checks can fail: a server killed in the middle of a run, bad flags.
+add_test(NAME soak.checks_fail_on_a_crash_and_bad_flags
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/soak_checks_test.sh
+          $<TARGET_FILE:radiosity-soak> $<TARGET_FILE:radiosity-server>
+          ${CMAKE_CURRENT_BINARY_DIR}/checks)
+set_tests_properties(soak.checks_fail_on_a_crash_and_bad_flags PROPERTIES LABELS soak
+                     TIMEOUT 120)

@@ -85,11 +85,13 @@ struct Options {
 // stalled watchers and B has them; the same solves run through both.
 class Schedule {
   public:
-    Schedule(const Options& o) : start_(Clock::now()), warmup_(o.warmup), end_(o.duration) {
+    explicit Schedule(const Options& o) : start_(Clock::now()), warmup_(o.warmup), end_(o.duration) {
         const double measured = std::max(0.0, o.duration - o.warmup);
         blocks_ = std::max(1, int(measured / (4 * o.phase)));
         phase_ = measured / (4 * blocks_);
     }
+    // The run's time 0: when the load starts, after the scenes are loaded.
+    void Start() { start_ = Clock::now(); }
     double Now() const { return std::chrono::duration<double>(Clock::now() - start_).count(); }
     double warmup() const { return warmup_; }
     double phase() const { return phase_; }
@@ -532,7 +534,7 @@ class Soak {
 };
 
 // The solve mix: six kinds in turn, shifted per slot, on the three loaded scenes in turn
-// (and every fifth on the newest uploaded one). Time budgets of 2 to 4 s of running
+// (and every fifth on the newest upload of the Cornell box). Time budgets of 2 to 4 s of running
 // time, so that solves start and end all through the run whatever the machine's speed.
 pb::StartSolveRequest Soak::SolveFor(
     int slot, uint64_t k, std::string* description,
@@ -617,14 +619,26 @@ void Soak::Controller(int slot_index) {
             it = finished.erase(it);
         }
     };
-    for (uint64_t k = 0; !stop_; k++) {
+    // Each phase runs the same sequence of solves from its start (the one running when a
+    // phase ends is cancelled), so that phases with and without stalled watchers see the
+    // same solves, seeds and budgets in the same order.
+    int sequence_phase = -2;
+    uint64_t k = 0;  // the solve's place in its phase's sequence
+    while (!stop_) {
+        const int phase = schedule_.PhaseAt(schedule_.Now());
+        if (phase != sequence_phase) {
+            sequence_phase = phase;
+            k = 0;
+        } else {
+            k++;
+        }
         std::string description;
         std::vector<std::pair<double, pb::UpdateSolveRequest>> actions;
         pb::StartSolveRequest request = SolveFor(slot_index, k, &description, &actions);
         pb::SolveStatus status;
         {
-            // Every fifth solve on the newest uploaded scene, which the uploader then
-            // deletes while the solve holds it.
+            // Every fifth solve on the newest upload of the Cornell box's OBJ, which the
+            // uploader deletes when the next one comes, while solves may hold it.
             std::unique_lock lock(upload_m_);
             if (k % 5 == 4 && !uploaded_scene_.empty()) {
                 request.set_scene_id(uploaded_scene_);
@@ -676,8 +690,9 @@ void Soak::Controller(int slot_index) {
                 ledger_.Call("UpdateSolve", stub_->UpdateSolve(&uc, u, &ignored),
                              {StatusCode::OK, StatusCode::FAILED_PRECONDITION});
             }
-            if (stop_ && !cancel_sent) {
-                // The end of the run: every watcher must then get the cancelled state.
+            if ((stop_ || schedule_.PhaseAt(schedule_.Now()) != phase) && !cancel_sent) {
+                // The end of the phase or the run: every watcher must then get the
+                // cancelled state.
                 grpc::ClientContext cc;
                 SetDeadline(&cc);
                 pb::CancelSolveRequest cr;
@@ -691,7 +706,8 @@ void Soak::Controller(int slot_index) {
         rec->final_state = status.state();
         rec->final_paths = status.progress().paths();
         rec->final_batch = status.progress().batch_index();
-        rec->finished = true;
+        // Unless the server stopped answering, this is the final state.
+        rec->finished = Final(status.state());
         {
             std::lock_guard lock(records_m_);
             if (status.state() == pb::SOLVE_STATE_DONE) solves_done++;
@@ -797,12 +813,13 @@ void Soak::FastLoop(Slot& slot, int kind, WatcherState* st, std::mt19937_64&) {
     }
 }
 
-// A stalled watcher watches only in the warm-up and the B phases. In each it reads for a
-// second, stops reading for --stall seconds (the server must then hold at most the newest
-// snapshot for it, not a queue), wakes and reads on; at the phase's end it drops the call.
+// A stalled watcher watches only in the warm-up and the B phases, and mostly does not
+// read: it reads for a second, stops reading for --stall seconds (the server must then
+// hold at most the newest snapshot for it, not a queue), wakes and reads up to the newest
+// snapshot, and again while the phase has time for another round; then it stays stalled
+// to the phase's end and drops the call.
 void Soak::StalledLoop(Slot& slot, WatcherState* st) {
     std::shared_ptr<SolveRecord> prev;  // its final state received
-    int stalled_in = -2;                // the phase of its last stall
     while (!stop_) {
         const int p = schedule_.PhaseAt(schedule_.Now());
         if (p >= schedule_.phases() || !Schedule::Stalled(p)) {
@@ -826,49 +843,53 @@ void Soak::StalledLoop(Slot& slot, WatcherState* st) {
             }
             return true;
         };
-        bool open = true;
-        if (stalled_in != p && phase_end - schedule_.Now() >= o_.stall + 2) {
-            stalled_in = p;
-            open = read_until(schedule_.Now() + 1);
-            if (open && !stop_) {
-                SleepFor(o_.stall);
-                // Waking: count what comes before the newest snapshot a watcher of this
-                // solve had received when it woke (or the final one).
-                const uint64_t newest = rec->newest.load();
-                const double woke = schedule_.Now();
-                const uint64_t bytes0 = s.bytes();
-                Wake w;
-                bool first = true;
-                while (true) {
-                    if (!s.Read(&completed)) {
-                        open = false;
-                        break;
-                    }
-                    if (!completed) continue;
-                    st->snapshots++;
-                    const pb::SolveUpdate& h = s.head();
-                    rec->SeeSnapshot(h.snapshot());
-                    if (first) {
-                        const double now_unix =
-                            std::chrono::duration<double>(
-                                std::chrono::system_clock::now().time_since_epoch())
-                                .count();
-                        w.first_age = now_unix - h.progress().snapshot_unix_nanos() * 1e-9;
-                        first = false;
-                    }
-                    if (h.snapshot() >= newest || Final(h.state())) {
-                        w.reached = true;
-                        w.to_newest = schedule_.Now() - woke;
-                        break;
-                    }
-                    w.stale++;
-                    w.stale_bytes = s.bytes() - bytes0;
+        // Waking: counts what comes before the newest snapshot a watcher of this solve had
+        // received when it woke (or the final one); false when the stream ended.
+        auto wake = [&] {
+            const uint64_t newest = rec->newest.load();
+            const double woke = schedule_.Now();
+            const uint64_t bytes0 = s.bytes();
+            Wake w;
+            bool first = true, open = true;
+            while (true) {
+                if (!s.Read(&completed)) {
+                    // It may have held the final state before it stalled.
+                    w.reached = s.have() && Final(s.head().state());
+                    open = false;
+                    break;
                 }
-                std::lock_guard lock(wakes_m_);
-                wakes.push_back(w);
+                if (!completed) continue;
+                st->snapshots++;
+                const pb::SolveUpdate& h = s.head();
+                rec->SeeSnapshot(h.snapshot());
+                if (first) {
+                    const double now_unix =
+                        std::chrono::duration<double>(
+                            std::chrono::system_clock::now().time_since_epoch())
+                            .count();
+                    w.first_age = now_unix - h.progress().snapshot_unix_nanos() * 1e-9;
+                    first = false;
+                }
+                if (h.snapshot() >= newest || Final(h.state())) {
+                    w.reached = true;
+                    w.to_newest = schedule_.Now() - woke;
+                    break;
+                }
+                w.stale++;
+                w.stale_bytes = s.bytes() - bytes0;
             }
+            std::lock_guard lock(wakes_m_);
+            wakes.push_back(w);
+            return open;
+        };
+        bool open = true;
+        while (open && !stop_ && phase_end - schedule_.Now() >= o_.stall + 2) {
+            open = read_until(schedule_.Now() + 1);
+            if (!open || stop_) break;
+            SleepFor(o_.stall);
+            open = wake();
         }
-        if (open) open = read_until(phase_end);
+        if (open && !stop_) SleepFor(phase_end - schedule_.Now());
         if (open && stop_) {
             // The run's end: read on to the final state.
             while (s.Read(&completed)) {
@@ -1011,11 +1032,11 @@ std::pair<std::string, std::string> GeneratedBox(double w, double h, double d) {
 }
 
 // Uploads (the Cornell box's OBJ and MTL, and generated boxes), looks them up and deletes
-// them, keeping two at most; every fourth round a malformed upload instead.
+// them, keeping the newest of each; every fourth round a malformed upload instead.
 void Soak::Uploader() {
     std::mt19937_64 rng(o_.seed * 7919 + 1);
     std::uniform_real_distribution<double> size(1, 3), edge(0.3, 0.6);
-    std::vector<std::string> mine;  // oldest first
+    std::vector<std::string> mine;  // the newest generated box
     const std::string cornell_obj = ReadData("CornellBox-Original.obj");
     const std::string cornell_mtl = ReadData("CornellBox-Original.mtl");
     auto remove = [&](const std::string& id) {
@@ -1084,16 +1105,17 @@ void Soak::Uploader() {
         ledger_.Call("ListScenes", stub_->ListScenes(&lc, pb::ListScenesRequest(), &listed),
                      {StatusCode::OK});
         std::lock_guard lock(upload_m_);
-        mine.push_back(info.scene_id());
-        if (generated) uploaded_scene_ = info.scene_id();
-        // The newest generated scene is never the oldest of three.
-        while (mine.size() > 2) {
-            if (mine.front() == uploaded_scene_) uploaded_scene_.clear();
-            remove(mine.front());
-            mine.erase(mine.begin());
+        // Kept: the newest Cornell box (solves start on it) and the newest upload.
+        if (!generated) {
+            if (!uploaded_scene_.empty()) remove(uploaded_scene_);
+            uploaded_scene_ = info.scene_id();
+        } else {
+            if (!mine.empty()) remove(mine.front());
+            mine.assign(1, info.scene_id());
         }
     }
     std::lock_guard lock(upload_m_);
+    if (!uploaded_scene_.empty()) mine.push_back(uploaded_scene_);
     uploaded_scene_.clear();
     for (const std::string& id : mine) remove(id);
 }
@@ -1269,6 +1291,7 @@ void Soak::Monitor() {
 }
 
 void Soak::Run() {
+    schedule_.Start();
     for (int i = 0; i < o_.solves; i++) slots_.push_back(std::make_unique<Slot>());
     // Each slot's watchers by kind, in proportion to --mix (the remainder to the fast).
     const int mix_total = o_.mix[0] + o_.mix[1] + o_.mix[2] + o_.mix[3];
