@@ -57,9 +57,9 @@ using grpc::StatusCode;
 // ---------------------------------------------------------------------------------------
 
 struct Options {
-    std::string server;       // empty: start one
-    int server_pid = 0;       // for RSS with --server
-    std::string server_bin;   // default: beside this binary
+    std::string server;      // empty: start one
+    int server_pid = 0;      // for RSS with --server
+    std::string server_bin;  // default: beside this binary
     std::vector<std::string> server_args;
     std::string server_log = "soak-server.log";
     std::string data_dir = RADIOSITY_SOAK_DATA;
@@ -74,9 +74,9 @@ struct Options {
     double upload_interval = 2;
     double bad_interval = 0.5;
     double drain = 30;
-    double max_rss_growth = 5;    // percent
-    double min_rate_ratio = 0;    // 0: reported, not checked
-    int max_stale = -1;           // -1: reported, not checked
+    double max_rss_growth = 5;  // percent
+    double min_rate_ratio = 0;  // 0: reported, not checked
+    int max_stale = -1;         // -1: reported, not checked
     uint64_t seed = 1;
     std::string json_file;
 };
@@ -85,14 +85,17 @@ struct Options {
 // stalled watchers and B has them; the same solves run through both.
 class Schedule {
   public:
-    explicit Schedule(const Options& o) : start_(Clock::now()), warmup_(o.warmup), end_(o.duration) {
+    explicit Schedule(const Options& o)
+        : start_(Clock::now()), warmup_(o.warmup), end_(o.duration) {
         const double measured = std::max(0.0, o.duration - o.warmup);
         blocks_ = std::max(1, int(measured / (4 * o.phase)));
         phase_ = measured / (4 * blocks_);
     }
     // The run's time 0: when the load starts, after the scenes are loaded.
     void Start() { start_ = Clock::now(); }
-    double Now() const { return std::chrono::duration<double>(Clock::now() - start_).count(); }
+    double Now() const {
+        return std::chrono::duration<double>(Clock::now() - start_).count();
+    }
     double warmup() const { return warmup_; }
     double phase() const { return phase_; }
     int phases() const { return 4 * blocks_; }
@@ -120,24 +123,42 @@ class Schedule {
 
 const char* CodeName(StatusCode c) {
     switch (c) {
-        case StatusCode::OK: return "OK";
-        case StatusCode::CANCELLED: return "CANCELLED";
-        case StatusCode::UNKNOWN: return "UNKNOWN";
-        case StatusCode::INVALID_ARGUMENT: return "INVALID_ARGUMENT";
-        case StatusCode::DEADLINE_EXCEEDED: return "DEADLINE_EXCEEDED";
-        case StatusCode::NOT_FOUND: return "NOT_FOUND";
-        case StatusCode::ALREADY_EXISTS: return "ALREADY_EXISTS";
-        case StatusCode::PERMISSION_DENIED: return "PERMISSION_DENIED";
-        case StatusCode::RESOURCE_EXHAUSTED: return "RESOURCE_EXHAUSTED";
-        case StatusCode::FAILED_PRECONDITION: return "FAILED_PRECONDITION";
-        case StatusCode::ABORTED: return "ABORTED";
-        case StatusCode::OUT_OF_RANGE: return "OUT_OF_RANGE";
-        case StatusCode::UNIMPLEMENTED: return "UNIMPLEMENTED";
-        case StatusCode::INTERNAL: return "INTERNAL";
-        case StatusCode::UNAVAILABLE: return "UNAVAILABLE";
-        case StatusCode::DATA_LOSS: return "DATA_LOSS";
-        case StatusCode::UNAUTHENTICATED: return "UNAUTHENTICATED";
-        default: return "?";
+        case StatusCode::OK:
+            return "OK";
+        case StatusCode::CANCELLED:
+            return "CANCELLED";
+        case StatusCode::UNKNOWN:
+            return "UNKNOWN";
+        case StatusCode::INVALID_ARGUMENT:
+            return "INVALID_ARGUMENT";
+        case StatusCode::DEADLINE_EXCEEDED:
+            return "DEADLINE_EXCEEDED";
+        case StatusCode::NOT_FOUND:
+            return "NOT_FOUND";
+        case StatusCode::ALREADY_EXISTS:
+            return "ALREADY_EXISTS";
+        case StatusCode::PERMISSION_DENIED:
+            return "PERMISSION_DENIED";
+        case StatusCode::RESOURCE_EXHAUSTED:
+            return "RESOURCE_EXHAUSTED";
+        case StatusCode::FAILED_PRECONDITION:
+            return "FAILED_PRECONDITION";
+        case StatusCode::ABORTED:
+            return "ABORTED";
+        case StatusCode::OUT_OF_RANGE:
+            return "OUT_OF_RANGE";
+        case StatusCode::UNIMPLEMENTED:
+            return "UNIMPLEMENTED";
+        case StatusCode::INTERNAL:
+            return "INTERNAL";
+        case StatusCode::UNAVAILABLE:
+            return "UNAVAILABLE";
+        case StatusCode::DATA_LOSS:
+            return "DATA_LOSS";
+        case StatusCode::UNAUTHENTICATED:
+            return "UNAUTHENTICATED";
+        default:
+            return "?";
     }
 }
 
@@ -154,7 +175,8 @@ class Ledger {
         calls_[op][CodeName(status.error_code())]++;
         if (!ok) {
             unexpected_++;
-            Note(op + ": " + CodeName(status.error_code()) + " " + status.error_message());
+            Note(op + ": " + CodeName(status.error_code()) + " " +
+                 status.error_message());
         }
         return ok;
     }
@@ -298,7 +320,9 @@ struct Slot {
 struct PhaseCounters {
     std::vector<std::atomic<uint64_t>> snapshots, latency_us, followed, elapsed;
     explicit PhaseCounters(int phases)
-        : snapshots(phases + 2), latency_us(phases + 2), followed(phases + 2),
+        : snapshots(phases + 2),
+          latency_us(phases + 2),
+          followed(phases + 2),
           elapsed(phases + 2) {}
     // Index of phase p (-1 warm-up, phases() after the end).
     size_t At(int p) const { return size_t(p + 1); }
@@ -306,11 +330,11 @@ struct PhaseCounters {
 
 // What a stalled watcher got on waking.
 struct Wake {
-    int stale = 0;          // complete snapshots older than the newest at waking
-    double first_age = 0;   // age of the first snapshot it completed, seconds
-    double to_newest = 0;   // seconds until it held the newest (or the final one)
+    int stale = 0;         // complete snapshots older than the newest at waking
+    double first_age = 0;  // age of the first snapshot it completed, seconds
+    double to_newest = 0;  // seconds until it held the newest (or the final one)
     uint64_t stale_bytes = 0;
-    bool reached = false;   // it got there before the stream ended
+    bool reached = false;  // it got there before the stream ended
 };
 
 class Soak;
@@ -393,8 +417,12 @@ struct SceneChoice {
 class Soak {
   public:
     Soak(const Options& o, const std::string& address)
-        : o_(o), address_(address), schedule_(o), fast_(schedule_.phases()),
-          control_(OwnChannel(address)), stub_(pb::RadiosityService::NewStub(control_)) {}
+        : o_(o),
+          address_(address),
+          schedule_(o),
+          fast_(schedule_.phases()),
+          control_(OwnChannel(address)),
+          stub_(pb::RadiosityService::NewStub(control_)) {}
 
     Ledger& ledger() { return ledger_; }
     const Schedule& schedule() const { return schedule_; }
@@ -422,7 +450,8 @@ class Soak {
                     {{"CornellBox-Original.mtl", ReadData("CornellBox-Original.mtl")}}, 0,
                     &info, "UploadScene(CornellBox-Original)", {StatusCode::OK}))
             return false;
-        scenes_.push_back({info.scene_id(), "CornellBox-Original.obj", info.patch_count()});
+        scenes_.push_back(
+            {info.scene_id(), "CornellBox-Original.obj", info.patch_count()});
         if (!builtin("builtin:box:w=2,h=1,d=1.5", 0.25)) return false;
         return true;
     }
@@ -440,7 +469,8 @@ class Soak {
     uint64_t checked_ends = 0, lost_final = 0;
     uint64_t uploads = 0, deletes = 0, bad_requests = 0;
     std::vector<Wake> wakes;
-    std::vector<std::pair<double, size_t>> rss_trace;  // (seconds, bytes)
+    std::vector<std::pair<double, size_t>> rss_trace;    // (seconds, bytes), for people
+    std::vector<std::pair<double, size_t>> rss_samples;  // every half second
     std::optional<Memory> rss_warm, rss_end, rss_after_cleanup;
     size_t rss_peak = 0;
     std::string server_death;  // how the server ended, if it did during the run
@@ -505,9 +535,9 @@ class Soak {
         while (!stop_ && Clock::now() < until)
             std::this_thread::sleep_for(std::chrono::milliseconds(20));
     }
-    pb::StartSolveRequest SolveFor(int slot, uint64_t k, std::string* description,
-                                   std::vector<std::pair<double, pb::UpdateSolveRequest>>*
-                                       actions);
+    pb::StartSolveRequest SolveFor(
+        int slot, uint64_t k, std::string* description,
+        std::vector<std::pair<double, pb::UpdateSolveRequest>>* actions);
 
     const Options& o_;
     std::string address_;
@@ -534,8 +564,9 @@ class Soak {
 };
 
 // The solve mix: six kinds in turn, shifted per slot, on the three loaded scenes in turn
-// (and every fifth on the newest upload of the Cornell box). Time budgets of 2 to 4 s of running
-// time, so that solves start and end all through the run whatever the machine's speed.
+// (and every fifth on the newest upload of the Cornell box). Time budgets of 2 to 4 s of
+// running time, so that solves start and end all through the run whatever the machine's
+// speed.
 pb::StartSolveRequest Soak::SolveFor(
     int slot, uint64_t k, std::string* description,
     std::vector<std::pair<double, pb::UpdateSolveRequest>>* actions) {
@@ -582,7 +613,8 @@ pb::StartSolveRequest Soak::SolveFor(
             break;
         }
         default: {
-            *description += ", shooting, rqmc, 16384-path batches, budget 2 s raised to 3 s";
+            *description +=
+                ", shooting, rqmc, 16384-path batches, budget 2 s raised to 3 s";
             r.mutable_options()->set_sampler(pb::SAMPLER_RQMC);
             r.mutable_options()->set_batch_paths(16384);
             r.mutable_stopping()->set_max_seconds(2);
@@ -725,14 +757,16 @@ void Soak::Controller(int slot_index) {
             pb::CancelSolveRequest cr;
             cr.set_solve_id(rec->id);
             pb::SolveStatus ignored;
-            ledger_.Call("bad: CancelSolve(finished)", stub_->CancelSolve(&cc, cr, &ignored),
+            ledger_.Call("bad: CancelSolve(finished)",
+                         stub_->CancelSolve(&cc, cr, &ignored),
                          {StatusCode::FAILED_PRECONDITION});
             grpc::ClientContext uc;
             SetDeadline(&uc);
             pb::UpdateSolveRequest u;
             u.set_solve_id(rec->id);
             u.mutable_policy()->set_spec("constant:0.7");
-            ledger_.Call("bad: UpdateSolve(finished)", stub_->UpdateSolve(&uc, u, &ignored),
+            ledger_.Call("bad: UpdateSolve(finished)",
+                         stub_->UpdateSolve(&uc, u, &ignored),
                          {StatusCode::FAILED_PRECONDITION});
             if (k % 3 == 0) {
                 grpc::ClientContext ec;
@@ -802,9 +836,9 @@ void Soak::FastLoop(Slot& slot, int kind, WatcherState* st, std::mt19937_64&) {
             const int64_t now = std::chrono::duration_cast<std::chrono::nanoseconds>(
                                     std::chrono::system_clock::now().time_since_epoch())
                                     .count();
-            fast_.latency_us[p] +=
-                uint64_t(std::max<int64_t>(0, now - s.head().progress().snapshot_unix_nanos()) /
-                         1000);
+            fast_.latency_us[p] += uint64_t(
+                std::max<int64_t>(0, now - s.head().progress().snapshot_unix_nanos()) /
+                1000);
         }
         StreamEnded(*rec, s, s.Finish(), kind, st, "WatchSolve(fast)");
         rec->holders--;
@@ -843,8 +877,8 @@ void Soak::StalledLoop(Slot& slot, WatcherState* st) {
             }
             return true;
         };
-        // Waking: counts what comes before the newest snapshot a watcher of this solve had
-        // received when it woke (or the final one); false when the stream ended.
+        // Waking: counts what comes before the newest snapshot a watcher of this solve
+        // had received when it woke (or the final one); false when the stream ended.
         auto wake = [&] {
             const uint64_t newest = rec->newest.load();
             const double woke = schedule_.Now();
@@ -997,10 +1031,18 @@ void Soak::CancelledLoop(Slot& slot, WatcherState* st, std::mt19937_64& rng) {
 void Soak::Watcher(int slot, int kind, int index, WatcherState* st) {
     std::mt19937_64 rng(o_.seed * 1000003 + uint64_t(slot) * 1009 + uint64_t(index));
     switch (kind) {
-        case kFast: FastLoop(*slots_[slot], kind, st, rng); break;
-        case kStalled: StalledLoop(*slots_[slot], st); break;
-        case kReconnecting: ReconnectingLoop(*slots_[slot], st, rng); break;
-        default: CancelledLoop(*slots_[slot], st, rng); break;
+        case kFast:
+            FastLoop(*slots_[slot], kind, st, rng);
+            break;
+        case kStalled:
+            StalledLoop(*slots_[slot], st);
+            break;
+        case kReconnecting:
+            ReconnectingLoop(*slots_[slot], st, rng);
+            break;
+        default:
+            CancelledLoop(*slots_[slot], st, rng);
+            break;
     }
     std::lock_guard lock(st->m);
     st->done = true;
@@ -1012,9 +1054,11 @@ std::pair<std::string, std::string> GeneratedBox(double w, double h, double d) {
     obj << "# radiosity-soak: generated box " << w << " x " << h << " x " << d << "\n"
         << "mtllib box.mtl\n";
     int v = 0;
-    auto quad = [&](const char* material, std::initializer_list<std::array<double, 3>> ps) {
+    auto quad = [&](const char* material,
+                    std::initializer_list<std::array<double, 3>> ps) {
         obj << "usemtl " << material << "\n";
-        for (const auto& p : ps) obj << "v " << p[0] << " " << p[1] << " " << p[2] << "\n";
+        for (const auto& p : ps)
+            obj << "v " << p[0] << " " << p[1] << " " << p[2] << "\n";
         obj << "f " << v + 1 << " " << v + 2 << " " << v + 3 << " " << v + 4 << "\n";
         v += 4;
     };
@@ -1065,7 +1109,8 @@ void Soak::Uploader() {
                            {StatusCode::INVALID_ARGUMENT});
                     break;
                 case 1:
-                    Upload("box.obj", obj, {}, 0, &info, "bad: UploadScene(MTL not uploaded)",
+                    Upload("box.obj", obj, {}, 0, &info,
+                           "bad: UploadScene(MTL not uploaded)",
                            {StatusCode::INVALID_ARGUMENT});
                     break;
                 default:
@@ -1102,7 +1147,8 @@ void Soak::Uploader() {
         grpc::ClientContext lc;
         SetDeadline(&lc);
         pb::ListScenesResponse listed;
-        ledger_.Call("ListScenes", stub_->ListScenes(&lc, pb::ListScenesRequest(), &listed),
+        ledger_.Call("ListScenes",
+                     stub_->ListScenes(&lc, pb::ListScenesRequest(), &listed),
                      {StatusCode::OK});
         std::lock_guard lock(upload_m_);
         // Kept: the newest Cornell box (solves start on it) and the newest upload.
@@ -1174,9 +1220,10 @@ void Soak::BadRequests() {
                       [](auto& r) { r.set_scene_id("scene-999999"); });
                 break;
             case 4:
-                start("bad: StartSolve(constant:2)", StatusCode::INVALID_ARGUMENT, [](auto& r) {
-                    r.mutable_options()->mutable_policy()->set_spec("constant:2");
-                });
+                start("bad: StartSolve(constant:2)", StatusCode::INVALID_ARGUMENT,
+                      [](auto& r) {
+                          r.mutable_options()->mutable_policy()->set_spec("constant:2");
+                      });
                 break;
             case 5:
                 start("bad: StartSolve(light sampling with shooting)",
@@ -1184,8 +1231,8 @@ void Soak::BadRequests() {
                       [](auto& r) { r.mutable_options()->set_light_sampling(true); });
                 break;
             case 6:
-                start("bad: StartSolve(rqmc with gathering)", StatusCode::INVALID_ARGUMENT,
-                      [](auto& r) {
+                start("bad: StartSolve(rqmc with gathering)",
+                      StatusCode::INVALID_ARGUMENT, [](auto& r) {
                           r.mutable_options()->set_estimator(pb::ESTIMATOR_GATHERING);
                           r.mutable_options()->set_sampler(pb::SAMPLER_RQMC);
                       });
@@ -1234,16 +1281,16 @@ void Soak::BadRequests() {
                 pb::DeleteSceneRequest r;
                 r.set_scene_id("nonsense");
                 pb::DeleteSceneResponse s;
-                ledger_.Call("bad: DeleteScene(unknown id)", stub_->DeleteScene(&c, r, &s),
-                             {StatusCode::NOT_FOUND});
+                ledger_.Call("bad: DeleteScene(unknown id)",
+                             stub_->DeleteScene(&c, r, &s), {StatusCode::NOT_FOUND});
                 break;
             }
             case 13: {
                 pb::CancelSolveRequest r;
                 r.set_solve_id("solve-999999");
                 pb::SolveStatus s;
-                ledger_.Call("bad: CancelSolve(unknown id)", stub_->CancelSolve(&c, r, &s),
-                             {StatusCode::NOT_FOUND});
+                ledger_.Call("bad: CancelSolve(unknown id)",
+                             stub_->CancelSolve(&c, r, &s), {StatusCode::NOT_FOUND});
                 break;
             }
             default: {
@@ -1253,7 +1300,8 @@ void Soak::BadRequests() {
                 ledger_.Call("Health.Check", status, {StatusCode::OK});
                 if (status.ok() &&
                     s.status() != grpc::health::v1::HealthCheckResponse::SERVING)
-                    ledger_.Failure("not serving", "health check: " + std::to_string(s.status()));
+                    ledger_.Failure("not serving",
+                                    "health check: " + std::to_string(s.status()));
                 continue;
             }
         }
@@ -1270,7 +1318,8 @@ void Soak::Monitor() {
         std::string how;
         if (server_ && !server_->Running(&how)) {
             server_death = how;
-            ledger_.Failure("server crashed", "radiosity-server ended during the run: " + how);
+            ledger_.Failure("server crashed",
+                            "radiosity-server ended during the run: " + how);
             stop_ = true;
             break;
         }
@@ -1280,6 +1329,7 @@ void Soak::Monitor() {
                 std::lock_guard lock(records_m_);
                 rss_peak = std::max(rss_peak, m->peak);
                 if (!rss_warm && t >= schedule_.warmup()) rss_warm = m;
+                rss_samples.push_back({t, m->rss});
                 if (t >= next_trace) {
                     rss_trace.push_back({t, m->rss});
                     next_trace = t + std::max(1.0, o_.duration / 60);
@@ -1305,7 +1355,8 @@ void Soak::Run() {
 
     std::vector<std::thread> controllers, watchers, others;
     others.emplace_back([this] { Monitor(); });
-    for (int s = 0; s < o_.solves; s++) controllers.emplace_back([this, s] { Controller(s); });
+    for (int s = 0; s < o_.solves; s++)
+        controllers.emplace_back([this, s] { Controller(s); });
     for (int s = 0; s < o_.solves; s++) {
         int index = 0;
         for (int k = 0; k < kKinds; k++) {
@@ -1316,7 +1367,8 @@ void Soak::Run() {
                 WatcherState* p = st.get();
                 watcher_states_.push_back(std::move(st));
                 watcher_kinds_.push_back(k);
-                watchers.emplace_back([this, s, k, index, p] { Watcher(s, k, index, p); });
+                watchers.emplace_back(
+                    [this, s, k, index, p] { Watcher(s, k, index, p); });
             }
         }
     }
@@ -1371,8 +1423,8 @@ void Soak::Run() {
         for (const StreamEnd& e : rec->ends) {
             checked_ends++;
             const bool same = rec->finished && e.complete && Final(e.state) &&
-                              e.state == rec->final_state && e.paths == rec->final_paths &&
-                              e.batch == rec->final_batch;
+                              e.state == rec->final_state &&
+                              e.paths == rec->final_paths && e.batch == rec->final_batch;
             if (same) continue;
             lost_final++;
             ledger_.Failure(
@@ -1433,12 +1485,14 @@ int Main(int argc, char** argv) {
     Options o;
     std::string mix_text = "4,2,1,1";
     CLI::App app{
-        "radiosity-soak: a fixed load of solves, watchers, uploads and bad requests against "
+        "radiosity-soak: a fixed load of solves, watchers, uploads and bad requests "
+        "against "
         "a real radiosity-server, and the checks an operator would make afterwards"};
     app.add_option("--server", o.server,
                    "HOST:PORT of a running server (default: start radiosity-server on a "
                    "free loopback port)");
-    app.add_option("--server-pid", o.server_pid, "with --server: its process id, for RSS");
+    app.add_option("--server-pid", o.server_pid,
+                   "with --server: its process id, for RSS");
     app.add_option("--server-bin", o.server_bin,
                    "the radiosity-server to start (default: beside this binary)");
     app.add_option("--server-arg", o.server_args,
@@ -1446,16 +1500,19 @@ int Main(int argc, char** argv) {
         ->allow_extra_args(false);
     app.add_option("--server-log", o.server_log, "the started server's stderr")
         ->capture_default_str();
-    app.add_option("--data", o.data_dir, "directory with CornellBox-Original.obj and .mtl")
+    app.add_option("--data", o.data_dir,
+                   "directory with CornellBox-Original.obj and .mtl")
         ->capture_default_str();
     app.add_option("--duration", o.duration, "seconds of load")
         ->capture_default_str()
         ->check(CLI::Range(5.0, 86400.0));
-    app.add_option("--warmup", o.warmup,
-                   "seconds before the measured phases (default: a sixth of the duration, at "
-                   "most 60)")
+    app.add_option(
+           "--warmup", o.warmup,
+           "seconds before the measured phases (default: a sixth of the duration, at "
+           "most 60)")
         ->check(CLI::Range(0.0, 86400.0));
-    app.add_option("--phase", o.phase, "seconds per measured phase, about (A B B A blocks)")
+    app.add_option("--phase", o.phase,
+                   "seconds per measured phase, about (A B B A blocks)")
         ->capture_default_str()
         ->check(CLI::Range(1.0, 3600.0));
     app.add_option("--stall", o.stall, "seconds a stalled watcher stops reading")
@@ -1485,9 +1542,10 @@ int Main(int argc, char** argv) {
                    "their final state)")
         ->capture_default_str()
         ->check(CLI::Range(1.0, 3600.0));
-    app.add_option("--max-rss-growth", o.max_rss_growth,
-                   "fail when RSS at the end exceeds RSS after the warm-up by more than this "
-                   "many percent; negative: not checked")
+    app.add_option(
+           "--max-rss-growth", o.max_rss_growth,
+           "fail when RSS at the end exceeds RSS after the warm-up by more than this "
+           "many percent; negative: not checked")
         ->capture_default_str();
     app.add_option("--min-rate-ratio", o.min_rate_ratio,
                    "fail when the fast watchers' update rate with stalled watchers over "
@@ -1503,10 +1561,12 @@ int Main(int argc, char** argv) {
         app.parse(argc, argv);
         std::vector<int> mix;
         std::istringstream in(mix_text);
-        for (std::string part; std::getline(in, part, ',');) mix.push_back(std::stoi(part));
+        for (std::string part; std::getline(in, part, ',');)
+            mix.push_back(std::stoi(part));
         if (mix.size() != 4 || *std::min_element(mix.begin(), mix.end()) < 0 ||
             mix[0] + mix[1] + mix[2] + mix[3] == 0)
-            throw CLI::ValidationError("--mix", "four shares >= 0, not all 0: " + mix_text);
+            throw CLI::ValidationError("--mix",
+                                       "four shares >= 0, not all 0: " + mix_text);
         o.mix = mix;
     } catch (const CLI::ParseError& e) {
         if (e.get_exit_code() == 0) return app.exit(e);
@@ -1523,9 +1583,9 @@ int Main(int argc, char** argv) {
         return 2;
     }
     if (o.server_bin.empty()) {
-        o.server_bin =
-            (std::filesystem::read_symlink("/proc/self/exe").parent_path() / "radiosity-server")
-                .string();
+        o.server_bin = (std::filesystem::read_symlink("/proc/self/exe").parent_path() /
+                        "radiosity-server")
+                           .string();
     }
 
     std::unique_ptr<ServerProcess> server;
@@ -1541,17 +1601,19 @@ int Main(int argc, char** argv) {
         }
         args.insert(args.end(), o.server_args.begin(), o.server_args.end());
         try {
-            server = std::make_unique<ServerProcess>(o.server_bin, args, o.server_log, 60);
+            server =
+                std::make_unique<ServerProcess>(o.server_bin, args, o.server_log, 60);
         } catch (const std::exception& e) {
             std::cerr << "radiosity-soak: error: " << e.what() << "\n";
             return 1;
         }
         address = server->address();
     }
-    std::printf("radiosity-soak: server %s%s, %d solves x %d watchers, %.0f s (warm-up %.0f s)\n",
-                address.c_str(),
-                server ? (" (pid " + std::to_string(server->pid()) + ")").c_str() : "",
-                o.solves, o.watchers, o.duration, o.warmup);
+    std::printf(
+        "radiosity-soak: server %s%s, %d solves x %d watchers, %.0f s (warm-up %.0f s)\n",
+        address.c_str(),
+        server ? (" (pid " + std::to_string(server->pid()) + ")").c_str() : "", o.solves,
+        o.watchers, o.duration, o.warmup);
     std::fflush(stdout);
 
     Soak soak(o, address);
@@ -1565,8 +1627,9 @@ int Main(int argc, char** argv) {
         std::printf("  scene %s: %s, %llu patches\n", s.id.c_str(), s.name.c_str(),
                     (unsigned long long)s.patches);
     const Schedule& schedule = soak.schedule();
-    std::printf("  %d measured phases of %.2f s (A B B A blocks; B with stalled watchers)\n",
-                schedule.phases(), schedule.phase());
+    std::printf(
+        "  %d measured phases of %.2f s (A B B A blocks; B with stalled watchers)\n",
+        schedule.phases(), schedule.phase());
     std::fflush(stdout);
     soak.Run();
 
@@ -1626,20 +1689,36 @@ int Main(int argc, char** argv) {
     }
     const double stale_mean = soak.wakes.empty() ? 0 : stale_sum / soak.wakes.size();
 
-    const bool have_rss = soak.rss_warm && soak.rss_end;
-    const double growth =
-        have_rss ? 100.0 * (double(soak.rss_end->rss) - double(soak.rss_warm->rss)) /
-                       double(soak.rss_warm->rss)
-                 : NAN;
+    // RSS after the warm-up and at the end: the means of the half-second samples over the
+    // first and the last A B B A block (a quarter of the measured time at most), since
+    // single readings move by a few percent with the snapshots and uploads in flight.
+    auto window_mean = [&](double from, double to) {
+        double sum = 0, n = 0;
+        for (const auto& [t, rss] : soak.rss_samples) {
+            if (t < from || t >= to) continue;
+            sum += double(rss);
+            n++;
+        }
+        return n > 0 ? sum / n : NAN;
+    };
+    const double block = std::min(4 * schedule.phase(), (o.duration - o.warmup) / 4);
+    const double rss_warm = window_mean(schedule.warmup(), schedule.warmup() + block);
+    const double rss_end = window_mean(o.duration - block, o.duration);
+    const bool have_rss = soak.rss_warm && soak.rss_end && std::isfinite(rss_warm) &&
+                          std::isfinite(rss_end);
+    const double growth = have_rss ? 100.0 * (rss_end - rss_warm) / rss_warm : NAN;
 
     // The checks.
     std::vector<std::string> failed;
     const Ledger& ledger = soak.ledger();
-    if (!soak.server_death.empty()) failed.push_back("server crashed (" + soak.server_death + ")");
+    if (!soak.server_death.empty())
+        failed.push_back("server crashed (" + soak.server_death + ")");
     if (ledger.unexpected() > 0)
-        failed.push_back(std::to_string(ledger.unexpected()) + " unexpected status codes");
+        failed.push_back(std::to_string(ledger.unexpected()) +
+                         " unexpected status codes");
     if (soak.lost_final > 0)
-        failed.push_back(std::to_string(soak.lost_final) + " streams lost their final state");
+        failed.push_back(std::to_string(soak.lost_final) +
+                         " streams lost their final state");
     for (const auto& [kind, n] : ledger.failures()) {
         if (kind == "lost final state" || kind == "server crashed") continue;
         failed.push_back(std::to_string(n) + " x " + kind);
@@ -1657,21 +1736,23 @@ int Main(int argc, char** argv) {
                          Number(o.min_rate_ratio));
     if (o.max_stale >= 0 && stale_max > o.max_stale)
         failed.push_back("a stalled watcher got " + std::to_string(stale_max) +
-                         " stale snapshots on waking (limit " + std::to_string(o.max_stale) +
-                         ")");
+                         " stale snapshots on waking (limit " +
+                         std::to_string(o.max_stale) + ")");
     if (server && !stopped_clean && soak.server_death.empty())
         failed.push_back("server did not stop cleanly on SIGTERM: " + stop_how);
 
     // The human summary.
     std::printf("\nsolves: %llu started, %llu done, %llu cancelled, %llu failed\n",
-                (unsigned long long)soak.solves_started, (unsigned long long)soak.solves_done,
+                (unsigned long long)soak.solves_started,
+                (unsigned long long)soak.solves_done,
                 (unsigned long long)soak.solves_cancelled,
                 (unsigned long long)soak.solves_failed);
     std::printf("uploads %llu, scene deletes %llu, bad requests %llu\n",
                 (unsigned long long)soak.uploads, (unsigned long long)soak.deletes,
                 (unsigned long long)soak.bad_requests);
-    std::printf("watchers (kind: watchers, streams, ended with the final state, dropped, "
-                "cancelled, snapshots, hung):\n");
+    std::printf(
+        "watchers (kind: watchers, streams, ended with the final state, dropped, "
+        "cancelled, snapshots, hung):\n");
     for (int k = 0; k < kKinds; k++) {
         const auto& t = soak.totals[k];
         std::printf("  %-12s %5llu %7llu %7llu %7llu %7llu %9llu %4llu\n", KindName(k),
@@ -1681,7 +1762,8 @@ int Main(int argc, char** argv) {
                     (unsigned long long)t.hung);
     }
     std::printf("final states: %llu streams checked against their solve's, %llu lost\n",
-                (unsigned long long)soak.checked_ends, (unsigned long long)soak.lost_final);
+                (unsigned long long)soak.checked_ends,
+                (unsigned long long)soak.lost_final);
     std::printf("calls by status code:\n");
     for (const auto& [op, codes] : ledger.calls()) {
         std::printf("  %-52s", op.c_str());
@@ -1690,27 +1772,33 @@ int Main(int argc, char** argv) {
         std::printf("\n");
     }
     if (have_rss) {
-        std::printf("server RSS: %.1f MiB after the warm-up, %.1f MiB at the end (%+.2f%%), "
-                    "peak %.1f MiB",
-                    Mib(soak.rss_warm->rss), Mib(soak.rss_end->rss), growth,
-                    Mib(soak.rss_peak));
+        std::printf(
+            "server RSS (means over the first and the last %.0f s): %.1f MiB after "
+            "the warm-up, %.1f MiB at the end (%+.2f%%); single readings %.1f and %.1f "
+            "MiB; "
+            "peak %.1f MiB",
+            block, Mib(size_t(rss_warm)), Mib(size_t(rss_end)), growth,
+            Mib(soak.rss_warm->rss), Mib(soak.rss_end->rss), Mib(soak.rss_peak));
         if (soak.rss_after_cleanup)
             std::printf(", %.1f MiB with every solve and upload deleted",
                         Mib(soak.rss_after_cleanup->rss));
         std::printf("\n");
     }
-    std::printf("fast watchers' updates per second each: %.3f without stalled watchers, "
-                "%.3f with (ratio %.4f; per A B B A block %.4f .. %.4f); latency %.1f ms "
-                "and %.1f ms\n",
-                rate_a, rate_b, ratio, block_min, block_max, latency_a, latency_b);
-    std::printf("fast watchers kept up with %.2f%% of the published snapshots without "
-                "stalled watchers, %.2f%% with\n",
-                100 * kept_a, 100 * kept_b);
-    std::printf("stalled watchers waking (%zu): stale snapshots before the newest: mean %.2f, "
-                "max %d (%.2f MiB); first snapshot's age at most %.2f s; newest after at "
-                "most %.2f s\n",
-                soak.wakes.size(), stale_mean, stale_max, Mib(stale_bytes_max), age_max,
-                to_newest_max);
+    std::printf(
+        "fast watchers' updates per second each: %.3f without stalled watchers, "
+        "%.3f with (ratio %.4f; per A B B A block %.4f .. %.4f); latency %.1f ms "
+        "and %.1f ms\n",
+        rate_a, rate_b, ratio, block_min, block_max, latency_a, latency_b);
+    std::printf(
+        "fast watchers kept up with %.2f%% of the published snapshots without "
+        "stalled watchers, %.2f%% with\n",
+        100 * kept_a, 100 * kept_b);
+    std::printf(
+        "stalled watchers waking (%zu): stale snapshots before the newest: mean %.2f, "
+        "max %d (%.2f MiB); first snapshot's age at most %.2f s; newest after at "
+        "most %.2f s\n",
+        soak.wakes.size(), stale_mean, stale_max, Mib(stale_bytes_max), age_max,
+        to_newest_max);
     if (server)
         std::printf("server stop: %s after %.2f s\n", stop_how.c_str(), stop_seconds);
     const auto notes = ledger.notes();
@@ -1723,36 +1811,46 @@ int Main(int argc, char** argv) {
 
     // The machine-readable line.
     std::ostringstream j;
-    j << "{\"pass\":" << (failed.empty() ? "true" : "false") << ",\"duration_s\":"
-      << Number(o.duration) << ",\"warmup_s\":" << Number(o.warmup)
-      << ",\"phases\":" << schedule.phases() << ",\"phase_s\":" << Number(schedule.phase())
-      << ",\"solves\":" << o.solves << ",\"watchers_per_solve\":" << o.watchers
-      << ",\"solves_started\":" << soak.solves_started << ",\"solves_failed\":"
-      << soak.solves_failed << ",\"uploads\":" << soak.uploads << ",\"bad_requests\":"
-      << soak.bad_requests << ",\"unexpected_codes\":" << ledger.unexpected()
-      << ",\"streams_checked\":" << soak.checked_ends << ",\"lost_final\":" << soak.lost_final
-      << ",\"rss_warm_mib\":" << (have_rss ? Number(Mib(soak.rss_warm->rss)) : "null")
-      << ",\"rss_end_mib\":" << (have_rss ? Number(Mib(soak.rss_end->rss)) : "null")
+    j << "{\"pass\":" << (failed.empty() ? "true" : "false")
+      << ",\"duration_s\":" << Number(o.duration) << ",\"warmup_s\":" << Number(o.warmup)
+      << ",\"phases\":" << schedule.phases()
+      << ",\"phase_s\":" << Number(schedule.phase()) << ",\"solves\":" << o.solves
+      << ",\"watchers_per_solve\":" << o.watchers
+      << ",\"solves_started\":" << soak.solves_started
+      << ",\"solves_failed\":" << soak.solves_failed << ",\"uploads\":" << soak.uploads
+      << ",\"bad_requests\":" << soak.bad_requests
+      << ",\"unexpected_codes\":" << ledger.unexpected()
+      << ",\"streams_checked\":" << soak.checked_ends
+      << ",\"lost_final\":" << soak.lost_final
+      << ",\"rss_warm_mib\":" << (have_rss ? Number(Mib(size_t(rss_warm))) : "null")
+      << ",\"rss_end_mib\":" << (have_rss ? Number(Mib(size_t(rss_end))) : "null")
+      << ",\"rss_warm_reading_mib\":"
+      << (have_rss ? Number(Mib(soak.rss_warm->rss)) : "null")
+      << ",\"rss_end_reading_mib\":"
+      << (have_rss ? Number(Mib(soak.rss_end->rss)) : "null")
       << ",\"rss_peak_mib\":" << (have_rss ? Number(Mib(soak.rss_peak)) : "null")
       << ",\"rss_after_cleanup_mib\":"
       << (soak.rss_after_cleanup ? Number(Mib(soak.rss_after_cleanup->rss)) : "null")
-      << ",\"rss_growth_pct\":" << Number(growth) << ",\"fast_rate_without_stalled\":"
-      << Number(rate_a) << ",\"fast_rate_with_stalled\":" << Number(rate_b)
-      << ",\"rate_ratio\":" << Number(ratio) << ",\"rate_ratio_block_min\":"
-      << Number(block_min) << ",\"rate_ratio_block_max\":" << Number(block_max)
+      << ",\"rss_growth_pct\":" << Number(growth)
+      << ",\"fast_rate_without_stalled\":" << Number(rate_a)
+      << ",\"fast_rate_with_stalled\":" << Number(rate_b)
+      << ",\"rate_ratio\":" << Number(ratio)
+      << ",\"rate_ratio_block_min\":" << Number(block_min)
+      << ",\"rate_ratio_block_max\":" << Number(block_max)
       << ",\"kept_up_without_stalled\":" << Number(kept_a)
       << ",\"kept_up_with_stalled\":" << Number(kept_b)
-      << ",\"latency_ms_without_stalled\":"
-      << Number(latency_a) << ",\"latency_ms_with_stalled\":" << Number(latency_b)
+      << ",\"latency_ms_without_stalled\":" << Number(latency_a)
+      << ",\"latency_ms_with_stalled\":" << Number(latency_b)
       << ",\"wakes\":" << soak.wakes.size() << ",\"stale_mean\":" << Number(stale_mean)
-      << ",\"stale_max\":" << stale_max << ",\"stale_first_age_max_s\":" << Number(age_max)
+      << ",\"stale_max\":" << stale_max
+      << ",\"stale_first_age_max_s\":" << Number(age_max)
       << ",\"server_stop\":" << JsonString(stop_how) << ",\"kinds\":{";
     for (int k = 0; k < kKinds; k++) {
         const auto& t = soak.totals[k];
         j << (k ? "," : "") << JsonString(KindName(k)) << ":{\"watchers\":" << t.watchers
-          << ",\"streams\":" << t.streams << ",\"finals\":" << t.finals << ",\"dropped\":"
-          << t.drops << ",\"cancelled\":" << t.cancels << ",\"snapshots\":" << t.snapshots
-          << ",\"hung\":" << t.hung << "}";
+          << ",\"streams\":" << t.streams << ",\"finals\":" << t.finals
+          << ",\"dropped\":" << t.drops << ",\"cancelled\":" << t.cancels
+          << ",\"snapshots\":" << t.snapshots << ",\"hung\":" << t.hung << "}";
     }
     j << "},\"codes\":{";
     bool first = true;
@@ -1771,7 +1869,8 @@ int Main(int argc, char** argv) {
         j << (i ? "," : "") << "[" << Number(soak.rss_trace[i].first) << ","
           << Number(Mib(soak.rss_trace[i].second)) << "]";
     j << "],\"failed\":[";
-    for (size_t i = 0; i < failed.size(); i++) j << (i ? "," : "") << JsonString(failed[i]);
+    for (size_t i = 0; i < failed.size(); i++)
+        j << (i ? "," : "") << JsonString(failed[i]);
     j << "]}";
     std::printf("soak-json %s\n", j.str().c_str());
     if (!o.json_file.empty()) std::ofstream(o.json_file) << j.str() << "\n";

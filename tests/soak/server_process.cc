@@ -20,7 +20,8 @@ using Clock = std::chrono::steady_clock;
 
 std::string Describe(int status) {
     if (WIFEXITED(status)) return "exit status " + std::to_string(WEXITSTATUS(status));
-    if (WIFSIGNALED(status)) return "killed by signal " + std::to_string(WTERMSIG(status));
+    if (WIFSIGNALED(status))
+        return "killed by signal " + std::to_string(WTERMSIG(status));
     return "status " + std::to_string(status);
 }
 
@@ -47,16 +48,18 @@ std::optional<Memory> ReadMemory(pid_t pid) {
     return m;
 }
 
-ServerProcess::ServerProcess(const std::string& binary, const std::vector<std::string>& args,
+ServerProcess::ServerProcess(const std::string& binary,
+                             const std::vector<std::string>& args,
                              const std::string& log_path, double start_seconds) {
     int out[2];
     if (pipe(out) != 0) throw std::runtime_error("pipe: " + std::string(strerror(errno)));
-    const int log = open(log_path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+    const int log =
+        open(log_path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
     if (log < 0) {
         close(out[0]);
         close(out[1]);
-        throw std::runtime_error(log_path + ": cannot open the server log: " +
-                                 strerror(errno));
+        throw std::runtime_error(log_path +
+                                 ": cannot open the server log: " + strerror(errno));
     }
     std::vector<std::string> argv_text = {binary, "--listen", "127.0.0.1:0"};
     argv_text.insert(argv_text.end(), args.begin(), args.end());
@@ -86,9 +89,9 @@ ServerProcess::ServerProcess(const std::string& binary, const std::vector<std::s
     const auto deadline = Clock::now() + std::chrono::duration<double>(start_seconds);
     std::string text;
     while (text.find('\n') == std::string::npos) {
-        const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
-                              deadline - Clock::now())
-                              .count();
+        const auto left =
+            std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now())
+                .count();
         pollfd p{stdout_fd_, POLLIN, 0};
         if (left <= 0 || poll(&p, 1, int(left)) <= 0) {
             throw std::runtime_error(binary + " printed no listening line within " +
@@ -138,7 +141,8 @@ bool ServerProcess::Stop(double timeout, std::string* how, double* seconds) {
             kill(pid_, SIGKILL);
             waitpid(pid_, &status_, 0);
             exited_ = true;
-            *how = "did not exit within " + std::to_string(timeout) + " s of SIGTERM; killed";
+            *how = "did not exit within " + std::to_string(timeout) +
+                   " s of SIGTERM; killed";
             *seconds = std::chrono::duration<double>(Clock::now() - t0).count();
             return false;
         }
