@@ -1646,6 +1646,7 @@ int Main(int argc, char** argv) {
     double sum_a = 0, sum_b = 0, lat_a = 0, lat_b = 0, n_a = 0, n_b = 0;
     double followed_a = 0, followed_b = 0, elapsed_a = 0, elapsed_b = 0;
     double block_min = INFINITY, block_max = -INFINITY;
+    std::vector<double> block_ratios;
     for (int b = 0; b < schedule.phases() / 4; b++) {
         double a = 0, s = 0;
         for (int i = 0; i < 4; i++) {
@@ -1665,7 +1666,17 @@ int Main(int argc, char** argv) {
         if (a > 0) {
             block_min = std::min(block_min, s / a);
             block_max = std::max(block_max, s / a);
+            block_ratios.push_back(s / a);
         }
+    }
+    // The standard error of the blocks' mean ratio: how far the machine's load alone
+    // moves the ratio.
+    double block_se = NAN;
+    if (block_ratios.size() >= 2) {
+        double mean = 0, sq = 0;
+        for (double r : block_ratios) mean += r / block_ratios.size();
+        for (double r : block_ratios) sq += (r - mean) * (r - mean);
+        block_se = std::sqrt(sq / (block_ratios.size() - 1) / block_ratios.size());
     }
     const double phase_time = schedule.phase() * schedule.phases() / 2;
     const double rate_a = fast_watchers > 0 ? sum_a / phase_time / fast_watchers : 0;
@@ -1786,9 +1797,9 @@ int Main(int argc, char** argv) {
     }
     std::printf(
         "fast watchers' updates per second each: %.3f without stalled watchers, "
-        "%.3f with (ratio %.4f; per A B B A block %.4f .. %.4f); latency %.1f ms "
-        "and %.1f ms\n",
-        rate_a, rate_b, ratio, block_min, block_max, latency_a, latency_b);
+        "%.3f with (ratio %.4f; per A B B A block %.4f .. %.4f, standard error of "
+        "their mean %.4f); latency %.1f ms and %.1f ms\n",
+        rate_a, rate_b, ratio, block_min, block_max, block_se, latency_a, latency_b);
     std::printf(
         "fast watchers kept up with %.2f%% of the published snapshots without "
         "stalled watchers, %.2f%% with\n",
@@ -1837,6 +1848,7 @@ int Main(int argc, char** argv) {
       << ",\"rate_ratio\":" << Number(ratio)
       << ",\"rate_ratio_block_min\":" << Number(block_min)
       << ",\"rate_ratio_block_max\":" << Number(block_max)
+      << ",\"rate_ratio_block_se\":" << Number(block_se)
       << ",\"kept_up_without_stalled\":" << Number(kept_a)
       << ",\"kept_up_with_stalled\":" << Number(kept_b)
       << ",\"latency_ms_without_stalled\":" << Number(latency_a)
@@ -1844,7 +1856,8 @@ int Main(int argc, char** argv) {
       << ",\"wakes\":" << soak.wakes.size() << ",\"stale_mean\":" << Number(stale_mean)
       << ",\"stale_max\":" << stale_max
       << ",\"stale_first_age_max_s\":" << Number(age_max)
-      << ",\"server_stop\":" << JsonString(stop_how) << ",\"kinds\":{";
+      << ",\"server_stop\":" << JsonString(stop_how)
+      << ",\"server_stop_s\":" << Number(stop_seconds) << ",\"kinds\":{";
     for (int k = 0; k < kKinds; k++) {
         const auto& t = soak.totals[k];
         j << (k ? "," : "") << JsonString(KindName(k)) << ":{\"watchers\":" << t.watchers
