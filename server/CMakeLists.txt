@@ -3,6 +3,7 @@ add_library(radiosity_engine STATIC
   engine/accumulator.cc
   engine/bench.cc
   engine/builtin_scenes.cc
+  engine/checkpoint.cc
   engine/displayed_error.cc
   engine/element_output.cc
   engine/elements.cc
@@ -16,6 +17,7 @@ add_library(radiosity_engine STATIC
   engine/scene_analysis.cc
   engine/scene_grouping.cc
   engine/sobol.cc
+  engine/solve_checkpoint.cc
   engine/solver.cc
   engine/sparse_form_factors.cc
   engine/survival.cc

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 
+#include "engine/checkpoint.h"
 #include "engine/error.h"
 
 namespace rad {
@@ -224,6 +225,50 @@ PatchEstimate Accumulator::PooledEstimate(size_t i, const PathMark& since) const
         e.variance[c] = (var_q + var_o) / (n * n);
     }
     return e;
+}
+
+void Accumulator::Save(CheckpointWriter& out) const {
+    out.U64(size());
+    out.Vector(closed_);
+    out.Vector(open_);
+    out.U32(uint32_t(open_replicate_));
+    out.Vector(replicate_sum_);
+    out.Vector(rqmc_sum_sq_);
+    out.Pod(replicate_paths_);
+    out.U64(rqmc_paths_);
+    out.Vector(open_patches_);
+    out.Vector(count_);
+    out.U64(paths_);
+}
+
+void Accumulator::Restore(CheckpointReader& in) {
+    const uint64_t n = in.U64();
+    if (n != size()) {
+        in.Fail("its sums are for " + std::to_string(n) + " patches, the scene has " +
+                std::to_string(size()));
+    }
+    closed_ = in.Vector<Sums>(n, "the closed sums");
+    open_ = in.Vector<Sums>(n, "the open block's sums");
+    open_replicate_ = int(int32_t(in.U32()));
+    if (open_replicate_ < -1 || open_replicate_ >= kRqmcReplicates) {
+        in.Fail("the open block's randomization is " + std::to_string(open_replicate_));
+    }
+    replicate_sum_ = in.Vector<RgbD>();
+    rqmc_sum_sq_ = in.Vector<RgbD>();
+    if (!(replicate_sum_.empty() && rqmc_sum_sq_.empty()) &&
+        (replicate_sum_.size() != n * kRqmcReplicates || rqmc_sum_sq_.size() != n)) {
+        in.Fail("the quasi-random sums do not fit the scene");
+    }
+    replicate_paths_ = in.Pod<std::array<uint64_t, kRqmcReplicates>>();
+    rqmc_paths_ = in.U64();
+    open_patches_ = in.Vector<uint32_t>();
+    std::fill(open_mark_.begin(), open_mark_.end(), 0);
+    for (uint32_t p : open_patches_) {
+        if (p >= n || open_mark_[p]) in.Fail("the open block's patches are inconsistent");
+        open_mark_[p] = 1;
+    }
+    count_ = in.Vector<uint64_t>(n, "the per-patch path counts");
+    paths_ = in.U64();
 }
 
 }  // namespace rad

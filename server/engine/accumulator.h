@@ -35,6 +35,9 @@
 
 namespace rad {
 
+class CheckpointReader;
+class CheckpointWriter;
+
 // Large enough that a block's paths share many of their patches, which keeps the entries
 // merged per path few; small enough that a batch of a few thousand paths still spreads
 // over the threads (a block is played by one thread).
@@ -113,6 +116,12 @@ class Accumulator {
     RgbD sum_sq(size_t i) const;
     // Quasi-random paths counted so far.
     uint64_t rqmc_paths() const { return rqmc_paths_; }
+
+    // Checkpoints (checkpoint.h): every sum and count, the open block's too, so that a
+    // restored accumulator goes on summing exactly as this one would. Restore checks the
+    // saved size against this one's (throws kInvalidArgument through the reader).
+    void Save(CheckpointWriter& out) const;
+    void Restore(CheckpointReader& in);
 
   private:
     // A patch's two sums side by side: adding a block to them is one or two cache lines.

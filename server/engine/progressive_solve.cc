@@ -6,6 +6,7 @@
 #include <limits>
 #include <sstream>
 
+#include "engine/checkpoint.h"
 #include "engine/error.h"
 #include "engine/output.h"
 #include "engine/region.h"
@@ -192,13 +193,7 @@ void ProgressiveSolve::BeginEpoch(bool announce_policy_warnings) {
           << " and max R^4/alpha^3 = " << bounds.rho_fourth
           << " do not settle whether the variance and its estimate exist";
         e.verdict.warning = w.str();
-        // Spectral radii on a sparse F: seconds on a large scene, so the walks do not
-        // wait.
-        e.check = std::async(std::launch::async, [&analysis = analysis_, policy = p,
-                                                  stop = checks_stop_.get_token(),
-                                                  threads = options_.threads] {
-                      return analysis.CheckVariance(policy, stop, threads);
-                  }).share();
+        StartCheck(e);
     }
     epochs_.push_back(std::move(e));
     if (announce_policy_warnings) {
@@ -212,6 +207,16 @@ void ProgressiveSolve::BeginEpoch(bool announce_policy_warnings) {
         }
     }
     PollVerdicts();
+}
+
+void ProgressiveSolve::StartCheck(Epoch& e) {
+    // Spectral radii on a sparse F: seconds on a large scene, so the walks do not wait.
+    e.check = std::async(std::launch::async, [&analysis = analysis_,
+                                              policy = solver_->policy(),
+                                              stop = checks_stop_.get_token(),
+                                              threads = options_.threads] {
+                  return analysis.CheckVariance(policy, stop, threads);
+              }).share();
 }
 
 void ProgressiveSolve::PollVerdicts() {
@@ -611,6 +616,168 @@ SolveProgress ProgressiveSolve::Progress(double running_seconds) const {
     }
     p.eta_seconds = EtaSeconds(running_seconds);
     return p;
+}
+
+namespace {
+
+template <typename T, typename WriteFn>
+void WriteOptional(CheckpointWriter& out, const std::optional<T>& v, WriteFn write) {
+    out.Bool(v.has_value());
+    if (v) write(*v);
+}
+
+template <typename T, typename ReadFn>
+std::optional<T> ReadOptional(CheckpointReader& in, ReadFn read) {
+    if (!in.Bool()) return std::nullopt;
+    return read();
+}
+
+void Write(CheckpointWriter& out, const VarianceVerdict& v) {
+    out.Bool(v.pending);
+    out.F64(v.rho);
+    out.F64(v.rho_fourth);
+    out.Bool(v.estimated);
+    out.Bool(v.unreliable);
+    out.Str(v.warning);
+}
+
+VarianceVerdict ReadVerdict(CheckpointReader& in) {
+    VarianceVerdict v;
+    v.pending = in.Bool();
+    v.rho = in.F64();
+    v.rho_fourth = in.F64();
+    v.estimated = in.Bool();
+    v.unreliable = in.Bool();
+    v.warning = in.Str();
+    return v;
+}
+
+void Write(CheckpointWriter& out, const SolveChange& c) {
+    WriteOptional(out, c.policy, [&](const PolicySpec& p) { Write(out, p); });
+    out.Bool(c.clamp);
+    WriteOptional(out, c.walk, [&](const WalkChange& w) {
+        WriteOptional(out, w.estimator, [&](Estimator e) { out.U8(uint8_t(e)); });
+        WriteOptional(out, w.starts, [&](Starts e) { out.U8(uint8_t(e)); });
+        WriteOptional(out, w.transition, [&](Transition e) { out.U8(uint8_t(e)); });
+        WriteOptional(out, w.region, [&](const std::string& r) { out.Str(r); });
+        WriteOptional(out, w.light_sampling, [&](bool b) { out.Bool(b); });
+    });
+    out.U64(c.at_paths);
+}
+
+SolveChange ReadChange(CheckpointReader& in) {
+    SolveChange c;
+    auto choice = [&](uint8_t count) {
+        const uint8_t v = in.U8();
+        if (v >= count) in.Fail("a scheduled walk change holds " + std::to_string(v));
+        return v;
+    };
+    c.policy = ReadOptional<PolicySpec>(in, [&] { return ReadPolicySpec(in); });
+    c.clamp = in.Bool();
+    c.walk = ReadOptional<WalkChange>(in, [&] {
+        WalkChange w;
+        w.estimator = ReadOptional<Estimator>(in, [&] { return Estimator(choice(2)); });
+        w.starts = ReadOptional<Starts>(in, [&] { return Starts(choice(2)); });
+        w.transition = ReadOptional<Transition>(in, [&] { return Transition(choice(2)); });
+        w.region = ReadOptional<std::string>(in, [&] { return in.Str(); });
+        w.light_sampling = ReadOptional<bool>(in, [&] { return in.Bool(); });
+        return w;
+    });
+    c.at_paths = in.U64();
+    return c;
+}
+
+}  // namespace
+
+void ProgressiveSolve::Save(CheckpointWriter& out) const {
+    solver_->Save(out);
+    out.Str(region_text_);
+    out.Vector(region_patches_);
+    out.U64(pilot_paths_);
+    WriteOptional(out, pending_, [&](const SolveChange& c) { Write(out, c); });
+    out.U64(min_paths_for_target_);
+    out.U64(auto_batch_);
+    out.U64(fixed_batch_);
+    out.U64(batch_index_);
+    out.F64(latest_error_);
+    out.U64(epochs_.size());
+    for (const Epoch& e : epochs_) {
+        out.U32(e.number);
+        out.U64(e.first_path);
+        out.Str(e.policy);
+        Write(out, e.verdict);
+        out.Bool(e.announced);
+    }
+}
+
+ProgressiveSolve::ProgressiveSolve(const Scene& scene, const RayCaster& caster,
+                                   SceneAnalysis& analysis, SolveOptions options,
+                                   RestoreTag)
+    : scene_(scene), caster_(caster), analysis_(analysis), options_(std::move(options)) {
+    if (options_.adaptive.enabled) {
+        throw Error(ErrorCode::kFailedPrecondition,
+                    "a solve on adaptive elements cannot be restored from a checkpoint "
+                    "(its mesh is not saved)");
+    }
+    measured_ = NonEmittingPatches(scene_);
+}
+
+std::unique_ptr<ProgressiveSolve> ProgressiveSolve::Restore(const Scene& scene,
+                                                           const RayCaster& caster,
+                                                           SceneAnalysis& analysis,
+                                                           SolveOptions options,
+                                                           CheckpointReader& in) {
+    std::unique_ptr<ProgressiveSolve> s(
+        new ProgressiveSolve(scene, caster, analysis, std::move(options), RestoreTag{}));
+    s->solver_ = Solver::Restore(scene, caster, in);
+    s->region_text_ = in.Str();
+    s->region_patches_ = in.Vector<uint32_t>();
+    for (uint32_t p : s->region_patches_) {
+        if (p >= scene.num_patches()) in.Fail("a region patch is not of this scene");
+    }
+    s->pilot_paths_ = in.U64();
+    s->pending_ = ReadOptional<SolveChange>(in, [&] { return ReadChange(in); });
+    s->min_paths_for_target_ = in.U64();
+    s->auto_batch_ = std::clamp<uint64_t>(in.U64(), kChunkPaths, kMaxAutoBatch);
+    s->fixed_batch_ = in.U64();
+    s->batch_index_ = in.U64();
+    s->latest_error_ = in.F64();
+    const uint64_t epochs = in.U64();
+    // An epoch takes at least 39 bytes: a count past that is damage, not a long run.
+    if (epochs == 0 || epochs > in.left() / 39) {
+        in.Fail("it lists " + std::to_string(epochs) + " policy epochs");
+    }
+    for (uint64_t k = 0; k < epochs; ++k) {
+        Epoch e;
+        e.number = in.U32();
+        e.first_path = in.U64();
+        e.policy = in.Str();
+        e.verdict = ReadVerdict(in);
+        e.announced = in.Bool();
+        s->epochs_.push_back(std::move(e));
+    }
+    in.ExpectEnd();
+    for (size_t k = 0; k < s->epochs_.size(); ++k) {
+        Epoch& e = s->epochs_[k];
+        if (!e.verdict.pending) continue;
+        if (k + 1 == s->epochs_.size()) {
+            s->StartCheck(e);  // the policy in force: checked again
+        } else {
+            // An earlier epoch's policy is not kept; its check is lost with the process.
+            e.verdict.pending = false;
+            e.verdict.unreliable = true;
+            e.verdict.warning = "policy " + e.policy +
+                                ": the variance check had not finished when the solve "
+                                "was checkpointed";
+        }
+    }
+    std::ostringstream note;
+    note << "resumed from a checkpoint at " << s->solver_->paths_done() << " paths (epoch "
+         << s->solver_->policy_epoch() << ", policy " << s->solver_->policy().description
+         << ")";
+    s->Notice(SolveNotice::Kind::kNote, note.str());
+    s->PollVerdicts();
+    return s;
 }
 
 }  // namespace rad

@@ -41,6 +41,9 @@
 
 namespace rad {
 
+class CheckpointReader;
+class CheckpointWriter;
+
 // A change of the walk; what is empty keeps its value.
 struct WalkChange {
     std::optional<Estimator> estimator;
@@ -181,6 +184,21 @@ class ProgressiveSolve {
     // While the radiosity-driven pilot runs: the path count where it ends; else 0.
     uint64_t pilot_paths() const { return pilot_paths_; }
 
+    // Checkpoints (checkpoint.h, README.md "Checkpoints"), at a batch boundary: the
+    // solver's state, the epochs with their verdicts, a change not yet applied, the
+    // pilot's end and the batch sizing. A solve restored from it plays the same paths
+    // into the same sums as this one would have, so it ends with the same results, bit
+    // for bit. Save throws kFailedPrecondition for adaptive elements.
+    void Save(CheckpointWriter& out) const;
+    // `options` must be those the saved solve was made with (solve_checkpoint.h checks a
+    // fingerprint of them), but for the stopping rule, which is the one in force from
+    // here on. A variance verdict still pending when saved is computed again.
+    static std::unique_ptr<ProgressiveSolve> Restore(const Scene& scene,
+                                                     const RayCaster& caster,
+                                                     SceneAnalysis& analysis,
+                                                     SolveOptions options,
+                                                     CheckpointReader& in);
+
   private:
     struct Epoch {
         uint32_t number = 0;
@@ -191,6 +209,12 @@ class ProgressiveSolve {
         bool announced = false;
     };
 
+    struct RestoreTag {};
+    // Restore's: the members that do not come from the checkpoint.
+    ProgressiveSolve(const Scene& scene, const RayCaster& caster, SceneAnalysis& analysis,
+                     SolveOptions options, RestoreTag);
+    // Starts the verdict job of the policy in force for epoch `e`.
+    void StartCheck(Epoch& e);
     SurvivalPolicy MakePolicy(const PolicySpec& spec, bool clamp,
                               std::stop_token stop) const;
     // Starts an epoch for the policy in force: its verdict job and warnings.

@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "engine/checkpoint.h"
 #include "engine/error.h"
 
 namespace rad {
@@ -73,6 +74,37 @@ std::vector<PatchResult> Solver::Results() const {
     std::vector<PatchResult> out(scene_.num_patches());
     for (size_t i = 0; i < out.size(); ++i) out[i] = Result(i);
     return out;
+}
+
+void Solver::Save(CheckpointWriter& out) const {
+    if (elements_) {
+        throw Error(ErrorCode::kFailedPrecondition,
+                    "a solve on adaptive elements cannot be checkpointed (its mesh is "
+                    "not saved); run it without a checkpoint");
+    }
+    Write(out, walker_->options());
+    Write(out, policy_);
+    out.U32(uint32_t(epoch_));
+    out.U64(paths_done_);
+    out.U64(next_path_);
+    out.Pod(stats_);
+    acc_.Save(out);
+}
+
+std::unique_ptr<Solver> Solver::Restore(const Scene& scene, const RayCaster& caster,
+                                        CheckpointReader& in) {
+    const WalkOptions walk = ReadWalkOptions(in, scene.num_patches());
+    SurvivalPolicy policy = ReadSurvivalPolicy(in, scene.num_patches());
+    auto solver = std::make_unique<Solver>(scene, caster, walk, std::move(policy));
+    solver->epoch_ = int(in.U32());
+    solver->paths_done_ = in.U64();
+    solver->next_path_ = in.U64();
+    if (solver->next_path_ < solver->paths_done_) {
+        in.Fail("the next path index is below the paths played");
+    }
+    solver->stats_ = in.Pod<WalkStats>();
+    solver->acc_.Restore(in);
+    return solver;
 }
 
 }  // namespace rad

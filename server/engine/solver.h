@@ -21,6 +21,9 @@
 
 namespace rad {
 
+class CheckpointReader;
+class CheckpointWriter;
+
 class Solver {
   public:
     // With `adaptive` enabled, shooting paths score on adaptive elements (elements.h)
@@ -55,6 +58,13 @@ class Solver {
     const Accumulator& accumulator() const { return acc_; }
     const WalkStats& stats() const { return stats_; }
     uint64_t paths_done() const { return paths_done_; }
+
+    // Checkpoints (checkpoint.h): the walk and policy in force, the epoch, the path
+    // counts, the statistics and the accumulator. Not for adaptive elements (throws
+    // kFailedPrecondition). Restore builds the solver that Save saw, on the same scene.
+    void Save(CheckpointWriter& out) const;
+    static std::unique_ptr<Solver> Restore(const Scene& scene, const RayCaster& caster,
+                                           CheckpointReader& in);
 
     PatchResult Result(size_t patch) const;
     // The running estimate of b = B - E (zero where a patch has no samples yet).

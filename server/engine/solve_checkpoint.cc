@@ -1,0 +1,163 @@
+#include "engine/solve_checkpoint.h"
+
+#include <algorithm>
+#include <cstdio>
+#include <sstream>
+
+namespace rad {
+namespace {
+
+std::string Hex(uint64_t h) {
+    char s[17];
+    std::snprintf(s, sizeof s, "%016llx", static_cast<unsigned long long>(h));
+    return s;
+}
+
+template <typename T>
+uint64_t HashOf(const std::vector<T>& v, uint64_t seed) {
+    return CheckpointHash(
+        std::string_view(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(T)),
+        seed);
+}
+
+// What the walks see of a scene: its geometry, which patch each triangle belongs to,
+// and every patch's reflectance, emission and area.
+uint64_t SceneHash(const Scene& scene) {
+    uint64_t h = HashOf(scene.vertices(), scene.num_patches());
+    std::vector<uint32_t> triangles;
+    triangles.reserve(scene.triangles().size() * 4);
+    for (size_t t = 0; t < scene.triangles().size(); ++t) {
+        for (uint32_t v : scene.triangle_vertices(t)) triangles.push_back(v);
+        triangles.push_back(scene.triangle_patches()[t]);
+    }
+    h = HashOf(triangles, h);
+    std::vector<float> patches;
+    patches.reserve(scene.num_patches() * 7);
+    for (size_t i = 0; i < scene.num_patches(); ++i) {
+        for (int c = 0; c < 3; ++c) patches.push_back(scene.reflectance(i)[c]);
+        for (int c = 0; c < 3; ++c) patches.push_back(scene.emission(i)[c]);
+        patches.push_back(scene.area(i));
+    }
+    return HashOf(patches, h);
+}
+
+std::string Text(double v) {
+    std::ostringstream s;
+    s.precision(17);
+    s << v;
+    return s.str();
+}
+
+}  // namespace
+
+Fingerprint FingerprintOf(const Scene& scene, const SolveOptions& o) {
+    const WalkOptions& w = o.walk;
+    std::string policy = o.policy.text;
+    if (!o.policy.values.empty()) {
+        policy += " (values " + Hex(HashOf(o.policy.values, 0)) + ")";
+    }
+    return {
+        {"scene", Hex(SceneHash(scene)) + " (" + std::to_string(scene.num_patches()) +
+                      " patches)"},
+        {"estimator", Name(w.estimator)},
+        {"starts", Name(w.starts)},
+        {"transition", Name(w.transition)},
+        {"sampler", Name(w.sampler)},
+        {"light sampling", w.light_sampling ? "on" : "off"},
+        {"seed", std::to_string(w.seed)},
+        {"policy", policy},
+        {"clamp", o.clamp ? "on" : "off"},
+        {"region", o.region.empty() ? "none" : o.region},
+        {"path budget", std::to_string(o.stopping.max_paths)},
+        {"batch paths", std::to_string(o.batch_paths)},
+        {"batch growth", Text(o.batch_growth)},
+        {"adaptive elements", o.adaptive.enabled ? "on" : "off"},
+    };
+}
+
+void WriteFingerprint(CheckpointWriter& out, const Fingerprint& f) {
+    out.U64(f.size());
+    for (const auto& [name, value] : f) {
+        out.Str(name);
+        out.Str(value);
+    }
+}
+
+Fingerprint ReadFingerprint(CheckpointReader& in) {
+    const uint64_t n = in.U64();
+    if (n > in.left() / 16) in.Fail("its fingerprint lists " + std::to_string(n) + " fields");
+    Fingerprint f;
+    for (uint64_t k = 0; k < n; ++k) {
+        std::string name = in.Str();
+        f.emplace_back(std::move(name), in.Str());
+    }
+    return f;
+}
+
+void CheckFingerprint(const Fingerprint& saved, const Fingerprint& now,
+                      const std::string& what) {
+    std::string differs;
+    auto add = [&](const std::string& text) {
+        differs += (differs.empty() ? "" : "; ") + text;
+    };
+    for (const auto& [name, value] : now) {
+        auto it = std::find_if(saved.begin(), saved.end(),
+                               [&](const auto& f) { return f.first == name; });
+        if (it == saved.end()) {
+            add(name + " is not recorded there");
+        } else if (it->second != value) {
+            add(name + " is " + it->second + " there, " + value + " here");
+        }
+    }
+    for (const auto& [name, value] : saved) {
+        auto it = std::find_if(now.begin(), now.end(),
+                               [&](const auto& f) { return f.first == name; });
+        if (it == now.end()) add(name + " (" + value + ") is not known here");
+    }
+    if (!differs.empty()) {
+        ThrowInvalid("checkpoint " + what +
+                     " was written for another solve (" + differs +
+                     "); resume it with the options it was started with, or remove it to "
+                     "start afresh");
+    }
+}
+
+std::string OfflineCheckpointBytes(const Scene& scene, const SolveOptions& options,
+                                   const ProgressiveSolve& solve, double running_seconds) {
+    CheckpointWriter out;
+    WriteFingerprint(out, FingerprintOf(scene, options));
+    out.F64(running_seconds);
+    solve.Save(out);
+    return SealCheckpoint(CheckpointKind::kOfflineSolve, out.bytes());
+}
+
+RestoredSolve RestoreOfflineCheckpoint(std::string_view file, const std::string& what,
+                                       const Scene& scene, const RayCaster& caster,
+                                       SceneAnalysis& analysis,
+                                       const SolveOptions& options) {
+    CheckpointReader in(OpenCheckpoint(file, CheckpointKind::kOfflineSolve, what), what);
+    CheckFingerprint(ReadFingerprint(in), FingerprintOf(scene, options), what);
+    RestoredSolve r;
+    r.running_seconds = in.F64();
+    if (!(r.running_seconds >= 0)) in.Fail("its running time is negative");
+    r.solve = ProgressiveSolve::Restore(scene, caster, analysis, options, in);
+    return r;
+}
+
+std::string SolveStateBytes(const ProgressiveSolve& solve) {
+    CheckpointWriter out;
+    solve.Save(out);
+    return SealCheckpoint(CheckpointKind::kSolveState, out.bytes());
+}
+
+std::unique_ptr<ProgressiveSolve> RestoreSolveState(std::string_view sealed,
+                                                    const std::string& what,
+                                                    const Scene& scene,
+                                                    const RayCaster& caster,
+                                                    SceneAnalysis& analysis,
+                                                    const SolveOptions& options) {
+    CheckpointReader in(OpenCheckpoint(sealed, CheckpointKind::kSolveState, what), what);
+    return ProgressiveSolve::Restore(scene, caster, analysis, options, in);
+}
+
+}  // namespace rad
