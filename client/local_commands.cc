@@ -6,7 +6,9 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
+#include <memory>
 #include <optional>
 
 #include "client/summary.h"
@@ -20,6 +22,7 @@
 #include "engine/region.h"
 #include "engine/scene_analysis.h"
 #include "engine/scene_grouping.h"
+#include "engine/solve_checkpoint.h"
 #include "engine/survival.h"
 
 namespace rad::cli {
@@ -67,17 +70,44 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
     const rad::Scene& scene = grouping ? grouping->scene : loaded;
     auto caster = rad::MakeEmbreeRayCaster(scene);
     rad::SceneAnalysis analysis(scene, *caster);
-    rad::ProgressiveSolve solve(scene, *caster, analysis, ToSolveOptions(a, &r));
+    const rad::SolveOptions options = ToSolveOptions(a, &r);
+    // With a checkpoint that exists, the solve goes on from it: the running time too, so
+    // that a time budget counts the time before.
+    std::unique_ptr<rad::ProgressiveSolve> solve_ptr;
+    double before = 0;
+    if (!r.checkpoint.empty() && a.adaptive) {
+        rad::ThrowInvalid(
+            "--checkpoint cannot be used with --adaptive: the adaptive mesh is not saved");
+    }
+    if (!r.checkpoint.empty() && std::filesystem::exists(r.checkpoint)) {
+        rad::RestoredSolve restored = rad::RestoreOfflineCheckpoint(
+            rad::ReadWholeFile(r.checkpoint), r.checkpoint, scene, *caster, analysis,
+            options);
+        solve_ptr = std::move(restored.solve);
+        before = restored.running_seconds;
+    } else {
+        solve_ptr = std::make_unique<rad::ProgressiveSolve>(scene, *caster, analysis, options);
+    }
+    rad::ProgressiveSolve& solve = *solve_ptr;
     ShowNotices(solve);
+    auto save = [&](double running_seconds) {
+        rad::WriteFileAtomically(
+            r.checkpoint,
+            rad::OfflineCheckpointBytes(scene, options, solve, running_seconds));
+    };
 
     const bool tty = isatty(STDERR_FILENO);
     const auto t0 = Clock::now();
-    double last_report = 0;
+    double last_report = 0, last_save = 0;
     bool reported = false;
-    for (double t = 0; solve.StopReason(t).empty(); t = Seconds(t0)) {
+    for (double t = before; solve.StopReason(t).empty(); t = before + Seconds(t0)) {
         solve.RunBatch({}, t);
         ShowNotices(solve);
-        t = Seconds(t0);
+        t = before + Seconds(t0);
+        if (!r.checkpoint.empty() && t >= last_save + r.checkpoint_interval) {
+            save(t);
+            last_save = t;
+        }
         if (t < last_report + 1.0) continue;
         last_report = t;
         reported = true;
@@ -91,8 +121,11 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
                      Human(double(p.rays)).c_str(), Human(p.rays_per_second()).c_str(),
                      p.relative_error, t, tty ? "" : "\n");
     }
-    const double wall = Seconds(t0);
+    const double wall = before + Seconds(t0);
     if (reported && tty) std::fputc('\n', stderr);
+    // The end too: a solve stopped by its time budget resumes from where it stopped, and
+    // one that reached its path budget is not played again.
+    if (!r.checkpoint.empty()) save(wall);
     // The summary states the verdict on the policies played, so it waits for it.
     solve.WaitForVerdicts();
     ShowNotices(solve);
@@ -100,7 +133,7 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
     PrintSummary(stdout,
                  SceneLine{scene.name(), scene.num_patches(), scene.num_faces(),
                            scene.emitters().size()},
-                 solve.Progress(wall), Seconds(t_start));
+                 solve.Progress(wall), before + Seconds(t_start));
     if (const rad::ElementMesh* mesh = solve.elements()) {
         const auto results = solve.ElementResults();
         if (!a.csv.empty()) rad::WriteElementCsvFile(a.csv, *mesh, results);

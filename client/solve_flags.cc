@@ -172,6 +172,17 @@ void AddRemoteSolveOptions(CLI::App* solve, RemoteSolveArgs* r) {
     solve->add_flag("--predict", r->predict,
                     "with --server: predict the variance and cost of the policy and show "
                     "them beside the observed ones");
+    // Offline only: a server keeps its solves itself (radiosity-server --state-dir).
+    solve
+        ->add_option("--checkpoint", r->checkpoint,
+                     "keep the solve's state in this file: resume from it when it exists, "
+                     "write it every --checkpoint-interval seconds and at the end")
+        ->excludes("--server");
+    solve
+        ->add_option("--checkpoint-interval", r->checkpoint_interval,
+                     "seconds between checkpoints (default 5; 0 = after every batch)")
+        ->check(CLI::NonNegativeNumber)
+        ->needs("--checkpoint");
 }
 
 void CheckLocalSolve(const CLI::App* solve) {

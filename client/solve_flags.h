@@ -51,13 +51,19 @@ struct SolveArgs {
     bool flat = false;  // --flat: the PNG flat-shaded (per patch or element)
 };
 
-// What `solve` takes beyond the offline flags when it runs on a server (and `start`).
+// What `solve` takes beyond the offline flags when it runs on a server (and `start`),
+// and the offline solve's checkpoint (`solve` only).
 struct RemoteSolveArgs {
     std::string server;        // empty: solve locally
     uint64_t batch_paths = 0;  // 0 = the server's automatic batches
     double time_budget = 0;    // seconds of running time; 0 = none
     double target_error = 0;   // target relative standard error; 0 = none
     bool predict = false;      // StartSolveRequest.predict
+    // The offline solve's checkpoint (README.md, "Checkpoints"): resumed from when it
+    // exists, written every checkpoint_interval seconds at batch boundaries and at the
+    // end; empty = none.
+    std::string checkpoint;
+    double checkpoint_interval = 5;
 };
 
 // The largest path budget the command line takes (about a day on a large machine).

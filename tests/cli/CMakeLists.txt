@@ -184,3 +184,11 @@ add_test(NAME cli.refine_at_paths_not_whole_exit_status
   COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DEXPECT_RC=2
           "-DARGS=refine;solve-1;--server;127.0.0.1:1;--policy;reflectance;--at-paths;1e-1"
           -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake)
+
+# Checkpoints: killed with kill -9 and resumed, or stopped by a time budget and resumed,
+# the CSV is the uninterrupted run's, byte for byte; other options and damaged files are
+# refused by name.
+add_test(NAME cli.checkpoint_resume_same_csv
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/checkpoint_resume.sh ${RADIOSITY_BIN}
+          ${CMAKE_CURRENT_BINARY_DIR}/cli_checkpoint)
+set_tests_properties(cli.checkpoint_resume_same_csv PROPERTIES TIMEOUT 180)
