@@ -13,6 +13,8 @@ add_library(radiosity_service STATIC
   server.cc
   snapshot.cc
   solve.cc
+  state_dir.cc
+  state_restore.cc
 )
 target_include_directories(radiosity_service PUBLIC ${PROJECT_SOURCE_DIR}/server)
 target_compile_features(radiosity_service PUBLIC cxx_std_20)

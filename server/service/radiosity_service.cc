@@ -68,6 +68,7 @@ RadiosityServiceImpl::~RadiosityServiceImpl() {
 
 void RadiosityServiceImpl::BeginShutdown() {
     if (shutting_down_.exchange(true)) return;
+    if (state_dir_) state_dir_->Close();  // the solves cancelled below go on next time
     std::vector<std::shared_ptr<Solve>> active;
     {
         std::lock_guard lock(mu_);
@@ -109,6 +110,7 @@ void RadiosityServiceImpl::PruneFinishedLocked() {
         if (it->second->IsFinal()) {
             spdlog::info("solve forgotten id={} (--max-finished-solves)",
                          it->second->id());
+            it->second->Forget();
             it = solves_.erase(it);
             --finished;
         } else {
@@ -223,6 +225,9 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::StartSolve(
             }
             solve = std::make_shared<Solve>("solve-" + std::to_string(number), scene,
                                             settings, std::move(warnings), &shares_);
+            if (state_dir_ && !settings.adaptive.enabled) {
+                solve->KeepIn(state_dir_, request->SerializeAsString());
+            }
             {
                 std::lock_guard lock(mu_);
                 solves_.emplace(number, solve);
@@ -357,6 +362,7 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::DeleteSolve(
             throw rad::Error(ErrorCode::kFailedPrecondition,
                              solve->id() + " is still active; cancel it first");
         }
+        solve->Forget();
         std::lock_guard lock(mu_);
         solves_.erase(ResourceNumber("solve-", request->solve_id()));
         spdlog::info("solve deleted id={}", solve->id());

@@ -19,6 +19,7 @@
 #include "service/scene_store.h"
 #include "service/service_context.h"
 #include "service/solve.h"
+#include "service/state_dir.h"
 
 namespace rad::service {
 
@@ -28,6 +29,12 @@ class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService 
   public:
     explicit RadiosityServiceImpl(const Limits& limits);
     ~RadiosityServiceImpl() override;
+
+    // Keeps scenes and solves in `dir` (state_dir.h): first makes again what it holds
+    // (scenes, then solves under their ids: running ones go on from their last
+    // checkpoint), then saves every change. Before serving. Defined in
+    // state_restore.cc.
+    void UseStateDir(std::shared_ptr<StateDir> dir);
 
     // Refuses new work and cancels every active solve, so that their watch streams end;
     // the gRPC server's own Shutdown then waits for the streams.
@@ -81,6 +88,8 @@ class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService 
     void CheckServing() const { context_.CheckServing(); }
     std::shared_ptr<Solve> FindSolve(const std::string& id) const;
     void PruneFinishedLocked();
+    // A solve from its record in the state directory (state_restore.cc).
+    void RestoreSolve(const SolveRecord& record);
 
     const Limits limits_;
     SceneStore scenes_;
@@ -94,6 +103,8 @@ class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService 
     uint64_t next_solve_ = 1;
     size_t starting_ = 0;  // StartSolve calls past the limit check, not yet registered
     std::map<uint64_t, std::shared_ptr<Solve>> solves_;  // by number, in order
+
+    std::shared_ptr<StateDir> state_dir_;  // --state-dir, or null
 
     JobRunner jobs_;  // last: its destructor joins jobs that use the members above
 };

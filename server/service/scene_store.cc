@@ -10,6 +10,7 @@
 #include "engine/error.h"
 #include "engine/obj_loader.h"
 #include "service/resource_id.h"
+#include "service/state_dir.h"
 
 namespace rad::service {
 namespace {
@@ -106,7 +107,7 @@ std::shared_ptr<const LoadedScene> SceneStore::LoadBuiltin(const std::string& sp
     } catch (const rad::Error& e) {
         RethrowWithLimitHint(e);
     }
-    return Add(std::move(*scene), max_edge, t0);
+    return Keep(Add(std::move(*scene), max_edge, t0), spec, nullptr);
 }
 
 std::shared_ptr<const LoadedScene> SceneStore::LoadUpload(const UploadedFiles& upload) {
@@ -143,7 +144,42 @@ std::shared_ptr<const LoadedScene> SceneStore::LoadUpload(const UploadedFiles& u
         RethrowWithLimitHint(e);
     }
     if (!missing.empty()) missing_error();
-    return Add(std::move(*scene), upload.max_edge, t0);
+    return Keep(Add(std::move(*scene), upload.max_edge, t0), "", &upload);
+}
+
+std::shared_ptr<const LoadedScene> SceneStore::Keep(std::shared_ptr<const LoadedScene> loaded,
+                                                    const std::string& builtin,
+                                                    const UploadedFiles* upload) {
+    if (!state_dir_) return loaded;
+    SceneSource source;
+    source.builtin = builtin;
+    source.max_edge = loaded->max_edge;
+    if (upload) {
+        source.obj_file = upload->obj_file;
+        source.files = upload->files;
+    }
+    try {
+        state_dir_->SaveScene(loaded->id, source);
+    } catch (const rad::Error& e) {
+        // The scene serves; it is only not kept past a restart.
+        spdlog::error("scene id={} not kept in the state directory: {}", loaded->id,
+                      e.what());
+    }
+    return loaded;
+}
+
+std::shared_ptr<const LoadedScene> SceneStore::Restore(const std::string& id,
+                                                       const SceneSource& source) {
+    {
+        std::lock_guard lock(mu_);
+        next_id_ = std::max(next_id_, ResourceNumber("scene-", id));
+    }
+    if (!source.builtin.empty()) return LoadBuiltin(source.builtin, source.max_edge);
+    UploadedFiles upload;
+    upload.obj_file = source.obj_file;
+    upload.files = source.files;
+    upload.max_edge = source.max_edge;
+    return LoadUpload(upload);
 }
 
 std::shared_ptr<const LoadedScene> SceneStore::Add(rad::Scene scene, double max_edge,
@@ -203,6 +239,7 @@ void SceneStore::Delete(const std::string& id) {
         gone = std::move(it->second);
         scenes_.erase(it);
     }
+    if (state_dir_) state_dir_->Remove(gone->id);
     spdlog::info("scene deleted id={} held_by_solves={}", id, gone->solves.load());
 }
 

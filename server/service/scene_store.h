@@ -81,9 +81,19 @@ struct UploadedFiles {
     double max_edge = 0;
 };
 
+class StateDir;
+struct SceneSource;
+
 class SceneStore {
   public:
     explicit SceneStore(const Limits& limits) : limits_(limits) {}
+
+    // Keeps every scene's source in `dir` from now on (state_dir.h), and removes it
+    // there when the scene is deleted.
+    void KeepIn(std::shared_ptr<StateDir> dir) { state_dir_ = std::move(dir); }
+    // Makes scene `id` again from a state directory's source, under the same id.
+    std::shared_ptr<const LoadedScene> Restore(const std::string& id,
+                                               const SceneSource& source);
 
     // Build a scene and add it; throw rad::Error (INVALID_ARGUMENT for a bad scene,
     // NOT_FOUND for an unknown built-in, RESOURCE_EXHAUSTED past a limit). They run on
@@ -102,7 +112,13 @@ class SceneStore {
     std::shared_ptr<const LoadedScene> Add(rad::Scene scene, double max_edge,
                                            std::chrono::steady_clock::time_point t0);
 
+    // Saves a new scene's source in the state directory, if any; returns `loaded`.
+    std::shared_ptr<const LoadedScene> Keep(std::shared_ptr<const LoadedScene> loaded,
+                                            const std::string& builtin,
+                                            const UploadedFiles* upload);
+
     const Limits limits_;
+    std::shared_ptr<StateDir> state_dir_;
     mutable std::mutex mu_;
     uint64_t next_id_ = 1;
     std::map<uint64_t, std::shared_ptr<const LoadedScene>>

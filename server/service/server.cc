@@ -17,6 +17,9 @@ RadiosityServer::RadiosityServer(const ServerOptions& options)
     if (colon == std::string::npos || colon == 0 || colon + 1 == options.listen.size()) {
         ThrowInvalid("--listen '" + options.listen + "': expected HOST:PORT");
     }
+    if (!options.state_dir.empty()) {
+        service_->UseStateDir(std::make_shared<StateDir>(options.state_dir));
+    }
     grpc::EnableDefaultHealthCheckService(true);
     grpc::reflection::InitProtoReflectionServerBuilderPlugin();
     grpc::ServerBuilder builder;

@@ -21,6 +21,9 @@ struct ServerOptions {
     // per-patch alpha array for a million patches is 4 MB (uploads and results are
     // chunked and need no more than the default).
     int max_receive_message_bytes = 64 << 20;
+    // --state-dir: keep scenes and solves here across restarts (state_dir.h); empty =
+    // none.
+    std::string state_dir;
 };
 
 class RadiosityServer {

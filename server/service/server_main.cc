@@ -1,7 +1,8 @@
 // radiosity-server: keeps scenes loaded and runs progressive radiosity solves for remote
 // clients (the radiosity.v1 gRPC API in proto/radiosity/v1/radiosity.proto).
 //
-//   radiosity-server --listen HOST:PORT [--threads T] [limits] [--log-level L]
+//   radiosity-server --listen HOST:PORT [--threads T] [limits] [--state-dir DIR]
+//                    [--log-level L]
 //
 // With port 0 the system picks a free port. Once the server accepts calls it prints one
 // line on stdout, "listening on HOST:PORT", and flushes it, so that scripts can read the
@@ -62,6 +63,10 @@ int main(int argc, char** argv) {
                    "most patches of a scene whose solves may ask for predicted variances")
         ->capture_default_str()
         ->check(CLI::Range(size_t(0), size_t(1) << 32));
+    app.add_option("--state-dir", options.state_dir,
+                   "keep scenes and solves in this directory, written atomically at batch "
+                   "boundaries; on start, make again what it holds (running solves go on "
+                   "from their last checkpoint)");
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
         ->capture_default_str()
         ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));

@@ -9,6 +9,8 @@
 #include <sstream>
 
 #include "engine/error.h"
+#include "engine/solve_checkpoint.h"
+#include "service/state_dir.h"
 
 namespace rad::service {
 namespace {
@@ -54,7 +56,7 @@ int ThreadShares::ShareFor(int cap) const {
 
 Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
              SolveSettings settings, std::vector<std::string> warnings,
-             ThreadShares* shares)
+             ThreadShares* shares, const SolveRestore* restore)
     : id_(std::move(id)),
       scene_(std::move(scene)),
       settings_(settings),
@@ -70,12 +72,24 @@ Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
     options.adaptive = settings_.adaptive;
     // The variance check shares the solve's threads with its walks.
     options.threads = shares_->ShareFor(settings_.threads);
-    core_ = std::make_unique<rad::ProgressiveSolve>(
-        solve_scene(), solve_caster(), grouped_ ? *grouped_->analysis : *scene_->analysis,
-        options);
-    stopping_ = settings_.stopping;
+    rad::SceneAnalysis& analysis = grouped_ ? *grouped_->analysis : *scene_->analysis;
+    if (restore) {
+        options.stopping = restore->stopping;
+        core_ = rad::RestoreSolveState(restore->core, id_, solve_scene(), solve_caster(),
+                                       analysis, options);
+    } else {
+        core_ = std::make_unique<rad::ProgressiveSolve>(solve_scene(), solve_caster(),
+                                                        analysis, options);
+    }
+    stopping_ = options.stopping;
     warnings_ = std::move(warnings);
     state_ = settings_.start_paused ? SolveState::kPaused : SolveState::kRunning;
+    if (restore) {
+        state_ = restore->state;
+        stop_reason_ = restore->stop_reason;
+        elapsed_before_ = restore->running_seconds;
+        restored_final_ = rad::service::IsFinal(state_);
+    }
     const rad::SurvivalPolicy& p = core_->solver().policy();
     std::ostringstream start;
     start << "started: " << rad::Name(settings_.walk.estimator) << ", policy "
@@ -96,6 +110,11 @@ Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
     std::lock_guard lock(mu_);
     AddEvent(EventKind::kStarted, start.str());
     for (const std::string& w : warnings_) AddEvent(EventKind::kWarning, w);
+    if (restore) {
+        AddEvent(EventKind::kResumed, "restored from the state directory at " +
+                                          std::to_string(core_->paths_done()) + " paths (" +
+                                          StateName(state_) + ")");
+    }
     HandleNotices();  // the policy's warnings, and its verdict if the bounds settle it
     BeginEpoch();
     scene_->solves.fetch_add(1);
@@ -121,7 +140,58 @@ Solve::~Solve() {
     scene_->solves.fetch_sub(1);
 }
 
+void Solve::KeepIn(std::shared_ptr<StateDir> dir, std::string request) {
+    state_dir_ = std::move(dir);
+    request_ = std::move(request);
+}
+
+void Solve::Forget() {
+    std::lock_guard lock(checkpoint_mu_);
+    forgotten_ = true;
+    if (state_dir_) state_dir_->Remove(id_);
+}
+
+void Solve::Checkpoint(bool force) {
+    if (!state_dir_ || !core_) return;
+    const auto now = Clock::now();
+    if (!force && std::chrono::duration<double>(now - last_checkpoint_).count() <
+                      kSolveCheckpointSeconds) {
+        return;
+    }
+    last_checkpoint_ = now;
+    SolveRecord r;
+    r.id = id_;
+    r.scene_id = scene_->id;
+    r.request = request_;
+    {
+        std::lock_guard lock(mu_);
+        r.state = state_;
+        r.stop_reason = stop_reason_;
+        r.running_seconds = RunningSeconds();
+        r.stopping = stopping_;
+    }
+    if (r.state == SolveState::kCancelled && state_dir_->closing()) {
+        // Cancelled by the server's shutdown, not by a client: it goes on next time.
+        r.state = cancelled_from_;
+        r.stop_reason.clear();
+    }
+    try {
+        r.core = rad::SolveStateBytes(*core_);
+        std::lock_guard lock(checkpoint_mu_);
+        if (!forgotten_) state_dir_->SaveSolve(r);
+    } catch (const std::exception& e) {
+        spdlog::error("solve checkpoint failed id={} error=\"{}\"", id_, e.what());
+    }
+}
+
 void Solve::Start() {
+    if (restored_final_) {
+        // Nothing to play: its results, once, for whoever asks.
+        PublishSnapshot(/*with_patches=*/true);
+        core_.reset();
+        hub_.Close();
+        return;
+    }
     // A solve created paused publishes nothing until it is resumed, so its first snapshot
     // carries the (empty) per-patch estimate for whoever asks.
     PublishSnapshot(/*with_patches=*/settings_.start_paused);
@@ -137,6 +207,7 @@ void Solve::Start() {
     if (settings_.predict && !adaptive()) {
         predictor_ = std::thread([this] { PredictLoop(); });
     }
+    Checkpoint(/*force=*/true);  // listed after a crash even before its first batch
     worker_ = std::thread([this] { Run(); });
 }
 
@@ -494,6 +565,7 @@ void Solve::Run() {
         spdlog::error("solve failed id={} error=\"{}\"", id_, message);
         PublishSnapshot(/*with_patches=*/true);
     }
+    Checkpoint(/*force=*/true);  // the final state, with the results' sums
     core_.reset();  // the final snapshot keeps the results; the accumulators can go
     {
         std::lock_guard lock(mu_);
@@ -534,6 +606,7 @@ bool Solve::ApplyRequests(std::unique_lock<std::mutex>& lock) {
             changed = true;
         }
         if (cancel_wanted_) {
+            cancelled_from_ = state_;
             Finish(SolveState::kCancelled, cancel_reason_);
             return false;
         }
@@ -549,6 +622,7 @@ bool Solve::ApplyRequests(std::unique_lock<std::mutex>& lock) {
             if (changed) {
                 lock.unlock();
                 PublishSnapshot(/*with_patches=*/true);
+                Checkpoint(/*force=*/true);
                 lock.lock();
                 changed = false;
             }
@@ -608,6 +682,7 @@ void Solve::RunLoop() {
         HandleNotices();  // what the core applied at the new boundary
         lock.unlock();
         PublishSnapshot(hub_.TakePatchDemand());
+        Checkpoint(/*force=*/false);
         core_->SetBatchOverhead(publish_seconds_);
         lock.lock();
     }

@@ -88,18 +88,37 @@ struct SolveSettings {
     rad::AdaptiveOptions adaptive;   // validated, max_elements resolved
 };
 
+class StateDir;
+
+// A solve as its file in the state directory left it (state_dir.h).
+struct SolveRestore {
+    std::string core;  // rad::SolveStateBytes
+    SolveState state = SolveState::kRunning;
+    std::string stop_reason;
+    double running_seconds = 0;
+    StoppingRule stopping;
+};
+
 class Solve {
   public:
     // `warnings` are the scene's, shown to users. Throws rad::Error for options the
-    // scene cannot take.
+    // scene cannot take. With `restore`, the solve goes on from a state directory's
+    // record (its core restored, bit for bit; a final one only serves its results).
     Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
           SolveSettings settings, std::vector<std::string> warnings,
-          ThreadShares* shares);
+          ThreadShares* shares, const SolveRestore* restore = nullptr);
     ~Solve();  // cancels and joins
     Solve(const Solve&) = delete;
     Solve& operator=(const Solve&) = delete;
 
     void Start();
+    // Keeps the solve in a state directory (state_dir.h): its worker writes its record
+    // there at batch boundaries every kSolveCheckpointSeconds, when it pauses and when it
+    // ends. `request`: the StartSolveRequest, serialized. Before Start.
+    void KeepIn(std::shared_ptr<StateDir> dir, std::string request);
+    // Removes its record (DeleteSolve, or forgotten as one of too many finished); no
+    // record is written after.
+    void Forget();
 
     const std::string& id() const { return id_; }
     const LoadedScene& scene() const { return *scene_; }
@@ -168,6 +187,9 @@ class Solve {
     void Finish(SolveState state, std::string reason);  // mu_ held
     void EnterRunning();                                // mu_ held
     void LeaveRunning();                                // mu_ held
+    // The worker's: writes the record when `force` or kSolveCheckpointSeconds have
+    // passed since the last one (mu_ not held).
+    void Checkpoint(bool force);
 
     const std::string id_;
     const std::shared_ptr<const LoadedScene> scene_;
@@ -216,6 +238,16 @@ class Solve {
     bool predictor_quit_ = false;
     std::condition_variable predictor_wake_;
     std::stop_source predictor_stop_;
+
+    // The state directory, if any (KeepIn); checkpoint_mu_ orders a record's write
+    // against Forget.
+    std::shared_ptr<StateDir> state_dir_;
+    std::string request_;
+    std::mutex checkpoint_mu_;
+    bool forgotten_ = false;
+    std::chrono::steady_clock::time_point last_checkpoint_;
+    SolveState cancelled_from_ = SolveState::kRunning;  // the state a cancel ended
+    bool restored_final_ = false;  // restored after it ended: serves its results only
 
     std::thread worker_;
     std::thread predictor_;

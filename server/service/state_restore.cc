@@ -1,0 +1,87 @@
+// The state directory's side of RadiosityServiceImpl (radiosity_service.h, state_dir.h):
+// making the scenes and solves a directory holds again at start, apart from the RPC
+// handlers so that they stay about serving.
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+
+#include "engine/error.h"
+#include "service/proto_convert.h"
+#include "service/radiosity_service.h"
+#include "service/resource_id.h"
+#include "service/state_dir.h"
+
+namespace rad::service {
+
+void RadiosityServiceImpl::UseStateDir(std::shared_ptr<StateDir> dir) {
+    size_t scenes = 0, solves = 0, running = 0;
+    for (const auto& [id, source] : dir->LoadScenes()) {
+        try {
+            scenes_.Restore(id, source);
+            ++scenes;
+        } catch (const std::exception& e) {
+            dir->Quarantine(id, e.what());
+        }
+    }
+    state_dir_ = dir;
+    scenes_.KeepIn(dir);
+    for (const SolveRecord& r : dir->LoadSolves()) {
+        {
+            // Never given again, whether it loads or not.
+            std::lock_guard lock(mu_);
+            next_solve_ = std::max(next_solve_, ResourceNumber("solve-", r.id) + 1);
+        }
+        try {
+            RestoreSolve(r);
+            ++solves;
+            running += r.state == SolveState::kRunning;
+        } catch (const std::exception& e) {
+            dir->Quarantine(r.id, e.what());
+        }
+    }
+    spdlog::info("state dir restored dir={} scenes={} solves={} running={}", dir->dir(),
+                 scenes, solves, running);
+}
+
+void RadiosityServiceImpl::RestoreSolve(const SolveRecord& r) {
+    pb::StartSolveRequest request;
+    if (!request.ParseFromString(r.request)) {
+        ThrowInvalid("its StartSolveRequest does not parse");
+    }
+    std::shared_ptr<const LoadedScene> scene;
+    try {
+        scene = scenes_.Get(r.scene_id);
+    } catch (const rad::Error&) {
+        ThrowInvalid("its scene " + r.scene_id + " is not on this server (deleted?)");
+    }
+    // As StartSolve made them; adaptive solves are never kept.
+    SolveSettings settings = SettingsFromProto(request.options(), request.stopping(),
+                                               request.start_paused(), limits_.max_patches);
+    if (settings.adaptive.enabled) ThrowInvalid("an adaptive solve cannot be restored");
+    settings.predict = request.predict();
+    settings.max_predict_patches = limits_.max_predict_patches;
+    SetRegion(request.options().region(), scene->scene, &settings);
+    settings.policy = *PolicyFromProto(request.options().policy(), scene->scene).spec;
+    std::vector<std::string> warnings;
+    for (const std::string& w : scene->scene.warnings()) {
+        warnings.push_back(scene->scene.name() + ": " + w);
+    }
+    SolveRestore restore;
+    restore.core = r.core;
+    restore.state = r.state;
+    restore.stop_reason = r.stop_reason;
+    restore.running_seconds = r.running_seconds;
+    restore.stopping = r.stopping;
+    auto solve = std::make_shared<Solve>(r.id, scene, settings, std::move(warnings),
+                                         &shares_, &restore);
+    solve->KeepIn(state_dir_, r.request);
+    {
+        std::lock_guard lock(mu_);
+        solves_.emplace(ResourceNumber("solve-", r.id), solve);
+    }
+    solve->Start();
+    spdlog::info("solve restored id={} scene={} state={}", r.id, r.scene_id,
+                 StateName(r.state));
+}
+
+}  // namespace rad::service
