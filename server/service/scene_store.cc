@@ -168,6 +168,11 @@ std::shared_ptr<const LoadedScene> SceneStore::Keep(std::shared_ptr<const Loaded
     return loaded;
 }
 
+void SceneStore::ReserveNumbers(uint64_t number) {
+    std::lock_guard lock(mu_);
+    next_id_ = std::max(next_id_, number + 1);
+}
+
 std::shared_ptr<const LoadedScene> SceneStore::Restore(const std::string& id,
                                                        const SceneSource& source) {
     {

@@ -91,6 +91,8 @@ class SceneStore {
     // Keeps every scene's source in `dir` from now on (state_dir.h), and removes it
     // there when the scene is deleted.
     void KeepIn(std::shared_ptr<StateDir> dir) { state_dir_ = std::move(dir); }
+    // The next new scene gets a number past `number` (a state directory's scenes).
+    void ReserveNumbers(uint64_t number);
     // Makes scene `id` again from a state directory's source, under the same id.
     std::shared_ptr<const LoadedScene> Restore(const std::string& id,
                                                const SceneSource& source);

@@ -109,9 +109,10 @@ void StateDir::Quarantine(const std::string& id, const std::string& why) {
     fs::rename(path, path + ".corrupt", ignored);
 }
 
-std::vector<std::pair<std::string, SceneSource>> StateDir::LoadScenes() {
+std::vector<std::pair<std::string, SceneSource>> StateDir::LoadScenes(uint64_t* highest) {
     std::vector<std::pair<std::string, SceneSource>> out;
     for (const auto& [number, id] : Listed(dir_ + "/scenes", "scene-", ".scene")) {
+        *highest = std::max(*highest, number);
         const std::string path = PathOf(id);
         try {
             const std::string file = ReadWholeFile(path);
@@ -137,9 +138,10 @@ std::vector<std::pair<std::string, SceneSource>> StateDir::LoadScenes() {
     return out;
 }
 
-std::vector<SolveRecord> StateDir::LoadSolves() {
+std::vector<SolveRecord> StateDir::LoadSolves(uint64_t* highest) {
     std::vector<SolveRecord> out;
     for (const auto& [number, id] : Listed(dir_ + "/solves", "solve-", ".solve")) {
+        *highest = std::max(*highest, number);
         const std::string path = PathOf(id);
         try {
             const std::string file = ReadWholeFile(path);

@@ -75,9 +75,10 @@ class StateDir {
     void Quarantine(const std::string& id, const std::string& why);
 
     // What the directory holds, in number order. Files that cannot be read are
-    // quarantined (above) and left out.
-    std::vector<std::pair<std::string, SceneSource>> LoadScenes();
-    std::vector<SolveRecord> LoadSolves();
+    // quarantined (above) and left out. `highest`: the largest number of a file found,
+    // read or not, so that its id is never given again.
+    std::vector<std::pair<std::string, SceneSource>> LoadScenes(uint64_t* highest);
+    std::vector<SolveRecord> LoadSolves(uint64_t* highest);
 
     // Set as the server begins to shut down: the solves its shutdown cancels are then
     // saved as they were (running or paused), to go on at the next start.

@@ -15,7 +15,8 @@ namespace rad::service {
 
 void RadiosityServiceImpl::UseStateDir(std::shared_ptr<StateDir> dir) {
     size_t scenes = 0, solves = 0, running = 0;
-    for (const auto& [id, source] : dir->LoadScenes()) {
+    uint64_t highest_scene = 0, highest_solve = 0;
+    for (const auto& [id, source] : dir->LoadScenes(&highest_scene)) {
         try {
             scenes_.Restore(id, source);
             ++scenes;
@@ -23,14 +24,16 @@ void RadiosityServiceImpl::UseStateDir(std::shared_ptr<StateDir> dir) {
             dir->Quarantine(id, e.what());
         }
     }
+    // A number found is never given again, whether its file could be read or not.
+    scenes_.ReserveNumbers(highest_scene);
     state_dir_ = dir;
     scenes_.KeepIn(dir);
-    for (const SolveRecord& r : dir->LoadSolves()) {
-        {
-            // Never given again, whether it loads or not.
-            std::lock_guard lock(mu_);
-            next_solve_ = std::max(next_solve_, ResourceNumber("solve-", r.id) + 1);
-        }
+    const std::vector<SolveRecord> records = dir->LoadSolves(&highest_solve);
+    {
+        std::lock_guard lock(mu_);
+        next_solve_ = std::max(next_solve_, highest_solve + 1);
+    }
+    for (const SolveRecord& r : records) {
         try {
             RestoreSolve(r);
             ++solves;

@@ -45,3 +45,10 @@ target_compile_definitions(service_bench PRIVATE
   RADIOSITY_SERVICE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
 target_link_libraries(service_bench PRIVATE radiosity_service radiosity_client spdlog::spdlog
                       radiosity_warnings)
+# --state-dir: scenes and solves survive kill -9 and a restart; a resumed solve's CSV is a
+# never-stopped one's; a damaged solve file is named in the log and the rest load.
+add_test(NAME service.state_dir_survives_kill
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/state_dir_test.sh
+          $<TARGET_FILE_DIR:radiosity> ${RADIOSITY_TEST_DATA_DIR}
+          ${CMAKE_CURRENT_BINARY_DIR}/state_dir)
+set_tests_properties(service.state_dir_survives_kill PROPERTIES TIMEOUT 300)
