@@ -30,3 +30,11 @@ radiosity_test(variance_prediction_test)
 radiosity_test(elements_test)
 radiosity_test(displayed_error_test)
 radiosity_test(checkpoint_test)
+
+# What checkpoints cost a solve, as a ratio of throughputs measured side by side (a
+# benchmark, not a test; README.md, "Checkpoints"). The test only runs it small.
+add_executable(checkpoint_bench checkpoint_bench.cc)
+target_link_libraries(checkpoint_bench PRIVATE radiosity_engine radiosity_warnings)
+add_test(NAME engine.checkpoint_bench_quick COMMAND checkpoint_bench --quick)
+set_tests_properties(engine.checkpoint_bench_quick PROPERTIES
+  PASS_REGULAR_EXPRESSION "checkpoint_bench: interval 0.01 s, 1 repetitions each")

@@ -1,0 +1,139 @@
+// File: tests/engine/checkpoint_bench.cc
+// What checkpoints cost a solve (README.md, "Checkpoints"; issue 12's target: at most 2%
+// of throughput). The same solve (same seed and path budget) is run without checkpoints
+// and with one written atomically (engine/checkpoint.h) at the batch boundary every
+// INTERVAL seconds, alternately, REPS times each, and the throughputs are printed side
+// by side with their ratio; beside them the measured cost of one checkpoint over the
+// interval, the share it takes of a solve that runs for long. Not a test: the figures
+// depend on the machine and its load.
+//
+//   checkpoint_bench [--quick] [--interval S] [--reps N] [--dir DIR]
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "engine/checkpoint.h"
+#include "engine/obj_loader.h"
+#include "engine/progressive_solve.h"
+#include "engine/ray_caster.h"
+#include "engine/scene_analysis.h"
+#include "engine/solve_checkpoint.h"
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double Since(Clock::time_point t0) {
+    return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+struct Run {
+    double seconds = 0;
+    int checkpoints = 0;
+    double checkpoint_seconds = 0;  // spent writing them
+    size_t bytes = 0;
+};
+
+Run Solve(const rad::Scene& scene, const rad::RayCaster& caster,
+          rad::SceneAnalysis& analysis, const rad::SolveOptions& o, double interval,
+          const std::string& path) {
+    Run r;
+    const auto t0 = Clock::now();
+    rad::ProgressiveSolve solve(scene, caster, analysis, o);
+    double last = 0;
+    for (double t = 0; solve.StopReason(t).empty(); t = Since(t0)) {
+        solve.RunBatch({}, t);
+        if (interval > 0 && Since(t0) >= last + interval) {
+            const auto c0 = Clock::now();
+            const std::string bytes = rad::OfflineCheckpointBytes(scene, o, solve, t);
+            rad::WriteFileAtomically(path, bytes);
+            r.checkpoint_seconds += Since(c0);
+            r.bytes = bytes.size();
+            ++r.checkpoints;
+            last = Since(t0);
+        }
+    }
+    r.seconds = Since(t0);
+    return r;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    bool quick = false;
+    double interval = 2;  // the service's (state_dir.h); the CLI's default is 5
+    int reps = 3;
+    std::string dir = std::filesystem::temp_directory_path().string();
+    for (int i = 1; i < argc; ++i) {
+        const std::string a = argv[i];
+        if (a == "--quick") {
+            quick = true;
+        } else if (a == "--interval" && i + 1 < argc) {
+            interval = std::atof(argv[++i]);
+        } else if (a == "--reps" && i + 1 < argc) {
+            reps = std::max(1, std::atoi(argv[++i]));
+        } else if (a == "--dir" && i + 1 < argc) {
+            dir = argv[++i];
+        } else {
+            std::fprintf(stderr, "usage: checkpoint_bench [--quick] [--interval S] "
+                                 "[--reps N] [--dir DIR]\n");
+            return 2;
+        }
+    }
+    struct Case {
+        const char* spec;
+        double max_edge;
+        uint64_t paths;
+    };
+    std::vector<Case> cases = {{"builtin:cornell", 0.15, 20'000'000},
+                               {"builtin:cornell", 0.02, 5'000'000}};
+    if (quick) {
+        cases = {{"builtin:cornell", 0.15, 200'000}};
+        interval = 0.01;
+        reps = 1;
+    }
+    const std::string path = dir + "/checkpoint_bench.ckpt";
+    std::printf("%-24s %8s %12s %12s %8s %6s %10s %10s %10s\n", "scene", "patches",
+                "plain p/s", "ckpt p/s", "ratio", "ckpts", "ms/ckpt", "bytes",
+                "cost/intv");
+    for (const Case& c : cases) {
+        rad::BuildOptions build;
+        build.max_edge = c.max_edge;
+        const rad::Scene scene = rad::LoadScene(c.spec, build);
+        auto caster = rad::MakeEmbreeRayCaster(scene);
+        rad::SceneAnalysis analysis(scene, *caster);
+        rad::SolveOptions o;
+        o.walk.seed = 3;
+        o.stopping.max_paths = c.paths;
+        double plain = 0, with = 0, cost = 0;
+        int checkpoints = 0;
+        size_t bytes = 0;
+        for (int k = 0; k < reps; ++k) {
+            // Alternately, so that a change of the machine's load falls on both.
+            plain += Solve(scene, *caster, analysis, o, 0, path).seconds;
+            const Run r = Solve(scene, *caster, analysis, o, interval, path);
+            with += r.seconds;
+            cost += r.checkpoint_seconds;
+            checkpoints += r.checkpoints;
+            bytes = r.bytes;
+        }
+        const double n = double(c.paths) * reps;
+        const double per = checkpoints ? cost / checkpoints : 0;
+        std::printf("%-24s %8zu %12.0f %12.0f %8.4f %6d %10.2f %10zu %9.2f%%\n",
+                    (std::string(c.spec) + " e=" + std::to_string(c.max_edge).substr(0, 4))
+                        .c_str(),
+                    scene.num_patches(), n / plain, n / with, (n / with) / (n / plain),
+                    checkpoints, per * 1e3, bytes, 100 * per / interval);
+    }
+    std::printf("checkpoint_bench: interval %.3g s, %d repetitions each, alternated\n",
+                interval, reps);
+    std::filesystem::remove(path);
+    return 0;
+}
