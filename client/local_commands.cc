@@ -90,10 +90,12 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
     }
     rad::ProgressiveSolve& solve = *solve_ptr;
     ShowNotices(solve);
+    // The disk's part (fsync) on a thread of its own: the walks wait only for the bytes.
+    std::optional<rad::AsyncFileWriter> writer;
+    if (!r.checkpoint.empty()) writer.emplace();
     auto save = [&](double running_seconds) {
-        rad::WriteFileAtomically(
-            r.checkpoint,
-            rad::OfflineCheckpointBytes(scene, options, solve, running_seconds));
+        writer->Submit(r.checkpoint,
+                       rad::OfflineCheckpointBytes(scene, options, solve, running_seconds));
     };
 
     const bool tty = isatty(STDERR_FILENO);
@@ -125,7 +127,10 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
     if (reported && tty) std::fputc('\n', stderr);
     // The end too: a solve stopped by its time budget resumes from where it stopped, and
     // one that reached its path budget is not played again.
-    if (!r.checkpoint.empty()) save(wall);
+    if (!r.checkpoint.empty()) {
+        save(wall);
+        writer->Flush();
+    }
     // The summary states the verdict on the policies played, so it waits for it.
     solve.WaitForVerdicts();
     ShowNotices(solve);

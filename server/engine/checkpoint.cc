@@ -178,6 +178,68 @@ std::string ReadWholeFile(const std::string& path) {
     return std::move(s).str();
 }
 
+AsyncFileWriter::AsyncFileWriter() : thread_([this] { Loop(); }) {}
+
+AsyncFileWriter::~AsyncFileWriter() {
+    {
+        std::lock_guard lock(mu_);
+        quit_ = true;
+    }
+    wake_.notify_all();
+    thread_.join();
+}
+
+void AsyncFileWriter::ThrowPendingError() {
+    if (error_.empty()) return;
+    throw Error(ErrorCode::kInternal, std::exchange(error_, std::string()));
+}
+
+void AsyncFileWriter::Submit(const std::string& path, std::string bytes) {
+    {
+        std::lock_guard lock(mu_);
+        ThrowPendingError();
+        waiting_[path] = std::move(bytes);
+    }
+    wake_.notify_all();
+}
+
+void AsyncFileWriter::Flush() {
+    std::unique_lock lock(mu_);
+    idle_.wait(lock, [&] { return waiting_.empty() && writing_.empty(); });
+    ThrowPendingError();
+}
+
+void AsyncFileWriter::Remove(const std::string& path) {
+    std::unique_lock lock(mu_);
+    waiting_.erase(path);
+    idle_.wait(lock, [&] { return writing_ != path; });
+    ::unlink(path.c_str());
+}
+
+void AsyncFileWriter::Loop() {
+    std::unique_lock lock(mu_);
+    for (;;) {
+        wake_.wait(lock, [&] { return quit_ || !waiting_.empty(); });
+        if (waiting_.empty()) return;  // quit_, and everything written
+        auto it = waiting_.begin();
+        writing_ = it->first;
+        const std::string path = writing_;
+        std::string bytes = std::move(it->second);
+        waiting_.erase(it);
+        lock.unlock();
+        std::string failed;
+        try {
+            WriteFileAtomically(path, bytes);
+        } catch (const std::exception& e) {
+            failed = e.what();
+        }
+        lock.lock();
+        if (!failed.empty() && error_.empty()) error_ = std::move(failed);
+        writing_.clear();
+        idle_.notify_all();
+    }
+}
+
 void Write(CheckpointWriter& out, const WalkOptions& w) {
     out.U8(uint8_t(w.estimator));
     out.U8(uint8_t(w.starts));

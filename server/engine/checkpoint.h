@@ -17,11 +17,15 @@
 // (ProgressiveSolve, Solver, Accumulator), with the pieces below.
 #pragma once
 
+#include <condition_variable>
 #include <cstdint>
 #include <cstring>
+#include <map>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <string_view>
+#include <thread>
 #include <type_traits>
 #include <utility>
 #include <vector>
@@ -150,6 +154,40 @@ std::string_view OpenCheckpoint(std::string_view file, CheckpointKind kind,
 void WriteFileAtomically(const std::string& path, std::string_view bytes);
 // The whole file, or kNotFound / kInternal naming it.
 std::string ReadWholeFile(const std::string& path);
+
+// Writes files atomically (WriteFileAtomically) on a thread of its own, so that a solve
+// does not wait for the disk: an fsync takes tens of milliseconds, which every few seconds
+// would be a few per cent of a solve's time, while handing the bytes over takes well under
+// one. What is submitted for a path replaces what is still waiting for it (the newest
+// state wins); a kill leaves the file as the last completed write left it.
+class AsyncFileWriter {
+  public:
+    AsyncFileWriter();
+    ~AsyncFileWriter();  // writes what is waiting, then stops
+    AsyncFileWriter(const AsyncFileWriter&) = delete;
+    AsyncFileWriter& operator=(const AsyncFileWriter&) = delete;
+
+    // Queues `bytes` for `path`. Throws the error of an earlier write that failed (once).
+    void Submit(const std::string& path, std::string bytes);
+    // Waits until everything submitted is written; throws the first error since the
+    // last Submit or Flush.
+    void Flush();
+    // Drops what waits for `path`, waits for a write of it in progress and removes the
+    // file, so that nothing written before brings it back.
+    void Remove(const std::string& path);
+
+  private:
+    void Loop();
+    void ThrowPendingError();  // mu_ held
+
+    std::mutex mu_;
+    std::condition_variable wake_, idle_;
+    std::map<std::string, std::string> waiting_;
+    std::string writing_;  // the path being written, or empty
+    std::string error_;
+    bool quit_ = false;
+    std::thread thread_;
+};
 
 // The pieces a solve's state is made of, for the engine's Save/Restore hooks and the
 // service's own files.

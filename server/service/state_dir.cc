@@ -72,9 +72,7 @@ void StateDir::SaveScene(const std::string& id, const SceneSource& s) {
         out.Str(bytes);
     }
     out.F64(s.max_edge);
-    const std::string sealed = SealCheckpoint(CheckpointKind::kServiceScene, out.bytes());
-    std::lock_guard lock(mu_);
-    WriteFileAtomically(PathOf(id), sealed);
+    writer_.Submit(PathOf(id), SealCheckpoint(CheckpointKind::kServiceScene, out.bytes()));
 }
 
 void StateDir::SaveSolve(const SolveRecord& r) {
@@ -89,22 +87,15 @@ void StateDir::SaveSolve(const SolveRecord& r) {
     out.F64(r.stopping.max_seconds);
     out.F64(r.stopping.target_relative_error);
     out.Str(r.core);
-    const std::string sealed = SealCheckpoint(CheckpointKind::kServiceSolve, out.bytes());
-    std::lock_guard lock(mu_);
-    WriteFileAtomically(PathOf(r.id), sealed);
+    writer_.Submit(PathOf(r.id), SealCheckpoint(CheckpointKind::kServiceSolve, out.bytes()));
 }
 
-void StateDir::Remove(const std::string& id) {
-    std::lock_guard lock(mu_);
-    std::error_code ignored;
-    fs::remove(PathOf(id), ignored);
-}
+void StateDir::Remove(const std::string& id) { writer_.Remove(PathOf(id)); }
 
 void StateDir::Quarantine(const std::string& id, const std::string& why) {
     const std::string path = PathOf(id);
     spdlog::error("state dir: {} not restored: {} (the file is kept as {}.corrupt)", path,
                   why, path);
-    std::lock_guard lock(mu_);
     std::error_code ignored;
     fs::rename(path, path + ".corrupt", ignored);
 }

@@ -32,6 +32,7 @@
 #include <string>
 #include <vector>
 
+#include "engine/checkpoint.h"
 #include "engine/solve_options.h"
 #include "service/snapshot.h"
 
@@ -66,7 +67,9 @@ class StateDir {
     explicit StateDir(std::string dir);
     const std::string& dir() const { return dir_; }
 
-    // Throw rad::Error (kInternal) naming the file and the system's reason.
+    // Written on a thread of the directory's own (AsyncFileWriter), so that a solve does
+    // not wait for the disk. Throw rad::Error (kInternal) naming the file and the
+    // system's reason for an earlier write that failed.
     void SaveScene(const std::string& id, const SceneSource& source);
     void SaveSolve(const SolveRecord& record);
     // Removes scene-N's or solve-N's file, if any.
@@ -89,8 +92,8 @@ class StateDir {
     std::string PathOf(const std::string& id) const;
 
     const std::string dir_;
-    std::mutex mu_;  // one write at a time: files are small next to the walks
     std::atomic<bool> closing_{false};
+    AsyncFileWriter writer_;  // last: its destructor writes what still waits
 };
 
 }  // namespace rad::service

@@ -3,9 +3,10 @@
 // of throughput). The same solve (same seed and path budget) is run without checkpoints
 // and with one written atomically (engine/checkpoint.h) at the batch boundary every
 // INTERVAL seconds, alternately, REPS times each, and the throughputs are printed side
-// by side with their ratio; beside them the measured cost of one checkpoint over the
-// interval, the share it takes of a solve that runs for long. Not a test: the figures
-// depend on the machine and its load.
+// by side with their ratio; beside them the measured cost of one checkpoint to the solve's
+// thread (the state's bytes made and handed to the writer's thread, which does the disk's
+// part) over the interval, the share it takes of a solve that runs for long. Not a test:
+// the figures depend on the machine and its load.
 //
 //   checkpoint_bench [--quick] [--interval S] [--reps N] [--dir DIR]
 #include <tbb/task_arena.h>
@@ -45,6 +46,7 @@ Run Solve(const rad::Scene& scene, const rad::RayCaster& caster,
           rad::SceneAnalysis& analysis, const rad::SolveOptions& o, double interval,
           const std::string& path) {
     Run r;
+    rad::AsyncFileWriter writer;  // as the CLI and the service write them
     const auto t0 = Clock::now();
     rad::ProgressiveSolve solve(scene, caster, analysis, o);
     double last = 0;
@@ -52,14 +54,15 @@ Run Solve(const rad::Scene& scene, const rad::RayCaster& caster,
         solve.RunBatch({}, t);
         if (interval > 0 && Since(t0) >= last + interval) {
             const auto c0 = Clock::now();
-            const std::string bytes = rad::OfflineCheckpointBytes(scene, o, solve, t);
-            rad::WriteFileAtomically(path, bytes);
-            r.checkpoint_seconds += Since(c0);
+            std::string bytes = rad::OfflineCheckpointBytes(scene, o, solve, t);
             r.bytes = bytes.size();
+            writer.Submit(path, std::move(bytes));
+            r.checkpoint_seconds += Since(c0);
             ++r.checkpoints;
             last = Since(t0);
         }
     }
+    writer.Flush();  // the last one's disk time counts too
     r.seconds = Since(t0);
     return r;
 }

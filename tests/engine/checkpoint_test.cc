@@ -326,5 +326,37 @@ TEST(Checkpoint, FilesAreWrittenAtomically) {
     std::filesystem::remove_all(dir);
 }
 
+// The writer the CLI and the service use: the newest bytes win, Flush waits for the
+// disk and reports a failed write, Remove leaves nothing behind.
+TEST(Checkpoint, TheBackgroundWriterKeepsTheNewest) {
+    const std::string dir =
+        (std::filesystem::temp_directory_path() / "rad_checkpoint_writer_test").string();
+    std::filesystem::remove_all(dir);
+    std::filesystem::create_directories(dir);
+    {
+        AsyncFileWriter writer;
+        for (int k = 0; k < 50; ++k) writer.Submit(dir + "/a", std::to_string(k));
+        writer.Submit(dir + "/b", "b");
+        writer.Flush();
+        EXPECT_EQ(ReadWholeFile(dir + "/a"), "49");
+        EXPECT_EQ(ReadWholeFile(dir + "/b"), "b");
+        writer.Submit(dir + "/b", "again");
+        writer.Remove(dir + "/b");
+        writer.Flush();
+        EXPECT_FALSE(std::filesystem::exists(dir + "/b"));
+        writer.Submit(dir + "/no/such/dir/c", "c");
+        try {
+            writer.Flush();
+            ADD_FAILURE() << "a write into a missing directory was not reported";
+        } catch (const Error& e) {
+            EXPECT_EQ(e.code(), ErrorCode::kInternal);
+            EXPECT_NE(std::string(e.what()).find("no/such/dir/c"), std::string::npos);
+        }
+        writer.Submit(dir + "/d", "d");  // the error was reported once
+    }
+    EXPECT_EQ(ReadWholeFile(dir + "/d"), "d");  // written before the writer went
+    std::filesystem::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace rad::testing
