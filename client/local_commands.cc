@@ -77,16 +77,18 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
     double before = 0;
     if (!r.checkpoint.empty() && a.adaptive) {
         rad::ThrowInvalid(
-            "--checkpoint cannot be used with --adaptive: the adaptive mesh is not saved");
+            "--checkpoint cannot be used with --adaptive: the adaptive mesh is not "
+            "saved");
     }
     if (!r.checkpoint.empty() && std::filesystem::exists(r.checkpoint)) {
-        rad::RestoredSolve restored = rad::RestoreOfflineCheckpoint(
-            rad::ReadWholeFile(r.checkpoint), r.checkpoint, scene, *caster, analysis,
-            options);
+        rad::RestoredSolve restored =
+            rad::RestoreOfflineCheckpoint(rad::ReadWholeFile(r.checkpoint), r.checkpoint,
+                                          scene, *caster, analysis, options);
         solve_ptr = std::move(restored.solve);
         before = restored.running_seconds;
     } else {
-        solve_ptr = std::make_unique<rad::ProgressiveSolve>(scene, *caster, analysis, options);
+        solve_ptr =
+            std::make_unique<rad::ProgressiveSolve>(scene, *caster, analysis, options);
     }
     rad::ProgressiveSolve& solve = *solve_ptr;
     ShowNotices(solve);
@@ -94,8 +96,8 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
     std::optional<rad::AsyncFileWriter> writer;
     if (!r.checkpoint.empty()) writer.emplace();
     auto save = [&](double running_seconds) {
-        writer->Submit(r.checkpoint,
-                       rad::OfflineCheckpointBytes(scene, options, solve, running_seconds));
+        writer->Submit(r.checkpoint, rad::OfflineCheckpointBytes(scene, options, solve,
+                                                                 running_seconds));
     };
 
     const bool tty = isatty(STDERR_FILENO);

@@ -174,9 +174,10 @@ void AddRemoteSolveOptions(CLI::App* solve, RemoteSolveArgs* r) {
                     "them beside the observed ones");
     // Offline only: a server keeps its solves itself (radiosity-server --state-dir).
     solve
-        ->add_option("--checkpoint", r->checkpoint,
-                     "keep the solve's state in this file: resume from it when it exists, "
-                     "write it every --checkpoint-interval seconds and at the end")
+        ->add_option(
+            "--checkpoint", r->checkpoint,
+            "keep the solve's state in this file: resume from it when it exists, "
+            "write it every --checkpoint-interval seconds and at the end")
         ->excludes("--server");
     solve
         ->add_option("--checkpoint-interval", r->checkpoint_interval,

@@ -19,7 +19,8 @@ constexpr size_t kHeaderBytes = 8 + 4 + 4 + 8 + 8;
 std::string SystemError() { return std::strerror(errno); }
 
 [[noreturn]] void FailIo(const std::string& what, const std::string& path) {
-    throw Error(ErrorCode::kInternal, "cannot " + what + " " + path + ": " + SystemError());
+    throw Error(ErrorCode::kInternal,
+                "cannot " + what + " " + path + ": " + SystemError());
 }
 
 uint64_t Mix(uint64_t h) {
@@ -42,7 +43,8 @@ bool CheckpointReader::Bool() {
 
 std::string CheckpointReader::Str() {
     const uint64_t n = U64();
-    if (n > left()) Fail("a text of " + std::to_string(n) + " bytes is longer than the file");
+    if (n > left())
+        Fail("a text of " + std::to_string(n) + " bytes is longer than the file");
     std::string s(data_.substr(at_, n));
     at_ += n;
     return s;
@@ -103,8 +105,8 @@ std::string_view OpenCheckpoint(std::string_view file, CheckpointKind kind,
     const uint64_t length = h.U64();
     const uint64_t hash = h.U64();
     if (version != kCheckpointVersion) {
-        fail("of format version " + std::to_string(version) + "; this build reads version " +
-             std::to_string(kCheckpointVersion));
+        fail("of format version " + std::to_string(version) +
+             "; this build reads version " + std::to_string(kCheckpointVersion));
     }
     if (stored_kind != uint32_t(kind)) {
         fail("of another kind (" + std::to_string(stored_kind) + ", expected " +
@@ -129,8 +131,7 @@ void WriteFileAtomically(const std::string& path, std::string_view bytes) {
     std::filesystem::path dir = target.parent_path();
     if (dir.empty()) dir = ".";
     // A name of its own per process, so that two writers never share a temporary file.
-    const std::string temp =
-        path + ".tmp." + std::to_string(getpid());
+    const std::string temp = path + ".tmp." + std::to_string(getpid());
     const int fd = ::open(temp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
     if (fd < 0) FailIo("write", temp);
     size_t done = 0;
@@ -155,7 +156,8 @@ void WriteFileAtomically(const std::string& path, std::string_view bytes) {
     if (::rename(temp.c_str(), path.c_str()) != 0) {
         const std::string why = SystemError();
         ::unlink(temp.c_str());
-        throw Error(ErrorCode::kInternal, "cannot rename " + temp + " to " + path + ": " + why);
+        throw Error(ErrorCode::kInternal,
+                    "cannot rename " + temp + " to " + path + ": " + why);
     }
     const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
     if (dfd >= 0) {

@@ -156,10 +156,10 @@ void WriteFileAtomically(const std::string& path, std::string_view bytes);
 std::string ReadWholeFile(const std::string& path);
 
 // Writes files atomically (WriteFileAtomically) on a thread of its own, so that a solve
-// does not wait for the disk: an fsync takes tens of milliseconds, which every few seconds
-// would be a few per cent of a solve's time, while handing the bytes over takes well under
-// one. What is submitted for a path replaces what is still waiting for it (the newest
-// state wins); a kill leaves the file as the last completed write left it.
+// does not wait for the disk: an fsync takes tens of milliseconds, which every few
+// seconds would be a few per cent of a solve's time, while handing the bytes over takes
+// well under one. What is submitted for a path replaces what is still waiting for it (the
+// newest state wins); a kill leaves the file as the last completed write left it.
 class AsyncFileWriter {
   public:
     AsyncFileWriter();

@@ -211,12 +211,12 @@ void ProgressiveSolve::BeginEpoch(bool announce_policy_warnings) {
 
 void ProgressiveSolve::StartCheck(Epoch& e) {
     // Spectral radii on a sparse F: seconds on a large scene, so the walks do not wait.
-    e.check = std::async(std::launch::async, [&analysis = analysis_,
-                                              policy = solver_->policy(),
-                                              stop = checks_stop_.get_token(),
-                                              threads = options_.threads] {
-                  return analysis.CheckVariance(policy, stop, threads);
-              }).share();
+    e.check =
+        std::async(std::launch::async, [&analysis = analysis_, policy = solver_->policy(),
+                                        stop = checks_stop_.get_token(),
+                                        threads = options_.threads] {
+            return analysis.CheckVariance(policy, stop, threads);
+        }).share();
 }
 
 void ProgressiveSolve::PollVerdicts() {
@@ -678,7 +678,8 @@ SolveChange ReadChange(CheckpointReader& in) {
         WalkChange w;
         w.estimator = ReadOptional<Estimator>(in, [&] { return Estimator(choice(2)); });
         w.starts = ReadOptional<Starts>(in, [&] { return Starts(choice(2)); });
-        w.transition = ReadOptional<Transition>(in, [&] { return Transition(choice(2)); });
+        w.transition =
+            ReadOptional<Transition>(in, [&] { return Transition(choice(2)); });
         w.region = ReadOptional<std::string>(in, [&] { return in.Str(); });
         w.light_sampling = ReadOptional<bool>(in, [&] { return in.Bool(); });
         return w;
@@ -723,10 +724,10 @@ ProgressiveSolve::ProgressiveSolve(const Scene& scene, const RayCaster& caster,
 }
 
 std::unique_ptr<ProgressiveSolve> ProgressiveSolve::Restore(const Scene& scene,
-                                                           const RayCaster& caster,
-                                                           SceneAnalysis& analysis,
-                                                           SolveOptions options,
-                                                           CheckpointReader& in) {
+                                                            const RayCaster& caster,
+                                                            SceneAnalysis& analysis,
+                                                            SolveOptions options,
+                                                            CheckpointReader& in) {
     std::unique_ptr<ProgressiveSolve> s(
         new ProgressiveSolve(scene, caster, analysis, std::move(options), RestoreTag{}));
     s->solver_ = Solver::Restore(scene, caster, in);
@@ -772,9 +773,9 @@ std::unique_ptr<ProgressiveSolve> ProgressiveSolve::Restore(const Scene& scene,
         }
     }
     std::ostringstream note;
-    note << "resumed from a checkpoint at " << s->solver_->paths_done() << " paths (epoch "
-         << s->solver_->policy_epoch() << ", policy " << s->solver_->policy().description
-         << ")";
+    note << "resumed from a checkpoint at " << s->solver_->paths_done()
+         << " paths (epoch " << s->solver_->policy_epoch() << ", policy "
+         << s->solver_->policy().description << ")";
     s->Notice(SolveNotice::Kind::kNote, note.str());
     s->PollVerdicts();
     return s;

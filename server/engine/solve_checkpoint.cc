@@ -85,7 +85,8 @@ void WriteFingerprint(CheckpointWriter& out, const Fingerprint& f) {
 
 Fingerprint ReadFingerprint(CheckpointReader& in) {
     const uint64_t n = in.U64();
-    if (n > in.left() / 16) in.Fail("its fingerprint lists " + std::to_string(n) + " fields");
+    if (n > in.left() / 16)
+        in.Fail("its fingerprint lists " + std::to_string(n) + " fields");
     Fingerprint f;
     for (uint64_t k = 0; k < n; ++k) {
         std::string name = in.Str();
@@ -115,15 +116,15 @@ void CheckFingerprint(const Fingerprint& saved, const Fingerprint& now,
         if (it == now.end()) add(name + " (" + value + ") is not known here");
     }
     if (!differs.empty()) {
-        ThrowInvalid("checkpoint " + what +
-                     " was written for another solve (" + differs +
+        ThrowInvalid("checkpoint " + what + " was written for another solve (" + differs +
                      "); resume it with the options it was started with, or remove it to "
                      "start afresh");
     }
 }
 
 std::string OfflineCheckpointBytes(const Scene& scene, const SolveOptions& options,
-                                   const ProgressiveSolve& solve, double running_seconds) {
+                                   const ProgressiveSolve& solve,
+                                   double running_seconds) {
     CheckpointWriter out;
     WriteFingerprint(out, FingerprintOf(scene, options));
     out.F64(running_seconds);
@@ -150,12 +151,9 @@ std::string SolveStateBytes(const ProgressiveSolve& solve) {
     return SealCheckpoint(CheckpointKind::kSolveState, out.bytes());
 }
 
-std::unique_ptr<ProgressiveSolve> RestoreSolveState(std::string_view sealed,
-                                                    const std::string& what,
-                                                    const Scene& scene,
-                                                    const RayCaster& caster,
-                                                    SceneAnalysis& analysis,
-                                                    const SolveOptions& options) {
+std::unique_ptr<ProgressiveSolve> RestoreSolveState(
+    std::string_view sealed, const std::string& what, const Scene& scene,
+    const RayCaster& caster, SceneAnalysis& analysis, const SolveOptions& options) {
     CheckpointReader in(OpenCheckpoint(sealed, CheckpointKind::kSolveState, what), what);
     return ProgressiveSolve::Restore(scene, caster, analysis, options, in);
 }

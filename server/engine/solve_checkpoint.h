@@ -48,17 +48,14 @@ struct RestoredSolve {
 // the one in force from here on).
 RestoredSolve RestoreOfflineCheckpoint(std::string_view file, const std::string& what,
                                        const Scene& scene, const RayCaster& caster,
-                                       SceneAnalysis& analysis, const SolveOptions& options);
-
+                                       SceneAnalysis& analysis,
+                                       const SolveOptions& options);
 
 // The solve's state alone, sealed (kSolveState), and a solve restored from it; for front
 // ends that keep the options and the fingerprint themselves (the service).
 std::string SolveStateBytes(const ProgressiveSolve& solve);
-std::unique_ptr<ProgressiveSolve> RestoreSolveState(std::string_view sealed,
-                                                    const std::string& what,
-                                                    const Scene& scene,
-                                                    const RayCaster& caster,
-                                                    SceneAnalysis& analysis,
-                                                    const SolveOptions& options);
+std::unique_ptr<ProgressiveSolve> RestoreSolveState(
+    std::string_view sealed, const std::string& what, const Scene& scene,
+    const RayCaster& caster, SceneAnalysis& analysis, const SolveOptions& options);
 
 }  // namespace rad

@@ -147,9 +147,9 @@ std::shared_ptr<const LoadedScene> SceneStore::LoadUpload(const UploadedFiles& u
     return Keep(Add(std::move(*scene), upload.max_edge, t0), "", &upload);
 }
 
-std::shared_ptr<const LoadedScene> SceneStore::Keep(std::shared_ptr<const LoadedScene> loaded,
-                                                    const std::string& builtin,
-                                                    const UploadedFiles* upload) {
+std::shared_ptr<const LoadedScene> SceneStore::Keep(
+    std::shared_ptr<const LoadedScene> loaded, const std::string& builtin,
+    const UploadedFiles* upload) {
     if (!state_dir_) return loaded;
     SceneSource source;
     source.builtin = builtin;

@@ -63,10 +63,11 @@ int main(int argc, char** argv) {
                    "most patches of a scene whose solves may ask for predicted variances")
         ->capture_default_str()
         ->check(CLI::Range(size_t(0), size_t(1) << 32));
-    app.add_option("--state-dir", options.state_dir,
-                   "keep scenes and solves in this directory, written atomically at batch "
-                   "boundaries; on start, make again what it holds (running solves go on "
-                   "from their last checkpoint)");
+    app.add_option(
+        "--state-dir", options.state_dir,
+        "keep scenes and solves in this directory, written atomically at batch "
+        "boundaries; on start, make again what it holds (running solves go on "
+        "from their last checkpoint)");
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
         ->capture_default_str()
         ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));

@@ -112,8 +112,8 @@ Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
     for (const std::string& w : warnings_) AddEvent(EventKind::kWarning, w);
     if (restore) {
         AddEvent(EventKind::kResumed, "restored from the state directory at " +
-                                          std::to_string(core_->paths_done()) + " paths (" +
-                                          StateName(state_) + ")");
+                                          std::to_string(core_->paths_done()) +
+                                          " paths (" + StateName(state_) + ")");
     }
     HandleNotices();  // the policy's warnings, and its verdict if the bounds settle it
     BeginEpoch();

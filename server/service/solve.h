@@ -105,8 +105,8 @@ class Solve {
     // scene cannot take. With `restore`, the solve goes on from a state directory's
     // record (its core restored, bit for bit; a final one only serves its results).
     Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
-          SolveSettings settings, std::vector<std::string> warnings,
-          ThreadShares* shares, const SolveRestore* restore = nullptr);
+          SolveSettings settings, std::vector<std::string> warnings, ThreadShares* shares,
+          const SolveRestore* restore = nullptr);
     ~Solve();  // cancels and joins
     Solve(const Solve&) = delete;
     Solve& operator=(const Solve&) = delete;

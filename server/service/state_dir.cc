@@ -72,7 +72,8 @@ void StateDir::SaveScene(const std::string& id, const SceneSource& s) {
         out.Str(bytes);
     }
     out.F64(s.max_edge);
-    writer_.Submit(PathOf(id), SealCheckpoint(CheckpointKind::kServiceScene, out.bytes()));
+    writer_.Submit(PathOf(id),
+                   SealCheckpoint(CheckpointKind::kServiceScene, out.bytes()));
 }
 
 void StateDir::SaveSolve(const SolveRecord& r) {
@@ -87,7 +88,8 @@ void StateDir::SaveSolve(const SolveRecord& r) {
     out.F64(r.stopping.max_seconds);
     out.F64(r.stopping.target_relative_error);
     out.Str(r.core);
-    writer_.Submit(PathOf(r.id), SealCheckpoint(CheckpointKind::kServiceSolve, out.bytes()));
+    writer_.Submit(PathOf(r.id),
+                   SealCheckpoint(CheckpointKind::kServiceSolve, out.bytes()));
 }
 
 void StateDir::Remove(const std::string& id) { writer_.Remove(PathOf(id)); }
@@ -114,7 +116,8 @@ std::vector<std::pair<std::string, SceneSource>> StateDir::LoadScenes(uint64_t* 
             s.builtin = in.Str();
             s.obj_file = in.Str();
             const uint64_t files = in.U64();
-            if (files > in.left() / 16) in.Fail("it lists " + std::to_string(files) + " files");
+            if (files > in.left() / 16)
+                in.Fail("it lists " + std::to_string(files) + " files");
             for (uint64_t k = 0; k < files; ++k) {
                 std::string name = in.Str();
                 s.files[name] = in.Str();

@@ -11,13 +11,13 @@
 //                              and its core's state (ProgressiveSolve::Save)
 //
 // Every file is a sealed checkpoint (engine/checkpoint.h: magic, version, length,
-// checksum) written atomically, so a kill -9 leaves each file whole, old or new. A solve's
-// file is written by its worker at batch boundaries every kSolveCheckpointSeconds, when it
-// pauses and when it ends, so a killed solve loses at most those seconds of paths, and a
-// solve resumed from its file ends with the same sums, bit for bit, as one that never
-// stopped. A file that cannot be read (truncated, corrupt, of a scene that is gone) is
-// logged as an error naming it and what is wrong, renamed to NAME.corrupt so that it is
-// not read again, and skipped; the rest load.
+// checksum) written atomically, so a kill -9 leaves each file whole, old or new. A
+// solve's file is written by its worker at batch boundaries every
+// kSolveCheckpointSeconds, when it pauses and when it ends, so a killed solve loses at
+// most those seconds of paths, and a solve resumed from its file ends with the same sums,
+// bit for bit, as one that never stopped. A file that cannot be read (truncated, corrupt,
+// of a scene that is gone) is logged as an error naming it and what is wrong, renamed to
+// NAME.corrupt so that it is not read again, and skipped; the rest load.
 //
 // Not kept: adaptive solves (their mesh is not checkpointed; they are logged as such at
 // start), a solve's events before the restart, and a solve whose scene was deleted (the
@@ -43,7 +43,7 @@ inline constexpr double kSolveCheckpointSeconds = 2;
 
 // How a scene was made, enough to make it again.
 struct SceneSource {
-    std::string builtin;  // a built-in spec (builtin:...), or empty for an upload
+    std::string builtin;   // a built-in spec (builtin:...), or empty for an upload
     std::string obj_file;  // an upload's OBJ name, and every uploaded file by name
     std::map<std::string, std::string> files;
     double max_edge = 0;

@@ -58,8 +58,9 @@ void RadiosityServiceImpl::RestoreSolve(const SolveRecord& r) {
         ThrowInvalid("its scene " + r.scene_id + " is not on this server (deleted?)");
     }
     // As StartSolve made them; adaptive solves are never kept.
-    SolveSettings settings = SettingsFromProto(request.options(), request.stopping(),
-                                               request.start_paused(), limits_.max_patches);
+    SolveSettings settings =
+        SettingsFromProto(request.options(), request.stopping(), request.start_paused(),
+                          limits_.max_patches);
     if (settings.adaptive.enabled) ThrowInvalid("an adaptive solve cannot be restored");
     settings.predict = request.predict();
     settings.max_predict_patches = limits_.max_predict_patches;

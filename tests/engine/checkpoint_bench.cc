@@ -3,10 +3,10 @@
 // of throughput). The same solve (same seed and path budget) is run without checkpoints
 // and with one written atomically (engine/checkpoint.h) at the batch boundary every
 // INTERVAL seconds, alternately, REPS times each, and the throughputs are printed side
-// by side with their ratio; beside them the measured cost of one checkpoint to the solve's
-// thread (the state's bytes made and handed to the writer's thread, which does the disk's
-// part) over the interval, the share it takes of a solve that runs for long. Not a test:
-// the figures depend on the machine and its load.
+// by side with their ratio; beside them the measured cost of one checkpoint to the
+// solve's thread (the state's bytes made and handed to the writer's thread, which does
+// the disk's part) over the interval, the share it takes of a solve that runs for long.
+// Not a test: the figures depend on the machine and its load.
 //
 //   checkpoint_bench [--quick] [--interval S] [--reps N] [--dir DIR]
 #include <tbb/task_arena.h>
@@ -85,8 +85,9 @@ int main(int argc, char** argv) {
         } else if (a == "--dir" && i + 1 < argc) {
             dir = argv[++i];
         } else {
-            std::fprintf(stderr, "usage: checkpoint_bench [--quick] [--interval S] "
-                                 "[--reps N] [--dir DIR]\n");
+            std::fprintf(stderr,
+                         "usage: checkpoint_bench [--quick] [--interval S] "
+                         "[--reps N] [--dir DIR]\n");
             return 2;
         }
     }
@@ -129,11 +130,12 @@ int main(int argc, char** argv) {
         }
         const double n = double(c.paths) * reps;
         const double per = checkpoints ? cost / checkpoints : 0;
-        std::printf("%-24s %8zu %12.0f %12.0f %8.4f %6d %10.2f %10zu %9.2f%%\n",
-                    (std::string(c.spec) + " e=" + std::to_string(c.max_edge).substr(0, 4))
-                        .c_str(),
-                    scene.num_patches(), n / plain, n / with, (n / with) / (n / plain),
-                    checkpoints, per * 1e3, bytes, 100 * per / interval);
+        std::printf(
+            "%-24s %8zu %12.0f %12.0f %8.4f %6d %10.2f %10zu %9.2f%%\n",
+            (std::string(c.spec) + " e=" + std::to_string(c.max_edge).substr(0, 4))
+                .c_str(),
+            scene.num_patches(), n / plain, n / with, (n / with) / (n / plain),
+            checkpoints, per * 1e3, bytes, 100 * per / interval);
     }
     std::printf("checkpoint_bench: interval %.3g s, %d repetitions each, alternated\n",
                 interval, reps);

@@ -124,8 +124,8 @@ TEST(Checkpoint, APolicyChangeMidRunLandsWhereItWouldHave) {
     after.ScheduleChange(change);
     RunBatches(after, 1, 11);
     const std::string bytes = OfflineCheckpointBytes(*l.scene, random, after, 0);
-    RestoredSolve r =
-        RestoreOfflineCheckpoint(bytes, "test.ckpt", *l.scene, *l.caster, analysis, random);
+    RestoredSolve r = RestoreOfflineCheckpoint(bytes, "test.ckpt", *l.scene, *l.caster,
+                                               analysis, random);
     EXPECT_EQ(r.solve->Progress(0).policy_epoch, 1u);
     EXPECT_EQ(r.solve->Progress(0).walk.estimator, Estimator::kGathering);
 }
@@ -223,8 +223,8 @@ TEST(Checkpoint, ACorruptFileIsAClearError) {
             << at;
     }
     EXPECT_NE(ErrorOf([&] {
-                  RestoreOfflineCheckpoint("hello world, not a checkpoint at all", "x.ckpt",
-                                           *s.l.scene, *s.l.caster, *s.analysis,
+                  RestoreOfflineCheckpoint("hello world, not a checkpoint at all",
+                                           "x.ckpt", *s.l.scene, *s.l.caster, *s.analysis,
                                            s.options);
               }).find("not a radiosity checkpoint"),
               std::string::npos);
