@@ -14,6 +14,33 @@ set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
 option(RADIOSITY_BUILD_TESTS "Build the GoogleTest suite" ON)
 
+# Sanitizer and fuzzing builds (README.md, "Fuzzing and sanitizers"). RADIOSITY_SANITIZE is a
+# -fsanitize= list applied to every target of the project (third-party libraries stay
+# uninstrumented): "address,undefined" or "thread". UBSan stops at its first report so that a
+# finding fails the test that hit it. RADIOSITY_FUZZ builds the libFuzzer harnesses in
+# tests/fuzz (clang only), with ASan and UBSan unless RADIOSITY_SANITIZE says otherwise.
+set(RADIOSITY_SANITIZE "" CACHE STRING "Sanitizers for the project's code: address,undefined | thread")
+option(RADIOSITY_FUZZ "Build the libFuzzer harnesses (clang)" OFF)
+if(RADIOSITY_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "RADIOSITY_FUZZ needs clang (libFuzzer): configure with -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  if(RADIOSITY_SANITIZE STREQUAL "")
+    set(RADIOSITY_SANITIZE "address,undefined")
+  endif()
+  # Coverage feedback from the libraries the harnesses call, not only from the harnesses.
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
+if(NOT RADIOSITY_SANITIZE STREQUAL "")
+  # Frame pointers and line tables for the reports' stacks (the build type sets the
+  # optimisation: CI uses Release, which keeps the statistical tests fast under ASan).
+  add_compile_options(-fsanitize=${RADIOSITY_SANITIZE} -fno-omit-frame-pointer -gline-tables-only)
+  add_link_options(-fsanitize=${RADIOSITY_SANITIZE})
+  if(RADIOSITY_SANITIZE MATCHES "undefined")
+    add_compile_options(-fno-sanitize-recover=all)
+  endif()
+endif()
+
 find_package(TBB CONFIG REQUIRED)
 find_package(embree 3 CONFIG REQUIRED)
 find_package(spdlog CONFIG REQUIRED)
