@@ -132,6 +132,10 @@ std::vector<RgbD> ReadReflectedCsv(const std::string& path, const Scene& scene) 
 std::vector<PatchResult> ReadCsvFile(const std::string& path, const Scene& scene) {
     std::ifstream in(path);
     if (!in) throw Error(ErrorCode::kNotFound, "result file " + path + ": cannot open");
+    return ReadCsv(in, path, scene);
+}
+
+std::vector<PatchResult> ReadCsv(std::istream& in, const std::string& path, const Scene& scene) {
     std::string line;
     if (!std::getline(in, line) || line.rfind("patch,face,area,B_r,B_g,B_b", 0) != 0) {
         ThrowInvalid("result file " + path + ":1: not a radiosity CSV (header " +

@@ -11,6 +11,7 @@
 #pragma once
 
 #include <functional>
+#include <istream>
 #include <ostream>
 #include <string>
 #include <string_view>
@@ -36,6 +37,8 @@ void WriteCsvFile(const std::string& path, const Scene& scene,
 // Reads a CSV written by WriteCsv for `scene` (one row per patch, in order); throws
 // rad::Error naming the line of anything malformed or a patch count that does not fit.
 std::vector<PatchResult> ReadCsvFile(const std::string& path, const Scene& scene);
+// The same from a stream; `name` stands for the file in messages ("result file NAME:3").
+std::vector<PatchResult> ReadCsv(std::istream& in, const std::string& name, const Scene& scene);
 // The reflected radiosity b = B - E of such a file (what radiosity-driven:RESULT.csv
 // survival follows).
 std::vector<RgbD> ReadReflectedCsv(const std::string& path, const Scene& scene);

@@ -98,6 +98,10 @@ std::vector<double> AdaptiveInput(const Scene& scene, const PolicySpec& spec,
 std::vector<float> ReadPolicyFile(const std::string& path) {
     std::ifstream in(path);
     if (!in) throw Error(ErrorCode::kNotFound, "policy file " + path + ": cannot open");
+    return ReadPolicyText(in, path);
+}
+
+std::vector<float> ReadPolicyText(std::istream& in, const std::string& path) {
     std::vector<float> values;
     std::string line;
     for (int number = 1; std::getline(in, line); ++number) {

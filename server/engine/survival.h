@@ -10,6 +10,7 @@
 #pragma once
 
 #include <cstdint>
+#include <istream>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -81,6 +82,8 @@ struct SurvivalPolicy {
 // whitespace or newlines, `#` starting a comment. Throws rad::Error naming the line of a
 // value that is not a number (range checks are MakeSurvivalPolicy's).
 std::vector<float> ReadPolicyFile(const std::string& path);
+// The same from a stream; `path` stands for the file in messages.
+std::vector<float> ReadPolicyText(std::istream& in, const std::string& path);
 
 // Evaluates `spec` on `scene`. A patch with R = 0 always gets alpha = 0: its weight
 // factor is zero, so ending the path there changes no score. Throws rad::Error for values
