@@ -1,6 +1,7 @@
 # The tests, laid out by what they test: engine/ the engine library's GoogleTest suites,
 # cli/ the `radiosity` command's contract, client/ the client library's own, service/ the
-# gRPC service end to end, layout/ the code's structure. Test data shared by them lives
+# gRPC service end to end, layout/ the code's structure, fuzz/ the libFuzzer harnesses
+# and their replay of the seed corpus. Test data shared by them lives
 # in data/.
 find_package(GTest CONFIG REQUIRED)
 include(GoogleTest)
@@ -11,6 +12,7 @@ add_subdirectory(engine)
 add_subdirectory(cli)
 add_subdirectory(client)
 add_subdirectory(service)
+add_subdirectory(fuzz)
 
 # The layout's contract: no include cycle inside server/engine or server/service.
 add_test(NAME layout.include_graph_has_no_cycle
