@@ -32,13 +32,16 @@ std::vector<std::string_view> Tokens(std::string_view line) {
     return out;
 }
 
-// Splits text into lines with comments removed; calls fn(line_number, tokens).
+// Splits text into lines with comments removed; calls fn(line_number, tokens). A line
+// ends at "\n", "\r\n" or a lone "\r", as in tinyobjloader's reader: the checks here must
+// see the lines it parses, or a vertex counted here would be none there (a fuzzed input
+// with "v\r" made the loader read before its vertex array).
 template <typename Fn>
 void ForEachLine(const std::string& text, Fn fn) {
     size_t start = 0;
     int number = 0;
     while (start <= text.size()) {
-        size_t end = text.find('\n', start);
+        size_t end = text.find_first_of("\r\n", start);
         if (end == std::string::npos) end = text.size();
         std::string_view line(text.data() + start, end - start);
         ++number;
@@ -48,7 +51,7 @@ void ForEachLine(const std::string& text, Fn fn) {
         auto tokens = Tokens(line);
         if (!tokens.empty()) fn(number, tokens);
         if (end == text.size()) break;
-        start = end + 1;
+        start = end + (text.compare(end, 2, "\r\n") == 0 ? 2 : 1);
     }
 }
 
@@ -222,8 +225,16 @@ Scene LoadObjFromText(const std::string& name, const std::string& obj_text,
             }
             std::string where = At(name, index.face_lines[face]);
             polygon.clear();
+            if (offset + count > shape.mesh.indices.size()) {
+                throw Error(ErrorCode::kInternal, where + ": parser index count mismatch");
+            }
             for (size_t k = 0; k < count; ++k) {
                 int vi = shape.mesh.indices[offset + k].vertex_index;
+                // ScanObj checked every reference against the vertices before it; this
+                // only guards the arrays should tinyobjloader read the line otherwise.
+                if (vi < 0 || size_t(vi) >= attrib.vertices.size() / 3) {
+                    ThrowInvalid(where + ": face refers to a vertex that is not defined");
+                }
                 polygon.emplace_back(attrib.vertices[3 * vi], attrib.vertices[3 * vi + 1],
                                      attrib.vertices[3 * vi + 2]);
             }

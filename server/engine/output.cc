@@ -153,9 +153,14 @@ std::vector<PatchResult> ReadCsv(std::istream& in, const std::string& path, cons
                 ThrowInvalid("result file " + path + ":" + std::to_string(number) +
                              ": expected 9 comma-separated numbers");
             }
+            if (!std::isfinite(v[k])) {
+                ThrowInvalid("result file " + path + ":" + std::to_string(number) +
+                             ": column " + std::to_string(k + 1) + " is not a finite number");
+            }
             p = next + (k < 8 ? 1 : 0);
         }
-        if (size_t(v[0]) != out.size()) {
+        // Compared as doubles: a fuzzed index of -1 or 1e300 has no size_t value.
+        if (v[0] != double(out.size())) {
             ThrowInvalid("result file " + path + ":" + std::to_string(number) +
                          ": patches must be listed in order");
         }

@@ -1,11 +1,15 @@
 # The engine's unit and statistical tests: they link the engine library alone (no gRPC).
-# One executable per unit; every TEST becomes its own ctest entry.
+# One executable per unit; every TEST becomes its own ctest entry. LABELS: ctest labels
+# for all of them (`concurrent`: the suites the TSan run takes, README.md "Fuzzing and
+# sanitizers").
 function(radiosity_test name)
+  cmake_parse_arguments(ARG "" "" "LABELS" ${ARGN})
   add_executable(${name} ${name}.cc)
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_compile_definitions(${name} PRIVATE RADIOSITY_TEST_DATA="${RADIOSITY_TEST_DATA_DIR}")
   target_link_libraries(${name} PRIVATE radiosity_engine GTest::gtest_main radiosity_warnings)
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300
+                       LABELS "${ARG_LABELS}")
 endfunction()
 
 radiosity_test(exact_box_test)
@@ -16,7 +20,7 @@ radiosity_test(survival_test)
 radiosity_test(estimator_test)
 radiosity_test(variance_test)
 radiosity_test(light_sampling_test)
-radiosity_test(determinism_test)
+radiosity_test(determinism_test LABELS concurrent)
 radiosity_test(form_factors_test)
 radiosity_test(adaptive_test)
 radiosity_test(stability_test)
@@ -24,8 +28,9 @@ radiosity_test(accumulator_test)
 radiosity_test(region_test)
 radiosity_test(output_test)
 radiosity_test(ray_caster_test)
-radiosity_test(progressive_solve_test)
+radiosity_test(progressive_solve_test LABELS concurrent)
 radiosity_test(linear_solve_test)
 radiosity_test(variance_prediction_test)
 radiosity_test(elements_test)
 radiosity_test(displayed_error_test)
+radiosity_test(parser_regression_test)

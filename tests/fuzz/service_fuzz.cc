@@ -10,11 +10,13 @@
 // solves it started are cancelled and the scenes it uploaded deleted.
 #include <grpcpp/grpcpp.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstddef>
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "radiosity/v1/radiosity.grpc.pb.h"
@@ -89,9 +91,9 @@ bool Parse(const std::string& bytes, const Fixture& f, Request* request) {
 }
 
 // Reads a few messages of a server stream, then cancels it.
-template <class Reader>
+template <class Message, class Reader>
 void ReadSome(Call& call, Reader& reader) {
-    typename std::remove_reference_t<decltype(*reader)>::ReadType message;
+    Message message;
     for (int i = 0; i < 4 && reader->Read(&message); ++i) {
     }
     call.context.TryCancel();
@@ -193,7 +195,7 @@ void OneCall(Fixture& f, uint8_t selector, const std::string& bytes,
             pb::WatchSolveRequest request;
             if (!Parse(bytes, f, &request)) break;
             auto reader = f.stub->WatchSolve(&call.context, request);
-            ReadSome(call, reader);
+            ReadSome<pb::SolveUpdate>(call, reader);
             break;
         }
         case 12: {
@@ -202,7 +204,7 @@ void OneCall(Fixture& f, uint8_t selector, const std::string& bytes,
                 pb::GetResultRequest request;
                 if (!Parse(bytes, f, &request)) break;
                 auto reader = f.stub->GetResult(&call.context, request);
-                ReadSome(call, reader);
+                ReadSome<pb::SolveUpdate>(call, reader);
             } else {
                 pb::ExportResultRequest request;
                 if (!Parse(bytes, f, &request)) break;
@@ -210,7 +212,7 @@ void OneCall(Fixture& f, uint8_t selector, const std::string& bytes,
                 request.set_width(std::min(request.width(), 32u));
                 request.set_height(std::min(request.height(), 32u));
                 auto reader = f.stub->ExportResult(&call.context, request);
-                ReadSome(call, reader);
+                ReadSome<pb::ExportChunk>(call, reader);
             }
             break;
         }

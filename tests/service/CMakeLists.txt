@@ -18,7 +18,10 @@ function(radiosity_service_test name)
     RADIOSITY_TEST_LOG_LEVEL=${ARG_LOG_LEVEL})
   target_link_libraries(${name} PRIVATE radiosity_service radiosity_client GTest::gtest
                         spdlog::spdlog radiosity_warnings)
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+  # `concurrent`: the TSan run takes every service suite (README.md, "Fuzzing and
+  # sanitizers").
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120
+                       LABELS concurrent)
 endfunction()
 
 radiosity_service_test(service_test)

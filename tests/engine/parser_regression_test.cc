@@ -1,0 +1,108 @@
+// File: tests/engine/parser_regression_test.cc
+// Inputs the fuzzers (tests/fuzz) found to crash a parser or to reach undefined behaviour,
+// each now refused with a rad::Error naming what is wrong; and the from-text readers the
+// harnesses call (ReadPolicyText, ReadCsv) against their file forms. The raw inputs are
+// also kept under tests/fuzz/crashes/ and replayed through the harnesses (fuzz.*.replay).
+#include <gtest/gtest.h>
+
+#include <optional>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "engine/builtin_scenes.h"
+#include "engine/obj_loader.h"
+#include "engine/error.h"
+#include "engine/output.h"
+#include "engine/survival.h"
+
+namespace rad {
+namespace {
+
+// The message of the rad::Error that `f` throws ("" when it throws none).
+template <class F>
+std::string ErrorOf(F f) {
+    try {
+        f();
+    } catch (const Error& e) {
+        return e.what();
+    }
+    return "";
+}
+
+bool Contains(const std::string& text, const std::string& part) {
+    return text.find(part) != std::string::npos;
+}
+
+const Scene& Box() {
+    static const Scene scene = MakeBuiltinScene("builtin:box", {});
+    return scene;
+}
+
+// The CSV header and one row for patch `index` of the box.
+std::string Row(const std::string& index) { return index + ",0,1,1,1,1,0,0,0\n"; }
+const std::string kHeader = "patch,face,area,B_r,B_g,B_b,var_r,var_g,var_b\n";
+
+TEST(ParserRegression, PolicyTextReadsValuesAndComments) {
+    std::istringstream in("0.5 0.25 # two\n\n1\n");
+    EXPECT_EQ(ReadPolicyText(in, "p.txt"), (std::vector<float>{0.5f, 0.25f, 1.0f}));
+    std::istringstream bad("0.5\n0.5 x\n");
+    const std::string m = ErrorOf([&] { ReadPolicyText(bad, "p.txt"); });
+    EXPECT_TRUE(Contains(m, "policy file p.txt:2") && Contains(m, "'x'")) << m;
+}
+
+TEST(ParserRegression, CsvTextReadsRowsInOrder) {
+    std::string text = kHeader;
+    for (size_t i = 0; i < Box().num_patches(); ++i) text += Row(std::to_string(i));
+    std::istringstream in(text);
+    EXPECT_EQ(ReadCsv(in, "r.csv", Box()).size(), Box().num_patches());
+    std::istringstream bad(kHeader + Row("0") + "1,0,1,1,1\n");
+    const std::string m = ErrorOf([&] { ReadCsv(bad, "r.csv", Box()); });
+    EXPECT_TRUE(Contains(m, "result file r.csv:3")) << m;
+}
+
+// Loads `obj` with every mtllib answered by `mtl`.
+Scene Load(const std::string& obj, const std::string& mtl) {
+    return LoadObjFromText("t.obj", obj,
+                           [&](const std::string&) { return std::optional<std::string>(mtl); },
+                           {});
+}
+
+const std::string kLightMtl = "newmtl m\nKd 0.5 0.5 0.5\nKe 1 1 1\n";
+
+// obj_loader crash (tests/fuzz/crashes/obj_loader/lone_cr_after_v): "v\r" was a vertex to
+// the loader's checks, which split lines at "\n" only, but a line "v" to tinyobjloader,
+// which also ends lines at a lone "\r"; a face's relative index then passed the check and
+// read before the vertex array (UBSan: pointer overflow in operator[]).
+TEST(ParserRegression, ObjLoneCarriageReturnEndsALineForTheChecksToo) {
+    const std::string m = ErrorOf([&] {
+        Load("mtllib a.mtl\nusemtl m\nv\r0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n", kLightMtl);
+    });
+    EXPECT_TRUE(Contains(m, "t.obj:3") && Contains(m, "vertex needs 3 to 6 numbers")) << m;
+    // A file with old Mac line ends loads, and its lines are counted at each "\r".
+    EXPECT_EQ(Load("mtllib a.mtl\rusemtl m\rv 0 0 0\rv 1 0 0\rv 0 1 0\rf 1 2 3\r", kLightMtl)
+                  .num_patches(),
+              1u);
+    const std::string m2 = ErrorOf([&] {
+        Load("mtllib a.mtl\r\nusemtl m\rv 0 0 0\r\nv 1 0 0\rf 1 2 3\n", kLightMtl);
+    });
+    EXPECT_TRUE(Contains(m2, "t.obj:5") && Contains(m2, "only 2 vertices")) << m2;
+}
+
+// csv crash (tests/fuzz/crashes/csv/negative_patch_index): a patch index of -1 (or 1e300)
+// was converted to size_t before the order check, which is undefined behaviour; NaN and
+// infinite values were taken as radiosity.
+TEST(ParserRegression, CsvIndexOutOfAnyRangeAndNonFiniteValuesAreRefused) {
+    std::istringstream negative(kHeader + Row("-1"));
+    std::string m = ErrorOf([&] { ReadCsv(negative, "r.csv", Box()); });
+    EXPECT_TRUE(Contains(m, "r.csv:2") && Contains(m, "in order")) << m;
+    std::istringstream huge(kHeader + Row("1e300"));
+    m = ErrorOf([&] { ReadCsv(huge, "r.csv", Box()); });
+    EXPECT_TRUE(Contains(m, "r.csv:2") && Contains(m, "in order")) << m;
+    std::istringstream nan(kHeader + "0,0,1,nan,1,1,0,0,0\n");
+    m = ErrorOf([&] { ReadCsv(nan, "r.csv", Box()); });
+    EXPECT_TRUE(Contains(m, "r.csv:2") && Contains(m, "column 4 is not a finite number")) << m;
+}
+
+}  // namespace
+}  // namespace rad
