@@ -2,6 +2,7 @@
 
 #include <bit>
 #include <charconv>
+#include <cmath>
 #include <cstring>
 #include <map>
 #include <sstream>
@@ -185,6 +186,20 @@ double ReadScalar(Reader& r, const std::string& type) {
 
 }  // namespace
 
+namespace {
+
+// A list length or vertex index: any type, but a whole number in [0, 2^32). Checked
+// before the conversion, which is undefined for -1 or 1e30 (found by fuzzing ReadPly).
+size_t ReadIndex(Reader& r, const std::string& type, const char* what) {
+    const double v = ReadScalar(r, type);
+    if (!(v >= 0 && v < 4294967296.0 && v == std::floor(v))) {
+        ThrowInvalid(std::string("PLY: a ") + what + " that is not a whole number in [0, 2^32)");
+    }
+    return size_t(v);
+}
+
+}  // namespace
+
 PlyMesh ReadPly(std::string_view bytes) {
     Reader r(bytes);
     if (r.Line() != "ply") ThrowInvalid("PLY: not a PLY file (no 'ply' line)");
@@ -227,9 +242,9 @@ PlyMesh ReadPly(std::string_view bytes) {
             std::vector<uint32_t> list;
             for (const Property& prop : s.properties) {
                 if (!prop.list_count.empty()) {
-                    const size_t n = size_t(ReadScalar(r, prop.list_count));
+                    const size_t n = ReadIndex(r, prop.list_count, "list length");
                     for (size_t i = 0; i < n; ++i) {
-                        list.push_back(uint32_t(ReadScalar(r, prop.list_item)));
+                        list.push_back(uint32_t(ReadIndex(r, prop.list_item, "vertex index")));
                     }
                     continue;
                 }

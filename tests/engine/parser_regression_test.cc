@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "engine/builtin_scenes.h"
+#include "engine/element_output.h"
 #include "engine/obj_loader.h"
 #include "engine/error.h"
 #include "engine/output.h"
@@ -102,6 +103,22 @@ TEST(ParserRegression, CsvIndexOutOfAnyRangeAndNonFiniteValuesAreRefused) {
     std::istringstream nan(kHeader + "0,0,1,nan,1,1,0,0,0\n");
     m = ErrorOf([&] { ReadCsv(nan, "r.csv", Box()); });
     EXPECT_TRUE(Contains(m, "r.csv:2") && Contains(m, "column 4 is not a finite number")) << m;
+}
+
+// ply crashes (tests/fuzz/crashes/ply/): a list length of int -1 and a float vertex index
+// of -1 were converted to size_t and uint32_t unchecked, which is undefined behaviour.
+TEST(ParserRegression, PlyListLengthsAndIndicesMustBeWholeAndInRange) {
+    const std::string header = "ply\nformat binary_little_endian 1.0\nelement face 1\n";
+    std::string m = ErrorOf([&] {
+        ReadPly(header + "property list int uint vertex_indices\nend_header\n" +
+                std::string("\xff\xff\xff\xff", 4));
+    });
+    EXPECT_TRUE(Contains(m, "PLY: a list length")) << m;
+    m = ErrorOf([&] {
+        ReadPly(header + "property list uchar float vertex_indices\nend_header\n" +
+                std::string("\x01\x00\x00\x80\xbf", 5));
+    });
+    EXPECT_TRUE(Contains(m, "PLY: a vertex index")) << m;
 }
 
 }  // namespace
