@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <charconv>
+#include <cstddef>
 
 #include "engine/error.h"
 
@@ -27,11 +28,12 @@ uint64_t Number(std::string_view s, const std::string& what) {
     return v;
 }
 
-// Parses "0-9,15" into indices below `limit`.
-std::vector<uint64_t> Indices(std::string_view list, uint64_t limit,
-                              const std::string& what, const char* noun,
-                              const char* nouns) {
-    std::vector<uint64_t> out;
+// Parses "0-9,15" into a mark per index below `limit`. Marks, not a list of indices, so
+// that the work and memory stay O(limit + text) however often the ranges repeat: a short
+// spec of many whole ranges would otherwise list every index once per range.
+std::vector<char> Indices(std::string_view list, uint64_t limit, const std::string& what,
+                          const char* noun, const char* nouns) {
+    std::vector<char> out(limit, 0);
     for (std::string_view item : Split(list, ',')) {
         size_t dash = item.find('-');
         uint64_t a = Number(item.substr(0, dash), what);
@@ -43,7 +45,7 @@ std::vector<uint64_t> Indices(std::string_view list, uint64_t limit,
                          " " + nouns + ")");
         }
         if (b - a > 100'000'000) ThrowInvalid("region '" + what + "': range too large");
-        for (uint64_t v = a; v <= b; ++v) out.push_back(v);
+        std::fill(out.begin() + ptrdiff_t(a), out.begin() + ptrdiff_t(b) + 1, char(1));
     }
     return out;
 }
@@ -67,13 +69,14 @@ Region ParseRegion(const Scene& scene, std::string_view text) {
                      "': expected patches:LIST, faces:LIST or material:NAME[+NAME]");
     }
     if (kind == "patches") {
-        for (uint64_t i : Indices(arg, scene.num_patches(), r.text, "patch", "patches")) {
-            r.patches.push_back(uint32_t(i));
+        const std::vector<char> marked =
+            Indices(arg, scene.num_patches(), r.text, "patch", "patches");
+        for (size_t i = 0; i < marked.size(); ++i) {
+            if (marked[i]) r.patches.push_back(uint32_t(i));
         }
     } else if (kind == "faces") {
-        std::vector<char> face(scene.num_faces(), 0);
-        for (uint64_t f : Indices(arg, scene.num_faces(), r.text, "face", "faces"))
-            face[f] = 1;
+        const std::vector<char> face =
+            Indices(arg, scene.num_faces(), r.text, "face", "faces");
         for (size_t i = 0; i < scene.num_patches(); ++i) {
             if (face[scene.patch(i).face]) r.patches.push_back(uint32_t(i));
         }

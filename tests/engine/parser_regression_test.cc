@@ -15,6 +15,7 @@
 #include "engine/obj_loader.h"
 #include "engine/error.h"
 #include "engine/output.h"
+#include "engine/region.h"
 #include "engine/survival.h"
 
 namespace rad {
@@ -119,6 +120,21 @@ TEST(ParserRegression, PlyListLengthsAndIndicesMustBeWholeAndInRange) {
                 std::string("\x01\x00\x00\x80\xbf", 5));
     });
     EXPECT_TRUE(Contains(m, "PLY: a vertex index")) << m;
+}
+
+// Region lists are marked per index, not listed per range, so a short spec of many whole
+// ranges costs O(patches + text) (it listed every index once per range before); the result
+// is the same sorted, unique list.
+TEST(ParserRegression, RepeatedRegionRangesGiveEachPatchOnce) {
+    const size_t n = Box().num_patches();
+    std::string spec = "patches:";
+    for (int k = 0; k < 1000; ++k) spec += "0-" + std::to_string(n - 1) + ",2,";
+    spec += "1";
+    const Region r = ParseRegion(Box(), spec);
+    ASSERT_EQ(r.patches.size(), n);
+    for (size_t i = 0; i < n; ++i) EXPECT_EQ(r.patches[i], i);
+    const Region faces = ParseRegion(Box(), "faces:1,1,0-1");
+    EXPECT_EQ(faces.patches.size(), 2u);
 }
 
 }  // namespace
