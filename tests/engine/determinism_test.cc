@@ -110,8 +110,10 @@ TEST(Determinism, SameResultAcrossPolicyAndWalkChanges) {
     // paths (inside blocks) and a switch back to shooting after 90,000.
     auto run = [&](const std::vector<std::pair<uint64_t, int>>& batches) {
         auto s = std::make_unique<Solver>(*l.scene, *l.caster, shoot, p1);
-        for (auto [paths, threads] : batches) {
-            tbb::task_arena(threads).execute([&] { s->RunBatch(paths); });
+        for (const auto& batch : batches) {
+            // Not a structured binding: clang 14 (the sanitizer builds) cannot capture one.
+            const uint64_t paths = batch.first;
+            tbb::task_arena(batch.second).execute([&] { s->RunBatch(paths); });
             if (s->paths_done() == 30500) s->SetPolicy(p2);
             if (s->paths_done() == 61000) s->SetWalkOptions(gather);
             if (s->paths_done() == 90000) s->SetWalkOptions(shoot);

@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -239,12 +240,26 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
         request.set_solve_id(id);
         pb::SolveStatus status;
         f.stub->CancelSolve(&call.context, request, &status);
-        // Deleted too, so that finished solves do not hold the uploaded scenes.
-        Call remove;
-        pb::DeleteSolveRequest deletion;
-        deletion.set_solve_id(id);
-        pb::DeleteSolveResponse deleted;
-        f.stub->DeleteSolve(&remove.context, deletion, &deleted);
+        // Deleted once it has stopped (a cancel lands at the next chunk), so that no solve
+        // outlives its input: finished solves would hold the uploaded scenes, and a solve's
+        // walker holds its per-thread scratch in TBB's allocator, which LeakSanitizer does
+        // not scan, so libFuzzer's check after the input would take its buffers for leaks.
+        for (int tries = 0; tries < 2000; ++tries) {
+            Call get;
+            pb::GetSolveRequest query;
+            query.set_solve_id(id);
+            if (!f.stub->GetSolve(&get.context, query, &status).ok()) break;
+            if (status.state() != pb::SOLVE_STATE_RUNNING &&
+                status.state() != pb::SOLVE_STATE_PAUSED) {
+                Call remove;
+                pb::DeleteSolveRequest deletion;
+                deletion.set_solve_id(id);
+                pb::DeleteSolveResponse deleted;
+                f.stub->DeleteSolve(&remove.context, deletion, &deleted);
+                break;
+            }
+            std::this_thread::sleep_for(std::chrono::milliseconds(1));
+        }
     }
     for (const std::string& id : uploaded) {
         Call call;
