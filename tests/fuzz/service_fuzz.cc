@@ -9,6 +9,7 @@
 // for the last solve started, so that calls reach past the id lookup. After each input the
 // solves it started are cancelled and the scenes it uploaded deleted.
 #include <grpcpp/grpcpp.h>
+#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <chrono>
@@ -34,6 +35,8 @@ struct Fixture {
     std::string solve_id;  // the last solve started
 
     Fixture() {
+        // The server logs every refused request; thousands a second would only slow it.
+        spdlog::set_level(spdlog::level::off);
         rad::service::ServerOptions options;
         options.listen = "127.0.0.1:0";
         options.limits.max_scene_bytes = 64 << 10;
