@@ -39,6 +39,12 @@ if(NOT RADIOSITY_SANITIZE STREQUAL "")
   if(RADIOSITY_SANITIZE MATCHES "undefined")
     add_compile_options(-fno-sanitize-recover=all)
   endif()
+  if(RADIOSITY_SANITIZE MATCHES "thread")
+    # A pthread_mutex_clocklock TSan sees (tests/sanitizers/tsan_clocklock.cc), linked into
+    # every target defined after this point.
+    add_library(radiosity_tsan_support OBJECT tests/sanitizers/tsan_clocklock.cc)
+    link_libraries(radiosity_tsan_support)
+  endif()
 endif()
 
 find_package(TBB CONFIG REQUIRED)
