@@ -132,6 +132,10 @@ std::vector<RgbD> ReadReflectedCsv(const std::string& path, const Scene& scene) 
 std::vector<PatchResult> ReadCsvFile(const std::string& path, const Scene& scene) {
     std::ifstream in(path);
     if (!in) throw Error(ErrorCode::kNotFound, "result file " + path + ": cannot open");
+    return ReadCsv(in, path, scene);
+}
+
+std::vector<PatchResult> ReadCsv(std::istream& in, const std::string& path, const Scene& scene) {
     std::string line;
     if (!std::getline(in, line) || line.rfind("patch,face,area,B_r,B_g,B_b", 0) != 0) {
         ThrowInvalid("result file " + path + ":1: not a radiosity CSV (header " +
@@ -149,9 +153,14 @@ std::vector<PatchResult> ReadCsvFile(const std::string& path, const Scene& scene
                 ThrowInvalid("result file " + path + ":" + std::to_string(number) +
                              ": expected 9 comma-separated numbers");
             }
+            if (!std::isfinite(v[k])) {
+                ThrowInvalid("result file " + path + ":" + std::to_string(number) +
+                             ": column " + std::to_string(k + 1) + " is not a finite number");
+            }
             p = next + (k < 8 ? 1 : 0);
         }
-        if (size_t(v[0]) != out.size()) {
+        // Compared as doubles: a fuzzed index of -1 or 1e300 has no size_t value.
+        if (v[0] != double(out.size())) {
             ThrowInvalid("result file " + path + ":" + std::to_string(number) +
                          ": patches must be listed in order");
         }
