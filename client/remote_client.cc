@@ -1,5 +1,8 @@
 #include "client/remote_client.h"
 
+#include <grpcpp/support/client_interceptor.h>
+
+#include <cctype>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
@@ -44,10 +47,81 @@ std::vector<std::string> MtlLibraries(const std::string& obj_text) {
 
 }  // namespace
 
-std::shared_ptr<grpc::Channel> MakeChannel(const std::string& server) {
+// Adds the bearer token to every call's initial metadata, so that code holding the stub
+// (tests, the benchmark) needs no token of its own. A call credential would do the same
+// over TLS only; the token also protects a plaintext loopback server.
+class BearerInterceptor : public grpc::experimental::Interceptor {
+  public:
+    explicit BearerInterceptor(const std::string* value) : value_(value) {}
+    void Intercept(grpc::experimental::InterceptorBatchMethods* methods) override {
+        if (methods->QueryInterceptionHookPoint(
+                grpc::experimental::InterceptionHookPoints::PRE_SEND_INITIAL_METADATA)) {
+            methods->GetSendInitialMetadata()->insert({"authorization", *value_});
+        }
+        methods->Proceed();
+    }
+
+  private:
+    const std::string* value_;
+};
+
+class BearerInterceptorFactory
+    : public grpc::experimental::ClientInterceptorFactoryInterface {
+  public:
+    explicit BearerInterceptorFactory(const std::string& token)
+        : value_("Bearer " + token) {}
+    grpc::experimental::Interceptor* CreateClientInterceptor(
+        grpc::experimental::ClientRpcInfo*) override {
+        return new BearerInterceptor(&value_);
+    }
+
+  private:
+    const std::string value_;  // lives as long as the channel, which owns the factory
+};
+
+std::string ReadTokenFile(const std::string& path) {
+    std::optional<std::string> text = ReadFile(path);
+    if (!text) ThrowInvalid("token file '" + path + "': cannot read it");
+    while (!text->empty() && std::isspace(static_cast<unsigned char>(text->back())))
+        text->pop_back();
+    if (text->empty()) ThrowInvalid("token file '" + path + "' is empty");
+    return *text;
+}
+
+ChannelSecurity SecurityFromFlags(const std::string& tls_ca,
+                                  const std::string& token_file) {
+    ChannelSecurity s;
+    s.tls_ca_file = tls_ca;
+    if (!token_file.empty()) s.token = ReadTokenFile(token_file);
+    return s;
+}
+
+std::shared_ptr<grpc::Channel> MakeChannel(const std::string& server,
+                                           const ChannelSecurity& security) {
     grpc::ChannelArguments args;
     args.SetMaxReceiveMessageSize(64 << 20);
-    return grpc::CreateCustomChannel(server, grpc::InsecureChannelCredentials(), args);
+    std::shared_ptr<grpc::ChannelCredentials> credentials =
+        grpc::InsecureChannelCredentials();
+    if (!security.tls_ca_file.empty()) {
+        std::optional<std::string> ca = ReadFile(security.tls_ca_file);
+        if (!ca || ca->empty()) {
+            ThrowInvalid("--tls-ca '" + security.tls_ca_file + "': cannot read it");
+        }
+        grpc::SslCredentialsOptions ssl;
+        ssl.pem_root_certs = *ca;
+        credentials = grpc::SslCredentials(ssl);
+        if (!security.tls_server_name.empty()) {
+            args.SetSslTargetNameOverride(security.tls_server_name);
+        }
+    }
+    if (security.token.empty()) {
+        return grpc::CreateCustomChannel(server, credentials, args);
+    }
+    std::vector<std::unique_ptr<grpc::experimental::ClientInterceptorFactoryInterface>>
+        interceptors;
+    interceptors.push_back(std::make_unique<BearerInterceptorFactory>(security.token));
+    return grpc::experimental::CreateCustomChannelWithInterceptors(
+        server, credentials, args, std::move(interceptors));
 }
 
 bool SnapshotAssembler::Add(const pb::SolveUpdate& u) {
@@ -118,8 +192,8 @@ bool SnapshotAssembler::Add(const pb::SolveUpdate& u) {
     return true;
 }
 
-RemoteClient::RemoteClient(const std::string& server)
-    : RemoteClient(MakeChannel(server)) {}
+RemoteClient::RemoteClient(const std::string& server, const ChannelSecurity& security)
+    : RemoteClient(MakeChannel(server, security)) {}
 
 RemoteClient::RemoteClient(std::shared_ptr<grpc::Channel> channel)
     : channel_(std::move(channel)), stub_(pb::RadiosityService::NewStub(channel_)) {}
@@ -325,16 +399,20 @@ std::string RemoteClient::Export(const std::string& id, pb::ExportFormat format,
     return data;
 }
 
-bool RemoteClient::Healthy(double timeout_seconds, std::string* status_text) {
+bool RemoteClient::Healthy(double timeout_seconds, std::string* status_text,
+                           const std::string& service) {
     auto health = grpc::health::v1::Health::NewStub(channel_);
     grpc::ClientContext context;
     context.set_deadline(std::chrono::system_clock::now() +
                          std::chrono::milliseconds(int64_t(timeout_seconds * 1000)));
     grpc::health::v1::HealthCheckResponse response;
-    grpc::Status status =
-        health->Check(&context, grpc::health::v1::HealthCheckRequest(), &response);
+    grpc::health::v1::HealthCheckRequest request;
+    request.set_service(service);
+    grpc::Status status = health->Check(&context, request, &response);
     if (!status.ok()) {
-        *status_text = "unreachable: " + status.error_message();
+        *status_text = status.error_code() == grpc::StatusCode::NOT_FOUND
+                           ? "unknown service: " + status.error_message()
+                           : "unreachable: " + status.error_message();
         return false;
     }
     *status_text =

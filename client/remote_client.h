@@ -32,9 +32,28 @@ class RemoteError : public std::runtime_error {
     grpc::StatusCode code_;
 };
 
+// How a client proves who it is and whom it talks to: with a CA file the channel speaks
+// TLS and trusts only servers whose certificate that CA signed; with a token every call
+// carries "authorization: Bearer TOKEN" (radiosity-server --auth-token-file).
+struct ChannelSecurity {
+    std::string tls_ca_file;  // PEM; empty: plaintext
+    std::string token;        // empty: none
+    // The name the server's certificate must carry, when it is not the address's host
+    // (GRPC_SSL_TARGET_NAME_OVERRIDE_ARG); empty: the host.
+    std::string tls_server_name;
+};
+
+// The security of the channel the flags ask for: reads the token file if one is named.
+ChannelSecurity SecurityFromFlags(const std::string& tls_ca, const std::string& token_file);
+
+// Reads --token-file / $RADIOSITY_TOKEN_FILE (trailing whitespace dropped); throws
+// rad::Error (kInvalidArgument) naming the file when it cannot.
+std::string ReadTokenFile(const std::string& path);
+
 // A channel to HOST:PORT that accepts messages up to 64 MiB (the API keeps its messages
 // under 4 MiB; the margin is for a server configured with larger parts).
-std::shared_ptr<grpc::Channel> MakeChannel(const std::string& server);
+std::shared_ptr<grpc::Channel> MakeChannel(const std::string& server,
+                                           const ChannelSecurity& security = {});
 
 // One snapshot of a solve as a watcher sees it, its parts put together.
 struct RemoteSnapshot {
@@ -73,7 +92,7 @@ class SnapshotAssembler {
 
 class RemoteClient {
   public:
-    explicit RemoteClient(const std::string& server);
+    explicit RemoteClient(const std::string& server, const ChannelSecurity& security = {});
     explicit RemoteClient(std::shared_ptr<grpc::Channel> channel);
 
     // Uploads an OBJ file and the MTL files its mtllib statements name (looked up beside
@@ -109,8 +128,10 @@ class RemoteClient {
     std::string Export(const std::string& id, pb::ExportFormat format, int width = 0,
                        int height = 0);
 
-    // grpc.health.v1 Check of the whole server: true when SERVING.
-    bool Healthy(double timeout_seconds, std::string* status_text);
+    // grpc.health.v1 Check of the whole server ("") or of one service: true when
+    // SERVING.
+    bool Healthy(double timeout_seconds, std::string* status_text,
+                 const std::string& service = "");
 
     pb::RadiosityService::Stub& stub() { return *stub_; }
     const std::shared_ptr<grpc::Channel>& channel() const { return channel_; }

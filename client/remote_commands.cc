@@ -20,6 +20,7 @@ namespace rad::cli {
 class RemoteCommands {
   public:
     std::string server;
+    std::string tls_ca, token_file;
     double timeout = 5;
     // upload / start
     std::string scene;
@@ -402,6 +403,7 @@ RemoteCommandsPtr AddRemoteCommands(CLI::App& app) {
         cmd->add_option("--server", c->server, "radiosity-server address, HOST:PORT")
             ->envname("RADIOSITY_SERVER")
             ->required();
+        AddSecurityOptions(cmd, &c->tls_ca, &c->token_file);
         spec.add(cmd, c.get());
         c->commands.emplace_back(cmd, spec.run);
     }
@@ -411,7 +413,7 @@ RemoteCommandsPtr AddRemoteCommands(CLI::App& app) {
 bool RunRemoteCommand(RemoteCommands& c, int* exit_status) {
     for (const auto& [cmd, run] : c.commands) {
         if (!cmd->parsed()) continue;
-        RemoteClient client(c.server);
+        RemoteClient client(c.server, SecurityFromFlags(c.tls_ca, c.token_file));
         *exit_status = run(c, *cmd, client);
         return true;
     }

@@ -24,7 +24,7 @@ int RemoteSolve(const SolveArgs& a, const RemoteSolveArgs& r) {
             "--flat with --adaptive is not available with --server: the service "
             "exports the smooth picture; drop --flat, or solve locally");
     }
-    RemoteClient client(r.server);
+    RemoteClient client(r.server, SecurityFromFlags(r.tls_ca, r.token_file));
     // A policy that follows the solve's own estimate starts with a pilot on the server,
     // as offline (ProgressiveSolve): the same request, the same bytes.
     pb::StartSolveRequest start = ToStartRequest(options, "", a.threads, r.predict);

@@ -155,9 +155,19 @@ void AddSolveFlags(CLI::App* solve, SolveArgs* s, bool with_outputs) {
     }
 }
 
+void AddSecurityOptions(CLI::App* cmd, std::string* tls_ca, std::string* token_file) {
+    cmd->add_option("--tls-ca", *tls_ca,
+                    "speak TLS to the server, trusting the CA certificate in this PEM file");
+    cmd->add_option("--token-file", *token_file,
+                    "send the bearer token in this file with every call "
+                    "(radiosity-server --auth-token-file)")
+        ->envname("RADIOSITY_TOKEN_FILE");
+}
+
 void AddRemoteSolveOptions(CLI::App* solve, RemoteSolveArgs* r) {
     solve->add_option("--server", r->server,
                       "solve on this radiosity-server (HOST:PORT) instead of locally");
+    AddSecurityOptions(solve, &r->tls_ca, &r->token_file);
     AddCountOption(solve, "--batch-paths", &r->batch_paths,
                    "paths per batch (default: automatic, about 0.2 s)", 0,
                    kMaxBatchPaths);

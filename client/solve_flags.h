@@ -58,6 +58,8 @@ struct RemoteSolveArgs {
     double time_budget = 0;    // seconds of running time; 0 = none
     double target_error = 0;   // target relative standard error; 0 = none
     bool predict = false;      // StartSolveRequest.predict
+    std::string tls_ca;        // --tls-ca: PEM of the CA to trust; empty: plaintext
+    std::string token_file;    // --token-file / $RADIOSITY_TOKEN_FILE; empty: no token
 };
 
 // The largest path budget the command line takes (about a day on a large machine).
@@ -79,6 +81,9 @@ CLI::Option* AddCountOption(CLI::App* app, const std::string& name, uint64_t* va
 // Adds the solve flags (all of `radiosity solve`'s but SCENE; --csv and --png only when
 // `with_outputs`) to a subcommand, so that the local and remote solves take the same.
 void AddSolveFlags(CLI::App* app, SolveArgs* args, bool with_outputs);
+// Adds --tls-ca and --token-file (also $RADIOSITY_TOKEN_FILE) to a command that talks to
+// a server.
+void AddSecurityOptions(CLI::App* cmd, std::string* tls_ca, std::string* token_file);
 // Adds --server and the remote-only solve options to the `solve` subcommand.
 void AddRemoteSolveOptions(CLI::App* solve, RemoteSolveArgs* remote);
 // Checks the remote-only option (--predict) was not given without --server; throws

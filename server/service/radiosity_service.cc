@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include <cmath>
+#include <string_view>
 #include <thread>
 
 #include "engine/error.h"
@@ -31,6 +32,25 @@ grpc::ServerWriteReactor<Message>* FailStream(const char* rpc) {
     return new FailedStream<Message>(ToGrpcStatus(std::current_exception(), rpc));
 }
 
+grpc::Status Unauthenticated(const char* rpc, const grpc::CallbackServerContext* context) {
+    spdlog::warn("rpc={} refused: no valid bearer token peer={}", rpc, context->peer());
+    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED,
+                        "this server needs a bearer token: send the metadata "
+                        "'authorization: Bearer TOKEN' with the token of its "
+                        "--auth-token-file");
+}
+
+// Compares in time that depends only on the expected token's length, so that the time a
+// refusal takes says nothing about how much of a guess was right.
+bool SameToken(std::string_view given, std::string_view expected) {
+    unsigned diff = given.size() != expected.size();
+    for (size_t i = 0; i < expected.size(); ++i) {
+        const char g = i < given.size() ? given[i] : 0;
+        diff |= unsigned(static_cast<unsigned char>(g ^ expected[i]));
+    }
+    return diff == 0;
+}
+
 // Runs `fn`, which reads a request's patches, regions or per-patch values on the scene an
 // adaptive solve runs on (`grouped`, null for other solves); a refusal then says which
 // scene that is, as a client may have counted the loaded scene's patches.
@@ -55,8 +75,9 @@ int DefaultThreads(int threads) {
 
 }  // namespace
 
-RadiosityServiceImpl::RadiosityServiceImpl(const Limits& limits)
+RadiosityServiceImpl::RadiosityServiceImpl(const Limits& limits, std::string auth_token)
     : limits_(limits),
+      auth_token_(std::move(auth_token)),
       scenes_(limits),
       shares_(DefaultThreads(limits.threads)),
       context_(limits_, scenes_, jobs_, shutting_down_) {}
@@ -92,8 +113,25 @@ void RadiosityServiceImpl::Join() {
     for (const auto& s : all) s->Join();
 }
 
-std::shared_ptr<Solve> RadiosityServiceImpl::FindSolve(const std::string& id) const {
+bool RadiosityServiceImpl::Authorized(const grpc::CallbackServerContext* context) const {
+    if (auth_token_.empty()) return true;
+    constexpr std::string_view kBearer = "Bearer ";
+    bool ok = false;
+    const auto range = context->client_metadata().equal_range("authorization");
+    for (auto it = range.first; it != range.second; ++it) {
+        const std::string_view value(it->second.data(), it->second.size());
+        if (value.substr(0, kBearer.size()) == kBearer &&
+            SameToken(value.substr(kBearer.size()), auth_token_)) {
+            ok = true;
+        }
+    }
+    return ok;
+}
+
+std::shared_ptr<Solve> RadiosityServiceImpl::FindSolve(const std::string& id) {
+    std::vector<std::shared_ptr<Solve>> dropped;  // freed after the lock is released
     std::lock_guard lock(mu_);
+    dropped = PruneFinishedLocked();
     auto it = solves_.find(ResourceNumber("solve-", id));
     if (it == solves_.end()) {
         throw rad::Error(ErrorCode::kNotFound, "no solve '" + id + "' on this server");
@@ -101,7 +139,8 @@ std::shared_ptr<Solve> RadiosityServiceImpl::FindSolve(const std::string& id) co
     return it->second;
 }
 
-void RadiosityServiceImpl::PruneFinishedLocked() {
+std::vector<std::shared_ptr<Solve>> RadiosityServiceImpl::PruneFinishedLocked() {
+    std::vector<std::shared_ptr<Solve>> dropped;
     size_t finished = 0;
     for (const auto& [n, s] : solves_) finished += s->IsFinal();
     for (auto it = solves_.begin();
@@ -109,16 +148,21 @@ void RadiosityServiceImpl::PruneFinishedLocked() {
         if (it->second->IsFinal()) {
             spdlog::info("solve forgotten id={} (--max-finished-solves)",
                          it->second->id());
+            dropped.push_back(std::move(it->second));
             it = solves_.erase(it);
             --finished;
         } else {
             ++it;
         }
     }
+    return dropped;
 }
 
 grpc::ServerReadReactor<pb::UploadSceneRequest>* RadiosityServiceImpl::UploadScene(
     grpc::CallbackServerContext* context, pb::SceneInfo* response) {
+    if (!Authorized(context)) {
+        return new FailedUpload(Unauthenticated("UploadScene", context));
+    }
     return new UploadStream(&context_, context, response);
 }
 
@@ -126,6 +170,10 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::LoadBuiltinScene(
     grpc::CallbackServerContext* context, const pb::LoadBuiltinSceneRequest* request,
     pb::SceneInfo* response) {
     grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    if (!Authorized(context)) {
+        reactor->Finish(Unauthenticated("LoadBuiltinScene", context));
+        return reactor;
+    }
     jobs_.Run([this, reactor, request, response] {
         FinishWith(reactor, "LoadBuiltinScene", [&] {
             CheckServing();
@@ -139,6 +187,10 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::ListScenes(
     grpc::CallbackServerContext* context, const pb::ListScenesRequest*,
     pb::ListScenesResponse* response) {
     grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    if (!Authorized(context)) {
+        reactor->Finish(Unauthenticated("ListScenes", context));
+        return reactor;
+    }
     FinishWith(reactor, "ListScenes", [&] {
         for (const auto& s : scenes_.List()) ToProto(*s, response->add_scenes());
     });
@@ -149,6 +201,10 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::GetScene(
     grpc::CallbackServerContext* context, const pb::GetSceneRequest* request,
     pb::SceneInfo* response) {
     grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    if (!Authorized(context)) {
+        reactor->Finish(Unauthenticated("GetScene", context));
+        return reactor;
+    }
     FinishWith(reactor, "GetScene",
                [&] { ToProto(*scenes_.Get(request->scene_id()), response); });
     return reactor;
@@ -158,6 +214,10 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::DeleteScene(
     grpc::CallbackServerContext* context, const pb::DeleteSceneRequest* request,
     pb::DeleteSceneResponse*) {
     grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    if (!Authorized(context)) {
+        reactor->Finish(Unauthenticated("DeleteScene", context));
+        return reactor;
+    }
     FinishWith(reactor, "DeleteScene", [&] { scenes_.Delete(request->scene_id()); });
     return reactor;
 }
@@ -166,8 +226,13 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::StartSolve(
     grpc::CallbackServerContext* context, const pb::StartSolveRequest* request,
     pb::SolveStatus* response) {
     grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    if (!Authorized(context)) {
+        reactor->Finish(Unauthenticated("StartSolve", context));
+        return reactor;
+    }
     std::shared_ptr<const LoadedScene> scene;
     SolveSettings settings;
+    std::vector<std::shared_ptr<Solve>> dropped;  // freed after the lock is released
     try {
         CheckServing();
         scene = scenes_.Get(request->scene_id());
@@ -176,7 +241,7 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::StartSolve(
         settings.predict = request->predict();
         settings.max_predict_patches = limits_.max_predict_patches;
         std::lock_guard lock(mu_);
-        PruneFinishedLocked();
+        dropped = PruneFinishedLocked();
         size_t active = starting_;
         for (const auto& [n, s] : solves_) active += !s->IsFinal();
         if (active >= limits_.max_active_solves) {
@@ -241,6 +306,10 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::GetSolve(
     grpc::CallbackServerContext* context, const pb::GetSolveRequest* request,
     pb::SolveStatus* response) {
     grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    if (!Authorized(context)) {
+        reactor->Finish(Unauthenticated("GetSolve", context));
+        return reactor;
+    }
     FinishWith(reactor, "GetSolve", [&] {
         ToProto(*FindSolve(request->solve_id()), /*with_events=*/true, response);
     });
@@ -251,10 +320,17 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::ListSolves(
     grpc::CallbackServerContext* context, const pb::ListSolvesRequest*,
     pb::ListSolvesResponse* response) {
     grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    if (!Authorized(context)) {
+        reactor->Finish(Unauthenticated("ListSolves", context));
+        return reactor;
+    }
     FinishWith(reactor, "ListSolves", [&] {
-        std::vector<std::shared_ptr<Solve>> all;
+        std::vector<std::shared_ptr<Solve>> all, dropped;
         {
             std::lock_guard lock(mu_);
+            // Finished solves past --max-finished-solves go as soon as anyone could see
+            // them, not only when the next solve starts.
+            dropped = PruneFinishedLocked();
             for (const auto& [n, s] : solves_) all.push_back(s);
         }
         for (const auto& s : all)
@@ -267,6 +343,10 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::UpdateSolve(
     grpc::CallbackServerContext* context, const pb::UpdateSolveRequest* request,
     pb::SolveStatus* response) {
     grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    if (!Authorized(context)) {
+        reactor->Finish(Unauthenticated("UpdateSolve", context));
+        return reactor;
+    }
     std::shared_ptr<Solve> solve;
     try {
         solve = FindSolve(request->solve_id());
@@ -337,6 +417,10 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::CancelSolve(
     grpc::CallbackServerContext* context, const pb::CancelSolveRequest* request,
     pb::SolveStatus* response) {
     grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    if (!Authorized(context)) {
+        reactor->Finish(Unauthenticated("CancelSolve", context));
+        return reactor;
+    }
     FinishWith(reactor, "CancelSolve", [&] {
         std::shared_ptr<Solve> solve = FindSolve(request->solve_id());
         solve->Cancel("cancelled by a client");
@@ -351,6 +435,10 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::DeleteSolve(
     grpc::CallbackServerContext* context, const pb::DeleteSolveRequest* request,
     pb::DeleteSolveResponse*) {
     grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+    if (!Authorized(context)) {
+        reactor->Finish(Unauthenticated("DeleteSolve", context));
+        return reactor;
+    }
     FinishWith(reactor, "DeleteSolve", [&] {
         std::shared_ptr<Solve> solve = FindSolve(request->solve_id());
         if (!solve->IsFinal()) {
@@ -365,7 +453,10 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::DeleteSolve(
 }
 
 grpc::ServerWriteReactor<pb::SolveUpdate>* RadiosityServiceImpl::WatchSolve(
-    grpc::CallbackServerContext*, const pb::WatchSolveRequest* request) {
+    grpc::CallbackServerContext* context, const pb::WatchSolveRequest* request) {
+    if (!Authorized(context)) {
+        return new FailedStream<pb::SolveUpdate>(Unauthenticated("WatchSolve", context));
+    }
     try {
         std::shared_ptr<Solve> solve = FindSolve(request->solve_id());
         const double interval = request->min_interval_seconds();
@@ -383,7 +474,10 @@ grpc::ServerWriteReactor<pb::SolveUpdate>* RadiosityServiceImpl::WatchSolve(
 }
 
 grpc::ServerWriteReactor<pb::SolveUpdate>* RadiosityServiceImpl::GetResult(
-    grpc::CallbackServerContext*, const pb::GetResultRequest* request) {
+    grpc::CallbackServerContext* context, const pb::GetResultRequest* request) {
+    if (!Authorized(context)) {
+        return new FailedStream<pb::SolveUpdate>(Unauthenticated("GetResult", context));
+    }
     try {
         std::shared_ptr<Solve> solve = FindSolve(request->solve_id());
         Selection selection =
@@ -397,7 +491,10 @@ grpc::ServerWriteReactor<pb::SolveUpdate>* RadiosityServiceImpl::GetResult(
 }
 
 grpc::ServerWriteReactor<pb::ExportChunk>* RadiosityServiceImpl::ExportResult(
-    grpc::CallbackServerContext*, const pb::ExportResultRequest* request) {
+    grpc::CallbackServerContext* context, const pb::ExportResultRequest* request) {
+    if (!Authorized(context)) {
+        return new FailedStream<pb::ExportChunk>(Unauthenticated("ExportResult", context));
+    }
     try {
         return new ExportStream(&context_, FindSolve(request->solve_id()), *request);
     } catch (...) {

@@ -26,7 +26,9 @@ namespace pb = ::radiosity::v1;
 
 class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService {
   public:
-    explicit RadiosityServiceImpl(const Limits& limits);
+    // `auth_token`: when not empty, every call must carry the metadata
+    // "authorization: Bearer <auth_token>", or it fails UNAUTHENTICATED.
+    explicit RadiosityServiceImpl(const Limits& limits, std::string auth_token = {});
     ~RadiosityServiceImpl() override;
 
     // Refuses new work and cancels every active solve, so that their watch streams end;
@@ -77,12 +79,21 @@ class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService 
         grpc::CallbackServerContext* context,
         const pb::ExportResultRequest* request) override;
 
+    // For tests: the server's worker threads as the solves share them.
+    const ThreadShares& thread_shares() const { return shares_; }
+
   private:
     void CheckServing() const { context_.CheckServing(); }
-    std::shared_ptr<Solve> FindSolve(const std::string& id) const;
-    void PruneFinishedLocked();
+    // Whether the call carries the bearer token (always, with no token set).
+    bool Authorized(const grpc::CallbackServerContext* context) const;
+    // Throws NOT_FOUND; prunes finished solves first (PruneFinishedLocked).
+    std::shared_ptr<Solve> FindSolve(const std::string& id);
+    // Forgets the oldest finished solves past --max-finished-solves; returns them, to be
+    // freed once mu_ is released (mu_ held).
+    std::vector<std::shared_ptr<Solve>> PruneFinishedLocked();
 
     const Limits limits_;
+    const std::string auth_token_;
     SceneStore scenes_;
     ThreadShares shares_;
     std::atomic<bool> shutting_down_{false};

@@ -40,6 +40,13 @@ class FailedStream : public grpc::ServerWriteReactor<Message> {
     void OnDone() override { delete this; }
 };
 
+// An upload refused before its first read (no credentials).
+class FailedUpload : public grpc::ServerReadReactor<pb::UploadSceneRequest> {
+  public:
+    explicit FailedUpload(const grpc::Status& status) { this->Finish(status); }
+    void OnDone() override { delete this; }
+};
+
 class SnapshotStream : public grpc::ServerWriteReactor<pb::SolveUpdate> {
   public:
     // `once`: send one snapshot with per-patch values (or the final one), then finish.

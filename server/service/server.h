@@ -1,7 +1,9 @@
 // File: server.h
 // A running radiosity server: the gRPC server with the RadiosityService, gRPC's standard
 // health service and server reflection, listening on one TCP address. radiosity-server's
-// main and the service tests both use it.
+// main and the service tests both use it. Access control lives here too: TLS on the
+// listening port, the bearer token the service checks, and the transport's policy for
+// connections (streams per connection, keepalive pings, idle connections).
 #pragma once
 
 #include <grpcpp/grpcpp.h>
@@ -21,7 +23,28 @@ struct ServerOptions {
     // per-patch alpha array for a million patches is 4 MB (uploads and results are
     // chunked and need no more than the default).
     int max_receive_message_bytes = 64 << 20;
+    // Calls must carry "authorization: Bearer TOKEN" when set (health checks need not).
+    std::string auth_token;
+    // PEM files; both set: the port speaks TLS only.
+    std::string tls_cert_file, tls_key_file;
+    // Concurrent calls one connection may have open (HTTP/2 SETTINGS_MAX_CONCURRENT_
+    // STREAMS); more wait in the client until one ends.
+    int max_streams_per_connection = 100;
+    // A connection with no call open for this long is closed (GOAWAY); 0 = never.
+    int max_connection_idle_ms = 30 * 60 * 1000;
+    // Keepalive: the server pings a connection after this long without traffic and drops
+    // it if no answer comes within keepalive_timeout_ms (a dead peer's watch streams end).
+    int keepalive_time_ms = 60 * 1000;
+    int keepalive_timeout_ms = 20 * 1000;
+    // Client pings are accepted, with or without calls open and with or without data,
+    // down to this interval; a client pinging faster is told too_many_pings after 2
+    // strikes. 500 ms lets a client that pings every second keep a quiet watch open.
+    int min_client_ping_interval_ms = 500;
 };
+
+// Reads a whole file (token, PEM); throws rad::Error (kInvalidArgument) naming the flag
+// and the file when it cannot. A token file's trailing whitespace is dropped.
+std::string ReadSecretFile(const std::string& path, const char* flag, bool trim);
 
 class RadiosityServer {
   public:
@@ -42,6 +65,8 @@ class RadiosityServer {
     void Shutdown(double grace_seconds = 5);
     // Blocks until Shutdown has run (from another thread).
     void Wait();
+
+    RadiosityServiceImpl& service() { return *service_; }
 
   private:
     ServerOptions options_;

@@ -2,7 +2,9 @@
 // clients (the radiosity.v1 gRPC API in proto/radiosity/v1/radiosity.proto).
 //
 //   radiosity-server --listen HOST:PORT [--threads T] [limits] [--log-level L]
+//                    [--auth-token-file FILE] [--tls-cert PEM --tls-key PEM]
 //
+// It listens on loopback (127.0.0.1) unless --listen names another address.
 // With port 0 the system picks a free port. Once the server accepts calls it prints one
 // line on stdout, "listening on HOST:PORT", and flushes it, so that scripts can read the
 // port. Logs go to stderr. SIGINT or SIGTERM stop it gracefully: running solves are
@@ -25,6 +27,7 @@ int main(int argc, char** argv) {
     rad::service::ServerOptions options;
     rad::service::Limits& limits = options.limits;
     std::string log_level = "info";
+    std::string token_file;
     double grace = 5;
 
     CLI::App app{"radiosity-server: progressive radiosity solves over gRPC"};
@@ -62,6 +65,17 @@ int main(int argc, char** argv) {
                    "most patches of a scene whose solves may ask for predicted variances")
         ->capture_default_str()
         ->check(CLI::Range(size_t(0), size_t(1) << 32));
+    app.add_option("--auth-token-file", token_file,
+                   "require every call but health checks to carry 'authorization: Bearer "
+                   "TOKEN', TOKEN being this file's text (trailing whitespace dropped)");
+    app.add_option("--tls-cert", options.tls_cert_file,
+                   "serve TLS with this PEM certificate (chain); needs --tls-key");
+    app.add_option("--tls-key", options.tls_key_file,
+                   "the PEM private key of --tls-cert");
+    app.add_option("--max-streams-per-connection", options.max_streams_per_connection,
+                   "calls one connection may have open at once (more wait in the client)")
+        ->capture_default_str()
+        ->check(CLI::Range(1, 1 << 20));
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
         ->capture_default_str()
         ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));
@@ -96,12 +110,17 @@ int main(int argc, char** argv) {
     pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
 
     try {
+        if (!token_file.empty()) {
+            options.auth_token =
+                rad::service::ReadSecretFile(token_file, "--auth-token-file", true);
+        }
         rad::service::RadiosityServer server(options);
         spdlog::info(
             "server started address={} threads={} max_scene_bytes={} max_patches={} "
-            "max_scenes={} max_solves={}",
+            "max_scenes={} max_solves={} tls={} auth_token={}",
             server.address(), threads, limits.max_scene_bytes, limits.max_patches,
-            limits.max_scenes, limits.max_active_solves);
+            limits.max_scenes, limits.max_active_solves, !options.tls_cert_file.empty(),
+            !options.auth_token.empty());
         std::printf("listening on %s\n", server.address().c_str());
         std::fflush(stdout);
         int signal = 0;

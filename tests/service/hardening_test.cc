@@ -1,0 +1,263 @@
+// File: tests/service/hardening_test.cc
+// A server one can leave running (issue 12): bearer tokens and TLS, the health service
+// for the API's own name, finished solves kept to --max-finished-solves, the keepalive
+// policy that lets a quiet watch stream live, deadlines, and the server's worker threads
+// bounded by --threads however many solves run.
+
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <chrono>
+#include <future>
+#include <thread>
+
+#include "grpc/health/v1/health.grpc.pb.h"
+#include "service_test_util.h"
+
+namespace rad::service::testing {
+namespace {
+
+using grpc::StatusCode;
+using rad::cli::ChannelSecurity;
+namespace health = grpc::health::v1;
+
+const std::string kTlsDir = std::string(RADIOSITY_SERVICE_TEST_DATA) + "/tls";
+
+bool Contains(const std::string& text, const std::string& part) {
+    return text.find(part) != std::string::npos;
+}
+
+std::unique_ptr<RadiosityServer> StartServer(ServerOptions options) {
+    options.listen = "127.0.0.1:0";
+    if (options.limits.threads == 0) options.limits = TestLimits();
+    return std::make_unique<RadiosityServer>(options);
+}
+
+// The grpc.health.v1 answer for `service`, or the call's failure code.
+StatusCode HealthOf(const std::shared_ptr<grpc::Channel>& channel,
+                    const std::string& service, health::HealthCheckResponse* response) {
+    auto stub = health::Health::NewStub(channel);
+    grpc::ClientContext context;
+    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(5));
+    health::HealthCheckRequest request;
+    request.set_service(service);
+    return stub->Check(&context, request, response).error_code();
+}
+
+TEST(Health, AnswersForTheServerAndForTheApisServiceName) {
+    TestServer server;
+    RemoteClient client = server.Tcp();
+    health::HealthCheckResponse r;
+    EXPECT_EQ(HealthOf(client.channel(), "", &r), StatusCode::OK);
+    EXPECT_EQ(r.status(), health::HealthCheckResponse::SERVING);
+    EXPECT_EQ(HealthOf(client.channel(), "radiosity.v1.RadiosityService", &r),
+              StatusCode::OK);
+    EXPECT_EQ(r.status(), health::HealthCheckResponse::SERVING);
+    EXPECT_EQ(HealthOf(client.channel(), "no.such.Service", &r), StatusCode::NOT_FOUND);
+}
+
+TEST(Auth, CallsNeedTheBearerTokenAndHealthChecksDoNot) {
+    ServerOptions options;
+    options.auth_token = "correct horse battery staple";
+    auto server = StartServer(options);
+    const std::string address = server->address();
+    std::string m;
+
+    RemoteClient none(address);
+    EXPECT_EQ(CodeOf([&] { none.ListScenes(); }, &m), StatusCode::UNAUTHENTICATED);
+    EXPECT_TRUE(Contains(m, "authorization: Bearer") && Contains(m, "--auth-token-file"))
+        << m;
+    EXPECT_EQ(CodeOf([&] { none.LoadBuiltin("builtin:cornell", 0); }),
+              StatusCode::UNAUTHENTICATED);
+    EXPECT_EQ(CodeOf([&] { UploadRoom(none, 0); }), StatusCode::UNAUTHENTICATED);
+    pb::WatchSolveRequest w;
+    w.set_solve_id("solve-1");
+    EXPECT_EQ(CodeOf([&] { none.Watch(w, [](auto&) { return true; }); }),
+              StatusCode::UNAUTHENTICATED);
+    EXPECT_EQ(CodeOf([&] { none.Export("solve-1", pb::EXPORT_FORMAT_CSV); }),
+              StatusCode::UNAUTHENTICATED);
+    // Health checks stay open, for load balancers and orchestrators.
+    std::string text;
+    EXPECT_TRUE(none.Healthy(5, &text)) << text;
+
+    ChannelSecurity wrong;
+    wrong.token = "correct horse battery stapler";
+    RemoteClient bad(address, wrong);
+    EXPECT_EQ(CodeOf([&] { bad.ListScenes(); }), StatusCode::UNAUTHENTICATED);
+    wrong.token = "correct horse battery stapl";
+    RemoteClient shorter(address, wrong);
+    EXPECT_EQ(CodeOf([&] { shorter.ListScenes(); }), StatusCode::UNAUTHENTICATED);
+
+    ChannelSecurity right;
+    right.token = options.auth_token;
+    RemoteClient good(address, right);
+    pb::SceneInfo scene = good.LoadBuiltin("builtin:cornell", 0);
+    pb::SolveStatus st = good.StartSolve(SolveRequest(scene.scene_id(), 1, 1000));
+    EXPECT_EQ(WatchToEnd(good, st.solve_id(), {}, false).head.state(),
+              pb::SOLVE_STATE_DONE);
+    EXPECT_EQ(UploadRoom(good, 0).name(), "room.obj");
+    EXPECT_EQ(good.ListScenes().size(), 2u);
+}
+
+TEST(Tls, TheRightCaConnectsAndTheWrongCaOrPlaintextDoNot) {
+    ServerOptions options;
+    options.tls_cert_file = kTlsDir + "/server.crt";
+    options.tls_key_file = kTlsDir + "/server.key";
+    auto server = StartServer(options);
+    const std::string address = "localhost:" + std::to_string(server->port());
+
+    ChannelSecurity tls;
+    tls.tls_ca_file = kTlsDir + "/server.crt";
+    RemoteClient good(address, tls);
+    std::string text;
+    EXPECT_TRUE(good.Healthy(5, &text)) << text;
+    EXPECT_EQ(good.LoadBuiltin("builtin:cornell", 0).patch_count(), 19u);
+
+    ChannelSecurity other;
+    other.tls_ca_file = kTlsDir + "/other_ca.crt";
+    RemoteClient untrusting(address, other);
+    EXPECT_EQ(CodeOf([&] { untrusting.ListScenes(); }), StatusCode::UNAVAILABLE);
+
+    RemoteClient plaintext(address);
+    EXPECT_EQ(CodeOf([&] { plaintext.ListScenes(); }), StatusCode::UNAVAILABLE);
+    EXPECT_FALSE(plaintext.Healthy(2, &text));
+}
+
+TEST(Tls, ACertificateWithoutItsKeyIsRefused) {
+    ServerOptions options;
+    options.listen = "127.0.0.1:0";
+    options.tls_cert_file = kTlsDir + "/server.crt";
+    try {
+        RadiosityServer server(options);
+        FAIL() << "started without --tls-key";
+    } catch (const rad::Error& e) {
+        EXPECT_TRUE(Contains(e.what(), "--tls-cert and --tls-key")) << e.what();
+    }
+    options.tls_key_file = kTlsDir + "/missing.key";
+    try {
+        RadiosityServer server(options);
+        FAIL() << "started with a key file that does not exist";
+    } catch (const rad::Error& e) {
+        EXPECT_TRUE(Contains(e.what(), "--tls-key") && Contains(e.what(), "missing.key"))
+            << e.what();
+    }
+}
+
+// Defect 1: --max-finished-solves N kept N + 1 until the next solve started.
+TEST(Retention, MaxFinishedSolvesKeepsExactlyThatMany) {
+    for (size_t keep : {size_t(0), size_t(2)}) {
+        Limits limits = TestLimits();
+        limits.max_finished_solves = keep;
+        TestServer server(limits);
+        RemoteClient client = server.Tcp();
+        pb::SceneInfo scene = client.LoadBuiltin("builtin:cornell", 0);
+        std::string last;
+        for (int i = 0; i < 4; ++i) {
+            // Paused until its watcher is there: with 0 kept, a solve that ended first
+            // would be gone before it could be watched.
+            pb::StartSolveRequest r = SolveRequest(scene.scene_id(), uint64_t(i + 1), 1000);
+            r.set_start_paused(true);
+            last = client.StartSolve(r).solve_id();
+            std::promise<void> watching;
+            pb::SolveState state = pb::SOLVE_STATE_UNSPECIFIED;
+            std::thread watcher([&] {
+                bool first = true;
+                state = WatchToEnd(
+                            client, last,
+                            [&](const RemoteSnapshot&) {
+                                if (first) watching.set_value();
+                                first = false;
+                            },
+                            false)
+                            .head.state();
+            });
+            watching.get_future().wait();
+            pb::UpdateSolveRequest go;
+            go.set_solve_id(last);
+            go.set_action(pb::UpdateSolveRequest::ACTION_RESUME);
+            client.UpdateSolve(go);
+            watcher.join();
+            EXPECT_EQ(state, pb::SOLVE_STATE_DONE);
+        }
+        std::vector<pb::SolveStatus> kept = client.ListSolves();
+        ASSERT_EQ(kept.size(), keep) << "--max-finished-solves " << keep;
+        if (keep > 0) EXPECT_EQ(kept.back().solve_id(), last);
+    }
+}
+
+// Defect 6: a client that pings every second on a quiet WatchSolve got GOAWAY
+// too_many_pings (UNAVAILABLE) within seconds; the watch must live until the solve ends.
+TEST(Keepalive, AWatchThatPingsEverySecondSurvivesAQuietSolve) {
+    TestServer server;
+    RemoteClient control = server.Tcp();
+    pb::SceneInfo scene = control.LoadBuiltin("builtin:cornell", 0);
+    pb::StartSolveRequest r = SolveRequest(scene.scene_id(), 1, 0);
+    r.set_start_paused(true);  // publishes once, then nothing until it is cancelled
+    pb::SolveStatus st = control.StartSolve(r);
+
+    grpc::ChannelArguments args;
+    args.SetInt(GRPC_ARG_KEEPALIVE_TIME_MS, 1000);
+    args.SetInt(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, 5000);
+    args.SetInt(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1);
+    args.SetInt(GRPC_ARG_HTTP2_MAX_PINGS_WITHOUT_DATA, 0);
+    RemoteClient pinging(grpc::CreateCustomChannel(
+        server.address(), grpc::InsecureChannelCredentials(), args));
+    std::atomic<int> snapshots{0};
+    grpc::StatusCode code = grpc::StatusCode::UNKNOWN;
+    pb::SolveState final_state = pb::SOLVE_STATE_UNSPECIFIED;
+    std::thread watcher([&] {
+        code = CodeOf([&] {
+            final_state = WatchToEnd(
+                              pinging, st.solve_id(),
+                              [&](const RemoteSnapshot&) { ++snapshots; }, false)
+                              .head.state();
+        });
+    });
+    // Eight pings without data: past gRPC's default of two strikes.
+    std::this_thread::sleep_for(std::chrono::seconds(8));
+    control.CancelSolve(st.solve_id());
+    watcher.join();
+    EXPECT_EQ(code, grpc::StatusCode::OK);
+    EXPECT_EQ(final_state, pb::SOLVE_STATE_CANCELLED);
+    EXPECT_GE(snapshots.load(), 2);
+}
+
+// Every RPC honours its deadline: a watch of a quiet solve and an upload that never ends
+// stop with DEADLINE_EXCEEDED.
+TEST(Deadlines, AQuietWatchAndAnUnfinishedUploadEndAtTheirDeadline) {
+    TestServer server;
+    RemoteClient client = server.Tcp();
+    pb::SceneInfo scene = client.LoadBuiltin("builtin:cornell", 0);
+    pb::StartSolveRequest r = SolveRequest(scene.scene_id(), 1, 0);
+    r.set_start_paused(true);
+    pb::SolveStatus st = client.StartSolve(r);
+    {
+        grpc::ClientContext context;
+        context.set_deadline(std::chrono::system_clock::now() +
+                             std::chrono::milliseconds(300));
+        pb::WatchSolveRequest w;
+        w.set_solve_id(st.solve_id());
+        auto reader = client.stub().WatchSolve(&context, w);
+        pb::SolveUpdate u;
+        while (reader->Read(&u)) {
+        }
+        EXPECT_EQ(reader->Finish().error_code(), StatusCode::DEADLINE_EXCEEDED);
+    }
+    {
+        grpc::ClientContext context;
+        context.set_deadline(std::chrono::system_clock::now() +
+                             std::chrono::milliseconds(300));
+        pb::SceneInfo info;
+        auto writer = client.stub().UploadScene(&context, &info);
+        pb::UploadSceneRequest h;
+        h.mutable_header()->set_obj_file("a.obj");
+        writer->Write(h);
+        EXPECT_EQ(writer->Finish().error_code(), StatusCode::DEADLINE_EXCEEDED);
+    }
+    client.CancelSolve(st.solve_id());
+    EXPECT_EQ(client.ListScenes().size(), 1u);
+}
+
+}  // namespace
+}  // namespace rad::service::testing
