@@ -2,6 +2,7 @@
 
 #include <tiny_obj_loader.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
@@ -240,7 +241,10 @@ Scene LoadObjFromText(const std::string& name, const std::string& obj_text,
     if (face != index.face_lines.size()) {
         throw Error(ErrorCode::kInternal, name + ": parser face count mismatch");
     }
-    return std::move(builder).Build(options);
+    // A file's faces are measured more finely than the built-in scenes' (BuildOptions).
+    BuildOptions checked = options;
+    checked.warp_tolerance = std::min(options.warp_tolerance, 1e-3);
+    return std::move(builder).Build(checked);
 }
 
 Scene LoadObjFile(const std::string& path, const BuildOptions& options) {

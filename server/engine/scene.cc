@@ -205,6 +205,9 @@ struct SceneBuilder::FacePlan {
     std::vector<char> keep;  // per face: not dropped for (near-)zero area
     size_t patch_count = 0;  // patches the kept faces become
     size_t dropped = 0, warped = 0;
+    double tolerance = 0;     // BuildOptions::warp_tolerance
+    double worst_warp = 0;    // the most warped face's distance off its plane
+    std::string worst_where;  // and where it is
 };
 
 // Appends patches to the scene being built: each patch's outline, its triangle fan with
@@ -301,6 +304,7 @@ void SceneBuilder::CheckBuildable(const BuildOptions& options) const {
 SceneBuilder::FacePlan SceneBuilder::PlanFaces(const BuildOptions& options,
                                                double min_area) const {
     FacePlan plan;
+    plan.tolerance = options.warp_tolerance;
     plan.keep.assign(faces_.size(), 0);
     bool has_emitter = false;
     for (size_t f = 0; f < faces_.size(); ++f) {
@@ -312,7 +316,14 @@ SceneBuilder::FacePlan SceneBuilder::PlanFaces(const BuildOptions& options,
             continue;
         }
         plan.keep[f] = 1;
-        if (OffPlane(p, n, area) > 1e-2 * MaxEdge(p)) ++plan.warped;
+        const double off = OffPlane(p, n, area);
+        if (off > options.warp_tolerance * MaxEdge(p)) {
+            ++plan.warped;
+            if (off > plan.worst_warp) {
+                plan.worst_warp = off;
+                plan.worst_where = faces_[f].where;
+            }
+        }
         plan.patch_count += PatchCount(p, options.max_edge);
         if (plan.patch_count > options.max_patches) {
             throw Error(ErrorCode::kResourceExhausted,
@@ -336,8 +347,11 @@ void SceneBuilder::AddWarnings(const FacePlan& plan, Scene* s) {
     }
     if (plan.warped > 0) {
         s->warnings_.push_back(std::to_string(plan.warped) +
-                               " face(s) are not planar within 1% of their size; each is "
-                               "used as its triangle fan");
+                               " face(s) are not planar within " +
+                               Format(100 * plan.tolerance) +
+                               "% of their size (the most warped, at " + plan.worst_where +
+                               ", is " + Format(plan.worst_warp) +
+                               " off its plane); each is used as its triangle fan");
     }
 }
 

@@ -130,6 +130,10 @@ struct BuildOptions {
     double max_edge = 0;
     // Refuse to build scenes with more patches than this.
     size_t max_patches = 20'000'000;
+    // A face whose vertices stray further than this fraction of its longest edge from
+    // its plane draws a warning (the OBJ loader asks for 0.1%: a file's walls warped by
+    // a centimetre should say so; the built-in scenes keep 1%).
+    double warp_tolerance = 1e-2;
 };
 
 // Collects validated materials and faces, then builds a Scene or throws rad::Error.

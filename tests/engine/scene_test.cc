@@ -354,6 +354,14 @@ TEST(Loader, ThirdPartyCornellBox) {
     EXPECT_EQ(s.num_patches(), 18u);
     EXPECT_EQ(s.emitters().size(), 1u);
     EXPECT_FLOAT_EQ(s.emission(s.emitters()[0])[0], 17.0f);
+    // The left wall's quad is 1 cm off its plane over 2 m (issue 12, defect 7: the
+    // warning was promised but not drawn at a 1% tolerance).
+    ASSERT_EQ(s.warnings().size(), 1u);
+    EXPECT_NE(s.warnings()[0].find("1 face(s) are not planar within 0.1% of their size"),
+              std::string::npos)
+        << s.warnings()[0];
+    EXPECT_NE(s.warnings()[0].find("CornellBox-Original.obj:"), std::string::npos)
+        << s.warnings()[0];
 }
 
 }  // namespace
