@@ -10,6 +10,9 @@ namespace rad::service {
 
 struct Limits {
     uint64_t max_scene_bytes = 256ull << 20;    // OBJ + MTL bytes of one upload
+    // Bytes held by all uploads in progress together, so that many open uploads cannot
+    // take many times --max-scene-bytes.
+    uint64_t max_upload_bytes_in_flight = 512ull << 20;
     size_t max_patches = 2'000'000;             // patches of one scene, after subdivision
     size_t max_scenes = 64;                     // scenes loaded at once
     size_t max_active_solves = 8;               // running or paused solves at once

@@ -81,6 +81,8 @@ class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService 
 
     // For tests: the server's worker threads as the solves share them.
     const ThreadShares& thread_shares() const { return shares_; }
+    // For tests: bytes held by uploads in progress.
+    uint64_t upload_bytes_in_flight() const { return scenes_.upload_bytes_in_flight(); }
 
   private:
     void CheckServing() const { context_.CheckServing(); }

@@ -241,8 +241,17 @@ void UploadStream::Take(const pb::UploadSceneRequest& r) {
                              std::to_string(service_->limits().max_scene_bytes) +
                              " bytes (--max-scene-bytes)");
     }
+    service_->scenes().ReserveUpload(c.data().size());
+    reserved_ += c.data().size();
     upload_.files[c.file()] += c.data();
 }
+
+void UploadStream::ReleaseBytes() {
+    service_->scenes().ReleaseUpload(reserved_);
+    reserved_ = 0;
+}
+
+UploadStream::~UploadStream() { ReleaseBytes(); }
 
 void UploadStream::OnReadDone(bool ok) {
     if (ok) {
@@ -272,6 +281,7 @@ void UploadStream::OnReadDone(bool ok) {
             std::shared_ptr<const LoadedScene> scene =
                 service_->scenes().LoadUpload(upload_);
             upload_.files.clear();
+            ReleaseBytes();
             ToProto(*scene, response_);
         } catch (...) {
             Finish(ToGrpcStatus(std::current_exception(), "UploadScene"));

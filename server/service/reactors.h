@@ -108,12 +108,14 @@ class UploadStream : public grpc::ServerReadReactor<pb::UploadSceneRequest> {
   public:
     UploadStream(const ServiceContext* service, grpc::CallbackServerContext* context,
                  pb::SceneInfo* response);
+    ~UploadStream() override;  // releases the bytes it reserved
     void OnReadDone(bool ok) override;
     void OnCancel() override {}
     void OnDone() override { delete this; }
 
   private:
     void Take(const pb::UploadSceneRequest& request);
+    void ReleaseBytes();
 
     const ServiceContext* const service_;
     grpc::CallbackServerContext* const context_;
@@ -122,6 +124,7 @@ class UploadStream : public grpc::ServerReadReactor<pb::UploadSceneRequest> {
     UploadedFiles upload_;
     bool has_header_ = false;
     uint64_t bytes_ = 0;
+    uint64_t reserved_ = 0;  // of the store's bytes in flight (SceneStore::ReserveUpload)
 };
 
 }  // namespace rad::service

@@ -2,6 +2,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <optional>
@@ -211,6 +212,29 @@ std::vector<std::shared_ptr<const LoadedScene>> SceneStore::List() const {
     std::vector<std::shared_ptr<const LoadedScene>> out;
     for (const auto& [number, scene] : scenes_) out.push_back(scene);
     return out;
+}
+
+void SceneStore::ReserveUpload(uint64_t bytes) {
+    std::lock_guard lock(mu_);
+    if (upload_bytes_ + bytes > limits_.max_upload_bytes_in_flight) {
+        throw rad::Error(ErrorCode::kResourceExhausted,
+                         "upload: uploads in progress hold " +
+                             std::to_string(upload_bytes_) + " bytes; " +
+                             std::to_string(bytes) + " more would pass the server's limit of " +
+                             std::to_string(limits_.max_upload_bytes_in_flight) +
+                             " bytes (--max-upload-bytes); try again when one has ended");
+    }
+    upload_bytes_ += bytes;
+}
+
+void SceneStore::ReleaseUpload(uint64_t bytes) {
+    std::lock_guard lock(mu_);
+    upload_bytes_ -= std::min(bytes, upload_bytes_);
+}
+
+uint64_t SceneStore::upload_bytes_in_flight() const {
+    std::lock_guard lock(mu_);
+    return upload_bytes_;
 }
 
 }  // namespace rad::service

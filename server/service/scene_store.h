@@ -97,6 +97,13 @@ class SceneStore {
     void Delete(const std::string& id);
     std::vector<std::shared_ptr<const LoadedScene>> List() const;
 
+    // The bytes uploads in progress hold, across all of them: an upload reserves each
+    // chunk before it keeps it and releases what it holds when it ends. Throws
+    // RESOURCE_EXHAUSTED past Limits::max_upload_bytes_in_flight.
+    void ReserveUpload(uint64_t bytes);
+    void ReleaseUpload(uint64_t bytes);
+    uint64_t upload_bytes_in_flight() const;
+
   private:
     void CheckRoom() const;
     std::shared_ptr<const LoadedScene> Add(rad::Scene scene, double max_edge,
@@ -105,6 +112,7 @@ class SceneStore {
     const Limits limits_;
     mutable std::mutex mu_;
     uint64_t next_id_ = 1;
+    uint64_t upload_bytes_ = 0;  // held by uploads in progress
     std::map<uint64_t, std::shared_ptr<const LoadedScene>>
         scenes_;  // by number, in order
 };

@@ -41,6 +41,10 @@ int main(int argc, char** argv) {
                    "largest upload, OBJ and MTL files together, in bytes")
         ->capture_default_str()
         ->check(CLI::Range(uint64_t(1), uint64_t(1) << 40));
+    app.add_option("--max-upload-bytes", limits.max_upload_bytes_in_flight,
+                   "bytes all uploads in progress may hold together")
+        ->capture_default_str()
+        ->check(CLI::Range(uint64_t(1), uint64_t(1) << 42));
     app.add_option("--max-patches", limits.max_patches,
                    "most patches of one scene, after subdivision")
         ->capture_default_str()

@@ -52,6 +52,41 @@ int ThreadShares::ShareFor(int cap) const {
     return cap > 0 ? std::min(share, cap) : share;
 }
 
+int ThreadShares::Acquire(int cap, std::stop_token stop) {
+    std::unique_lock lock(mu_);
+    const uint64_t ticket = next_ticket_++;
+    queue_.push_back(ticket);
+    const bool ready = freed_.wait(lock, stop, [&] {
+        return queue_.front() == ticket && in_use_ < total_;
+    });
+    queue_.remove(ticket);
+    if (!ready) {
+        freed_.notify_all();  // the next in the queue may be first now
+        return 0;
+    }
+    int share = std::max(1, total_ / std::max(1, running_));
+    if (cap > 0) share = std::min(share, cap);
+    share = std::min(share, total_ - in_use_);
+    in_use_ += share;
+    peak_ = std::max(peak_, in_use_);
+    lock.unlock();
+    freed_.notify_all();  // threads may be left for the next in the queue
+    return share;
+}
+
+void ThreadShares::Release(int threads) {
+    {
+        std::lock_guard lock(mu_);
+        in_use_ -= threads;
+    }
+    freed_.notify_all();
+}
+
+int ThreadShares::peak_in_use() const {
+    std::lock_guard lock(mu_);
+    return peak_;
+}
+
 Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
              SolveSettings settings, std::vector<std::string> warnings,
              ThreadShares* shares)
@@ -597,12 +632,25 @@ void Solve::RunLoop() {
         const double seconds_before = RunningSeconds();
         lock.unlock();
 
-        threads_ = shares_->ShareFor(settings_.threads);
+        // Queued here while other solves hold every thread; a cancel or pause ends the
+        // wait (the batch then stops at once).
+        const int threads = shares_->Acquire(settings_.threads, stop.get_token());
+        if (threads == 0) {
+            lock.lock();
+            continue;
+        }
+        threads_ = threads;
         if (!arena || arena_threads != threads_) {
             arena.emplace(threads_);
             arena_threads = threads_;
         }
-        arena->execute([&] { core_->RunBatch(stop.get_token(), seconds_before); });
+        try {
+            arena->execute([&] { core_->RunBatch(stop.get_token(), seconds_before); });
+        } catch (...) {
+            shares_->Release(threads);
+            throw;
+        }
+        shares_->Release(threads);
         lock.lock();
         ++batch_index_;
         HandleNotices();  // what the core applied at the new boundary

@@ -21,6 +21,7 @@
 
 #include <condition_variable>
 #include <cstdint>
+#include <list>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -39,8 +40,11 @@
 
 namespace rad::service {
 
-// Splits the server's worker threads evenly between the solves that are running: each
-// gets max(1, total / running), recomputed at every batch boundary.
+// The server's worker threads (--threads), lent to solves batch by batch. A running
+// solve takes its share, max(1, total / running) capped by what is free, before each
+// batch and gives it back after; when none is free it queues (first come, first served),
+// so that however many solves run, their walks never use more than `total` threads
+// together, and solves beyond the threads take turns at batch boundaries.
 class ThreadShares {
   public:
     explicit ThreadShares(int total);
@@ -49,11 +53,21 @@ class ThreadShares {
     void Leave();
     // The share of one running solve, at most `cap` (0 = no cap of its own).
     int ShareFor(int cap) const;
+    // Waits for a free thread and takes up to the share (at most `cap`, 0 = none of its
+    // own); returns how many, or 0 if `stop` was requested while it waited.
+    int Acquire(int cap, std::stop_token stop);
+    void Release(int threads);
+    // The most threads lent at once so far (for tests).
+    int peak_in_use() const;
 
   private:
     const int total_;
     mutable std::mutex mu_;
+    std::condition_variable_any freed_;
     int running_ = 0;
+    int in_use_ = 0, peak_ = 0;
+    uint64_t next_ticket_ = 0;
+    std::list<uint64_t> queue_;  // tickets of the solves waiting, oldest first
 };
 
 // A change of the random walk a client asked for; what is empty keeps its value.

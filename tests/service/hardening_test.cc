@@ -144,6 +144,58 @@ TEST(Tls, ACertificateWithoutItsKeyIsRefused) {
     }
 }
 
+// Defect 7: the third-party Cornell box's warped wall shows in SceneInfo.warnings.
+TEST(Scenes, AnUploadedWarpedWallIsReportedInTheScenesWarnings) {
+    TestServer server;
+    RemoteClient client = server.Tcp();
+    const std::string data = std::string(RADIOSITY_SERVICE_TEST_DATA) + "/../../data";
+    pb::SceneInfo scene = client.UploadObj(data + "/CornellBox-Original.obj", 0);
+    ASSERT_EQ(scene.warnings_size(), 1);
+    EXPECT_TRUE(Contains(scene.warnings(0), "not planar within 0.1%")) << scene.warnings(0);
+    EXPECT_EQ(client.LoadBuiltin("builtin:cornell", 0).warnings_size(), 0);
+}
+
+// Defect 5 (in part): the size limit was per upload, with no cap over concurrent ones.
+// Open uploads together may hold at most --max-upload-bytes; one past it is refused, and
+// the bytes come back when an upload ends.
+TEST(Uploads, ConcurrentUploadsShareOneByteLimit) {
+    Limits limits = TestLimits();
+    limits.max_scene_bytes = 1000;
+    limits.max_upload_bytes_in_flight = 1500;
+    TestServer server(limits);
+    RemoteClient a = server.Tcp(), b = server.Tcp();
+    auto open_upload = [](RemoteClient& c, grpc::ClientContext* context,
+                          pb::SceneInfo* info) {
+        auto writer = c.stub().UploadScene(context, info);
+        pb::UploadSceneRequest r;
+        r.mutable_header()->set_obj_file("a.obj");
+        writer->Write(r);
+        r.Clear();
+        r.mutable_chunk()->set_file("a.obj");
+        r.mutable_chunk()->set_data(std::string(800, '#'));
+        writer->Write(r);
+        return writer;
+    };
+    grpc::ClientContext ca, cb;
+    pb::SceneInfo ia, ib;
+    auto first = open_upload(a, &ca, &ia);
+    // The first upload's chunk has arrived once the store holds it.
+    for (int i = 0; i < 200 && server.server().service().upload_bytes_in_flight() < 800; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    ASSERT_EQ(server.server().service().upload_bytes_in_flight(), 800u);
+    auto second = open_upload(b, &cb, &ib);
+    second->WritesDone();
+    grpc::Status refused = second->Finish();
+    EXPECT_EQ(refused.error_code(), StatusCode::RESOURCE_EXHAUSTED);
+    EXPECT_TRUE(Contains(refused.error_message(), "--max-upload-bytes"))
+        << refused.error_message();
+    first->WritesDone();
+    EXPECT_EQ(first->Finish().error_code(), StatusCode::INVALID_ARGUMENT);  // not an OBJ
+    EXPECT_EQ(server.server().service().upload_bytes_in_flight(), 0u);
+    EXPECT_EQ(UploadRoom(b, 0).name(), "room.obj");
+    EXPECT_EQ(server.server().service().upload_bytes_in_flight(), 0u);
+}
+
 // Defect 1: --max-finished-solves N kept N + 1 until the next solve started.
 TEST(Retention, MaxFinishedSolvesKeepsExactlyThatMany) {
     for (size_t keep : {size_t(0), size_t(2)}) {
@@ -182,8 +234,44 @@ TEST(Retention, MaxFinishedSolvesKeepsExactlyThatMany) {
         }
         std::vector<pb::SolveStatus> kept = client.ListSolves();
         ASSERT_EQ(kept.size(), keep) << "--max-finished-solves " << keep;
-        if (keep > 0) EXPECT_EQ(kept.back().solve_id(), last);
+        if (keep > 0) {
+            EXPECT_EQ(kept.back().solve_id(), last);
+        }
     }
+}
+
+// Defect 2: each solve took max(1, T / running) threads, so 8 solves on --threads 1
+// used 8 (1.98 cores on the reporter's machine). Now the walks of all solves together
+// never hold more than --threads, and the solves beyond it take turns: every one of them
+// makes progress.
+TEST(Threads, SolvesTogetherNeverUseMoreThanTheServersThreads) {
+    Limits limits = TestLimits();
+    limits.threads = 1;
+    TestServer server(limits);
+    RemoteClient client = server.Tcp();
+    pb::SceneInfo scene = client.LoadBuiltin("builtin:cornell", 0);
+    std::vector<std::string> ids;
+    for (int i = 0; i < 4; ++i) {
+        // No stopping rule, small batches: they run until cancelled, taking turns.
+        ids.push_back(
+            client.StartSolve(SolveRequest(scene.scene_id(), uint64_t(i + 1), 0, 2000))
+                .solve_id());
+    }
+    // Until each has played at least two batches (bounded, so a broken turn-taking
+    // fails instead of hanging).
+    for (int round = 0; round < 600; ++round) {
+        bool all = true;
+        for (const std::string& id : ids) {
+            all = all && client.GetSolve(id).progress().paths() >= 4000;
+        }
+        if (all) break;
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    for (const std::string& id : ids) {
+        EXPECT_GE(client.GetSolve(id).progress().paths(), 4000u) << id;
+        client.CancelSolve(id);
+    }
+    EXPECT_EQ(server.server().service().thread_shares().peak_in_use(), 1);
 }
 
 // Defect 6: a client that pings every second on a quiet WatchSolve got GOAWAY
