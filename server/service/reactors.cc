@@ -258,6 +258,9 @@ void UploadStream::OnReadDone(bool ok) {
         try {
             Take(request_);
         } catch (...) {
+            // What the upload holds goes before the client hears why (it may retry).
+            upload_.files.clear();
+            ReleaseBytes();
             Finish(ToGrpcStatus(std::current_exception(), "UploadScene"));
             return;
         }
@@ -265,6 +268,8 @@ void UploadStream::OnReadDone(bool ok) {
         return;
     }
     if (context_->IsCancelled()) {
+        upload_.files.clear();
+        ReleaseBytes();
         Finish(grpc::Status(grpc::StatusCode::CANCELLED, "upload cancelled"));
         return;
     }
@@ -284,6 +289,8 @@ void UploadStream::OnReadDone(bool ok) {
             ReleaseBytes();
             ToProto(*scene, response_);
         } catch (...) {
+            upload_.files.clear();
+            ReleaseBytes();
             Finish(ToGrpcStatus(std::current_exception(), "UploadScene"));
             return;
         }

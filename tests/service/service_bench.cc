@@ -6,10 +6,11 @@
 //      ones;
 //   2. update latency, from the end of a batch to a watcher holding the whole snapshot,
 //      for about 1e3 and 1e5 patches (and 1e6 with --large);
-//   3. memory per patch of a loaded scene (resident and peak) and of a running solve.
+//   3. memory per patch of a loaded scene (resident and peak) and of a running solve;
+//   4. cancel latency: CancelSolve sent to a watcher holding the final (CANCELLED) update.
 // The server runs in this process on a loopback port; memory is read from /proc.
 //
-//   service_bench [--paths N] [--repetitions K] [--large]
+//   service_bench [--paths N] [--repetitions K] [--large] [--cancel-only]
 #include <spdlog/spdlog.h>
 #include <tbb/task_arena.h>
 
@@ -208,6 +209,39 @@ void Memory(TestServer& server, double max_edge) {
         (double(rss2) - double(rss1)) / n);
 }
 
+void CancelLatency(TestServer& server, double max_edge, int rounds) {
+    RemoteClient client = server.Tcp(), watcher = server.Tcp();
+    pb::SceneInfo info = client.LoadBuiltin("builtin:cornell", max_edge);
+    std::vector<double> latencies;
+    for (int i = 0; i < rounds; ++i) {
+        pb::SolveStatus st = client.StartSolve(SolveRequest(info.scene_id(), 1, 0));
+        std::atomic<int> seen{0};
+        std::chrono::steady_clock::time_point final_at;
+        std::thread t([&] {
+            WatchToEnd(
+                watcher, st.solve_id(),
+                [&](const RemoteSnapshot& s) {
+                    ++seen;
+                    if (s.head.state() == pb::SOLVE_STATE_CANCELLED)
+                        final_at = std::chrono::steady_clock::now();
+                },
+                false);
+        });
+        while (seen < 3) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+        const auto t0 = std::chrono::steady_clock::now();
+        client.CancelSolve(st.solve_id());
+        t.join();
+        latencies.push_back(std::chrono::duration<double>(final_at - t0).count());
+        client.DeleteSolve(st.solve_id());
+    }
+    std::printf(
+        "  %8llu patches: %d cancels, CancelSolve to the watcher's final update median "
+        "%6.2f ms, max %6.2f ms\n",
+        (unsigned long long)info.patch_count(), rounds, Median(latencies) * 1e3,
+        *std::max_element(latencies.begin(), latencies.end()) * 1e3);
+    client.DeleteScene(info.scene_id());
+}
+
 }  // namespace
 }  // namespace rad::service::testing
 
@@ -215,10 +249,12 @@ int main(int argc, char** argv) {
     using namespace rad::service::testing;
     uint64_t paths = 10'000'000;
     int repetitions = 3;
-    bool large = false;
+    bool large = false, cancel_only = false;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
-        if (a == "--paths" && i + 1 < argc)
+        if (a == "--cancel-only")
+            cancel_only = true;
+        else if (a == "--paths" && i + 1 < argc)
             paths = std::stoull(argv[++i]);
         else if (a == "--repetitions" && i + 1 < argc)
             repetitions = std::stoi(argv[++i]);
@@ -226,7 +262,8 @@ int main(int argc, char** argv) {
             large = true;
         else {
             std::fprintf(
-                stderr, "usage: service_bench [--paths N] [--repetitions K] [--large]\n");
+                stderr, "usage: service_bench [--paths N] [--repetitions K] [--large] "
+                "[--cancel-only]\n");
             return 2;
         }
     }
@@ -234,6 +271,12 @@ int main(int argc, char** argv) {
     TestServer server;
     std::printf("service benchmark, %u hardware threads, server --threads 2\n",
                 std::thread::hardware_concurrency());
+    if (cancel_only) {
+        std::printf("\ncancel latency (TCP loopback):\n");
+        CancelLatency(server, 0, 10);
+        CancelLatency(server, 0.05, 10);
+        return 0;
+    }
     // Memory first, while the heap holds nothing freed that a load could reuse.
     std::printf("\nmemory (process RSS deltas, Cornell box subdivided):\n");
     Memory(server, 0.0048);
@@ -246,5 +289,8 @@ int main(int argc, char** argv) {
     Latency(server, 0.05, paths / 2);
     Latency(server, 0.0048, paths / 2);
     if (large) Latency(server, 0.00153, paths / 2);
+    std::printf("\ncancel latency (TCP loopback):\n");
+    CancelLatency(server, 0, 10);
+    CancelLatency(server, 0.05, 10);
     return 0;
 }
