@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include <new>
+#include <stdexcept>
 #include <string>
 
 #include "engine/error.h"
@@ -38,7 +39,13 @@ grpc::Status ToGrpcStatus(std::exception_ptr error, std::string_view rpc) {
         }
     } catch (const std::bad_alloc&) {
         code = grpc::StatusCode::RESOURCE_EXHAUSTED;
-        message = "the server ran out of memory";
+        message = "the server ran out of memory for this request; others go on";
+    } catch (const std::length_error& e) {
+        // A container asked for more than it can ever hold: a size from the request that
+        // no memory could serve, the same for the client as running out.
+        code = grpc::StatusCode::RESOURCE_EXHAUSTED;
+        message = std::string("the request needs more memory than the server can give (") +
+                  e.what() + "); others go on";
     } catch (const std::exception& e) {
         message = std::string("internal error: ") + e.what();
     } catch (...) {

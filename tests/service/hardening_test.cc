@@ -13,6 +13,7 @@
 #include <thread>
 
 #include "grpc/health/v1/health.grpc.pb.h"
+#include "service/error_status.h"
 #include "service_test_util.h"
 
 namespace rad::service::testing {
@@ -194,6 +195,17 @@ TEST(Uploads, ConcurrentUploadsShareOneByteLimit) {
     EXPECT_EQ(server.server().service().upload_bytes_in_flight(), 0u);
     EXPECT_EQ(UploadRoom(b, 0).name(), "room.obj");
     EXPECT_EQ(server.server().service().upload_bytes_in_flight(), 0u);
+}
+
+// Out of memory for one request fails that request RESOURCE_EXHAUSTED, not INTERNAL
+// (every handler passes what escapes it to ToGrpcStatus).
+TEST(Memory, OutOfMemoryAtARequestBoundaryIsResourceExhausted) {
+    grpc::Status s = ToGrpcStatus(std::make_exception_ptr(std::bad_alloc()), "Test");
+    EXPECT_EQ(s.error_code(), StatusCode::RESOURCE_EXHAUSTED);
+    EXPECT_TRUE(Contains(s.error_message(), "out of memory")) << s.error_message();
+    s = ToGrpcStatus(std::make_exception_ptr(std::length_error("vector::reserve")), "Test");
+    EXPECT_EQ(s.error_code(), StatusCode::RESOURCE_EXHAUSTED);
+    EXPECT_TRUE(Contains(s.error_message(), "vector::reserve")) << s.error_message();
 }
 
 // Defect 1: --max-finished-solves N kept N + 1 until the next solve started.
