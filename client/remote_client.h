@@ -44,7 +44,8 @@ struct ChannelSecurity {
 };
 
 // The security of the channel the flags ask for: reads the token file if one is named.
-ChannelSecurity SecurityFromFlags(const std::string& tls_ca, const std::string& token_file);
+ChannelSecurity SecurityFromFlags(const std::string& tls_ca,
+                                  const std::string& token_file);
 
 // Reads --token-file / $RADIOSITY_TOKEN_FILE (trailing whitespace dropped); throws
 // rad::Error (kInvalidArgument) naming the file when it cannot.
@@ -92,7 +93,8 @@ class SnapshotAssembler {
 
 class RemoteClient {
   public:
-    explicit RemoteClient(const std::string& server, const ChannelSecurity& security = {});
+    explicit RemoteClient(const std::string& server,
+                          const ChannelSecurity& security = {});
     explicit RemoteClient(std::shared_ptr<grpc::Channel> channel);
 
     // Uploads an OBJ file and the MTL files its mtllib statements name (looked up beside

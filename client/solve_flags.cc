@@ -156,8 +156,9 @@ void AddSolveFlags(CLI::App* solve, SolveArgs* s, bool with_outputs) {
 }
 
 void AddSecurityOptions(CLI::App* cmd, std::string* tls_ca, std::string* token_file) {
-    cmd->add_option("--tls-ca", *tls_ca,
-                    "speak TLS to the server, trusting the CA certificate in this PEM file");
+    cmd->add_option(
+        "--tls-ca", *tls_ca,
+        "speak TLS to the server, trusting the CA certificate in this PEM file");
     cmd->add_option("--token-file", *token_file,
                     "send the bearer token in this file with every call "
                     "(radiosity-server --auth-token-file)")

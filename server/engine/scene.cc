@@ -346,12 +346,11 @@ void SceneBuilder::AddWarnings(const FacePlan& plan, Scene* s) {
                                " face(s) with (near-)zero area dropped");
     }
     if (plan.warped > 0) {
-        s->warnings_.push_back(std::to_string(plan.warped) +
-                               " face(s) are not planar within " +
-                               Format(100 * plan.tolerance) +
-                               "% of their size (the most warped, at " + plan.worst_where +
-                               ", is " + Format(plan.worst_warp) +
-                               " off its plane); each is used as its triangle fan");
+        s->warnings_.push_back(
+            std::to_string(plan.warped) + " face(s) are not planar within " +
+            Format(100 * plan.tolerance) + "% of their size (the most warped, at " +
+            plan.worst_where + ", is " + Format(plan.worst_warp) +
+            " off its plane); each is used as its triangle fan");
     }
 }
 

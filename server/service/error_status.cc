@@ -44,8 +44,9 @@ grpc::Status ToGrpcStatus(std::exception_ptr error, std::string_view rpc) {
         // A container asked for more than it can ever hold: a size from the request that
         // no memory could serve, the same for the client as running out.
         code = grpc::StatusCode::RESOURCE_EXHAUSTED;
-        message = std::string("the request needs more memory than the server can give (") +
-                  e.what() + "); others go on";
+        message =
+            std::string("the request needs more memory than the server can give (") +
+            e.what() + "); others go on";
     } catch (const std::exception& e) {
         message = std::string("internal error: ") + e.what();
     } catch (...) {

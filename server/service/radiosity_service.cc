@@ -32,7 +32,8 @@ grpc::ServerWriteReactor<Message>* FailStream(const char* rpc) {
     return new FailedStream<Message>(ToGrpcStatus(std::current_exception(), rpc));
 }
 
-grpc::Status Unauthenticated(const char* rpc, const grpc::CallbackServerContext* context) {
+grpc::Status Unauthenticated(const char* rpc,
+                             const grpc::CallbackServerContext* context) {
     spdlog::warn("rpc={} refused: no valid bearer token peer={}", rpc, context->peer());
     return grpc::Status(grpc::StatusCode::UNAUTHENTICATED,
                         "this server needs a bearer token: send the metadata "
@@ -493,7 +494,8 @@ grpc::ServerWriteReactor<pb::SolveUpdate>* RadiosityServiceImpl::GetResult(
 grpc::ServerWriteReactor<pb::ExportChunk>* RadiosityServiceImpl::ExportResult(
     grpc::CallbackServerContext* context, const pb::ExportResultRequest* request) {
     if (!Authorized(context)) {
-        return new FailedStream<pb::ExportChunk>(Unauthenticated("ExportResult", context));
+        return new FailedStream<pb::ExportChunk>(
+            Unauthenticated("ExportResult", context));
     }
     try {
         return new ExportStream(&context_, FindSolve(request->solve_id()), *request);

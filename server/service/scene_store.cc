@@ -220,7 +220,8 @@ void SceneStore::ReserveUpload(uint64_t bytes) {
         throw rad::Error(ErrorCode::kResourceExhausted,
                          "upload: uploads in progress hold " +
                              std::to_string(upload_bytes_) + " bytes; " +
-                             std::to_string(bytes) + " more would pass the server's limit of " +
+                             std::to_string(bytes) +
+                             " more would pass the server's limit of " +
                              std::to_string(limits_.max_upload_bytes_in_flight) +
                              " bytes (--max-upload-bytes); try again when one has ended");
     }

@@ -43,13 +43,15 @@ std::string ReadSecretFile(const std::string& path, const char* flag, bool trim)
         while (!text.empty() && std::isspace(static_cast<unsigned char>(text.back())))
             text.pop_back();
     }
-    if (text.empty()) ThrowInvalid(std::string(flag) + " '" + path + "': the file is empty");
+    if (text.empty())
+        ThrowInvalid(std::string(flag) + " '" + path + "': the file is empty");
     return text;
 }
 
 RadiosityServer::RadiosityServer(const ServerOptions& options)
     : options_(options),
-      service_(std::make_unique<RadiosityServiceImpl>(options.limits, options.auth_token)) {
+      service_(
+          std::make_unique<RadiosityServiceImpl>(options.limits, options.auth_token)) {
     const size_t colon = options.listen.rfind(':');
     if (colon == std::string::npos || colon == 0 || colon + 1 == options.listen.size()) {
         ThrowInvalid("--listen '" + options.listen + "': expected HOST:PORT");

@@ -33,7 +33,8 @@ struct ServerOptions {
     // A connection with no call open for this long is closed (GOAWAY); 0 = never.
     int max_connection_idle_ms = 30 * 60 * 1000;
     // Keepalive: the server pings a connection after this long without traffic and drops
-    // it if no answer comes within keepalive_timeout_ms (a dead peer's watch streams end).
+    // it if no answer comes within keepalive_timeout_ms (a dead peer's watch streams
+    // end).
     int keepalive_time_ms = 60 * 1000;
     int keepalive_timeout_ms = 20 * 1000;
     // Client pings are accepted, with or without calls open and with or without data,

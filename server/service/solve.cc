@@ -56,9 +56,8 @@ int ThreadShares::Acquire(int cap, std::stop_token stop) {
     std::unique_lock lock(mu_);
     const uint64_t ticket = next_ticket_++;
     queue_.push_back(ticket);
-    const bool ready = freed_.wait(lock, stop, [&] {
-        return queue_.front() == ticket && in_use_ < total_;
-    });
+    const bool ready = freed_.wait(
+        lock, stop, [&] { return queue_.front() == ticket && in_use_ < total_; });
     queue_.remove(ticket);
     if (!ready) {
         freed_.notify_all();  // the next in the queue may be first now

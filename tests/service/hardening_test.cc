@@ -152,7 +152,8 @@ TEST(Scenes, AnUploadedWarpedWallIsReportedInTheScenesWarnings) {
     const std::string data = std::string(RADIOSITY_SERVICE_TEST_DATA) + "/../../data";
     pb::SceneInfo scene = client.UploadObj(data + "/CornellBox-Original.obj", 0);
     ASSERT_EQ(scene.warnings_size(), 1);
-    EXPECT_TRUE(Contains(scene.warnings(0), "not planar within 0.1%")) << scene.warnings(0);
+    EXPECT_TRUE(Contains(scene.warnings(0), "not planar within 0.1%"))
+        << scene.warnings(0);
     EXPECT_EQ(client.LoadBuiltin("builtin:cornell", 0).warnings_size(), 0);
 }
 
@@ -181,7 +182,8 @@ TEST(Uploads, ConcurrentUploadsShareOneByteLimit) {
     pb::SceneInfo ia, ib;
     auto first = open_upload(a, &ca, &ia);
     // The first upload's chunk has arrived once the store holds it.
-    for (int i = 0; i < 200 && server.server().service().upload_bytes_in_flight() < 800; ++i)
+    for (int i = 0; i < 200 && server.server().service().upload_bytes_in_flight() < 800;
+         ++i)
         std::this_thread::sleep_for(std::chrono::milliseconds(10));
     ASSERT_EQ(server.server().service().upload_bytes_in_flight(), 800u);
     auto second = open_upload(b, &cb, &ib);
@@ -203,7 +205,8 @@ TEST(Memory, OutOfMemoryAtARequestBoundaryIsResourceExhausted) {
     grpc::Status s = ToGrpcStatus(std::make_exception_ptr(std::bad_alloc()), "Test");
     EXPECT_EQ(s.error_code(), StatusCode::RESOURCE_EXHAUSTED);
     EXPECT_TRUE(Contains(s.error_message(), "out of memory")) << s.error_message();
-    s = ToGrpcStatus(std::make_exception_ptr(std::length_error("vector::reserve")), "Test");
+    s = ToGrpcStatus(std::make_exception_ptr(std::length_error("vector::reserve")),
+                     "Test");
     EXPECT_EQ(s.error_code(), StatusCode::RESOURCE_EXHAUSTED);
     EXPECT_TRUE(Contains(s.error_message(), "vector::reserve")) << s.error_message();
 }
@@ -220,7 +223,8 @@ TEST(Retention, MaxFinishedSolvesKeepsExactlyThatMany) {
         for (int i = 0; i < 4; ++i) {
             // Paused until its watcher is there: with 0 kept, a solve that ended first
             // would be gone before it could be watched.
-            pb::StartSolveRequest r = SolveRequest(scene.scene_id(), uint64_t(i + 1), 1000);
+            pb::StartSolveRequest r =
+                SolveRequest(scene.scene_id(), uint64_t(i + 1), 1000);
             r.set_start_paused(true);
             last = client.StartSolve(r).solve_id();
             std::promise<void> watching;

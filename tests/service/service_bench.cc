@@ -7,7 +7,8 @@
 //   2. update latency, from the end of a batch to a watcher holding the whole snapshot,
 //      for about 1e3 and 1e5 patches (and 1e6 with --large);
 //   3. memory per patch of a loaded scene (resident and peak) and of a running solve;
-//   4. cancel latency: CancelSolve sent to a watcher holding the final (CANCELLED) update.
+//   4. cancel latency: CancelSolve sent to a watcher holding the final (CANCELLED)
+//   update.
 // The server runs in this process on a loopback port; memory is read from /proc.
 //
 //   service_bench [--paths N] [--repetitions K] [--large] [--cancel-only]
@@ -261,9 +262,9 @@ int main(int argc, char** argv) {
         else if (a == "--large")
             large = true;
         else {
-            std::fprintf(
-                stderr, "usage: service_bench [--paths N] [--repetitions K] [--large] "
-                "[--cancel-only]\n");
+            std::fprintf(stderr,
+                         "usage: service_bench [--paths N] [--repetitions K] [--large] "
+                         "[--cancel-only]\n");
             return 2;
         }
     }
