@@ -241,14 +241,26 @@ void UploadStream::Take(const pb::UploadSceneRequest& r) {
                              std::to_string(service_->limits().max_scene_bytes) +
                              " bytes (--max-scene-bytes)");
     }
+    service_->scenes().ReserveUpload(c.data().size());
+    reserved_ += c.data().size();
     upload_.files[c.file()] += c.data();
 }
+
+void UploadStream::ReleaseBytes() {
+    service_->scenes().ReleaseUpload(reserved_);
+    reserved_ = 0;
+}
+
+UploadStream::~UploadStream() { ReleaseBytes(); }
 
 void UploadStream::OnReadDone(bool ok) {
     if (ok) {
         try {
             Take(request_);
         } catch (...) {
+            // What the upload holds goes before the client hears why (it may retry).
+            upload_.files.clear();
+            ReleaseBytes();
             Finish(ToGrpcStatus(std::current_exception(), "UploadScene"));
             return;
         }
@@ -256,6 +268,8 @@ void UploadStream::OnReadDone(bool ok) {
         return;
     }
     if (context_->IsCancelled()) {
+        upload_.files.clear();
+        ReleaseBytes();
         Finish(grpc::Status(grpc::StatusCode::CANCELLED, "upload cancelled"));
         return;
     }
@@ -272,8 +286,11 @@ void UploadStream::OnReadDone(bool ok) {
             std::shared_ptr<const LoadedScene> scene =
                 service_->scenes().LoadUpload(upload_);
             upload_.files.clear();
+            ReleaseBytes();
             ToProto(*scene, response_);
         } catch (...) {
+            upload_.files.clear();
+            ReleaseBytes();
             Finish(ToGrpcStatus(std::current_exception(), "UploadScene"));
             return;
         }
