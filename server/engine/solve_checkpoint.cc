@@ -101,7 +101,10 @@ void CheckFingerprint(const Fingerprint& saved, const Fingerprint& now,
     auto add = [&](const std::string& text) {
         differs += (differs.empty() ? "" : "; ") + text;
     };
-    for (const auto& [name, value] : now) {
+    // Entries by reference, not structured bindings: clang 14 cannot capture a binding.
+    for (const auto& entry : now) {
+        const std::string& name = entry.first;
+        const std::string& value = entry.second;
         auto it = std::find_if(saved.begin(), saved.end(),
                                [&](const auto& f) { return f.first == name; });
         if (it == saved.end()) {
@@ -110,7 +113,9 @@ void CheckFingerprint(const Fingerprint& saved, const Fingerprint& now,
             add(name + " is " + it->second + " there, " + value + " here");
         }
     }
-    for (const auto& [name, value] : saved) {
+    for (const auto& entry : saved) {
+        const std::string& name = entry.first;
+        const std::string& value = entry.second;
         auto it = std::find_if(now.begin(), now.end(),
                                [&](const auto& f) { return f.first == name; });
         if (it == now.end()) add(name + " (" + value + ") is not known here");
