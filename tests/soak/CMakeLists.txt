@@ -8,8 +8,16 @@ target_link_libraries(radiosity-soak PRIVATE radiosity_client radiosity_proto CL
                       radiosity_warnings)
 add_dependencies(radiosity-soak radiosity-server)
 
+# Under a sanitizer the server's RSS is the runtime's (ASan's quarantine keeps freed memory
+# back, up to 256 MiB; shadow memory grows with every page touched), so its growth says
+# nothing about ours: it is not checked there (a negative limit), the other checks stay.
+set(soak_rss_growth 20)
+if(NOT RADIOSITY_SANITIZE STREQUAL "")
+  set(soak_rss_growth -1)
+endif()
 add_test(NAME soak.load_60s
-  COMMAND radiosity-soak --duration 60 --solves 3 --watchers 8 --phase 5 --stall 2 --max-rss-growth 20
+  COMMAND radiosity-soak --duration 60 --solves 3 --watchers 8 --phase 5 --stall 2
+          --max-rss-growth ${soak_rss_growth}
           --server-bin $<TARGET_FILE:radiosity-server>
           --server-log ${CMAKE_CURRENT_BINARY_DIR}/soak-server.log
           --json ${CMAKE_CURRENT_BINARY_DIR}/soak.json)

@@ -14,13 +14,15 @@ fail() {
     exit 1
 }
 
-# A server that is killed by SIGSEGV 6 s after it starts; the wrapper exits as it did.
+# A server that is killed 6 s after it starts; the wrapper exits as it did. SIGKILL, not
+# SIGSEGV: under ASan the runtime catches SIGSEGV and exits 1, and no handler sees SIGKILL,
+# so the exit status is the same in every build.
 cat > "$work/crashing-server" <<WRAPPER
 #!/bin/bash
 "$server" "\$@" &
 pid=\$!
 sleep 6
-kill -SEGV \$pid
+kill -KILL \$pid
 wait \$pid
 WRAPPER
 chmod +x "$work/crashing-server"
@@ -29,7 +31,7 @@ out=$("$soak" --duration 20 --warmup 2 --phase 2 --stall 0.5 --solves 1 --watche
 rc=$?
 echo "$out" | tail -20
 [ $rc -eq 1 ] || fail "a crashed server gave exit status $rc, not 1"
-grep -q '^  server crashed (exit status 139)' <<<"$out" ||
+grep -q '^  server crashed (exit status 137)' <<<"$out" ||
     fail "the summary does not name the crash"
 grep -q '"pass":false' <<<"$out" || fail "the JSON line does not say it failed"
 
