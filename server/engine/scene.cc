@@ -52,9 +52,14 @@ std::string Format(double v) {
 bool InUnitInterval(float v) { return std::isfinite(v) && v >= 0 && v < 1; }
 
 // Split counts for subdivision, so that no edge exceeds max_edge (see SplitQuad and
-// SplitFan).
+// SplitFan). Capped at 2^20 per edge before the conversion (a tiny max_edge or a huge face
+// made the quotient overflow an int, or inf, found by the service fuzzer): a face's count is
+// then at most 2^40, far past any patch limit, which PlanFaces refuses face by face.
 int Splits(double length, double max_edge) {
-    return max_edge > 0 ? std::max(1, int(std::ceil(length / max_edge - 1e-9))) : 1;
+    if (!(max_edge > 0)) return 1;
+    constexpr double kMaxSplits = double(1 << 20);
+    const double splits = std::ceil(length / max_edge - 1e-9);
+    return splits < kMaxSplits ? std::max(1, int(splits)) : int(kMaxSplits);
 }
 
 // Largest distance of a polygon's vertices from the plane through its first vertex, with

@@ -91,6 +91,28 @@ TEST(ParserRegression, ObjLoneCarriageReturnEndsALineForTheChecksToo) {
     EXPECT_TRUE(Contains(m2, "t.obj:5") && Contains(m2, "only 2 vertices")) << m2;
 }
 
+// service finding (tests/fuzz/crashes/service/tiny_max_edge_upload): an upload asking for a
+// max edge of about 1e-300 made a face's split count inf before its conversion to int
+// (UBSan: float-cast-overflow in Splits); now the count saturates and the patch limit
+// refuses the scene, naming it.
+TEST(ParserRegression, ATinyMaxEdgeIsRefusedByThePatchLimitNotOverflowed) {
+    const std::string quad =
+        "mtllib a.mtl\nusemtl m\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n";
+    for (double max_edge : {1e-300, 1e-30, 5e-324}) {
+        BuildOptions options;
+        options.max_edge = max_edge;
+        try {
+            LoadObjFromText("t.obj", quad,
+                            [&](const std::string&) { return std::optional(kLightMtl); },
+                            options);
+            ADD_FAILURE() << "max edge " << max_edge << " was accepted";
+        } catch (const Error& e) {
+            EXPECT_EQ(e.code(), ErrorCode::kResourceExhausted) << e.what();
+            EXPECT_TRUE(Contains(e.what(), "subdivision would make more than")) << e.what();
+        }
+    }
+}
+
 // csv crash (tests/fuzz/crashes/csv/negative_patch_index): a patch index of -1 (or 1e300)
 // was converted to size_t before the order check, which is undefined behaviour; NaN and
 // infinite values were taken as radiosity.
