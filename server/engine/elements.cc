@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <compare>
+#include <cstdio>
 #include <map>
 
 #include "engine/error.h"
@@ -123,14 +124,19 @@ ElementMesh::ElementMesh(const Scene& scene, const AdaptiveOptions& options)
         // light straight above the patch) leaves its quadrants alike, and only a
         // neighbour's view of it can start the refinement.
         const double h0 = options.initial_edge > 0 ? options.initial_edge : std::min(w, h) / 2;
-        f.nx = uint32_t(std::max(1.0, std::ceil(w / h0 - 1e-9)));
-        f.ny = uint32_t(std::max(1.0, std::ceil(h / h0 - 1e-9)));
-        if (f.nx > 4096 || f.ny > 4096 || size_t(f.nx) * f.ny > (size_t(1) << 22)) {
-            ThrowInvalid("adaptive elements: initial edge " + std::to_string(h0) +
-                         " would make " + std::to_string(size_t(f.nx) * f.ny) +
-                         " top cells on patch " + std::to_string(p) +
-                         "; use a larger initial edge");
+        // The counts stay doubles until they are known to be small: a tiny initial edge
+        // (1e-300) makes w / h0 far beyond what an integer holds.
+        const double nx = std::max(1.0, std::ceil(w / h0 - 1e-9));
+        const double ny = std::max(1.0, std::ceil(h / h0 - 1e-9));
+        if (!(nx <= 4096) || !(ny <= 4096) || nx * ny > double(size_t(1) << 22)) {
+            char what[96];
+            std::snprintf(what, sizeof what, "initial edge %.3g would make %.3g top cells", h0,
+                          nx * ny);
+            ThrowInvalid(std::string("adaptive elements: ") + what + " on patch " +
+                         std::to_string(p) + "; use a larger initial edge");
         }
+        f.nx = uint32_t(nx);
+        f.ny = uint32_t(ny);
         f.cell_u = w / f.nx, f.cell_v = h / f.ny;
         f.scale_u = float(kLatticeUnits / f.cell_u);
         f.scale_v = float(kLatticeUnits / f.cell_v);

@@ -12,6 +12,7 @@
 
 #include "engine/builtin_scenes.h"
 #include "engine/element_output.h"
+#include "engine/elements.h"
 #include "engine/obj_loader.h"
 #include "engine/error.h"
 #include "engine/output.h"
@@ -111,6 +112,23 @@ TEST(ParserRegression, ATinyMaxEdgeIsRefusedByThePatchLimitNotOverflowed) {
             EXPECT_TRUE(Contains(e.what(), "subdivision would make more than")) << e.what();
         }
     }
+}
+
+// service finding (tests/fuzz/crashes/service/tiny_initial_edge), from CI's smoke run: an
+// adaptive solve asking for an initial element edge of about 1e-300 converted a patch's
+// cell count (about 1e300) to uint32_t (UBSan: float-cast-overflow in the ElementMesh
+// constructor); now the count is checked as a double and the solve is refused, naming it.
+TEST(ParserRegression, ATinyInitialElementEdgeIsRefusedNotOverflowed) {
+    for (double edge : {1e-300, 1e-30, 5e-324}) {
+        AdaptiveOptions options;
+        options.initial_edge = edge;
+        const std::string m = ErrorOf([&] { ElementMesh mesh(Box(), options); });
+        EXPECT_TRUE(Contains(m, "initial edge") && Contains(m, "top cells on patch 0"))
+            << edge << ": " << m;
+    }
+    AdaptiveOptions fine;
+    fine.initial_edge = 0.1;
+    EXPECT_GT(ElementMesh(Box(), fine).Leaves().size(), Box().num_patches());
 }
 
 // csv crash (tests/fuzz/crashes/csv/negative_patch_index): a patch index of -1 (or 1e300)
