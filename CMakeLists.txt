@@ -64,6 +64,7 @@ target_compile_options(radiosity_warnings INTERFACE -Wall -Wextra)
 add_subdirectory(proto)
 add_subdirectory(server)
 add_subdirectory(client)
+add_subdirectory(client/python)  # the Python client, package radiosity_client
 
 if(RADIOSITY_BUILD_TESTS)
   enable_testing()

@@ -22,4 +22,3 @@ target_link_libraries(radiosity_cli
 
 add_executable(radiosity radiosity_main.cc)
 target_link_libraries(radiosity PRIVATE radiosity_cli radiosity_warnings)
-add_subdirectory(python)  # the Python client, package radiosity_client

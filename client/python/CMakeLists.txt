@@ -65,4 +65,6 @@ if(RADIOSITY_BUILD_TESTS AND RADIOSITY_PYTHON3)
     set_tests_properties(python.client.${case} PROPERTIES
       ENVIRONMENT "${env}" SKIP_RETURN_CODE 77 TIMEOUT 240)
   endforeach()
+  add_test(NAME python.client.RequirePython
+    COMMAND ${RADIOSITY_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/tests/require_python_test.py)
 endif()
