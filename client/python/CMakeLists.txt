@@ -6,9 +6,15 @@
 # not for whatever `python3` a user's PATH finds first).
 find_program(RADIOSITY_GRPC_PYTHON_PLUGIN grpc_python_plugin PATHS /usr/bin NO_DEFAULT_PATH)
 find_program(RADIOSITY_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
-if(NOT RADIOSITY_GRPC_PYTHON_PLUGIN)
-  message(STATUS "grpc_python_plugin not found (Debian: protobuf-compiler-grpc): "
-                 "the Python client is not built")
+if(NOT RADIOSITY_GRPC_PYTHON_PLUGIN OR NOT RADIOSITY_PYTHON3)
+  # CI sets RADIOSITY_REQUIRE_PYTHON=1 so that a missing tool fails the build instead of
+  # silently leaving the client and its tests out.
+  if("$ENV{RADIOSITY_REQUIRE_PYTHON}" STREQUAL "1")
+    message(FATAL_ERROR "RADIOSITY_REQUIRE_PYTHON=1, but /usr/bin/grpc_python_plugin "
+                        "(protobuf-compiler-grpc) or /usr/bin/python3 is missing")
+  endif()
+  message(STATUS "grpc_python_plugin or /usr/bin/python3 not found (Debian: "
+                 "protobuf-compiler-grpc, python3): the Python client is not built")
   return()
 endif()
 
@@ -47,7 +53,7 @@ foreach(source IN LISTS sources)
 endforeach()
 add_custom_target(radiosity_python ALL DEPENDS ${stubs} ${copied})
 
-if(RADIOSITY_BUILD_TESTS AND RADIOSITY_PYTHON3)
+if(RADIOSITY_BUILD_TESTS)
   enable_testing()
   # One ctest entry per test class. run_tests.py exits 77 (skipped) when grpcio or numpy
   # is missing, and fails instead when RADIOSITY_REQUIRE_PYTHON=1 (CI).

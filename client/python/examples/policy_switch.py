@@ -18,6 +18,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import textwrap
 
 import numpy as np
 
@@ -131,11 +132,12 @@ def run(args, client):
         if ref_err is not None:
             line += f", error against the reference {ref_err[k]:.3e} W/m^2"
         print(line)
-    plot(args, t, epoch, std_err, ref_err, reference_label, switched_at, scene)
+    warning = update.progress.variance_warning if update.progress.variance_unreliable else ""
+    plot(args, t, epoch, std_err, ref_err, reference_label, switched_at, scene, warning)
     print(f"wrote {args.out}")
 
 
-def plot(args, t, epoch, std_err, ref_err, reference_label, switched_at, scene):
+def plot(args, t, epoch, std_err, ref_err, reference_label, switched_at, scene, warning):
     import matplotlib
     if not os.environ.get("MPLBACKEND"):
         matplotlib.use("Agg")
@@ -149,8 +151,13 @@ def plot(args, t, epoch, std_err, ref_err, reference_label, switched_at, scene):
     else:
         top.text(0.02, 0.03, "no reference given: reported standard error only",
                  transform=top.transAxes, fontsize=8)
-    # 1/sqrt(t) through the first point, the rate of a Monte Carlo estimate.
-    top.loglog(t, std_err[0] * np.sqrt(t[0] / t), ":", color="grey", label=r"$\propto 1/\sqrt{t}$")
+    # 1/sqrt(t), the rate of a Monte Carlo estimate, through the first policy's points (a
+    # geometric mean, so that one noisy early update does not set it).
+    level = np.exp(np.mean(np.log(std_err[epoch == epoch[0]] * np.sqrt(t[epoch == epoch[0]]))))
+    top.loglog(t, level / np.sqrt(t), ":", color="grey", label=r"$\propto 1/\sqrt{t}$")
+    if warning:
+        top.text(0.02, 0.12, textwrap.fill("reported variance UNRELIABLE: " + warning, 80),
+                 color="red", transform=top.transAxes, fontsize=7)
     top.set_ylabel("area-weighted RMS error of B,\nall patches (W/m$^2$)")
     top.set_title(f"{scene.name} ({scene.patch_count} patches): "
                   f"{args.before} then {args.after}")
