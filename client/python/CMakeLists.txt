@@ -61,10 +61,11 @@ if(RADIOSITY_BUILD_TESTS)
     "PYTHONPATH=${RADIOSITY_PYTHON_DIR}"
     "RADIOSITY_BIN=$<TARGET_FILE_DIR:radiosity-server>"
     "RADIOSITY_DATA=${PROJECT_SOURCE_DIR}/tests/data"
+    "RADIOSITY_TLS_DATA=${PROJECT_SOURCE_DIR}/tests/service/data/tls"
     "RADIOSITY_EXAMPLES=${CMAKE_CURRENT_SOURCE_DIR}/examples"
     "RADIOSITY_TEST_OUT=${CMAKE_CURRENT_BINARY_DIR}/test_out"
     "MPLBACKEND=Agg")
-  foreach(case Assembler Options Solve Errors Auth Example)
+  foreach(case Assembler Options Solve Errors Auth Tls Example)
     add_test(NAME python.client.${case}
       COMMAND ${RADIOSITY_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/tests/run_tests.py ${case}Test
       WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/tests)

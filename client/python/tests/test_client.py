@@ -4,8 +4,8 @@
 # OBJ+MTL, solve and watch to the end, the final B equal bit for bit to the C++ client's
 # CSV for the same seed, exported bytes equal to the C++ client's, a policy switch that
 # starts a new epoch (at the next boundary and at an exact path), cancel, typed errors,
-# a server with a bearer token, and the example script run headless. run_tests.py runs
-# one class per ctest entry.
+# a server with a bearer token, one with TLS, and the example script run headless.
+# run_tests.py runs one class per ctest entry.
 import csv
 import os
 import subprocess
@@ -487,6 +487,42 @@ class AuthTest(unittest.TestCase):
             self.assertTrue(solve.export("csv").startswith(b"patch,"))
         with rc.Client(self.server.address, token_file=self.token_file, timeout=30) as client:
             self.assertEqual(len(client.scenes()), 1)
+
+
+class TlsTest(unittest.TestCase):
+    """A TLS server with a token: the right CA and token connect; plaintext or another CA
+    do not (the handshake fails: Unavailable)."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.tls = os.environ["RADIOSITY_TLS_DATA"]
+        cls.token_file = os.path.join(OUT, "tls_token.txt")
+        with open(cls.token_file, "w") as f:
+            f.write("tls-token")
+        cls.server = ServerProcess("--tls-cert", os.path.join(cls.tls, "server.crt"),
+                                   "--tls-key", os.path.join(cls.tls, "server.key"),
+                                   "--auth-token-file", cls.token_file)
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.server.stop()
+
+    def test_the_right_ca_and_token_connect(self):
+        ca = os.path.join(self.tls, "server.crt")
+        with rc.Client(self.server.address, token="tls-token", tls_ca=ca, timeout=30) as c:
+            scene = c.load_builtin("builtin:cornell")
+            solve = c.solve(scene, max_paths=5000, seed=2)
+            self.assertEqual(solve.wait(timeout=60).state, "DONE")
+        with rc.Client(self.server.address, tls_ca=ca, timeout=30) as c:
+            with self.assertRaises(rc.Unauthenticated):
+                c.scenes()
+        with rc.Client(self.server.address, token="tls-token", timeout=5) as plain:
+            with self.assertRaises(rc.Unavailable):
+                plain.scenes()
+        other = os.path.join(self.tls, "other_ca.crt")
+        with rc.Client(self.server.address, token="tls-token", tls_ca=other, timeout=5) as c:
+            with self.assertRaises(rc.Unavailable):
+                c.scenes()
 
 
 class ExampleTest(ServerTestCase):
