@@ -65,7 +65,7 @@ if(RADIOSITY_BUILD_TESTS)
     "RADIOSITY_EXAMPLES=${CMAKE_CURRENT_SOURCE_DIR}/examples"
     "RADIOSITY_TEST_OUT=${CMAKE_CURRENT_BINARY_DIR}/test_out"
     "MPLBACKEND=Agg")
-  foreach(case Assembler Options Solve Errors Auth Tls Example)
+  foreach(case Assembler Options Solve Errors Limits Auth Tls Example)
     add_test(NAME python.client.${case}
       COMMAND ${RADIOSITY_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/tests/run_tests.py ${case}Test
       WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/tests)

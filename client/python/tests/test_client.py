@@ -457,6 +457,25 @@ class ErrorsTest(ServerTestCase):
             solve.cancel()
 
 
+class LimitsTest(ServerTestCase):
+    """Past a limit the server was started with: ResourceExhausted naming the flag."""
+
+    server_args = ("--max-scene-bytes", "3000", "--max-solves", "1")
+
+    def test_limits_are_resource_exhausted(self):
+        # The OBJ and its MTL are 4,043 bytes together: the upload ends part-way.
+        with self.assertRaisesRegex(rc.ResourceExhausted, "--max-scene-bytes"):
+            self.client.upload(CORNELL_OBJ)
+        scene = self.client.load_builtin("builtin:cornell")
+        running = self.client.solve(scene, start_paused=True)
+        try:
+            with self.assertRaisesRegex(rc.ResourceExhausted, "--max-solves"):
+                self.client.solve(scene, start_paused=True)
+        finally:
+            running.cancel()
+        self.assertEqual(self.client.health(), "SERVING")
+
+
 class AuthTest(unittest.TestCase):
     """A server started with --auth-token-file refuses calls without the token."""
 
