@@ -334,9 +334,15 @@ class SolveTest(ServerTestCase):
             changes = [e for e in u.events if e.kind == pb.EVENT_KIND_POLICY_CHANGED]
             self.assertEqual([e.policy_epoch for e in changes], [1])
             self.assertGreaterEqual(changes[0].paths, switched)
-            # An exact switch: the solve cuts a batch at the path asked for.
+            # An exact switch: the solve cuts a batch at the path asked for. Paused first,
+            # so that the path asked for is still ahead however slow this machine is.
+            solve.pause()
+            for u in solve.watch(patches="none"):
+                if u.state == "PAUSED":
+                    break
             at = u.progress.paths + 3 * 4096 + 100
             solve.update_policy("reflectance", at_paths=at)
+            solve.resume()
             for u in solve.watch(patches="none"):
                 if u.policy_epoch == 2:
                     break
