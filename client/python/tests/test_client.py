@@ -46,6 +46,14 @@ def read_csv_b(path):
     return patches, b, var
 
 
+def stop_cleanly(server):
+    """Stops a server and fails unless it exits 0 (under ASan, also: nothing leaked)."""
+    status = server.stop()
+    if status != 0:
+        raise AssertionError(f"radiosity-server exited {status}: "
+                             f"{''.join(server.stderr_lines)}")
+
+
 class ServerTestCase(unittest.TestCase):
     """One server for the class, a client connected to it."""
 
@@ -59,10 +67,7 @@ class ServerTestCase(unittest.TestCase):
     @classmethod
     def tearDownClass(cls):
         cls.client.close()
-        status = cls.server.stop()
-        if status != 0:
-            raise AssertionError(f"radiosity-server exited {status}: "
-                                 f"{''.join(cls.server.stderr_lines)}")
+        stop_cleanly(cls.server)
 
 
 def _part(snapshot, index, count, first, values, **kw):
@@ -494,7 +499,7 @@ class AuthTest(unittest.TestCase):
 
     @classmethod
     def tearDownClass(cls):
-        cls.server.stop()
+        stop_cleanly(cls.server)
 
     def test_the_token_is_needed(self):
         with rc.Client(self.server.address, timeout=30) as anonymous:
@@ -530,7 +535,7 @@ class TlsTest(unittest.TestCase):
 
     @classmethod
     def tearDownClass(cls):
-        cls.server.stop()
+        stop_cleanly(cls.server)
 
     def test_the_right_ca_and_token_connect(self):
         ca = os.path.join(self.tls, "server.crt")
