@@ -387,7 +387,6 @@ class SolveTest(ServerTestCase):
             break
         self.assertEqual(solve.state(), "RUNNING")
         solve.pause()
-        final = None
         solve.cancel()
         final = solve.wait(timeout=30)
         self.assertEqual(final.state, "CANCELLED")
