@@ -175,6 +175,16 @@ class CheckedMtlReader : public tinyobj::MaterialReader {
     std::vector<std::string> missing_;
 };
 
+// Reads a string in place: an std::istringstream would copy it first, and an uploaded
+// OBJ file's text may be hundreds of MiB.
+class TextBuf : public std::streambuf {
+  public:
+    explicit TextBuf(const std::string& text) {
+        char* begin = const_cast<char*>(text.data());  // only ever read
+        setg(begin, begin, begin + text.size());
+    }
+};
+
 std::optional<std::string> ReadFile(const std::filesystem::path& path) {
     std::ifstream in(path, std::ios::binary);
     if (!in) return std::nullopt;
@@ -194,7 +204,8 @@ Scene LoadObjFromText(const std::string& name, const std::string& obj_text,
     std::vector<tinyobj::material_t> materials;
     std::string warn, err;
     CheckedMtlReader mtl(read_mtl, &index);
-    std::istringstream in(obj_text);
+    TextBuf text(obj_text);
+    std::istream in(&text);
     bool ok = tinyobj::LoadObj(&attrib, &shapes, &materials, &warn, &err, &in, &mtl,
                                /*triangulate=*/false);
     if (!mtl.missing().empty()) {

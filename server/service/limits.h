@@ -13,6 +13,11 @@ struct Limits {
     // Bytes held by all uploads in progress together, so that many open uploads cannot
     // take many times --max-scene-bytes.
     uint64_t max_upload_bytes_in_flight = 512ull << 20;
+    // An upload that sends nothing for this long ends DEADLINE_EXCEEDED and gives back
+    // what it holds (a client that opened one and went quiet holds no memory for ever).
+    double upload_idle_seconds = 30;
+    // Uploads one connection (gRPC peer) may have open at once.
+    size_t max_uploads_per_connection = 4;
     size_t max_patches = 2'000'000;             // patches of one scene, after subdivision
     size_t max_scenes = 64;                     // scenes loaded at once
     size_t max_active_solves = 8;               // running or paused solves at once

@@ -81,7 +81,8 @@ RadiosityServiceImpl::RadiosityServiceImpl(const Limits& limits, std::string aut
       auth_token_(std::move(auth_token)),
       scenes_(limits),
       shares_(DefaultThreads(limits.threads)),
-      context_(limits_, scenes_, jobs_, shutting_down_) {}
+      context_(limits_, scenes_, jobs_, shutting_down_),
+      uploads_(limits_) {}
 
 RadiosityServiceImpl::~RadiosityServiceImpl() {
     BeginShutdown();
@@ -103,6 +104,7 @@ void RadiosityServiceImpl::BeginShutdown() {
             // already final
         }
     }
+    uploads_.EndAll();
 }
 
 void RadiosityServiceImpl::Join() {
@@ -166,7 +168,7 @@ grpc::ServerReadReactor<pb::UploadSceneRequest>* RadiosityServiceImpl::UploadSce
     if (!Authorized(context)) {
         return new FailedUpload(Unauthenticated("UploadScene", context));
     }
-    return new UploadStream(&context_, context, response);
+    return new UploadStream(&context_, &uploads_, context, response);
 }
 
 grpc::ServerUnaryReactor* RadiosityServiceImpl::LoadBuiltinScene(

@@ -16,6 +16,7 @@
 #include "radiosity/v1/radiosity.grpc.pb.h"
 #include "service/jobs.h"
 #include "service/limits.h"
+#include "service/reactors.h"
 #include "service/scene_store.h"
 #include "service/service_context.h"
 #include "service/solve.h"
@@ -38,8 +39,9 @@ class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService 
     // state_restore.cc.
     void UseStateDir(std::shared_ptr<StateDir> dir);
 
-    // Refuses new work and cancels every active solve, so that their watch streams end;
-    // the gRPC server's own Shutdown then waits for the streams.
+    // Refuses new work, cancels every active solve, so that their watch streams end with
+    // the final state, and ends every upload still receiving (UNAVAILABLE); the gRPC
+    // server's own Shutdown then waits for the streams.
     void BeginShutdown();
     // Waits for background jobs and solve workers (after the gRPC server has shut down).
     void Join();
@@ -90,6 +92,8 @@ class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService 
     const ThreadShares& thread_shares() const { return shares_; }
     // For tests: bytes held by uploads in progress.
     uint64_t upload_bytes_in_flight() const { return scenes_.upload_bytes_in_flight(); }
+    // For tests: uploads whose calls have not ended.
+    size_t open_uploads() const { return uploads_.size(); }
 
   private:
     void CheckServing() const { context_.CheckServing(); }
@@ -118,6 +122,8 @@ class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService 
     std::map<uint64_t, std::shared_ptr<Solve>> solves_;  // by number, in order
 
     std::shared_ptr<StateDir> state_dir_;  // --state-dir, or null
+
+    OpenUploads uploads_;  // after what uploads use, before jobs_ (an upload's job uses it)
 
     JobRunner jobs_;  // last: its destructor joins jobs that use the members above
 };

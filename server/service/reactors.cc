@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <cstdio>
 
 #include "engine/error.h"
 #include "service/error_status.h"
@@ -214,36 +215,178 @@ void ExportStream::OnWriteDone(bool ok) {
     WriteNext();
 }
 
-UploadStream::UploadStream(const ServiceContext* service,
-                           grpc::CallbackServerContext* context, pb::SceneInfo* response)
-    : service_(service), context_(context), response_(response) {
-    StartRead(&request_);
+namespace {
+
+// An upload's files are kept in pieces of about this many bytes: chunks this large are
+// moved in whole, smaller ones are joined, so that a client sending tiny chunks cannot
+// make the server hold a string header per byte.
+constexpr size_t kPieceBytes = 1 << 20;
+// An upload that held this much gives its memory back to the system when it fails
+// (TrimFreedMemory); a successful one does in LoadUpload.
+constexpr uint64_t kTrimBytes = 8 << 20;
+
+grpc::Status ShuttingDown() {
+    return grpc::Status(grpc::StatusCode::UNAVAILABLE,
+                        "upload: the server is shutting down; upload again once it is "
+                        "back");
 }
 
-void UploadStream::Take(const pb::UploadSceneRequest& r) {
+}  // namespace
+
+OpenUploads::OpenUploads(const Limits& limits)
+    : idle_seconds_(limits.upload_idle_seconds),
+      max_per_connection_(limits.max_uploads_per_connection),
+      watchdog_([this] { Watch(); }) {}
+
+OpenUploads::~OpenUploads() {
+    {
+        std::lock_guard lock(mu_);
+        stopping_ = true;
+    }
+    wake_.notify_all();
+    watchdog_.join();
+}
+
+void OpenUploads::Add(UploadStream* upload, const std::string& peer) {
+    std::lock_guard lock(mu_);
+    size_t same = 0;
+    for (const auto& [u, p] : open_) same += p == peer;
+    if (same >= max_per_connection_) {
+        throw rad::Error(ErrorCode::kResourceExhausted,
+                         "upload: this connection has " + std::to_string(same) +
+                             " uploads open, the server's limit "
+                             "(--max-uploads-per-connection); finish one first");
+    }
+    open_.emplace(upload, peer);
+}
+
+void OpenUploads::Remove(UploadStream* upload) {
+    std::lock_guard lock(mu_);
+    open_.erase(upload);
+}
+
+size_t OpenUploads::size() const {
+    std::lock_guard lock(mu_);
+    return open_.size();
+}
+
+void OpenUploads::EndAll() {
+    std::lock_guard lock(mu_);
+    for (const auto& [upload, peer] : open_) {
+        if (upload->End(ShuttingDown())) {
+            spdlog::info("upload ended: the server is shutting down peer={}", peer);
+        }
+    }
+}
+
+void OpenUploads::Watch() {
+    // Checked a few times per timeout, so that an upload ends at most a quarter of it
+    // late (and at least every second, however long the timeout).
+    const auto period = std::chrono::duration<double>(
+        std::clamp(idle_seconds_ / 4, 0.01, 1.0));
+    std::unique_lock lock(mu_);
+    while (!stopping_) {
+        wake_.wait_for(lock, period);
+        for (const auto& [upload, peer] : open_) {
+            const double idle = upload->IdleSeconds();
+            if (idle < idle_seconds_) continue;
+            char why[160];
+            std::snprintf(why, sizeof why,
+                          "upload: nothing arrived for %.3g s, the server's limit "
+                          "(--upload-idle-timeout); the upload was dropped",
+                          idle_seconds_);
+            if (upload->End(grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, why))) {
+                spdlog::warn("upload ended idle_seconds={:.3f} peer={}", idle, peer);
+            }
+        }
+    }
+}
+
+UploadStream::UploadStream(const ServiceContext* service, OpenUploads* open,
+                           grpc::CallbackServerContext* context, pb::SceneInfo* response)
+    : service_(service),
+      open_(open),
+      context_(context),
+      response_(response),
+      last_message_(Clock::now()) {
+    // Added before mu_ is taken: OpenUploads locks its own mutex, then an upload's.
+    std::exception_ptr refused;
+    try {
+        open_->Add(this, context_->peer());
+    } catch (...) {
+        refused = std::current_exception();
+    }
+    std::lock_guard lock(mu_);
+    if (refused) {
+        FinishLocked(ToGrpcStatus(refused, "UploadScene"));
+    } else if (!finished_) {  // the server's stop may have ended it already
+        StartRead(&request_);
+    }
+}
+
+void UploadStream::Take(pb::UploadSceneRequest& r) {
     if (r.has_header()) {
         if (has_header_) ThrowInvalid("upload: a second header; send exactly one, first");
         if (r.header().obj_file().empty())
             ThrowInvalid("upload: header.obj_file is empty");
         has_header_ = true;
-        upload_.obj_file = r.header().obj_file();
-        upload_.max_edge = r.header().max_edge();
+        obj_file_ = r.header().obj_file();
+        max_edge_ = r.header().max_edge();
         return;
     }
     if (!has_header_) ThrowInvalid("upload: the first message must be the header");
     if (!r.has_chunk()) ThrowInvalid("upload: a message with neither header nor chunk");
-    const pb::FileChunk& c = r.chunk();
+    pb::FileChunk& c = *r.mutable_chunk();
     if (c.file().empty()) ThrowInvalid("upload: a chunk without a file name");
-    bytes_ += c.data().size();
-    if (bytes_ > service_->limits().max_scene_bytes) {
+    const uint64_t n = c.data().size();
+    if (bytes_ + n > service_->limits().max_scene_bytes) {
         throw rad::Error(ErrorCode::kResourceExhausted,
                          "upload: the scene's files exceed the server's limit of " +
                              std::to_string(service_->limits().max_scene_bytes) +
                              " bytes (--max-scene-bytes)");
     }
-    service_->scenes().ReserveUpload(c.data().size());
-    reserved_ += c.data().size();
-    upload_.files[c.file()] += c.data();
+    service_->scenes().ReserveUpload(n);
+    reserved_ += n;
+    bytes_ += n;
+    // The chunk's string is moved, not copied, out of the message.
+    std::vector<std::string>& pieces = pieces_[c.file()];
+    if (!pieces.empty() && pieces.back().size() + n <= kPieceBytes) {
+        pieces.back() += c.data();
+    } else {
+        pieces.push_back(std::move(*c.mutable_data()));
+    }
+}
+
+void UploadStream::FinishLocked(const grpc::Status& status) {
+    finished_ = true;
+    // What the upload holds goes before the client hears why (it may retry).
+    pieces_.clear();
+    if (bytes_ >= kTrimBytes) TrimFreedMemory();
+    ReleaseBytes();
+    Finish(status);
+}
+
+UploadedFiles UploadStream::TakeFiles() {
+    UploadedFiles files;
+    files.obj_file = obj_file_;
+    files.max_edge = max_edge_;
+    for (auto& [name, pieces] : pieces_) {
+        std::string& text = files.files[name];
+        if (pieces.size() == 1) {
+            text = std::move(pieces.front());
+        } else {
+            size_t total = 0;
+            for (const std::string& p : pieces) total += p.size();
+            text.reserve(total);
+            for (std::string& p : pieces) {
+                text += p;
+                std::string().swap(p);
+            }
+        }
+        pieces.clear();
+    }
+    pieces_.clear();
+    return files;
 }
 
 void UploadStream::ReleaseBytes() {
@@ -253,43 +396,70 @@ void UploadStream::ReleaseBytes() {
 
 UploadStream::~UploadStream() { ReleaseBytes(); }
 
+void UploadStream::OnDone() {
+    open_->Remove(this);
+    delete this;
+}
+
+bool UploadStream::End(const grpc::Status& status) {
+    std::lock_guard lock(mu_);
+    if (finished_) return false;
+    FinishLocked(status);
+    return true;
+}
+
+double UploadStream::IdleSeconds() const {
+    std::lock_guard lock(mu_);
+    if (finished_) return 0;
+    return std::chrono::duration<double>(Clock::now() - last_message_).count();
+}
+
 void UploadStream::OnReadDone(bool ok) {
+    std::lock_guard lock(mu_);
+    if (finished_) return;  // ended by the idle timeout or the server's stop
     if (ok) {
+        last_message_ = Clock::now();
         try {
             Take(request_);
         } catch (...) {
-            // What the upload holds goes before the client hears why (it may retry).
-            upload_.files.clear();
-            ReleaseBytes();
-            Finish(ToGrpcStatus(std::current_exception(), "UploadScene"));
+            FinishLocked(ToGrpcStatus(std::current_exception(), "UploadScene"));
             return;
         }
         StartRead(&request_);
         return;
     }
     if (context_->IsCancelled()) {
-        upload_.files.clear();
-        ReleaseBytes();
-        Finish(grpc::Status(grpc::StatusCode::CANCELLED, "upload cancelled"));
+        FinishLocked(grpc::Status(grpc::StatusCode::CANCELLED, "upload cancelled"));
         return;
     }
     if (!has_header_) {
-        Finish(
+        FinishLocked(
             ToGrpcStatus(std::make_exception_ptr(rad::Error(
                              ErrorCode::kInvalidArgument, "upload: no header was sent")),
                          "UploadScene"));
         return;
     }
+    // The job owns the upload from here: neither the watchdog nor the stop ends it.
+    finished_ = true;
     service_->jobs().Run([this] {
         try {
             service_->CheckServing();
+        } catch (const rad::Error&) {
+            pieces_.clear();
+            ReleaseBytes();
+            Finish(ShuttingDown());
+            return;
+        }
+        try {
+            // The files' text is freed inside LoadUpload once parsed, before the ray
+            // caster is built.
             std::shared_ptr<const LoadedScene> scene =
-                service_->scenes().LoadUpload(upload_);
-            upload_.files.clear();
+                service_->scenes().LoadUpload(TakeFiles());
             ReleaseBytes();
             ToProto(*scene, response_);
         } catch (...) {
-            upload_.files.clear();
+            pieces_.clear();  // the files themselves went with the failed load
+            if (bytes_ >= kTrimBytes) TrimFreedMemory();
             ReleaseBytes();
             Finish(ToGrpcStatus(std::current_exception(), "UploadScene"));
             return;

@@ -2,6 +2,10 @@
 
 #include <spdlog/spdlog.h>
 
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -39,6 +43,15 @@ rad::BuildOptions BuildOptionsFor(double max_edge, const Limits& limits) {
 }
 
 }  // namespace
+
+void TrimFreedMemory() {
+#if defined(__GLIBC__)
+    // Releases the free pages of every arena, not only the top of the main heap. It
+    // walks the arenas' free lists, so it runs after requests that freed much, not on
+    // every call.
+    malloc_trim(0);
+#endif
+}
 
 GroupedScene::GroupedScene(const rad::Scene& input, size_t max_form_factor_bytes)
     : grouping(rad::GroupCoplanarPatches(input)),
@@ -108,10 +121,13 @@ std::shared_ptr<const LoadedScene> SceneStore::LoadBuiltin(const std::string& sp
     } catch (const rad::Error& e) {
         RethrowWithLimitHint(e);
     }
-    return Keep(Add(std::move(*scene), max_edge, t0), spec, nullptr);
+    SceneSource source;
+    source.builtin = spec;
+    source.max_edge = max_edge;
+    return Keep(Add(std::move(*scene), max_edge, t0), std::move(source));
 }
 
-std::shared_ptr<const LoadedScene> SceneStore::LoadUpload(const UploadedFiles& upload) {
+std::shared_ptr<const LoadedScene> SceneStore::LoadUpload(UploadedFiles&& upload) {
     const rad::BuildOptions options = BuildOptionsFor(upload.max_edge, limits_);
     auto obj = upload.files.find(upload.obj_file);
     if (obj == upload.files.end()) {
@@ -145,20 +161,22 @@ std::shared_ptr<const LoadedScene> SceneStore::LoadUpload(const UploadedFiles& u
         RethrowWithLimitHint(e);
     }
     if (!missing.empty()) missing_error();
-    return Keep(Add(std::move(*scene), upload.max_edge, t0), "", &upload);
+    // The text goes now, unless the state directory keeps it: with it, an upload's
+    // peak is the text and the scene together, not also the ray caster's build.
+    SceneSource source;
+    source.max_edge = upload.max_edge;
+    if (state_dir_) {
+        source.obj_file = upload.obj_file;
+        source.files = std::move(upload.files);
+    }
+    upload.files.clear();
+    TrimFreedMemory();
+    return Keep(Add(std::move(*scene), upload.max_edge, t0), std::move(source));
 }
 
 std::shared_ptr<const LoadedScene> SceneStore::Keep(
-    std::shared_ptr<const LoadedScene> loaded, const std::string& builtin,
-    const UploadedFiles* upload) {
+    std::shared_ptr<const LoadedScene> loaded, SceneSource&& source) {
     if (!state_dir_) return loaded;
-    SceneSource source;
-    source.builtin = builtin;
-    source.max_edge = loaded->max_edge;
-    if (upload) {
-        source.obj_file = upload->obj_file;
-        source.files = upload->files;
-    }
     try {
         state_dir_->SaveScene(loaded->id, source);
     } catch (const rad::Error& e) {
@@ -185,7 +203,7 @@ std::shared_ptr<const LoadedScene> SceneStore::Restore(const std::string& id,
     upload.obj_file = source.obj_file;
     upload.files = source.files;
     upload.max_edge = source.max_edge;
-    return LoadUpload(upload);
+    return LoadUpload(std::move(upload));
 }
 
 std::shared_ptr<const LoadedScene> SceneStore::Add(rad::Scene scene, double max_edge,
@@ -247,6 +265,8 @@ void SceneStore::Delete(const std::string& id) {
     }
     if (state_dir_) state_dir_->Remove(gone->id);
     spdlog::info("scene deleted id={} held_by_solves={}", id, gone->solves.load());
+    gone.reset();  // the scene's memory, unless a solve still holds it
+    TrimFreedMemory();
 }
 
 std::vector<std::shared_ptr<const LoadedScene>> SceneStore::List() const {

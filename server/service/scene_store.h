@@ -81,6 +81,13 @@ struct UploadedFiles {
     double max_edge = 0;
 };
 
+// Gives the memory that a large request freed (an upload's text, a deleted scene) back to
+// the system. glibc keeps freed memory in its arenas for reuse; a buffer of tens of MiB
+// freed in the middle of a heap, or in another thread's arena, otherwise stays resident
+// for good, and RSS only grows over upload and delete rounds (issue 12, defect 5). A
+// no-op where the C library has no malloc_trim.
+void TrimFreedMemory();
+
 class StateDir;
 struct SceneSource;
 
@@ -102,7 +109,9 @@ class SceneStore {
     // a background thread: building a large scene takes seconds.
     std::shared_ptr<const LoadedScene> LoadBuiltin(const std::string& spec,
                                                    double max_edge);
-    std::shared_ptr<const LoadedScene> LoadUpload(const UploadedFiles& upload);
+    // An upload's files are taken: their text is freed once parsed, before the ray
+    // caster is built, so that the text and the scene's structures do not peak together.
+    std::shared_ptr<const LoadedScene> LoadUpload(UploadedFiles&& upload);
 
     // Throw NOT_FOUND for an unknown id.
     std::shared_ptr<const LoadedScene> Get(const std::string& id) const;
@@ -123,8 +132,7 @@ class SceneStore {
 
     // Saves a new scene's source in the state directory, if any; returns `loaded`.
     std::shared_ptr<const LoadedScene> Keep(std::shared_ptr<const LoadedScene> loaded,
-                                            const std::string& builtin,
-                                            const UploadedFiles* upload);
+                                            SceneSource&& source);
 
     const Limits limits_;
     std::shared_ptr<StateDir> state_dir_;

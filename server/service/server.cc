@@ -80,6 +80,9 @@ RadiosityServer::RadiosityServer(const ServerOptions& options)
     builder.AddChannelArgument(GRPC_ARG_HTTP2_MAX_PING_STRIKES, 2);
     // The server's own keepalive pings go out on a quiet watch stream too.
     builder.AddChannelArgument(GRPC_ARG_HTTP2_MAX_PINGS_WITHOUT_DATA, 0);
+    builder.AddChannelArgument(GRPC_ARG_HTTP2_BDP_PROBE, 0);
+    builder.AddChannelArgument(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES,
+                               options.receive_window_bytes);
     builder.RegisterService(service_.get());
     server_ = builder.BuildAndStart();
     if (!server_ || port_ == 0) {

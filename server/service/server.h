@@ -44,6 +44,12 @@ struct ServerOptions {
     // down to this interval; a client pinging faster is told too_many_pings after 2
     // strikes. 500 ms lets a client that pings every second keep a quiet watch open.
     int min_client_ping_interval_ms = 500;
+    // HTTP/2 window of each call the server receives on (and of its connection), fixed:
+    // gRPC's bandwidth-delay probing grew it to tens of MiB, which an upload's client
+    // filled with chunks the server then held beside the upload's own bytes (an
+    // endless upload on a 64 MiB limit peaked at 1.6-1.9 x the limit; 1.1 x with this;
+    // tests/service/upload_memory_test). 4 MiB per round trip is 80 MB/s at 50 ms.
+    int receive_window_bytes = 4 << 20;
 };
 
 // Reads a whole file (token, PEM); throws rad::Error (kInvalidArgument) naming the flag

@@ -11,6 +11,9 @@
 // cancelled, watch streams end with the final state, calls get --grace seconds to finish.
 // Exit status: 0 after a graceful stop, 2 for bad flags or an address it cannot use.
 #include <signal.h>
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 #include <tbb/global_control.h>
@@ -24,6 +27,16 @@
 #include "service/server.h"
 
 int main(int argc, char** argv) {
+#if defined(__GLIBC__)
+    // Buffers of 256 KiB and more (upload chunks and files, gRPC's message buffers, a
+    // large scene's arrays) get pages of their own, given back when freed. glibc's
+    // default raises this threshold to the size of each mmapped buffer freed (up to
+    // 32 MiB), after which such buffers come from the arenas and their memory stays
+    // resident: 12 rounds of a 15 MiB upload and delete grew RSS by 51 MiB with that,
+    // by 0.1 MiB with this (tests/service/upload_memory_test), and one 60 MiB upload
+    // peaked at 1.68 x its size against 1.40 x.
+    mallopt(M_MMAP_THRESHOLD, 256 << 10);
+#endif
     rad::service::ServerOptions options;
     rad::service::Limits& limits = options.limits;
     std::string log_level = "info";
@@ -45,6 +58,15 @@ int main(int argc, char** argv) {
                    "bytes all uploads in progress may hold together")
         ->capture_default_str()
         ->check(CLI::Range(uint64_t(1), uint64_t(1) << 42));
+    app.add_option("--upload-idle-timeout", limits.upload_idle_seconds,
+                   "seconds an upload may send nothing before it is dropped "
+                   "(DEADLINE_EXCEEDED)")
+        ->capture_default_str()
+        ->check(CLI::Range(0.01, 86400.0));
+    app.add_option("--max-uploads-per-connection", limits.max_uploads_per_connection,
+                   "uploads one connection may have open at once")
+        ->capture_default_str()
+        ->check(CLI::Range(size_t(1), size_t(1) << 20));
     app.add_option("--max-patches", limits.max_patches,
                    "most patches of one scene, after subdivision")
         ->capture_default_str()

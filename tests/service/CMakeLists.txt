@@ -56,3 +56,17 @@ add_test(NAME service.state_dir_survives_kill
           $<TARGET_FILE_DIR:radiosity> ${RADIOSITY_TEST_DATA_DIR}
           ${CMAKE_CURRENT_BINARY_DIR}/state_dir)
 set_tests_properties(service.state_dir_survives_kill PROPERTIES TIMEOUT 300)
+
+# Tests of a real radiosity-server process (tests/soak's ServerProcess): uploads' memory
+# read from /proc and a request that runs out of memory (upload_memory_test).
+foreach(name upload_memory_test)
+  add_executable(${name} ${name}.cc ${PROJECT_SOURCE_DIR}/tests/soak/server_process.cc)
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests/soak)
+  target_compile_definitions(${name} PRIVATE
+    RADIOSITY_SERVER_BIN="$<TARGET_FILE:radiosity-server>"
+    RADIOSITY_SERVICE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
+  target_link_libraries(${name} PRIVATE radiosity_proto GTest::gtest_main
+                        radiosity_warnings)
+  add_dependencies(${name} radiosity-server)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+endforeach()

@@ -1,8 +1,9 @@
 // File: tests/service/hardening_test.cc
 // A server one can leave running (issue 12): bearer tokens and TLS, the health service
 // for the API's own name, finished solves kept to --max-finished-solves, the keepalive
-// policy that lets a quiet watch stream live, deadlines, and the server's worker threads
-// bounded by --threads however many solves run.
+// policy that lets a quiet watch stream live, deadlines, the server's worker threads
+// bounded by --threads however many solves run, and uploads' limits (bytes together,
+// idle timeout, uploads per connection).
 
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
@@ -197,6 +198,90 @@ TEST(Uploads, ConcurrentUploadsShareOneByteLimit) {
     EXPECT_EQ(server.server().service().upload_bytes_in_flight(), 0u);
     EXPECT_EQ(UploadRoom(b, 0).name(), "room.obj");
     EXPECT_EQ(server.server().service().upload_bytes_in_flight(), 0u);
+}
+
+// Defect 5 (in part): an upload that went quiet was kept open for ever with what it held.
+// One that sends nothing for --upload-idle-timeout ends DEADLINE_EXCEEDED naming the
+// flag, and its bytes come back; one that keeps sending is not ended.
+TEST(Uploads, AQuietUploadEndsAfterTheIdleTimeout) {
+    Limits limits = TestLimits();
+    limits.upload_idle_seconds = 0.3;
+    TestServer server(limits);
+    RemoteClient client = server.Tcp();
+    grpc::ClientContext context;
+    pb::SceneInfo info;
+    auto writer = client.stub().UploadScene(&context, &info);
+    pb::UploadSceneRequest r;
+    r.mutable_header()->set_obj_file("a.obj");
+    ASSERT_TRUE(writer->Write(r));
+    r.Clear();
+    r.mutable_chunk()->set_file("a.obj");
+    r.mutable_chunk()->set_data(std::string(1000, '#'));
+    // Chunks every 0.1 s for 0.6 s keep it open (twice the timeout).
+    for (int i = 0; i < 6; ++i) {
+        ASSERT_TRUE(writer->Write(r)) << "ended while it was sending";
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    EXPECT_EQ(server.server().service().upload_bytes_in_flight(), 6000u);
+    const auto t0 = std::chrono::steady_clock::now();
+    grpc::Status status = writer->Finish();  // sends nothing more
+    const double waited =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    EXPECT_EQ(status.error_code(), StatusCode::DEADLINE_EXCEEDED) << status.error_message();
+    EXPECT_TRUE(Contains(status.error_message(), "--upload-idle-timeout"))
+        << status.error_message();
+    EXPECT_GT(waited, 0.1);  // its last chunk came 0.1 s before
+    EXPECT_LT(waited, 5.0);
+    EXPECT_EQ(server.server().service().upload_bytes_in_flight(), 0u);
+    for (int i = 0; i < 200 && server.server().service().open_uploads() > 0; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    EXPECT_EQ(server.server().service().open_uploads(), 0u);
+    EXPECT_EQ(UploadRoom(client, 0).name(), "room.obj");
+}
+
+// One connection may have --max-uploads-per-connection uploads open; one more is refused
+// RESOURCE_EXHAUSTED naming the flag, while another connection may still upload.
+TEST(Uploads, OneConnectionHasAtMostItsUploadsOpen) {
+    Limits limits = TestLimits();
+    limits.max_uploads_per_connection = 2;
+    TestServer server(limits);
+    RemoteClient a = server.Tcp();
+    // Channels with the same arguments share a connection unless told not to.
+    grpc::ChannelArguments own;
+    own.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
+    RemoteClient b(grpc::CreateCustomChannel(server.address(),
+                                             grpc::InsecureChannelCredentials(), own));
+    std::vector<std::unique_ptr<grpc::ClientContext>> contexts;
+    std::vector<std::unique_ptr<grpc::ClientWriter<pb::UploadSceneRequest>>> open;
+    pb::SceneInfo info;
+    for (int i = 0; i < 2; ++i) {
+        contexts.push_back(std::make_unique<grpc::ClientContext>());
+        open.push_back(a.stub().UploadScene(contexts.back().get(), &info));
+        pb::UploadSceneRequest r;
+        r.mutable_header()->set_obj_file("a.obj");
+        ASSERT_TRUE(open.back()->Write(r));
+    }
+    for (int i = 0; i < 200 && server.server().service().open_uploads() < 2; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    ASSERT_EQ(server.server().service().open_uploads(), 2u);
+    {
+        grpc::ClientContext context;
+        auto third = a.stub().UploadScene(&context, &info);
+        pb::UploadSceneRequest r;
+        r.mutable_header()->set_obj_file("a.obj");
+        third->Write(r);
+        third->WritesDone();
+        grpc::Status status = third->Finish();
+        EXPECT_EQ(status.error_code(), StatusCode::RESOURCE_EXHAUSTED);
+        EXPECT_TRUE(Contains(status.error_message(), "--max-uploads-per-connection"))
+            << status.error_message();
+    }
+    EXPECT_EQ(UploadRoom(b, 0).name(), "room.obj");  // another connection
+    for (auto& w : open) {
+        w->WritesDone();
+        EXPECT_EQ(w->Finish().error_code(), StatusCode::INVALID_ARGUMENT);  // no bytes
+    }
+    EXPECT_EQ(UploadRoom(a, 0).name(), "room.obj");
 }
 
 // Out of memory for one request fails that request RESOURCE_EXHAUSTED, not INTERNAL
