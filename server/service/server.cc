@@ -1,13 +1,21 @@
 #include "service/server.h"
 
+#include <grpc/grpc.h>
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cctype>
 #include <chrono>
+#include <condition_variable>
 #include <fstream>
+#include <mutex>
+#include <map>
 #include <sstream>
+#include <string_view>
+#include <thread>
+#include <vector>
 
 #include "engine/error.h"
 
@@ -32,6 +40,96 @@ std::shared_ptr<grpc::ServerCredentials> Credentials(const ServerOptions& o) {
 }
 
 }  // namespace
+
+// The calls that have not ended, seen through a server interceptor (one per call, created
+// with it), so that the stop can cancel the API's calls that do not end by themselves and
+// knows when only idle connections are left. A call leaves the set at POST_RECV_CLOSE,
+// which gRPC runs once the call is over and before the reactor's OnDone, so a context in
+// the set is always alive.
+class RadiosityServer::OpenCalls
+    : public grpc::experimental::ServerInterceptorFactoryInterface {
+  public:
+    grpc::experimental::Interceptor* CreateServerInterceptor(
+        grpc::experimental::ServerRpcInfo* info) override {
+        // The API's own calls; health and reflection calls are gRPC's, under --grace.
+        const bool ours = std::string_view(info->method()).rfind(kMethodPrefix, 0) == 0;
+        grpc::ServerContextBase* context = info->server_context();
+        {
+            std::lock_guard lock(mu_);
+            open_.emplace(context, ours);
+            ours_ += ours;
+        }
+        return new Tracker(this, context);
+    }
+
+    // Waits until no call (with `ours_only`, no API call) is open, or `deadline` passes,
+    // or StopWaiting; returns how many such calls are open.
+    size_t WaitUntilNone(bool ours_only, std::chrono::steady_clock::time_point deadline) {
+        std::unique_lock lock(mu_);
+        auto count = [&] { return ours_only ? ours_ : open_.size(); };
+        ended_.wait_until(lock, deadline, [&] { return count() == 0 || stop_waiting_; });
+        return count();
+    }
+    void StopWaiting() {
+        {
+            std::lock_guard lock(mu_);
+            stop_waiting_ = true;
+        }
+        ended_.notify_all();
+    }
+    bool stopped_waiting() {
+        std::lock_guard lock(mu_);
+        return stop_waiting_;
+    }
+    // Cancels every open API call (its client sees CANCELLED).
+    void CancelOurs() {
+        std::lock_guard lock(mu_);
+        // A copy: were a call to end on this thread inside TryCancel, it would leave
+        // `open_` while we go through it (the mutex is recursive for that case).
+        const std::map<grpc::ServerContextBase*, bool> open = open_;
+        for (const auto& [c, ours] : open) {
+            if (ours && open_.count(c)) c->TryCancel();
+        }
+    }
+
+  private:
+    static constexpr const char* kMethodPrefix = "/radiosity.v1.RadiosityService/";
+
+    class Tracker : public grpc::experimental::Interceptor {
+      public:
+        Tracker(OpenCalls* calls, grpc::ServerContextBase* context)
+            : calls_(calls), context_(context) {}
+        void Intercept(grpc::experimental::InterceptorBatchMethods* methods) override {
+            if (methods->QueryInterceptionHookPoint(
+                    grpc::experimental::InterceptionHookPoints::POST_RECV_CLOSE)) {
+                calls_->Ended(context_);
+            }
+            methods->Proceed();
+        }
+        ~Tracker() override { calls_->Ended(context_); }  // if POST_RECV_CLOSE never ran
+
+      private:
+        OpenCalls* const calls_;
+        grpc::ServerContextBase* const context_;
+    };
+
+    void Ended(grpc::ServerContextBase* context) {
+        {
+            std::lock_guard lock(mu_);
+            auto it = open_.find(context);
+            if (it == open_.end()) return;
+            ours_ -= it->second;
+            open_.erase(it);
+        }
+        ended_.notify_all();
+    }
+
+    std::recursive_mutex mu_;
+    std::condition_variable_any ended_;
+    std::map<grpc::ServerContextBase*, bool> open_;  // whether each is an API call
+    size_t ours_ = 0;                                // API calls in open_
+    bool stop_waiting_ = false;
+};
 
 std::string ReadSecretFile(const std::string& path, const char* flag, bool trim) {
     std::ifstream in(path, std::ios::binary);
@@ -84,6 +182,22 @@ RadiosityServer::RadiosityServer(const ServerOptions& options)
     builder.AddChannelArgument(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES,
                                options.receive_window_bytes);
     builder.RegisterService(service_.get());
+    calls_ = std::make_shared<OpenCalls>();
+    {
+        // The factory is owned by the builder, then the server; it forwards to calls_.
+        struct Factory : grpc::experimental::ServerInterceptorFactoryInterface {
+            explicit Factory(std::shared_ptr<OpenCalls> c) : calls(std::move(c)) {}
+            grpc::experimental::Interceptor* CreateServerInterceptor(
+                grpc::experimental::ServerRpcInfo* info) override {
+                return calls->CreateServerInterceptor(info);
+            }
+            std::shared_ptr<OpenCalls> calls;
+        };
+        std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>>
+            factories;
+        factories.push_back(std::make_unique<Factory>(calls_));
+        builder.experimental().SetInterceptorCreators(std::move(factories));
+    }
     server_ = builder.BuildAndStart();
     if (!server_ || port_ == 0) {
         ThrowInvalid("cannot listen on " + options.listen +
@@ -108,12 +222,47 @@ void RadiosityServer::Shutdown(double grace_seconds) {
     spdlog::info("server shutting down address={}", address_);
     server_->GetHealthCheckService()->SetServingStatus(false);
     server_->GetHealthCheckService()->SetServingStatus(kServiceName, false);
+    const auto t0 = std::chrono::steady_clock::now();
+    auto after = [t0](double seconds) {
+        return t0 + std::chrono::microseconds(int64_t(seconds * 1e6));
+    };
+    // gRPC's Shutdown refuses new calls, sends every connection GOAWAY and returns once
+    // all calls are over and all connections closed, or at its deadline, when it cancels
+    // what is left and drops the connections. Two things made every stop wait for that
+    // deadline: calls of the service that never end by themselves (an upload whose client
+    // sends nothing; a watcher that stopped reading, its final update stuck in flow
+    // control), and connections with no call, which a GOAWAY alone does not close until
+    // a ping on them is answered, and gRPC can hold that ping back for seconds (in
+    // tests/service/drain_test the stop took 8.4 s with only idle connections left,
+    // about 10 s after they had opened, under --grace 10).
+    // So: watch streams end with the final state as their solves are cancelled, uploads
+    // in progress end UNAVAILABLE (BeginShutdown); the service's calls still open after
+    // kDrainSeconds are cancelled; and once no call at all is left, the connections are
+    // dropped at once. Other calls (health watches, reflection) keep up to `grace`.
     service_->BeginShutdown();
+    const double drain = std::min(grace_seconds, kDrainSeconds);
+    std::thread canceller([this, after, drain, grace_seconds] {
+        const size_t left = calls_->WaitUntilNone(/*ours_only=*/true, after(drain));
+        if (left > 0) {
+            spdlog::info("cancelling {} calls that did not end within {} s", left, drain);
+            calls_->CancelOurs();
+        }
+        if (calls_->WaitUntilNone(/*ours_only=*/false, after(grace_seconds)) == 0 &&
+            !calls_->stopped_waiting()) {
+            // No call is left: only connections, which this closes (it is what the
+            // Shutdown deadline does).
+            grpc_server_cancel_all_calls(server_->c_server());
+        }
+    });
     server_->Shutdown(std::chrono::system_clock::now() +
-                      std::chrono::milliseconds(int64_t(grace_seconds * 1000)));
+                      std::chrono::microseconds(int64_t(grace_seconds * 1e6)));
+    calls_->StopWaiting();
+    canceller.join();
     service_->Join();
     server_->Wait();
-    spdlog::info("server stopped");
+    spdlog::info("server stopped seconds={:.3f}",
+                 std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+                     .count());
 }
 
 void RadiosityServer::Wait() { server_->Wait(); }

@@ -70,16 +70,23 @@ class RadiosityServer {
     std::shared_ptr<grpc::Channel> InProcessChannel();
 
     // Graceful stop: reports NOT_SERVING, cancels running solves so that their watch
-    // streams end with the final state, gives calls `grace_seconds` to finish, then
-    // cancels the rest and waits for the solves' workers. Idempotent.
+    // streams end with the final state, ends uploads in progress (UNAVAILABLE), gives
+    // the service's calls up to kDrainSeconds to end by themselves and cancels those
+    // that have not (a watcher that stopped reading cannot take its final update), gives
+    // every other call `grace_seconds` to finish, then cancels the rest and waits for
+    // the solves' workers. Returns as soon as all that is done. Idempotent.
     void Shutdown(double grace_seconds = 5);
+    // How long the service's own calls get, at most, once told to end.
+    static constexpr double kDrainSeconds = 1.0;
     // Blocks until Shutdown has run (from another thread).
     void Wait();
 
     RadiosityServiceImpl& service() { return *service_; }
 
   private:
+    class OpenCalls;
     ServerOptions options_;
+    std::shared_ptr<OpenCalls> calls_;  // the RadiosityService's calls not yet ended
     std::unique_ptr<RadiosityServiceImpl> service_;
     std::unique_ptr<grpc::Server> server_;
     int port_ = 0;

@@ -57,9 +57,10 @@ add_test(NAME service.state_dir_survives_kill
           ${CMAKE_CURRENT_BINARY_DIR}/state_dir)
 set_tests_properties(service.state_dir_survives_kill PROPERTIES TIMEOUT 300)
 
-# Tests of a real radiosity-server process (tests/soak's ServerProcess): uploads' memory
-# read from /proc and a request that runs out of memory (upload_memory_test).
-foreach(name upload_memory_test)
+# Tests of a real radiosity-server process (tests/soak's ServerProcess): SIGTERM with
+# idle, stalled and open calls (drain_test); uploads' memory read from /proc and a request
+# that runs out of memory (upload_memory_test).
+foreach(name drain_test upload_memory_test)
   add_executable(${name} ${name}.cc ${PROJECT_SOURCE_DIR}/tests/soak/server_process.cc)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests/soak)
   target_compile_definitions(${name} PRIVATE
