@@ -161,8 +161,8 @@ std::shared_ptr<const LoadedScene> SceneStore::LoadUpload(UploadedFiles&& upload
         RethrowWithLimitHint(e);
     }
     if (!missing.empty()) missing_error();
-    // The text goes now, unless the state directory keeps it: with it, an upload's
-    // peak is the text and the scene together, not also the ray caster's build.
+    // The text goes now, before the ray caster is built, unless the state directory is
+    // to keep it (then it goes once saved).
     SceneSource source;
     source.max_edge = upload.max_edge;
     if (state_dir_) {
