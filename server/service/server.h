@@ -44,6 +44,12 @@ struct ServerOptions {
     // down to this interval; a client pinging faster is told too_many_pings after 2
     // strikes. 500 ms lets a client that pings every second keep a quiet watch open.
     int min_client_ping_interval_ms = 500;
+    // HTTP/2 window of each call the server receives on (and of its connection), fixed:
+    // gRPC's bandwidth-delay probing grew it to tens of MiB, which an upload's client
+    // filled with chunks the server then held beside the upload's own bytes (an
+    // endless upload on a 64 MiB limit peaked at 1.6-1.9 x the limit; 1.1 x with this;
+    // tests/service/upload_memory_test). 4 MiB per round trip is 80 MB/s at 50 ms.
+    int receive_window_bytes = 4 << 20;
 };
 
 // Reads a whole file (token, PEM); throws rad::Error (kInvalidArgument) naming the flag
@@ -64,16 +70,23 @@ class RadiosityServer {
     std::shared_ptr<grpc::Channel> InProcessChannel();
 
     // Graceful stop: reports NOT_SERVING, cancels running solves so that their watch
-    // streams end with the final state, gives calls `grace_seconds` to finish, then
-    // cancels the rest and waits for the solves' workers. Idempotent.
+    // streams end with the final state, ends uploads in progress (UNAVAILABLE), gives
+    // the service's calls up to kDrainSeconds to end by themselves and cancels those
+    // that have not (a watcher that stopped reading cannot take its final update), gives
+    // every other call `grace_seconds` to finish, then cancels the rest and waits for
+    // the solves' workers. Returns as soon as all that is done. Idempotent.
     void Shutdown(double grace_seconds = 5);
+    // How long the service's own calls get, at most, once told to end.
+    static constexpr double kDrainSeconds = 1.0;
     // Blocks until Shutdown has run (from another thread).
     void Wait();
 
     RadiosityServiceImpl& service() { return *service_; }
 
   private:
+    class OpenCalls;
     ServerOptions options_;
+    std::shared_ptr<OpenCalls> calls_;  // the RadiosityService's calls not yet ended
     std::unique_ptr<RadiosityServiceImpl> service_;
     std::unique_ptr<grpc::Server> server_;
     int port_ = 0;
