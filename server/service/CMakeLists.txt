@@ -5,6 +5,7 @@ add_library(radiosity_service STATIC
   error_status.cc
   exporters.cc
   jobs.cc
+  metrics.cc
   prediction.cc
   proto_convert.cc
   radiosity_service.cc
@@ -22,6 +23,18 @@ target_link_libraries(radiosity_service
   PUBLIC radiosity_engine radiosity_proto gRPC::grpc++
   PRIVATE gRPC::grpc++_reflection spdlog::spdlog radiosity_warnings)
 
+# The metrics endpoint (--metrics-listen) over Debian's cpp-httplib, apart from the service
+# so that only this library sees HTTP. Debian ships it as a library built with TLS, zlib and
+# brotli, and its pkg-config file carries the matching defines (the header's classes differ
+# without them).
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)
+add_library(radiosity_metrics_http STATIC metrics_http.cc)
+target_compile_features(radiosity_metrics_http PUBLIC cxx_std_20)
+target_link_libraries(radiosity_metrics_http
+  PUBLIC radiosity_service
+  PRIVATE PkgConfig::HTTPLIB spdlog::spdlog radiosity_warnings)
+
 add_executable(radiosity-server server_main.cc)
 target_link_libraries(radiosity-server
-  PRIVATE radiosity_service spdlog::spdlog CLI11::CLI11 TBB::tbb radiosity_warnings)
+  PRIVATE radiosity_service radiosity_metrics_http spdlog::spdlog CLI11::CLI11 TBB::tbb
+          radiosity_warnings)

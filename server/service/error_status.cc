@@ -7,6 +7,7 @@
 #include <string>
 
 #include "engine/error.h"
+#include "service/metrics.h"
 
 namespace rad::service {
 
@@ -58,6 +59,7 @@ grpc::Status ToGrpcStatus(std::exception_ptr error, std::string_view rpc) {
     } else {
         spdlog::warn("rpc={} code={} error=\"{}\"", rpc, int(code), message);
     }
+    Metrics::Global().CountRejected(int(code));
     return grpc::Status(code, message);
 }
 

@@ -8,6 +8,7 @@
 
 #include "engine/error.h"
 #include "service/error_status.h"
+#include "service/metrics.h"
 #include "service/proto_convert.h"
 #include "service/reactors.h"
 #include "service/resource_id.h"
@@ -35,6 +36,7 @@ grpc::ServerWriteReactor<Message>* FailStream(const char* rpc) {
 grpc::Status Unauthenticated(const char* rpc,
                              const grpc::CallbackServerContext* context) {
     spdlog::warn("rpc={} refused: no valid bearer token peer={}", rpc, context->peer());
+    Metrics::Global().CountRejected(int(grpc::StatusCode::UNAUTHENTICATED));
     return grpc::Status(grpc::StatusCode::UNAUTHENTICATED,
                         "this server needs a bearer token: send the metadata "
                         "'authorization: Bearer TOKEN' with the token of its "

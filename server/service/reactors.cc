@@ -7,6 +7,7 @@
 #include "engine/error.h"
 #include "service/error_status.h"
 #include "service/exporters.h"
+#include "service/metrics.h"
 
 namespace rad::service {
 namespace {
@@ -52,6 +53,7 @@ SnapshotStream::SnapshotStream(std::shared_ptr<Solve> solve, Selection selection
       selection_(std::move(selection)),
       min_interval_(min_interval),
       once_(once) {
+    if (!once_) Metrics::Global().watchers().Add(1);  // before a Finish can reach OnDone
     const bool wants = !selection_.none;
     sink_ = std::make_shared<Sink>(this, wants);
     std::shared_ptr<const Snapshot> latest = solve_->hub().Subscribe(sink_);
@@ -111,7 +113,11 @@ SnapshotStream::Action SnapshotStream::Pump() {
 }
 
 void SnapshotStream::Perform(Action action) {
-    if (action == Action::kWrite) StartWrite(&message_);
+    if (action == Action::kWrite) {
+        Metrics::Global().AddStreamed(
+            once_ ? StreamRpc::kGetResult : StreamRpc::kWatchSolve, message_.ByteSizeLong());
+        StartWrite(&message_);
+    }
     if (action == Action::kFinish) Finish(final_status_);
 }
 
@@ -137,6 +143,7 @@ void SnapshotStream::OnCancel() {
 }
 
 void SnapshotStream::OnDone() {
+    if (!once_) Metrics::Global().watchers().Add(-1);
     sink_->Detach();
     solve_->hub().Unsubscribe(sink_.get());
     delete this;
@@ -203,6 +210,7 @@ void ExportStream::WriteNext() {
     message_.set_data(data_.substr(offset_, n));
     message_.set_total_bytes(data_.size());
     offset_ += n;
+    Metrics::Global().AddStreamed(StreamRpc::kExportResult, message_.ByteSizeLong());
     StartWrite(&message_);
 }
 

@@ -3,12 +3,16 @@
 //
 //   radiosity-server --listen HOST:PORT [--threads T] [limits] [--state-dir DIR]
 //                    [--log-level L] [--auth-token-file FILE] [--tls-cert PEM --tls-key PEM]
+//                    [--metrics-listen HOST:PORT]
 //
 // It listens on loopback (127.0.0.1) unless --listen names another address.
 // With port 0 the system picks a free port. Once the server accepts calls it prints one
 // line on stdout, "listening on HOST:PORT", and flushes it, so that scripts can read the
 // port. Logs go to stderr. SIGINT or SIGTERM stop it gracefully: running solves are
 // cancelled, watch streams end with the final state, calls get --grace seconds to finish.
+// With --metrics-listen a second line follows, "metrics on HOST:PORT": GET /metrics there
+// answers in the Prometheus text format (no authentication: keep it on loopback or behind
+// a proxy).
 // Exit status: 0 after a graceful stop, 2 for bad flags or an address it cannot use.
 #include <signal.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
@@ -21,6 +25,8 @@
 #include <iostream>
 
 #include "engine/error.h"
+#include "service/metrics.h"
+#include "service/metrics_http.h"
 #include "service/server.h"
 
 int main(int argc, char** argv) {
@@ -29,6 +35,7 @@ int main(int argc, char** argv) {
     std::string log_level = "info";
     std::string token_file;
     double grace = 5;
+    std::string metrics_listen;
 
     CLI::App app{"radiosity-server: progressive radiosity solves over gRPC"};
     app.add_option("--listen", options.listen,
@@ -91,6 +98,10 @@ int main(int argc, char** argv) {
     app.add_option("--grace", grace, "seconds calls get to finish when stopping")
         ->capture_default_str()
         ->check(CLI::Range(0.0, 3600.0));
+    app.add_option("--metrics-listen", metrics_listen,
+                   "serve Prometheus metrics on http://HOST:PORT/metrics (off unless "
+                   "given; no authentication, so keep it on loopback, e.g. "
+                   "127.0.0.1:9464)");
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) {
@@ -123,6 +134,11 @@ int main(int argc, char** argv) {
             options.auth_token =
                 rad::service::ReadSecretFile(token_file, "--auth-token-file", true);
         }
+        // Bound before the gRPC server starts, so that a bad address fails first.
+        std::unique_ptr<rad::service::MetricsHttpServer> metrics;
+        if (!metrics_listen.empty()) {
+            metrics = std::make_unique<rad::service::MetricsHttpServer>(metrics_listen);
+        }
         rad::service::RadiosityServer server(options);
         spdlog::info(
             "server started address={} threads={} max_scene_bytes={} max_patches={} "
@@ -131,11 +147,21 @@ int main(int argc, char** argv) {
             limits.max_scenes, limits.max_active_solves, !options.tls_cert_file.empty(),
             !options.auth_token.empty());
         std::printf("listening on %s\n", server.address().c_str());
+        if (metrics) {
+            metrics->Start([&server] {
+                rad::service::ServiceSample sample;
+                server.service().SampleMetrics(&sample);
+                return rad::service::RenderMetrics(rad::service::Metrics::Global(),
+                                                   sample);
+            });
+            std::printf("metrics on %s\n", metrics->address().c_str());
+        }
         std::fflush(stdout);
         int signal = 0;
         sigwait(&stop_signals, &signal);
         spdlog::info("signal={} stopping", signal == SIGINT ? "SIGINT" : "SIGTERM");
         server.Shutdown(grace);
+        if (metrics) metrics->Stop();  // before the service it reads goes
     } catch (const rad::Error& e) {
         std::cerr << "radiosity-server: error: " << e.what() << "\n";
         return 2;

@@ -10,6 +10,7 @@
 
 #include "engine/error.h"
 #include "engine/solve_checkpoint.h"
+#include "service/metrics.h"
 #include "service/state_dir.h"
 
 namespace rad::service {
@@ -717,12 +718,14 @@ void Solve::RunLoop() {
             arena.emplace(threads_);
             arena_threads = threads_;
         }
+        const BatchMeter meter(core_->paths_done(), core_->solver().stats());
         try {
             arena->execute([&] { core_->RunBatch(stop.get_token(), seconds_before); });
         } catch (...) {
             shares_->Release(threads);
             throw;
         }
+        meter.End(core_->paths_done(), core_->solver().stats());
         shares_->Release(threads);
         lock.lock();
         ++batch_index_;
