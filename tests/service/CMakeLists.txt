@@ -33,6 +33,10 @@ radiosity_service_test(adaptive_service_test)
 radiosity_service_test(hardening_test LOG_LEVEL off)
 radiosity_service_test(metrics_test LOG_LEVEL off)
 target_link_libraries(metrics_test PRIVATE radiosity_metrics_http PkgConfig::HTTPLIB)
+add_test(NAME service.metrics_cli
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/metrics_cli_test.sh
+          $<TARGET_FILE_DIR:radiosity-server> ${CMAKE_CURRENT_BINARY_DIR}/metrics_cli)
+set_tests_properties(service.metrics_cli PROPERTIES TIMEOUT 60)
 
 add_test(NAME service.cli_remote_solve_same_csv
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_remote_test.sh
