@@ -183,9 +183,10 @@ std::string RenderMetrics(const Metrics& m, const ServiceSample& sample) {
     e.Family("radiosity_paths_total", "counter",
              "Paths played by every solve of this process, counted at batch ends.");
     e.Sample("", m.paths());
-    e.Family("radiosity_rays_total", "counter",
-             "Rays cast by every solve of this process (walk and shadow rays), counted at "
-             "batch ends.");
+    e.Family(
+        "radiosity_rays_total", "counter",
+        "Rays cast by every solve of this process (walk and shadow rays), counted at "
+        "batch ends.");
     e.Sample("", m.rays());
 
     // Per solve: only the solves the server keeps (--max-finished-solves bounds them),
@@ -193,9 +194,10 @@ std::string RenderMetrics(const Metrics& m, const ServiceSample& sample) {
     e.Family("radiosity_solve_paths_total", "counter",
              "Paths a solve the server keeps has played, as its latest update reports.");
     for (const auto& s : sample.solves) e.Sample(Label("solve", s.id), s.paths);
-    e.Family("radiosity_solve_rays_total", "counter",
-             "Rays a solve the server keeps has cast (walk and shadow rays), as its latest "
-             "update reports.");
+    e.Family(
+        "radiosity_solve_rays_total", "counter",
+        "Rays a solve the server keeps has cast (walk and shadow rays), as its latest "
+        "update reports.");
     for (const auto& s : sample.solves) e.Sample(Label("solve", s.id), s.rays);
 
     size_t active = 0;

@@ -53,8 +53,8 @@ class DurationHistogram {
     // Upper bounds, seconds: automatic batches aim at 0.2 s (kAutoBatchSeconds) or 20
     // times the service's overhead, the first ones and short budgets are shorter, and a
     // fixed --batch-paths can run for seconds.
-    static constexpr std::array<double, 12> kBounds = {
-        0.005, 0.01, 0.025, 0.05, 0.1, 0.2, 0.3, 0.5, 1, 2.5, 5, 10};
+    static constexpr std::array<double, 12> kBounds = {0.005, 0.01, 0.025, 0.05, 0.1, 0.2,
+                                                       0.3,   0.5,  1,     2.5,  5,   10};
 
     void Observe(double seconds);
     // Observations in bucket i (kBounds.size() is the one past the last bound).
@@ -111,8 +111,8 @@ class Metrics {
     const double start_unix_seconds_;
 };
 
-// Counts one batch into Metrics::Global(): made from the solve's figures before the batch,
-// End with those after it (a solve's walk statistics only grow).
+// Counts one batch into Metrics::Global(): made from the solve's figures before the
+// batch, End with those after it (a solve's walk statistics only grow).
 class BatchMeter {
   public:
     BatchMeter(uint64_t paths, const rad::WalkStats& stats)
@@ -131,7 +131,7 @@ struct ServiceSample {
     struct SolveFigures {
         std::string id;
         uint64_t paths = 0;
-        uint64_t rays = 0;  // the walk's and the shadow rays
+        uint64_t rays = 0;    // the walk's and the shadow rays
         bool active = false;  // running or paused
     };
     std::vector<SolveFigures> solves;  // every solve the server keeps

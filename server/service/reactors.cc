@@ -115,7 +115,8 @@ SnapshotStream::Action SnapshotStream::Pump() {
 void SnapshotStream::Perform(Action action) {
     if (action == Action::kWrite) {
         Metrics::Global().AddStreamed(
-            once_ ? StreamRpc::kGetResult : StreamRpc::kWatchSolve, message_.ByteSizeLong());
+            once_ ? StreamRpc::kGetResult : StreamRpc::kWatchSolve,
+            message_.ByteSizeLong());
         StartWrite(&message_);
     }
     if (action == Action::kFinish) Finish(final_status_);

@@ -37,6 +37,13 @@ add_test(NAME service.metrics_cli
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/metrics_cli_test.sh
           $<TARGET_FILE_DIR:radiosity-server> ${CMAKE_CURRENT_BINARY_DIR}/metrics_cli)
 set_tests_properties(service.metrics_cli PROPERTIES TIMEOUT 60)
+# The metrics' cost to a solve's rays/s, scraped against idle (built, not run by ctest).
+add_executable(metrics_bench metrics_bench.cc)
+target_include_directories(metrics_bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(metrics_bench PRIVATE
+  RADIOSITY_SERVICE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
+target_link_libraries(metrics_bench PRIVATE radiosity_metrics_http PkgConfig::HTTPLIB
+                      radiosity_client spdlog::spdlog radiosity_warnings)
 
 add_test(NAME service.cli_remote_solve_same_csv
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_remote_test.sh

@@ -7,6 +7,8 @@
 // equal its reported totals once it ends, a refused request counts under its code, the
 // watchers gauge follows a watch stream, the scenes' memory is the one their SceneInfo
 // reports. The flag's bad values are metrics_cli_test.sh's.
+#include "service/metrics.h"
+
 #include <gtest/gtest.h>
 #include <httplib.h>
 
@@ -21,7 +23,6 @@
 #include <thread>
 
 #include "engine/error.h"
-#include "service/metrics.h"
 #include "service/metrics_http.h"
 #include "service_test_util.h"
 
@@ -84,14 +85,15 @@ double ParseValue(const std::string& s) {
 // Throws std::runtime_error naming the line for anything the format does not allow.
 Exposition Parse(const std::string& text) {
     Exposition e;
-    std::string current;  // the family whose samples may follow
+    std::string current;           // the family whose samples may follow
     std::set<std::string> closed;  // families whose samples have ended
     std::istringstream in(text);
     std::string line;
     int n = 0;
     if (text.empty() || text.back() != '\n') throw std::runtime_error("no final newline");
     auto fail = [&](const std::string& what) {
-        throw std::runtime_error("line " + std::to_string(n) + " '" + line + "': " + what);
+        throw std::runtime_error("line " + std::to_string(n) + " '" + line +
+                                 "': " + what);
     };
     while (std::getline(in, line)) {
         ++n;
@@ -185,7 +187,8 @@ Exposition Parse(const std::string& text) {
             if (name.ends_with(s)) {
                 const std::string base = name.substr(0, name.size() - s.size());
                 auto it = e.families.find(base);
-                if (it != e.families.end() && it->second.type == "histogram") family = base;
+                if (it != e.families.end() && it->second.type == "histogram")
+                    family = base;
             }
         }
         auto f = e.families.find(family);
@@ -288,19 +291,21 @@ pb::StartSolveRequest EndlessSolve(const std::string& scene_id) {
 
 TEST(MetricsFormat, ReaderRefusesWhatTheFormatForbids) {
     // The reader has to fail for the checks above to mean anything.
-    const char* bad[] = {
-        "x_total 1\n",                                           // no TYPE
-        "# TYPE x counter\nx 1\n",                               // counter not _total
-        "# TYPE x_total counter\nx_total 1\nx_total 2\n",        // series twice
-        "# TYPE x gauge\nx{a=\"b} 1\n",                          // unterminated value
-        "# TYPE x gauge\nx{a=\"\\q\"} 1\n",                      // bad escape
-        "# TYPE h histogram\nh_bucket{le=\"1\"} 2\nh_bucket{le=\"+Inf\"} 1\n"
-        "h_sum 1\nh_count 1\n",                                  // not cumulative
-        "# TYPE h histogram\nh_bucket{le=\"+Inf\"} 2\nh_sum 1\nh_count 1\n",  // +Inf!=count
-        "# TYPE a gauge\n# TYPE b gauge\na 1\n",                 // outside its family
-        "# TYPE a gauge\na 1"};                                  // no final newline
-    for (const char* text : bad) {
-        EXPECT_THROW(Parse(text), std::runtime_error) << text;
+    const std::pair<const char*, const char*> bad[] = {
+        {"x_total 1\n", "no TYPE"},
+        {"# TYPE x counter\nx 1\n", "a counter not named _total"},
+        {"# TYPE x_total counter\nx_total 1\nx_total 2\n", "a series twice"},
+        {"# TYPE x gauge\nx{a=\"b} 1\n", "an unterminated label value"},
+        {"# TYPE x gauge\nx{a=\"\\q\"} 1\n", "a bad escape"},
+        {"# TYPE h histogram\nh_bucket{le=\"1\"} 2\nh_bucket{le=\"+Inf\"} 1\n"
+         "h_sum 1\nh_count 1\n",
+         "buckets not cumulative"},
+        {"# TYPE h histogram\nh_bucket{le=\"+Inf\"} 2\nh_sum 1\nh_count 1\n",
+         "+Inf not _count"},
+        {"# TYPE a gauge\n# TYPE b gauge\na 1\n", "a sample outside its family"},
+        {"# TYPE a gauge\na 1", "no final newline"}};
+    for (const auto& [text, why] : bad) {
+        EXPECT_THROW(Parse(text), std::runtime_error) << why;
     }
     const Exposition ok = Parse(
         "# HELP a_total An \\\\ help.\n# TYPE a_total counter\n"
@@ -357,7 +362,8 @@ TEST(Metrics, CountersFollowARunningSolveAndEqualItsTotalsAfter) {
     const Exposition second = server.Scrape();
     EXPECT_GT(second.Value("radiosity_solve_paths_total", of_solve), paths1);
     EXPECT_GT(second.Value("radiosity_solve_rays_total", of_solve), rays1);
-    EXPECT_GT(second.Value("radiosity_paths_total"), first.Value("radiosity_paths_total"));
+    EXPECT_GT(second.Value("radiosity_paths_total"),
+              first.Value("radiosity_paths_total"));
 
     client.CancelSolve(id);
     WatchToEnd(client, id, {}, /*patches=*/false);
@@ -397,7 +403,9 @@ TEST(Metrics, RefusedRequestsCountUnderTheirCode) {
     ASSERT_EQ(now.size(), 16u);
     for (const auto& [labels, value] : now) {
         const std::string& code = labels.at("code");
-        const double expected = code == "NOT_FOUND" ? 2 : code == "INVALID_ARGUMENT" ? 1 : 0;
+        const double expected = code == "NOT_FOUND"          ? 2
+                                : code == "INVALID_ARGUMENT" ? 1
+                                                             : 0;
         EXPECT_EQ(value - was.at(labels), expected) << code;
     }
     // The metrics port answers nothing but /metrics.
