@@ -17,6 +17,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstring>
+#include <ctime>
 #include <string>
 #include <thread>
 #include <vector>
@@ -31,6 +32,12 @@ namespace {
 double Median(std::vector<double> v) {
     std::sort(v.begin(), v.end());
     return v.empty() ? 0 : v[v.size() / 2];
+}
+
+double ThreadCpuSeconds() {
+    timespec t{};
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+    return double(t.tv_sec) + 1e-9 * double(t.tv_nsec);
 }
 
 // One solve to its end; its rays/s over its running time as the server measures it.
@@ -53,15 +60,28 @@ int Main(int argc, char** argv) {
     spdlog::set_level(spdlog::level::warn);
     TestServer server;
     MetricsHttpServer http("127.0.0.1:0");
-    std::atomic<uint64_t> scrapes{0};
-    http.Start([&] {
+    auto render = [&] {
         ServiceSample sample;
         server.server().service().SampleMetrics(&sample);
         return RenderMetrics(Metrics::Global(), sample);
-    });
+    };
+    std::atomic<uint64_t> scrapes{0};
+    std::atomic<uint64_t> scrape_nanos{0};  // the scrapes' time at the client
+    http.Start(render);
     RemoteClient client = server.InProcess();
     const std::string scene = client.LoadBuiltin("builtin:cornell", 0.05).scene_id();
     RunSolve(client, scene, paths / 4);  // warm-up: caches, the first allocations
+
+    // What one scrape costs the server, in CPU time of the thread that renders it (which
+    // the machine's load does not inflate as it does wall time), with one solve kept.
+    const std::string kept = client.StartSolve(SolveRequest(scene, 3, 1000)).solve_id();
+    WatchToEnd(client, kept, {}, /*patches=*/false);
+    constexpr int kRenders = 2000;
+    size_t bytes = 0;
+    const double cpu0 = ThreadCpuSeconds();
+    for (int i = 0; i < kRenders; ++i) bytes += render().size();
+    const double render_us = (ThreadCpuSeconds() - cpu0) / kRenders * 1e6;
+    client.DeleteSolve(kept);
 
     std::vector<double> off, on;
     for (int k = 0; k < repetitions; ++k) {
@@ -77,8 +97,12 @@ int Main(int argc, char** argv) {
             std::thread scraper([&] {
                 httplib::Client c("127.0.0.1", http.port());
                 while (!stop) {
-                    if (auto res = c.Get("/metrics"); res && res->status == 200)
-                        ++scrapes;
+                    const auto t0 = std::chrono::steady_clock::now();
+                    auto res = c.Get("/metrics");
+                    const auto t = std::chrono::steady_clock::now() - t0;
+                    scrape_nanos += uint64_t(
+                        std::chrono::duration_cast<std::chrono::nanoseconds>(t).count());
+                    if (res && res->status == 200) ++scrapes;
                     std::this_thread::sleep_for(std::chrono::milliseconds(10));
                 }
             });
@@ -90,11 +114,17 @@ int Main(int argc, char** argv) {
                     on.back());
     }
     const double m_off = Median(off), m_on = Median(on);
+    // Each repetition's pair ran back to back, so its ratio sees the least drift.
+    std::vector<double> ratios;
+    for (size_t k = 0; k < on.size(); ++k) ratios.push_back(on[k] / off[k]);
     std::printf(
-        "metrics_bench: paths=%llu repetitions=%d scrapes=%llu median rays/s idle=%.4g "
-        "scraped=%.4g ratio(scraped/idle)=%.3f\n",
-        (unsigned long long)paths, repetitions, (unsigned long long)scrapes.load(), m_off,
-        m_on, m_on / m_off);
+        "metrics_bench: render_cpu_us=%.1f render_bytes=%zu paths=%llu repetitions=%d "
+        "scrapes=%llu mean_scrape_ms=%.3f median rays/s idle=%.4g scraped=%.4g "
+        "ratio_of_medians=%.3f median_pair_ratio=%.3f\n",
+        render_us, bytes / kRenders, (unsigned long long)paths, repetitions,
+        (unsigned long long)scrapes.load(),
+        scrapes ? double(scrape_nanos) * 1e-6 / double(scrapes) : 0.0, m_off, m_on,
+        m_on / m_off, Median(ratios));
     http.Stop();
     return 0;
 }
