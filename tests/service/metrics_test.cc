@@ -13,12 +13,14 @@
 #include <httplib.h>
 
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <future>
 #include <map>
 #include <set>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <thread>
 
@@ -174,7 +176,7 @@ Exposition Parse(const std::string& text) {
         if (i >= line.size() || line[i] != ' ') fail("no space before the value");
         const std::string value_text = line.substr(i + 1);
         if (value_text.find(' ') != std::string::npos) fail("a timestamp or extra text");
-        double value;
+        double value = 0;
         try {
             value = ParseValue(value_text);
         } catch (const std::exception&) {
