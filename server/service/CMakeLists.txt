@@ -6,6 +6,7 @@ add_library(radiosity_service STATIC
   exporters.cc
   jobs.cc
   metrics.cc
+  metrics_sample.cc
   prediction.cc
   proto_convert.cc
   radiosity_service.cc

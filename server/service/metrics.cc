@@ -6,7 +6,6 @@
 #include <cmath>
 #include <fstream>
 
-#include "service/radiosity_service.h"
 
 namespace rad::service {
 namespace {
@@ -254,33 +253,6 @@ std::string RenderMetrics(const Metrics& m, const ServiceSample& sample) {
     e.Family("process_resident_memory_bytes", "gauge", "Resident memory, bytes.");
     e.Sample("", ResidentBytes());
     return e.Take();
-}
-
-// A member of the service, defined here beside what it fills (as UseStateDir lives in
-// state_restore.cc): it reads the service's state under its lock and nothing else, so a
-// scrape never waits for a solve's batch.
-void RadiosityServiceImpl::SampleMetrics(ServiceSample* sample) const {
-    std::vector<std::shared_ptr<Solve>> solves;
-    {
-        std::lock_guard lock(mu_);
-        for (const auto& [n, s] : solves_) solves.push_back(s);
-    }
-    for (const auto& s : solves) {
-        const Solve::Status status = s->GetStatus();
-        ServiceSample::SolveFigures f;
-        f.id = s->id();
-        if (status.latest) {
-            f.paths = status.latest->progress.solve.paths;
-            f.rays = status.latest->progress.solve.rays +
-                     status.latest->progress.solve.shadow_rays;
-        }
-        f.active = !IsFinal(status.state);
-        sample->solves.push_back(std::move(f));
-    }
-    for (const auto& scene : scenes_.List()) {
-        ++sample->scenes;
-        sample->scene_bytes += scene->MemoryBytes();
-    }
 }
 
 }  // namespace rad::service

@@ -91,7 +91,8 @@ class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService 
     const ThreadShares& thread_shares() const { return shares_; }
     // For tests: bytes held by uploads in progress.
     uint64_t upload_bytes_in_flight() const { return scenes_.upload_bytes_in_flight(); }
-    // What a metrics scrape reads of the solves and scenes now (defined in metrics.cc).
+    // What a metrics scrape reads of the solves and scenes now (defined in
+    // metrics_sample.cc).
     void SampleMetrics(ServiceSample* sample) const;
 
   private:
