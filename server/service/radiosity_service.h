@@ -25,6 +25,7 @@
 namespace rad::service {
 
 namespace pb = ::radiosity::v1;
+struct ServiceSample;
 
 class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService {
   public:
@@ -94,6 +95,9 @@ class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService 
     uint64_t upload_bytes_in_flight() const { return scenes_.upload_bytes_in_flight(); }
     // For tests: uploads whose calls have not ended.
     size_t open_uploads() const { return uploads_.size(); }
+    // What a metrics scrape reads of the solves and scenes now (defined in
+    // metrics_sample.cc).
+    void SampleMetrics(ServiceSample* sample) const;
 
   private:
     void CheckServing() const { context_.CheckServing(); }

@@ -8,6 +8,7 @@
 #include "engine/error.h"
 #include "service/error_status.h"
 #include "service/exporters.h"
+#include "service/metrics.h"
 
 namespace rad::service {
 namespace {
@@ -53,6 +54,7 @@ SnapshotStream::SnapshotStream(std::shared_ptr<Solve> solve, Selection selection
       selection_(std::move(selection)),
       min_interval_(min_interval),
       once_(once) {
+    if (!once_) Metrics::Global().watchers().Add(1);  // before a Finish can reach OnDone
     const bool wants = !selection_.none;
     sink_ = std::make_shared<Sink>(this, wants);
     std::shared_ptr<const Snapshot> latest = solve_->hub().Subscribe(sink_);
@@ -112,7 +114,12 @@ SnapshotStream::Action SnapshotStream::Pump() {
 }
 
 void SnapshotStream::Perform(Action action) {
-    if (action == Action::kWrite) StartWrite(&message_);
+    if (action == Action::kWrite) {
+        Metrics::Global().AddStreamed(
+            once_ ? StreamRpc::kGetResult : StreamRpc::kWatchSolve,
+            message_.ByteSizeLong());
+        StartWrite(&message_);
+    }
     if (action == Action::kFinish) Finish(final_status_);
 }
 
@@ -138,6 +145,7 @@ void SnapshotStream::OnCancel() {
 }
 
 void SnapshotStream::OnDone() {
+    if (!once_) Metrics::Global().watchers().Add(-1);
     sink_->Detach();
     solve_->hub().Unsubscribe(sink_.get());
     delete this;
@@ -204,6 +212,7 @@ void ExportStream::WriteNext() {
     message_.set_data(data_.substr(offset_, n));
     message_.set_total_bytes(data_.size());
     offset_ += n;
+    Metrics::Global().AddStreamed(StreamRpc::kExportResult, message_.ByteSizeLong());
     StartWrite(&message_);
 }
 
