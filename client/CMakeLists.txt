@@ -5,7 +5,8 @@
 # (local_commands), speed-against-accuracy analyses (analysis_commands) and the rate of
 # convergence their charts report (convergence), `solve --server` (remote_solve), the
 # management commands (remote_commands) and what those two share to follow a solve
-# (remote_watch). radiosity: main() alone.
+# (remote_watch), and `view`, the bridge to a browser (view_command). radiosity: main()
+# alone.
 add_library(radiosity_client STATIC remote_client.cc)
 target_include_directories(radiosity_client PUBLIC ${PROJECT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/server)
 target_compile_features(radiosity_client PUBLIC cxx_std_20)
@@ -15,10 +16,30 @@ target_link_libraries(radiosity_client
 
 add_library(radiosity_cli STATIC
   console.cc solve_flags.cc summary.cc local_commands.cc analysis_commands.cc
-  chart_util.cc convergence.cc element_charts.cc remote_watch.cc remote_solve.cc remote_commands.cc)
+  chart_util.cc convergence.cc element_charts.cc remote_watch.cc remote_solve.cc remote_commands.cc
+  view_command.cc)
 target_link_libraries(radiosity_cli
   PUBLIC radiosity_client radiosity_engine CLI11::CLI11
-  PRIVATE radiosity_warnings)
+  PRIVATE radiosity_warnings PkgConfig::HTTPLIB)
 
 add_executable(radiosity radiosity_main.cc)
 target_link_libraries(radiosity PRIVATE radiosity_cli radiosity_warnings)
+
+# `radiosity view`: its HTTP server (cpp-httplib, as the metrics endpoint's), and the page
+# with three.js from web/view's node_modules (`npm ci` there), copied to bin/view/ so that
+# nothing is fetched at run time. Without node_modules the command says what is missing.
+if(NOT TARGET PkgConfig::HTTPLIB)
+  pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)
+endif()
+set(RADIOSITY_VIEW_DIR ${PROJECT_SOURCE_DIR}/web/view)
+configure_file(${RADIOSITY_VIEW_DIR}/index.html ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}/view/index.html COPYONLY)
+configure_file(${RADIOSITY_VIEW_DIR}/view.js ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}/view/view.js COPYONLY)
+set(RADIOSITY_THREE ${RADIOSITY_VIEW_DIR}/node_modules/three)
+if(EXISTS ${RADIOSITY_THREE}/build/three.module.js)
+  foreach(f build/three.module.js build/three.core.js examples/jsm/controls/OrbitControls.js)
+    get_filename_component(name ${f} NAME)
+    configure_file(${RADIOSITY_THREE}/${f} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}/view/three/${name} COPYONLY)
+  endforeach()
+else()
+  message(STATUS "web/view/node_modules is missing: `radiosity view` will not start (npm ci in web/view)")
+endif()

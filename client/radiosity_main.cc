@@ -10,6 +10,8 @@
 //   radiosity health|upload|scenes|scene|delete-scene|start|solves|status|watch|refine|
 //             cancel|result|delete-solve ... --server HOST:PORT
 //                                     manage scenes and solves on a server
+//   radiosity view SOLVE --server HOST:PORT [--listen HOST:PORT]
+//                                     a live view of a solve in the browser
 //
 // Exit status: 0 on success, 2 for bad arguments or scenes or a refused request (one line
 // on stderr), 1 for failures of the machine or the connection (out of memory, a library
@@ -28,6 +30,7 @@
 #include "client/remote_commands.h"
 #include "client/remote_solve.h"
 #include "client/solve_flags.h"
+#include "client/view_command.h"
 #include "engine/error.h"
 
 int main(int argc, char** argv) {
@@ -71,6 +74,8 @@ int main(int argc, char** argv) {
 
     AnalysisCommandsPtr analysis_commands = AddAnalysisCommands(app);
     RemoteCommandsPtr remote_commands = AddRemoteCommands(app);
+    ViewArgs view_args;
+    const CLI::App* view = AddViewCommand(app, &view_args);
 
     try {
         app.parse(argc, argv);
@@ -84,6 +89,7 @@ int main(int argc, char** argv) {
         int rc = 0;
         if (RunAnalysisCommand(*analysis_commands, &rc)) return rc;
         if (RunRemoteCommand(*remote_commands, &rc)) return rc;
+        if (view->parsed()) return RunView(view_args);
         if (compare->parsed()) return Compare(cmp);
         if (solve->parsed() && !remote.server.empty()) return RemoteSolve(s, remote);
         if (solve->parsed()) {

@@ -1,0 +1,133 @@
+// The page's script: builds the scene's mesh once from /scene (every patch a polygon of its
+// own vertices, fanned into triangles), then polls /state and recolours the patches with
+// the colours the bridge tone-mapped as `radiosity solve --png` does. The controls post to
+// the bridge, which sends UpdateSolve to the server.
+import * as THREE from 'three';
+import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+
+const $ = (id) => document.getElementById(id);
+const canvas = $('view');
+// The colours come sRGB-encoded already: no colour management on the way to the screen.
+THREE.ColorManagement.enabled = false;
+const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+renderer.outputColorSpace = THREE.LinearSRGBColorSpace;
+renderer.setPixelRatio(window.devicePixelRatio);
+const scene = new THREE.Scene();
+scene.background = new THREE.Color(0x202020);
+const camera = new THREE.PerspectiveCamera(40, 1, 0.01, 100);
+const controls = new OrbitControls(camera, canvas);
+
+let colors = null;      // the mesh's colour attribute
+let firstVertex = null; // per patch, its first vertex in the mesh
+let counts = null;      // per patch, its vertex count
+let shownSnapshot = -1;
+window.radiosityView = { snapshot: -1, policyEpoch: null, state: null };  // for tests
+
+function resize() {
+  const w = canvas.clientWidth, h = canvas.clientHeight;
+  renderer.setSize(w, h, false);
+  camera.aspect = w / h;
+  camera.updateProjectionMatrix();
+}
+
+// The camera of the PNG when the scene has none (engine DefaultCamera): the whole scene
+// framed from its +z side with a 40 degree field of view. Back faces are culled, so a
+// closed box shows its inside, as in the PNG.
+function frame(box) {
+  const center = box.getCenter(new THREE.Vector3());
+  const ext = box.getSize(new THREE.Vector3());
+  const half = 0.5 * Math.max(ext.x, ext.y) * 1.1;
+  const dist = half / Math.tan((20 * Math.PI) / 180) + 0.5 * ext.z;
+  camera.position.set(center.x, center.y, center.z + dist);
+  camera.near = dist / 1000;
+  camera.far = dist * 10;
+  controls.target.copy(center);
+  controls.update();
+}
+
+async function loadScene() {
+  const g = await (await fetch('/scene')).json();
+  counts = g.vertex_counts;
+  firstVertex = new Uint32Array(counts.length);
+  const indices = [];
+  let v = 0;
+  counts.forEach((n, p) => {
+    firstVertex[p] = v;
+    for (let k = 1; k + 1 < n; ++k) indices.push(v, v + k, v + k + 1);
+    v += n;
+  });
+  const geometry = new THREE.BufferGeometry();
+  geometry.setAttribute('position', new THREE.Float32BufferAttribute(g.positions, 3));
+  colors = new THREE.BufferAttribute(new Uint8Array(v * 3), 3, true);
+  geometry.setAttribute('color', colors);
+  geometry.setIndex(indices);
+  geometry.computeBoundingBox();
+  const material = new THREE.MeshBasicMaterial({ vertexColors: true, side: THREE.FrontSide });
+  scene.add(new THREE.Mesh(geometry, material));
+  frame(geometry.boundingBox);
+}
+
+function recolour(rgb) {
+  const a = colors.array;
+  for (let p = 0; p < counts.length; ++p) {
+    for (let k = 0; k < counts[p]; ++k) {
+      const o = (firstVertex[p] + k) * 3;
+      a[o] = rgb[p * 3]; a[o + 1] = rgb[p * 3 + 1]; a[o + 2] = rgb[p * 3 + 2];
+    }
+  }
+  colors.needsUpdate = true;
+}
+
+function showState(s) {
+  if (s.snapshot === null) {
+    $('title').textContent = 'waiting for the first snapshot…';
+  } else {
+    $('title').textContent = `snapshot ${s.snapshot}: ${s.state}` +
+      (s.stop_reason ? ` (${s.stop_reason})` : '');
+    const err = s.relative_standard_error;
+    $('progress').textContent =
+      `${s.progress}\npolicy ${s.policy}, epoch ${s.policy_epoch}` +
+      `\nrelative standard error ${err === null ? '∞' : err.toPrecision(4)}` +
+      (s.variance_unreliable ? '  (VARIANCE UNRELIABLE)' : '');
+    $('pause').textContent = s.state === 'paused' ? 'resume' : 'pause';
+    if (s.colors && s.snapshot !== shownSnapshot) {
+      recolour(s.colors);
+      shownSnapshot = s.snapshot;
+    }
+    Object.assign(window.radiosityView,
+                  { snapshot: shownSnapshot, policyEpoch: s.policy_epoch, state: s.state });
+  }
+  $('error').textContent = s.error || '';
+}
+
+async function poll() {
+  try {
+    showState(await (await fetch('/state', { cache: 'no-store' })).json());
+  } catch (e) {
+    $('error').textContent = `the bridge does not answer: ${e}`;
+  }
+  setTimeout(poll, 250);
+}
+
+// A control's request; the bridge's refusal (a bad policy, pausing a finished solve) is
+// shown as it came.
+async function post(path, body) {
+  const r = await fetch(path, { method: 'POST', body, headers: { 'Content-Type': 'text/plain' } });
+  const answer = await r.json();
+  $('error').textContent = r.ok ? '' : `${path}: ${answer.error}`;
+}
+
+$('apply-policy').addEventListener('click', () => post('/policy', $('policy').value.trim()));
+$('pause').addEventListener('click', () =>
+  post($('pause').textContent === 'resume' ? '/resume' : '/pause', ''));
+
+function animate() {
+  controls.update();
+  renderer.render(scene, camera);
+  requestAnimationFrame(animate);
+}
+
+window.addEventListener('resize', resize);
+resize();
+loadScene().then(() => { poll(); animate(); },
+                 (e) => { $('error').textContent = `cannot load the scene: ${e}`; });
