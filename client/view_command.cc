@@ -402,6 +402,10 @@ int RunView(const ViewArgs& a) {
                      res.set_content(file.first, file.second.c_str());
                  });
     }
+    // Browsers ask for one; there is none, and no error in the page's console either.
+    http.Get("/favicon.ico", [](const httplib::Request&, httplib::Response& res) {
+        res.status = 204;
+    });
     http.Get("/scene", [&](const httplib::Request&, httplib::Response& res) {
         res.set_content(scene_json, "application/json");
     });

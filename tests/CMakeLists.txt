@@ -14,6 +14,7 @@ add_subdirectory(client)
 add_subdirectory(service)
 add_subdirectory(soak)
 add_subdirectory(fuzz)
+add_subdirectory(view)
 
 # The layout's contract: no include cycle inside server/engine or server/service.
 add_test(NAME layout.include_graph_has_no_cycle

@@ -21,7 +21,7 @@ let colors = null;      // the mesh's colour attribute
 let firstVertex = null; // per patch, its first vertex in the mesh
 let counts = null;      // per patch, its vertex count
 let shownSnapshot = -1;
-window.radiosityView = { snapshot: -1, policyEpoch: null, state: null };  // for tests
+window.radiosityView = { snapshot: -1, paths: 0, policyEpoch: null, state: null };  // for tests
 
 function resize() {
   const w = canvas.clientWidth, h = canvas.clientHeight;
@@ -93,6 +93,8 @@ function showState(s) {
     if (s.colors && s.snapshot !== shownSnapshot) {
       recolour(s.colors);
       shownSnapshot = s.snapshot;
+      render();
+      window.radiosityView.paths = s.paths;  // of the colours shown
     }
     Object.assign(window.radiosityView,
                   { snapshot: shownSnapshot, policyEpoch: s.policy_epoch, state: s.state });
@@ -115,19 +117,27 @@ async function post(path, body) {
   const r = await fetch(path, { method: 'POST', body, headers: { 'Content-Type': 'text/plain' } });
   const answer = await r.json();
   $('error').textContent = r.ok ? '' : `${path}: ${answer.error}`;
+  showState(await (await fetch('/state', { cache: 'no-store' })).json());
 }
 
 $('apply-policy').addEventListener('click', () => post('/policy', $('policy').value.trim()));
 $('pause').addEventListener('click', () =>
   post($('pause').textContent === 'resume' ? '/resume' : '/pause', ''));
 
-function animate() {
-  controls.update();
-  renderer.render(scene, camera);
-  requestAnimationFrame(animate);
+// Frames are drawn when something changed (new colours, the camera, the window), not
+// continuously: a software-rendered browser would spend a core on it.
+let frameQueued = false;
+function render() {
+  if (frameQueued) return;
+  frameQueued = true;
+  requestAnimationFrame(() => {
+    frameQueued = false;
+    renderer.render(scene, camera);
+  });
 }
 
-window.addEventListener('resize', resize);
+controls.addEventListener('change', render);
+window.addEventListener('resize', () => { resize(); render(); });
 resize();
-loadScene().then(() => { poll(); animate(); },
+loadScene().then(() => { render(); poll(); },
                  (e) => { $('error').textContent = `cannot load the scene: ${e}`; });

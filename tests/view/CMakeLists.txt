@@ -1,0 +1,14 @@
+# The live view (`radiosity view`) in headless Chromium, against a real server. Skips
+# (exit 77) without node, chromium or web/view's node_modules, and fails instead under
+# RADIOSITY_REQUIRE_NODE_TOOLS=1 (as .ci/run sets).
+find_program(RADIOSITY_NODE node)
+if(RADIOSITY_NODE)
+  add_test(NAME view.browser_live_view
+    COMMAND ${RADIOSITY_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/view_test.mjs
+            $<TARGET_FILE_DIR:radiosity> ${PROJECT_SOURCE_DIR}/web/view
+            ${CMAKE_CURRENT_BINARY_DIR}/screenshots)
+else()
+  add_test(NAME view.browser_live_view
+    COMMAND sh -c "echo 'no node on PATH'; test \"$RADIOSITY_REQUIRE_NODE_TOOLS\" != 1 || exit 1; exit 77")
+endif()
+set_tests_properties(view.browser_live_view PROPERTIES TIMEOUT 180 SKIP_RETURN_CODE 77)
