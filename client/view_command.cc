@@ -425,6 +425,11 @@ int RunView(const ViewArgs& a) {
     };
     http.Post("/policy", [&](const httplib::Request& req, httplib::Response& res) {
         try {
+            // A page may name no file for the bridge to read.
+            if (req.body.rfind("file:", 0) == 0) {
+                ThrowInvalid("file: policies are not taken from the page; use "
+                             "`radiosity refine --policy file:PATH`");
+            }
             pb::UpdateSolveRequest request;
             ToProto(PolicyFromFlag(req.body), /*clamp=*/true, request.mutable_policy());
             update(std::move(request), res);
@@ -443,6 +448,19 @@ int RunView(const ViewArgs& a) {
             }
         };
     };
+    // The controls answer only requests that carry the page's header: a browser sends a
+    // custom header cross-origin only after a CORS preflight, which the bridge does not
+    // grant, so another site open in the same browser cannot pause or steer the solve.
+    http.set_pre_routing_handler([](const httplib::Request& req, httplib::Response& res) {
+        if (req.method == "POST" && req.get_header_value("X-Radiosity-View") != "1") {
+            res.status = 403;
+            res.set_content("{\"error\":\"controls take the page's X-Radiosity-View "
+                            "header\"}",
+                            "application/json");
+            return httplib::Server::HandlerResponse::Handled;
+        }
+        return httplib::Server::HandlerResponse::Unhandled;
+    });
     http.Post("/pause", action(pb::UpdateSolveRequest::ACTION_PAUSE));
     http.Post("/resume", action(pb::UpdateSolveRequest::ACTION_RESUME));
 

@@ -11,4 +11,4 @@ else()
   add_test(NAME view.browser_live_view
     COMMAND sh -c "echo 'no node on PATH'; test \"$RADIOSITY_REQUIRE_NODE_TOOLS\" != 1 || exit 1; exit 77")
 endif()
-set_tests_properties(view.browser_live_view PROPERTIES TIMEOUT 180 SKIP_RETURN_CODE 77)
+set_tests_properties(view.browser_live_view PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)

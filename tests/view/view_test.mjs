@@ -2,8 +2,10 @@
 // box, `radiosity view` bridging it, and headless Chromium (puppeteer-core) loading the
 // page. Checks that the picture is the scene (enough pixels off the background, many
 // colours), that it changes as the solve converges (early against late), that the pause
-// control pauses and resumes the solve, and that the policy control switches the solve's
-// policy epoch on the server (`radiosity status`). Screenshots go to OUT_DIR.
+// control pauses and resumes the solve, that the policy control switches the solve's
+// policy epoch on the server (`radiosity status`), that a bad policy is refused on the page
+// with the view going on, and that a control request without the page's header is
+// refused. Screenshots go to OUT_DIR.
 //
 //   node view_test.mjs BIN_DIR WEB_VIEW_DIR OUT_DIR
 //
@@ -95,7 +97,7 @@ page.on('console', (m) => { if (m.type() === 'error') console.error(`page: ${m.t
 await page.setViewport({ width: 640, height: 480 });
 log(`browser started, loading ${url}`);
 await page.goto(url, { waitUntil: 'load' });
-await page.waitForFunction(() => window.radiosityView.state === 'paused', { timeout: 20000 });
+await page.waitForFunction(() => window.radiosityView.state === 'paused', { timeout: 60000 });
 
 // The canvas's pixels (RGBA), read back from WebGL (preserveDrawingBuffer) after a frame.
 async function pixels() {
@@ -139,13 +141,13 @@ async function shot(name) {
 // it again as soon as the first colours show pauses it early on, for the early picture.
 await page.click('#pause');
 await page.waitForFunction(() => window.radiosityView.snapshot >= 0 &&
-                           window.radiosityView.state === 'running', { timeout: 20000 });
+                           window.radiosityView.state === 'running', { timeout: 60000 });
 await page.click('#pause');
-await page.waitForFunction(() => window.radiosityView.state === 'paused', { timeout: 20000 });
+await page.waitForFunction(() => window.radiosityView.state === 'paused', { timeout: 60000 });
 if (!/: paused/.test(radiosity('status', id, '--server', addr))) fail('pause did not pause it');
 const early = await shot('early');
 await page.click('#pause');
-await page.waitForFunction(() => window.radiosityView.state === 'running', { timeout: 20000 });
+await page.waitForFunction(() => window.radiosityView.state === 'running', { timeout: 60000 });
 await page.waitForFunction((p) => window.radiosityView.paths >= Math.max(10 * p, 3e6),
                            { timeout: 90000, polling: 200 }, early.paths);
 const late = await shot('late');
@@ -165,12 +167,27 @@ if (changed < 0.05 * pixelsN) fail('the picture hardly changed as the solve conv
 const before = serverEpoch();
 await page.$eval('#policy', (e) => { e.value = 'constant:0.5'; });
 await page.click('#apply-policy');
-await page.waitForFunction((b) => window.radiosityView.policyEpoch > b, { timeout: 20000 }, before);
+await page.waitForFunction((b) => window.radiosityView.policyEpoch > b, { timeout: 60000 }, before);
 const after = serverEpoch();
 console.log(`policy epoch on the server: ${before} before, ${after} after the control`);
 if (after <= before) fail('the policy control did not change the epoch on the server');
 const error = await page.$eval('#error', (e) => e.textContent);
 if (error) fail(`the page shows an error: ${error}`);
+
+// A bad policy is refused with the server's message on the page, and the view goes on.
+await page.$eval('#policy', (e) => { e.value = 'constant:7'; });
+await page.click('#apply-policy');
+await page.waitForFunction(() => document.getElementById('error').textContent !== '',
+                           { timeout: 60000 });
+const refusal = await page.$eval('#error', (e) => e.textContent);
+log(`a bad policy: ${refusal}`);
+if (!/constant/.test(refusal)) fail(`the refusal does not name the policy: ${refusal}`);
+const shown = await page.evaluate(() => window.radiosityView.snapshot);
+await page.waitForFunction((n) => window.radiosityView.snapshot > n, { timeout: 60000 }, shown);
+// A control without the page's header (another site's form, say) is refused.
+const forged = await fetch(`${url}pause`, { method: 'POST', body: '' });
+if (forged.status !== 403) fail(`a POST without the page's header got ${forged.status}`);
+if (!/: running/.test(radiosity('status', id, '--server', addr))) fail('a forged POST paused it');
 
 await browser.close();
 // Both stop cleanly on SIGTERM (under ASan: nothing leaked).

@@ -111,10 +111,10 @@ async function poll() {
   setTimeout(poll, 250);
 }
 
-// A control's request; the bridge's refusal (a bad policy, pausing a finished solve) is
-// shown as it came.
+// A control's request, with the header the bridge asks of its controls; the bridge's
+// refusal (a bad policy, pausing a finished solve) is shown as it came.
 async function post(path, body) {
-  const r = await fetch(path, { method: 'POST', body, headers: { 'Content-Type': 'text/plain' } });
+  const r = await fetch(path, { method: 'POST', body, headers: { 'Content-Type': 'text/plain', 'X-Radiosity-View': '1' } });
   const answer = await r.json();
   $('error').textContent = r.ok ? '' : `${path}: ${answer.error}`;
   showState(await (await fetch('/state', { cache: 'no-store' })).json());
