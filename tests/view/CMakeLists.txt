@@ -12,3 +12,16 @@ else()
     COMMAND sh -c "echo 'no node on PATH'; test \"$RADIOSITY_REQUIRE_NODE_TOOLS\" != 1 || exit 1; exit 77")
 endif()
 set_tests_properties(view.browser_live_view PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+
+# What stops `radiosity view` before it serves: exit status 2 and one line naming it.
+set(RADIOSITY_EXPECT_EXIT ${PROJECT_SOURCE_DIR}/tests/cli/expect_exit.cmake)
+add_test(NAME view.bad_listen_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:radiosity> -DEXPECT_RC=2
+          "-DARGS=view;--server;127.0.0.1:1;solve-1;--listen;nowhere"
+          "-DEXPECT_ERROR=^radiosity: error: --listen nowhere: expected HOST:PORT"
+          -P ${RADIOSITY_EXPECT_EXIT})
+add_test(NAME view.missing_page_exit_status
+  COMMAND ${CMAKE_COMMAND} -DBIN=$<TARGET_FILE:radiosity> -DEXPECT_RC=2
+          "-DARGS=view;--server;127.0.0.1:1;solve-1;--web-root;/no/such/dir"
+          "-DEXPECT_ERROR=^radiosity: error: the page's file /no/such/dir/index.html is missing"
+          -P ${RADIOSITY_EXPECT_EXIT})
