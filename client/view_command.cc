@@ -336,6 +336,12 @@ int RunView(const ViewArgs& a) {
 
     RemoteClient client(a.server, SecurityFromFlags(a.tls_ca, a.token_file));
     const pb::SolveStatus status = client.GetSolve(a.solve_id);
+    if (status.options().adaptive().enabled()) {
+        // Its PLY is the leaf mesh and its values per element: not what the page draws.
+        ThrowInvalid(a.solve_id +
+                     " is an adaptive solve: the view shows solves on patches only (follow "
+                     "it with `radiosity watch`)");
+    }
     const uint64_t max_paths = status.stopping().max_paths();
     const PatchPolygons polygons =
         ParsePly(client.Export(a.solve_id, pb::EXPORT_FORMAT_PLY));
