@@ -1,7 +1,7 @@
 // File: view_command.cc
-// The bridge of `radiosity view` (view_command.h): one thread follows WatchSolve and keeps
-// the newest state as ready-made JSON, httplib's threads serve it and the page, and the
-// main thread waits for SIGINT/SIGTERM to stop both.
+// The bridge of `radiosity view` (view_command.h): one thread follows WatchSolve and
+// keeps the newest state as ready-made JSON, httplib's threads serve it and the page, and
+// the main thread waits for SIGINT/SIGTERM to stop both.
 //
 // Geometry: the API has no geometry call, so the patch polygons come from the solve's PLY
 // export (ExportResult, every patch one polygon of its own vertices, face i = patch i),
@@ -76,13 +76,13 @@ std::string JsonNumber(double v) {
 // server writing another layout is an error here rather than a garbled picture.
 
 struct PatchPolygons {
-    std::vector<float> positions;     // x, y, z of each patch's vertices, patch after patch
+    std::vector<float> positions;  // x, y, z of each patch's vertices, patch after patch
     std::vector<uint32_t> vertex_counts;  // per patch
 };
 
 [[noreturn]] void BadPly(const std::string& what) {
-    throw RemoteError(grpc::Status(grpc::StatusCode::DATA_LOSS,
-                                   "the solve's PLY export: " + what));
+    throw RemoteError(
+        grpc::Status(grpc::StatusCode::DATA_LOSS, "the solve's PLY export: " + what));
 }
 
 // The exposure the server's tone map used, from the header comment
@@ -119,9 +119,9 @@ PatchPolygons ParsePly(const std::string& bytes) {
         }
     }
     const std::vector<std::string> expected_vertex = {
-        "property float x",      "property float y",      "property float z",
-        "property uchar red",    "property uchar green",  "property uchar blue",
-        "property float B_r",    "property float B_g",    "property float B_b"};
+        "property float x",   "property float y",     "property float z",
+        "property uchar red", "property uchar green", "property uchar blue",
+        "property float B_r", "property float B_g",   "property float B_b"};
     if (vertex_props != expected_vertex || face_props.size() != 4) {
         BadPly("an unexpected layout");
     }
@@ -150,7 +150,8 @@ PatchPolygons ParsePly(const std::string& bytes) {
             uint32_t index;
             std::memcpy(&index, p, 4);
             if (index >= vertices) BadPly("a vertex index out of range");
-            out.positions.insert(out.positions.end(), &xyz[index * 3], &xyz[index * 3] + 3);
+            out.positions.insert(out.positions.end(), &xyz[index * 3],
+                                 &xyz[index * 3] + 3);
         }
         p += 12;  // the face's B, which the stream sends fresher
         out.vertex_counts.push_back(n);
@@ -159,8 +160,8 @@ PatchPolygons ParsePly(const std::string& bytes) {
 }
 
 std::string SceneJson(const PatchPolygons& g) {
-    std::string s = "{\"patches\":" + std::to_string(g.vertex_counts.size()) +
-                    ",\"vertex_counts\":[";
+    std::string s =
+        "{\"patches\":" + std::to_string(g.vertex_counts.size()) + ",\"vertex_counts\":[";
     for (size_t i = 0; i < g.vertex_counts.size(); ++i) {
         if (i) s += ',';
         s += std::to_string(g.vertex_counts[i]);
@@ -206,7 +207,8 @@ class ViewState {
     // error, if its watch has failed.
     std::string Json() const {
         std::lock_guard<std::mutex> lock(mutex_);
-        std::string s = json_.empty() ? "{\"snapshot\":null" : json_.substr(0, json_.size() - 1);
+        std::string s =
+            json_.empty() ? "{\"snapshot\":null" : json_.substr(0, json_.size() - 1);
         return s + ",\"error\":" + JsonString(error_) + "}";
     }
 
@@ -226,7 +228,8 @@ std::string SnapshotJson(const RemoteSnapshot& s, double exposure, uint64_t max_
     j += ",\"rays\":" + std::to_string(p.rays());
     j += ",\"elapsed_seconds\":" + JsonNumber(p.elapsed_seconds());
     j += ",\"relative_standard_error\":" + JsonNumber(p.relative_standard_error());
-    j += ",\"variance_unreliable\":" + std::string(p.variance_unreliable() ? "true" : "false");
+    j += ",\"variance_unreliable\":" +
+         std::string(p.variance_unreliable() ? "true" : "false");
     j += ",\"policy\":" + JsonString(p.policy());
     j += ",\"policy_epoch\":" + std::to_string(p.policy_epoch());
     j += ",\"exposure\":" + JsonNumber(exposure);
@@ -324,7 +327,8 @@ int RunView(const ViewArgs& a) {
         {"three/three.core.js", "text/javascript"},
         {"three/OrbitControls.js", "text/javascript"},
     };
-    for (const auto& f : page) files["/" + std::string(f.first)] = {ReadPageFile(root, f.first), f.second};
+    for (const auto& f : page)
+        files["/" + std::string(f.first)] = {ReadPageFile(root, f.first), f.second};
 
     // SIGINT and SIGTERM are taken by sigwait below, in every thread (gRPC's and
     // httplib's too, which inherit this mask).
@@ -338,9 +342,10 @@ int RunView(const ViewArgs& a) {
     const pb::SolveStatus status = client.GetSolve(a.solve_id);
     if (status.options().adaptive().enabled()) {
         // Its PLY is the leaf mesh and its values per element: not what the page draws.
-        ThrowInvalid(a.solve_id +
-                     " is an adaptive solve: the view shows solves on patches only (follow "
-                     "it with `radiosity watch`)");
+        ThrowInvalid(
+            a.solve_id +
+            " is an adaptive solve: the view shows solves on patches only (follow "
+            "it with `radiosity watch`)");
     }
     const uint64_t max_paths = status.stopping().max_paths();
     const PatchPolygons polygons =
@@ -381,8 +386,9 @@ int RunView(const ViewArgs& a) {
                 const bool final = s.head.state() == pb::SOLVE_STATE_DONE ||
                                    s.head.state() == pb::SOLVE_STATE_CANCELLED ||
                                    s.head.state() == pb::SOLVE_STATE_FAILED;
-                if (s.has_patches && (!exposed || final ||
-                                      Clock::now() - exposed_at > std::chrono::milliseconds(500))) {
+                if (s.has_patches &&
+                    (!exposed || final ||
+                     Clock::now() - exposed_at > std::chrono::milliseconds(500))) {
                     exposure = PlyExposure(PlyHead(client, a.solve_id));
                     exposed_at = Clock::now();
                     exposed = true;
@@ -392,7 +398,8 @@ int RunView(const ViewArgs& a) {
             const grpc::Status finished = reader->Finish();
             std::lock_guard<std::mutex> lock(watch_mutex);
             if (!finished.ok() && !stopping) {
-                state.SetError("watching " + a.solve_id + ": " + finished.error_message());
+                state.SetError("watching " + a.solve_id + ": " +
+                               finished.error_message());
             }
         } catch (const std::exception& e) {
             state.SetError("watching " + a.solve_id + ": " + e.what());
@@ -409,9 +416,8 @@ int RunView(const ViewArgs& a) {
                  });
     }
     // Browsers ask for one; there is none, and no error in the page's console either.
-    http.Get("/favicon.ico", [](const httplib::Request&, httplib::Response& res) {
-        res.status = 204;
-    });
+    http.Get("/favicon.ico",
+             [](const httplib::Request&, httplib::Response& res) { res.status = 204; });
     http.Get("/scene", [&](const httplib::Request&, httplib::Response& res) {
         res.set_content(scene_json, "application/json");
     });
@@ -423,18 +429,19 @@ int RunView(const ViewArgs& a) {
     const auto update = [&](pb::UpdateSolveRequest request, httplib::Response& res) {
         request.set_solve_id(a.solve_id);
         const pb::SolveStatus st = client.UpdateSolve(request);
-        res.set_content("{\"state\":" + JsonString(StateName(st.state())) +
-                            ",\"policy\":" + JsonString(st.progress().policy()) +
-                            ",\"policy_epoch\":" +
-                            std::to_string(st.progress().policy_epoch()) + "}",
-                        "application/json");
+        res.set_content(
+            "{\"state\":" + JsonString(StateName(st.state())) +
+                ",\"policy\":" + JsonString(st.progress().policy()) +
+                ",\"policy_epoch\":" + std::to_string(st.progress().policy_epoch()) + "}",
+            "application/json");
     };
     http.Post("/policy", [&](const httplib::Request& req, httplib::Response& res) {
         try {
             // A page may name no file for the bridge to read.
             if (req.body.rfind("file:", 0) == 0) {
-                ThrowInvalid("file: policies are not taken from the page; use "
-                             "`radiosity refine --policy file:PATH`");
+                ThrowInvalid(
+                    "file: policies are not taken from the page; use "
+                    "`radiosity refine --policy file:PATH`");
             }
             pb::UpdateSolveRequest request;
             ToProto(PolicyFromFlag(req.body), /*clamp=*/true, request.mutable_policy());
@@ -460,9 +467,10 @@ int RunView(const ViewArgs& a) {
     http.set_pre_routing_handler([](const httplib::Request& req, httplib::Response& res) {
         if (req.method == "POST" && req.get_header_value("X-Radiosity-View") != "1") {
             res.status = 403;
-            res.set_content("{\"error\":\"controls take the page's X-Radiosity-View "
-                            "header\"}",
-                            "application/json");
+            res.set_content(
+                "{\"error\":\"controls take the page's X-Radiosity-View "
+                "header\"}",
+                "application/json");
             return httplib::Server::HandlerResponse::Handled;
         }
         return httplib::Server::HandlerResponse::Unhandled;
