@@ -171,15 +171,16 @@ await page.waitForFunction((b) => window.radiosityView.policyEpoch > b, { timeou
 const after = serverEpoch();
 console.log(`policy epoch on the server: ${before} before, ${after} after the control`);
 if (after <= before) fail('the policy control did not change the epoch on the server');
-const error = await page.$eval('#error', (e) => e.textContent);
+const error = await page.$eval('#overlay', (e) =>
+  [...e.querySelectorAll('.error')].map((x) => x.textContent).join(''));
 if (error) fail(`the page shows an error: ${error}`);
 
 // A bad policy is refused with the server's message on the page, and the view goes on.
 await page.$eval('#policy', (e) => { e.value = 'constant:7'; });
 await page.click('#apply-policy');
-await page.waitForFunction(() => document.getElementById('error').textContent !== '',
+await page.waitForFunction(() => document.getElementById('control-error').textContent !== '',
                            { timeout: 60000 });
-const refusal = await page.$eval('#error', (e) => e.textContent);
+const refusal = await page.$eval('#control-error', (e) => e.textContent);
 log(`a bad policy: ${refusal}`);
 if (!/constant/.test(refusal)) fail(`the refusal does not name the policy: ${refusal}`);
 const shown = await page.evaluate(() => window.radiosityView.snapshot);

@@ -116,7 +116,8 @@ async function poll() {
 async function post(path, body) {
   const r = await fetch(path, { method: 'POST', body, headers: { 'Content-Type': 'text/plain', 'X-Radiosity-View': '1' } });
   const answer = await r.json();
-  $('error').textContent = r.ok ? '' : `${path}: ${answer.error}`;
+  // Kept until the next control: the polls rewrite only the bridge's own error.
+  $('control-error').textContent = r.ok ? '' : `${path}: ${answer.error}`;
   showState(await (await fetch('/state', { cache: 'no-store' })).json());
 }
 
