@@ -1,4 +1,8 @@
 # The radiosity engine: scenes, ray casting, walks, estimators. No gRPC or protobuf here.
+# glTF input (Debian's libtinygltf, which links its own JSON parser and libstb) and EXR
+# output (OpenEXR 3) are the engine's only, so they are found here.
+find_package(TinyGLTF CONFIG REQUIRED)
+find_package(OpenEXR 3 CONFIG REQUIRED)
 add_library(radiosity_engine STATIC
   engine/accumulator.cc
   engine/bench.cc
@@ -8,6 +12,9 @@ add_library(radiosity_engine STATIC
   engine/element_output.cc
   engine/elements.cc
   engine/embree_ray_caster.cc
+  engine/exr_writer.cc
+  engine/gltf_loader.cc
+  engine/gltf_writer.cc
   engine/linear_solve.cc
   engine/obj_loader.cc
   engine/output.cc
@@ -28,7 +35,8 @@ target_include_directories(radiosity_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_features(radiosity_engine PUBLIC cxx_std_20)
 target_link_libraries(radiosity_engine
   PUBLIC TBB::tbb
-  PRIVATE embree tinyobjloader::tinyobjloader spdlog::spdlog PkgConfig::STB radiosity_warnings)
+  PRIVATE embree tinyobjloader::tinyobjloader spdlog::spdlog PkgConfig::STB radiosity_warnings
+          TinyGLTF::TinyGLTF OpenEXR::OpenEXR)
 
 # The gRPC service over the engine, and the radiosity-server binary.
 add_subdirectory(service)

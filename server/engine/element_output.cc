@@ -52,6 +52,10 @@ void WriteElementCsv(std::ostream& out, const ElementMesh& mesh,
     }
 }
 
+float ElementExposure(const ElementMesh& mesh, const std::vector<PatchResult>& results) {
+    return Exposure(mesh.scene(), PatchMeans(mesh, results));
+}
+
 void WriteElementCsvFile(const std::string& path, const ElementMesh& mesh,
                          const std::vector<PatchResult>& results) {
     std::ostringstream s;

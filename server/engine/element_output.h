@@ -45,6 +45,10 @@ void WriteElementPng(const std::string& path, const RayCaster& caster,
                      const ElementMesh& mesh, const std::vector<PatchResult>& results,
                      bool flat, const RenderOptions& options = {});
 
+// The pictures' exposure for an adaptive solve: Exposure over each patch's
+// area-weighted mean of its leaves (what the PNG, the PLY and the glTF colours use).
+float ElementExposure(const ElementMesh& mesh, const std::vector<PatchResult>& results);
+
 // A PLY mesh as this engine writes it (PlyBytes, ElementPlyBytes).
 struct PlyMesh {
     std::vector<Vec3> positions;

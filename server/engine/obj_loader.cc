@@ -14,6 +14,7 @@
 
 #include "engine/builtin_scenes.h"
 #include "engine/error.h"
+#include "engine/gltf_loader.h"
 
 namespace rad {
 namespace {
@@ -267,8 +268,15 @@ Scene LoadObjFile(const std::string& path, const BuildOptions& options) {
         options);
 }
 
+Scene LoadSceneFromBytes(const std::string& name, const std::string& bytes,
+                         const MtlReader& read_file, const BuildOptions& options) {
+    if (IsGltfName(name)) return LoadGltfFromBytes(name, bytes, read_file, options);
+    return LoadObjFromText(name, bytes, read_file, options);
+}
+
 Scene LoadScene(const std::string& spec, const BuildOptions& options) {
     if (IsBuiltinSpec(spec)) return MakeBuiltinScene(spec, options);
+    if (IsGltfName(spec)) return LoadGltfFile(spec, options);
     return LoadObjFile(spec, options);
 }
 

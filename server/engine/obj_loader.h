@@ -27,7 +27,12 @@ Scene LoadObjFromText(const std::string& name, const std::string& obj_text,
 // Loads an OBJ file; MTL files are looked up beside it.
 Scene LoadObjFile(const std::string& path, const BuildOptions& options);
 
-// Loads `builtin:NAME` or an OBJ path.
+// Loads an uploaded scene file by its name: glTF (.gltf, .glb; gltf_loader.h) or OBJ.
+// `read_file` serves the other files it names (MTL libraries, glTF buffers and images).
+Scene LoadSceneFromBytes(const std::string& name, const std::string& bytes,
+                         const MtlReader& read_file, const BuildOptions& options);
+
+// Loads `builtin:NAME`, a glTF path (.gltf, .glb) or an OBJ path.
 Scene LoadScene(const std::string& spec, const BuildOptions& options);
 
 }  // namespace rad

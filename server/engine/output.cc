@@ -183,9 +183,13 @@ Camera DefaultCamera(const Scene& scene) {
     return {center + Vec3(0, 0, dist), center, Vec3(0, 1, 0), fov};
 }
 
-std::vector<unsigned char> RenderShaded(const Scene& scene, const RayCaster& caster,
-                                        float exposure, const Shader& shade,
-                                        const RenderOptions& options) {
+namespace {
+
+// The picture's pixels: calls put(x, y, c) with c the mean of the pixel's samples of
+// `shade` times `scale`; RenderShaded and RenderLinear differ only in what they keep.
+template <typename Put>
+void RenderPixels(const Scene& scene, const RayCaster& caster, float scale,
+                  const Shader& shade, const RenderOptions& options, Put put) {
     const Camera cam = scene.camera().value_or(DefaultCamera(scene));
     const Vec3 forward = Normalize(cam.look_at - cam.eye);
     const Vec3 right = Normalize(Cross(forward, cam.up));
@@ -193,7 +197,6 @@ std::vector<unsigned char> RenderShaded(const Scene& scene, const RayCaster& cas
     const float tan_half = std::tan(cam.vertical_fov_degrees * 0.5f * float(M_PI) / 180);
     const float aspect = float(options.width) / float(options.height);
 
-    std::vector<unsigned char> image(size_t(options.width) * options.height * 3);
     const int spa = std::max(1, options.samples_per_axis);
     tbb::parallel_for(0, options.height, [&](int y) {
         for (int x = 0; x < options.width; ++x) {
@@ -218,10 +221,30 @@ std::vector<unsigned char> RenderShaded(const Scene& scene, const RayCaster& cas
                     }
                 }
             }
-            Rgb c = sum * (exposure / float(spa * spa));
-            unsigned char* p = &image[(size_t(y) * options.width + x) * 3];
-            for (int k = 0; k < 3; ++k) p[k] = ToSrgb8(c[k]);
+            put(x, y, sum * (scale / float(spa * spa)));
         }
+    });
+}
+
+}  // namespace
+
+std::vector<unsigned char> RenderShaded(const Scene& scene, const RayCaster& caster,
+                                        float exposure, const Shader& shade,
+                                        const RenderOptions& options) {
+    std::vector<unsigned char> image(size_t(options.width) * options.height * 3);
+    RenderPixels(scene, caster, exposure, shade, options, [&](int x, int y, const Rgb& c) {
+        unsigned char* p = &image[(size_t(y) * options.width + x) * 3];
+        for (int k = 0; k < 3; ++k) p[k] = ToSrgb8(c[k]);
+    });
+    return image;
+}
+
+std::vector<float> RenderLinear(const Scene& scene, const RayCaster& caster, float scale,
+                                const Shader& shade, const RenderOptions& options) {
+    std::vector<float> image(size_t(options.width) * options.height * 3);
+    RenderPixels(scene, caster, scale, shade, options, [&](int x, int y, const Rgb& c) {
+        float* p = &image[(size_t(y) * options.width + x) * 3];
+        for (int k = 0; k < 3; ++k) p[k] = c[k];
     });
     return image;
 }

@@ -1,6 +1,6 @@
 // File: output.h
 // What a solve writes: the per-patch CSV, a picture of the solution, and a PLY mesh of
-// it. The command line and the service's exports both use these, so a file is the same
+// it (glTF and EXR: gltf_writer.h, exr_writer.h). The command line and the service's exports both use these, so a file is the same
 // bytes whichever front end wrote it.
 //
 // CSV: a header line, then one row per patch in patch order:
@@ -63,6 +63,11 @@ using Shader = std::function<RgbD(uint32_t patch, const Vec3& point)>;
 std::vector<unsigned char> RenderShaded(const Scene& scene, const RayCaster& caster,
                                         float exposure, const Shader& shade,
                                         const RenderOptions& options);
+// The same picture before the tone map: linear RGB floats, rows from the top, the shaded
+// B times `scale` (1 keeps the radiosity in W/m^2; RenderShaded's exposure gives the
+// PNG's values before its sRGB curve). The EXR output (exr_writer.h) is this picture.
+std::vector<float> RenderLinear(const Scene& scene, const RayCaster& caster, float scale,
+                                const Shader& shade, const RenderOptions& options);
 // Encodes an RGB8 image of options.width x options.height as PNG; throws rad::Error
 // kInternal on failure.
 std::string PngBytes(const std::vector<unsigned char>& image, const RenderOptions& options);

@@ -409,6 +409,7 @@ Scene SceneBuilder::Build(const BuildOptions& options) && {
 
     const FacePlan plan = PlanFaces(options, min_area);
     s.dropped_faces_ = plan.dropped;
+    s.warnings_ = warnings_;
     AddWarnings(plan, &s);
 
     PatchMaker patches(materials_, plan.patch_count, &s);

@@ -152,6 +152,8 @@ class SceneBuilder {
     void AddFace(std::span<const Vec3> polygon, uint32_t material,
                  const std::string& where);
     void SetCamera(const Camera& camera) { camera_ = camera; }
+    // A loader's note for Scene::warnings() (e.g. what of the input it ignored).
+    void AddWarning(std::string warning) { warnings_.push_back(std::move(warning)); }
 
     Scene Build(const BuildOptions& options) &&;
 
@@ -175,6 +177,7 @@ class SceneBuilder {
     std::vector<Vec3> vertices_;
     std::vector<PendingFace> faces_;
     std::optional<Camera> camera_;
+    std::vector<std::string> warnings_;
 };
 
 }  // namespace rad

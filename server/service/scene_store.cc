@@ -9,6 +9,7 @@
 
 #include "engine/builtin_scenes.h"
 #include "engine/error.h"
+#include "engine/gltf_loader.h"
 #include "engine/obj_loader.h"
 #include "service/resource_id.h"
 #include "service/state_dir.h"
@@ -133,13 +134,16 @@ std::shared_ptr<const LoadedScene> SceneStore::LoadUpload(const UploadedFiles& u
         return std::string();  // go on parsing, so that the error below can say which
     };
     auto missing_error = [&] {
-        ThrowInvalid(upload.obj_file + ": material library '" + missing.front() +
-                     "' (mtllib) was not uploaded with the scene");
+        ThrowInvalid(upload.obj_file +
+                     (rad::IsGltfName(upload.obj_file)
+                          ? ": file '" + missing.front() + "' (a buffer or image uri)"
+                          : ": material library '" + missing.front() + "' (mtllib)") +
+                     " was not uploaded with the scene");
     };
     std::optional<rad::Scene> scene;
     try {
         scene.emplace(
-            rad::LoadObjFromText(upload.obj_file, obj->second, read_mtl, options));
+            rad::LoadSceneFromBytes(upload.obj_file, obj->second, read_mtl, options));
     } catch (const rad::Error& e) {
         if (!missing.empty()) missing_error();
         RethrowWithLimitHint(e);

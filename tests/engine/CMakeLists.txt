@@ -34,6 +34,11 @@ radiosity_test(variance_prediction_test)
 radiosity_test(elements_test)
 radiosity_test(displayed_error_test)
 radiosity_test(checkpoint_test)
+radiosity_test(gltf_loader_test)
+radiosity_test(gltf_writer_test)
+# Reads the exported .glb back with tinygltf itself.
+find_package(TinyGLTF CONFIG REQUIRED)
+target_link_libraries(gltf_writer_test PRIVATE TinyGLTF::TinyGLTF)
 
 # What checkpoints cost a solve, as a ratio of throughputs measured side by side (a
 # benchmark, not a test; README.md, "Checkpoints"). The test only runs it small.
