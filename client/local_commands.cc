@@ -15,6 +15,8 @@
 #include "engine/bench.h"
 #include "engine/element_output.h"
 #include "engine/error.h"
+#include "engine/exr_writer.h"
+#include "engine/gltf_writer.h"
 #include "engine/obj_loader.h"
 #include "engine/output.h"
 #include "engine/progressive_solve.h"
@@ -146,12 +148,18 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
         if (!a.csv.empty()) rad::WriteElementCsvFile(a.csv, *mesh, results);
         if (!a.png.empty()) rad::WriteElementPng(a.png, *caster, *mesh, results, a.flat);
         if (!a.ply.empty()) rad::WriteElementPlyFile(a.ply, *mesh, results);
+        if (!a.gltf.empty()) rad::WriteElementGltfFile(a.gltf, *mesh, results);
+        if (!a.exr.empty()) {
+            rad::WriteFileBytes(a.exr, rad::ElementExrBytes(*caster, *mesh, results, a.flat));
+        }
         return 0;
     }
     auto results = solve.Results();
     if (!a.csv.empty()) rad::WriteCsvFile(a.csv, scene, results);
     if (!a.png.empty()) rad::WritePng(a.png, scene, *caster, results);
     if (!a.ply.empty()) rad::WritePlyFile(a.ply, scene, results);
+    if (!a.gltf.empty()) rad::WriteGltfFile(a.gltf, scene, results);
+    if (!a.exr.empty()) rad::WriteFileBytes(a.exr, rad::SolutionExrBytes(scene, *caster, results));
     return 0;
 }
 

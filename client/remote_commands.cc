@@ -37,7 +37,7 @@ class RemoteCommands {
     bool no_clamp = false, pause = false, resume = false;
     uint64_t paths = 0, at_paths = 0;
     double time_budget = 0, target_error = 0;
-    std::string csv, png, ply;
+    std::string csv, png, ply, gltf, exr;
     int width = 512, height = 512;
 
     // Runs one subcommand on the server; returns the exit status.
@@ -343,20 +343,26 @@ void AddResult(CLI::App* cmd, RemoteCommands* c) {
     cmd->add_option("--csv", c->csv, "per-patch CSV, the columns of solve --csv");
     cmd->add_option("--png", c->png, "picture, as solve --png");
     cmd->add_option("--ply", c->ply, "mesh with per-vertex colours (binary PLY)");
+    cmd->add_option("--gltf", c->gltf, "the solved mesh as binary glTF (.glb), as solve --gltf");
+    cmd->add_option("--exr", c->exr, "the picture in linear HDR (OpenEXR), as solve --exr");
     cmd->add_option("--width", c->width, "PNG width, pixels")->check(CLI::Range(1, 8192));
     cmd->add_option("--height", c->height, "PNG height, pixels")
         ->check(CLI::Range(1, 8192));
 }
 
 int RunResult(RemoteCommands& c, const CLI::App&, RemoteClient& client) {
-    if (c.csv.empty() && c.png.empty() && c.ply.empty()) {
-        ThrowInvalid("give --csv, --png or --ply");
+    if (c.csv.empty() && c.png.empty() && c.ply.empty() && c.gltf.empty() && c.exr.empty()) {
+        ThrowInvalid("give --csv, --png, --ply, --gltf or --exr");
     }
     if (!c.csv.empty()) WriteFile(c.csv, client.Export(c.id, pb::EXPORT_FORMAT_CSV));
     if (!c.png.empty()) {
         WriteFile(c.png, client.Export(c.id, pb::EXPORT_FORMAT_PNG, c.width, c.height));
     }
     if (!c.ply.empty()) WriteFile(c.ply, client.Export(c.id, pb::EXPORT_FORMAT_PLY));
+    if (!c.gltf.empty()) WriteFile(c.gltf, client.Export(c.id, pb::EXPORT_FORMAT_GLTF));
+    if (!c.exr.empty()) {
+        WriteFile(c.exr, client.Export(c.id, pb::EXPORT_FORMAT_EXR, c.width, c.height));
+    }
     return 0;
 }
 

@@ -78,6 +78,8 @@ int RemoteSolve(const SolveArgs& a, const RemoteSolveArgs& r) {
     if (!a.csv.empty()) WriteFile(a.csv, client.Export(id, pb::EXPORT_FORMAT_CSV));
     if (!a.png.empty()) WriteFile(a.png, client.Export(id, pb::EXPORT_FORMAT_PNG));
     if (!a.ply.empty()) WriteFile(a.ply, client.Export(id, pb::EXPORT_FORMAT_PLY));
+    if (!a.gltf.empty()) WriteFile(a.gltf, client.Export(id, pb::EXPORT_FORMAT_GLTF));
+    if (!a.exr.empty()) WriteFile(a.exr, client.Export(id, pb::EXPORT_FORMAT_EXR));
     return 0;
 }
 

@@ -151,6 +151,13 @@ void AddSolveFlags(CLI::App* solve, SolveArgs* s, bool with_outputs) {
         solve->add_option("--ply", s->ply,
                           "write the mesh here: binary PLY with float B_r B_g B_b per "
                           "vertex and per face (with --adaptive, the leaf elements)");
+        solve->add_option("--gltf", s->gltf,
+                          "write the solved mesh here as binary glTF (.glb): COLOR_0 the "
+                          "tone-mapped solution, _RADIOSITY the float B (with --adaptive, "
+                          "the leaf elements)");
+        solve->add_option("--exr", s->exr,
+                          "write the --png picture here in linear HDR (OpenEXR, float "
+                          "R G B = radiosity B in W/m^2, before the tone map)");
         solve->add_flag("--flat", s->flat, "flat-shaded --png: one value per patch or element");
     }
 }

@@ -48,6 +48,7 @@ struct SolveArgs {
     bool max_patches_given = false;
     double min_element = 0;
     std::string csv, png, ply;
+    std::string gltf, exr;  // --gltf: the solved mesh (.glb); --exr: the linear picture
     bool flat = false;  // --flat: the PNG flat-shaded (per patch or element)
 };
 

@@ -4,6 +4,8 @@
 
 #include "engine/element_output.h"
 #include "engine/error.h"
+#include "engine/exr_writer.h"
+#include "engine/gltf_writer.h"
 #include "engine/output.h"
 
 namespace rad::service {
@@ -49,6 +51,32 @@ std::string ExportElementPng(const rad::RayCaster& caster, const rad::ElementMes
 std::string ExportElementPly(const rad::ElementMesh& mesh,
                              const std::vector<rad::PatchResult>& results) {
     return rad::ElementPlyBytes(mesh, results);
+}
+
+std::string ExportGltf(const rad::Scene& scene, const std::vector<rad::PatchResult>& results) {
+    return rad::GltfBytes(scene, results);
+}
+
+std::string ExportExr(const rad::Scene& scene, const rad::RayCaster& caster,
+                      const std::vector<rad::PatchResult>& results, int width, int height) {
+    rad::RenderOptions options;
+    options.width = width;
+    options.height = height;
+    return rad::SolutionExrBytes(scene, caster, results, options);
+}
+
+std::string ExportElementGltf(const rad::ElementMesh& mesh,
+                              const std::vector<rad::PatchResult>& results) {
+    return rad::ElementGltfBytes(mesh, results);
+}
+
+std::string ExportElementExr(const rad::RayCaster& caster, const rad::ElementMesh& mesh,
+                             const std::vector<rad::PatchResult>& results, int width,
+                             int height) {
+    rad::RenderOptions options;
+    options.width = width;
+    options.height = height;
+    return rad::ElementExrBytes(caster, mesh, results, /*flat=*/false, options);
 }
 
 }  // namespace rad::service

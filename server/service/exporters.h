@@ -2,7 +2,7 @@
 // A solve's estimate written as a file, in memory, for ExportResult: the CSV and the PNG
 // of `radiosity solve` and a PLY mesh with per-vertex colours (the engine's own writers,
 // so the bytes are the same as offline), and the same three of an adaptive solve
-// (element_output.h), as `radiosity solve --adaptive` writes them.
+// (element_output.h), as `radiosity solve --adaptive` writes them; glTF and EXR too.
 #pragma once
 
 #include <string>
@@ -39,5 +39,16 @@ std::string ExportElementPng(const rad::RayCaster& caster, const rad::ElementMes
 // command's.
 std::string ExportElementPly(const rad::ElementMesh& mesh,
                              const std::vector<rad::PatchResult>& results);
+
+// rad::GltfBytes and rad::SolutionExrBytes (gltf_writer.h, exr_writer.h), and the same
+// of an adaptive solve (the leaf mesh; the smooth picture), as `radiosity solve` writes.
+std::string ExportGltf(const rad::Scene& scene, const std::vector<rad::PatchResult>& results);
+std::string ExportExr(const rad::Scene& scene, const rad::RayCaster& caster,
+                      const std::vector<rad::PatchResult>& results, int width, int height);
+std::string ExportElementGltf(const rad::ElementMesh& mesh,
+                              const std::vector<rad::PatchResult>& results);
+std::string ExportElementExr(const rad::RayCaster& caster, const rad::ElementMesh& mesh,
+                             const std::vector<rad::PatchResult>& results, int width,
+                             int height);
 
 }  // namespace rad::service

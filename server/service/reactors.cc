@@ -150,8 +150,9 @@ ExportStream::ExportStream(const ServiceContext* service, std::shared_ptr<Solve>
     service->jobs().Run([this, solve = std::move(solve), format, width, height] {
         try {
             if (format != pb::EXPORT_FORMAT_CSV && format != pb::EXPORT_FORMAT_PNG &&
-                format != pb::EXPORT_FORMAT_PLY) {
-                ThrowInvalid("format: give EXPORT_FORMAT_CSV, _PNG or _PLY");
+                format != pb::EXPORT_FORMAT_PLY && format != pb::EXPORT_FORMAT_GLTF &&
+                format != pb::EXPORT_FORMAT_EXR) {
+                ThrowInvalid("format: give EXPORT_FORMAT_CSV, _PNG, _PLY, _GLTF or _EXR");
             }
             if (width < 1 || width > 8192 || height < 1 || height > 8192) {
                 ThrowInvalid("width and height must be in 1..8192 pixels (0 = 512)");
@@ -166,7 +167,12 @@ ExportStream::ExportStream(const ServiceContext* service, std::shared_ptr<Solve>
                 // An adaptive solve: its files are of the mesh at the snapshot.
                 const rad::ElementMesh& mesh = *snap->mesh->mesh;
                 const std::vector<rad::PatchResult>& r = *snap->element_results;
-                if (format == pb::EXPORT_FORMAT_CSV) {
+                if (format == pb::EXPORT_FORMAT_GLTF) {
+                    data_ = ExportElementGltf(mesh, r);
+                } else if (format == pb::EXPORT_FORMAT_EXR) {
+                    data_ =
+                        ExportElementExr(solve->solve_caster(), mesh, r, width, height);
+                } else if (format == pb::EXPORT_FORMAT_CSV) {
                     data_ = ExportElementCsv(mesh, r);
                 } else if (format == pb::EXPORT_FORMAT_PNG) {
                     data_ =
@@ -174,6 +180,10 @@ ExportStream::ExportStream(const ServiceContext* service, std::shared_ptr<Solve>
                 } else {
                     data_ = ExportElementPly(mesh, r);
                 }
+            } else if (format == pb::EXPORT_FORMAT_GLTF) {
+                data_ = ExportGltf(scene, *snap->results);
+            } else if (format == pb::EXPORT_FORMAT_EXR) {
+                data_ = ExportExr(scene, solve->solve_caster(), *snap->results, width, height);
             } else if (format == pb::EXPORT_FORMAT_CSV) {
                 data_ = ExportCsv(scene, *snap->results);
             } else if (format == pb::EXPORT_FORMAT_PNG) {

@@ -46,6 +46,12 @@ add_test(NAME cli.csv_same_for_any_thread_count
 add_test(NAME cli.cornell_writes_csv_and_png
   COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_cornell
           -P ${CMAKE_CURRENT_SOURCE_DIR}/cornell_outputs.cmake)
+# glTF in, glTF and EXR out, and the Khronos validator's verdict on the exported files.
+add_test(NAME cli.gltf_outputs_validate
+  COMMAND ${CMAKE_COMMAND} -DBIN=${RADIOSITY_BIN} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/cli_gltf
+          -DDATA=${RADIOSITY_TEST_DATA_DIR} -DTOOLS=${PROJECT_SOURCE_DIR}/tools/gltf
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/gltf_outputs.cmake)
+set_tests_properties(cli.gltf_outputs_validate PROPERTIES SKIP_REGULAR_EXPRESSION "SKIPPED: ")
 # Gathering with light sampling end to end: the flag reaches the walk (the summary names
 # it and counts its shadow rays), and with shooting it is refused as bad input.
 add_test(NAME cli.light_sampling_gathering
