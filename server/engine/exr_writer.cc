@@ -7,9 +7,10 @@
 #include <ImfInputFile.h>
 #include <ImfOutputFile.h>
 
-#include <algorithm>
+#include <cstddef>
 #include <cstring>
 #include <exception>
+#include <stdexcept>
 
 #include "engine/error.h"
 

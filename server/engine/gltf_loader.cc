@@ -694,12 +694,18 @@ Scene LoadGltfFromBytes(const std::string& name, const std::string& bytes,
     tinygltf::Model model;
     std::string err, warn;
     const bool binary = bytes.size() >= 4 && bytes.compare(0, 4, "glTF") == 0;
-    const bool ok =
-        binary ? parser.LoadBinaryFromMemory(
-                     &model, &err, &warn, reinterpret_cast<const unsigned char*>(bytes.data()),
-                     unsigned(bytes.size()), "")
-               : parser.LoadASCIIFromString(&model, &err, &warn, bytes.data(),
-                                            unsigned(bytes.size()), "");
+    bool ok = false;
+    try {
+        ok = binary ? parser.LoadBinaryFromMemory(
+                          &model, &err, &warn,
+                          reinterpret_cast<const unsigned char*>(bytes.data()),
+                          unsigned(bytes.size()), "")
+                    : parser.LoadASCIIFromString(&model, &err, &warn, bytes.data(),
+                                                 unsigned(bytes.size()), "");
+    } catch (const std::exception& e) {
+        // The JSON library may throw on a value of the wrong type; it is the file's fault.
+        ThrowInvalid(name + ": not a valid glTF file (" + e.what() + ")");
+    }
     if (!files.missing.empty()) {
         throw Error(ErrorCode::kNotFound, name + ": file '" + files.missing.front() +
                                               "' (a buffer or image uri) not found");

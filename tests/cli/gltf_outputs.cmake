@@ -17,8 +17,8 @@ run(solve ${DATA}/CornellBox-Original.glb --paths 100000 --gltf ${OUT}/cornell.g
 run(solve builtin:cornell --adaptive --paths 100000 --gltf ${OUT}/adaptive.glb
     --exr ${OUT}/adaptive.exr)
 foreach(f cornell.glb adaptive.glb)
-  file(READ ${OUT}/${f} magic LIMIT 4)
-  if(NOT magic STREQUAL "glTF")
+  file(READ ${OUT}/${f} magic LIMIT 4 HEX)
+  if(NOT magic STREQUAL "676c5446")  # "glTF"
     message(FATAL_ERROR "${f} is not a binary glTF file")
   endif()
 endforeach()

@@ -31,6 +31,7 @@ radiosity_service_test(variance_report_test)
 radiosity_service_test(walk_switch_test)
 radiosity_service_test(adaptive_service_test)
 radiosity_service_test(hardening_test LOG_LEVEL off)
+radiosity_service_test(gltf_export_test)
 
 add_test(NAME service.cli_remote_solve_same_csv
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_remote_test.sh
