@@ -61,7 +61,7 @@ struct MiniGltf {
     std::string material = R"({"name":"grey","pbrMetallicRoughness":{"baseColorFactor":[0.5,0.5,0.5,1]},"emissiveFactor":[1,1,1]})";
     std::string nodes = R"([{"name":"only","mesh":0}])";
     std::string scene_nodes = "[0]";
-    std::string mode = "4";
+    int mode = 4;  // the primitive's mode (4: TRIANGLES)
     std::string extra_primitives;  // appended to the primitive list, e.g. a LINES one
     std::string extra_top;         // appended to the top-level object
     std::string images;            // e.g. [{"uri":"data:image/png;base64,..."}]
@@ -353,7 +353,7 @@ TEST(GltfLoader, OtherModesAreIgnoredWithANote) {
 
 TEST(GltfLoader, SceneWithOnlyOtherModesHasNoTriangles) {
     MiniGltf g = Square();
-    g.mode = "0";
+    g.mode = 0;
     ExpectError([&] { Load(g.Gltf()); }, ErrorCode::kInvalidArgument,
                 "t.gltf: the scene has no triangles");
 }
@@ -448,6 +448,12 @@ Scene ObjAsConverted(const Scene& obj, const Scene& gltf) {
                                  std::to_string(q) + "'s");
                 }
                 tri.push_back(*c);
+            }
+            // And its front is the quad's.
+            const Vec3 n = Cross(tri[1] - tri[0], tri[2] - tri[0]);
+            if (Dot(n, quad.normal) <= 0) {
+                ThrowInvalid("glTF patch " + std::to_string(h) + " faces away from OBJ face " +
+                             std::to_string(q));
             }
             b.AddFace(tri, ids[obj.materials()[quad.material].name], "obj");
         }
