@@ -514,15 +514,15 @@ INSTANTIATE_TEST_SUITE_P(GltfLoader, ConvertedCornell,
                                            "CornellBox-Original.glb"));
 
 // Against the OBJ itself (quads, where the glTF has their halves, so the CSVs have
-// different rows): each material's area-weighted mean B agrees within 8 combined
-// standard errors (each mean's variance summed from its patches' reported variances,
-// which leaves out the covariance between patches one path reaches, so it is low). Seeds
-// are fixed, so the outcome never changes. Measured: |z| at most 6.7 (the ceiling's red),
-// and 5% apart at most; the reason for that largest gap is not yet known, so the bound
-// is loose on purpose and the exact comparison is the face-for-face one above.
+// different rows): each material's area-weighted mean B agrees to 10%. Not better: the
+// two are different meshes of constant patches, and a path leaves a fresh point of the
+// patch it hit (discrete transitions), so each solves its own discrete system; the halves'
+// solution differs from the quads' by that discretisation error (measured: 4.7% on the
+// ceiling, 1% on the floor, far past the noise at 2e6 paths). Equality is checked above,
+// against the OBJ built as the same triangles.
 TEST(GltfLoader, ConvertedCornellSolvesLikeTheObj) {
     struct Mean {
-        RgbD b, var;
+        RgbD b;
         double area = 0;
     };
     auto means = [](const std::string& file) {
@@ -537,7 +537,6 @@ TEST(GltfLoader, ConvertedCornellSolvesLikeTheObj) {
             Mean& x = m[s.materials()[s.patch(i).material].name];
             const double a = s.area(i);
             x.b += r[i].radiosity * a;
-            x.var += r[i].variance * (a * a);
             x.area += a;
         }
         return m;
@@ -549,13 +548,8 @@ TEST(GltfLoader, ConvertedCornellSolvesLikeTheObj) {
         const Mean& x = a.at(name);
         EXPECT_NEAR(x.area, y.area, 1e-3 * y.area) << name;
         for (int c = 0; c < 3; ++c) {
-            const double diff = x.b[c] / x.area - y.b[c] / y.area;
-            const double se = std::sqrt(x.var[c] / (x.area * x.area) + y.var[c] / (y.area * y.area));
-            if (se == 0) {
-                EXPECT_EQ(diff, 0) << name << " channel " << c;
-            } else {
-                EXPECT_LT(std::abs(diff) / se, 8.0) << name << " channel " << c;
-            }
+            const double gltf_mean = x.b[c] / x.area, obj_mean = y.b[c] / y.area;
+            EXPECT_NEAR(gltf_mean, obj_mean, 0.1 * obj_mean) << name << " channel " << c;
         }
     }
 }
