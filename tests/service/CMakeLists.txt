@@ -44,6 +44,7 @@ target_compile_definitions(metrics_bench PRIVATE
   RADIOSITY_SERVICE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
 target_link_libraries(metrics_bench PRIVATE radiosity_metrics_http PkgConfig::HTTPLIB
                       radiosity_client spdlog::spdlog radiosity_warnings)
+radiosity_service_test(gltf_export_test)
 
 add_test(NAME service.cli_remote_solve_same_csv
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_remote_test.sh
