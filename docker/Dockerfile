@@ -12,7 +12,7 @@ RUN apt-get update \
       g++ cmake make pkg-config \
       libtbb-dev libembree-dev libspdlog-dev libtinyobjloader-dev libstb-dev libcli11-dev \
       libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler \
-      libgtest-dev libgmock-dev libcpp-httplib-dev \
+      libgtest-dev libgmock-dev libcpp-httplib-dev libtinygltf-dev libopenexr-dev \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . .
@@ -25,6 +25,7 @@ RUN apt-get update \
  && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends \
       libgrpc++1.51 libprotobuf32 libtbb12 libembree3-3 libspdlog1.10 libfmt9 \
       libtinyobjloader2rc10 libstb0 libcpp-httplib0.11 \
+      libtinygltf2d libopenexr-3-1-30 libimath-3-1-29 \
  && rm -rf /var/lib/apt/lists/* \
  && useradd --system --uid 10001 --create-home --home-dir /home/radiosity radiosity
 COPY --from=build /build/bin/radiosity /build/bin/radiosity-server /usr/local/bin/
