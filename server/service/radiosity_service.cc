@@ -465,19 +465,37 @@ grpc::ServerWriteReactor<pb::SolveUpdate>* RadiosityServiceImpl::WatchSolve(
         return new FailedStream<pb::SolveUpdate>(Unauthenticated("WatchSolve", context));
     }
     try {
-        std::shared_ptr<Solve> solve = FindSolve(request->solve_id());
-        const double interval = request->min_interval_seconds();
-        if (!std::isfinite(interval) || interval < 0 || interval > 3600) {
-            ThrowInvalid("min_interval_seconds must be in [0, 3600]");
-        }
-        Selection selection =
-            SelectionFromProto(request->patches(), request->max_patches_per_message(),
-                               solve->solve_scene().num_patches());
-        return new SnapshotStream(std::move(solve), std::move(selection), interval,
-                                  /*once=*/false);
+        CreditStream::Target target = WatchTarget(*request);
+        return new SnapshotStream(std::move(target.solve), std::move(target.selection),
+                                  target.min_interval, /*once=*/false);
     } catch (...) {
         return FailStream<pb::SolveUpdate>("WatchSolve");
     }
+}
+
+CreditStream::Target RadiosityServiceImpl::WatchTarget(
+    const pb::WatchSolveRequest& request) {
+    CreditStream::Target target;
+    target.solve = FindSolve(request.solve_id());
+    target.min_interval = request.min_interval_seconds();
+    if (!std::isfinite(target.min_interval) || target.min_interval < 0 ||
+        target.min_interval > 3600) {
+        ThrowInvalid("min_interval_seconds must be in [0, 3600]");
+    }
+    target.selection =
+        SelectionFromProto(request.patches(), request.max_patches_per_message(),
+                           target.solve->solve_scene().num_patches());
+    return target;
+}
+
+grpc::ServerBidiReactor<pb::WatchSolveWithCreditRequest, pb::SolveUpdate>*
+RadiosityServiceImpl::WatchSolveWithCredit(grpc::CallbackServerContext* context) {
+    if (!Authorized(context)) {
+        return new FailedCreditStream(Unauthenticated("WatchSolveWithCredit", context));
+    }
+    // The service outlives its calls (the server waits for them before it goes).
+    return new CreditStream(
+        [this](const pb::WatchSolveRequest& request) { return WatchTarget(request); });
 }
 
 grpc::ServerWriteReactor<pb::SolveUpdate>* RadiosityServiceImpl::GetResult(

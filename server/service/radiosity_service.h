@@ -16,6 +16,7 @@
 #include "radiosity/v1/radiosity.grpc.pb.h"
 #include "service/jobs.h"
 #include "service/limits.h"
+#include "service/reactors.h"
 #include "service/scene_store.h"
 #include "service/service_context.h"
 #include "service/solve.h"
@@ -82,6 +83,8 @@ class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService 
     grpc::ServerWriteReactor<pb::SolveUpdate>* GetResult(
         grpc::CallbackServerContext* context,
         const pb::GetResultRequest* request) override;
+    grpc::ServerBidiReactor<pb::WatchSolveWithCreditRequest, pb::SolveUpdate>*
+    WatchSolveWithCredit(grpc::CallbackServerContext* context) override;
     grpc::ServerWriteReactor<pb::ExportChunk>* ExportResult(
         grpc::CallbackServerContext* context,
         const pb::ExportResultRequest* request) override;
@@ -95,6 +98,8 @@ class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService 
     void CheckServing() const { context_.CheckServing(); }
     // Whether the call carries the bearer token (always, with no token set).
     bool Authorized(const grpc::CallbackServerContext* context) const;
+    // What a WatchSolveRequest asks to watch; throws rad::Error naming a bad field.
+    CreditStream::Target WatchTarget(const pb::WatchSolveRequest& request);
     // Throws NOT_FOUND; prunes finished solves first (PruneFinishedLocked).
     std::shared_ptr<Solve> FindSolve(const std::string& id);
     // Forgets the oldest finished solves past --max-finished-solves; returns them, to be

@@ -15,15 +15,15 @@ constexpr size_t kExportChunkBytes = 1 << 20;
 
 }  // namespace
 
-// The hub's handle on a stream. The hub may hold it after the call is over, so it
-// forwards only while its owner is attached; OnDone detaches it before the owner goes.
-class SnapshotStream::Sink : public SnapshotListener {
+// The hub's handle on a feed. The hub may hold it after the call is over, so it forwards
+// only while its owner is attached; Stop detaches it before the owner goes.
+class SnapshotFeed::Sink : public SnapshotListener {
   public:
-    Sink(SnapshotStream* owner, bool wants_patches)
+    Sink(SnapshotFeed* owner, bool wants_patches)
         : owner_(owner), wants_patches_(wants_patches) {}
     bool WantsPatches() const override { return wants_patches_; }
     void OnSnapshot(const std::shared_ptr<const Snapshot>& snapshot) override {
-        SnapshotStream* owner;
+        SnapshotFeed* owner;
         Action action;
         {
             std::lock_guard lock(mu_);
@@ -42,16 +42,22 @@ class SnapshotStream::Sink : public SnapshotListener {
 
   private:
     std::mutex mu_;
-    SnapshotStream* owner_;
+    SnapshotFeed* owner_;
     const bool wants_patches_;
 };
 
-SnapshotStream::SnapshotStream(std::shared_ptr<Solve> solve, Selection selection,
-                               double min_interval, bool once)
-    : solve_(std::move(solve)),
-      selection_(std::move(selection)),
-      min_interval_(min_interval),
-      once_(once) {
+void SnapshotFeed::Start(std::shared_ptr<Solve> solve, Selection selection,
+                         double min_interval, bool once, uint32_t credit) {
+    {
+        // Before the hub knows the feed nothing else reads these, but a cancel may
+        // already be pumping.
+        std::lock_guard lock(mu_);
+        solve_ = std::move(solve);
+        selection_ = std::move(selection);
+        min_interval_ = std::chrono::duration<double>(min_interval);
+        once_ = once;
+        credit_ = credit;
+    }
     const bool wants = !selection_.none;
     sink_ = std::make_shared<Sink>(this, wants);
     std::shared_ptr<const Snapshot> latest = solve_->hub().Subscribe(sink_);
@@ -61,12 +67,12 @@ SnapshotStream::SnapshotStream(std::shared_ptr<Solve> solve, Selection selection
     if (latest) Perform(Offer(latest));
 }
 
-bool SnapshotStream::Due(const Snapshot& s) const {
+bool SnapshotFeed::Due(const Snapshot& s) const {
     if (!current_ || IsFinal(s.state) || s.state != current_->state) return true;
     return std::chrono::steady_clock::now() - last_start_ >= min_interval_;
 }
 
-SnapshotStream::Action SnapshotStream::Offer(const std::shared_ptr<const Snapshot>& s) {
+SnapshotFeed::Action SnapshotFeed::Offer(const std::shared_ptr<const Snapshot>& s) {
     std::lock_guard lock(mu_);
     if (s->sequence <= newest_seen_) return Action::kNone;  // the hub may repeat one
     // A one-shot result waits for a snapshot with per-patch values (or the last one).
@@ -77,12 +83,14 @@ SnapshotStream::Action SnapshotStream::Offer(const std::shared_ptr<const Snapsho
     return Pump();
 }
 
-SnapshotStream::Action SnapshotStream::Pump() {
+SnapshotFeed::Action SnapshotFeed::Pump() {
     if (writing_ || finished_) return Action::kNone;
-    if (cancelled_) {
+    if (cancelled_ || failed_) {
         finished_ = true;
-        final_status_ =
-            grpc::Status(grpc::StatusCode::CANCELLED, "the watch was cancelled");
+        if (!failed_) {
+            final_status_ =
+                grpc::Status(grpc::StatusCode::CANCELLED, "the watch was cancelled");
+        }
         return Action::kFinish;
     }
     const bool current_sent = !current_ || next_part_ >= parts_;
@@ -93,12 +101,17 @@ SnapshotStream::Action SnapshotStream::Pump() {
     }
     if (current_sent) {
         if (!pending_ || !Due(*pending_)) return Action::kNone;
+        // Out of credit: the newest stays pending until the client acknowledges one.
+        if (credit_ > 0 && unacked_.size() >= credit_ && !IsFinal(pending_->state))
+            return Action::kNone;
         current_ = std::move(pending_);
         next_part_ = 0;
         plan_ = PlanUpdate(*current_, selection_, elements_sent_);
         parts_ = plan_.parts();
         if (!plan_.element_ends.empty()) elements_sent_ = plan_.element_ends.back();
         last_start_ = std::chrono::steady_clock::now();
+        last_started_ = current_->sequence;
+        if (credit_ > 0) unacked_.push_back(current_->sequence);
     }
     FillUpdate(solve_->id(), *current_, selection_, plan_, next_part_, events_sent_,
                &message_);
@@ -110,12 +123,12 @@ SnapshotStream::Action SnapshotStream::Pump() {
     return Action::kWrite;
 }
 
-void SnapshotStream::Perform(Action action) {
-    if (action == Action::kWrite) StartWrite(&message_);
-    if (action == Action::kFinish) Finish(final_status_);
+void SnapshotFeed::Perform(Action action) {
+    if (action == Action::kWrite) port_->WriteUpdate(&message_);
+    if (action == Action::kFinish) port_->FinishCall(final_status_);
 }
 
-void SnapshotStream::OnWriteDone(bool ok) {
+void SnapshotFeed::OnWriteDone(bool ok) {
     Action action;
     {
         std::lock_guard lock(mu_);
@@ -126,7 +139,7 @@ void SnapshotStream::OnWriteDone(bool ok) {
     Perform(action);
 }
 
-void SnapshotStream::OnCancel() {
+void SnapshotFeed::Cancel() {
     Action action;
     {
         std::lock_guard lock(mu_);
@@ -136,9 +149,133 @@ void SnapshotStream::OnCancel() {
     Perform(action);
 }
 
-void SnapshotStream::OnDone() {
+void SnapshotFeed::Fail(const grpc::Status& status) {
+    Action action;
+    {
+        std::lock_guard lock(mu_);
+        if (!failed_ && !finished_) {
+            failed_ = true;
+            final_status_ = status;
+        }
+        action = Pump();
+    }
+    Perform(action);
+}
+
+void SnapshotFeed::Ack(uint64_t snapshot) {
+    Action action;
+    {
+        std::lock_guard lock(mu_);
+        if (snapshot > last_started_) {
+            if (!failed_ && !finished_) {
+                failed_ = true;
+                final_status_ = grpc::Status(
+                    grpc::StatusCode::INVALID_ARGUMENT,
+                    "ack.snapshot " + std::to_string(snapshot) +
+                        " is not a snapshot this stream has sent (the newest sent is " +
+                        std::to_string(last_started_) + ")");
+            }
+        } else {
+            while (!unacked_.empty() && unacked_.front() <= snapshot)
+                unacked_.pop_front();
+        }
+        action = Pump();
+    }
+    Perform(action);
+}
+
+void SnapshotFeed::ReadNext() {
+    // Under the lock, so that the read starts before any Finish (which is decided under
+    // it); gRPC never runs OnReadDone on the thread that starts the read, so this cannot
+    // deadlock.
+    std::lock_guard lock(mu_);
+    if (!finished_ && !failed_ && !cancelled_) port_->ReadNext();
+}
+
+void SnapshotFeed::Stop() {
+    if (!sink_) return;
     sink_->Detach();
     solve_->hub().Unsubscribe(sink_.get());
+}
+
+SnapshotStream::SnapshotStream(std::shared_ptr<Solve> solve, Selection selection,
+                               double min_interval, bool once) {
+    feed_.Start(std::move(solve), std::move(selection), min_interval, once,
+                /*credit=*/0);
+}
+
+void SnapshotStream::OnDone() {
+    feed_.Stop();
+    delete this;
+}
+
+CreditStream::CreditStream(Opener open) : open_(std::move(open)) {
+    StartRead(&request_);  // the start message
+}
+
+void CreditStream::OnReadDone(bool ok) {
+    if (!ok) {
+        // The client closed its side (or the call ended): no more acknowledgements. A
+        // started feed goes on to the final snapshot, which needs no credit.
+        if (!started_) {
+            feed_.Fail(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                                    "WatchSolveWithCredit: the client closed the "
+                                    "stream before its `start` message"));
+        }
+        return;
+    }
+    Take(request_);
+    feed_.ReadNext();
+}
+
+void CreditStream::Take(const pb::WatchSolveWithCreditRequest& request) {
+    auto invalid = [](const std::string& what) {
+        return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                            "WatchSolveWithCredit: " + what);
+    };
+    switch (request.kind_case()) {
+        case pb::WatchSolveWithCreditRequest::kStart: {
+            if (started_) {
+                feed_.Fail(
+                    invalid("`start` is sent once, as the first message; the "
+                            "later ones are `ack`s"));
+                return;
+            }
+            started_ = true;
+            const int credit = request.start().credit();
+            if (credit < 0 || credit > kMaxWatchCredit) {
+                feed_.Fail(invalid("start.credit must be in [0, " +
+                                   std::to_string(kMaxWatchCredit) +
+                                   "] (0 = " + std::to_string(kDefaultWatchCredit) +
+                                   "), not " + std::to_string(credit)));
+                return;
+            }
+            try {
+                Target target = open_(request.start().watch());
+                feed_.Start(std::move(target.solve), std::move(target.selection),
+                            target.min_interval, /*once=*/false,
+                            uint32_t(credit > 0 ? credit : kDefaultWatchCredit));
+            } catch (...) {
+                feed_.Fail(
+                    ToGrpcStatus(std::current_exception(), "WatchSolveWithCredit"));
+            }
+            return;
+        }
+        case pb::WatchSolveWithCreditRequest::kAck:
+            if (!started_) {
+                feed_.Fail(invalid("the first message must be `start`, not `ack`"));
+                return;
+            }
+            feed_.Ack(request.ack().snapshot());
+            return;
+        case pb::WatchSolveWithCreditRequest::KIND_NOT_SET:
+            feed_.Fail(invalid("a message must set `start` or `ack`"));
+            return;
+    }
+}
+
+void CreditStream::OnDone() {
+    feed_.Stop();
     delete this;
 }
 

@@ -1,13 +1,10 @@
 // File: reactors.h
 // The streaming calls, one reactor object per call.
 //
-// SnapshotStream (WatchSolve, GetResult) keeps exactly one write in flight. Snapshots
-// reach it from the solve's hub; while a write is in flight only the newest one is kept
-// (`pending_`), so a slow client coalesces to the latest estimate and never makes the
-// solve, the hub or other watchers wait. A snapshot is sent whole, part after part,
-// before the next one starts, so a client always assembles a consistent estimate. Of an
-// adaptive solve's mesh a stream sends what it has not sent yet: all of it first, then
-// the elements each refinement pass made (the mesh only grows).
+// SnapshotStream (WatchSolve, GetResult) and CreditStream (WatchSolveWithCredit) send a
+// solve's snapshots through a SnapshotFeed: one write in flight, coalesced to the newest
+// snapshot, each sent whole; a credit stream also bounds the snapshots in flight by the
+// client's acknowledgements (see SnapshotFeed).
 //
 // ExportStream (ExportResult) waits on a background job for an estimate with per-patch
 // values, writes the file into memory there, then streams it in 1 MiB chunks.
@@ -19,6 +16,8 @@
 #include <grpcpp/grpcpp.h>
 
 #include <chrono>
+#include <deque>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -47,14 +46,61 @@ class FailedUpload : public grpc::ServerReadReactor<pb::UploadSceneRequest> {
     void OnDone() override { delete this; }
 };
 
-class SnapshotStream : public grpc::ServerWriteReactor<pb::SolveUpdate> {
+// A WatchSolveWithCredit call refused before its first read (no credentials).
+class FailedCreditStream
+    : public grpc::ServerBidiReactor<pb::WatchSolveWithCreditRequest, pb::SolveUpdate> {
   public:
-    // `once`: send one snapshot with per-patch values (or the final one), then finish.
-    SnapshotStream(std::shared_ptr<Solve> solve, Selection selection, double min_interval,
-                   bool once);
-    void OnWriteDone(bool ok) override;
-    void OnCancel() override;
-    void OnDone() override;
+    explicit FailedCreditStream(const grpc::Status& status) { this->Finish(status); }
+    void OnDone() override { delete this; }
+};
+
+// What a watch stream sends, and when: the core that SnapshotStream and CreditStream
+// share. It keeps exactly one write in flight. Snapshots reach it from the solve's hub;
+// while a write is in flight only the newest one is kept (`pending_`), so a slow client
+// coalesces to the latest estimate and never makes the solve, the hub or other watchers
+// wait. A snapshot is sent whole, part after part, before the next one starts, so a
+// client always assembles a consistent estimate. Of an adaptive solve's mesh a stream
+// sends what it has not sent yet: all of it first, then the elements each refinement
+// pass made (the mesh only grows).
+//
+// A finished write only means that gRPC took the bytes, so without credit the transport
+// (HTTP/2 windows, socket buffers) may hold several snapshots a client has not read. With
+// credit C a new snapshot starts only while fewer than C sent ones are unacknowledged by
+// the client (the final one excepted, so that it always arrives): a client that stops
+// reading holds at most C old snapshots, and the next one after them is the newest.
+class SnapshotFeed {
+  public:
+    // The reactor that carries the feed's messages; the feed calls it with no lock held,
+    // except ReadNext (see there).
+    class Port {
+      public:
+        virtual void WriteUpdate(const pb::SolveUpdate* message) = 0;
+        virtual void FinishCall(const grpc::Status& status) = 0;
+        // Starts the next read of the client's messages (CreditStream).
+        virtual void ReadNext() {}
+
+      protected:
+        ~Port() = default;
+    };
+
+    explicit SnapshotFeed(Port* port) : port_(port) {}
+    // Subscribes to the solve's snapshots and sends the latest one. `once`: send one
+    // snapshot with per-patch values (or the final one), then finish. `credit`: the
+    // unacknowledged snapshots allowed in flight; 0 = no bound but the transport's.
+    void Start(std::shared_ptr<Solve> solve, Selection selection, double min_interval,
+               bool once, uint32_t credit);
+    void OnWriteDone(bool ok);
+    void Cancel();
+    // Ends the call with `status` once no write is in flight (a bad client message); the
+    // first failure wins, and none after the call has finished.
+    void Fail(const grpc::Status& status);
+    // The client has processed every snapshot up to sequence `snapshot`; one this stream
+    // has not sent fails the call (INVALID_ARGUMENT), an older one than acked is a no-op.
+    void Ack(uint64_t snapshot);
+    // Has the port start its next read unless the call is over.
+    void ReadNext();
+    // Detaches from the hub (OnDone).
+    void Stop();
 
   private:
     class Sink;
@@ -67,10 +113,12 @@ class SnapshotStream : public grpc::ServerWriteReactor<pb::SolveUpdate> {
     void Perform(Action action);                                    // no lock held
     bool Due(const Snapshot& s) const;                              // mu_ held
 
-    const std::shared_ptr<Solve> solve_;
-    const Selection selection_;
-    const std::chrono::duration<double> min_interval_;
-    const bool once_;
+    Port* const port_;
+    std::shared_ptr<Solve> solve_;  // set by Start, then constant
+    Selection selection_;
+    std::chrono::duration<double> min_interval_{0};
+    bool once_ = false;
+    uint32_t credit_ = 0;
     std::shared_ptr<Sink> sink_;
 
     std::mutex mu_;
@@ -81,10 +129,68 @@ class SnapshotStream : public grpc::ServerWriteReactor<pb::SolveUpdate> {
     std::shared_ptr<const Snapshot> pending_;  // the newest not yet started
     uint64_t newest_seen_ = 0;
     uint32_t events_sent_ = 0;
+    std::deque<uint64_t> unacked_;  // sequences started and not yet acknowledged
+    uint64_t last_started_ = 0;
     std::chrono::steady_clock::time_point last_start_;
-    bool writing_ = false, cancelled_ = false, finished_ = false;
+    bool writing_ = false, cancelled_ = false, failed_ = false, finished_ = false;
     grpc::Status final_status_;
     pb::SolveUpdate message_;  // the write in flight
+};
+
+// WatchSolve and GetResult: a feed without credit on a server-streaming call.
+class SnapshotStream : public grpc::ServerWriteReactor<pb::SolveUpdate>,
+                       private SnapshotFeed::Port {
+  public:
+    // `once`: send one snapshot with per-patch values (or the final one), then finish.
+    SnapshotStream(std::shared_ptr<Solve> solve, Selection selection, double min_interval,
+                   bool once);
+    void OnWriteDone(bool ok) override { feed_.OnWriteDone(ok); }
+    void OnCancel() override { feed_.Cancel(); }
+    void OnDone() override;
+
+  private:
+    void WriteUpdate(const pb::SolveUpdate* message) override { StartWrite(message); }
+    void FinishCall(const grpc::Status& status) override { Finish(status); }
+
+    SnapshotFeed feed_{this};
+};
+
+// The credit a WatchSolveWithCredit stream gets when its start message asks for 0, and
+// the most it may ask for (README, "API overview").
+inline constexpr int kDefaultWatchCredit = 2;
+inline constexpr int kMaxWatchCredit = 4;
+
+// WatchSolveWithCredit: the client's first message says what to watch and with how much
+// credit, its later ones acknowledge the snapshots it has processed.
+class CreditStream
+    : public grpc::ServerBidiReactor<pb::WatchSolveWithCreditRequest, pb::SolveUpdate>,
+      private SnapshotFeed::Port {
+  public:
+    // What a start message's WatchSolveRequest resolves to.
+    struct Target {
+        std::shared_ptr<Solve> solve;
+        Selection selection;
+        double min_interval = 0;
+    };
+    // Resolves a WatchSolveRequest as WatchSolve does; throws rad::Error when it cannot.
+    using Opener = std::function<Target(const pb::WatchSolveRequest&)>;
+
+    explicit CreditStream(Opener open);
+    void OnReadDone(bool ok) override;
+    void OnWriteDone(bool ok) override { feed_.OnWriteDone(ok); }
+    void OnCancel() override { feed_.Cancel(); }
+    void OnDone() override;
+
+  private:
+    void WriteUpdate(const pb::SolveUpdate* message) override { StartWrite(message); }
+    void FinishCall(const grpc::Status& status) override { Finish(status); }
+    void ReadNext() override { StartRead(&request_); }
+    void Take(const pb::WatchSolveWithCreditRequest& request);
+
+    const Opener open_;
+    SnapshotFeed feed_{this};
+    pb::WatchSolveWithCreditRequest request_;  // the read in flight
+    bool started_ = false;  // only OnReadDone touches it, and reads come one at a time
 };
 
 class ExportStream : public grpc::ServerWriteReactor<pb::ExportChunk> {
