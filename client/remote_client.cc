@@ -331,23 +331,53 @@ void RemoteClient::DeleteSolve(const std::string& id) {
 
 RemoteSnapshot RemoteClient::Watch(
     const pb::WatchSolveRequest& request,
-    const std::function<bool(const RemoteSnapshot&)>& on_snapshot) {
+    const std::function<bool(const RemoteSnapshot&)>& on_snapshot, WatchFlow flow,
+    int credit) {
     grpc::ClientContext context;
-    auto reader = stub_->WatchSolve(&context, request);
     SnapshotAssembler assembler;
     RemoteSnapshot last;
     pb::SolveUpdate update;
-    bool stopped = false;
-    while (reader->Read(&update)) {
-        if (!assembler.Add(update)) continue;
+    bool stopped = false, completed = false, received = false;
+    // Feeds one update to the assembler and the caller; false to stop reading.
+    auto take = [&] {
+        received = true;
+        completed = assembler.Add(update);
+        if (!completed) return true;
         last = assembler.snapshot();
-        if (!on_snapshot(last)) {
-            stopped = true;
-            context.TryCancel();
-            break;
+        if (on_snapshot(last)) return true;
+        stopped = true;
+        context.TryCancel();
+        return false;
+    };
+    grpc::Status status;
+    if (flow == WatchFlow::kPlain) {
+        auto reader = stub_->WatchSolve(&context, request);
+        while (reader->Read(&update) && take()) {
         }
+        status = reader->Finish();
+    } else {
+        auto stream = stub_->WatchSolveWithCredit(&context);
+        pb::WatchSolveWithCreditRequest start;
+        *start.mutable_start()->mutable_watch() = request;
+        start.mutable_start()->set_credit(credit);
+        if (stream->Write(start)) {
+            pb::WatchSolveWithCreditRequest ack;
+            while (stream->Read(&update)) {
+                if (!take()) break;
+                // Acknowledged once processed; a failed write means the call is over,
+                // which the next Read reports.
+                if (completed) {
+                    ack.mutable_ack()->set_snapshot(update.snapshot());
+                    stream->Write(ack);
+                }
+            }
+        }
+        if (!stopped) stream->WritesDone();
+        status = stream->Finish();
+        // A server from before the credit stream: watch it the plain way.
+        if (status.error_code() == grpc::StatusCode::UNIMPLEMENTED && !received)
+            return Watch(request, on_snapshot, WatchFlow::kPlain);
     }
-    grpc::Status status = reader->Finish();
     if (!stopped) Check(status);
     return last;
 }

@@ -119,10 +119,18 @@ class RemoteClient {
     pb::SolveStatus CancelSolve(const std::string& id);
     void DeleteSolve(const std::string& id);
 
+    // How Watch reads a solve's stream. kCredit: WatchSolveWithCredit, acknowledging each
+    // snapshot once `on_snapshot` has returned, so that a client that takes its time
+    // next gets the newest state, not a backlog (`credit` snapshots in flight at most;
+    // 0 = the server's default). kPlain: WatchSolve, whose in-flight data only the
+    // transport bounds (for comparison; kCredit falls back to it on a server that
+    // answers UNIMPLEMENTED).
+    enum class WatchFlow { kCredit, kPlain };
     // Watches a solve; `on_snapshot` gets every complete snapshot and returns false to
     // stop watching early. Returns the last snapshot seen.
     RemoteSnapshot Watch(const pb::WatchSolveRequest& request,
-                         const std::function<bool(const RemoteSnapshot&)>& on_snapshot);
+                         const std::function<bool(const RemoteSnapshot&)>& on_snapshot,
+                         WatchFlow flow = WatchFlow::kCredit, int credit = 0);
     // The current estimate of every patch, with the snapshot's progress in *head.
     std::vector<rad::PatchResult> GetResult(const std::string& id,
                                             pb::SolveUpdate* head = nullptr);

@@ -243,6 +243,8 @@ pb::SolveUpdate WatchToEnd(RemoteClient& client, const std::string& id,
     request.set_min_interval_seconds(interval);
     bool cancel_sent = false;
     std::string warned;  // the variance warning shown last
+    // On the credit stream (Watch's default), so that a terminal paused with Ctrl-S or
+    // Ctrl-Z shows the newest progress when it goes on, not a backlog of old lines.
     RemoteSnapshot last = client.Watch(request, [&](const RemoteSnapshot& s) {
         for (const pb::SolveEvent& e : s.head.events()) {
             if (print_events) {
