@@ -31,6 +31,7 @@ radiosity_service_test(variance_report_test)
 radiosity_service_test(walk_switch_test)
 radiosity_service_test(adaptive_service_test)
 radiosity_service_test(hardening_test LOG_LEVEL off)
+radiosity_service_test(watch_credit_test LOG_LEVEL off)
 
 add_test(NAME service.cli_remote_solve_same_csv
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_remote_test.sh
@@ -56,3 +57,12 @@ add_test(NAME service.state_dir_survives_kill
           $<TARGET_FILE_DIR:radiosity> ${RADIOSITY_TEST_DATA_DIR}
           ${CMAKE_CURRENT_BINARY_DIR}/state_dir)
 set_tests_properties(service.state_dir_survives_kill PROPERTIES TIMEOUT 300)
+
+# What a stalled watcher gets on waking, WatchSolve against WatchSolveWithCredit side by
+# side (built, not run by ctest; README, "API overview").
+add_executable(watch_wake_bench watch_wake_bench.cc)
+target_include_directories(watch_wake_bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(watch_wake_bench PRIVATE
+  RADIOSITY_SERVICE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
+target_link_libraries(watch_wake_bench PRIVATE radiosity_service radiosity_client
+                      spdlog::spdlog radiosity_warnings)
