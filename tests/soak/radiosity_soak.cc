@@ -335,16 +335,19 @@ struct Wake {
     double to_newest = 0;  // seconds until it held the newest (or the final one)
     uint64_t stale_bytes = 0;
     bool reached = false;  // it got there before the stream ended
+    bool credit = false;   // over WatchSolveWithCredit (else WatchSolve)
 };
 
 class Soak;
 
 // A watch stream, read message by message; a watcher's open call is registered here so
-// that the end of the run can cancel a stream that never ends.
+// that the end of the run can cancel a stream that never ends. With `credit` it is a
+// WatchSolveWithCredit call (at the server's default credit) that acknowledges each
+// snapshot as it completes, as our client does; else a WatchSolve call.
 class Stream {
   public:
     Stream(pb::RadiosityService::Stub& stub, const std::string& id, std::mutex* m,
-           grpc::ClientContext** open)
+           grpc::ClientContext** open, bool credit = false)
         : m_(m), open_(open) {
         pb::WatchSolveRequest request;
         request.set_solve_id(id);
@@ -352,7 +355,14 @@ class Stream {
             std::lock_guard lock(*m_);
             *open_ = &context_;
         }
-        reader_ = stub.WatchSolve(&context_, request);
+        if (!credit) {
+            reader_ = stub.WatchSolve(&context_, request);
+            return;
+        }
+        stream_ = stub.WatchSolveWithCredit(&context_);
+        pb::WatchSolveWithCreditRequest start;
+        *start.mutable_start()->mutable_watch() = request;
+        stream_->Write(start);  // a failure shows in Read and Finish
     }
     ~Stream() {
         std::lock_guard lock(*m_);
@@ -361,7 +371,7 @@ class Stream {
     // Reads the next message; false at the end of the stream. *completed: it completed a
     // snapshot, which is then in snapshot().
     bool Read(bool* completed) {
-        if (!reader_->Read(&update_)) return false;
+        if (!(stream_ ? stream_->Read(&update_) : reader_->Read(&update_))) return false;
         bytes_ += update_.ByteSizeLong();
         try {
             *completed = assembler_.Add(update_);
@@ -372,11 +382,16 @@ class Stream {
         if (*completed) {
             have_ = true;
             head_ = assembler_.snapshot().head;
+            if (stream_) {
+                pb::WatchSolveWithCreditRequest ack;
+                ack.mutable_ack()->set_snapshot(update_.snapshot());
+                stream_->Write(ack);
+            }
         }
         return true;
     }
     void Cancel() { context_.TryCancel(); }
-    grpc::Status Finish() { return reader_->Finish(); }
+    grpc::Status Finish() { return stream_ ? stream_->Finish() : reader_->Finish(); }
     bool have() const { return have_; }
     const pb::SolveUpdate& head() const { return head_; }
     uint64_t bytes() const { return bytes_; }
@@ -387,6 +402,9 @@ class Stream {
     grpc::ClientContext** open_;
     grpc::ClientContext context_;
     std::unique_ptr<grpc::ClientReader<pb::SolveUpdate>> reader_;
+    std::unique_ptr<
+        grpc::ClientReaderWriter<pb::WatchSolveWithCreditRequest, pb::SolveUpdate>>
+        stream_;
     pb::SolveUpdate update_, head_;
     rad::cli::SnapshotAssembler assembler_;
     bool have_ = false;
@@ -402,6 +420,7 @@ struct WatcherState {
     grpc::ClientContext* open = nullptr;
     std::atomic<bool> hung{false};
     std::atomic<bool> done{false};
+    int of_kind = 0;  // its number among its slot's watchers of its kind
     uint64_t streams = 0, finals = 0, drops = 0, cancels = 0, snapshots = 0;
 };
 
@@ -517,7 +536,7 @@ class Soak {
     void Controller(int slot);
     void Watcher(int slot, int kind, int index, WatcherState* state);
     void FastLoop(Slot& slot, int kind, WatcherState* state, std::mt19937_64& rng);
-    void StalledLoop(Slot& slot, WatcherState* state);
+    void StalledLoop(Slot& slot, WatcherState* state, bool credit);
     void ReconnectingLoop(Slot& slot, WatcherState* state, std::mt19937_64& rng);
     void CancelledLoop(Slot& slot, WatcherState* state, std::mt19937_64& rng);
     void Uploader();
@@ -851,8 +870,9 @@ void Soak::FastLoop(Slot& slot, int kind, WatcherState* st, std::mt19937_64&) {
 // read: it reads for a second, stops reading for --stall seconds (the server must then
 // hold at most the newest snapshot for it, not a queue), wakes and reads up to the newest
 // snapshot, and again while the phase has time for another round; then it stays stalled
-// to the phase's end and drops the call.
-void Soak::StalledLoop(Slot& slot, WatcherState* st) {
+// to the phase's end and drops the call. Half of them (`credit`) watch over
+// WatchSolveWithCredit, the others over WatchSolve, so that the summary compares the two.
+void Soak::StalledLoop(Slot& slot, WatcherState* st, bool credit) {
     std::shared_ptr<SolveRecord> prev;  // its final state received
     while (!stop_) {
         const int p = schedule_.PhaseAt(schedule_.Now());
@@ -862,7 +882,7 @@ void Soak::StalledLoop(Slot& slot, WatcherState* st) {
         }
         std::shared_ptr<SolveRecord> rec = slot.Acquire(prev.get());
         if (!rec) break;
-        Stream s(*st->stub, rec->id, &st->m, &st->open);
+        Stream s(*st->stub, rec->id, &st->m, &st->open, credit);
         st->streams++;
         const double phase_end = p < 0 ? schedule_.warmup() : schedule_.PhaseEnd(p);
         bool completed = false;
@@ -884,6 +904,7 @@ void Soak::StalledLoop(Slot& slot, WatcherState* st) {
             const double woke = schedule_.Now();
             const uint64_t bytes0 = s.bytes();
             Wake w;
+            w.credit = credit;
             bool first = true, open = true;
             while (true) {
                 if (!s.Read(&completed)) {
@@ -1035,7 +1056,8 @@ void Soak::Watcher(int slot, int kind, int index, WatcherState* st) {
             FastLoop(*slots_[slot], kind, st, rng);
             break;
         case kStalled:
-            StalledLoop(*slots_[slot], st);
+            // Alternately over the two RPCs, the first over the credit one.
+            StalledLoop(*slots_[slot], st, st->of_kind % 2 == 0);
             break;
         case kReconnecting:
             ReconnectingLoop(*slots_[slot], st, rng);
@@ -1362,6 +1384,7 @@ void Soak::Run() {
         for (int k = 0; k < kKinds; k++) {
             for (int i = 0; i < per_kind[k]; i++, index++) {
                 auto st = std::make_unique<WatcherState>();
+                st->of_kind = i;
                 st->channel = OwnChannel(address_);
                 st->stub = pb::RadiosityService::NewStub(st->channel);
                 WatcherState* p = st.get();
@@ -1687,18 +1710,32 @@ int Main(int argc, char** argv) {
     const double kept_a = elapsed_a > 0 ? followed_a / elapsed_a : NAN;
     const double kept_b = elapsed_b > 0 ? followed_b / elapsed_b : NAN;
 
-    int stale_max = 0, unreached = 0;
-    double stale_sum = 0, age_max = 0, to_newest_max = 0;
-    uint64_t stale_bytes_max = 0;
+    // What the stalled watchers got on waking, over each RPC ([1]: the credit one).
+    struct WakeSummary {
+        size_t wakes = 0;
+        int stale_max = 0;
+        double stale_sum = 0, stale_mib_sum = 0, age_max = 0, to_newest_max = 0;
+        uint64_t stale_bytes_max = 0;
+        double stale_mean() const { return wakes ? stale_sum / wakes : 0; }
+        double stale_mib_mean() const { return wakes ? stale_mib_sum / wakes : 0; }
+    };
+    std::array<WakeSummary, 2> by_rpc;
+    int unreached = 0;
     for (const Wake& w : soak.wakes) {
-        stale_max = std::max(stale_max, w.stale);
-        stale_sum += w.stale;
-        age_max = std::max(age_max, w.first_age);
-        to_newest_max = std::max(to_newest_max, w.to_newest);
-        stale_bytes_max = std::max(stale_bytes_max, w.stale_bytes);
+        WakeSummary& t = by_rpc[w.credit ? 1 : 0];
+        t.wakes++;
+        t.stale_max = std::max(t.stale_max, w.stale);
+        t.stale_sum += w.stale;
+        t.stale_mib_sum += Mib(w.stale_bytes);
+        t.age_max = std::max(t.age_max, w.first_age);
+        t.to_newest_max = std::max(t.to_newest_max, w.to_newest);
+        t.stale_bytes_max = std::max(t.stale_bytes_max, w.stale_bytes);
         if (!w.reached) unreached++;
     }
-    const double stale_mean = soak.wakes.empty() ? 0 : stale_sum / soak.wakes.size();
+    // --max-stale bounds the credit stream, whose bound it is; WatchSolve's is reported.
+    const int stale_max = by_rpc[1].stale_max;
+    const double stale_mean = by_rpc[1].stale_mean();
+    const double age_max = by_rpc[1].age_max;
 
     // RSS after the warm-up and at the end: the means of the half-second samples over the
     // first and the last A B B A block (a quarter of the measured time at most), since
@@ -1804,12 +1841,16 @@ int Main(int argc, char** argv) {
         "fast watchers kept up with %.2f%% of the published snapshots without "
         "stalled watchers, %.2f%% with\n",
         100 * kept_a, 100 * kept_b);
-    std::printf(
-        "stalled watchers waking (%zu): stale snapshots before the newest: mean %.2f, "
-        "max %d (%.2f MiB); first snapshot's age at most %.2f s; newest after at "
-        "most %.2f s\n",
-        soak.wakes.size(), stale_mean, stale_max, Mib(stale_bytes_max), age_max,
-        to_newest_max);
+    for (int c : {1, 0}) {
+        const WakeSummary& t = by_rpc[c];
+        std::printf(
+            "stalled watchers waking over %s (%zu): stale snapshots before the newest: "
+            "mean %.2f, max %d (mean %.2f MiB, max %.2f MiB); first snapshot's age at "
+            "most %.2f s; newest after at most %.2f s\n",
+            c ? "WatchSolveWithCredit" : "WatchSolve", t.wakes, t.stale_mean(),
+            t.stale_max, t.stale_mib_mean(), Mib(t.stale_bytes_max), t.age_max,
+            t.to_newest_max);
+    }
     if (server)
         std::printf("server stop: %s after %.2f s\n", stop_how.c_str(), stop_seconds);
     const auto notes = ledger.notes();
@@ -1853,9 +1894,14 @@ int Main(int argc, char** argv) {
       << ",\"kept_up_with_stalled\":" << Number(kept_b)
       << ",\"latency_ms_without_stalled\":" << Number(latency_a)
       << ",\"latency_ms_with_stalled\":" << Number(latency_b)
-      << ",\"wakes\":" << soak.wakes.size() << ",\"stale_mean\":" << Number(stale_mean)
+      << ",\"wakes\":" << by_rpc[1].wakes << ",\"stale_mean\":" << Number(stale_mean)
       << ",\"stale_max\":" << stale_max
       << ",\"stale_first_age_max_s\":" << Number(age_max)
+      << ",\"plain_wakes\":" << by_rpc[0].wakes
+      << ",\"plain_stale_mean\":" << Number(by_rpc[0].stale_mean())
+      << ",\"plain_stale_max\":" << by_rpc[0].stale_max
+      << ",\"plain_stale_mib_mean\":" << Number(by_rpc[0].stale_mib_mean())
+      << ",\"credit_stale_mib_mean\":" << Number(by_rpc[1].stale_mib_mean())
       << ",\"server_stop\":" << JsonString(stop_how)
       << ",\"server_stop_s\":" << Number(stop_seconds) << ",\"kinds\":{";
     for (int k = 0; k < kKinds; k++) {
