@@ -6,8 +6,9 @@
 //
 //   watch_wake_bench [ROUNDS] [STALL_SECONDS] [MAX_EDGE]
 //
-// Each round runs the plain watcher, then the credit ones (credit 1 and 2), each on its
-// own connection, so that a drift in the machine's load touches every kind alike.
+// Each round runs the plain watcher (also with a small client-side HTTP/2 window), then
+// the credit ones (credit 1 and 2), each on its own connection, so that a drift in the
+// machine's load touches every kind alike.
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -26,7 +27,19 @@ struct Kind {
     const char* name;
     Flow flow;
     int credit;
+    bool small_window = false;  // the client's HTTP/2 window pinned small (see Channel)
 };
+
+// A connection of its own. With `small_window` the client turns off BDP probing and asks
+// for a 64 KiB stream window, the transport-side mitigation a WatchSolve client could use.
+std::shared_ptr<grpc::Channel> Channel(const std::string& address, bool small_window) {
+    if (!small_window) return rad::cli::MakeChannel(address);
+    grpc::ChannelArguments args;
+    args.SetMaxReceiveMessageSize(64 << 20);
+    args.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
+    args.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, 64 << 10);
+    return grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args);
+}
 
 struct Sums {
     int rounds = 0, stale = 0, stale_max = 0;
@@ -34,9 +47,9 @@ struct Sums {
 };
 
 // Snapshots per second a watcher that reads everything completes over `seconds`.
-double FastRate(const std::string& address, const std::string& id, Flow flow,
+double FastRate(const std::string& address, const std::string& id, const Kind& kind,
                 double seconds) {
-    RemoteClient client(address);
+    RemoteClient client(Channel(address, kind.small_window));
     pb::WatchSolveRequest w;
     w.set_solve_id(id);
     int n = 0;
@@ -48,7 +61,7 @@ double FastRate(const std::string& address, const std::string& id, Flow flow,
             ++n;
             return std::chrono::steady_clock::now() < end;
         },
-        flow);
+        kind.flow);
     return n / std::chrono::duration<double>(std::chrono::steady_clock::now() - start)
                    .count();
 }
@@ -68,13 +81,14 @@ int main(int argc, char** argv) {
     std::printf("scene builtin:cornell, max edge %g: %llu patches; stall %.1f s\n", edge,
                 (unsigned long long)scene.patch_count(), stall);
     const std::vector<Kind> kinds = {{"WatchSolve", Flow::kPlain, 0},
+                                     {"plain 64K", Flow::kPlain, 0, true},
                                      {"credit 1", Flow::kCredit, 1},
                                      {"credit 2", Flow::kCredit, 2}};
     std::map<std::string, Sums> sums;
     double snapshot_mib = 0;
     for (int r = 0; r < rounds; ++r) {
         for (const Kind& k : kinds) {
-            RemoteClient own(server.address());  // its own connection
+            RemoteClient own(Channel(server.address(), k.small_window));
             WakeResult w = StallAndWake(own, id, k.flow, k.credit, 2.0, stall);
             Sums& s = sums[k.name];
             s.rounds++;
@@ -92,7 +106,7 @@ int main(int argc, char** argv) {
         }
         for (const Kind& k : kinds) {
             if (k.flow == Flow::kCredit && k.credit != 2) continue;
-            sums[k.name].rate += FastRate(server.address(), id, k.flow, 3.0);
+            sums[k.name].rate += FastRate(server.address(), id, k, 3.0);
         }
     }
     std::printf("\nsnapshot size %.2f MiB\n", snapshot_mib);
@@ -107,8 +121,9 @@ int main(int argc, char** argv) {
                     s.stale_max, s.mib / n, s.mib_max, s.to_fresh / n, rate);
     }
     if (sums["WatchSolve"].rate > 0) {
-        std::printf("fast watcher rate, credit 2 / WatchSolve: %.3f\n",
-                    sums["credit 2"].rate / sums["WatchSolve"].rate);
+        std::printf("fast watcher rate over WatchSolve's: credit 2 %.3f, plain 64K %.3f\n",
+                    sums["credit 2"].rate / sums["WatchSolve"].rate,
+                    sums["plain 64K"].rate / sums["WatchSolve"].rate);
     }
     client.CancelSolve(id);
     return 0;
