@@ -31,7 +31,7 @@ constexpr std::array<const char*, Metrics::kMaxCode + 1> kCodeNames = {
     "UNAUTHENTICATED"};
 
 constexpr std::array<const char*, size_t(StreamRpc::kCount)> kStreamRpcNames = {
-    "WatchSolve", "GetResult", "ExportResult"};
+    "WatchSolve", "WatchSolveWithCredit", "GetResult", "ExportResult"};
 
 double UnixSeconds() {
     return std::chrono::duration<double>(

@@ -67,7 +67,7 @@ class DurationHistogram {
 };
 
 // The streaming RPCs whose bytes are counted.
-enum class StreamRpc { kWatchSolve, kGetResult, kExportResult, kCount };
+enum class StreamRpc { kWatchSolve, kWatchSolveWithCredit, kGetResult, kExportResult, kCount };
 
 class Metrics {
   public:
@@ -82,7 +82,7 @@ class Metrics {
     // A call ended with this gRPC status code (its number); OK and unknown numbers are
     // not counted.
     void CountRejected(int grpc_code);
-    // WatchSolve streams open.
+    // Watch streams open (WatchSolve and WatchSolveWithCredit).
     Gauge& watchers() { return watchers_; }
 
     uint64_t paths() const { return paths_.value(); }

@@ -85,6 +85,8 @@ class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService 
     grpc::ServerWriteReactor<pb::SolveUpdate>* GetResult(
         grpc::CallbackServerContext* context,
         const pb::GetResultRequest* request) override;
+    grpc::ServerBidiReactor<pb::WatchSolveWithCreditRequest, pb::SolveUpdate>*
+    WatchSolveWithCredit(grpc::CallbackServerContext* context) override;
     grpc::ServerWriteReactor<pb::ExportChunk>* ExportResult(
         grpc::CallbackServerContext* context,
         const pb::ExportResultRequest* request) override;
@@ -103,6 +105,8 @@ class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService 
     void CheckServing() const { context_.CheckServing(); }
     // Whether the call carries the bearer token (always, with no token set).
     bool Authorized(const grpc::CallbackServerContext* context) const;
+    // What a WatchSolveRequest asks to watch; throws rad::Error naming a bad field.
+    CreditStream::Target WatchTarget(const pb::WatchSolveRequest& request);
     // Throws NOT_FOUND; prunes finished solves first (PruneFinishedLocked).
     std::shared_ptr<Solve> FindSolve(const std::string& id);
     // Forgets the oldest finished solves past --max-finished-solves; returns them, to be

@@ -45,6 +45,7 @@ target_compile_definitions(metrics_bench PRIVATE
 target_link_libraries(metrics_bench PRIVATE radiosity_metrics_http PkgConfig::HTTPLIB
                       radiosity_client spdlog::spdlog radiosity_warnings)
 radiosity_service_test(gltf_export_test)
+radiosity_service_test(watch_credit_test LOG_LEVEL off)
 
 add_test(NAME service.cli_remote_solve_same_csv
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_remote_test.sh
@@ -85,3 +86,11 @@ foreach(name drain_test upload_memory_test)
   add_dependencies(${name} radiosity-server)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 endforeach()
+# What a stalled watcher gets on waking, WatchSolve against WatchSolveWithCredit side by
+# side (built, not run by ctest; README, "API overview").
+add_executable(watch_wake_bench watch_wake_bench.cc)
+target_include_directories(watch_wake_bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(watch_wake_bench PRIVATE
+  RADIOSITY_SERVICE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
+target_link_libraries(watch_wake_bench PRIVATE radiosity_service radiosity_client
+                      spdlog::spdlog radiosity_warnings)
