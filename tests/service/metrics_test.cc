@@ -424,8 +424,9 @@ TEST(Metrics, WatchersGaugeFollowsAWatchStream) {
     const std::string id = client.StartSolve(EndlessSolve(scene.scene_id())).solve_id();
     const Exposition before = server.Scrape();
     const double watchers0 = before.Value("radiosity_watchers");
-    const double bytes0 =
-        before.Value("radiosity_streamed_bytes_total", {{"rpc", "WatchSolve"}});
+    // RemoteClient::Watch watches over the credit stream, so its bytes count under it.
+    const double bytes0 = before.Value("radiosity_streamed_bytes_total",
+                                       {{"rpc", "WatchSolveWithCredit"}});
 
     std::promise<void> first_update, release;
     std::shared_future<void> released = release.get_future().share();
@@ -444,7 +445,8 @@ TEST(Metrics, WatchersGaugeFollowsAWatchStream) {
     first_update.get_future().wait();
     const Exposition during = server.Scrape();
     EXPECT_EQ(during.Value("radiosity_watchers"), watchers0 + 1);
-    EXPECT_GT(during.Value("radiosity_streamed_bytes_total", {{"rpc", "WatchSolve"}}),
+    EXPECT_GT(during.Value("radiosity_streamed_bytes_total",
+                           {{"rpc", "WatchSolveWithCredit"}}),
               bytes0);
     release.set_value();
     watcher.join();
