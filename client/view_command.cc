@@ -10,6 +10,13 @@
 // bridge takes the server's own exposure from the "exposure" comment of the PLY export's
 // header (its first chunk; the rest of the stream is cancelled), at most twice a second,
 // and applies it to the B of each snapshot.
+//
+// Adaptive solves: the geometry is the leaf mesh, which grows while the solve runs, so it
+// comes from the stream instead (SnapshotAssembler keeps every element sent so far; a
+// snapshot's leaf ids pick the polygons). Whenever the leaves change, /scene becomes
+// their polygons under a new mesh version, which /state names, so that the page fetches
+// it again; each leaf is one flat colour of its own B (the PNG's --flat picture, not its
+// smooth one), under the exposure of the server's adaptive PLY header.
 #include "client/view_command.h"
 
 #include <httplib.h>
@@ -24,6 +31,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <mutex>
 #include <sstream>
@@ -159,9 +167,12 @@ PatchPolygons ParsePly(const std::string& bytes) {
     return out;
 }
 
-std::string SceneJson(const PatchPolygons& g) {
-    std::string s =
-        "{\"patches\":" + std::to_string(g.vertex_counts.size()) + ",\"vertex_counts\":[";
+// `mesh_version` only for an adaptive solve (whose mesh changes); the plain scene's JSON
+// stays as it was.
+std::string SceneJson(const PatchPolygons& g, int64_t mesh_version = -1) {
+    std::string s = "{";
+    if (mesh_version >= 0) s += "\"mesh_version\":" + std::to_string(mesh_version) + ",";
+    s += "\"patches\":" + std::to_string(g.vertex_counts.size()) + ",\"vertex_counts\":[";
     for (size_t i = 0; i < g.vertex_counts.size(); ++i) {
         if (i) s += ',';
         s += std::to_string(g.vertex_counts[i]);
@@ -172,6 +183,30 @@ std::string SceneJson(const PatchPolygons& g) {
         s += JsonNumber(g.positions[i]);
     }
     return s + "]}";
+}
+
+// The polygons of an adaptive solve's leaves, in the order of `leaf_ids` (the order of the
+// snapshot's leaf values, so that colour k is polygon k's).
+PatchPolygons LeafPolygons(const std::vector<pb::Element>& elements,
+                           const std::vector<uint32_t>& leaf_ids) {
+    PatchPolygons out;
+    out.vertex_counts.reserve(leaf_ids.size());
+    for (const uint32_t id : leaf_ids) {
+        if (id >= elements.size() || elements[id].id() != id) {
+            throw RemoteError(grpc::Status(
+                grpc::StatusCode::DATA_LOSS,
+                "the stream names leaf " + std::to_string(id) + " before its element"));
+        }
+        const auto& polygon = elements[id].polygon();
+        if (polygon.size() % 3 != 0 || polygon.size() < 9) {
+            throw RemoteError(grpc::Status(
+                grpc::StatusCode::DATA_LOSS,
+                "leaf " + std::to_string(id) + " has no polygon of 3 or more vertices"));
+        }
+        for (const double v : polygon) out.positions.push_back(float(v));
+        out.vertex_counts.push_back(uint32_t(polygon.size() / 3));
+    }
+    return out;
 }
 
 // The first chunk of the solve's PLY export, the rest cancelled: its header is all the
@@ -195,6 +230,15 @@ std::string PlyHead(RemoteClient& client, const std::string& id) {
 
 class ViewState {
   public:
+    // An adaptive solve's scene, set before the first snapshot that names its version.
+    void SetScene(std::string json) {
+        std::lock_guard<std::mutex> lock(mutex_);
+        scene_ = std::move(json);
+    }
+    std::string Scene() const {
+        std::lock_guard<std::mutex> lock(mutex_);
+        return scene_;
+    }
     void SetSnapshot(std::string json) {
         std::lock_guard<std::mutex> lock(mutex_);
         json_ = std::move(json);
@@ -214,7 +258,7 @@ class ViewState {
 
   private:
     mutable std::mutex mutex_;
-    std::string json_, error_;
+    std::string json_, error_, scene_;
 };
 
 std::string SnapshotJson(const RemoteSnapshot& s, double exposure, uint64_t max_paths,
@@ -248,6 +292,32 @@ std::string SnapshotJson(const RemoteSnapshot& s, double exposure, uint64_t max_
         for (size_t i = 0; i < rgb.size(); ++i) {
             if (i) j += ',';
             j += std::to_string(rgb[i]);
+        }
+        j += ']';
+    }
+    return j + "}";
+}
+
+// An adaptive solve's snapshot: as SnapshotJson, with the mesh version whose polygons the
+// colours are for, the leaves drawn and the server's own count of leaves at that snapshot;
+// colours per leaf in the order of that scene.
+std::string AdaptiveSnapshotJson(const RemoteSnapshot& s, double exposure, uint64_t max_paths,
+                                 int64_t mesh_version, size_t leaves_drawn) {
+    // No patch count matches: the per-patch colours are never sent here.
+    std::string j =
+        SnapshotJson(s, exposure, max_paths, std::numeric_limits<size_t>::max());
+    j.pop_back();
+    j += ",\"mesh_version\":" + std::to_string(mesh_version);
+    j += ",\"leaves\":" + std::to_string(leaves_drawn);
+    j += ",\"server_leaves\":" + std::to_string(s.head.progress().leaves());
+    if (s.has_leaf_values && s.leaf_ids.size() == leaves_drawn) {
+        j += ",\"colors\":[";
+        for (size_t k = 0; k < s.leaf_ids.size(); ++k) {
+            for (int c = 0; c < 3; ++c) {
+                if (k || c) j += ',';
+                j += std::to_string(
+                    rad::ToSrgb8(float(s.leaf_radiosity[k * 3 + c] * exposure)));
+            }
         }
         j += ']';
     }
@@ -340,20 +410,20 @@ int RunView(const ViewArgs& a) {
 
     RemoteClient client(a.server, SecurityFromFlags(a.tls_ca, a.token_file));
     const pb::SolveStatus status = client.GetSolve(a.solve_id);
-    if (status.options().adaptive().enabled()) {
-        // Its PLY is the leaf mesh and its values per element: not what the page draws.
-        ThrowInvalid(
-            a.solve_id +
-            " is an adaptive solve: the view shows solves on patches only (follow "
-            "it with `radiosity watch`)");
-    }
+    const bool adaptive = status.options().adaptive().enabled();
     const uint64_t max_paths = status.stopping().max_paths();
-    const PatchPolygons polygons =
-        ParsePly(client.Export(a.solve_id, pb::EXPORT_FORMAT_PLY));
-    const std::string scene_json = SceneJson(polygons);
-    const size_t patch_count = polygons.vertex_counts.size();
-
     ViewState state;
+    size_t patch_count = 0;
+    if (adaptive) {
+        // No leaves yet: the first snapshot with leaf values brings them.
+        state.SetScene(SceneJson({}, 0));
+    } else {
+        const PatchPolygons polygons =
+            ParsePly(client.Export(a.solve_id, pb::EXPORT_FORMAT_PLY));
+        state.SetScene(SceneJson(polygons));
+        patch_count = polygons.vertex_counts.size();
+    }
+
     // The watch's context outlives the watcher, so that stopping can cancel the call at
     // any moment once it has started.
     grpc::ClientContext watch_context;
@@ -380,20 +450,36 @@ int RunView(const ViewArgs& a) {
             double exposure = 1;
             Clock::time_point exposed_at;
             bool exposed = false;
+            // Adaptive: the leaves the scene has now, and its version.
+            std::vector<uint32_t> scene_leaves;
+            int64_t mesh_version = 0;
             while (reader->Read(&update)) {
                 if (!assembler.Add(update)) continue;
                 const RemoteSnapshot& s = assembler.snapshot();
                 const bool final = s.head.state() == pb::SOLVE_STATE_DONE ||
                                    s.head.state() == pb::SOLVE_STATE_CANCELLED ||
                                    s.head.state() == pb::SOLVE_STATE_FAILED;
-                if (s.has_patches &&
+                const bool has_values = adaptive ? s.has_leaf_values : s.has_patches;
+                if (has_values &&
                     (!exposed || final ||
                      Clock::now() - exposed_at > std::chrono::milliseconds(500))) {
                     exposure = PlyExposure(PlyHead(client, a.solve_id));
                     exposed_at = Clock::now();
                     exposed = true;
                 }
-                state.SetSnapshot(SnapshotJson(s, exposure, max_paths, patch_count));
+                if (!adaptive) {
+                    state.SetSnapshot(SnapshotJson(s, exposure, max_paths, patch_count));
+                    continue;
+                }
+                if (s.has_leaf_values && s.elements && s.leaf_ids != scene_leaves) {
+                    // The scene first, so that a page that sees the new version in /state
+                    // gets its polygons (or newer ones, with a version of their own).
+                    state.SetScene(SceneJson(LeafPolygons(*s.elements, s.leaf_ids),
+                                             ++mesh_version));
+                    scene_leaves = s.leaf_ids;
+                }
+                state.SetSnapshot(AdaptiveSnapshotJson(s, exposure, max_paths, mesh_version,
+                                                       scene_leaves.size()));
             }
             const grpc::Status finished = reader->Finish();
             std::lock_guard<std::mutex> lock(watch_mutex);
@@ -419,7 +505,9 @@ int RunView(const ViewArgs& a) {
     http.Get("/favicon.ico",
              [](const httplib::Request&, httplib::Response& res) { res.status = 204; });
     http.Get("/scene", [&](const httplib::Request&, httplib::Response& res) {
-        res.set_content(scene_json, "application/json");
+        // An adaptive solve's changes with its mesh.
+        if (adaptive) res.set_header("Cache-Control", "no-store");
+        res.set_content(state.Scene(), "application/json");
     });
     http.Get("/state", [&](const httplib::Request&, httplib::Response& res) {
         res.set_header("Cache-Control", "no-store");

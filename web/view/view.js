@@ -1,7 +1,9 @@
 // The page's script: builds the scene's mesh once from /scene (every patch a polygon of its
 // own vertices, fanned into triangles), then polls /state and recolours the patches with
 // the colours the bridge tone-mapped as `radiosity solve --png` does. The controls post to
-// the bridge, which sends UpdateSolve to the server.
+// the bridge, which sends UpdateSolve to the server. An adaptive solve's scene is its leaf
+// mesh, which grows: /state names the mesh version its colours are for, and the page
+// fetches /scene again when that differs from the mesh it draws.
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 
@@ -21,7 +23,12 @@ let colors = null;      // the mesh's colour attribute
 let firstVertex = null; // per patch, its first vertex in the mesh
 let counts = null;      // per patch, its vertex count
 let shownSnapshot = -1;
-window.radiosityView = { snapshot: -1, paths: 0, policyEpoch: null, state: null };  // for tests
+let mesh = null;        // the three.js mesh drawn
+let meshVersion = null; // an adaptive solve's: the version of the leaves drawn
+let loading = null;     // a /scene fetch in flight
+// For tests; adaptive solves add leaves (polygons drawn) and serverLeaves (the server's
+// count at the snapshot whose colours are shown).
+window.radiosityView = { snapshot: -1, paths: 0, policyEpoch: null, state: null };
 
 function resize() {
   const w = canvas.clientWidth, h = canvas.clientHeight;
@@ -46,7 +53,12 @@ function frame(box) {
 }
 
 async function loadScene() {
-  const g = await (await fetch('/scene')).json();
+  const g = await (await fetch('/scene', { cache: 'no-store' })).json();
+  if (mesh) {
+    scene.remove(mesh);
+    mesh.geometry.dispose();
+  }
+  meshVersion = g.mesh_version === undefined ? null : g.mesh_version;
   counts = g.vertex_counts;
   firstVertex = new Uint32Array(counts.length);
   const indices = [];
@@ -63,9 +75,16 @@ async function loadScene() {
   geometry.setIndex(indices);
   geometry.computeBoundingBox();
   const material = new THREE.MeshBasicMaterial({ vertexColors: true, side: THREE.FrontSide });
-  scene.add(new THREE.Mesh(geometry, material));
-  frame(geometry.boundingBox);
+  mesh = new THREE.Mesh(geometry, material);
+  scene.add(mesh);
+  // The camera is framed once, on the first mesh with something in it: a growing mesh
+  // covers the same surfaces, and a user's orbit is kept.
+  if (counts.length && !framed) {
+    frame(geometry.boundingBox);
+    framed = true;
+  }
 }
+let framed = false;
 
 function recolour(rgb) {
   const a = colors.array;
@@ -90,11 +109,21 @@ function showState(s) {
       `\nrelative standard error ${err === null ? '∞' : err.toPrecision(4)}` +
       (s.variance_unreliable ? '  (VARIANCE UNRELIABLE)' : '');
     $('pause').textContent = s.state === 'paused' ? 'resume' : 'pause';
-    if (s.colors && s.snapshot !== shownSnapshot) {
+    if (s.mesh_version !== undefined && s.mesh_version !== meshVersion && !loading) {
+      // The leaves changed: their polygons first, the colours at the next poll.
+      loading = loadScene().finally(() => { loading = null; });
+    }
+    const fits = s.mesh_version === undefined ||
+                 (s.mesh_version === meshVersion && s.colors && s.colors.length === counts.length * 3);
+    if (s.colors && fits && s.snapshot !== shownSnapshot) {
       recolour(s.colors);
       shownSnapshot = s.snapshot;
       render();
       window.radiosityView.paths = s.paths;  // of the colours shown
+      if (s.mesh_version !== undefined) {
+        Object.assign(window.radiosityView, { leaves: counts.length, serverLeaves: s.server_leaves });
+        $('leaves').textContent = `${counts.length} leaves drawn (mesh version ${meshVersion})`;
+      }
     }
     Object.assign(window.radiosityView,
                   { snapshot: shownSnapshot, policyEpoch: s.policy_epoch, state: s.state });
