@@ -2,16 +2,24 @@
 # (exit 77) without node, chromium or web/view's node_modules, and fails instead under
 # RADIOSITY_REQUIRE_NODE_TOOLS=1 (as .ci/run sets).
 find_program(RADIOSITY_NODE node)
-if(RADIOSITY_NODE)
-  add_test(NAME view.browser_live_view
-    COMMAND ${RADIOSITY_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/view_test.mjs
-            $<TARGET_FILE_DIR:radiosity> ${PROJECT_SOURCE_DIR}/web/view
-            ${CMAKE_CURRENT_BINARY_DIR}/screenshots)
-else()
-  add_test(NAME view.browser_live_view
-    COMMAND sh -c "echo 'no node on PATH'; test \"$RADIOSITY_REQUIRE_NODE_TOOLS\" != 1 || exit 1; exit 77")
-endif()
-set_tests_properties(view.browser_live_view PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+# view.browser_adaptive_view: the same with an adaptive solve, whose leaf mesh the page draws
+# as it grows (MODE adaptive in view_test.mjs).
+foreach(mode patches adaptive)
+  set(name view.browser_live_view)
+  if(mode STREQUAL adaptive)
+    set(name view.browser_adaptive_view)
+  endif()
+  if(RADIOSITY_NODE)
+    add_test(NAME ${name}
+      COMMAND ${RADIOSITY_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/view_test.mjs
+              $<TARGET_FILE_DIR:radiosity> ${PROJECT_SOURCE_DIR}/web/view
+              ${CMAKE_CURRENT_BINARY_DIR}/screenshots/${mode} ${mode})
+  else()
+    add_test(NAME ${name}
+      COMMAND sh -c "echo 'no node on PATH'; test \"$RADIOSITY_REQUIRE_NODE_TOOLS\" != 1 || exit 1; exit 77")
+  endif()
+  set_tests_properties(${name} PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+endforeach()
 
 # What stops `radiosity view` before it serves: exit status 2 and one line naming it.
 set(RADIOSITY_EXPECT_EXIT ${PROJECT_SOURCE_DIR}/tests/cli/expect_exit.cmake)

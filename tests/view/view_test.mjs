@@ -7,7 +7,14 @@
 // with the view going on, and that a control request without the page's header is
 // refused. Screenshots go to OUT_DIR.
 //
-//   node view_test.mjs BIN_DIR WEB_VIEW_DIR OUT_DIR
+// With MODE `adaptive`, the solve is an adaptive one (--adaptive): the page draws its leaf
+// mesh, and besides the early and late pictures (the scene, and different) the test
+// checks that the leaves drawn grow, and that each picture's count of leaves is the
+// server's at that snapshot, both as the stream said and as the server's CSV export of
+// the paused solve has them (one row per leaf). The controls are checked in the plain
+// mode only.
+//
+//   node view_test.mjs BIN_DIR WEB_VIEW_DIR OUT_DIR [MODE]
 //
 // Without chromium or web/view's node_modules it skips (exit 77), or fails when
 // RADIOSITY_REQUIRE_NODE_TOOLS=1.
@@ -17,7 +24,8 @@ import fs from 'node:fs';
 import path from 'node:path';
 import readline from 'node:readline';
 
-const [bin, webView, out] = process.argv.slice(2);
+const [bin, webView, out, mode = 'patches'] = process.argv.slice(2);
+const adaptive = mode === 'adaptive';
 const chromium = process.env.CHROMIUM || '/usr/bin/chromium';
 
 function missing(what) {
@@ -76,8 +84,11 @@ const server = await start(path.join(bin, 'radiosity-server'),
                            /^listening on (.*)$/);
 const addr = server.match;
 // Small batches and small patches, so that the first snapshots are visibly noisy; created
-// paused, so that the page sees the solve from its first batch on.
-const id = radiosity('start', 'builtin:cornell', '--server', addr, '--max-edge', '0.04',
+// paused, so that the page sees the solve from its first batch on. An adaptive solve
+// starts from its default top cells (138 leaves on the Cornell box) and splits them as
+// the batches come.
+const id = radiosity('start', 'builtin:cornell', '--server', addr,
+                     ...(adaptive ? ['--adaptive'] : ['--max-edge', '0.04']),
                      '--paths', '1000000000', '--batch-paths', '4096', '--seed', '1',
                      '--threads', '1', '--paused').trim();
 const view = await start(path.join(bin, 'radiosity'),
@@ -134,7 +145,30 @@ async function shot(name) {
               `${(100 * d.sceneFraction).toFixed(1)}% scene pixels, ${d.colours} colours`);
   if (d.sceneFraction < 0.2) fail(`${name}: the picture is mostly background`);
   if (d.colours < 20) fail(`${name}: only ${d.colours} colours`);
-  return { px, paths: s.paths };
+  return { px, paths: s.paths, leaves: s.leaves };
+}
+
+// Adaptive: once paused, the page's picture is of the paused solve's mesh: as many leaves
+// drawn as the stream's snapshot counted, and as the server's CSV has rows now.
+async function pausedLeaves(name) {
+  const file = path.join(out, `${name}.csv`);
+  radiosity('result', id, '--server', addr, '--csv', file);
+  const rows = fs.readFileSync(file, 'utf8').trim().split('\n').length - 1;
+  try {
+    await page.waitForFunction((n) => window.radiosityView.leaves === n, { timeout: 30000 }, rows);
+  } catch (e) {
+    const s = await page.evaluate(() => ({ ...window.radiosityView }));
+    fail(`${name}: the page draws ${s.leaves} leaves, the paused solve has ${rows}`);
+  }
+  const s = await page.evaluate(() => ({ ...window.radiosityView }));
+  log(`${name}: ${s.leaves} leaves drawn, ${s.serverLeaves} in the stream's snapshot, ` +
+      `${rows} in the server's CSV`);
+  if (s.serverLeaves !== s.leaves) {
+    fail(`${name}: the page draws ${s.leaves} leaves, its snapshot counts ${s.serverLeaves}`);
+  }
+  const shown = await page.$eval('#leaves', (e) => e.textContent);
+  if (!shown.startsWith(`${rows} leaves`)) fail(`${name}: the overlay says "${shown}"`);
+  return rows;
 }
 
 // The pause button reads "resume" while paused: pressing it starts the solve, and pressing
@@ -145,11 +179,21 @@ await page.waitForFunction(() => window.radiosityView.snapshot >= 0 &&
 await page.click('#pause');
 await page.waitForFunction(() => window.radiosityView.state === 'paused', { timeout: 60000 });
 if (!/: paused/.test(radiosity('status', id, '--server', addr))) fail('pause did not pause it');
+const earlyLeaves = adaptive ? await pausedLeaves('early') : 0;
 const early = await shot('early');
 await page.click('#pause');
 await page.waitForFunction(() => window.radiosityView.state === 'running', { timeout: 60000 });
 await page.waitForFunction((p) => window.radiosityView.paths >= Math.max(10 * p, 3e6),
                            { timeout: 90000, polling: 200 }, early.paths);
+if (adaptive) {
+  // Paused for the late picture too, so that the server's count is that of the picture.
+  await page.click('#pause');
+  await page.waitForFunction(() => window.radiosityView.state === 'paused', { timeout: 60000 });
+  const lateLeaves = await pausedLeaves('late');
+  if (lateLeaves <= earlyLeaves) {
+    fail(`the mesh did not grow: ${earlyLeaves} leaves early, ${lateLeaves} late`);
+  }
+}
 const late = await shot('late');
 let changed = 0, sum = 0;
 for (let i = 0; i < early.px.length; i += 4) {
@@ -162,6 +206,8 @@ const pixelsN = early.px.length / 4;
 console.log(`early against late: ${(100 * changed / pixelsN).toFixed(1)}% of pixels differ, ` +
             `mean |difference| ${(sum / pixelsN / 3).toFixed(2)} per channel`);
 if (changed < 0.05 * pixelsN) fail('the picture hardly changed as the solve converged');
+
+if (!adaptive) {
 
 // The policy control: a new epoch on the server, shown by the page too.
 const before = serverEpoch();
@@ -189,6 +235,7 @@ await page.waitForFunction((n) => window.radiosityView.snapshot > n, { timeout: 
 const forged = await fetch(`${url}pause`, { method: 'POST', body: '' });
 if (forged.status !== 403) fail(`a POST without the page's header got ${forged.status}`);
 if (!/: running/.test(radiosity('status', id, '--server', addr))) fail('a forged POST paused it');
+}
 
 await browser.close();
 // Both stop cleanly on SIGTERM (under ASan: nothing leaked).
