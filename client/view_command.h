@@ -3,8 +3,9 @@
 // converging solve in the browser. The command is a bridge: it watches the solve over the
 // gRPC API (RemoteClient) and serves, over HTTP on --listen, a page (web/view, three.js
 // copied next to the binary at build time, so nothing is fetched from the internet), the
-// scene's patch polygons, the latest per-patch colours under the same tone map as
-// `--png`, with the solve's progress, and POST endpoints that the page's controls call
+// scene's patch polygons (an adaptive solve's current leaves, which change as it refines),
+// the latest per-patch (per-leaf) colours under the same tone map as `--png`, with the
+// solve's progress, and POST endpoints that the page's controls call
 // and the bridge turns into UpdateSolve requests (survival policy, pause, resume).
 #pragma once
 
