@@ -5,10 +5,10 @@
 #include <cctype>
 #include <chrono>
 #include <filesystem>
-#include <fstream>
 #include <sstream>
 
 #include "engine/error.h"
+#include "engine/file_util.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 
 namespace rad::cli {
@@ -16,14 +16,6 @@ namespace {
 
 void Check(const grpc::Status& status) {
     if (!status.ok()) throw RemoteError(status);
-}
-
-std::optional<std::string> ReadFile(const std::filesystem::path& path) {
-    std::ifstream in(path, std::ios::binary);
-    if (!in) return std::nullopt;
-    std::ostringstream s;
-    s << in.rdbuf();
-    return std::move(s).str();
 }
 
 // The names after `mtllib` statements, in order.
@@ -80,7 +72,7 @@ class BearerInterceptorFactory
 };
 
 std::string ReadTokenFile(const std::string& path) {
-    std::optional<std::string> text = ReadFile(path);
+    std::optional<std::string> text = ReadWholeFile(path);
     if (!text) ThrowInvalid("token file '" + path + "': cannot read it");
     while (!text->empty() && std::isspace(static_cast<unsigned char>(text->back())))
         text->pop_back();
@@ -103,7 +95,7 @@ std::shared_ptr<grpc::Channel> MakeChannel(const std::string& server,
     std::shared_ptr<grpc::ChannelCredentials> credentials =
         grpc::InsecureChannelCredentials();
     if (!security.tls_ca_file.empty()) {
-        std::optional<std::string> ca = ReadFile(security.tls_ca_file);
+        std::optional<std::string> ca = ReadWholeFile(security.tls_ca_file);
         if (!ca || ca->empty()) {
             ThrowInvalid("--tls-ca '" + security.tls_ca_file + "': cannot read it");
         }
@@ -230,13 +222,13 @@ pb::SceneInfo RemoteClient::UploadText(
 
 pb::SceneInfo RemoteClient::UploadObj(const std::string& path, double max_edge,
                                       size_t chunk_bytes) {
-    std::optional<std::string> obj = ReadFile(path);
+    std::optional<std::string> obj = ReadWholeFile(path);
     if (!obj) throw rad::Error(ErrorCode::kNotFound, path + ": cannot open scene file");
     const std::filesystem::path dir = std::filesystem::path(path).parent_path();
     std::vector<std::pair<std::string, std::string>> mtls;
     for (const std::string& name : MtlLibraries(*obj)) {
         // One missing here is left for the server to report, with the OBJ's name.
-        if (std::optional<std::string> text = ReadFile(dir / name)) {
+        if (std::optional<std::string> text = ReadWholeFile(dir / name)) {
             mtls.emplace_back(name, std::move(*text));
         }
     }

@@ -10,13 +10,13 @@
 #include <cmath>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
 #include <map>
 #include <set>
 #include <sstream>
 #include <vector>
 
 #include "engine/error.h"
+#include "engine/file_util.h"
 
 namespace rad {
 namespace {
@@ -661,14 +661,6 @@ class GltfReader {
     size_t faces_ = 0;
 };
 
-std::optional<std::string> ReadFile(const std::filesystem::path& path) {
-    std::ifstream in(path, std::ios::binary);
-    if (!in) return std::nullopt;
-    std::ostringstream s;
-    s << in.rdbuf();
-    return s.str();
-}
-
 }  // namespace
 
 bool IsGltfName(std::string_view name) {
@@ -727,11 +719,11 @@ Scene LoadGltfFromBytes(const std::string& name, const std::string& bytes,
 }
 
 Scene LoadGltfFile(const std::string& path, const BuildOptions& options) {
-    std::optional<std::string> bytes = ReadFile(path);
+    std::optional<std::string> bytes = ReadWholeFile(path);
     if (!bytes) throw Error(ErrorCode::kNotFound, path + ": cannot open scene file");
     const std::filesystem::path dir = std::filesystem::path(path).parent_path();
     return LoadGltfFromBytes(
-        path, *bytes, [&](const std::string& uri) { return ReadFile(dir / uri); }, options);
+        path, *bytes, [&](const std::string& uri) { return ReadWholeFile(dir / uri); }, options);
 }
 
 }  // namespace rad

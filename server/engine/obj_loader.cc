@@ -7,13 +7,13 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <map>
 #include <sstream>
 #include <vector>
 
 #include "engine/builtin_scenes.h"
 #include "engine/error.h"
+#include "engine/file_util.h"
 #include "engine/gltf_loader.h"
 
 namespace rad {
@@ -186,14 +186,6 @@ class TextBuf : public std::streambuf {
     }
 };
 
-std::optional<std::string> ReadFile(const std::filesystem::path& path) {
-    std::ifstream in(path, std::ios::binary);
-    if (!in) return std::nullopt;
-    std::ostringstream s;
-    s << in.rdbuf();
-    return s.str();
-}
-
 }  // namespace
 
 Scene LoadObjFromText(const std::string& name, const std::string& obj_text,
@@ -271,11 +263,11 @@ Scene LoadObjFromText(const std::string& name, const std::string& obj_text,
 }
 
 Scene LoadObjFile(const std::string& path, const BuildOptions& options) {
-    std::optional<std::string> text = ReadFile(path);
+    std::optional<std::string> text = ReadWholeFile(path);
     if (!text) throw Error(ErrorCode::kNotFound, path + ": cannot open scene file");
     std::filesystem::path dir = std::filesystem::path(path).parent_path();
     return LoadObjFromText(
-        path, *text, [&](const std::string& mtl) { return ReadFile(dir / mtl); },
+        path, *text, [&](const std::string& mtl) { return ReadWholeFile(dir / mtl); },
         options);
 }
 
