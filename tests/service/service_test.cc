@@ -419,27 +419,42 @@ TEST(Service, TargetErrorStopsTheSolveAndWatchersMayDecimate) {
     RemoteClient client = server.Tcp();
     pb::SceneInfo scene = client.LoadBuiltin("builtin:cornell", 0);
     pb::StartSolveRequest r = SolveRequest(scene.scene_id(), 10, 0, 4096);
-    r.mutable_stopping()->set_target_relative_error(0.002);
+    r.mutable_stopping()->set_target_relative_error(0.001);
     pb::SolveStatus st = client.StartSolve(r);
     pb::WatchSolveRequest w;
     w.set_solve_id(st.solve_id());
     w.set_min_interval_seconds(0.1);
     w.mutable_patches()->set_none(true);
-    std::vector<double> arrivals;
+    // Arrival times of the updates that the interval governs: a change of state (and the
+    // final update) is sent at once, so each of those starts a new run of arrivals.
+    std::vector<std::vector<double>> runs;
+    pb::SolveState state = pb::SOLVE_STATE_UNSPECIFIED;
     const auto t0 = Clock::now();
     RemoteSnapshot last = client.Watch(w, [&](const RemoteSnapshot& s) {
         EXPECT_FALSE(s.has_patches);
-        arrivals.push_back(Seconds(t0));
+        if (runs.empty() || s.head.state() != state) runs.emplace_back();
+        state = s.head.state();
+        runs.back().push_back(Seconds(t0));
         return true;
     });
     ASSERT_EQ(last.head.state(), pb::SOLVE_STATE_DONE);
     EXPECT_NE(last.head.stop_reason().find("target relative error"), std::string::npos);
-    EXPECT_LE(last.head.progress().relative_standard_error(), 0.002);
-    // Every update but the final one at least 0.1 s after the one before (less a little
-    // for the clocks of two threads).
-    for (size_t k = 1; k + 1 < arrivals.size(); ++k) {
-        EXPECT_GE(arrivals[k] - arrivals[k - 1], 0.09) << "update " << k;
+    EXPECT_LE(last.head.progress().relative_standard_error(), 0.001);
+    // Within a run the server starts an update at least 0.1 s after the one before. What
+    // the client sees is that spacing plus each message's delivery delay, which a loaded
+    // machine can stretch for one message and not the next, so single gaps are not
+    // checked: over a run of n updates, n - 1 intervals of 0.1 s must fit in the time
+    // from its first arrival to its last, give or take two deliveries' delays (0.05 s).
+    size_t intervals = 0;
+    for (const std::vector<double>& run : runs) {
+        const size_t n = run.size();
+        if (n < 2) continue;
+        intervals += n - 1;
+        EXPECT_LE(0.1 * double(n - 1), run.back() - run.front() + 0.05)
+            << n << " updates in " << run.back() - run.front() << " s";
     }
+    // The solve runs for about a second, so the check above had something to check.
+    EXPECT_GE(intervals, 3u);
 }
 
 // SIGTERM's path: Shutdown cancels running solves, their watchers get the final update,
