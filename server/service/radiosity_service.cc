@@ -386,7 +386,7 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::UpdateSolve(
         return reactor;
     }
     // A new policy is evaluated over all patches: off the gRPC thread.
-    jobs_.Run([this, reactor, request, response, solve] {
+    jobs_.Run([reactor, request, response, solve] {
         FinishWith(reactor, "UpdateSolve", [&] {
             const pb::UpdateSolveRequest& r = *request;
             std::optional<PolicyRequest> policy;

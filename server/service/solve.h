@@ -234,7 +234,6 @@ class Solve {
     uint64_t sequence_ = 0;
     double elapsed_before_ = 0;  // running seconds before the current running stretch
     std::optional<std::chrono::steady_clock::time_point> running_since_;
-    bool entered_shares_ = false;
     int threads_ = 0;
     uint64_t batch_index_ = 0;    // the worker's
     double publish_seconds_ = 0;  // the worker's: time the latest snapshot took
