@@ -5,7 +5,8 @@
 # (local_commands), speed-against-accuracy analyses (analysis_commands) and the rate of
 # convergence their charts report (convergence), `solve --server` (remote_solve), the
 # management commands (remote_commands) and what those two share to follow a solve
-# (remote_watch), and `view`, the bridge to a browser (view_command). radiosity: main()
+# (remote_watch), `view`, the bridge to a browser (view_command), and the one CLI11 app
+# with all of them (app), which main() and the CLI fuzz harness share. radiosity: main()
 # alone.
 add_library(radiosity_client STATIC remote_client.cc)
 target_include_directories(radiosity_client PUBLIC ${PROJECT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/server)
@@ -17,7 +18,7 @@ target_link_libraries(radiosity_client
 add_library(radiosity_cli STATIC
   console.cc solve_flags.cc summary.cc local_commands.cc analysis_commands.cc
   chart_util.cc convergence.cc element_charts.cc remote_watch.cc remote_solve.cc remote_commands.cc
-  view_command.cc)
+  view_command.cc app.cc)
 target_link_libraries(radiosity_cli
   PUBLIC radiosity_client radiosity_engine CLI11::CLI11
   PRIVATE radiosity_warnings PkgConfig::HTTPLIB)

@@ -979,4 +979,11 @@ bool RunAnalysisCommand(const AnalysisCommands& c, int* rc) {
     return true;
 }
 
+void ResetAnalysisCommands(AnalysisCommands& c) {
+    c.reference_args = ReferenceArgs{};
+    c.predict_args = PredictArgs{};
+    c.chart_args = ChartArgs{};
+    c.charts_args = ChartsArgs{};
+}
+
 }  // namespace rad::cli

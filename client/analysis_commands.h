@@ -18,5 +18,8 @@ using AnalysisCommandsPtr = std::shared_ptr<AnalysisCommands>;
 AnalysisCommandsPtr AddAnalysisCommands(CLI::App& app);
 // Runs the one that was parsed, if any: returns false when none was, else sets *rc.
 bool RunAnalysisCommand(const AnalysisCommands& commands, int* rc);
+// Puts every argument the subcommands bind back to its default (for a second parse of
+// the same app, client/app.h).
+void ResetAnalysisCommands(AnalysisCommands& commands);
 
 }  // namespace rad::cli

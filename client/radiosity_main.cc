@@ -24,58 +24,21 @@
 #include <iostream>
 #include <string>
 
-#include "client/analysis_commands.h"
+#include "client/app.h"
 #include "client/local_commands.h"
 #include "client/remote_client.h"
 #include "client/remote_commands.h"
 #include "client/remote_solve.h"
-#include "client/solve_flags.h"
 #include "client/view_command.h"
 #include "engine/error.h"
 
 int main(int argc, char** argv) {
     using namespace rad::cli;
-    CLI::App app{
-        "Progressive radiosity by random walks with generalized survival probabilities"};
-    app.require_subcommand(1);
-
-    SolveArgs s;
-    RemoteSolveArgs remote;
-    CLI::App* solve =
-        app.add_subcommand("solve", "Solve a scene and write its radiosity");
-    solve
-        ->add_option("SCENE", s.scene,
-                     "an .obj file, or builtin:cornell|furnace|box[:...]")
-        ->required();
-    AddSolveFlags(solve, &s, /*with_outputs=*/true);
-    AddRemoteSolveOptions(solve, &remote);
-
-    BenchArgs b;
-    CLI::App* bench = app.add_subcommand("bench", "Raw Embree vs walk throughput");
-    bench->add_option("SCENE", b.scene, "an .obj file or builtin:NAME")->required();
-    bench->add_option("--max-edge", b.max_edge, "subdivide faces to this edge length")
-        ->check(CLI::PositiveNumber);
-    AddCountOption(bench, "--rays", &b.rays, "rays per measurement", 10'000,
-                   1'000'000'000);
-    bench->add_option("--repetitions", b.repetitions, "best of this many runs")
-        ->check(CLI::Range(1, 100));
-
-    CompareArgs cmp;
-    CLI::App* compare = app.add_subcommand(
-        "compare", "Measured error of a result CSV against a reference CSV");
-    compare->add_option("SCENE", cmp.scene, "the scene both CSV files are of")->required();
-    compare->add_option("RESULT", cmp.result, "CSV of `radiosity solve --csv`")->required();
-    compare->add_option("REFERENCE", cmp.reference, "CSV of `radiosity reference --csv`")
-        ->required();
-    compare->add_option("--max-edge", cmp.max_edge, "subdivide faces, as the solve did")
-        ->check(CLI::PositiveNumber);
-    compare->add_option("--region", cmp.region,
-                        "measure on this region instead of the non-emitting patches");
-
-    AnalysisCommandsPtr analysis_commands = AddAnalysisCommands(app);
-    RemoteCommandsPtr remote_commands = AddRemoteCommands(app);
-    ViewArgs view_args;
-    const CLI::App* view = AddViewCommand(app, &view_args);
+    // Every subcommand and its flags (app.h; the CLI fuzz harness parses the same app).
+    RadiosityApp cli;
+    CLI::App& app = cli.app;
+    const SolveArgs& s = cli.solve_args;
+    const RemoteSolveArgs& remote = cli.remote;
 
     try {
         app.parse(argc, argv);
@@ -87,13 +50,13 @@ int main(int argc, char** argv) {
 
     try {
         int rc = 0;
-        if (RunAnalysisCommand(*analysis_commands, &rc)) return rc;
-        if (RunRemoteCommand(*remote_commands, &rc)) return rc;
-        if (view->parsed()) return RunView(view_args);
-        if (compare->parsed()) return Compare(cmp);
-        if (solve->parsed() && !remote.server.empty()) return RemoteSolve(s, remote);
-        if (solve->parsed()) {
-            CheckLocalSolve(solve);
+        if (RunAnalysisCommand(*cli.analysis, &rc)) return rc;
+        if (RunRemoteCommand(*cli.remote_commands, &rc)) return rc;
+        if (cli.view->parsed()) return RunView(cli.view_args);
+        if (cli.compare->parsed()) return Compare(cli.compare_args);
+        if (cli.solve->parsed() && !remote.server.empty()) return RemoteSolve(s, remote);
+        if (cli.solve->parsed()) {
+            CheckLocalSolve(cli.solve);
             // Solve-wide thread limit: the walks, the picture and Embree's own builder.
             int threads = s.threads > 0 ? s.threads : tbb::info::default_concurrency();
             tbb::global_control limit(tbb::global_control::max_allowed_parallelism,
@@ -102,7 +65,7 @@ int main(int argc, char** argv) {
             arena.execute([&] { rc = Solve(s, remote); });
             return rc;
         }
-        return Bench(b);
+        return Bench(cli.bench_args);
     } catch (const RemoteError& e) {
         if (e.code() == grpc::StatusCode::UNAVAILABLE) {
             std::cerr << "radiosity: error: cannot reach the server: " << e.what()

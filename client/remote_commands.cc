@@ -426,6 +426,14 @@ bool RunRemoteCommand(RemoteCommands& c, int* exit_status) {
     return false;
 }
 
+void ResetRemoteCommands(RemoteCommands& c) {
+    // The subcommands stay; only the values bound to their options go back.
+    std::vector<std::pair<CLI::App*, RemoteCommands::Handler>> commands =
+        std::move(c.commands);
+    c = RemoteCommands{};
+    c.commands = std::move(commands);
+}
+
 int ExitStatusFor(const std::exception& error) {
     if (const auto* r = dynamic_cast<const RemoteError*>(&error)) {
         switch (r->code()) {

@@ -20,6 +20,9 @@ using RemoteCommandsPtr = std::unique_ptr<RemoteCommands, RemoteCommandsDeleter>
 RemoteCommandsPtr AddRemoteCommands(CLI::App& app);
 // Runs the remote subcommand that was parsed; returns false if none was.
 bool RunRemoteCommand(RemoteCommands& commands, int* exit_status);
+// Puts every argument the subcommands bind back to its default (for a second parse of
+// the same app, client/app.h).
+void ResetRemoteCommands(RemoteCommands& commands);
 
 // Exit status for a failed call: 2 when the request was refused (bad input, unknown id,
 // a limit, an illegal state change), 1 when the server could not be reached or failed.

@@ -17,3 +17,9 @@ add_executable(element_charts_test element_charts_test.cc)
 target_link_libraries(element_charts_test PRIVATE radiosity_cli GTest::gtest_main
                       radiosity_warnings)
 gtest_discover_tests(element_charts_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 60)
+
+# The one `radiosity` app (client/app.h) parsed again after Reset(), as the CLI fuzz
+# harness parses it.
+add_executable(app_test app_test.cc)
+target_link_libraries(app_test PRIVATE radiosity_cli GTest::gtest_main radiosity_warnings)
+gtest_discover_tests(app_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 60)
