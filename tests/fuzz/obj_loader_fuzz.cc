@@ -21,8 +21,10 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     std::optional<std::string> mtl;
     if (cut != std::string::npos) mtl = input.substr(cut + kSeparator.size());
     rad::BuildOptions options;
-    // A few thousand patches at most keeps each input fast; past it is an error path too.
-    options.max_patches = 4096;
+    // A few hundred patches at most keep each input fast in long runs, where inputs grow
+    // towards -max_len; past the limit is an error path too (corpus/obj_loader/
+    // too_many_patches, 257 faces in 2.3 KB, reaches it).
+    options.max_patches = 256;
     try {
         rad::LoadObjFromText("fuzz.obj", obj,
                              [&](const std::string&) { return mtl; }, options);
