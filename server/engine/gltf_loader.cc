@@ -323,6 +323,7 @@ class GltfReader {
             }
         }
         std::vector<char> on_path(model_.nodes.size(), 0);
+        reached_.assign(model_.nodes.size(), 0);
         for (int r : roots) Visit(r, Mat4{}, &on_path);
         if (faces_ == 0) ThrowInvalid(file_ + ": the scene has no triangles");
     }
@@ -368,6 +369,15 @@ class GltfReader {
             ThrowInvalid(file_ + ": node " + std::to_string(index) +
                          " is its own ancestor (the node hierarchy has a cycle)");
         }
+        // glTF 2.0 makes the node hierarchy disjoint trees: a node has one parent at
+        // most. A node reached again would be read again with its whole subtree, and a
+        // chain of nodes each listing the next twice is 2^depth reads from a short file.
+        if (reached_[size_t(index)]) {
+            ThrowInvalid(file_ + ": node " + std::to_string(index) +
+                         " is reached twice (a child of two nodes, or listed twice); a "
+                         "node may have one parent at most");
+        }
+        reached_[size_t(index)] = 1;
         const tinygltf::Node& node = model_.nodes[size_t(index)];
         const Mat4 world = parent * LocalTransform(node);
         if (node.skin >= 0) Ignore("skins (meshes are read in their bind pose)", "");
@@ -656,6 +666,7 @@ class GltfReader {
     SceneBuilder& builder_;
     std::map<std::tuple<int, float, float, float>, uint32_t> materials_;
     std::set<int> noted_;
+    std::vector<char> reached_;  // per node: visited already (Visit)
     std::map<std::string, std::set<std::string>> ignored_;
     size_t skipped_primitives_ = 0;
     size_t faces_ = 0;

@@ -13,6 +13,7 @@
 #include "engine/builtin_scenes.h"
 #include "engine/element_output.h"
 #include "engine/elements.h"
+#include "engine/gltf_loader.h"
 #include "engine/obj_loader.h"
 #include "engine/error.h"
 #include "engine/output.h"
@@ -175,6 +176,42 @@ TEST(ParserRegression, RepeatedRegionRangesGiveEachPatchOnce) {
     for (size_t i = 0; i < n; ++i) EXPECT_EQ(r.patches[i], i);
     const Region faces = ParseRegion(Box(), "faces:1,1,0-1");
     EXPECT_EQ(faces.patches.size(), 2u);
+}
+
+// A glTF node listed twice as a child (or reached from two parents) was read again with
+// its whole subtree: nodes that each list the next one twice made 2^depth instances of the
+// last one's mesh from a file of a few hundred bytes (gltf_fuzz; at depth 24 the load ran
+// for minutes). glTF allows one parent per node, and such a file is now refused at once.
+TEST(ParserRegression, GltfNodeReachedTwiceIsRefusedNotReadAgain) {
+    // A square (two triangles, one emitting material) as a data: uri.
+    const std::string square =
+        "AAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAAACAPwAAgD8AAAAAAAAAAAAAgD8AAAAAAAAAAAEAAAACAAAAAAAAAAIAAAADAAAA";
+    std::string nodes;
+    const int depth = 10;  // 1,024 instances (2,048 patches) before the fix
+    for (int k = 0; k < depth; ++k) {
+        nodes += "{\"children\":[" + std::to_string(k + 1) + "," + std::to_string(k + 1) + "]},";
+    }
+    nodes += "{\"mesh\":0}";
+    const std::string gltf =
+        R"({"asset":{"version":"2.0"},"scene":0,"scenes":[{"nodes":[0]}],"nodes":[)" + nodes +
+        R"(],"meshes":[{"primitives":[{"attributes":{"POSITION":0},"indices":1,"material":0}]}],)"
+        R"("materials":[{"pbrMetallicRoughness":{"baseColorFactor":[0.5,0.5,0.5,1]},"emissiveFactor":[1,1,1]}],)"
+        R"("accessors":[{"bufferView":0,"componentType":5126,"type":"VEC3","count":4},)"
+        R"({"bufferView":1,"componentType":5125,"type":"SCALAR","count":6}],)"
+        R"("bufferViews":[{"buffer":0,"byteOffset":0,"byteLength":48},{"buffer":0,"byteOffset":48,"byteLength":24}],)"
+        R"("buffers":[{"byteLength":72,"uri":"data:application/octet-stream;base64,)" + square +
+        R"("}]})";
+    const auto no_files = [](const std::string&) { return std::optional<std::string>(); };
+    const std::string m = ErrorOf([&] { LoadGltfFromBytes("dag.gltf", gltf, no_files, {}); });
+    // Depth first: the last node is the first one reached again.
+    EXPECT_TRUE(Contains(m, "dag.gltf: node " + std::to_string(depth) + " is reached twice"))
+        << m;
+    // One instance each of a mesh under two nodes is still two instances.
+    const std::string two = R"({"mesh":0},{"mesh":0,"translation":[0,0,5]})";
+    std::string ok = gltf;
+    ok.replace(ok.find(nodes), nodes.size(), two);
+    ok.replace(ok.find(R"("nodes":[0])"), 11, R"("nodes":[0,1])");
+    EXPECT_EQ(LoadGltfFromBytes("two.gltf", ok, no_files, {}).num_patches(), 4u);
 }
 
 }  // namespace
