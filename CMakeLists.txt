@@ -69,4 +69,14 @@ add_subdirectory(client/python)  # the Python client, package radiosity_client
 if(RADIOSITY_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+  if(NOT RADIOSITY_SANITIZE STREQUAL "")
+    # The benchmarks that no test runs are left out of a sanitizer build's `all`: their
+    # figures under a sanitizer mean nothing, and CI's ASan stage builds `all` for the
+    # suite (`--target NAME` still builds one).
+    foreach(bench service_bench metrics_bench watch_wake_bench)
+      if(TARGET ${bench})
+        set_target_properties(${bench} PROPERTIES EXCLUDE_FROM_ALL ON)
+      endif()
+    endforeach()
+  endif()
 endif()
