@@ -77,15 +77,13 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
     // that a time budget counts the time before.
     std::unique_ptr<rad::ProgressiveSolve> solve_ptr;
     double before = 0;
-    if (!r.checkpoint.empty() && a.adaptive) {
-        rad::ThrowInvalid(
-            "--checkpoint cannot be used with --adaptive: the adaptive mesh is not "
-            "saved");
-    }
+    // The fingerprint hashes the whole scene: once, for the restore and every save.
+    const rad::Fingerprint fingerprint =
+        r.checkpoint.empty() ? rad::Fingerprint{} : rad::FingerprintOf(scene, options);
     if (!r.checkpoint.empty() && std::filesystem::exists(r.checkpoint)) {
         rad::RestoredSolve restored =
             rad::RestoreOfflineCheckpoint(rad::ReadWholeFile(r.checkpoint), r.checkpoint,
-                                          scene, *caster, analysis, options);
+                                          fingerprint, scene, *caster, analysis, options);
         solve_ptr = std::move(restored.solve);
         before = restored.running_seconds;
     } else {
@@ -98,8 +96,8 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
     std::optional<rad::AsyncFileWriter> writer;
     if (!r.checkpoint.empty()) writer.emplace();
     auto save = [&](double running_seconds) {
-        writer->Submit(r.checkpoint, rad::OfflineCheckpointBytes(scene, options, solve,
-                                                                 running_seconds));
+        writer->Submit(r.checkpoint,
+                       rad::OfflineCheckpointBytes(fingerprint, solve, running_seconds));
     };
 
     const bool tty = isatty(STDERR_FILENO);

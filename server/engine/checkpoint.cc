@@ -104,9 +104,10 @@ std::string_view OpenCheckpoint(std::string_view file, CheckpointKind kind,
     const uint32_t stored_kind = h.U32();
     const uint64_t length = h.U64();
     const uint64_t hash = h.U64();
-    if (version != kCheckpointVersion) {
+    if (version < kOldestCheckpointVersion || version > kCheckpointVersion) {
         fail("of format version " + std::to_string(version) +
-             "; this build reads version " + std::to_string(kCheckpointVersion));
+             "; this build reads versions " + std::to_string(kOldestCheckpointVersion) +
+             " to " + std::to_string(kCheckpointVersion));
     }
     if (stored_kind != uint32_t(kind)) {
         fail("of another kind (" + std::to_string(stored_kind) + ", expected " +

@@ -36,7 +36,11 @@
 
 namespace rad {
 
-inline constexpr uint32_t kCheckpointVersion = 1;
+// The format written. Version 2 added adaptive solves' elements (their options and mesh,
+// and the next refinement pass), which only an adaptive solve's state holds: any other
+// state is laid out as in version 1, which is still read.
+inline constexpr uint32_t kCheckpointVersion = 2;
+inline constexpr uint32_t kOldestCheckpointVersion = 1;
 // What a sealed payload holds (the container says, so that one kind is never read as
 // another).
 enum class CheckpointKind : uint32_t {

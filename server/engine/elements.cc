@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <map>
 
+#include "engine/checkpoint.h"
 #include "engine/error.h"
 
 namespace rad {
@@ -716,6 +717,156 @@ size_t ElementMesh::MemoryBytes() const {
                    locators_.capacity() * sizeof(Locator);
     for (const Frame& f : frames_) bytes += f.outline.capacity() * sizeof(Point2);
     return bytes;
+}
+
+void ElementMesh::WriteOptions(CheckpointWriter& out, const AdaptiveOptions& o) {
+    out.U64(o.max_elements);
+    out.F64(o.min_edge);
+    out.F64(o.initial_edge);
+    out.F64(o.target_error);
+    out.U64(o.first_pass_paths);
+    out.U8(uint8_t(o.gain));
+    out.F64(o.split_odds);
+    out.Bool(o.split_all);
+}
+
+AdaptiveOptions ElementMesh::ReadOptions(CheckpointReader& in) {
+    AdaptiveOptions o;
+    o.enabled = true;
+    o.max_elements = size_t(in.U64());
+    o.min_edge = in.F64();
+    o.initial_edge = in.F64();
+    o.target_error = in.F64();
+    o.first_pass_paths = in.U64();
+    const uint8_t gain = in.U8();
+    if (gain > uint8_t(AdaptiveOptions::Gain::kFlat)) {
+        in.Fail("the adaptive elements' split gain holds " + std::to_string(gain));
+    }
+    o.gain = AdaptiveOptions::Gain(gain);
+    o.split_odds = in.F64();
+    o.split_all = in.Bool();
+    return o;  // the values are checked where the mesh is built from them
+}
+
+namespace {
+
+// What a checkpoint keeps of an element: how it was made. Its areas and its children
+// follow from these (and are made again, not read).
+struct SavedElement {
+    uint32_t patch = 0, parent = 0, level = 0, i0 = 0, j0 = 0, pass = 0;
+    bool discontinuous = false;
+    bool Makes(const Element& e) const {
+        return e.patch == patch && e.parent == parent && e.level == level && e.i0 == i0 &&
+               e.j0 == j0 && e.pass == pass;
+    }
+};
+constexpr size_t kSavedElementBytes = 6 * 4 + 1;
+
+}  // namespace
+
+void ElementMesh::Save(CheckpointWriter& out) const {
+    out.U64(elements_.size());
+    for (const Element& e : elements_) {
+        out.U32(e.patch);
+        out.U32(e.parent);
+        out.U32(e.level);
+        out.U32(e.i0);
+        out.U32(e.j0);
+        out.U32(e.pass);
+        out.Bool(e.discontinuous);
+    }
+    out.Vector(pass_paths_);
+    out.Vector(pass_marks_);
+}
+
+void ElementMesh::Restore(CheckpointReader& in) {
+    const size_t tops = top_.size();
+    if (elements_.size() != tops || pass_paths_.size() != 1) {
+        throw Error(ErrorCode::kInternal, "elements: restored into a refined mesh");
+    }
+    const uint64_t n = in.U64();
+    if (n < tops || (n - tops) % 4 != 0 || n > in.left() / kSavedElementBytes) {
+        in.Fail("it lists " + std::to_string(n) +
+                " adaptive elements, where the scene has " + std::to_string(tops) +
+                " top cells and each split adds 4");
+    }
+    std::vector<SavedElement> saved(n);
+    for (SavedElement& s : saved) {
+        s.patch = in.U32();
+        s.parent = in.U32();
+        s.level = in.U32();
+        s.i0 = in.U32();
+        s.j0 = in.U32();
+        s.pass = in.U32();
+        s.discontinuous = in.Bool();
+    }
+    std::vector<uint64_t> pass_paths = in.Vector<uint64_t>();
+    std::vector<Accumulator::PathMark> pass_marks = in.Vector<Accumulator::PathMark>(
+        pass_paths.size(), "the refinement passes' marks");
+    if (pass_paths.empty() || pass_paths[0] != 0) {
+        in.Fail("its refinement passes do not start at path 0");
+    }
+    for (size_t k = 1; k < pass_paths.size(); ++k) {
+        const Accumulator::PathMark &a = pass_marks[k - 1], &b = pass_marks[k];
+        if (pass_paths[k] <= pass_paths[k - 1] || b.paths < a.paths ||
+            b.rqmc_paths < a.rqmc_paths) {
+            in.Fail("its refinement passes are out of order at pass " +
+                    std::to_string(k));
+        }
+    }
+    auto element = [](uint64_t k) { return "adaptive element " + std::to_string(k); };
+    for (size_t k = 0; k < tops; ++k) {
+        if (!saved[k].Makes(elements_[k])) {
+            in.Fail(element(k) + " is not a top cell here");
+        }
+    }
+    // The splits again, in the order they were made (a pass's together, passes in order).
+    uint32_t last_pass = 1;
+    for (size_t k = tops; k < n; k += 4) {
+        const uint32_t parent = saved[k].parent, pass = saved[k].pass;
+        if (parent >= k) in.Fail(element(k) + " comes before its parent");
+        const Element& p = elements_[parent];
+        if (!p.leaf() || p.empty() || p.level + 1 > kLatticeBits - 1) {
+            in.Fail(element(k) + " splits element " + std::to_string(parent) +
+                    ", which cannot be split");
+        }
+        if (pass < last_pass || pass >= pass_paths.size()) {
+            in.Fail(element(k) + " is of pass " + std::to_string(pass) +
+                    ", out of order");
+        }
+        last_pass = pass;
+        Split(parent, pass);
+        for (size_t q = k; q < k + 4; ++q) {
+            if (!saved[q].Makes(elements_[q])) {
+                in.Fail(element(q) + " is not what its parent's split makes");
+            }
+        }
+    }
+    if (num_leaves_ > options_.max_elements) {
+        in.Fail("its " + std::to_string(num_leaves_) +
+                " adaptive elements are more than their budget of " +
+                std::to_string(options_.max_elements));
+    }
+    for (size_t k = 0; k < n; ++k) elements_[k].discontinuous = saved[k].discontinuous;
+    pass_paths_ = std::move(pass_paths);
+    pass_marks_ = std::move(pass_marks);
+}
+
+void ElementMesh::CheckRestored(const Accumulator& acc, CheckpointReader& in) const {
+    if (acc.size() != num_slots()) {
+        in.Fail("its sums are for " + std::to_string(acc.size()) + " slots, its " +
+                std::to_string(elements_.size()) + " adaptive elements have " +
+                std::to_string(num_slots()));
+    }
+    const Accumulator::PathMark now = acc.Mark();
+    const Accumulator::PathMark& last = pass_marks_.back();
+    bool within = last.paths <= now.paths && last.rqmc_paths <= now.rqmc_paths;
+    for (const Accumulator::PathMark& m : pass_marks_) {
+        for (size_t r = 0; r < size_t(kRqmcReplicates); ++r) {
+            within = within && m.replicate_paths[r] <= now.replicate_paths[r];
+        }
+    }
+    if (!within) in.Fail("a refinement pass is marked past the paths its sums hold");
 }
 
 }  // namespace rad

@@ -33,6 +33,11 @@
 // in order of the squared L2 error of the picture the split removes, estimated without the
 // noise's share; leaves at the smallest size that still test as varying are marked
 // discontinuous (an edge, typically a shadow's, that the mesh cannot resolve).
+//
+// Checkpoints (checkpoint.h, README.md "Checkpoints"): a mesh is saved as the options it
+// was made with and the elements in the order they were made; restoring builds the top
+// cells from the scene again and replays the splits in that order, so that every element,
+// its clipped areas included, is the saved one, bit for bit.
 #pragma once
 
 #include <algorithm>
@@ -48,6 +53,9 @@
 #include "engine/vec.h"
 
 namespace rad {
+
+class CheckpointReader;
+class CheckpointWriter;
 
 struct AdaptiveOptions {
     bool enabled = false;
@@ -202,6 +210,21 @@ class ElementMesh {
 
     // Approximate resident bytes (elements, nodes, locators).
     size_t MemoryBytes() const;
+
+    // Checkpoints. The options a mesh is made with, for a solver to build it again.
+    static void WriteOptions(CheckpointWriter& out, const AdaptiveOptions& options);
+    static AdaptiveOptions ReadOptions(CheckpointReader& in);
+    // The mesh's state: every element as it was made (patch, parent, level, lattice
+    // cell, pass, discontinuous flag) and the refinement passes with their path marks.
+    void Save(CheckpointWriter& out) const;
+    // On a mesh just built from the same scene and options (no pass made yet): makes the
+    // saved splits again, in order, and takes the passes. An element that is not what
+    // its split makes, or a split this mesh could not make, is a corrupt file (throws
+    // through the reader, naming it).
+    void Restore(CheckpointReader& in);
+    // After the accumulator is restored: its slots are this mesh's and every pass's path
+    // mark lies within its counts (Estimate subtracts them).
+    void CheckRestored(const Accumulator& acc, CheckpointReader& in) const;
 
   private:
     struct Frame {

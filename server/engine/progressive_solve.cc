@@ -709,17 +709,13 @@ void ProgressiveSolve::Save(CheckpointWriter& out) const {
         Write(out, e.verdict);
         out.Bool(e.announced);
     }
+    if (solver_->elements()) out.U64(next_refinement_);
 }
 
 ProgressiveSolve::ProgressiveSolve(const Scene& scene, const RayCaster& caster,
                                    SceneAnalysis& analysis, SolveOptions options,
                                    RestoreTag)
     : scene_(scene), caster_(caster), analysis_(analysis), options_(std::move(options)) {
-    if (options_.adaptive.enabled) {
-        throw Error(ErrorCode::kFailedPrecondition,
-                    "a solve on adaptive elements cannot be restored from a checkpoint "
-                    "(its mesh is not saved)");
-    }
     measured_ = NonEmittingPatches(scene_);
 }
 
@@ -730,7 +726,12 @@ std::unique_ptr<ProgressiveSolve> ProgressiveSolve::Restore(const Scene& scene,
                                                             CheckpointReader& in) {
     std::unique_ptr<ProgressiveSolve> s(
         new ProgressiveSolve(scene, caster, analysis, std::move(options), RestoreTag{}));
-    s->solver_ = Solver::Restore(scene, caster, in);
+    s->solver_ = Solver::Restore(scene, caster, in, s->options_.adaptive.enabled);
+    // The mesh's options as it was made (its target error may have come from a stopping
+    // rule changed since).
+    if (const ElementMesh* mesh = s->solver_->elements()) {
+        s->options_.adaptive = mesh->options();
+    }
     s->region_text_ = in.Str();
     s->region_patches_ = in.Vector<uint32_t>();
     for (uint32_t p : s->region_patches_) {
@@ -756,6 +757,17 @@ std::unique_ptr<ProgressiveSolve> ProgressiveSolve::Restore(const Scene& scene,
         e.verdict = ReadVerdict(in);
         e.announced = in.Bool();
         s->epochs_.push_back(std::move(e));
+    }
+    if (const ElementMesh* mesh = s->solver_->elements()) {
+        // Passes are at the first pass's path count times 2^k (RunBatch).
+        s->next_refinement_ = in.U64();
+        const size_t passes = mesh->passes().size() - 1;
+        const uint64_t first = mesh->options().first_pass_paths;
+        if (passes >= 63 || s->next_refinement_ != first << passes) {
+            in.Fail("its next refinement pass is at " +
+                    std::to_string(s->next_refinement_) + " paths, after " +
+                    std::to_string(passes) + " passes");
+        }
     }
     in.ExpectEnd();
     for (size_t k = 0; k < s->epochs_.size(); ++k) {

@@ -188,7 +188,7 @@ class ProgressiveSolve {
     // solver's state, the epochs with their verdicts, a change not yet applied, the
     // pilot's end and the batch sizing. A solve restored from it plays the same paths
     // into the same sums as this one would have, so it ends with the same results, bit
-    // for bit. Save throws kFailedPrecondition for adaptive elements.
+    // for bit. With adaptive elements, their mesh and the next refinement pass too.
     void Save(CheckpointWriter& out) const;
     // `options` must be those the saved solve was made with (solve_checkpoint.h checks a
     // fingerprint of them), but for the stopping rule, which is the one in force from

@@ -56,7 +56,7 @@ Fingerprint FingerprintOf(const Scene& scene, const SolveOptions& o) {
     if (!o.policy.values.empty()) {
         policy += " (values " + Hex(HashOf(o.policy.values, 0)) + ")";
     }
-    return {
+    Fingerprint f = {
         {"scene", Hex(SceneHash(scene)) + " (" + std::to_string(scene.num_patches()) +
                       " patches)"},
         {"estimator", Name(w.estimator)},
@@ -73,6 +73,27 @@ Fingerprint FingerprintOf(const Scene& scene, const SolveOptions& o) {
         {"batch growth", Text(o.batch_growth)},
         {"adaptive elements", o.adaptive.enabled ? "on" : "off"},
     };
+    if (o.adaptive.enabled) {
+        // What decides an adaptive solve's splits, and so where its later hits are
+        // binned; only for adaptive solves, so that other solves' fingerprints are as
+        // before. The target error ends the refinement too (ProgressiveSolve takes the
+        // stopping rule's when the elements have none of their own).
+        const AdaptiveOptions& a = o.adaptive;
+        const double target =
+            a.target_error > 0 ? a.target_error : o.stopping.target_relative_error;
+        const Fingerprint more = {
+            {"element budget", std::to_string(a.max_elements)},
+            {"smallest element edge", Text(a.min_edge)},
+            {"initial element edge", Text(a.initial_edge)},
+            {"element target error", Text(target)},
+            {"first refinement pass", std::to_string(a.first_pass_paths)},
+            {"split gain", a.gain == AdaptiveOptions::Gain::kSmooth ? "smooth" : "flat"},
+            {"split odds", Text(a.split_odds)},
+            {"split all", a.split_all ? "on" : "off"},
+        };
+        f.insert(f.end(), more.begin(), more.end());
+    }
+    return f;
 }
 
 void WriteFingerprint(CheckpointWriter& out, const Fingerprint& f) {
@@ -127,27 +148,35 @@ void CheckFingerprint(const Fingerprint& saved, const Fingerprint& now,
     }
 }
 
-std::string OfflineCheckpointBytes(const Scene& scene, const SolveOptions& options,
+std::string OfflineCheckpointBytes(const Fingerprint& fingerprint,
                                    const ProgressiveSolve& solve,
                                    double running_seconds) {
     CheckpointWriter out;
-    WriteFingerprint(out, FingerprintOf(scene, options));
+    WriteFingerprint(out, fingerprint);
     out.F64(running_seconds);
     solve.Save(out);
     return SealCheckpoint(CheckpointKind::kOfflineSolve, out.bytes());
 }
 
 RestoredSolve RestoreOfflineCheckpoint(std::string_view file, const std::string& what,
-                                       const Scene& scene, const RayCaster& caster,
-                                       SceneAnalysis& analysis,
+                                       const Fingerprint& fingerprint, const Scene& scene,
+                                       const RayCaster& caster, SceneAnalysis& analysis,
                                        const SolveOptions& options) {
     CheckpointReader in(OpenCheckpoint(file, CheckpointKind::kOfflineSolve, what), what);
-    CheckFingerprint(ReadFingerprint(in), FingerprintOf(scene, options), what);
+    CheckFingerprint(ReadFingerprint(in), fingerprint, what);
     RestoredSolve r;
     r.running_seconds = in.F64();
     if (!(r.running_seconds >= 0)) in.Fail("its running time is negative");
     r.solve = ProgressiveSolve::Restore(scene, caster, analysis, options, in);
     return r;
+}
+
+RestoredSolve RestoreOfflineCheckpoint(std::string_view file, const std::string& what,
+                                       const Scene& scene, const RayCaster& caster,
+                                       SceneAnalysis& analysis,
+                                       const SolveOptions& options) {
+    return RestoreOfflineCheckpoint(file, what, FingerprintOf(scene, options), scene,
+                                    caster, analysis, options);
 }
 
 std::string SolveStateBytes(const ProgressiveSolve& solve) {

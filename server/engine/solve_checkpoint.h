@@ -4,10 +4,12 @@
 // that decide its paths (estimator, seed, policy, path budget...), each by name, so that
 // resuming with other options is refused with a message naming what differs. What only
 // decides when a solve stops early (a time budget, a target error) or how fast it runs
-// (threads, lanes) is left out: a resumed solve may be given others.
+// (threads, lanes) is left out: a resumed solve may be given others. An adaptive solve's
+// fingerprint also names the options of its elements, the target error among them (it
+// ends the refinement), and its state holds the mesh (elements.h).
 //
-// Adaptive elements are not checkpointed: their mesh would have to be saved beside the
-// sums. Saving such a solve throws kFailedPrecondition with a message that says so.
+// The fingerprint hashes the whole scene: a front end computes it once per solve and
+// hands it to every checkpoint it writes.
 #pragma once
 
 #include <memory>
@@ -35,17 +37,22 @@ Fingerprint ReadFingerprint(CheckpointReader& in);
 void CheckFingerprint(const Fingerprint& saved, const Fingerprint& now,
                       const std::string& what);
 
-// The offline checkpoint (`radiosity solve --checkpoint FILE`): the fingerprint, the
-// running seconds so far and the solve's state, sealed.
-std::string OfflineCheckpointBytes(const Scene& scene, const SolveOptions& options,
+// The offline checkpoint (`radiosity solve --checkpoint FILE`): the fingerprint (the
+// solve's FingerprintOf), the running seconds so far and the solve's state, sealed.
+std::string OfflineCheckpointBytes(const Fingerprint& fingerprint,
                                    const ProgressiveSolve& solve, double running_seconds);
 struct RestoredSolve {
     std::unique_ptr<ProgressiveSolve> solve;
     double running_seconds = 0;
 };
 // Restores a solve from an offline checkpoint's bytes, refusing one written for another
-// scene or other options. `options` are the solve's as asked now (its stopping rule is
-// the one in force from here on).
+// scene or other options (a fingerprint other than `fingerprint`, FingerprintOf(scene,
+// options), which the second form computes). `options` are the solve's as asked now
+// (its stopping rule is the one in force from here on).
+RestoredSolve RestoreOfflineCheckpoint(std::string_view file, const std::string& what,
+                                       const Fingerprint& fingerprint, const Scene& scene,
+                                       const RayCaster& caster, SceneAnalysis& analysis,
+                                       const SolveOptions& options);
 RestoredSolve RestoreOfflineCheckpoint(std::string_view file, const std::string& what,
                                        const Scene& scene, const RayCaster& caster,
                                        SceneAnalysis& analysis,

@@ -77,33 +77,49 @@ std::vector<PatchResult> Solver::Results() const {
 }
 
 void Solver::Save(CheckpointWriter& out) const {
-    if (elements_) {
-        throw Error(ErrorCode::kFailedPrecondition,
-                    "a solve on adaptive elements cannot be checkpointed (its mesh is "
-                    "not saved); run it without a checkpoint");
-    }
     Write(out, walker_->options());
     Write(out, policy_);
     out.U32(uint32_t(epoch_));
     out.U64(paths_done_);
     out.U64(next_path_);
     out.Pod(stats_);
+    if (elements_) {
+        // Before the sums, whose slots are the mesh's.
+        ElementMesh::WriteOptions(out, elements_->options());
+        elements_->Save(out);
+    }
     acc_.Save(out);
 }
 
 std::unique_ptr<Solver> Solver::Restore(const Scene& scene, const RayCaster& caster,
-                                        CheckpointReader& in) {
+                                        CheckpointReader& in, bool adaptive) {
     const WalkOptions walk = ReadWalkOptions(in, scene.num_patches());
     SurvivalPolicy policy = ReadSurvivalPolicy(in, scene.num_patches());
-    auto solver = std::make_unique<Solver>(scene, caster, walk, std::move(policy));
-    solver->epoch_ = int(in.U32());
-    solver->paths_done_ = in.U64();
-    solver->next_path_ = in.U64();
-    if (solver->next_path_ < solver->paths_done_) {
-        in.Fail("the next path index is below the paths played");
+    const int epoch = int(in.U32());
+    const uint64_t paths_done = in.U64();
+    const uint64_t next_path = in.U64();
+    if (next_path < paths_done) in.Fail("the next path index is below the paths played");
+    const WalkStats stats = in.Pod<WalkStats>();
+    AdaptiveOptions elements;
+    if (adaptive) elements = ElementMesh::ReadOptions(in);
+    std::unique_ptr<Solver> solver;
+    try {
+        solver =
+            std::make_unique<Solver>(scene, caster, walk, std::move(policy), elements);
+    } catch (const Error& e) {
+        if (e.code() != ErrorCode::kInvalidArgument) throw;
+        in.Fail(e.what());  // options no solve could have been made with
     }
-    solver->stats_ = in.Pod<WalkStats>();
+    solver->epoch_ = epoch;
+    solver->paths_done_ = paths_done;
+    solver->next_path_ = next_path;
+    solver->stats_ = stats;
+    if (solver->elements_) {
+        solver->elements_->Restore(in);
+        solver->acc_.Grow(solver->elements_->num_slots());
+    }
     solver->acc_.Restore(in);
+    if (solver->elements_) solver->elements_->CheckRestored(solver->acc_, in);
     return solver;
 }
 

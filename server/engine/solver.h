@@ -60,11 +60,12 @@ class Solver {
     uint64_t paths_done() const { return paths_done_; }
 
     // Checkpoints (checkpoint.h): the walk and policy in force, the epoch, the path
-    // counts, the statistics and the accumulator. Not for adaptive elements (throws
-    // kFailedPrecondition). Restore builds the solver that Save saw, on the same scene.
+    // counts, the statistics, the adaptive elements (their options and mesh) if any, and
+    // the accumulator. Restore builds the solver that Save saw, on the same scene;
+    // `adaptive` says whether it had elements (the solve's options say).
     void Save(CheckpointWriter& out) const;
     static std::unique_ptr<Solver> Restore(const Scene& scene, const RayCaster& caster,
-                                           CheckpointReader& in);
+                                           CheckpointReader& in, bool adaptive = false);
 
     PatchResult Result(size_t patch) const;
     // The running estimate of b = B - E (zero where a patch has no samples yet).

@@ -6,7 +6,10 @@
 // by side with their ratio; beside them the measured cost of one checkpoint to the
 // solve's thread (the state's bytes made and handed to the writer's thread, which does
 // the disk's part) over the interval, the share it takes of a solve that runs for long.
-// Not a test: the figures depend on the machine and its load.
+// The cases are uniform meshes of two sizes and an adaptive solve (its mesh grows to its
+// element budget, and its checkpoints with it; its row counts leaves, not patches). The
+// fingerprint is computed once per solve, as the CLI does. Not a test: the figures
+// depend on the machine and its load.
 //
 //   checkpoint_bench [--quick] [--interval S] [--reps N] [--dir DIR]
 #include <tbb/task_arena.h>
@@ -40,6 +43,7 @@ struct Run {
     int checkpoints = 0;
     double checkpoint_seconds = 0;  // spent writing them
     size_t bytes = 0;
+    size_t leaves = 0;  // adaptive: the leaf elements at the end
 };
 
 Run Solve(const rad::Scene& scene, const rad::RayCaster& caster,
@@ -49,12 +53,13 @@ Run Solve(const rad::Scene& scene, const rad::RayCaster& caster,
     rad::AsyncFileWriter writer;  // as the CLI and the service write them
     const auto t0 = Clock::now();
     rad::ProgressiveSolve solve(scene, caster, analysis, o);
+    const rad::Fingerprint fingerprint = rad::FingerprintOf(scene, o);
     double last = 0;
     for (double t = 0; solve.StopReason(t).empty(); t = Since(t0)) {
         solve.RunBatch({}, t);
         if (interval > 0 && Since(t0) >= last + interval) {
             const auto c0 = Clock::now();
-            std::string bytes = rad::OfflineCheckpointBytes(scene, o, solve, t);
+            std::string bytes = rad::OfflineCheckpointBytes(fingerprint, solve, t);
             r.bytes = bytes.size();
             writer.Submit(path, std::move(bytes));
             r.checkpoint_seconds += Since(c0);
@@ -64,6 +69,7 @@ Run Solve(const rad::Scene& scene, const rad::RayCaster& caster,
     }
     writer.Flush();  // the last one's disk time counts too
     r.seconds = Since(t0);
+    if (solve.elements()) r.leaves = solve.elements()->num_leaves();
     return r;
 }
 
@@ -93,13 +99,16 @@ int main(int argc, char** argv) {
     }
     struct Case {
         const char* spec;
-        double max_edge;
+        double max_edge;  // adaptive: the first elements' edge (0 = the default)
         uint64_t paths;
+        bool adaptive = false;
     };
     std::vector<Case> cases = {{"builtin:cornell", 0.15, 20'000'000},
-                               {"builtin:cornell", 0.02, 5'000'000}};
+                               {"builtin:cornell", 0.02, 5'000'000},
+                               {"builtin:cornell", 0, 10'000'000, true}};
     if (quick) {
-        cases = {{"builtin:cornell", 0.15, 200'000}};
+        cases = {{"builtin:cornell", 0.15, 200'000},
+                 {"builtin:cornell", 0, 200'000, true}};
         interval = 0.01;
         reps = 1;
     }
@@ -109,16 +118,21 @@ int main(int argc, char** argv) {
                 "cost/intv");
     for (const Case& c : cases) {
         rad::BuildOptions build;
-        build.max_edge = c.max_edge;
+        build.max_edge = c.adaptive ? 0 : c.max_edge;
         const rad::Scene scene = rad::LoadScene(c.spec, build);
         auto caster = rad::MakeEmbreeRayCaster(scene);
         rad::SceneAnalysis analysis(scene, *caster);
         rad::SolveOptions o;
         o.walk.seed = 3;
         o.stopping.max_paths = c.paths;
+        if (c.adaptive) {  // as `radiosity solve --adaptive` sets it up
+            o.walk.transition = rad::Transition::kContinuous;
+            o.adaptive.enabled = true;
+            o.adaptive.initial_edge = c.max_edge;
+        }
         double plain = 0, with = 0, cost = 0;
         int checkpoints = 0;
-        size_t bytes = 0;
+        size_t bytes = 0, leaves = 0;
         for (int k = 0; k < reps; ++k) {
             // Alternately, so that a change of the machine's load falls on both.
             plain += Solve(scene, *caster, analysis, o, 0, path).seconds;
@@ -127,15 +141,17 @@ int main(int argc, char** argv) {
             cost += r.checkpoint_seconds;
             checkpoints += r.checkpoints;
             bytes = r.bytes;
+            leaves = r.leaves;
         }
         const double n = double(c.paths) * reps;
         const double per = checkpoints ? cost / checkpoints : 0;
-        std::printf(
-            "%-24s %8zu %12.0f %12.0f %8.4f %6d %10.2f %10zu %9.2f%%\n",
-            (std::string(c.spec) + " e=" + std::to_string(c.max_edge).substr(0, 4))
-                .c_str(),
-            scene.num_patches(), n / plain, n / with, (n / with) / (n / plain),
-            checkpoints, per * 1e3, bytes, 100 * per / interval);
+        const std::string name =
+            std::string(c.spec) +
+            (c.adaptive ? " adaptive" : " e=" + std::to_string(c.max_edge).substr(0, 4));
+        std::printf("%-24s %8zu %12.0f %12.0f %8.4f %6d %10.2f %10zu %9.2f%%\n",
+                    name.c_str(), c.adaptive ? leaves : scene.num_patches(), n / plain,
+                    n / with, (n / with) / (n / plain), checkpoints, per * 1e3, bytes,
+                    100 * per / interval);
     }
     std::printf("checkpoint_bench: interval %.3g s, %d repetitions each, alternated\n",
                 interval, reps);

@@ -2,8 +2,10 @@
 // Checkpoints (engine/checkpoint.h, engine/solve_checkpoint.h): a solve saved at a batch
 // boundary and restored ends with the same results, bit for bit, as one that never
 // stopped, for shooting (quasi-random paths) and gathering, across a scheduled policy
-// change and a radiosity-driven pilot, inside an open block, and on another thread
-// count; a truncated, corrupt or mismatched file is a clear error, never a crash.
+// change and a radiosity-driven pilot, inside an open block, on another thread count, and
+// on adaptive elements (the mesh and its sums restored bit for bit, the element CSV and
+// PLY bytes of a resumed solve those of an uninterrupted one); a truncated, corrupt or
+// mismatched file is a clear error, never a crash.
 #include "engine/checkpoint.h"
 
 #include <gtest/gtest.h>
@@ -11,7 +13,9 @@
 
 #include <cstring>
 #include <filesystem>
+#include <sstream>
 
+#include "engine/element_output.h"
 #include "engine/error.h"
 #include "engine/progressive_solve.h"
 #include "engine/solve_checkpoint.h"
@@ -66,7 +70,7 @@ std::vector<PatchResult> Resumed(const Loaded& l, SceneAnalysis& analysis,
         ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
         if (change) solve.ScheduleChange(*change);
         RunBatches(solve, 1, batches);
-        bytes = OfflineCheckpointBytes(*l.scene, o, solve, 1.5);
+        bytes = OfflineCheckpointBytes(FingerprintOf(*l.scene, o), solve, 1.5);
     }
     RestoredSolve r =
         RestoreOfflineCheckpoint(bytes, "test.ckpt", *l.scene, *l.caster, analysis, o);
@@ -123,7 +127,8 @@ TEST(Checkpoint, APolicyChangeMidRunLandsWhereItWouldHave) {
     ProgressiveSolve after(*l.scene, *l.caster, analysis, random);
     after.ScheduleChange(change);
     RunBatches(after, 1, 11);
-    const std::string bytes = OfflineCheckpointBytes(*l.scene, random, after, 0);
+    const std::string bytes =
+        OfflineCheckpointBytes(FingerprintOf(*l.scene, random), after, 0);
     RestoredSolve r = RestoreOfflineCheckpoint(bytes, "test.ckpt", *l.scene, *l.caster,
                                                analysis, random);
     EXPECT_EQ(r.solve->Progress(0).policy_epoch, 1u);
@@ -190,7 +195,7 @@ Saved SaveOne() {
     s.options = Options(Estimator::kShooting, "reflectance", 20000);
     ProgressiveSolve solve(*s.l.scene, *s.l.caster, *s.analysis, s.options);
     RunBatches(solve, 1, 2);
-    s.bytes = OfflineCheckpointBytes(*s.l.scene, s.options, solve, 0);
+    s.bytes = OfflineCheckpointBytes(FingerprintOf(*s.l.scene, s.options), solve, 0);
     return s;
 }
 
@@ -286,21 +291,308 @@ TEST(Checkpoint, OtherOptionsAreRefusedByName) {
               std::string::npos);
 }
 
-TEST(Checkpoint, AdaptiveElementsAreRefused) {
-    Loaded l = LoadForTest("builtin:cornell");
-    SceneAnalysis analysis(*l.scene, *l.caster);
-    SolveOptions o = Options(Estimator::kShooting, "reflectance", 20000);
+// A file of format version 1 (before adaptive elements) holds what version 2 holds for
+// any other solve, and is read; a version this build does not know is refused by number.
+TEST(Checkpoint, VersionOneFilesAreReadAndUnknownVersionsRefused) {
+    Saved s = SaveOne();
+    auto with_version = [&](uint32_t v) {
+        std::string b = s.bytes;
+        // After the magic; the checksum is the payload's alone.
+        std::memcpy(b.data() + 8, &v, sizeof v);
+        return b;
+    };
+    EXPECT_NO_THROW(RestoreOfflineCheckpoint(with_version(1), "x.ckpt", *s.l.scene,
+                                             *s.l.caster, *s.analysis, s.options));
+    for (uint32_t v : {0u, 3u}) {
+        EXPECT_NE(ErrorOf([&] {
+                      RestoreOfflineCheckpoint(with_version(v), "x.ckpt", *s.l.scene,
+                                               *s.l.caster, *s.analysis, s.options);
+                  })
+                      .find("checkpoint x.ckpt is of format version " +
+                            std::to_string(v) + "; this build reads versions 1 to 2"),
+                  std::string::npos)
+            << v;
+    }
+}
+
+// Adaptive elements: shooting with continuous transitions, passes at 2, 4, 8, ... blocks
+// so that a short solve refines several times, and boundaries inside blocks.
+SolveOptions Adaptive(uint64_t paths,
+                      AdaptiveOptions::Gain gain = AdaptiveOptions::Gain::kFlat) {
+    SolveOptions o = Options(Estimator::kShooting, "reflectance", paths);
     o.walk.transition = Transition::kContinuous;
     o.adaptive.enabled = true;
-    ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
-    try {
-        OfflineCheckpointBytes(*l.scene, o, solve, 0);
-        ADD_FAILURE() << "an adaptive solve was checkpointed";
-    } catch (const Error& e) {
-        EXPECT_EQ(e.code(), ErrorCode::kFailedPrecondition);
-        EXPECT_NE(std::string(e.what()).find("adaptive elements cannot be checkpointed"),
-                  std::string::npos);
+    o.adaptive.first_pass_paths = 2 * kBlockPaths;
+    o.adaptive.max_elements = 300;
+    o.adaptive.gain = gain;
+    return o;
+}
+
+bool SameBits(const void* a, const void* b, size_t n) {
+    return std::memcmp(a, b, n) == 0;
+}
+
+// Every field of every element, the areas bit for bit.
+void ExpectSameMesh(const ElementMesh& a, const ElementMesh& b) {
+    ASSERT_EQ(a.size(), b.size());
+    EXPECT_EQ(a.num_leaves(), b.num_leaves());
+    EXPECT_EQ(a.passes(), b.passes());
+    for (uint32_t e = 0; e < a.size(); ++e) {
+        const Element &x = a.element(e), &y = b.element(e);
+        EXPECT_TRUE(x.patch == y.patch && x.parent == y.parent &&
+                    x.first_child == y.first_child && x.level == y.level &&
+                    x.i0 == y.i0 && x.j0 == y.j0 && x.pass == y.pass &&
+                    x.discontinuous == y.discontinuous &&
+                    SameBits(&x.area, &y.area, sizeof x.area) &&
+                    SameBits(x.quadrant_area.data(), y.quadrant_area.data(),
+                             sizeof x.quadrant_area))
+            << "element " << e;
     }
+}
+
+// Every estimate the solve reads (an element's own since its parent was made, and its
+// quadrants' since it was made), bit for bit.
+void ExpectSameEstimates(const ElementMesh& mesh, const Accumulator& a,
+                         const Accumulator& b) {
+    for (uint32_t e = 0; e < mesh.size(); ++e) {
+        std::vector<PatchEstimate> x{mesh.Estimate(a, e)}, y{mesh.Estimate(b, e)};
+        for (uint32_t q = 0; q < 4; ++q) {
+            x.push_back(mesh.QuadrantEstimate(a, e, q));
+            y.push_back(mesh.QuadrantEstimate(b, e, q));
+        }
+        EXPECT_TRUE(SameBits(x.data(), y.data(), x.size() * sizeof(PatchEstimate)))
+            << "element " << e;
+    }
+}
+
+struct ElementFiles {
+    std::string csv, ply;
+};
+
+ElementFiles FilesOf(const ProgressiveSolve& solve) {
+    const std::vector<PatchResult> results = solve.ElementResults();
+    std::ostringstream csv;
+    WriteElementCsv(csv, *solve.elements(), results);
+    return {csv.str(), ElementPlyBytes(*solve.elements(), results)};
+}
+
+TEST(Checkpoint, AnAdaptiveSolveRoundTripsBitForBit) {
+    Loaded l = LoadForTest("builtin:cornell");
+    SceneAnalysis analysis(*l.scene, *l.caster);
+    const SolveOptions o = Adaptive(60000);
+    ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
+    RunBatches(solve, 1, 21);  // 31,500 paths: four passes, and a block open
+    const ElementMesh& mesh = *solve.elements();
+    ASSERT_EQ(mesh.passes().size(), 5u);
+    ASSERT_GT(mesh.size(), ElementMesh(*l.scene, o.adaptive).size()) << "nothing split";
+    ASSERT_TRUE(solve.solver().accumulator().has_open_block());
+    const std::string bytes =
+        OfflineCheckpointBytes(FingerprintOf(*l.scene, o), solve, 2);
+    RestoredSolve r =
+        RestoreOfflineCheckpoint(bytes, "a.ckpt", *l.scene, *l.caster, analysis, o);
+    const ElementMesh& back = *r.solve->elements();
+    ExpectSameMesh(mesh, back);
+    const Accumulator &was = solve.solver().accumulator(),
+                      &is = r.solve->solver().accumulator();
+    EXPECT_TRUE(SameSums(was, is));
+    ExpectSameEstimates(mesh, was, is);
+    EXPECT_TRUE(SameBits(r.solve->ElementResults(), solve.ElementResults()));
+    EXPECT_EQ(r.solve->Progress(0).refinement_passes, 4u);
+    EXPECT_EQ(r.solve->NextBatchPaths(), solve.NextBatchPaths());
+    // Saved again, the solver's state is the same bytes (the mesh, its marks and the
+    // accumulator's every sum, the open block's and the randomizations' included).
+    CheckpointWriter a, b;
+    solve.solver().Save(a);
+    r.solve->solver().Save(b);
+    EXPECT_TRUE(a.bytes() == b.bytes());
+}
+
+// Stopped after K batches (before the first pass, between passes, inside a block),
+// restored from the file (or from the service's state) and run on to the budget on 1 or 3
+// threads: the element CSV and PLY are the uninterrupted solve's, byte for byte.
+TEST(Checkpoint, AResumedAdaptiveSolveWritesTheSameCsvAndPly) {
+    Loaded l = LoadForTest("builtin:cornell");
+    SceneAnalysis analysis(*l.scene, *l.caster);
+    for (auto gain : {AdaptiveOptions::Gain::kFlat, AdaptiveOptions::Gain::kSmooth}) {
+        const SolveOptions o = Adaptive(60000, gain);
+        ProgressiveSolve whole(*l.scene, *l.caster, analysis, o);
+        RunBatches(whole, 1);
+        ASSERT_EQ(whole.paths_done(), 60000u);
+        const ElementFiles want = FilesOf(whole);
+        const Fingerprint fingerprint = FingerprintOf(*l.scene, o);
+        for (int batches : {1, 3, 22}) {
+            for (int threads : {1, 3}) {
+                std::string bytes;
+                {
+                    ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
+                    RunBatches(solve, 1, batches);
+                    bytes = OfflineCheckpointBytes(fingerprint, solve, 0);
+                }
+                RestoredSolve r = RestoreOfflineCheckpoint(
+                    bytes, "a.ckpt", fingerprint, *l.scene, *l.caster, analysis, o);
+                RunBatches(*r.solve, threads);
+                const ElementFiles got = FilesOf(*r.solve);
+                EXPECT_TRUE(got.csv == want.csv && got.ply == want.ply)
+                    << batches << " batches, then " << threads << " threads";
+                ExpectSameMesh(*whole.elements(), *r.solve->elements());
+            }
+        }
+        // The service's state (no fingerprint) restores the mesh the same way.
+        ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
+        RunBatches(solve, 1, 9);
+        auto restored = RestoreSolveState(SolveStateBytes(solve), "s", *l.scene,
+                                          *l.caster, analysis, o);
+        RunBatches(*restored, 2);
+        const ElementFiles got = FilesOf(*restored);
+        EXPECT_TRUE(got.csv == want.csv && got.ply == want.ply);
+    }
+}
+
+struct SavedAdaptive {
+    Loaded l;
+    std::unique_ptr<SceneAnalysis> analysis;
+    SolveOptions options;
+    std::string bytes;
+    std::string mesh;  // the mesh's part of the payload (ElementMesh::Save)
+    size_t tops = 0;
+};
+
+SavedAdaptive SaveAdaptive() {
+    SavedAdaptive s;
+    s.l = LoadForTest("builtin:cornell");
+    s.analysis = std::make_unique<SceneAnalysis>(*s.l.scene, *s.l.caster);
+    s.options = Adaptive(60000);
+    ProgressiveSolve solve(*s.l.scene, *s.l.caster, *s.analysis, s.options);
+    RunBatches(solve, 1, 21);
+    s.bytes = OfflineCheckpointBytes(FingerprintOf(*s.l.scene, s.options), solve, 0);
+    CheckpointWriter mesh;
+    solve.elements()->Save(mesh);
+    s.mesh = mesh.bytes();
+    s.tops = ElementMesh(*s.l.scene, s.options.adaptive).size();
+    return s;
+}
+
+std::string RestoreError(const SavedAdaptive& s, const std::string& bytes) {
+    return ErrorOf([&] {
+        RestoreOfflineCheckpoint(bytes, "a.ckpt", *s.l.scene, *s.l.caster, *s.analysis,
+                                 s.options);
+    });
+}
+
+TEST(Checkpoint, ATruncatedOrCorruptAdaptiveCheckpointIsAClearError) {
+    SavedAdaptive s = SaveAdaptive();
+    const size_t header =
+        s.bytes.size() -
+        OpenCheckpoint(s.bytes, CheckpointKind::kOfflineSolve, "x").size();
+    const size_t mesh_at = s.bytes.find(s.mesh);
+    ASSERT_NE(mesh_at, std::string::npos);
+    for (size_t n :
+         {size_t(20), mesh_at + 10, mesh_at + s.mesh.size() / 2, s.bytes.size() - 1}) {
+        EXPECT_NE(
+            RestoreError(s, s.bytes.substr(0, n)).find("checkpoint a.ckpt is truncated"),
+            std::string::npos)
+            << n;
+    }
+    for (size_t at : {mesh_at + 3, mesh_at + s.mesh.size() / 2, s.bytes.size() - 5}) {
+        std::string bad = s.bytes;
+        bad[at] ^= 0x04;
+        EXPECT_NE(
+            RestoreError(s, bad).find("checkpoint a.ckpt is corrupt: its contents do "
+                                      "not match their checksum"),
+            std::string::npos)
+            << at;
+    }
+    // Damage the checksum cannot see (sealed again after the change), in the mesh: a
+    // clear error naming what does not fit.
+    auto resealed = [&](size_t at, uint32_t value) {
+        std::string p(OpenCheckpoint(s.bytes, CheckpointKind::kOfflineSolve, "x"));
+        std::memcpy(p.data() + (at - header), &value, sizeof value);
+        return SealCheckpoint(CheckpointKind::kOfflineSolve, p);
+    };
+    auto field = [&](size_t element, int k) {
+        return mesh_at + 8 + element * 25 + 4 * k;
+    };
+    const size_t child = s.tops + 1;                             // of the first split
+    EXPECT_NE(RestoreError(s, resealed(field(child, 3), 12345))  // its i0
+                  .find("checkpoint a.ckpt is corrupt: adaptive element " +
+                        std::to_string(child) + " is not what its parent's split makes"),
+              std::string::npos);
+    EXPECT_NE(
+        RestoreError(s, resealed(field(s.tops, 1), uint32_t(s.tops + 2)))  // its parent
+            .find("adaptive element " + std::to_string(s.tops) +
+                  " comes before its parent"),
+        std::string::npos);
+    EXPECT_NE(RestoreError(s, resealed(field(2, 3), 7))
+                  .find("adaptive element 2 is not a "
+                        "top cell here"),
+              std::string::npos);
+    EXPECT_NE(RestoreError(s, resealed(mesh_at, 7))
+                  .find("it lists 7 adaptive elements, where the scene has " +
+                        std::to_string(s.tops) + " top cells"),
+              std::string::npos);
+}
+
+// Every byte of the mesh's part, and of the options before it and the pass after the
+// solve's state, changed and sealed again: a clear error or a state that loads, never a
+// crash (the sanitizer builds run this) or a huge allocation.
+TEST(Checkpoint, ADamagedAdaptivePayloadNeverCrashes) {
+    SavedAdaptive s = SaveAdaptive();
+    const std::string_view payload =
+        OpenCheckpoint(s.bytes, CheckpointKind::kOfflineSolve, "x");
+    const size_t mesh_at = payload.find(s.mesh);
+    ASSERT_NE(mesh_at, std::string::npos);
+    std::vector<size_t> places;
+    const size_t options_bytes = 8 + 8 + 8 + 8 + 8 + 1 + 8 + 1;
+    for (size_t at = mesh_at - options_bytes; at < mesh_at + s.mesh.size();
+         at += 1 + (at - mesh_at + options_bytes) / 32) {
+        places.push_back(at);
+    }
+    for (size_t at = payload.size() - 8; at < payload.size(); ++at) places.push_back(at);
+    int errors = 0, loaded = 0;
+    for (size_t at : places) {
+        for (uint8_t flip : {uint8_t(0x01), uint8_t(0x80), uint8_t(0xff)}) {
+            std::string p(payload);
+            p[at] ^= char(flip);
+            try {
+                RestoreOfflineCheckpoint(SealCheckpoint(CheckpointKind::kOfflineSolve, p),
+                                         "a.ckpt", *s.l.scene, *s.l.caster, *s.analysis,
+                                         s.options);
+                ++loaded;
+            } catch (const Error& e) {
+                ++errors;
+                EXPECT_NE(std::string(e.what()).find("a.ckpt"), std::string::npos)
+                    << e.what();
+            }
+        }
+    }
+    EXPECT_GT(errors, 0);
+    EXPECT_GT(loaded, 0);  // a discontinuous flag or a pass's path count is still a state
+}
+
+// What decides an adaptive solve's splits is in its fingerprint; a resume with other
+// element options (or another target error, which ends the refinement) is refused by
+// name.
+TEST(Checkpoint, OtherAdaptiveOptionsAreRefusedByName) {
+    SavedAdaptive s = SaveAdaptive();
+    SolveOptions other = s.options;
+    other.adaptive.max_elements = 500;
+    other.stopping.target_relative_error = 0.05;
+    const std::string message = ErrorOf([&] {
+        RestoreOfflineCheckpoint(s.bytes, "a.ckpt", *s.l.scene, *s.l.caster, *s.analysis,
+                                 other);
+    });
+    EXPECT_NE(
+        message.find("element budget is 300 there, 500 here; element target error is "
+                     "0 there, 0.050000000000000003 here"),
+        std::string::npos)
+        << message;
+    SolveOptions uniform = s.options;
+    uniform.adaptive = AdaptiveOptions{};
+    EXPECT_NE(ErrorOf([&] {
+                  RestoreOfflineCheckpoint(s.bytes, "a.ckpt", *s.l.scene, *s.l.caster,
+                                           *s.analysis, uniform);
+              }).find("adaptive elements is on there, off here"),
+              std::string::npos);
 }
 
 TEST(Checkpoint, FilesAreWrittenAtomically) {
