@@ -198,3 +198,8 @@ add_test(NAME cli.checkpoint_resume_same_csv
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/checkpoint_resume.sh ${RADIOSITY_BIN}
           ${CMAKE_CURRENT_BINARY_DIR}/cli_checkpoint)
 set_tests_properties(cli.checkpoint_resume_same_csv PROPERTIES TIMEOUT 180)
+# The same for adaptive elements: the element CSV and the leaf mesh's PLY.
+add_test(NAME cli.checkpoint_resume_adaptive_same_csv_and_ply
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/checkpoint_resume.sh ${RADIOSITY_BIN}
+          ${CMAKE_CURRENT_BINARY_DIR}/cli_checkpoint_adaptive --adaptive)
+set_tests_properties(cli.checkpoint_resume_adaptive_same_csv_and_ply PROPERTIES TIMEOUT 240)
