@@ -295,9 +295,7 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::StartSolve(
             }
             solve = std::make_shared<Solve>("solve-" + std::to_string(number), scene,
                                             settings, std::move(warnings), &shares_);
-            if (state_dir_ && !settings.adaptive.enabled) {
-                solve->KeepIn(state_dir_, request->SerializeAsString());
-            }
+            if (state_dir_) solve->KeepIn(state_dir_, request->SerializeAsString());
             {
                 std::lock_guard lock(mu_);
                 solves_.emplace(number, solve);

@@ -19,9 +19,10 @@
 // of a scene that is gone) is logged as an error naming it and what is wrong, renamed to
 // NAME.corrupt so that it is not read again, and skipped; the rest load.
 //
-// Not kept: adaptive solves (their mesh is not checkpointed; they are logged as such at
-// start), a solve's events before the restart, and a solve whose scene was deleted (the
-// scene's file goes with DeleteScene).
+// Adaptive solves are kept like the others: their core's state holds the mesh
+// (engine/elements.h), and restoring one builds its scene's grouped version as their
+// first start did. Not kept: a solve's events before the restart, and a solve whose scene
+// was deleted (the scene's file goes with DeleteScene).
 #pragma once
 
 #include <atomic>

@@ -57,15 +57,19 @@ void RadiosityServiceImpl::RestoreSolve(const SolveRecord& r) {
     } catch (const rad::Error&) {
         ThrowInvalid("its scene " + r.scene_id + " is not on this server (deleted?)");
     }
-    // As StartSolve made them; adaptive solves are never kept.
+    // As StartSolve made them: an adaptive solve's on the scene's grouped version, which
+    // this builds (once per scene, as the first adaptive solve there does); its elements'
+    // options, a budget resolved from this server's limit among them, are the saved ones.
     SolveSettings settings =
         SettingsFromProto(request.options(), request.stopping(), request.start_paused(),
                           limits_.max_patches);
-    if (settings.adaptive.enabled) ThrowInvalid("an adaptive solve cannot be restored");
     settings.predict = request.predict();
     settings.max_predict_patches = limits_.max_predict_patches;
-    SetRegion(request.options().region(), scene->scene, &settings);
-    settings.policy = *PolicyFromProto(request.options().policy(), scene->scene).spec;
+    std::shared_ptr<const GroupedScene> grouped;
+    if (settings.adaptive.enabled) grouped = scene->Grouped();
+    const rad::Scene& solved = grouped ? grouped->grouping.scene : scene->scene;
+    SetRegion(request.options().region(), solved, &settings);
+    settings.policy = *PolicyFromProto(request.options().policy(), solved).spec;
     std::vector<std::string> warnings;
     for (const std::string& w : scene->scene.warnings()) {
         warnings.push_back(scene->scene.name() + ": " + w);

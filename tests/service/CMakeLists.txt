@@ -71,6 +71,12 @@ add_test(NAME service.state_dir_survives_kill
           $<TARGET_FILE_DIR:radiosity> ${RADIOSITY_TEST_DATA_DIR}
           ${CMAKE_CURRENT_BINARY_DIR}/state_dir)
 set_tests_properties(service.state_dir_survives_kill PROPERTIES TIMEOUT 300)
+# The same for adaptive solves: the grouped scene made again, the mesh and its sums
+# restored, the element CSV and PLY a never-stopped solve's.
+add_test(NAME service.state_dir_adaptive_survives_kill
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/state_dir_adaptive_test.sh
+          $<TARGET_FILE_DIR:radiosity> ${CMAKE_CURRENT_BINARY_DIR}/state_dir_adaptive)
+set_tests_properties(service.state_dir_adaptive_survives_kill PROPERTIES TIMEOUT 300)
 
 # Tests of a real radiosity-server process (tests/soak's ServerProcess): SIGTERM with
 # idle, stalled and open calls (drain_test); uploads' memory read from /proc and a request

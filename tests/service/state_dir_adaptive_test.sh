@@ -1,0 +1,80 @@
+#!/bin/bash
+# radiosity-server --state-dir (README.md, "Checkpoints") with adaptive solves, against
+# real server processes: on an over-tessellated scene (which an adaptive solve runs on
+# grouped), one adaptive solve running with a fixed seed and path budget and one finished
+# survive a kill -9 and a restart on the same directory. The restart builds the scene's
+# grouped version again; the running solve goes on from its last checkpoint (its mesh and
+# sums) and its element CSV and leaf-mesh PLY equal a never-stopped solve's, byte for byte;
+# the finished one serves the same results.
+#
+#   state_dir_adaptive_test.sh BIN_DIR OUT_DIR
+set -euo pipefail
+bin=$1
+out=$2
+rm -rf "$out" && mkdir -p "$out"
+state=$out/state
+server=
+trap '[ -n "$server" ] && kill -KILL "$server" 2>/dev/null || true' EXIT
+fail() { echo "FAIL: $*" >&2; exit 1; }
+r() { "$bin/radiosity" "$@" --server "$addr"; }
+start_server() {  # log name
+    "$bin/radiosity-server" --listen 127.0.0.1:0 --threads 1 --state-dir "$state" \
+        >"$out/$1.out" 2>"$out/$1.log" &
+    server=$!
+    until grep -q '^listening on ' "$out/$1.out"; do kill -0 "$server"; sleep 0.05; done
+    addr=$(sed -n 's/^listening on //p' "$out/$1.out")
+}
+paths_of() { r status "$1" | sed -n 's/^  paths \([^/ ]*\).*/\1/p'; }
+results() {  # ID NAME
+    r result "$1" --csv "$out/$2.csv" --ply "$out/$2.ply"
+}
+
+start_server first
+scene=$(r upload builtin:cornell:split=2 | head -n 1)
+solve_flags=(--adaptive --max-patches 1500 --paths 6e6 --seed 9)
+running=$(r start "$scene" "${solve_flags[@]}")
+finished=$(r start "$scene" --adaptive --paths 100000 --seed 5)
+r watch "$finished" 2>/dev/null || fail "watch $finished"
+results "$finished" finished.before
+# Past its first refinement passes and a checkpoint after them, still running.
+for _ in $(seq 1 600); do
+    p=$(paths_of "$running")
+    [[ $p == *M ]] && break
+    sleep 0.05
+done
+sleep 2.5
+r status "$running" | grep -q "^$running on $scene: running" ||
+    fail "$running ended before it could be killed"
+kill -KILL "$server"
+wait "$server" 2>/dev/null || true
+[ -s "$state/solves/$running.solve" ] || fail "no file for $running"
+
+start_server second
+r solves >"$out/solves.txt"
+for s in "$running" "$finished"; do
+    grep -q "^$s " "$out/solves.txt" || fail "solves: $s is gone: $(cat "$out/solves.txt")"
+done
+grep -q "not restored" "$out/second.log" && fail "a solve was not restored: $(cat "$out/second.log")"
+r status "$running" >"$out/running.txt"
+grep -q "restored from the state directory at [1-9][0-9]* paths (RUNNING)" \
+    "$out/running.txt" || fail "$running was not resumed: $(cat "$out/running.txt")"
+results "$finished" finished.after
+cmp "$out/finished.before.csv" "$out/finished.after.csv" ||
+    fail "$finished: the element CSV changed"
+cmp "$out/finished.before.ply" "$out/finished.after.ply" || fail "$finished: the PLY changed"
+r watch "$running" 2>"$out/running.watch" || fail "watch $running"
+grep -q "done: path budget reached (6000000 paths)" "$out/running.watch" ||
+    fail "$running did not finish: $(tail -n 3 "$out/running.watch")"
+results "$running" resumed
+
+# The same solve, never stopped.
+again=$(r start "$scene" "${solve_flags[@]}")
+r watch "$again" 2>/dev/null || fail "watch $again"
+results "$again" never_stopped
+cmp "$out/never_stopped.csv" "$out/resumed.csv" ||
+    fail "killed and resumed: the element CSV differs from a never-stopped solve's"
+cmp "$out/never_stopped.ply" "$out/resumed.ply" ||
+    fail "killed and resumed: the PLY differs from a never-stopped solve's"
+kill -TERM "$server"
+wait "$server"
+echo "ok"
