@@ -324,6 +324,8 @@ SolveOptions Adaptive(uint64_t paths,
     o.adaptive.enabled = true;
     o.adaptive.first_pass_paths = 2 * kBlockPaths;
     o.adaptive.max_elements = 300;
+    // Large enough that leaves reach it and some are marked discontinuous.
+    o.adaptive.min_edge = 0.1;
     o.adaptive.gain = gain;
     return o;
 }
@@ -386,6 +388,9 @@ TEST(Checkpoint, AnAdaptiveSolveRoundTripsBitForBit) {
     ASSERT_EQ(mesh.passes().size(), 5u);
     ASSERT_GT(mesh.size(), ElementMesh(*l.scene, o.adaptive).size()) << "nothing split";
     ASSERT_TRUE(solve.solver().accumulator().has_open_block());
+    size_t discontinuous = 0;
+    for (uint32_t e = 0; e < mesh.size(); ++e) discontinuous += mesh.element(e).discontinuous;
+    ASSERT_GT(discontinuous, 0u) << "no element to check the flag on";
     const std::string bytes =
         OfflineCheckpointBytes(FingerprintOf(*l.scene, o), solve, 2);
     RestoredSolve r =
