@@ -94,10 +94,11 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
     ShowNotices(solve);
     // The disk's part (fsync) on a thread of its own: the walks wait only for the bytes.
     std::optional<rad::AsyncFileWriter> writer;
-    if (!r.checkpoint.empty()) writer.emplace();
+    if (!r.checkpoint.empty()) writer.emplace(/*keep_spare=*/true);
     auto save = [&](double running_seconds) {
-        writer->Submit(r.checkpoint,
-                       rad::OfflineCheckpointBytes(fingerprint, solve, running_seconds));
+        writer->Submit(r.checkpoint, rad::OfflineCheckpointBytes(
+                                         fingerprint, solve, running_seconds,
+                                         writer->TakeSpare()));
     };
 
     const bool tty = isatty(STDERR_FILENO);

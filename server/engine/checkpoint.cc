@@ -75,16 +75,42 @@ uint64_t CheckpointHash(std::string_view bytes, uint64_t seed) {
     return Mix(h ^ uint64_t(bytes.size()));
 }
 
-std::string SealCheckpoint(CheckpointKind kind, std::string_view payload) {
+namespace {
+
+CheckpointWriter Header(CheckpointKind kind, std::string_view payload) {
     CheckpointWriter w;
     for (char c : kMagic) w.U8(uint8_t(c));
     w.U32(kCheckpointVersion);
     w.U32(uint32_t(kind));
     w.U64(payload.size());
     w.U64(CheckpointHash(payload));
-    std::string out = w.Take();
+    return w;
+}
+
+}  // namespace
+
+CheckpointWriter CheckpointWriter::ForSealing(std::string buffer) {
+    CheckpointWriter w;
+    w.bytes_ = std::move(buffer);
+    w.bytes_.assign(kHeaderBytes, '\0');  // keeps the buffer's memory
+    return w;
+}
+
+std::string SealCheckpoint(CheckpointKind kind, std::string_view payload) {
+    std::string out = Header(kind, payload).Take();
     out.append(payload);
     return out;
+}
+
+std::string SealInPlace(CheckpointKind kind, CheckpointWriter&& out) {
+    std::string bytes = out.Take();
+    if (bytes.size() < kHeaderBytes) {
+        throw Error(ErrorCode::kInternal, "checkpoint: sealed without room for its header");
+    }
+    const std::string header =
+        Header(kind, std::string_view(bytes).substr(kHeaderBytes)).Take();
+    bytes.replace(0, kHeaderBytes, header);
+    return bytes;
 }
 
 std::string_view OpenCheckpoint(std::string_view file, CheckpointKind kind,
@@ -181,7 +207,8 @@ std::string ReadWholeFile(const std::string& path) {
     return std::move(s).str();
 }
 
-AsyncFileWriter::AsyncFileWriter() : thread_([this] { Loop(); }) {}
+AsyncFileWriter::AsyncFileWriter(bool keep_spare)
+    : keep_spare_(keep_spare), thread_([this] { Loop(); }) {}
 
 AsyncFileWriter::~AsyncFileWriter() {
     {
@@ -219,6 +246,14 @@ void AsyncFileWriter::Remove(const std::string& path) {
     ::unlink(path.c_str());
 }
 
+std::string AsyncFileWriter::TakeSpare() {
+    std::lock_guard lock(mu_);
+    std::string spare = std::move(spare_);
+    spare_ = std::string();
+    spare.clear();
+    return spare;
+}
+
 void AsyncFileWriter::Loop() {
     std::unique_lock lock(mu_);
     for (;;) {
@@ -237,6 +272,7 @@ void AsyncFileWriter::Loop() {
             failed = e.what();
         }
         lock.lock();
+        if (keep_spare_) spare_ = std::move(bytes);
         if (!failed.empty() && error_.empty()) error_ = std::move(failed);
         writing_.clear();
         idle_.notify_all();

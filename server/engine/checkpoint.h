@@ -54,6 +54,13 @@ enum class CheckpointKind : uint32_t {
 // (checkpoints are for resuming on the same kind of machine).
 class CheckpointWriter {
   public:
+    CheckpointWriter() = default;
+    // A payload that SealInPlace makes a checkpoint of: room for the container's header
+    // first, and the memory of `buffer` (a spare from AsyncFileWriter) reused. A large
+    // state written into fresh memory every few seconds costs its page faults each time,
+    // ten times what copying it costs.
+    static CheckpointWriter ForSealing(std::string buffer = {});
+
     void U8(uint8_t v) { Raw(&v, 1); }
     void U32(uint32_t v) { Raw(&v, sizeof v); }
     void U64(uint64_t v) { Raw(&v, sizeof v); }
@@ -150,6 +157,8 @@ uint64_t CheckpointHash(std::string_view bytes, uint64_t seed = 0);
 // and hash, and returns the payload (a view into `file`). `what` names the file in
 // errors.
 std::string SealCheckpoint(CheckpointKind kind, std::string_view payload);
+// The same for a writer made by ForSealing, without copying its payload.
+std::string SealInPlace(CheckpointKind kind, CheckpointWriter&& out);
 std::string_view OpenCheckpoint(std::string_view file, CheckpointKind kind,
                                 const std::string& what);
 
@@ -166,7 +175,9 @@ std::string ReadWholeFile(const std::string& path);
 // newest state wins); a kill leaves the file as the last completed write left it.
 class AsyncFileWriter {
   public:
-    AsyncFileWriter();
+    // With `keep_spare`, the memory of the latest bytes written is kept for TakeSpare
+    // (a writer of one file over and over: the CLI's checkpoint).
+    explicit AsyncFileWriter(bool keep_spare = false);
     ~AsyncFileWriter();  // writes what is waiting, then stops
     AsyncFileWriter(const AsyncFileWriter&) = delete;
     AsyncFileWriter& operator=(const AsyncFileWriter&) = delete;
@@ -179,6 +190,9 @@ class AsyncFileWriter {
     // Drops what waits for `path`, waits for a write of it in progress and removes the
     // file, so that nothing written before brings it back.
     void Remove(const std::string& path);
+    // The memory of the latest bytes written, emptied, for the next ones
+    // (CheckpointWriter::ForSealing); empty when there is none.
+    std::string TakeSpare();
 
   private:
     void Loop();
@@ -188,6 +202,8 @@ class AsyncFileWriter {
     std::condition_variable wake_, idle_;
     std::map<std::string, std::string> waiting_;
     std::string writing_;  // the path being written, or empty
+    const bool keep_spare_;
+    std::string spare_;  // the latest bytes written, kept for their memory
     std::string error_;
     bool quit_ = false;
     std::thread thread_;

@@ -149,13 +149,13 @@ void CheckFingerprint(const Fingerprint& saved, const Fingerprint& now,
 }
 
 std::string OfflineCheckpointBytes(const Fingerprint& fingerprint,
-                                   const ProgressiveSolve& solve,
-                                   double running_seconds) {
-    CheckpointWriter out;
+                                   const ProgressiveSolve& solve, double running_seconds,
+                                   std::string buffer) {
+    CheckpointWriter out = CheckpointWriter::ForSealing(std::move(buffer));
     WriteFingerprint(out, fingerprint);
     out.F64(running_seconds);
     solve.Save(out);
-    return SealCheckpoint(CheckpointKind::kOfflineSolve, out.bytes());
+    return SealInPlace(CheckpointKind::kOfflineSolve, std::move(out));
 }
 
 RestoredSolve RestoreOfflineCheckpoint(std::string_view file, const std::string& what,
@@ -180,9 +180,9 @@ RestoredSolve RestoreOfflineCheckpoint(std::string_view file, const std::string&
 }
 
 std::string SolveStateBytes(const ProgressiveSolve& solve) {
-    CheckpointWriter out;
+    CheckpointWriter out = CheckpointWriter::ForSealing();
     solve.Save(out);
-    return SealCheckpoint(CheckpointKind::kSolveState, out.bytes());
+    return SealInPlace(CheckpointKind::kSolveState, std::move(out));
 }
 
 std::unique_ptr<ProgressiveSolve> RestoreSolveState(

@@ -38,9 +38,11 @@ void CheckFingerprint(const Fingerprint& saved, const Fingerprint& now,
                       const std::string& what);
 
 // The offline checkpoint (`radiosity solve --checkpoint FILE`): the fingerprint (the
-// solve's FingerprintOf), the running seconds so far and the solve's state, sealed.
+// solve's FingerprintOf), the running seconds so far and the solve's state, sealed;
+// written into `buffer`'s memory (AsyncFileWriter::TakeSpare).
 std::string OfflineCheckpointBytes(const Fingerprint& fingerprint,
-                                   const ProgressiveSolve& solve, double running_seconds);
+                                   const ProgressiveSolve& solve, double running_seconds,
+                                   std::string buffer = {});
 struct RestoredSolve {
     std::unique_ptr<ProgressiveSolve> solve;
     double running_seconds = 0;

@@ -50,7 +50,7 @@ Run Solve(const rad::Scene& scene, const rad::RayCaster& caster,
           rad::SceneAnalysis& analysis, const rad::SolveOptions& o, double interval,
           const std::string& path) {
     Run r;
-    rad::AsyncFileWriter writer;  // as the CLI and the service write them
+    rad::AsyncFileWriter writer(/*keep_spare=*/true);  // as the CLI writes them
     const auto t0 = Clock::now();
     rad::ProgressiveSolve solve(scene, caster, analysis, o);
     const rad::Fingerprint fingerprint = rad::FingerprintOf(scene, o);
@@ -59,7 +59,8 @@ Run Solve(const rad::Scene& scene, const rad::RayCaster& caster,
         solve.RunBatch({}, t);
         if (interval > 0 && Since(t0) >= last + interval) {
             const auto c0 = Clock::now();
-            std::string bytes = rad::OfflineCheckpointBytes(fingerprint, solve, t);
+            std::string bytes =
+                rad::OfflineCheckpointBytes(fingerprint, solve, t, writer.TakeSpare());
             r.bytes = bytes.size();
             writer.Submit(path, std::move(bytes));
             r.checkpoint_seconds += Since(c0);

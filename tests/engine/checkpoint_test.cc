@@ -600,6 +600,19 @@ TEST(Checkpoint, OtherAdaptiveOptionsAreRefusedByName) {
               std::string::npos);
 }
 
+// Sealing in place (the writer's own memory, header room first) gives the bytes sealing
+// a copy does.
+TEST(Checkpoint, SealingInPlaceIsSealingACopy) {
+    Saved s = SaveOne();
+    const std::string_view payload =
+        OpenCheckpoint(s.bytes, CheckpointKind::kOfflineSolve, "x");
+    CheckpointWriter w = CheckpointWriter::ForSealing(std::string(5000, 'y'));
+    w.Str(payload.substr(8));  // any payload
+    const std::string copy(w.bytes().substr(w.bytes().size() - (payload.size() - 8 + 8)));
+    EXPECT_EQ(SealInPlace(CheckpointKind::kSolveState, std::move(w)),
+              SealCheckpoint(CheckpointKind::kSolveState, copy));
+}
+
 TEST(Checkpoint, FilesAreWrittenAtomically) {
     const std::string dir =
         (std::filesystem::temp_directory_path() / "rad_checkpoint_test").string();
@@ -650,8 +663,18 @@ TEST(Checkpoint, TheBackgroundWriterKeepsTheNewest) {
             EXPECT_NE(std::string(e.what()).find("no/such/dir/c"), std::string::npos);
         }
         writer.Submit(dir + "/d", "d");  // the error was reported once
+        EXPECT_EQ(writer.TakeSpare().capacity(), std::string().capacity());  // none kept
     }
     EXPECT_EQ(ReadWholeFile(dir + "/d"), "d");  // written before the writer went
+    // Kept for the next checkpoint: the latest bytes' memory, emptied, once.
+    AsyncFileWriter keeping(/*keep_spare=*/true);
+    const std::string big(100000, 'x');
+    keeping.Submit(dir + "/e", big);
+    keeping.Flush();
+    const std::string spare = keeping.TakeSpare();
+    EXPECT_TRUE(spare.empty());
+    EXPECT_GE(spare.capacity(), big.size());
+    EXPECT_LT(keeping.TakeSpare().capacity(), big.size());
     std::filesystem::remove_all(dir);
 }
 
