@@ -82,6 +82,9 @@ class CheckpointWriter {
         static_assert(std::is_trivially_copyable_v<T>);
         Raw(&v, sizeof v);
     }
+    // Room for n bytes in all, so that a payload of known size is not grown (and copied)
+    // step by step.
+    void Reserve(size_t n) { bytes_.reserve(n); }
     const std::string& bytes() const { return bytes_; }
     std::string Take() { return std::move(bytes_); }
 

@@ -77,7 +77,10 @@ void StateDir::SaveScene(const std::string& id, const SceneSource& s) {
 }
 
 void StateDir::SaveSolve(const SolveRecord& r) {
-    CheckpointWriter out;
+    // Sealed in place, in memory of the record's size: the core's state, which dominates
+    // it, is copied once.
+    CheckpointWriter out = CheckpointWriter::ForSealing();
+    out.Reserve(r.core.size() + r.request.size() + r.stop_reason.size() + 256);
     out.Str(r.id);
     out.Str(r.scene_id);
     out.Str(r.request);
@@ -89,7 +92,7 @@ void StateDir::SaveSolve(const SolveRecord& r) {
     out.F64(r.stopping.target_relative_error);
     out.Str(r.core);
     writer_.Submit(PathOf(r.id),
-                   SealCheckpoint(CheckpointKind::kServiceSolve, out.bytes()));
+                   SealInPlace(CheckpointKind::kServiceSolve, std::move(out)));
 }
 
 void StateDir::Remove(const std::string& id) { writer_.Remove(PathOf(id)); }

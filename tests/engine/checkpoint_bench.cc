@@ -5,7 +5,8 @@
 // INTERVAL seconds, alternately, REPS times each, and the throughputs are printed side
 // by side with their ratio; beside them the measured cost of one checkpoint to the
 // solve's thread (the state's bytes made and handed to the writer's thread, which does
-// the disk's part) over the interval, the share it takes of a solve that runs for long.
+// the disk's part; in wall time, and in the thread's CPU time) over the interval, the
+// share it takes of a solve that runs for long.
 // The cases are uniform meshes of two sizes and an adaptive solve (its mesh grows to its
 // element budget, and its checkpoints with it; its row counts leaves, not patches). The
 // fingerprint is computed once per solve, as the CLI does. Not a test: the figures
@@ -13,6 +14,7 @@
 //
 //   checkpoint_bench [--quick] [--interval S] [--reps N] [--dir DIR]
 #include <tbb/task_arena.h>
+#include <time.h>
 
 #include <algorithm>
 #include <chrono>
@@ -38,10 +40,19 @@ double Since(Clock::time_point t0) {
     return std::chrono::duration<double>(Clock::now() - t0).count();
 }
 
+// The calling thread's CPU time: on a loaded machine a checkpoint's wall time is mostly
+// waiting for a core, which this leaves out.
+double ThreadCpuSeconds() {
+    timespec t;
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+    return double(t.tv_sec) + 1e-9 * double(t.tv_nsec);
+}
+
 struct Run {
     double seconds = 0;
     int checkpoints = 0;
     double checkpoint_seconds = 0;  // spent writing them
+    double checkpoint_cpu_seconds = 0;  // of which the solve's thread ran
     size_t bytes = 0;
     size_t leaves = 0;  // adaptive: the leaf elements at the end
 };
@@ -59,11 +70,13 @@ Run Solve(const rad::Scene& scene, const rad::RayCaster& caster,
         solve.RunBatch({}, t);
         if (interval > 0 && Since(t0) >= last + interval) {
             const auto c0 = Clock::now();
+            const double cpu0 = ThreadCpuSeconds();
             std::string bytes =
                 rad::OfflineCheckpointBytes(fingerprint, solve, t, writer.TakeSpare());
             r.bytes = bytes.size();
             writer.Submit(path, std::move(bytes));
             r.checkpoint_seconds += Since(c0);
+            r.checkpoint_cpu_seconds += ThreadCpuSeconds() - cpu0;
             ++r.checkpoints;
             last = Since(t0);
         }
@@ -114,8 +127,8 @@ int main(int argc, char** argv) {
         reps = 1;
     }
     const std::string path = dir + "/checkpoint_bench.ckpt";
-    std::printf("%-24s %8s %12s %12s %8s %6s %10s %10s %10s\n", "scene", "patches",
-                "plain p/s", "ckpt p/s", "ratio", "ckpts", "ms/ckpt", "bytes",
+    std::printf("%-24s %8s %12s %12s %8s %6s %10s %10s %10s %10s\n", "scene", "patches",
+                "plain p/s", "ckpt p/s", "ratio", "ckpts", "ms/ckpt", "cpu ms", "bytes",
                 "cost/intv");
     for (const Case& c : cases) {
         rad::BuildOptions build;
@@ -131,7 +144,7 @@ int main(int argc, char** argv) {
             o.adaptive.enabled = true;
             o.adaptive.initial_edge = c.max_edge;
         }
-        double plain = 0, with = 0, cost = 0;
+        double plain = 0, with = 0, cost = 0, cpu = 0;
         int checkpoints = 0;
         size_t bytes = 0, leaves = 0;
         for (int k = 0; k < reps; ++k) {
@@ -140,19 +153,21 @@ int main(int argc, char** argv) {
             const Run r = Solve(scene, *caster, analysis, o, interval, path);
             with += r.seconds;
             cost += r.checkpoint_seconds;
+            cpu += r.checkpoint_cpu_seconds;
             checkpoints += r.checkpoints;
             bytes = r.bytes;
             leaves = r.leaves;
         }
         const double n = double(c.paths) * reps;
         const double per = checkpoints ? cost / checkpoints : 0;
+        const double per_cpu = checkpoints ? cpu / checkpoints : 0;
         const std::string name =
             std::string(c.spec) +
             (c.adaptive ? " adaptive" : " e=" + std::to_string(c.max_edge).substr(0, 4));
-        std::printf("%-24s %8zu %12.0f %12.0f %8.4f %6d %10.2f %10zu %9.2f%%\n",
+        std::printf("%-24s %8zu %12.0f %12.0f %8.4f %6d %10.2f %10.2f %10zu %9.2f%%\n",
                     name.c_str(), c.adaptive ? leaves : scene.num_patches(), n / plain,
-                    n / with, (n / with) / (n / plain), checkpoints, per * 1e3, bytes,
-                    100 * per / interval);
+                    n / with, (n / with) / (n / plain), checkpoints, per * 1e3,
+                    per_cpu * 1e3, bytes, 100 * per / interval);
     }
     std::printf("checkpoint_bench: interval %.3g s, %d repetitions each, alternated\n",
                 interval, reps);
