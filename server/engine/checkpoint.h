@@ -36,7 +36,11 @@
 
 namespace rad {
 
-inline constexpr uint32_t kCheckpointVersion = 1;
+// The format written. Version 2 added adaptive solves' elements (their options and mesh,
+// and the next refinement pass), which only an adaptive solve's state holds: any other
+// state is laid out as in version 1, which is still read.
+inline constexpr uint32_t kCheckpointVersion = 2;
+inline constexpr uint32_t kOldestCheckpointVersion = 1;
 // What a sealed payload holds (the container says, so that one kind is never read as
 // another).
 enum class CheckpointKind : uint32_t {
@@ -50,6 +54,13 @@ enum class CheckpointKind : uint32_t {
 // (checkpoints are for resuming on the same kind of machine).
 class CheckpointWriter {
   public:
+    CheckpointWriter() = default;
+    // A payload that SealInPlace makes a checkpoint of: room for the container's header
+    // first, and the memory of `buffer` (a spare from AsyncFileWriter) reused. A large
+    // state written into fresh memory every few seconds costs its page faults each time,
+    // ten times what copying it costs.
+    static CheckpointWriter ForSealing(std::string buffer = {});
+
     void U8(uint8_t v) { Raw(&v, 1); }
     void U32(uint32_t v) { Raw(&v, sizeof v); }
     void U64(uint64_t v) { Raw(&v, sizeof v); }
@@ -71,6 +82,9 @@ class CheckpointWriter {
         static_assert(std::is_trivially_copyable_v<T>);
         Raw(&v, sizeof v);
     }
+    // Room for n bytes in all, so that a payload of known size is not grown (and copied)
+    // step by step.
+    void Reserve(size_t n) { bytes_.reserve(n); }
     const std::string& bytes() const { return bytes_; }
     std::string Take() { return std::move(bytes_); }
 
@@ -146,6 +160,8 @@ uint64_t CheckpointHash(std::string_view bytes, uint64_t seed = 0);
 // and hash, and returns the payload (a view into `file`). `what` names the file in
 // errors.
 std::string SealCheckpoint(CheckpointKind kind, std::string_view payload);
+// The same for a writer made by ForSealing, without copying its payload.
+std::string SealInPlace(CheckpointKind kind, CheckpointWriter&& out);
 std::string_view OpenCheckpoint(std::string_view file, CheckpointKind kind,
                                 const std::string& what);
 
@@ -162,7 +178,9 @@ std::string ReadWholeFile(const std::string& path);
 // newest state wins); a kill leaves the file as the last completed write left it.
 class AsyncFileWriter {
   public:
-    AsyncFileWriter();
+    // With `keep_spare`, the memory of the latest bytes written is kept for TakeSpare
+    // (a writer of one file over and over: the CLI's checkpoint).
+    explicit AsyncFileWriter(bool keep_spare = false);
     ~AsyncFileWriter();  // writes what is waiting, then stops
     AsyncFileWriter(const AsyncFileWriter&) = delete;
     AsyncFileWriter& operator=(const AsyncFileWriter&) = delete;
@@ -175,6 +193,9 @@ class AsyncFileWriter {
     // Drops what waits for `path`, waits for a write of it in progress and removes the
     // file, so that nothing written before brings it back.
     void Remove(const std::string& path);
+    // The memory of the latest bytes written, emptied, for the next ones
+    // (CheckpointWriter::ForSealing); empty when there is none.
+    std::string TakeSpare();
 
   private:
     void Loop();
@@ -184,6 +205,8 @@ class AsyncFileWriter {
     std::condition_variable wake_, idle_;
     std::map<std::string, std::string> waiting_;
     std::string writing_;  // the path being written, or empty
+    const bool keep_spare_;
+    std::string spare_;  // the latest bytes written, kept for their memory
     std::string error_;
     bool quit_ = false;
     std::thread thread_;
