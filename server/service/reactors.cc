@@ -411,7 +411,7 @@ OpenUploads::~OpenUploads() {
 void OpenUploads::Add(UploadStream* upload, const std::string& peer) {
     std::lock_guard lock(mu_);
     size_t same = 0;
-    for (const auto& [u, p] : open_) same += p == peer;
+    for (const auto& [u, p] : open_) same += p == peer && !u->answered();
     if (same >= max_per_connection_) {
         throw rad::Error(ErrorCode::kResourceExhausted,
                          "upload: this connection has " + std::to_string(same) +
@@ -524,7 +524,7 @@ void UploadStream::FinishLocked(const grpc::Status& status) {
     pieces_.clear();
     if (bytes_ >= kTrimBytes) TrimFreedMemory();
     ReleaseBytes();
-    Finish(status);
+    Answer(status);
 }
 
 UploadedFiles UploadStream::TakeFiles() {
@@ -556,6 +556,11 @@ void UploadStream::ReleaseBytes() {
 }
 
 UploadStream::~UploadStream() { ReleaseBytes(); }
+
+void UploadStream::Answer(const grpc::Status& status) {
+    answered_.store(true, std::memory_order_release);
+    Finish(status);
+}
 
 void UploadStream::OnDone() {
     open_->Remove(this);
@@ -608,7 +613,7 @@ void UploadStream::OnReadDone(bool ok) {
         } catch (const rad::Error&) {
             pieces_.clear();
             ReleaseBytes();
-            Finish(ShuttingDown());
+            Answer(ShuttingDown());
             return;
         }
         try {
@@ -622,10 +627,10 @@ void UploadStream::OnReadDone(bool ok) {
             pieces_.clear();  // the files themselves went with the failed load
             if (bytes_ >= kTrimBytes) TrimFreedMemory();
             ReleaseBytes();
-            Finish(ToGrpcStatus(std::current_exception(), "UploadScene"));
+            Answer(ToGrpcStatus(std::current_exception(), "UploadScene"));
             return;
         }
-        Finish(grpc::Status::OK);
+        Answer(grpc::Status::OK);
     });
 }
 

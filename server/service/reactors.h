@@ -16,6 +16,7 @@
 
 #include <grpcpp/grpcpp.h>
 
+#include <atomic>
 #include <chrono>
 #include <condition_variable>
 #include <map>
@@ -220,7 +221,9 @@ class UploadStream;
 
 // The uploads in progress, for what concerns them all: a watchdog thread that ends one
 // which has sent nothing for Limits::upload_idle_seconds, the count per connection, and
-// the server's stop. An upload is here from its start until its OnDone.
+// the server's stop. An upload is here from its start until its OnDone; the count per
+// connection leaves out those already answered, so that a client may start its next
+// upload as soon as it has the status of the last one (gRPC runs OnDone a little later).
 class OpenUploads {
   public:
     explicit OpenUploads(const Limits& limits);
@@ -263,11 +266,16 @@ class UploadStream : public grpc::ServerReadReactor<pb::UploadSceneRequest> {
     // Seconds since the last message arrived (or the call started); 0 once it no longer
     // receives.
     double IdleSeconds() const;
+    // Whether the call's status has been sent (or is being sent): it no longer counts
+    // towards its connection's limit.
+    bool answered() const { return answered_.load(std::memory_order_acquire); }
 
   private:
     using Clock = std::chrono::steady_clock;
     void Take(pb::UploadSceneRequest& request);  // mu_ held
     void FinishLocked(const grpc::Status& status);  // mu_ held
+    // Every end of the call goes through here: marks it answered, then Finish().
+    void Answer(const grpc::Status& status);
     // Each file's bytes in one string, freeing the pieces as they are copied, so that
     // the copy never doubles what the upload holds.
     UploadedFiles TakeFiles();
@@ -292,6 +300,7 @@ class UploadStream : public grpc::ServerReadReactor<pb::UploadSceneRequest> {
     std::map<std::string, std::vector<std::string>> pieces_;
     uint64_t bytes_ = 0;
     uint64_t reserved_ = 0;  // of the store's bytes in flight (SceneStore::ReserveUpload)
+    std::atomic<bool> answered_{false};
 };
 
 }  // namespace rad::service

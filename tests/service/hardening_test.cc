@@ -282,6 +282,19 @@ TEST(Uploads, OneConnectionHasAtMostItsUploadsOpen) {
         EXPECT_EQ(w->Finish().error_code(), StatusCode::INVALID_ARGUMENT);  // no bytes
     }
     EXPECT_EQ(UploadRoom(a, 0).name(), "room.obj");
+    // An upload that has its status no longer counts, although gRPC ends the call on the
+    // server (OnDone) a little later: two uploads answered, then at once two more, again
+    // and again, are never refused. (Counted until OnDone, this failed within a few
+    // rounds.)
+    for (int round = 0; round < 20; ++round) {
+        grpc::ClientContext c1, c2;
+        auto w1 = a.stub().UploadScene(&c1, &info);
+        auto w2 = a.stub().UploadScene(&c2, &info);
+        w1->WritesDone();
+        w2->WritesDone();
+        ASSERT_EQ(w1->Finish().error_code(), StatusCode::INVALID_ARGUMENT) << round;
+        ASSERT_EQ(w2->Finish().error_code(), StatusCode::INVALID_ARGUMENT) << round;
+    }
 }
 
 // Out of memory for one request fails that request RESOURCE_EXHAUSTED, not INTERNAL
