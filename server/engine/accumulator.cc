@@ -269,6 +269,17 @@ void Accumulator::Restore(CheckpointReader& in) {
     }
     count_ = in.Vector<uint64_t>(n, "the per-patch path counts");
     paths_ = in.U64();
+    // Estimate() and the block close index the quasi-random sums whenever quasi-random
+    // paths were counted or a quasi-random block is open, so a file must not claim
+    // either without them (a damaged file that still seals would read out of bounds).
+    uint64_t replicate_total = 0;
+    for (uint64_t p : replicate_paths_) replicate_total += p;
+    if (replicate_total != rqmc_paths_ || rqmc_paths_ > paths_) {
+        in.Fail("the quasi-random path counts do not add up");
+    }
+    if (replicate_sum_.empty() && (rqmc_paths_ > 0 || open_replicate_ >= 0)) {
+        in.Fail("it counts quasi-random paths but holds no quasi-random sums");
+    }
 }
 
 }  // namespace rad

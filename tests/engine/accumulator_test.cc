@@ -13,9 +13,13 @@
 #include <bit>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <map>
+#include <string>
 #include <vector>
 
+#include "engine/checkpoint.h"
+#include "engine/error.h"
 #include "engine/rng.h"
 
 namespace rad {
@@ -259,6 +263,44 @@ TEST(Accumulator, EstimateWithoutPathsOrWithOneIsFinite) {
     EXPECT_EQ(e.paths, 1u);
     EXPECT_EQ(e.mean[0], 3.0);
     EXPECT_EQ(e.variance[0], 0.0);  // one sample has no sample variance: reported as 0
+}
+
+// A restored state that counts quasi-random paths must hold their sums: Estimate() and the
+// block close index them. The file below is a fresh accumulator's with only its counts
+// changed, as a damaged file that still seals would be.
+TEST(Accumulator, RestoreRefusesQuasiRandomCountsWithoutTheirSums) {
+    Accumulator fresh(kPatches);
+    CheckpointWriter w;
+    fresh.Save(w);
+    const std::string bytes = w.Take();
+    // From the end: paths (8), the per-patch counts (8 + 8 n), the open block's patches
+    // (8, none), then the quasi-random path count (8) and the 8 randomizations' (64).
+    const size_t rqmc_at = bytes.size() - 8 - (8 + 8 * kPatches) - 8 - 8;
+    const size_t replicates_at = rqmc_at - 8 * kRqmcReplicates;
+    const size_t paths_at = bytes.size() - 8;
+    auto with = [&](uint64_t replicate0, uint64_t rqmc, uint64_t paths) {
+        std::string b = bytes;
+        std::memcpy(b.data() + replicates_at, &replicate0, 8);
+        std::memcpy(b.data() + rqmc_at, &rqmc, 8);
+        std::memcpy(b.data() + paths_at, &paths, 8);
+        return b;
+    };
+    auto error_of = [&](const std::string& b) -> std::string {
+        Accumulator a(kPatches);
+        CheckpointReader in(b, "state.ckpt");
+        try {
+            a.Restore(in);
+        } catch (const Error& e) {
+            return e.what();
+        }
+        return "";
+    };
+    // The unchanged file, and its counts changed consistently with paths but no sums.
+    EXPECT_EQ(error_of(with(0, 0, 0)), "");
+    EXPECT_NE(error_of(with(5, 5, 5)).find("no quasi-random sums"), std::string::npos)
+        << error_of(with(5, 5, 5));
+    EXPECT_NE(error_of(with(0, 5, 5)).find("do not add up"), std::string::npos);
+    EXPECT_NE(error_of(with(5, 5, 4)).find("do not add up"), std::string::npos);
 }
 
 }  // namespace
