@@ -189,8 +189,9 @@ void Solve::Forget() {
 void Solve::Checkpoint(bool force) {
     if (!state_dir_ || !core_) return;
     const auto now = Clock::now();
-    if (!force && std::chrono::duration<double>(now - last_checkpoint_).count() <
-                      kSolveCheckpointSeconds) {
+    if (!force &&
+        std::chrono::duration<double>(now - last_checkpoint_).count() <
+            std::max(kSolveCheckpointSeconds, checkpoint_gap_)) {
         return;
     }
     last_checkpoint_ = now;
@@ -217,6 +218,8 @@ void Solve::Checkpoint(bool force) {
     } catch (const std::exception& e) {
         spdlog::error("solve checkpoint failed id={} error=\"{}\"", id_, e.what());
     }
+    const double cost = std::chrono::duration<double>(Clock::now() - now).count();
+    checkpoint_gap_ = kSolveCheckpointCostFactor * cost;
 }
 
 void Solve::Start() {

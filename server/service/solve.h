@@ -259,6 +259,8 @@ class Solve {
     std::mutex checkpoint_mu_;
     bool forgotten_ = false;
     std::chrono::steady_clock::time_point last_checkpoint_;
+    // Seconds from one checkpoint to the next (state_dir.h's rule), once one was made.
+    double checkpoint_gap_ = 0;
     SolveState cancelled_from_ = SolveState::kRunning;  // the state a cancel ended
     bool restored_final_ = false;  // restored after it ended: serves its results only
 

@@ -13,8 +13,9 @@
 // Every file is a sealed checkpoint (engine/checkpoint.h: magic, version, length,
 // checksum) written atomically, so a kill -9 leaves each file whole, old or new. A
 // solve's file is written by its worker at batch boundaries every
-// kSolveCheckpointSeconds, when it pauses and when it ends, so a killed solve loses at
-// most those seconds of paths, and a solve resumed from its file ends with the same sums,
+// kSolveCheckpointSeconds (longer for a state that is slow to write, see
+// kSolveCheckpointCostFactor), when it pauses and when it ends, so a killed solve loses
+// at most those seconds of paths, and a solve resumed from its file ends with the same sums,
 // bit for bit, as one that never stopped. A file that cannot be read (truncated, corrupt,
 // of a scene that is gone) is logged as an error naming it and what is wrong, renamed to
 // NAME.corrupt so that it is not read again, and skipped; the rest load.
@@ -41,6 +42,10 @@ namespace rad::service {
 
 // A solve's file is written at most this often while it runs (and at its pauses and end).
 inline constexpr double kSolveCheckpointSeconds = 2;
+// ...and never sooner than this many times what the last one cost the solve's worker,
+// so that a large state (an adaptive mesh of many thousands of elements, say) keeps
+// checkpoints under 1% of the solve's time, at the price of longer gaps.
+inline constexpr double kSolveCheckpointCostFactor = 100;
 
 // How a scene was made, enough to make it again.
 struct SceneSource {
