@@ -13,18 +13,7 @@ bin=$1
 out=$2
 rm -rf "$out" && mkdir -p "$out"
 state=$out/state
-server=
-trap '[ -n "$server" ] && kill -KILL "$server" 2>/dev/null || true' EXIT
-fail() { echo "FAIL: $*" >&2; exit 1; }
-r() { "$bin/radiosity" "$@" --server "$addr"; }
-start_server() {  # log name
-    "$bin/radiosity-server" --listen 127.0.0.1:0 --threads 1 --state-dir "$state" \
-        >"$out/$1.out" 2>"$out/$1.log" &
-    server=$!
-    until grep -q '^listening on ' "$out/$1.out"; do kill -0 "$server"; sleep 0.05; done
-    addr=$(sed -n 's/^listening on //p' "$out/$1.out")
-}
-paths_of() { r status "$1" | sed -n 's/^  paths \([^/ ]*\).*/\1/p'; }
+source "$(dirname "${BASH_SOURCE[0]}")/state_dir_common.sh"
 results() {  # ID NAME
     r result "$1" --csv "$out/$2.csv" --ply "$out/$2.ply"
 }
