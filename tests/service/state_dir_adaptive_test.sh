@@ -20,18 +20,27 @@ results() {  # ID NAME
 
 start_server first
 scene=$(r upload builtin:cornell:split=2 | head -n 1)
-solve_flags=(--adaptive --max-patches 1500 --paths 6e6 --seed 9)
+# Long enough (about 15 s on an idle 2-core machine) that a checkpoint after its first
+# refinement passes comes well before its end however fast the machine.
+solve_flags=(--adaptive --max-patches 1500 --paths 2e7 --seed 9)
 running=$(r start "$scene" "${solve_flags[@]}")
 finished=$(r start "$scene" --adaptive --paths 100000 --seed 5)
 r watch "$finished" 2>/dev/null || fail "watch $finished"
 results "$finished" finished.before
-# Past its first refinement passes and a checkpoint after them, still running.
+# Past its first refinement passes (a million paths) and a checkpoint after them (its
+# file changes), still running.
 for _ in $(seq 1 600); do
     p=$(paths_of "$running")
     [[ $p == *M ]] && break
     sleep 0.05
 done
-sleep 2.5
+file=$state/solves/$running.solve
+before=$(md5sum <"$file")
+for _ in $(seq 1 600); do
+    [ "$(md5sum <"$file")" != "$before" ] && break
+    sleep 0.05
+done
+[ "$(md5sum <"$file")" != "$before" ] || fail "$running wrote no checkpoint in 30 s"
 r status "$running" | grep -q "^$running on $scene: running" ||
     fail "$running ended before it could be killed"
 kill -KILL "$server"
@@ -52,7 +61,7 @@ cmp "$out/finished.before.csv" "$out/finished.after.csv" ||
     fail "$finished: the element CSV changed"
 cmp "$out/finished.before.ply" "$out/finished.after.ply" || fail "$finished: the PLY changed"
 r watch "$running" 2>"$out/running.watch" || fail "watch $running"
-grep -q "done: path budget reached (6000000 paths)" "$out/running.watch" ||
+grep -q "done: path budget reached (20000000 paths)" "$out/running.watch" ||
     fail "$running did not finish: $(tail -n 3 "$out/running.watch")"
 results "$running" resumed
 
