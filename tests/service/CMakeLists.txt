@@ -73,9 +73,17 @@ add_test(NAME service.state_dir_survives_kill
 set_tests_properties(service.state_dir_survives_kill PROPERTIES TIMEOUT 300)
 # The same for adaptive solves: the grouped scene made again, the mesh and its sums
 # restored, the element CSV and PLY a never-stopped solve's.
+# Its solve's budget is sized to the build's speed: a sanitizer build plays paths several
+# times slower, so a quarter of the budget lasts about as long.
+if(RADIOSITY_SANITIZE OR RADIOSITY_FUZZ)
+  set(state_dir_adaptive_paths 5e6)
+else()
+  set(state_dir_adaptive_paths 2e7)
+endif()
 add_test(NAME service.state_dir_adaptive_survives_kill
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/state_dir_adaptive_test.sh
-          $<TARGET_FILE_DIR:radiosity> ${CMAKE_CURRENT_BINARY_DIR}/state_dir_adaptive)
+          $<TARGET_FILE_DIR:radiosity> ${CMAKE_CURRENT_BINARY_DIR}/state_dir_adaptive
+          ${state_dir_adaptive_paths})
 set_tests_properties(service.state_dir_adaptive_survives_kill PROPERTIES TIMEOUT 300)
 
 # Tests of a real radiosity-server process (tests/soak's ServerProcess): SIGTERM with

@@ -7,10 +7,14 @@
 # sums) and its element CSV and leaf-mesh PLY equal a never-stopped solve's, byte for byte;
 # the finished one serves the same results.
 #
-#   state_dir_adaptive_test.sh BIN_DIR OUT_DIR
+#   state_dir_adaptive_test.sh BIN_DIR OUT_DIR [PATHS]
 set -euo pipefail
 bin=$1
 out=$2
+# Long enough (about 15 s at 2e7 on an idle 2-core machine) that a checkpoint after the
+# solve's first refinement passes comes well before its end however fast the machine;
+# sanitizer builds, several times slower, pass a smaller budget.
+paths=$(printf '%.0f' "${3:-2e7}")
 rm -rf "$out" && mkdir -p "$out"
 state=$out/state
 source "$(dirname "${BASH_SOURCE[0]}")/state_dir_common.sh"
@@ -20,9 +24,7 @@ results() {  # ID NAME
 
 start_server first
 scene=$(r upload builtin:cornell:split=2 | head -n 1)
-# Long enough (about 15 s on an idle 2-core machine) that a checkpoint after its first
-# refinement passes comes well before its end however fast the machine.
-solve_flags=(--adaptive --max-patches 1500 --paths 2e7 --seed 9)
+solve_flags=(--adaptive --max-patches 1500 --paths "$paths" --seed 9)
 running=$(r start "$scene" "${solve_flags[@]}")
 finished=$(r start "$scene" --adaptive --paths 100000 --seed 5)
 r watch "$finished" 2>/dev/null || fail "watch $finished"
@@ -61,7 +63,7 @@ cmp "$out/finished.before.csv" "$out/finished.after.csv" ||
     fail "$finished: the element CSV changed"
 cmp "$out/finished.before.ply" "$out/finished.after.ply" || fail "$finished: the PLY changed"
 r watch "$running" 2>"$out/running.watch" || fail "watch $running"
-grep -q "done: path budget reached (20000000 paths)" "$out/running.watch" ||
+grep -q "done: path budget reached ($paths paths)" "$out/running.watch" ||
     fail "$running did not finish: $(tail -n 3 "$out/running.watch")"
 results "$running" resumed
 
