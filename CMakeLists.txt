@@ -47,6 +47,19 @@ if(NOT RADIOSITY_SANITIZE STREQUAL "")
   endif()
 endif()
 
+# lld where the compiler takes it: the build links about sixty executables against gRPC,
+# protobuf and Embree, and relinking all of them took 29-32 s with GNU ld against 17 s
+# with lld in a Release build, 53 s against 24 s with ASan (this 2-core machine, one link
+# at a time). RADIOSITY_USE_LLD=OFF keeps the compiler's default linker.
+option(RADIOSITY_USE_LLD "Link with lld when the compiler accepts -fuse-ld=lld" ON)
+if(RADIOSITY_USE_LLD)
+  include(CheckLinkerFlag)
+  check_linker_flag(CXX -fuse-ld=lld RADIOSITY_HAVE_LLD)
+  if(RADIOSITY_HAVE_LLD)
+    add_link_options(-fuse-ld=lld)
+  endif()
+endif()
+
 find_package(TBB CONFIG REQUIRED)
 find_package(embree 3 CONFIG REQUIRED)
 find_package(spdlog CONFIG REQUIRED)

@@ -7,7 +7,8 @@ function(radiosity_test name)
   add_executable(${name} ${name}.cc)
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_compile_definitions(${name} PRIVATE RADIOSITY_TEST_DATA="${RADIOSITY_TEST_DATA_DIR}")
-  target_link_libraries(${name} PRIVATE radiosity_engine GTest::gtest_main radiosity_warnings)
+  target_link_libraries(${name} PRIVATE radiosity_engine GTest::gtest_main radiosity_warnings
+                        radiosity_test_code)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300
                        LABELS "${ARG_LABELS}")
 endfunction()

@@ -10,14 +10,21 @@ function(radiosity_service_test name)
   if(NOT DEFINED ARG_LOG_LEVEL)
     set(ARG_LOG_LEVEL warn)
   endif()
-  add_executable(${name} ${name}.cc test_main.cc)
+  # One main per log level, compiled once for every suite that uses it.
+  set(main radiosity_service_test_main_${ARG_LOG_LEVEL})
+  if(NOT TARGET ${main})
+    add_library(${main} OBJECT test_main.cc)
+    target_compile_definitions(${main} PRIVATE RADIOSITY_TEST_LOG_LEVEL=${ARG_LOG_LEVEL})
+    target_link_libraries(${main} PRIVATE GTest::gtest spdlog::spdlog radiosity_warnings
+                          radiosity_test_code)
+  endif()
+  add_executable(${name} ${name}.cc $<TARGET_OBJECTS:${main}>)
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}
                              ${PROJECT_SOURCE_DIR}/tests/engine)
   target_compile_definitions(${name} PRIVATE
-    RADIOSITY_SERVICE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data"
-    RADIOSITY_TEST_LOG_LEVEL=${ARG_LOG_LEVEL})
+    RADIOSITY_SERVICE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
   target_link_libraries(${name} PRIVATE radiosity_service radiosity_client GTest::gtest
-                        spdlog::spdlog radiosity_warnings)
+                        spdlog::spdlog radiosity_warnings radiosity_test_code)
   # `concurrent`: the TSan run takes every service suite (README.md, "Fuzzing and
   # sanitizers").
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120
@@ -89,14 +96,17 @@ set_tests_properties(service.state_dir_adaptive_survives_kill PROPERTIES TIMEOUT
 # Tests of a real radiosity-server process (tests/soak's ServerProcess): SIGTERM with
 # idle, stalled and open calls (drain_test); uploads' memory read from /proc and a request
 # that runs out of memory (upload_memory_test).
+# ServerProcess is compiled once, for these two and for radiosity-soak (tests/soak).
+add_library(radiosity_server_process STATIC ${PROJECT_SOURCE_DIR}/tests/soak/server_process.cc)
+target_include_directories(radiosity_server_process PUBLIC ${PROJECT_SOURCE_DIR}/tests/soak)
+target_link_libraries(radiosity_server_process PRIVATE radiosity_warnings)
 foreach(name drain_test upload_memory_test)
-  add_executable(${name} ${name}.cc ${PROJECT_SOURCE_DIR}/tests/soak/server_process.cc)
-  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests/soak)
+  add_executable(${name} ${name}.cc)
   target_compile_definitions(${name} PRIVATE
     RADIOSITY_SERVER_BIN="$<TARGET_FILE:radiosity-server>"
     RADIOSITY_SERVICE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
-  target_link_libraries(${name} PRIVATE radiosity_proto GTest::gtest_main
-                        radiosity_warnings)
+  target_link_libraries(${name} PRIVATE radiosity_server_process radiosity_proto
+                        GTest::gtest_main radiosity_warnings radiosity_test_code)
   add_dependencies(${name} radiosity-server)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 endforeach()

@@ -1,11 +1,11 @@
 # radiosity-soak: a load generator against a real radiosity-server process (README, "Soak
 # and load"). ctest runs 60 s of it at a size a 2-core CI machine holds (label `soak`, so
 # that `ctest -LE soak` skips it); the closing note's run is 10 minutes of 8 x 64.
-add_executable(radiosity-soak radiosity_soak.cc server_process.cc)
+add_executable(radiosity-soak radiosity_soak.cc)
 target_compile_definitions(radiosity-soak PRIVATE
   RADIOSITY_SOAK_DATA="${RADIOSITY_TEST_DATA_DIR}")
-target_link_libraries(radiosity-soak PRIVATE radiosity_client radiosity_proto CLI11::CLI11
-                      radiosity_warnings)
+target_link_libraries(radiosity-soak PRIVATE radiosity_server_process radiosity_client
+                      radiosity_proto CLI11::CLI11 radiosity_warnings)
 add_dependencies(radiosity-soak radiosity-server)
 
 # Under a sanitizer the server's RSS is the runtime's (ASan's quarantine keeps freed memory
