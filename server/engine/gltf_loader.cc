@@ -2,6 +2,7 @@
 
 // The implementation lives in Debian's libtinygltf (linked, not compiled here), which
 // brings its own JSON parser and decodes images through the system's libstb.
+#include <stb_image.h>
 #include <tiny_gltf.h>
 
 #include <algorithm>
@@ -273,6 +274,35 @@ struct FileServer {
         return false;
     }
 };
+
+// tinygltf's image loader, behind BuildOptions::max_image_pixels. An image's header
+// declares its size, and a PNG of one colour compresses about a thousandfold, so a few
+// MiB of file could otherwise ask for gigabytes: the size is read first, and an image
+// that takes the file past the limit is refused before it is decoded.
+struct ImageBudget {
+    uint64_t limit = 0, used = 0;  // pixels
+};
+bool LoadBoundedImage(tinygltf::Image* image, const int index, std::string* err,
+                      std::string* warn, int req_width, int req_height,
+                      const unsigned char* bytes, int size, void* self) {
+    ImageBudget& budget = *static_cast<ImageBudget*>(self);
+    int width = 0, height = 0, channels = 0;
+    if (stbi_info_from_memory(bytes, size, &width, &height, &channels)) {
+        budget.used += uint64_t(width) * uint64_t(height);
+        if (budget.used > budget.limit) {
+            if (err) {
+                *err += "image " + std::to_string(index) + " (" + std::to_string(width) +
+                        " x " + std::to_string(height) + " pixels) takes the file's images " +
+                        "past the " + std::to_string(budget.limit) + " pixels they may " +
+                        "have in all\n";
+            }
+            return false;
+        }
+    }
+    // An image stb cannot read is tinygltf's to refuse, with its own message.
+    return tinygltf::LoadImageData(image, index, err, warn, req_width, req_height, bytes,
+                                   size, nullptr);
+}
 
 std::string Trimmed(std::string s) {
     while (!s.empty() && std::isspace(static_cast<unsigned char>(s.back()))) s.pop_back();
@@ -694,6 +724,8 @@ Scene LoadGltfFromBytes(const std::string& name, const std::string& bytes,
     files.read = &read_file;
     parser.SetFsCallbacks({&FileServer::Exists, &FileServer::Expand, &FileServer::Read,
                            &FileServer::Write, &files});
+    ImageBudget images{options.max_image_pixels};
+    parser.SetImageLoader(&LoadBoundedImage, &images);
     tinygltf::Model model;
     std::string err, warn;
     const bool binary = bytes.size() >= 4 && bytes.compare(0, 4, "glTF") == 0;
@@ -713,12 +745,15 @@ Scene LoadGltfFromBytes(const std::string& name, const std::string& bytes,
         throw Error(ErrorCode::kNotFound, name + ": file '" + files.missing.front() +
                                               "' (a buffer or image uri) not found");
     }
+    if (images.used > images.limit) {
+        throw Error(ErrorCode::kResourceExhausted, name + ": " + Trimmed(err));
+    }
     if (!ok) {
         ThrowInvalid(name + ": " + (err.empty() ? std::string("not a valid glTF file")
                                                 : Trimmed(err)));
     }
 
-    SceneBuilder builder(name);
+    SceneBuilder builder(name, options.max_patches);
     GltfReader reader(name, model, &builder);
     reader.Read();
     for (const std::string& note : reader.Notes()) builder.AddWarning(note);

@@ -150,6 +150,12 @@ void ScanMtl(const std::string& file, const std::string& text, ObjIndex* index) 
     });
 }
 
+// The material libraries one OBJ may name. tinyobjloader reads a name once, but names
+// that differ may be one file (the service also looks a name up by its last component),
+// so without a bound a file of short mtllib lines with distinct names would parse one
+// large MTL file once per line.
+constexpr size_t kMaxMtlLibraries = 64;
+
 // Serves MTL files to tinyobjloader from the caller's reader, checking each one first.
 class CheckedMtlReader : public tinyobj::MaterialReader {
   public:
@@ -158,6 +164,7 @@ class CheckedMtlReader : public tinyobj::MaterialReader {
     bool operator()(const std::string& name, std::vector<tinyobj::material_t>* materials,
                     std::map<std::string, int>* map, std::string* warn,
                     std::string* err) override {
+        if (++asked_ > kMaxMtlLibraries) return false;  // LoadObjFromText says why
         std::optional<std::string> text = read_(name);
         if (!text) {
             missing_.push_back(name);
@@ -169,11 +176,13 @@ class CheckedMtlReader : public tinyobj::MaterialReader {
         return true;
     }
     const std::vector<std::string>& missing() const { return missing_; }
+    bool too_many() const { return asked_ > kMaxMtlLibraries; }
 
   private:
     const MtlReader& read_;
     ObjIndex* index_;
     std::vector<std::string> missing_;
+    size_t asked_ = 0;
 };
 
 // Reads a string in place: an std::istringstream would copy it first, and an uploaded
@@ -201,6 +210,10 @@ Scene LoadObjFromText(const std::string& name, const std::string& obj_text,
     std::istream in(&text);
     bool ok = tinyobj::LoadObj(&attrib, &shapes, &materials, &warn, &err, &in, &mtl,
                                /*triangulate=*/false);
+    if (mtl.too_many()) {
+        ThrowInvalid(name + ": more than " + std::to_string(kMaxMtlLibraries) +
+                     " material libraries (mtllib names)");
+    }
     if (!mtl.missing().empty()) {
         throw Error(ErrorCode::kNotFound, name + ": material library '" +
                                               mtl.missing()[0] + "' (mtllib) not found");
@@ -209,7 +222,7 @@ Scene LoadObjFromText(const std::string& name, const std::string& obj_text,
         ThrowInvalid(name + ": " + (err.empty() ? "not a valid OBJ file" : err));
     }
 
-    SceneBuilder builder(name);
+    SceneBuilder builder(name, options.max_patches);
     std::vector<uint32_t> material_index;
     for (const auto& m : materials) {
         auto where = index.mtl_where.count(m.name) ? index.mtl_where[m.name] : name;

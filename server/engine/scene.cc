@@ -169,6 +169,12 @@ uint32_t SceneBuilder::AddMaterial(const Material& m, const std::string& where) 
 
 void SceneBuilder::AddFace(std::span<const Vec3> polygon, uint32_t material,
                            const std::string& where) {
+    if (faces_.size() >= max_faces_) {
+        throw Error(ErrorCode::kResourceExhausted,
+                    where + ": more than " + std::to_string(max_faces_) +
+                        " faces, and every face makes at least one patch (the limit is " +
+                        std::to_string(max_faces_) + " patches)");
+    }
     if (polygon.size() < 3) {
         ThrowInvalid(where + ": face has " + std::to_string(polygon.size()) +
                      " vertices; a face needs at least 3");

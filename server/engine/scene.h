@@ -13,6 +13,7 @@
 
 #include <array>
 #include <cstdint>
+#include <limits>
 #include <optional>
 #include <span>
 #include <string>
@@ -130,6 +131,9 @@ struct BuildOptions {
     double max_edge = 0;
     // Refuse to build scenes with more patches than this.
     size_t max_patches = 20'000'000;
+    // The pixels a glTF file's images may decode to, all of them together (2^27: 512 MiB
+    // as the RGBA8 that tinygltf decodes to, e.g. 32 textures of 2048 x 2048).
+    uint64_t max_image_pixels = uint64_t(1) << 27;
     // A face whose vertices stray further than this fraction of its longest edge from
     // its plane draws a warning (the OBJ loader asks for 0.1%: a file's walls warped by
     // a centimetre should say so; the built-in scenes keep 1%).
@@ -142,7 +146,13 @@ struct BuildOptions {
 // partial scene.
 class SceneBuilder {
   public:
-    explicit SceneBuilder(std::string name) : name_(std::move(name)) {}
+    // `max_faces`: AddFace refuses faces past it (kResourceExhausted). Loaders pass the
+    // patch limit, as every face kept makes at least one patch: faces are then refused
+    // as they come, before a small file that instances one mesh many times (glTF nodes)
+    // has held more of them than any buildable scene has.
+    explicit SceneBuilder(std::string name,
+                          size_t max_faces = std::numeric_limits<size_t>::max())
+        : name_(std::move(name)), max_faces_(max_faces) {}
 
     // Returns the material's index. Throws if R is outside [0,1) or E is negative or not
     // finite, naming `where`.
@@ -173,6 +183,7 @@ class SceneBuilder {
     std::span<const Vec3> Polygon(const PendingFace& f) const;
 
     std::string name_;
+    size_t max_faces_;
     std::vector<Material> materials_;
     std::vector<Vec3> vertices_;
     std::vector<PendingFace> faces_;

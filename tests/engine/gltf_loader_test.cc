@@ -388,6 +388,71 @@ TEST(GltfLoader, NodeCycleIsRefused) {
                 "node 0 is its own ancestor");
 }
 
+// Instances count towards the patch limit as they are read: a few hundred bytes of nodes
+// that place one mesh many times are refused before their faces are all held.
+TEST(GltfLoader, InstancesPastThePatchLimitAreRefusedAsTheyCome) {
+    MiniGltf g = Square();  // 2 triangles
+    g.nodes = R"([{"mesh":0},{"mesh":0},{"mesh":0}])";
+    g.scene_nodes = "[0,1,2]";
+    BuildOptions options;
+    options.max_patches = 6;
+    EXPECT_EQ(LoadGltfFromBytes("t.gltf", g.Gltf(), kNoFiles, options).num_patches(), 6u);
+    options.max_patches = 5;
+    ExpectError([&] { LoadGltfFromBytes("t.gltf", g.Gltf(), kNoFiles, options); },
+                ErrorCode::kResourceExhausted,
+                "node 2, mesh 0 'm', primitive 0, triangle 1: more than 5 faces, and every face "
+                "makes at least one patch (the limit is 5 patches)");
+}
+
+// A PNG that declares `width` x `height` pixels and whose image data is empty: stb reads
+// the size from its header (stb wants to see where the data starts), and decoding it
+// would fail.
+std::string PngHeaderOnly(uint32_t width, uint32_t height) {
+    std::string png = "\x89PNG\r\n\x1a\n";
+    auto big_endian = [&](uint32_t v) {
+        for (int s = 24; s >= 0; s -= 8) png += char((v >> s) & 0xff);
+    };
+    big_endian(13);
+    png += "IHDR";
+    big_endian(width);
+    big_endian(height);
+    png += std::string("\x08\x02\x00\x00\x00", 5);  // 8-bit RGB, no interlace
+    big_endian(0);                                     // CRC (stb does not check it)
+    big_endian(0);
+    png += "IDAT";
+    big_endian(0);
+    return png;
+}
+
+std::string PngUri(const std::string& png) {
+    return R"({"uri":"data:image/png;base64,)" + Base64(png) + "\"}";
+}
+
+TEST(GltfLoader, AnImageLargerThanTheLimitIsRefusedBeforeItIsDecoded) {
+    MiniGltf g = Square();
+    // 432 MB as RGB: within stb's own bound for one image (2^30 bytes), past 2^27 pixels.
+    g.images = "[" + PngUri(PngHeaderOnly(12000, 12000)) + "]";
+    // Decoded, the empty data would fail with stb's own message; the size is read first.
+    ExpectError([&] { Load(g.Gltf()); }, ErrorCode::kResourceExhausted,
+                "t.gltf: image 0 (12000 x 12000 pixels) takes the file's images past the "
+                "134217728 pixels they may have in all");
+}
+
+TEST(GltfLoader, ImagesTogetherPastTheLimitAreRefused) {
+    RenderOptions size;
+    size.width = size.height = 2;
+    const std::string texel = PngUri(PngBytes(std::vector<unsigned char>(12, 128), size));
+    MiniGltf g = Square();
+    g.images = "[" + texel + "," + texel + "]";
+    BuildOptions options;
+    options.max_image_pixels = 8;
+    EXPECT_EQ(LoadGltfFromBytes("t.gltf", g.Gltf(), kNoFiles, options).num_patches(), 2u);
+    g.images = "[" + texel + "," + texel + "," + texel + "]";
+    ExpectError([&] { LoadGltfFromBytes("t.gltf", g.Gltf(), kNoFiles, options); },
+                ErrorCode::kResourceExhausted,
+                "image 2 (2 x 2 pixels) takes the file's images past the 8 pixels");
+}
+
 TEST(GltfLoader, MissingExternalBufferIsNotFound) {
     const std::string json = Square().Json("square.bin");
     ExpectError([&] { Load(json); }, ErrorCode::kNotFound,

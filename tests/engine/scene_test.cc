@@ -325,6 +325,45 @@ TEST(Loader, MissingMaterialLibrary) {
                 ErrorCode::kNotFound, {"material library 'nowhere.mtl'"});
 }
 
+// Names that differ may be one file (the service also matches a name's last component),
+// so an OBJ may name only so many libraries; a name given again is read once.
+TEST(Loader, AtMost64MaterialLibrariesEachReadOnce) {
+    auto load = [](int names, int repeats, int* reads) {
+        std::string obj;
+        for (int r = 0; r < repeats; ++r) {
+            for (int i = 0; i < names; ++i) obj += "mtllib d" + std::to_string(i) + "/m.mtl\n";
+        }
+        obj += kQuad.substr(kQuad.find('\n') + 1);  // the quad without its own mtllib
+        LoadObjFromText(
+            "test.obj", obj,
+            [&](const std::string&) -> std::optional<std::string> {
+                ++*reads;
+                return kMtl.at("m.mtl");
+            },
+            {});
+    };
+    int reads = 0;
+    load(64, 20, &reads);
+    EXPECT_EQ(reads, 64);
+    reads = 0;
+    ExpectError([&] { load(65, 1, &reads); }, ErrorCode::kInvalidArgument,
+                {"test.obj: more than 64 material libraries (mtllib names)"});
+    EXPECT_EQ(reads, 64);  // the 65th was not read
+}
+
+// Faces count towards the patch limit as they are read, before the scene is built.
+TEST(Loader, FacesPastThePatchLimitAreRefusedAsTheyCome) {
+    BuildOptions b;
+    b.max_patches = 1;
+    ExpectError(
+        [&] {
+            LoadObjFromText(
+                "test.obj", kQuad, [](const std::string&) { return kMtl.at("m.mtl"); }, b);
+        },
+        ErrorCode::kResourceExhausted,
+        {"test.obj:", "more than 1 faces, and every face makes at least one patch"});
+}
+
 TEST(Loader, FaceWithoutMaterial) {
     ExpectError(
         [] { LoadText("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\n\nf 1 2 3\n", kMtl); },
