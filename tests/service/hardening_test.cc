@@ -205,9 +205,15 @@ TEST(Uploads, ConcurrentUploadsShareOneByteLimit) {
 // flag, and its bytes come back; one that keeps sending is not ended.
 TEST(Uploads, AQuietUploadEndsAfterTheIdleTimeout) {
     Limits limits = TestLimits();
-    limits.upload_idle_seconds = 0.3;
+    // Ten times the gap between chunks: under TSan on a loaded machine a 0.3 s timeout
+    // against 0.1 s gaps ended the upload while it was sending in 1 run of 8.
+    limits.upload_idle_seconds = 1.0;
     TestServer server(limits);
     RemoteClient client = server.Tcp();
+    // The connection and the server's first call made before the upload starts, so that
+    // the idle time measured is between its chunks: under TSan a first call's set-up
+    // alone took longer than the timeout.
+    EXPECT_TRUE(client.ListScenes().empty());
     grpc::ClientContext context;
     pb::SceneInfo info;
     auto writer = client.stub().UploadScene(&context, &info);
@@ -217,12 +223,12 @@ TEST(Uploads, AQuietUploadEndsAfterTheIdleTimeout) {
     r.Clear();
     r.mutable_chunk()->set_file("a.obj");
     r.mutable_chunk()->set_data(std::string(1000, '#'));
-    // Chunks every 0.1 s for 0.6 s keep it open (twice the timeout).
-    for (int i = 0; i < 6; ++i) {
+    // Chunks every 0.1 s for 2 s keep it open (twice the timeout).
+    for (int i = 0; i < 20; ++i) {
         ASSERT_TRUE(writer->Write(r)) << "ended while it was sending";
         std::this_thread::sleep_for(std::chrono::milliseconds(100));
     }
-    EXPECT_EQ(server.server().service().upload_bytes_in_flight(), 6000u);
+    EXPECT_EQ(server.server().service().upload_bytes_in_flight(), 20000u);
     const auto t0 = std::chrono::steady_clock::now();
     grpc::Status status = writer->Finish();  // sends nothing more
     const double waited =
@@ -230,7 +236,7 @@ TEST(Uploads, AQuietUploadEndsAfterTheIdleTimeout) {
     EXPECT_EQ(status.error_code(), StatusCode::DEADLINE_EXCEEDED) << status.error_message();
     EXPECT_TRUE(Contains(status.error_message(), "--upload-idle-timeout"))
         << status.error_message();
-    EXPECT_GT(waited, 0.1);  // its last chunk came 0.1 s before
+    EXPECT_GT(waited, 0.5);  // its last chunk came 0.1 s before
     EXPECT_LT(waited, 5.0);
     EXPECT_EQ(server.server().service().upload_bytes_in_flight(), 0u);
     for (int i = 0; i < 200 && server.server().service().open_uploads() > 0; ++i)
