@@ -2,9 +2,25 @@
 # One executable per unit; every TEST becomes its own ctest entry. LABELS: ctest labels
 # for all of them (`concurrent`: the suites the TSan run takes, README.md "Fuzzing and
 # sanitizers").
+#
+# The headers most of them include are compiled once, into one precompiled header that
+# every one of them reuses (gcc spent 3.5 of estimator_test.cc's 5.6 s on its headers, 2.6 of
+# them on GoogleTest's). The target that makes it has the tests' own options and
+# dependencies, as a compiler takes a precompiled header only under the options it was made
+# with; a test's own definitions (RADIOSITY_TEST_DATA) appear in none of these headers.
+add_library(radiosity_engine_test_pch OBJECT test_pch.cc)
+target_link_libraries(radiosity_engine_test_pch PRIVATE radiosity_engine GTest::gtest_main
+                      radiosity_warnings radiosity_test_code)
+target_precompile_headers(radiosity_engine_test_pch PRIVATE
+  <gtest/gtest.h> <tbb/task_arena.h>
+  <algorithm> <chrono> <cmath> <cstdint> <cstring> <functional> <map> <sstream> <string>
+  <vector>
+  <engine/builtin_scenes.h> <engine/error.h> <engine/obj_loader.h> <engine/output.h>
+  <engine/progressive_solve.h> <engine/solver.h>)
 function(radiosity_test name)
   cmake_parse_arguments(ARG "" "" "LABELS" ${ARGN})
   add_executable(${name} ${name}.cc)
+  target_precompile_headers(${name} REUSE_FROM radiosity_engine_test_pch)
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_compile_definitions(${name} PRIVATE RADIOSITY_TEST_DATA="${RADIOSITY_TEST_DATA_DIR}")
   target_link_libraries(${name} PRIVATE radiosity_engine GTest::gtest_main radiosity_warnings

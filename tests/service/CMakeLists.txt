@@ -5,6 +5,22 @@
 # one) and the README's demo script; and the service benchmark (built, not run by ctest).
 # radiosity_service_test(NAME [LOG_LEVEL spdlog-level]): the server's log level while the
 # test runs, warn unless given (see test_main.cc).
+#
+# The headers they share (gRPC's, GoogleTest's, the service's and the client's) are
+# compiled once, into one precompiled header that every suite reuses: gcc spent 7.5 of
+# service_test.cc's 14.7 s on them. The target that makes it has the suites' own options and
+# dependencies, as a compiler takes a precompiled header only under the options it was
+# made with; their own definitions appear in none of these headers.
+add_library(radiosity_service_test_pch OBJECT test_pch.cc)
+target_include_directories(radiosity_service_test_pch PRIVATE ${PROJECT_SOURCE_DIR}/tests/engine)
+target_link_libraries(radiosity_service_test_pch PRIVATE radiosity_service radiosity_client
+                      GTest::gtest spdlog::spdlog radiosity_warnings radiosity_test_code)
+target_precompile_headers(radiosity_service_test_pch PRIVATE
+  <gtest/gtest.h> <grpcpp/grpcpp.h> <spdlog/spdlog.h> <tbb/task_arena.h>
+  <algorithm> <atomic> <chrono> <cmath> <cstdint> <cstdio> <fstream> <functional> <future>
+  <memory> <sstream> <string> <thread> <vector>
+  <client/remote_client.h> <engine/builtin_scenes.h> <engine/obj_loader.h> <engine/solver.h>
+  <engine/survival.h> <service/server.h>)
 function(radiosity_service_test name)
   cmake_parse_arguments(ARG "" "LOG_LEVEL" "" ${ARGN})
   if(NOT DEFINED ARG_LOG_LEVEL)
@@ -19,6 +35,7 @@ function(radiosity_service_test name)
                           radiosity_test_code)
   endif()
   add_executable(${name} ${name}.cc $<TARGET_OBJECTS:${main}>)
+  target_precompile_headers(${name} REUSE_FROM radiosity_service_test_pch)
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}
                              ${PROJECT_SOURCE_DIR}/tests/engine)
   target_compile_definitions(${name} PRIVATE

@@ -15,8 +15,9 @@ namespace rad::service::testing {
 namespace {
 
 std::string ReadData(const std::string& name) {
-    std::ifstream in(std::string(RADIOSITY_SERVICE_TEST_DATA) + "/../../data/" + name,
-                     std::ios::binary);
+    std::string path = RADIOSITY_SERVICE_TEST_DATA;  // appended, as in ReadTestFile
+    path.append("/../../data/").append(name);
+    std::ifstream in(path, std::ios::binary);
     std::ostringstream s;
     s << in.rdbuf();
     return std::move(s).str();

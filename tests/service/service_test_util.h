@@ -54,8 +54,11 @@ class TestServer {
 };
 
 inline std::string ReadTestFile(const std::string& name) {
-    std::ifstream in(std::string(RADIOSITY_SERVICE_TEST_DATA) + "/" + name,
-                     std::ios::binary);
+    // Appended, not a chain of +: gcc 12 at -O1 warns (-Warray-bounds) of a copy past
+    // the temporary's short-string buffer that does not happen.
+    std::string path = RADIOSITY_SERVICE_TEST_DATA;
+    path.append("/").append(name);
+    std::ifstream in(path, std::ios::binary);
     std::ostringstream s;
     s << in.rdbuf();
     return std::move(s).str();
