@@ -57,12 +57,24 @@ pkg_check_modules(STB REQUIRED IMPORTED_TARGET stb)
 find_package(gRPC CONFIG REQUIRED)
 find_package(Protobuf REQUIRED)
 
+# One solve over the ranks of an MPI job (server/cluster; README.md, "Running on many
+# processes (MPI)"). On by default where an MPI for C++ is found (Debian: libopenmpi-dev),
+# off otherwise, so that a machine without MPI builds as before.
+find_package(MPI COMPONENTS CXX)
+option(RADIOSITY_MPI "Build the MPI solve (radiosity_cluster)" ${MPI_CXX_FOUND})
+if(RADIOSITY_MPI AND NOT MPI_CXX_FOUND)
+  message(FATAL_ERROR "RADIOSITY_MPI is on but no MPI was found: install libopenmpi-dev openmpi-bin, or configure with -DRADIOSITY_MPI=OFF")
+endif()
+
 # Warnings for the project's own targets only.
 add_library(radiosity_warnings INTERFACE)
 target_compile_options(radiosity_warnings INTERFACE -Wall -Wextra)
 
 add_subdirectory(proto)
 add_subdirectory(server)
+if(RADIOSITY_MPI)
+  add_subdirectory(server/cluster)
+endif()
 add_subdirectory(client)
 add_subdirectory(client/python)  # the Python client, package radiosity_client
 

@@ -23,6 +23,14 @@ target_link_libraries(radiosity_cli
   PUBLIC radiosity_client radiosity_engine CLI11::CLI11
   PRIVATE radiosity_warnings PkgConfig::HTTPLIB)
 
+# With RADIOSITY_MPI, `radiosity solve` under mpirun is one rank of a solve spread over
+# the job (mpi_solve.cc on radiosity_cluster).
+if(RADIOSITY_MPI)
+  target_sources(radiosity_cli PRIVATE mpi_solve.cc)
+  target_compile_definitions(radiosity_cli PRIVATE RADIOSITY_WITH_MPI)
+  target_link_libraries(radiosity_cli PUBLIC radiosity_cluster)
+endif()
+
 add_executable(radiosity radiosity_main.cc)
 target_link_libraries(radiosity PRIVATE radiosity_cli radiosity_warnings)
 

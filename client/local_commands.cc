@@ -11,6 +11,7 @@
 #include <memory>
 #include <optional>
 
+#include "client/solve_group.h"
 #include "client/summary.h"
 #include "engine/bench.h"
 #include "engine/element_output.h"
@@ -55,7 +56,16 @@ void ShowNotices(rad::ProgressiveSolve& solve) {
 }
 
 int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
+#ifdef RADIOSITY_WITH_MPI
+    if (LaunchedAsMpiRank()) return MpiSolve(a, r);
+#endif
+    return SolveWith(a, r, nullptr);
+}
+
+int SolveWith(const SolveArgs& a, const RemoteSolveArgs& r, SolveGroup* group) {
     const auto t_start = Clock::now();
+    // Under MPI rank 0 speaks for the job: the other ranks write nothing.
+    const bool speaks = !group || group->rank() == 0;
     // With --adaptive, --max-edge sizes the first elements, not the patches; the solve
     // works on the scene with coplanar neighbouring faces grouped, as the service does
     // for an adaptive solve, so that both play the same paths.
@@ -73,6 +83,15 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
     auto caster = rad::MakeEmbreeRayCaster(scene);
     rad::SceneAnalysis analysis(scene, *caster);
     const rad::SolveOptions options = ToSolveOptions(a, &r);
+    if (group) {
+        if (!r.checkpoint.empty()) {
+            // Every rank has the same arguments, so every rank refuses alike.
+            group->Refuse(
+                "--checkpoint is not available under MPI yet: run the solve without it, "
+                "or in one process");
+        }
+        group->CheckSameLaunch(rad::FingerprintOf(scene, options));
+    }
     // With a checkpoint that exists, the solve goes on from it: the running time too, so
     // that a time budget counts the time before.
     std::unique_ptr<rad::ProgressiveSolve> solve_ptr;
@@ -91,7 +110,16 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
             std::make_unique<rad::ProgressiveSolve>(scene, *caster, analysis, options);
     }
     rad::ProgressiveSolve& solve = *solve_ptr;
-    ShowNotices(solve);
+    if (group) solve.SetShare(group->share());
+    // Notices are the same on every rank (each holds the same estimate): rank 0's show.
+    auto show_notices = [&] {
+        if (speaks) {
+            ShowNotices(solve);
+        } else {
+            solve.TakeNotices();
+        }
+    };
+    show_notices();
     // The disk's part (fsync) on a thread of its own: the walks wait only for the bytes.
     std::optional<rad::AsyncFileWriter> writer;
     if (!r.checkpoint.empty()) writer.emplace(/*keep_spare=*/true);
@@ -105,15 +133,20 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
     const auto t0 = Clock::now();
     double last_report = 0, last_save = 0;
     bool reported = false;
-    for (double t = before; solve.StopReason(t).empty(); t = before + Seconds(t0)) {
+    // Stopping by the clock is rank 0's call, so that every rank plays the same batches.
+    auto should_stop = [&](double t) {
+        const bool stop = !solve.StopReason(t).empty();
+        return group ? group->AgreeStop(stop) : stop;
+    };
+    for (double t = before; !should_stop(t); t = before + Seconds(t0)) {
         solve.RunBatch({}, t);
-        ShowNotices(solve);
+        show_notices();
         t = before + Seconds(t0);
         if (!r.checkpoint.empty() && t >= last_save + r.checkpoint_interval) {
             save(t);
             last_save = t;
         }
-        if (t < last_report + 1.0) continue;
+        if (!speaks || t < last_report + 1.0) continue;
         last_report = t;
         reported = true;
         const rad::SolveProgress p = solve.Progress(t);
@@ -134,6 +167,7 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
         save(wall);
         writer->Flush();
     }
+    if (!speaks) return 0;
     // The summary states the verdict on the policies played, so it waits for it.
     solve.WaitForVerdicts();
     ShowNotices(solve);
@@ -142,6 +176,11 @@ int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
                  SceneLine{scene.name(), scene.num_patches(), scene.num_faces(),
                            scene.emitters().size()},
                  solve.Progress(wall), before + Seconds(t_start));
+    if (group) {
+        std::fflush(stdout);  // after the summary, where a log of both shows it
+        const std::string line = "radiosity: note: MPI: " + group->Report() + "\n";
+        std::fputs(line.c_str(), stderr);
+    }
     if (const rad::ElementMesh* mesh = solve.elements()) {
         const auto results = solve.ElementResults();
         if (!a.csv.empty()) rad::WriteElementCsvFile(a.csv, *mesh, results);

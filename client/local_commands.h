@@ -27,6 +27,8 @@ struct CompareArgs {
 
 // Each returns the process exit status; rad::Error escapes for the caller to report.
 // `remote` carries the stopping rules and batch size, which the local solve takes too.
+// Under an MPI launcher (a build with RADIOSITY_MPI), the solve is played by the job's
+// ranks together (solve_group.h).
 int Solve(const SolveArgs& args, const RemoteSolveArgs& remote);
 int Bench(const BenchArgs& args);
 // Prints the measured error of a result against a reference and the error the result

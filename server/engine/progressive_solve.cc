@@ -316,8 +316,11 @@ uint64_t ProgressiveSolve::NextBatchPaths() const {
 }
 
 uint64_t ProgressiveSolve::RunBatch(std::stop_token stop, double running_seconds) {
-    const uint64_t n = NextBatchPaths();
+    uint64_t n = NextBatchPaths();
     if (n == 0) return 0;  // the path budget is played
+    // Automatic batches are sized by each process's clock: rank 0's length is everyone's.
+    // It is cut by the same budget, pilot, change and refinement as every other rank's.
+    if (share_) n = share_->Agree(n);
     const double max_seconds = options_.stopping.max_seconds;
     std::stop_source batch_stop;
     std::stop_callback forward(stop, [&batch_stop] { batch_stop.request_stop(); });
@@ -327,7 +330,7 @@ uint64_t ProgressiveSolve::RunBatch(std::stop_token stop, double running_seconds
             batch_stop.request_stop();
         }
     };
-    const uint64_t played = solver_->RunBatch(n, batch_stop.get_token(), on_chunk);
+    const uint64_t played = solver_->RunBatch(n, batch_stop.get_token(), on_chunk, share_);
     const double seconds = SecondsSince(t0);
     ++batch_index_;
     if (fixed_batch_ && options_.batch_growth > 1) {

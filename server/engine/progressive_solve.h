@@ -145,6 +145,10 @@ class ProgressiveSolve {
     // Time a front end spends per batch beyond the walks (e.g. the service building a
     // snapshot): automatic batches grow to 20 times it, so that it stays a small share.
     void SetBatchOverhead(double seconds) { overhead_seconds_ = seconds; }
+    // Plays the batches together with other processes (walk.h, PathShare; null = alone).
+    // Each batch's length is then rank 0's, and a batch is not ended early by `stop` or
+    // the time budget: the front end ends the solve at a boundary, as rank 0 decides.
+    void SetShare(PathShare* share) { share_ = share; }
 
     // Schedules a change (replacing one not yet applied); applies it at once when it is
     // already due. A change that cannot be applied (a policy the estimate cannot give, a
@@ -244,6 +248,7 @@ class ProgressiveSolve {
     uint64_t auto_batch_ = kFirstAutoBatch;
     uint64_t fixed_batch_ = 0;  // options.batch_paths, grown by batch_growth
     double overhead_seconds_ = 0;
+    PathShare* share_ = nullptr;
     uint64_t batch_index_ = 0;
     uint64_t next_refinement_ = 0;  // adaptive elements: the next pass's path count
     double latest_error_ = 0;  // RelativeError() after the latest batch

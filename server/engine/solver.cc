@@ -50,8 +50,9 @@ std::vector<RgbD> Solver::ReflectedEstimate() const {
 }
 
 uint64_t Solver::RunBatch(uint64_t paths, std::stop_token stop,
-                          const std::function<void(uint64_t)>& on_chunk) {
-    uint64_t done = walker_->Run(next_path_, paths, &acc_, &stats_, stop, on_chunk);
+                          const std::function<void(uint64_t)>& on_chunk,
+                          PathShare* share) {
+    uint64_t done = walker_->Run(next_path_, paths, &acc_, &stats_, stop, on_chunk, share);
     next_path_ += done;
     paths_done_ += done;
     return done;

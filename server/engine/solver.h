@@ -33,9 +33,11 @@ class Solver {
            SurvivalPolicy policy, const AdaptiveOptions& adaptive = {});
 
     // Plays the next `paths` paths (path indices continue from the previous batch).
-    // Returns the number played, fewer only if `stop` was requested.
+    // Returns the number played, fewer only if `stop` was requested. With `share`, the
+    // batch is played by several processes together (walk.h, PathShare).
     uint64_t RunBatch(uint64_t paths, std::stop_token stop = {},
-                      const std::function<void(uint64_t)>& on_chunk = {});
+                      const std::function<void(uint64_t)>& on_chunk = {},
+                      PathShare* share = nullptr);
 
     // Replaces the survival policy from the next batch on. Samples already taken are
     // kept: every policy's paths are unbiased for the same b, so they pool

@@ -826,7 +826,7 @@ class ChunkPlayer {
 
 uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats* stats,
                      std::stop_token stop,
-                     const std::function<void(uint64_t)>& on_chunk) {
+                     const std::function<void(uint64_t)>& on_chunk, PathShare* share) {
     const size_t score_slots = elements_ ? elements_->num_slots() : scene_.num_patches();
     if (acc->size() != score_slots) {
         throw Error(ErrorCode::kInternal,
@@ -914,8 +914,13 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
     // The paths played are a prefix of the range: after the first chunk that a stop cut
     // short, the chunks that follow it are dropped, whatever they played.
     bool cut = false;
+    // Shared: this process's parts, merged with the others' once all are played.
+    std::vector<ChunkPart> mine;
     auto merge_chunk = [&](std::unique_ptr<ChunkResult> r) {
-        if (!cut) {
+        if (share) {
+            mine.push_back({std::move(r->entries), r->closes_block, r->replicate, r->stats});
+            r->entries = {};
+        } else if (!cut) {
             acc->AddBlockPart(r->entries, r->closes_block, r->replicate);
             if (shooting) acc->CountPaths(r->stats.paths, r->replicate);
             stats->Merge(r->stats);
@@ -930,21 +935,26 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
     struct Range {
         uint64_t begin = 0, end = 0;
     };
+    // Every process of a shared run must play the whole range it agreed on.
+    if (share) stop = {};
+    uint64_t chunk = 0;  // the run's chunks handed out or, shared, passed over
     const size_t tokens = size_t(4 * tbb::this_task_arena::max_concurrency());
     tbb::parallel_pipeline(
         tokens,
         tbb::make_filter<void, Range>(
             tbb::filter_mode::serial_in_order,
             [&](tbb::flow_control& fc) -> Range {
-                if (next >= end || stop.stop_requested()) {
-                    fc.stop();
-                    return {};
+                for (;;) {
+                    if (next >= end || stop.stop_requested()) {
+                        fc.stop();
+                        return {};
+                    }
+                    // A chunk never crosses a block boundary.
+                    uint64_t c1 = std::min(end, (next / kChunkPaths + 1) * kChunkPaths);
+                    Range r{next, c1};
+                    next = c1;
+                    if (!share || share->Plays(chunk++)) return r;
                 }
-                // A chunk never crosses a block boundary.
-                uint64_t c1 = std::min(end, (next / kChunkPaths + 1) * kChunkPaths);
-                Range r{next, c1};
-                next = c1;
-                return r;
             }) &
             tbb::make_filter<Range, std::unique_ptr<ChunkResult>>(
                 tbb::filter_mode::parallel,
@@ -952,6 +962,16 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
             tbb::make_filter<std::unique_ptr<ChunkResult>, void>(
                 tbb::filter_mode::serial_in_order,
                 [&](std::unique_ptr<ChunkResult> r) { merge_chunk(std::move(r)); }));
+    if (share) {
+        // Every process's parts, merged in chunk order as one process would have.
+        for (ChunkPart& p : share->Exchange(chunk, std::move(mine))) {
+            acc->AddBlockPart(p.entries, p.closes_block, p.replicate);
+            if (shooting) acc->CountPaths(p.stats.paths, p.replicate);
+            stats->Merge(p.stats);
+            done += p.stats.paths;
+            if (on_chunk) on_chunk(done);
+        }
+    }
     return done;
 }
 

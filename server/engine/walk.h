@@ -72,6 +72,36 @@ inline constexpr uint64_t kChunkPaths = kBlockPaths;
 inline constexpr uint64_t kStopPollPaths = 64;
 inline constexpr int kMaxLanes = 4;
 
+// What one chunk of paths adds: its block part (accumulator.h) and its statistics. The
+// unit several processes playing one solve hand each other (PathShare).
+struct ChunkPart {
+    std::vector<BlockEntry> entries;
+    bool closes_block = false;
+    int replicate = -1;
+    WalkStats stats;
+};
+
+// One solve played by several processes (server/cluster does it over MPI; the engine
+// knows nothing of the transport). Every process holds the same accumulator; in a run,
+// each plays only its share of the run's chunks, and the parts of all of them are then
+// merged by every process in chunk order, so that each one's sums are those of one
+// process playing every chunk, bit for bit. A chunk that continues an open block starts
+// from the open sums, which are the same in every process.
+class PathShare {
+  public:
+    virtual ~PathShare() = default;
+    // Whether this process plays chunk k (0 = the run's first chunk).
+    virtual bool Plays(uint64_t chunk) const = 0;
+    // Hands over this process's parts of a run of `chunks` chunks (those Plays() gave,
+    // in chunk order) and returns every chunk's part, in chunk order. Throws rad::Error
+    // when another process is gone or disagrees.
+    virtual std::vector<ChunkPart> Exchange(uint64_t chunks,
+                                            std::vector<ChunkPart> mine) = 0;
+    // Rank 0's value of something decided by time (a batch's length, whether to stop),
+    // the same in every process.
+    virtual uint64_t Agree(uint64_t value) = 0;
+};
+
 class Walker {
   public:
     Walker(const Scene& scene, const RayCaster& caster, const WalkOptions& options);
@@ -107,10 +137,12 @@ class Walker {
     // at its next poll (a multiple of kStopPollPaths paths) and the batch at the first
     // chunk so cut (later ones are dropped, to be replayed by the next run, bit for bit).
     // `on_chunk(paths_done)` is called after each chunk is merged (from one thread at a
-    // time).
+    // time). With `share`, this process plays only its chunks and merges everyone's
+    // (PathShare); `stop` is then not polled, as the processes must play the same range.
     uint64_t Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats* stats,
                  std::stop_token stop = {},
-                 const std::function<void(uint64_t)>& on_chunk = {});
+                 const std::function<void(uint64_t)>& on_chunk = {},
+                 PathShare* share = nullptr);
 
   private:
     struct Impl;

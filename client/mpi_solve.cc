@@ -1,0 +1,73 @@
+// `radiosity solve` as one rank of an MPI job (solve_group.h): the group is the job's
+// ranks on radiosity_cluster (server/cluster/cluster.h).
+#include <cstdio>
+#include <iostream>
+#include <new>
+
+#include "client/remote_commands.h"
+#include "client/solve_group.h"
+#include "cluster/cluster.h"
+#include "engine/error.h"
+
+namespace rad::cli {
+namespace {
+
+class MpiGroup : public SolveGroup {
+  public:
+    explicit MpiGroup(rad::cluster::Cluster& cluster) : cluster_(cluster), share_(cluster) {}
+    int rank() const override { return cluster_.rank(); }
+    int size() const override { return cluster_.size(); }
+    void CheckSameLaunch(
+        const std::vector<std::pair<std::string, std::string>>& fingerprint) override {
+        cluster_.CheckSameLaunch(fingerprint);
+    }
+    [[noreturn]] void Refuse(const std::string& message) override {
+        throw rad::cluster::LaunchRefused(message);
+    }
+    bool AgreeStop(bool stop) override { return cluster_.Broadcast(stop ? 1 : 0) != 0; }
+    PathShare* share() override { return &share_; }
+    std::string Report() const override {
+        const uint64_t n = share_.exchanges();
+        char line[320];
+        std::snprintf(line, sizeof line,
+                      "%d ranks; %llu reductions of the batches' parts, %.3g MB received "
+                      "per rank per reduction, %.3g ms per reduction (%.3g ms of it in "
+                      "the transfer, after a barrier)",
+                      size(), static_cast<unsigned long long>(n),
+                      n ? double(share_.bytes_received()) / n / 1e6 : 0.0,
+                      n ? share_.exchange_seconds() / n * 1e3 : 0.0,
+                      n ? share_.transfer_seconds() / n * 1e3 : 0.0);
+        return line;
+    }
+
+  private:
+    rad::cluster::Cluster& cluster_;
+    rad::cluster::MpiPathShare share_;
+};
+
+}  // namespace
+
+bool LaunchedAsMpiRank() { return rad::cluster::LaunchedByMpiLauncher(); }
+
+int MpiSolve(const SolveArgs& args, const RemoteSolveArgs& remote) {
+    rad::cluster::Cluster cluster;
+    MpiGroup group(cluster);
+    // A refusal every rank reached together ends every rank normally; any other failure
+    // is one rank's, and the others wait for it in a collective: it ends the job.
+    const std::string who = "rank " + std::to_string(cluster.rank()) + " (" +
+                            cluster.host() + ")";
+    try {
+        return SolveWith(args, remote, &group);
+    } catch (const rad::cluster::LaunchRefused& e) {
+        if (cluster.rank() == 0) std::cerr << "radiosity: error: " << e.what() << "\n";
+        return 2;
+    } catch (const std::bad_alloc&) {
+        std::cerr << "radiosity: error: " << who << ": out of memory; ending the job\n";
+        cluster.Abort(1);
+    } catch (const std::exception& e) {
+        std::cerr << "radiosity: error: " << who << ": " << e.what() << "; ending the job\n";
+        cluster.Abort(ExitStatusFor(e));
+    }
+}
+
+}  // namespace rad::cli

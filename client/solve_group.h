@@ -1,0 +1,45 @@
+// File: solve_group.h
+// The processes that play one offline solve together, as `radiosity solve` sees them:
+// under an MPI launcher the ranks of the job (mpi_solve.cc, built with RADIOSITY_MPI),
+// otherwise none, and the solve is this process's alone. No MPI here, so that the solve
+// loop (local_commands.cc) reads the same with and without it.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "client/solve_flags.h"
+#include "engine/walk.h"
+
+namespace rad::cli {
+
+class SolveGroup {
+  public:
+    virtual ~SolveGroup() = default;
+    // Rank 0 writes the outputs, the progress line, the notices and the summary.
+    virtual int rank() const = 0;
+    virtual int size() const = 0;
+    // Refuses (on every rank, rad::Error) a launch whose ranks were given different
+    // scenes or options, naming what differs.
+    virtual void CheckSameLaunch(
+        const std::vector<std::pair<std::string, std::string>>& fingerprint) = 0;
+    // Throws, on every rank, what every rank finds wrong alike (the arguments).
+    [[noreturn]] virtual void Refuse(const std::string& message) = 0;
+    // Rank 0's verdict on whether to stop: its clock decides a time budget.
+    virtual bool AgreeStop(bool stop) = 0;
+    virtual PathShare* share() = 0;
+    // One line on what the reductions cost, for rank 0 to print after the solve.
+    virtual std::string Report() const = 0;
+};
+
+// The offline solve, played with `group` (null = alone).
+int SolveWith(const SolveArgs& args, const RemoteSolveArgs& remote, SolveGroup* group);
+
+// Built with RADIOSITY_MPI: whether this process is a rank of an MPI job, and the solve
+// as one (MPI from start to end; a failure on one rank ends the job, mpi_solve.cc).
+bool LaunchedAsMpiRank();
+int MpiSolve(const SolveArgs& args, const RemoteSolveArgs& remote);
+
+}  // namespace rad::cli

@@ -1,0 +1,8 @@
+# radiosity_cluster: one solve over the ranks of an MPI job (cluster.h). The engine has no
+# MPI in it; this library is where MPI is, and the command line links it.
+add_library(radiosity_cluster STATIC cluster.cc)
+target_include_directories(radiosity_cluster PUBLIC ${PROJECT_SOURCE_DIR}/server)
+target_compile_features(radiosity_cluster PUBLIC cxx_std_20)
+target_link_libraries(radiosity_cluster
+  PUBLIC radiosity_engine
+  PRIVATE MPI::MPI_CXX radiosity_warnings)

@@ -1,0 +1,217 @@
+#include "cluster/cluster.h"
+
+#include <mpi.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <cstring>
+#include <limits>
+#include <type_traits>
+
+namespace rad::cluster {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double SecondsSince(Clock::time_point t0) {
+    return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+// An MPI call that failed. MPI_COMM_WORLD's default handler aborts the job first, so this
+// is for a library set up otherwise.
+void Check(int rc, const char* what) {
+    if (rc == MPI_SUCCESS) return;
+    char text[MPI_MAX_ERROR_STRING];
+    int length = 0;
+    MPI_Error_string(rc, text, &length);
+    throw Error(ErrorCode::kInternal,
+                std::string("MPI: ") + what + " failed: " + std::string(text, length));
+}
+
+int CountOf(size_t bytes, const char* what) {
+    if (bytes > size_t(std::numeric_limits<int>::max())) {
+        throw Error(ErrorCode::kResourceExhausted,
+                    std::string("MPI: ") + what + " of " + std::to_string(bytes) +
+                        " bytes is past MPI's 2 GiB per call; use smaller batches "
+                        "(--batch-paths)");
+    }
+    return int(bytes);
+}
+
+// Parts travel as raw bytes: every rank is the same program on the same architecture
+// (an MPI job of one binary), so the doubles arrive exactly as they left.
+static_assert(std::is_trivially_copyable_v<BlockEntry>);
+static_assert(std::is_trivially_copyable_v<WalkStats>);
+
+struct PartHeader {
+    uint64_t entries;
+    WalkStats stats;
+    int32_t replicate;
+    uint8_t closes_block;
+};
+static_assert(std::is_trivially_copyable_v<PartHeader>);
+
+void Append(std::vector<char>& out, const void* p, size_t n) {
+    const char* c = static_cast<const char*>(p);
+    out.insert(out.end(), c, c + n);
+}
+
+}  // namespace
+
+bool LaunchedByMpiLauncher() {
+    // Open MPI's mpirun, PMIx launchers (Open MPI 4/5, Slurm's srun --mpi=pmix), and
+    // PMI-1/2 ones (MPICH's Hydra, srun --mpi=pmi2).
+    for (const char* name : {"OMPI_COMM_WORLD_SIZE", "PMIX_RANK", "PMI_RANK", "PMI_SIZE"}) {
+        if (std::getenv(name) != nullptr) return true;
+    }
+    return false;
+}
+
+Cluster::Cluster() {
+    int provided = 0;
+    Check(MPI_Init_thread(nullptr, nullptr, MPI_THREAD_SERIALIZED, &provided),
+          "MPI_Init_thread");
+    MPI_Comm_rank(MPI_COMM_WORLD, &rank_);
+    MPI_Comm_size(MPI_COMM_WORLD, &size_);
+    char name[MPI_MAX_PROCESSOR_NAME];
+    int length = 0;
+    MPI_Get_processor_name(name, &length);
+    host_.assign(name, size_t(length));
+}
+
+Cluster::~Cluster() { MPI_Finalize(); }
+
+void Cluster::Abort(int status) {
+    MPI_Abort(MPI_COMM_WORLD, status);
+    std::_Exit(status);  // MPI_Abort does not return; this is for the compiler
+}
+
+uint64_t Cluster::Broadcast(uint64_t value) {
+    Check(MPI_Bcast(&value, 1, MPI_UINT64_T, 0, MPI_COMM_WORLD), "MPI_Bcast");
+    return value;
+}
+
+void Cluster::CheckSameLaunch(
+    const std::vector<std::pair<std::string, std::string>>& fields) {
+    // Rank 0's fields, as name NUL value NUL ..., to every rank.
+    std::string packed;
+    for (const auto& f : fields) {
+        packed += f.first;
+        packed += '\0';
+        packed += f.second;
+        packed += '\0';
+    }
+    uint64_t length = Broadcast(packed.size());
+    std::string theirs = rank_ == 0 ? packed : std::string(length, '\0');
+    Check(MPI_Bcast(theirs.data(), CountOf(length, "a launch check"), MPI_CHAR, 0,
+                    MPI_COMM_WORLD),
+          "MPI_Bcast");
+    std::vector<std::pair<std::string, std::string>> rank0;
+    for (size_t at = 0; at < theirs.size();) {
+        const size_t name_end = theirs.find('\0', at);
+        const size_t value_end = theirs.find('\0', name_end + 1);
+        rank0.emplace_back(theirs.substr(at, name_end - at),
+                           theirs.substr(name_end + 1, value_end - name_end - 1));
+        at = value_end + 1;
+    }
+    // This rank's first difference, if any.
+    std::string differs;
+    for (size_t k = 0; k < std::max(fields.size(), rank0.size()) && differs.empty(); ++k) {
+        if (k >= fields.size() || k >= rank0.size() || fields[k].first != rank0[k].first) {
+            differs = "its options are not those of rank 0's build";
+        } else if (fields[k].second != rank0[k].second) {
+            differs = fields[k].first + " is " + fields[k].second + " on rank " +
+                      std::to_string(rank_) + " (" + host_ + "), " + rank0[k].second +
+                      " on rank 0";
+        }
+    }
+    // Every rank's verdict to every rank, so that all end together.
+    uint64_t mine = differs.size(), longest = 0;
+    Check(MPI_Allreduce(&mine, &longest, 1, MPI_UINT64_T, MPI_MAX, MPI_COMM_WORLD),
+          "MPI_Allreduce");
+    if (longest == 0) return;
+    differs.resize(longest, '\0');
+    std::vector<char> all(longest * size_t(size_));
+    Check(MPI_Allgather(differs.data(), CountOf(longest, "a launch check"), MPI_CHAR,
+                        all.data(), int(longest), MPI_CHAR, MPI_COMM_WORLD),
+          "MPI_Allgather");
+    std::string message = "the ranks of this MPI job were not started alike, refused: ";
+    bool first = true;
+    for (int r = 0; r < size_; ++r) {
+        std::string text(all.data() + size_t(r) * longest, longest);
+        text.resize(std::strlen(text.c_str()));
+        if (text.empty()) continue;
+        message += (first ? "" : "; ") + text;
+        first = false;
+    }
+    throw LaunchRefused(message + " (every rank must get the same scene and options)");
+}
+
+std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks,
+                                              std::vector<ChunkPart> mine) {
+    const auto t0 = Clock::now();
+    const int size = cluster_.size();
+    const size_t ranks = size_t(size);
+    send_.clear();
+    for (const ChunkPart& p : mine) {
+        PartHeader h{};
+        h.entries = p.entries.size();
+        h.stats = p.stats;
+        h.replicate = p.replicate;
+        h.closes_block = p.closes_block ? 1 : 0;
+        Append(send_, &h, sizeof h);
+        Append(send_, p.entries.data(), p.entries.size() * sizeof(BlockEntry));
+    }
+    const int count = CountOf(send_.size(), "one rank's parts of a batch");
+    std::vector<int> counts(ranks), offsets(ranks);
+    Check(MPI_Allgather(&count, 1, MPI_INT, counts.data(), 1, MPI_INT, MPI_COMM_WORLD),
+          "MPI_Allgather");
+    size_t total = 0;
+    for (int r = 0; r < size; ++r) {
+        offsets[size_t(r)] = CountOf(total, "a batch's parts");
+        total += size_t(counts[size_t(r)]);
+    }
+    CountOf(total, "a batch's parts");
+    receive_.resize(total);
+    MPI_Barrier(MPI_COMM_WORLD);
+    const auto t1 = Clock::now();
+    Check(MPI_Allgatherv(send_.data(), count, MPI_BYTE, receive_.data(), counts.data(),
+                         offsets.data(), MPI_BYTE, MPI_COMM_WORLD),
+          "MPI_Allgatherv");
+    transfer_seconds_ += SecondsSince(t1);
+
+    // Rank r's parts are chunks r, r + size, ...: interleaved back into chunk order.
+    std::vector<size_t> at(ranks);
+    for (int r = 0; r < size; ++r) at[size_t(r)] = size_t(offsets[size_t(r)]);
+    std::vector<ChunkPart> all(chunks);
+    for (uint64_t k = 0; k < chunks; ++k) {
+        const size_t r = size_t(k % uint64_t(size));
+        const size_t end = size_t(offsets[r]) + size_t(counts[r]);
+        if (at[r] + sizeof(PartHeader) > end) {
+            throw Error(ErrorCode::kInternal,
+                        "MPI: rank " + std::to_string(r) + " sent fewer parts than chunk " +
+                            std::to_string(k) + " of the batch needs");
+        }
+        PartHeader h;
+        std::memcpy(&h, receive_.data() + at[r], sizeof h);
+        at[r] += sizeof h;
+        if (h.entries > (end - at[r]) / sizeof(BlockEntry)) {
+            throw Error(ErrorCode::kInternal, "MPI: rank " + std::to_string(r) +
+                                                  "'s part of chunk " + std::to_string(k) +
+                                                  " is cut short");
+        }
+        ChunkPart& p = all[k];
+        p.entries.resize(h.entries);
+        std::memcpy(p.entries.data(), receive_.data() + at[r], h.entries * sizeof(BlockEntry));
+        at[r] += h.entries * sizeof(BlockEntry);
+        p.stats = h.stats;
+        p.replicate = h.replicate;
+        p.closes_block = h.closes_block != 0;
+    }
+    ++exchanges_;
+    bytes_ += total;
+    seconds_ += SecondsSince(t0);
+    return all;
+}
+
+}  // namespace rad::cluster

@@ -1,0 +1,97 @@
+// File: cluster.h
+// One solve spread over the processes of an MPI job (README.md, "Running on many
+// processes (MPI)"). The engine knows nothing of MPI: it plays a share of each run's
+// chunks and merges everyone's through rad::PathShare (walk.h), which MpiPathShare
+// implements here with collective calls on MPI_COMM_WORLD. This library is the project's
+// only MPI code; the command line links it when RADIOSITY_MPI is on.
+//
+// Chunk k of a run is played by rank k mod K. After the run every rank sends its parts
+// (per chunk the sparse block entries and the walk statistics) to every other
+// (MPI_Allgatherv), and every rank merges all of them in chunk order into its own
+// accumulator. So each rank holds the estimate one process would hold, bit for bit, and
+// takes the same decisions at every batch boundary (policy changes, refinement, the
+// target error); the decisions made by the clock (a batch's length, a time budget) are
+// rank 0's, broadcast.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "engine/error.h"
+#include "engine/walk.h"
+
+namespace rad::cluster {
+
+// Whether this process was started by an MPI launcher (mpirun, mpiexec, srun) as one of
+// an MPI job, judged from the environment the launchers set, so that a plain run never
+// initialises MPI.
+bool LaunchedByMpiLauncher();
+
+// MPI for the life of the object: MPI_Init_thread on construction (the MPI calls come
+// from one thread at a time), MPI_Finalize on destruction. One per process.
+class Cluster {
+  public:
+    Cluster();
+    ~Cluster();
+    Cluster(const Cluster&) = delete;
+    Cluster& operator=(const Cluster&) = delete;
+
+    int rank() const { return rank_; }
+    int size() const { return size_; }
+    // The name of this rank's host (MPI_Get_processor_name).
+    const std::string& host() const { return host_; }
+
+    // Compares every rank's (name, value) pairs with rank 0's. Throws LaunchRefused on
+    // every rank when any differs, with a message naming, for each rank that differs,
+    // the first field and both values. Collective.
+    void CheckSameLaunch(const std::vector<std::pair<std::string, std::string>>& fields);
+    // Rank 0's value, on every rank. Collective.
+    uint64_t Broadcast(uint64_t value);
+    // Ends every rank of the job with `status` (MPI_Abort): for a failure on one rank,
+    // which the others, waiting in a collective, would otherwise wait for forever.
+    [[noreturn]] void Abort(int status);
+
+  private:
+    int rank_ = 0, size_ = 1;
+    std::string host_;
+};
+
+// Thrown on every rank by CheckSameLaunch: the ranks end together, without an abort.
+class LaunchRefused : public Error {
+  public:
+    explicit LaunchRefused(const std::string& message)
+        : Error(ErrorCode::kInvalidArgument, message) {}
+};
+
+// PathShare over a Cluster: chunk k to rank k mod size, parts all-gathered.
+class MpiPathShare : public PathShare {
+  public:
+    explicit MpiPathShare(Cluster& cluster) : cluster_(cluster) {}
+
+    bool Plays(uint64_t chunk) const override {
+        return chunk % uint64_t(cluster_.size()) == uint64_t(cluster_.rank());
+    }
+    std::vector<ChunkPart> Exchange(uint64_t chunks, std::vector<ChunkPart> mine) override;
+    uint64_t Agree(uint64_t value) override { return cluster_.Broadcast(value); }
+
+    // What the exchanges cost so far, for the benchmark: their number, the bytes this
+    // rank received (every rank's parts, its own included) and the seconds spent in them
+    // (packing, the collective calls, which include waiting for the slowest rank, and
+    // unpacking).
+    uint64_t exchanges() const { return exchanges_; }
+    uint64_t bytes_received() const { return bytes_; }
+    double exchange_seconds() const { return seconds_; }
+    // Of exchange_seconds(): the time in MPI_Allgatherv alone, after every rank got there
+    // (a barrier before it takes the wait for the slowest rank out), i.e. the transfer.
+    double transfer_seconds() const { return transfer_seconds_; }
+
+  private:
+    Cluster& cluster_;
+    std::vector<char> send_, receive_;
+    uint64_t exchanges_ = 0, bytes_ = 0;
+    double seconds_ = 0, transfer_seconds_ = 0;
+};
+
+}  // namespace rad::cluster
