@@ -3,7 +3,7 @@
 # they need on one host, as root, in a container). Only with RADIOSITY_MPI.
 set(RADIOSITY_BIN $<TARGET_FILE:radiosity>)
 set(CLUSTER_TEST_ENV "MPIEXEC=${MPIEXEC_EXECUTABLE}")
-foreach(name identical)
+foreach(name identical refusal killed_rank)
   add_test(NAME cluster.${name}
     COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/${name}_test.sh ${RADIOSITY_BIN})
   set_tests_properties(cluster.${name} PROPERTIES ENVIRONMENT "${CLUSTER_TEST_ENV}"
