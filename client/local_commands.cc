@@ -82,7 +82,8 @@ int SolveWith(const SolveArgs& a, const RemoteSolveArgs& r, SolveGroup* group) {
     const rad::Scene& scene = grouping ? grouping->scene : loaded;
     auto caster = rad::MakeEmbreeRayCaster(scene);
     rad::SceneAnalysis analysis(scene, *caster);
-    const rad::SolveOptions options = ToSolveOptions(a, &r);
+    rad::SolveOptions options = ToSolveOptions(a, &r);
+    options.variance_checks = speaks;
     if (group) {
         if (!r.checkpoint.empty()) {
             // Every rank has the same arguments, so every rank refuses alike.

@@ -210,6 +210,7 @@ void ProgressiveSolve::BeginEpoch(bool announce_policy_warnings) {
 }
 
 void ProgressiveSolve::StartCheck(Epoch& e) {
+    if (!options_.variance_checks) return;
     // Spectral radii on a sparse F: seconds on a large scene, so the walks do not wait.
     e.check =
         std::async(std::launch::async, [&analysis = analysis_, policy = solver_->policy(),

@@ -45,6 +45,10 @@ struct SolveOptions {
     // Threads the solve's side computations (the variance check's sparse F and radii) may
     // use beside its walks; 0 = all.
     int threads = 0;
+    // Whether each epoch's variance check runs. Off for the ranks of an MPI solve other
+    // than rank 0 (client/mpi_solve.cc), which report nothing: their checks would only
+    // take cores from the walks. The verdicts then stay pending.
+    bool variance_checks = true;
 };
 
 // Where the policy in force stands on the existence of its variance (CheckVariance), and
