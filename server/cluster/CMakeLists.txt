@@ -6,3 +6,7 @@ target_compile_features(radiosity_cluster PUBLIC cxx_std_20)
 target_link_libraries(radiosity_cluster
   PUBLIC radiosity_engine
   PRIVATE MPI::MPI_CXX radiosity_warnings)
+
+# The communication model's latency and bandwidth on this machine (bench/mpi_scaling.sh).
+add_executable(mpi_allgather_bench ${PROJECT_SOURCE_DIR}/bench/mpi_allgather_bench.cc)
+target_link_libraries(mpi_allgather_bench PRIVATE MPI::MPI_CXX radiosity_warnings)

@@ -147,9 +147,40 @@ void Cluster::CheckSameLaunch(
     throw LaunchRefused(message + " (every rank must get the same scene and options)");
 }
 
+bool MpiPathShare::Plays(uint64_t chunk) const {
+    if (!started_) {
+        started_ = true;
+        run_start_ = Clock::now();
+        owners_.clear();
+        credit_.assign(rates_.size(), 0.0);
+    }
+    double total = 0;
+    for (double r : rates_) total += r;
+    while (owners_.size() <= chunk) {
+        // Every rank gains its rate; the richest (the lowest rank of equals) plays the
+        // chunk and pays the sum. Over n chunks rank r plays n rate_r / total of them,
+        // spread evenly through the run.
+        size_t best = 0;
+        for (size_t r = 0; r < rates_.size(); ++r) {
+            credit_[r] += rates_[r];
+            if (credit_[r] > credit_[best]) best = r;
+        }
+        credit_[best] -= total;
+        owners_.push_back(int(best));
+    }
+    return owners_[chunk] == cluster_.rank();
+}
+
 std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks,
                                               std::vector<ChunkPart> mine) {
     const auto t0 = Clock::now();
+    // This rank's rate in the run, for the next one's deal.
+    uint64_t paths = 0;
+    for (const ChunkPart& p : mine) paths += p.stats.paths;
+    const double seconds =
+        started_ ? std::chrono::duration<double>(t0 - run_start_).count() : 0;
+    if (chunks > 0) Plays(chunks - 1);  // every chunk's rank, for the unpacking below
+    started_ = false;
     const int size = cluster_.size();
     const size_t ranks = size_t(size);
     send_.clear();
@@ -162,10 +193,27 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks,
         Append(send_, &h, sizeof h);
         Append(send_, p.entries.data(), p.entries.size() * sizeof(BlockEntry));
     }
-    const int count = CountOf(send_.size(), "one rank's parts of a batch");
-    std::vector<int> counts(ranks), offsets(ranks);
-    Check(MPI_Allgather(&count, 1, MPI_INT, counts.data(), 1, MPI_INT, MPI_COMM_WORLD),
+    struct Sizes {
+        int64_t bytes;
+        double rate;  // paths per second, 0 when not measured
+    };
+    const Sizes own{CountOf(send_.size(), "one rank's parts of a batch"),
+                    paths > 0 && seconds > 0 ? double(paths) / seconds : 0.0};
+    const int count = int(own.bytes);
+    std::vector<Sizes> sizes(ranks);
+    Check(MPI_Allgather(&own, int(sizeof own), MPI_BYTE, sizes.data(), int(sizeof own),
+                        MPI_BYTE, MPI_COMM_WORLD),
           "MPI_Allgather");
+    std::vector<int> counts(ranks), offsets(ranks);
+    bool measured = true;
+    for (size_t r = 0; r < ranks; ++r) {
+        counts[r] = int(sizes[r].bytes);
+        measured = measured && sizes[r].rate > 0;
+    }
+    // Every rank sees the same rates, so every rank deals the next run alike.
+    if (measured) {
+        for (size_t r = 0; r < ranks; ++r) rates_[r] = sizes[r].rate;
+    }
     size_t total = 0;
     for (int r = 0; r < size; ++r) {
         offsets[size_t(r)] = CountOf(total, "a batch's parts");
@@ -180,12 +228,12 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks,
           "MPI_Allgatherv");
     transfer_seconds_ += SecondsSince(t1);
 
-    // Rank r's parts are chunks r, r + size, ...: interleaved back into chunk order.
+    // Each rank's parts are its chunks in order: dealt back into chunk order.
     std::vector<size_t> at(ranks);
     for (int r = 0; r < size; ++r) at[size_t(r)] = size_t(offsets[size_t(r)]);
     std::vector<ChunkPart> all(chunks);
     for (uint64_t k = 0; k < chunks; ++k) {
-        const size_t r = size_t(k % uint64_t(size));
+        const size_t r = size_t(owners_[k]);
         const size_t end = size_t(offsets[r]) + size_t(counts[r]);
         if (at[r] + sizeof(PartHeader) > end) {
             throw Error(ErrorCode::kInternal,

@@ -5,7 +5,11 @@
 // implements here with collective calls on MPI_COMM_WORLD. This library is the project's
 // only MPI code; the command line links it when RADIOSITY_MPI is on.
 //
-// Chunk k of a run is played by rank k mod K. After the run every rank sends its parts
+// The chunks of a run are dealt to the ranks in turn, in proportion to the paths per
+// second each played in the run before (equal shares at first), so that a rank slowed by
+// other work on its cores (rank 0's variance check, a shared machine) gets less and the
+// others wait less for it at the reduction; every rank deals alike from the same
+// gathered rates. Which rank plays a chunk changes no sum. After the run every rank sends its parts
 // (per chunk the sparse block entries and the walk statistics) to every other
 // (MPI_Allgatherv), and every rank merges all of them in chunk order into its own
 // accumulator. So each rank holds the estimate one process would hold, bit for bit, and
@@ -14,6 +18,7 @@
 // rank 0's, broadcast.
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <string>
 #include <utility>
@@ -65,14 +70,14 @@ class LaunchRefused : public Error {
         : Error(ErrorCode::kInvalidArgument, message) {}
 };
 
-// PathShare over a Cluster: chunk k to rank k mod size, parts all-gathered.
+// PathShare over a Cluster: chunks dealt by rate, parts all-gathered.
 class MpiPathShare : public PathShare {
   public:
-    explicit MpiPathShare(Cluster& cluster) : cluster_(cluster) {}
+    explicit MpiPathShare(Cluster& cluster)
+        : cluster_(cluster), rates_(size_t(cluster.size()), 1.0) {}
 
-    bool Plays(uint64_t chunk) const override {
-        return chunk % uint64_t(cluster_.size()) == uint64_t(cluster_.rank());
-    }
+    // Deals the run's chunks up to `chunk` (they are asked for in order, from 0).
+    bool Plays(uint64_t chunk) const override;
     std::vector<ChunkPart> Exchange(uint64_t chunks, std::vector<ChunkPart> mine) override;
     uint64_t Agree(uint64_t value) override { return cluster_.Broadcast(value); }
 
@@ -88,7 +93,15 @@ class MpiPathShare : public PathShare {
     double transfer_seconds() const { return transfer_seconds_; }
 
   private:
+    using Clock = std::chrono::steady_clock;
     Cluster& cluster_;
+    std::vector<double> rates_;  // per rank: paths per second in its last run (1 at first)
+    // The run being played: each chunk's rank so far, the dealer's credits (smooth
+    // weighted round robin over rates_) and when this rank began playing.
+    mutable std::vector<int> owners_;
+    mutable std::vector<double> credit_;
+    mutable Clock::time_point run_start_;
+    mutable bool started_ = false;
     std::vector<char> send_, receive_;
     uint64_t exchanges_ = 0, bytes_ = 0;
     double seconds_ = 0, transfer_seconds_ = 0;
