@@ -8,13 +8,16 @@
 #   bench/mpi_scaling.sh [BUILD_DIR]
 #
 # Environment: REPEATS (pairs per scene, default 3), SMALL_PATHS (default 1e7),
-# LARGE_PATHS (default 4e6).
+# LARGE_PATHS (default 4e6). Open MPI's waiting ranks spin rather than yield
+# (mpi_yield_when_idle 0: 2 ranks on 2 cores are not oversubscribed); yielding, as it does
+# under --oversubscribe, put about 8 ms of scheduling into every collective call here.
 set -euo pipefail
 build=${1:-build}
 bin="$build/bin/radiosity"
 here=$(cd "$(dirname "$0")/.." && pwd)
 source "$here/tests/cluster/mpi_common.sh"
 repeats=${REPEATS:-3}
+export OMPI_MCA_mpi_yield_when_idle=0
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 
@@ -25,6 +28,13 @@ rate() {
 }
 
 median() { sort -g | awk '{v[NR] = $1} END {print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2}'; }
+
+# The model's latency and bandwidth, measured first (mpi_allgather_bench), to predict each
+# 2-rank run's transfer time from its bytes: t = alpha + (S / 2) / B for S bytes
+# received per rank, half of them the other rank's.
+mpi_run 2 "$build/bin/mpi_allgather_bench" 15 | tee "$work/model"
+alpha_ms=$(sed -n 's/^model: alpha \([0-9.e+-]*\) ms, B \([0-9.e+-]*\) GB.*/\1/p' "$work/model")
+gbps=$(sed -n 's/^model: alpha \([0-9.e+-]*\) ms, B \([0-9.e+-]*\) GB.*/\2/p' "$work/model")
 
 for scene in "0.05|${SMALL_PATHS:-1e7}" "0.005|${LARGE_PATHS:-4e6}"; do
   edge=${scene%%|*}
@@ -40,8 +50,11 @@ for scene in "0.05|${SMALL_PATHS:-1e7}" "0.005|${LARGE_PATHS:-4e6}"; do
     two=$(rate "$work/two.out")
     patches=$(sed -n 's/^scene .*: \([0-9]*\) patches from.*/\1/p' "$work/one.out")
     note=$(grep -o "[0-9]* reductions.*" "$work/two.out")
-    printf "%s patches, run %d: 1 rank x 2 threads %.3g rays/s, 2 ranks x 1 thread %.3g rays/s, ratio %.3f; %s\n" \
-      "$patches" "$r" "$one" "$two" "$(echo "$two / $one" | bc -l)" "$note"
+    mb=$(sed -n 's/.* reductions of the batches. parts, \([0-9.e+-]*\) MB received.*/\1/p' "$work/two.out")
+    transfer=$(sed -n 's/.*ms per reduction (\([0-9.e+-]*\) ms of it in the transfer.*/\1/p' "$work/two.out")
+    predicted=$(awk -v a="$alpha_ms" -v b="$gbps" -v mb="$mb" 'BEGIN {printf "%.3g", a + mb / 2 / b}')
+    printf "%s patches, run %d: 1 rank x 2 threads %.3g rays/s, 2 ranks x 1 thread %.3g rays/s, ratio %.3f; %s; model: %s ms transfer predicted, %s ms measured\n" \
+      "$patches" "$r" "$one" "$two" "$(echo "$two / $one" | bc -l)" "$note" "$predicted" "$transfer"
     echo "$two / $one" | bc -l >>"$work/ratios"
   done
   echo "$patches patches: median ratio (2 ranks x 1 thread) / (1 rank x 2 threads) over $repeats pairs: $(median <"$work/ratios")"

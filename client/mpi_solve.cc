@@ -28,15 +28,17 @@ class MpiGroup : public SolveGroup {
     PathShare* share() override { return &share_; }
     std::string Report() const override {
         const uint64_t n = share_.exchanges();
-        char line[320];
+        char line[400];
         std::snprintf(line, sizeof line,
-                      "%d ranks; %llu reductions of the batches' parts, %.3g MB received "
+                      "%d ranks; %llu reductions of the batches' parts, %.4g MB received "
                       "per rank per reduction, %.3g ms per reduction (%.3g ms of it in "
-                      "the transfer, after a barrier)",
+                      "the transfer, after a barrier), then %.3g ms merging and at the "
+                      "boundary",
                       size(), static_cast<unsigned long long>(n),
                       n ? double(share_.bytes_received()) / n / 1e6 : 0.0,
                       n ? share_.exchange_seconds() / n * 1e3 : 0.0,
-                      n ? share_.transfer_seconds() / n * 1e3 : 0.0);
+                      n ? share_.transfer_seconds() / n * 1e3 : 0.0,
+                      n > 1 ? share_.boundary_seconds() / (n - 1) * 1e3 : 0.0);
         return line;
     }
 

@@ -151,6 +151,10 @@ bool MpiPathShare::Plays(uint64_t chunk) const {
     if (!started_) {
         started_ = true;
         run_start_ = Clock::now();
+        if (exchanges_ > 0) {
+            boundary_seconds_ +=
+                std::chrono::duration<double>(run_start_ - exchange_end_).count();
+        }
         owners_.clear();
         credit_.assign(rates_.size(), 0.0);
     }
@@ -258,7 +262,8 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks,
     }
     ++exchanges_;
     bytes_ += total;
-    seconds_ += SecondsSince(t0);
+    exchange_end_ = Clock::now();
+    seconds_ += std::chrono::duration<double>(exchange_end_ - t0).count();
     return all;
 }
 

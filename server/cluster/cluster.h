@@ -91,6 +91,9 @@ class MpiPathShare : public PathShare {
     // Of exchange_seconds(): the time in MPI_Allgatherv alone, after every rank got there
     // (a barrier before it takes the wait for the slowest rank out), i.e. the transfer.
     double transfer_seconds() const { return transfer_seconds_; }
+    // From the end of each exchange to the start of the next run: merging every rank's
+    // parts and the rest of the batch boundary, which no rank walks during.
+    double boundary_seconds() const { return boundary_seconds_; }
 
   private:
     using Clock = std::chrono::steady_clock;
@@ -105,6 +108,8 @@ class MpiPathShare : public PathShare {
     std::vector<char> send_, receive_;
     uint64_t exchanges_ = 0, bytes_ = 0;
     double seconds_ = 0, transfer_seconds_ = 0;
+    mutable double boundary_seconds_ = 0;
+    Clock::time_point exchange_end_;
 };
 
 }  // namespace rad::cluster

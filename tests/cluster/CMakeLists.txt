@@ -1,11 +1,20 @@
-# One solve over the ranks of an MPI job (server/cluster): script tests that start real
-# jobs with the launcher FindMPI found (tests/cluster/mpi_common.sh has the settings
-# they need on one host, as root, in a container). Only with RADIOSITY_MPI.
-set(RADIOSITY_BIN $<TARGET_FILE:radiosity>)
-set(CLUSTER_TEST_ENV "MPIEXEC=${MPIEXEC_EXECUTABLE}")
-foreach(name identical refusal killed_rank)
-  add_test(NAME cluster.${name}
-    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/${name}_test.sh ${RADIOSITY_BIN})
-  set_tests_properties(cluster.${name} PROPERTIES ENVIRONMENT "${CLUSTER_TEST_ENV}"
-    LABELS "mpi" TIMEOUT 300)
-endforeach()
+# One solve over several processes. path_share_test: the engine's hook (walk.h,
+# PathShare) with threads for ranks, no MPI; it runs in every build. With RADIOSITY_MPI,
+# script tests that start real jobs with the launcher FindMPI found
+# (tests/cluster/mpi_common.sh has the settings they need on one host, as root, in a
+# container), labelled mpi.
+add_executable(path_share_test path_share_test.cc)
+target_include_directories(path_share_test PRIVATE ${PROJECT_SOURCE_DIR}/tests/engine)
+target_link_libraries(path_share_test PRIVATE radiosity_engine GTest::gtest_main radiosity_warnings)
+gtest_discover_tests(path_share_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
+if(RADIOSITY_MPI)
+  set(RADIOSITY_BIN $<TARGET_FILE:radiosity>)
+  set(CLUSTER_TEST_ENV "MPIEXEC=${MPIEXEC_EXECUTABLE}")
+  foreach(name identical refusal killed_rank)
+    add_test(NAME cluster.${name}
+      COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/${name}_test.sh ${RADIOSITY_BIN})
+    set_tests_properties(cluster.${name} PROPERTIES ENVIRONMENT "${CLUSTER_TEST_ENV}"
+      LABELS "mpi" TIMEOUT 300)
+  endforeach()
+endif()
