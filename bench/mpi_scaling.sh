@@ -8,16 +8,17 @@
 #   bench/mpi_scaling.sh [BUILD_DIR]
 #
 # Environment: REPEATS (pairs per scene, default 3), SMALL_PATHS (default 1e7),
-# LARGE_PATHS (default 4e6). Open MPI's waiting ranks spin rather than yield
-# (mpi_yield_when_idle 0: 2 ranks on 2 cores are not oversubscribed); yielding, as it does
-# under --oversubscribe, put about 8 ms of scheduling into every collective call here.
+# LARGE_PATHS (default 4e6). The 2 ranks are bound one to a core, and Open MPI's waiting
+# ranks spin rather than yield (mpi_yield_when_idle 0: 2 ranks on 2 cores are not
+# oversubscribed): unbound, or yielding as under --oversubscribe, every collective call
+# took about 8 ms here.
 set -euo pipefail
 build=${1:-build}
 bin="$build/bin/radiosity"
 here=$(cd "$(dirname "$0")/.." && pwd)
 source "$here/tests/cluster/mpi_common.sh"
 repeats=${REPEATS:-3}
-export OMPI_MCA_mpi_yield_when_idle=0
+export OMPI_MCA_mpi_yield_when_idle=0 MPI_BIND=core
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 

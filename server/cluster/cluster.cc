@@ -50,6 +50,10 @@ struct PartHeader {
     uint8_t closes_block;
 };
 static_assert(std::is_trivially_copyable_v<PartHeader>);
+// Every part starts at a multiple of 8 bytes of the buffer, so its entries can be read in
+// place.
+static_assert(sizeof(PartHeader) % 8 == 0 && sizeof(BlockEntry) % 8 == 0 &&
+              alignof(BlockEntry) <= 8 && alignof(PartHeader) <= 8);
 
 void Append(std::vector<char>& out, const void* p, size_t n) {
     const char* c = static_cast<const char*>(p);
@@ -253,8 +257,9 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks,
                                                   " is cut short");
         }
         ChunkPart& p = all[k];
-        p.entries.resize(h.entries);
-        std::memcpy(p.entries.data(), receive_.data() + at[r], h.entries * sizeof(BlockEntry));
+        // Copied, not value-initialised and then overwritten: one pass over the bytes.
+        const auto* first = reinterpret_cast<const BlockEntry*>(receive_.data() + at[r]);
+        p.entries.assign(first, first + h.entries);
         at[r] += h.entries * sizeof(BlockEntry);
         p.stats = h.stats;
         p.replicate = h.replicate;

@@ -3,12 +3,15 @@
 # Open MPI refuses to run as root (CI's containers run as root) unless told it is meant;
 # --oversubscribe lets a 2-core machine hold 3 or 4 ranks; the shared-memory and self
 # transports only, so that no network interface (a container's may be odd) is probed.
-# MPIEXEC may name the launcher (CMake's MPIEXEC_EXECUTABLE); mpirun by default.
+# MPIEXEC may name the launcher (CMake's MPIEXEC_EXECUTABLE); mpirun by default. Ranks are
+# not bound to cores unless MPI_BIND says so (MPI_BIND=core: one rank per core, for
+# ranks of one thread; unbound, two ranks that wait for each other may share one core,
+# and each collective call then took about 8 ms here, a time slice of the spinning one).
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 # Open MPI 4 probes for an InfiniBand card and warns when none is found.
 export OMPI_MCA_btl=self,vader OMPI_MCA_pml=ob1
 mpi_run() {
   local ranks=$1
   shift
-  "${MPIEXEC:-mpirun}" -n "$ranks" --oversubscribe --bind-to none "$@"
+  "${MPIEXEC:-mpirun}" -n "$ranks" --oversubscribe --bind-to "${MPI_BIND:-none}" "$@"
 }
