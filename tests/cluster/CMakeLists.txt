@@ -11,7 +11,7 @@ gtest_discover_tests(path_share_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300
 if(RADIOSITY_MPI)
   set(RADIOSITY_BIN $<TARGET_FILE:radiosity>)
   set(CLUSTER_TEST_ENV "MPIEXEC=${MPIEXEC_EXECUTABLE}")
-  foreach(name identical refusal killed_rank)
+  foreach(name identical refusal killed_rank leak_check)
     add_test(NAME cluster.${name}
       COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/${name}_test.sh ${RADIOSITY_BIN})
     set_tests_properties(cluster.${name} PROPERTIES ENVIRONMENT "${CLUSTER_TEST_ENV}"

@@ -10,6 +10,19 @@
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 # Open MPI 4 probes for an InfiniBand card and warns when none is found.
 export OMPI_MCA_btl=self,vader OMPI_MCA_pml=ob1
+# Under ASan (CI's sanitizer stage sets ASAN_OPTIONS), LeakSanitizer's check at the exit
+# of an MPI process took 7 s here (against 2 s for the whole run without it), so the
+# ranks skip it, but for leak_check_test.sh, which sets MPI_LEAK_CHECK=1: its ranks also
+# unwind malloc's stacks fully, so that Open MPI's leaks reach a frame in one of its
+# libraries that tests/sanitizers/lsan.supp names (the fast unwinder stops in the first
+# library built without frame pointers, often an unloaded MCA component).
+if [ -n "${ASAN_OPTIONS:-}" ]; then
+  if [ "${MPI_LEAK_CHECK:-0}" = 1 ]; then
+    export ASAN_OPTIONS="$ASAN_OPTIONS:fast_unwind_on_malloc=0"
+  else
+    export ASAN_OPTIONS="$ASAN_OPTIONS:detect_leaks=0"
+  fi
+fi
 mpi_run() {
   local ranks=$1
   shift
