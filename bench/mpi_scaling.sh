@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# One solve on one process against the same solve on two MPI ranks (README.md, "Running
+# on many processes (MPI)"): rays/s of 1 rank x 2 threads and of 2 ranks x 1 thread,
+# side by side, alternating, on the Cornell box at 1,093 and 94,224 patches, and what the
+# 2-rank runs' reductions cost (bytes received per rank, milliseconds per reduction and
+# of it in the transfer). Each pair's CSVs are compared too: they must be identical.
+#
+#   bench/mpi_scaling.sh [BUILD_DIR]
+#
+# Environment: REPEATS (pairs per scene, default 3), SMALL_PATHS (default 1e7),
+# LARGE_PATHS (default 4e6). The 2 ranks are bound one to a core, and Open MPI's waiting
+# ranks spin rather than yield (mpi_yield_when_idle 0: 2 ranks on 2 cores are not
+# oversubscribed): unbound, or yielding as under --oversubscribe, every collective call
+# took about 8 ms here.
+set -euo pipefail
+build=${1:-build}
+bin="$build/bin/radiosity"
+here=$(cd "$(dirname "$0")/.." && pwd)
+source "$here/tests/cluster/mpi_common.sh"
+repeats=${REPEATS:-3}
+export OMPI_MCA_mpi_yield_when_idle=0 MPI_BIND=core
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+
+# rays/s from the summary's "wall time ... (walks), ..., R rays/s" (R as 6.55M or 912k).
+rate() {
+  sed -n 's/^wall time .* \([0-9.]*\)\([kMG]\)\{0,1\} rays\/s$/\1 \2/p' "$1" |
+    awk '{m = $2 == "k" ? 1e3 : $2 == "M" ? 1e6 : $2 == "G" ? 1e9 : 1; printf "%.0f", $1 * m}'
+}
+
+median() { sort -g | awk '{v[NR] = $1} END {print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2}'; }
+
+# The model's latency and bandwidth, measured first (mpi_allgather_bench), to predict each
+# 2-rank run's transfer time from its bytes: t = alpha + (S / 2) / B for S bytes
+# received per rank, half of them the other rank's.
+mpi_run 2 "$build/bin/mpi_allgather_bench" 15 | tee "$work/model"
+alpha_ms=$(sed -n 's/^model: alpha \([0-9.e+-]*\) ms, B \([0-9.e+-]*\) GB.*/\1/p' "$work/model")
+gbps=$(sed -n 's/^model: alpha \([0-9.e+-]*\) ms, B \([0-9.e+-]*\) GB.*/\2/p' "$work/model")
+
+for scene in "0.05|${SMALL_PATHS:-1e7}" "0.005|${LARGE_PATHS:-4e6}"; do
+  edge=${scene%%|*}
+  paths=${scene#*|}
+  args=(solve builtin:cornell --max-edge "$edge" --paths "$paths" --seed 1)
+  : >"$work/ratios"
+  : >"$work/notes"
+  for r in $(seq "$repeats"); do
+    "$bin" "${args[@]}" --threads 2 --csv "$work/one.csv" >"$work/one.out" 2>&1
+    mpi_run 2 "$bin" "${args[@]}" --threads 1 --csv "$work/two.csv" >"$work/two.out" 2>&1
+    cmp -s "$work/one.csv" "$work/two.csv" || { echo "the CSVs differ"; exit 1; }
+    one=$(rate "$work/one.out")
+    two=$(rate "$work/two.out")
+    patches=$(sed -n 's/^scene .*: \([0-9]*\) patches from.*/\1/p' "$work/one.out")
+    note=$(grep -o "[0-9]* reductions.*" "$work/two.out")
+    mb=$(sed -n 's/.* reductions of the batches. parts, \([0-9.e+-]*\) MB received.*/\1/p' "$work/two.out")
+    transfer=$(sed -n 's/.*ms per reduction (\([0-9.e+-]*\) ms of it in the transfer.*/\1/p' "$work/two.out")
+    predicted=$(awk -v a="$alpha_ms" -v b="$gbps" -v mb="$mb" 'BEGIN {printf "%.3g", a + mb / 2 / b}')
+    printf "%s patches, run %d: 1 rank x 2 threads %.3g rays/s, 2 ranks x 1 thread %.3g rays/s, ratio %.3f; %s; model: %s ms transfer predicted, %s ms measured\n" \
+      "$patches" "$r" "$one" "$two" "$(echo "$two / $one" | bc -l)" "$note" "$predicted" "$transfer"
+    echo "$two / $one" | bc -l >>"$work/ratios"
+  done
+  echo "$patches patches: median ratio (2 ranks x 1 thread) / (1 rank x 2 threads) over $repeats pairs: $(median <"$work/ratios")"
+done

@@ -1,0 +1,30 @@
+# Sourced by the MPI tests and the benchmark: how they start an MPI job on this one host.
+#   mpi_run K ARGS...   runs ARGS as K ranks
+# Open MPI refuses to run as root (CI's containers run as root) unless told it is meant;
+# --oversubscribe lets a 2-core machine hold 3 or 4 ranks; the shared-memory and self
+# transports only, so that no network interface (a container's may be odd) is probed.
+# MPIEXEC may name the launcher (CMake's MPIEXEC_EXECUTABLE); mpirun by default. Ranks are
+# not bound to cores unless MPI_BIND says so (MPI_BIND=core: one rank per core, for
+# ranks of one thread; unbound, two ranks that wait for each other may share one core,
+# and each collective call then took about 8 ms here, a time slice of the spinning one).
+export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+# Open MPI 4 probes for an InfiniBand card and warns when none is found.
+export OMPI_MCA_btl=self,vader OMPI_MCA_pml=ob1
+# Under ASan (CI's sanitizer stage sets ASAN_OPTIONS), LeakSanitizer's check at the exit
+# of an MPI process took 7 s here (against 2 s for the whole run without it), so the
+# ranks skip it, but for leak_check_test.sh, which sets MPI_LEAK_CHECK=1: its ranks also
+# unwind malloc's stacks fully, so that Open MPI's leaks reach a frame in one of its
+# libraries that tests/sanitizers/lsan.supp names (the fast unwinder stops in the first
+# library built without frame pointers, often an unloaded MCA component).
+if [ -n "${ASAN_OPTIONS:-}" ]; then
+  if [ "${MPI_LEAK_CHECK:-0}" = 1 ]; then
+    export ASAN_OPTIONS="$ASAN_OPTIONS:fast_unwind_on_malloc=0"
+  else
+    export ASAN_OPTIONS="$ASAN_OPTIONS:detect_leaks=0"
+  fi
+fi
+mpi_run() {
+  local ranks=$1
+  shift
+  "${MPIEXEC:-mpirun}" -n "$ranks" --oversubscribe --bind-to "${MPI_BIND:-none}" "$@"
+}
