@@ -1,8 +1,8 @@
 # The tests, laid out by what they test: engine/ the engine library's GoogleTest suites,
 # cli/ the `radiosity` command's contract, client/ the client library's own, service/ the
 # gRPC service end to end, layout/ the code's structure, fuzz/ the libFuzzer harnesses
-# and their replay of the seed corpus, cluster/ one solve over several processes (its MPI jobs with RADIOSITY_MPI).
-# Test data shared by them lives in data/.
+# and their replay of the seed corpus, cluster/ one solve over several processes (its MPI
+# jobs with RADIOSITY_MPI). Test data shared by them lives in data/.
 find_package(GTest CONFIG REQUIRED)
 include(GoogleTest)
 
