@@ -45,9 +45,12 @@ class EmbreeHandle {
   private:
     void Reset() {
         if (!handle_) return;
-        Release(std::exchange(handle_, nullptr));
+        ReleaseInEmbree(std::exchange(handle_, nullptr));
         live_handles.fetch_sub(1, std::memory_order_relaxed);
     }
+    // A frame of its own, so that ThreadSanitizer's suppression for the memory Embree frees
+    // here can name it (tests/sanitizers/tsan.supp): Embree's own frames never show.
+    [[gnu::noinline]] static void ReleaseInEmbree(Handle handle) { Release(handle); }
 
     Handle handle_ = nullptr;
 };

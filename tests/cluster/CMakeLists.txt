@@ -11,9 +11,19 @@ gtest_discover_tests(path_share_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300
 if(RADIOSITY_MPI)
   set(RADIOSITY_BIN $<TARGET_FILE:radiosity>)
   set(CLUSTER_TEST_ENV "MPIEXEC=${MPIEXEC_EXECUTABLE}")
+  # Under a sanitizer cluster.identical plays 2 and 3 ranks (an even and an uneven deal
+  # of the chunks): its 16 jobs at 1-4 ranks took 18.5 s of the clean-clone ASan suite.
+  set(identical_ranks 1 2 3 4)
+  if(RADIOSITY_SANITIZE OR RADIOSITY_FUZZ)
+    set(identical_ranks 2 3)
+  endif()
   foreach(name identical refusal killed_rank leak_check)
+    set(extra)
+    if(name STREQUAL identical)
+      set(extra ${identical_ranks})
+    endif()
     add_test(NAME cluster.${name}
-      COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/${name}_test.sh ${RADIOSITY_BIN})
+      COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/${name}_test.sh ${RADIOSITY_BIN} ${extra})
     set_tests_properties(cluster.${name} PROPERTIES ENVIRONMENT "${CLUSTER_TEST_ENV}"
       LABELS "mpi" TIMEOUT 300)
   endforeach()

@@ -8,9 +8,12 @@
 #     the budget and the policy and the estimator change there, mid-run;
 #   fixed batches of 1,500 paths, so that each batch ends inside a block and the next one
 #     continues it (on whichever rank plays that chunk).
-# Usage: identical_test.sh RADIOSITY_BIN
+# Usage: identical_test.sh RADIOSITY_BIN [K...]   (the rank counts, 1 2 3 4 by default)
 set -euo pipefail
 bin=$1
+shift
+ranks=("$@")
+[ ${#ranks[@]} -gt 0 ] || ranks=(1 2 3 4)
 here=$(cd "$(dirname "$0")" && pwd)
 source "$here/mpi_common.sh"
 work=$(mktemp -d)
@@ -28,7 +31,7 @@ for c in "${cases[@]}"; do
   read -r -a args <<<"${c#*|}"
   "$bin" solve builtin:cornell "${args[@]}" --threads 2 --csv "$work/$name.one.csv" \
     >"$work/$name.one.out" 2>&1
-  for k in 1 2 3 4; do
+  for k in "${ranks[@]}"; do
     threads=$(( k == 2 ? 2 : 1 ))
     out="$work/$name.$k.csv"
     if ! mpi_run "$k" "$bin" solve builtin:cornell "${args[@]}" --threads "$threads" \
@@ -50,9 +53,10 @@ for c in "${cases[@]}"; do
 done
 # Rank 0 alone speaks: one summary, whatever the rank count. (mpirun passes on stdout and
 # stderr apart, so a line of one may land inside a line of the other.)
-summaries=$(grep -c "^scene builtin:cornell" "$work/gathering.4.out" || true)
+most=${ranks[-1]}
+summaries=$(grep -c "^scene builtin:cornell" "$work/gathering.$most.out" || true)
 if [ "$summaries" != 1 ]; then
-  echo "FAIL: 4 ranks printed $summaries summaries, not 1"
+  echo "FAIL: $most ranks printed $summaries summaries, not 1"
   failed=1
 fi
 exit $failed

@@ -19,20 +19,6 @@
 namespace rad::testing {
 namespace {
 
-bool SameBits(const std::vector<PatchResult>& a, const std::vector<PatchResult>& b) {
-    if (a.size() != b.size()) return false;
-    auto same = [](double x, double y) { return std::memcmp(&x, &y, sizeof x) == 0; };
-    for (size_t i = 0; i < a.size(); ++i) {
-        for (int c = 0; c < 3; ++c) {
-            if (!same(a[i].radiosity[c], b[i].radiosity[c]) ||
-                !same(a[i].variance[c], b[i].variance[c])) {
-                return false;
-            }
-        }
-    }
-    return true;
-}
-
 // What the "ranks" (threads) exchange through: every rank's parts of the run, and rank
 // 0's agreed value.
 struct Hub {
@@ -126,7 +112,7 @@ void ExpectSameAsAlone(const Loaded& l, const SolveOptions& options,
     for (int ranks : {2, 3}) {
         const auto shared = Shared(l, options, change, ranks);
         for (int r = 0; r < ranks; ++r) {
-            EXPECT_TRUE(SameBits(shared[size_t(r)], alone))
+            EXPECT_TRUE(SameResultBits(shared[size_t(r)], alone))
                 << "rank " << r << " of " << ranks;
         }
     }

@@ -19,20 +19,6 @@ namespace {
 
 const std::string kBox = "builtin:box:w=1.0,h=0.8,d=1.3";
 
-bool SameBits(const std::vector<PatchResult>& a, const std::vector<PatchResult>& b) {
-    if (a.size() != b.size()) return false;
-    auto same = [](double x, double y) { return std::memcmp(&x, &y, sizeof x) == 0; };
-    for (size_t i = 0; i < a.size(); ++i) {
-        for (int c = 0; c < 3; ++c) {
-            if (!same(a[i].radiosity[c], b[i].radiosity[c]) ||
-                !same(a[i].variance[c], b[i].variance[c])) {
-                return false;
-            }
-        }
-    }
-    return true;
-}
-
 SolveOptions Options(Estimator estimator, const std::string& policy, uint64_t paths,
                      uint64_t seed = 7) {
     SolveOptions o;
@@ -68,7 +54,7 @@ TEST(ProgressiveSolve, AutomaticBatchesGiveTheSumsOfOneBatch) {
             ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
             EXPECT_EQ(RunToEnd(solve, threads), "path budget reached (150000 paths)");
             EXPECT_GT(solve.Progress(0).batch_index, 2u);  // several batches
-            EXPECT_TRUE(SameBits(solve.Results(), one)) << threads << " threads";
+            EXPECT_TRUE(SameResultBits(solve.Results(), one)) << threads << " threads";
         }
     }
 }
@@ -100,7 +86,7 @@ TEST(ProgressiveSolve, RadiosityDrivenStartsWithAPilotWhoseSamplesPool) {
     by_hand.SetPolicy(MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("radiosity-driven"),
                                          true, context));
     by_hand.RunBatch(budget - pilot);
-    EXPECT_TRUE(SameBits(solve.Results(), by_hand.Results()));
+    EXPECT_TRUE(SameResultBits(solve.Results(), by_hand.Results()));
 
     bool noted = false, switched = false;
     for (const SolveNotice& n : solve.TakeNotices()) {
@@ -132,7 +118,7 @@ TEST(ProgressiveSolve, APilotThatIsTheWholeBudgetSwitchesToNothing) {
     spec.walk.sampler = Sampler::kAuto;  // as the solve's options
     spec.walk.seed = 7;
     spec.paths = 500;
-    EXPECT_TRUE(SameBits(solve.Results(), SolveForTest(l, spec)->Results()));
+    EXPECT_TRUE(SameResultBits(solve.Results(), SolveForTest(l, spec)->Results()));
     // Gathering after a pilot needs a sweep beyond it.
     try {
         ProgressiveSolve(*l.scene, *l.caster, analysis,
@@ -169,7 +155,7 @@ TEST(ProgressiveSolve, AScheduledChangeLandsAtItsPathCount) {
     by_hand.SetPolicy(
         MakeSurvivalPolicy(*l.scene, PolicySpec::Parse("constant:0.9"), true));
     by_hand.RunBatch(budget - at);
-    EXPECT_TRUE(SameBits(solve.Results(), by_hand.Results()));
+    EXPECT_TRUE(SameResultBits(solve.Results(), by_hand.Results()));
 }
 
 TEST(ProgressiveSolve, AChangeThatCannotApplyIsDroppedWithAWarning) {

@@ -48,6 +48,22 @@ inline bool SameSums(const Accumulator& a, const Accumulator& b) {
     return true;
 }
 
+// The same radiosity and variance, bit for bit, on every patch.
+inline bool SameResultBits(const std::vector<PatchResult>& a,
+                           const std::vector<PatchResult>& b) {
+    if (a.size() != b.size()) return false;
+    auto same = [](double x, double y) { return std::memcmp(&x, &y, sizeof x) == 0; };
+    for (size_t i = 0; i < a.size(); ++i) {
+        for (int c = 0; c < 3; ++c) {
+            if (!same(a[i].radiosity[c], b[i].radiosity[c]) ||
+                !same(a[i].variance[c], b[i].variance[c])) {
+                return false;
+            }
+        }
+    }
+    return true;
+}
+
 // Pseudo-random paths unless a test names its sampler: the z-tests' false-failure odds
 // (estimator_test.cc) assume a variance estimated from many independent paths, and
 // quasi-random paths are tested where their cases say so.

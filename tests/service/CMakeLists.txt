@@ -90,10 +90,19 @@ target_link_libraries(service_bench PRIVATE radiosity_service radiosity_client s
                       radiosity_warnings)
 # --state-dir: scenes and solves survive kill -9 and a restart; a resumed solve's CSV is a
 # never-stopped one's; a damaged solve file is named in the log and the rest load.
+# Its running solve's budget and scheduled change are sized to the build's speed: the kill
+# comes a few seconds after its first million paths, before the change. Under ASan a path
+# costs about 2.5 times what it does in Release, and the 2e7-path solve, played twice, took
+# 90 s of the clean-clone ASan suite.
+if(RADIOSITY_SANITIZE OR RADIOSITY_FUZZ)
+  set(state_dir_paths 10000000 7000000)
+else()
+  set(state_dir_paths 20000000 12000000)
+endif()
 add_test(NAME service.state_dir_survives_kill
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/state_dir_test.sh
           $<TARGET_FILE_DIR:radiosity> ${RADIOSITY_TEST_DATA_DIR}
-          ${CMAKE_CURRENT_BINARY_DIR}/state_dir)
+          ${CMAKE_CURRENT_BINARY_DIR}/state_dir ${state_dir_paths})
 set_tests_properties(service.state_dir_survives_kill PROPERTIES TIMEOUT 300)
 # The same for adaptive solves: the grouped scene made again, the mesh and its sums
 # restored, the element CSV and PLY a never-stopped solve's.

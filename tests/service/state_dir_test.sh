@@ -7,11 +7,15 @@
 # the paused one stays paused and the finished one keeps its results; a truncated solve
 # file among good ones is logged as an error naming it, and the rest load.
 #
-#   state_dir_test.sh BIN_DIR DATA_DIR OUT_DIR
+#   state_dir_test.sh BIN_DIR DATA_DIR OUT_DIR [PATHS CHANGE_AT]
+# PATHS is the running solve's budget (2e7), CHANGE_AT the path of its scheduled policy
+# change (1.2e7), both whole numbers.
 set -euo pipefail
 bin=$1
 data=$2
 out=$3
+budget=${4:-20000000}
+change_at=${5:-12000000}
 rm -rf "$out" && mkdir -p "$out"
 state=$out/state
 source "$(dirname "${BASH_SOURCE[0]}")/state_dir_common.sh"
@@ -19,9 +23,9 @@ source "$(dirname "${BASH_SOURCE[0]}")/state_dir_common.sh"
 start_server first
 cornell=$(r upload builtin:cornell --max-edge 0.15 | head -n 1)
 uploaded=$(r upload "$data/CornellBox-Original.obj" | head -n 1)
-solve_flags=(--paths 2e7 --seed 9)
+solve_flags=(--paths "$budget" --seed 9)
 running=$(r start "$cornell" "${solve_flags[@]}")
-r refine "$running" --policy constant:0.6 --at-paths 1.2e7 >/dev/null
+r refine "$running" --policy constant:0.6 --at-paths "$change_at" >/dev/null
 paused=$(r start "$uploaded" --paths 1e6 --seed 4 --paused)
 finished=$(r start "$cornell" --paths 50000 --seed 5)
 doomed=$(r start "$cornell" --paths 50000 --seed 6)
@@ -35,8 +39,11 @@ for _ in $(seq 1 600); do
     sleep 0.05
 done
 sleep 2.5
-r status "$running" | grep -q "^$running on $cornell: running" ||
+r status "$running" >"$out/before_kill.txt"
+grep -q "^$running on $cornell: running" "$out/before_kill.txt" ||
     fail "$running ended before it could be killed"
+grep -q "^  policy .* (epoch [1-9]" "$out/before_kill.txt" &&
+    fail "$running passed its change at $change_at paths before the kill: $(cat "$out/before_kill.txt")"
 kill -KILL "$server"
 wait "$server" 2>/dev/null || true
 # Damage one solve's file among the good ones.
@@ -63,19 +70,19 @@ r result "$finished" --csv "$out/finished.after.csv"
 cmp "$out/finished.before.csv" "$out/finished.after.csv" ||
     fail "$finished: the results changed"
 r watch "$running" 2>"$out/running.watch" || fail "watch $running"
-grep -q "done: path budget reached (20000000 paths)" "$out/running.watch" ||
+grep -q "done: path budget reached ($budget paths)" "$out/running.watch" ||
     fail "$running did not finish: $(tail -n 3 "$out/running.watch")"
 r result "$running" --csv "$out/resumed.csv"
 
 # The same solve, never stopped.
 again=$(r start "$cornell" "${solve_flags[@]}" --paused)
-r refine "$again" --policy constant:0.6 --at-paths 1.2e7 --resume >/dev/null
+r refine "$again" --policy constant:0.6 --at-paths "$change_at" --resume >/dev/null
 r watch "$again" 2>/dev/null || fail "watch $again"
 r result "$again" --csv "$out/never_stopped.csv"
 cmp "$out/never_stopped.csv" "$out/resumed.csv" ||
     fail "killed and resumed: the CSV differs from a never-stopped solve's"
 # Killed before its scheduled change, which the checkpoint kept: it landed at its path.
-grep -q "policy constant:0.6 from path 12000000 (epoch 1" "$out/running.watch" ||
+grep -q "policy constant:0.6 from path $change_at (epoch 1" "$out/running.watch" ||
     fail "the scheduled change did not land: $(cat "$out/running.watch")"
 # A damaged file's id is not given again.
 [ "$again" != "$doomed" ] || fail "$doomed's id was given again"
