@@ -23,6 +23,7 @@
 #include <vector>
 
 #include "radiosity/v1/radiosity.grpc.pb.h"
+#include "sanitized.h"
 #include "server_process.h"
 
 namespace {
@@ -31,20 +32,9 @@ namespace pb = ::radiosity::v1;
 using grpc::StatusCode;
 using rad::soak::ReadMemory;
 using rad::soak::ServerProcess;
+using rad::service::testing::kSanitized;
 
 constexpr double kMiB = 1 << 20;
-
-#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
-constexpr bool kSanitized = true;
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer)
-constexpr bool kSanitized = true;
-#else
-constexpr bool kSanitized = false;
-#endif
-#else
-constexpr bool kSanitized = false;
-#endif
 
 #define SKIP_UNDER_SANITIZERS()                                                      \
     if (kSanitized)                                                                  \
