@@ -146,6 +146,17 @@ double SrgbToLinear(double v) {
     return v <= 0.04045 ? v / 12.92 : std::pow((v + 0.055) / 1.055, 2.4);
 }
 
+// SrgbToLinear of each 8-bit value, decoded once: averaging a large texture reads each
+// texel's three channels, and a pow per channel was most of a load's time.
+const std::array<double, 256>& Srgb8ToLinear() {
+    static const std::array<double, 256> table = [] {
+        std::array<double, 256> t;
+        for (int v = 0; v < 256; ++v) t[size_t(v)] = SrgbToLinear(v / 255.0);
+        return t;
+    }();
+    return table;
+}
+
 // Texel index of integer-valued coordinate k on an axis of n texels under a wrap mode.
 double Wrap(double k, double n, int mode) {
     if (mode == TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE) return std::clamp(k, 0.0, n - 1);
@@ -168,16 +179,14 @@ RgbD Texel(const TextureRef& t, double x, double y) {
     const size_t at = (j * size_t(im.width) + i) * size_t(im.component) * bytes;
     RgbD out;
     for (int c = 0; c < 3; ++c) {
-        const int k = im.component >= 3 ? c : 0;  // grey images: one channel for all
-        double v;
+        const size_t k = im.component >= 3 ? size_t(c) : 0;  // grey: one channel for all
         if (bytes == 2) {
             uint16_t s;
-            std::memcpy(&s, &im.image[at + size_t(k) * 2], 2);
-            v = s / 65535.0;
+            std::memcpy(&s, &im.image[at + k * 2], 2);
+            out[c] = SrgbToLinear(s / 65535.0);
         } else {
-            v = im.image[at + size_t(k)] / 255.0;
+            out[c] = Srgb8ToLinear()[im.image[at + k]];
         }
-        out[c] = SrgbToLinear(v);
     }
     return out;
 }
@@ -185,9 +194,17 @@ RgbD Texel(const TextureRef& t, double x, double y) {
 // The mean linear colour of the texels a triangle covers: those whose centres lie in the
 // triangle in texel space (texel (i, j) has its centre at uv ((i + 0.5) / W,
 // (j + 0.5) / H)), wrapped by the sampler's modes. A triangle that covers no texel centre
-// takes the texel under its uv centroid. Past 2^22 texels in the triangle's bounding box
-// (a triangle repeating the texture many times), the centres of a 2048 x 2048 grid over
-// the box stand in for the texels, so the cost stays bounded.
+// takes the texel under its uv centroid. Past kExactTexels texels in the triangle's
+// bounding box (a large triangle, or one repeating the texture many times), kSamples
+// points of the box's R2 sequence (Roberts' Kronecker sequence of the plastic number)
+// stand in for the texels, so the cost per triangle stays bounded. A regular grid would
+// not do: its spacing can be a whole multiple of a repeating texture's period and read
+// one column of it only.
+constexpr double kExactTexels = 1 << 16;
+constexpr int kSamples = 1 << 16;
+// Texture coordinates past this are refused.
+constexpr double kMaxUv = 1 << 24;
+
 RgbD MeanTexel(const TextureRef& t, const double uv[3][2]) {
     const double w = t.image->width, h = t.image->height;
     double p[3][2];
@@ -212,20 +229,21 @@ RgbD MeanTexel(const TextureRef& t, const double uv[3][2]) {
     double n = 0;
     if (area2 != 0 && x1 >= x0 && y1 >= y0) {
         const double nx = x1 - x0 + 1, ny = y1 - y0 + 1;
-        if (nx * ny <= double(1 << 22)) {
+        if (nx * ny <= kExactTexels) {
             for (double y = y0; y <= y1; ++y) {
                 for (double x = x0; x <= x1; ++x) {
                     if (inside(x, y)) sum += Texel(t, x, y), ++n;
                 }
             }
         } else {
-            constexpr int kGrid = 2048;
-            for (int j = 0; j < kGrid; ++j) {
-                for (int i = 0; i < kGrid; ++i) {
-                    const double x = x0 - 0.5 + (i + 0.5) * nx / kGrid;
-                    const double y = y0 - 0.5 + (j + 0.5) * ny / kGrid;
-                    if (inside(x, y)) sum += Texel(t, std::round(x), std::round(y)), ++n;
-                }
+            // 1/g and 1/g^2 for the plastic number g (g^3 = g + 1).
+            constexpr double kA1 = 0.7548776662466927, kA2 = 0.5698402909980532;
+            double u = 0.5, v = 0.5;
+            for (int k = 0; k < kSamples; ++k) {
+                const double x = x0 - 0.5 + u * nx, y = y0 - 0.5 + v * ny;
+                if (inside(x, y)) sum += Texel(t, std::round(x), std::round(y)), ++n;
+                u += kA1, v += kA2;
+                u -= u >= 1 ? 1 : 0, v -= v >= 1 ? 1 : 0;
             }
         }
     }
@@ -679,6 +697,13 @@ class GltfReader {
                     if (!std::isfinite(uv[k][0]) || !std::isfinite(uv[k][1])) {
                         ThrowInvalid(at + ": TEXCOORD_" + std::to_string(texture->tex_coord) +
                                      " is not finite");
+                    }
+                    // Far past any real use, and texel-space coordinates stay exact
+                    // integers in a double (images are below 2^27 texels a side).
+                    if (std::abs(uv[k][0]) > kMaxUv || std::abs(uv[k][1]) > kMaxUv) {
+                        ThrowInvalid(at + ": TEXCOORD_" + std::to_string(texture->tex_coord) +
+                                     " is beyond +-2^24 (a texture repeated more than " +
+                                     "16,777,216 times)");
                     }
                 }
                 const RgbD mean = MeanTexel(*texture, uv);

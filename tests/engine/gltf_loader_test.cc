@@ -65,6 +65,7 @@ struct MiniGltf {
     std::string extra_primitives;  // appended to the primitive list, e.g. a LINES one
     std::string extra_top;         // appended to the top-level object
     std::string images;            // e.g. [{"uri":"data:image/png;base64,..."}]
+    std::string samplers = R"([{"wrapS":33071,"wrapT":33071}])";  // with images
 
     std::string Bin() const {
         std::string bin;
@@ -99,7 +100,7 @@ struct MiniGltf {
         j << "}]";
         if (!images.empty()) {
             j << R"(,"images":)" << images
-              << R"(,"textures":[{"source":0,"sampler":0}],"samplers":[{"wrapS":33071,"wrapT":33071}])";
+              << R"(,"textures":[{"source":0,"sampler":0}],"samplers":)" << samplers;
         }
         j << extra_top << "}";
         return j.str();
@@ -276,6 +277,44 @@ TEST(GltfLoader, ATinyTriangleTakesTheTexelUnderItsCentroid) {
     // uv (0.7, 0.2) lies in texel (1, 0): red.
     EXPECT_NEAR(s.reflectance(0)[0], 0.5, 1e-6);
     EXPECT_NEAR(s.reflectance(0)[1], 0.0, 1e-6);
+}
+
+// A triangle repeating a white-and-black texture of 2 x 1 texels 4,096 times each way has
+// 2^25 texels in its box: it is averaged over sample points, which must see both columns
+// alike. The 2048 x 2048 grid this replaced stepped by exactly 4 texels here and read
+// the white column only (R = 0.5 instead of 0.25).
+TEST(GltfLoader, ATriangleRepeatingTheTextureIsAveragedOverAllItsTexels) {
+    MiniGltf g = Square();
+    g.uvs = {0, 0, 4096, 0, 4096, 4096, 0, 4096};
+    g.samplers = "[{}]";  // wrapS and wrapT REPEAT
+    const std::vector<unsigned char> texels = {255, 255, 255, 0, 0, 0};
+    RenderOptions size;
+    size.width = 2, size.height = 1;
+    g.images = R"([{"uri":"data:image/png;base64,)" + Base64(PngBytes(texels, size)) + "\"}]";
+    g.material = R"({"pbrMetallicRoughness":{"baseColorFactor":[0.5,0.5,0.5,1],)"
+                 R"("baseColorTexture":{"index":0}},"emissiveFactor":[1,1,1]})";
+    Scene s = Load(g.Gltf());
+    ASSERT_EQ(s.num_patches(), 2u);
+    // The texels' own mean is 0.5 to within 1/4096 (the columns alternate; the diagonal
+    // cuts the rows' ends unevenly). 2^16 points of the R2 sequence give R within 1% of
+    // 0.25 (measured: 0.24983 and 0.25001).
+    for (uint32_t p = 0; p < 2; ++p) {
+        for (int c = 0; c < 3; ++c) EXPECT_NEAR(s.reflectance(p)[c], 0.25, 0.0025) << p;
+    }
+}
+
+TEST(GltfLoader, ATextureCoordinateBeyondTwoToThe24IsRefused) {
+    MiniGltf g = Square();
+    g.uvs = {0, 0, 1, 0, 1, 33554432.0f, 0, 1};
+    const std::vector<unsigned char> texels(12, 128);
+    RenderOptions size;
+    size.width = size.height = 2;
+    g.images = R"([{"uri":"data:image/png;base64,)" + Base64(PngBytes(texels, size)) + "\"}]";
+    g.material = R"({"pbrMetallicRoughness":{"baseColorFactor":[0.5,0.5,0.5,1],)"
+                 R"("baseColorTexture":{"index":0}},"emissiveFactor":[1,1,1]})";
+    ExpectError([&] { Load(g.Gltf()); }, ErrorCode::kInvalidArgument,
+                "t.gltf: node 0 'only', mesh 0 'm', primitive 0, triangle 0: TEXCOORD_0 is "
+                "beyond +-2^24 (a texture repeated more than 16,777,216 times)");
 }
 
 TEST(GltfLoader, NanPositionNamesNodeMeshPrimitiveAndTriangle) {
