@@ -297,13 +297,40 @@ struct FileServer {
 // declares its size, and a PNG of one colour compresses about a thousandfold, so a few
 // MiB of file could otherwise ask for gigabytes: the size is read first, and an image
 // that takes the file past the limit is refused before it is decoded.
+//
+// It also checks what tinygltf does not: that an image's buffer view lies inside its
+// buffer. tinygltf hands over the view's bytes as they are declared, and a view past the
+// buffer had stb's PNG decoder read beyond it (a heap overflow the gltf fuzzer found).
 struct ImageBudget {
     uint64_t limit = 0, used = 0;  // pixels
+    const tinygltf::Model* model = nullptr;  // being parsed: its buffers come first
 };
 bool LoadBoundedImage(tinygltf::Image* image, const int index, std::string* err,
                       std::string* warn, int req_width, int req_height,
                       const unsigned char* bytes, int size, void* self) {
     ImageBudget& budget = *static_cast<ImageBudget*>(self);
+    if (image->bufferView >= 0) {
+        // tinygltf has checked both indices before it calls here.
+        const tinygltf::BufferView& view = budget.model->bufferViews[size_t(image->bufferView)];
+        const size_t held = budget.model->buffers[size_t(view.buffer)].data.size();
+        if (view.byteLength != size_t(size)) {  // tinygltf cast it to int
+            if (err) {
+                *err += "image " + std::to_string(index) + ": bufferView " +
+                        std::to_string(image->bufferView) + " is 2 GiB or larger\n";
+            }
+            return false;
+        }
+        if (view.byteOffset > held || view.byteLength > held - view.byteOffset) {
+            if (err) {
+                *err += "image " + std::to_string(index) + ": bufferView " +
+                        std::to_string(image->bufferView) + " (bytes " +
+                        std::to_string(view.byteOffset) + " to " +
+                        std::to_string(view.byteOffset + view.byteLength) +
+                        ") runs past its buffer (" + std::to_string(held) + " bytes)\n";
+            }
+            return false;
+        }
+    }
     int width = 0, height = 0, channels = 0;
     if (stbi_info_from_memory(bytes, size, &width, &height, &channels)) {
         budget.used += uint64_t(width) * uint64_t(height);
@@ -749,9 +776,9 @@ Scene LoadGltfFromBytes(const std::string& name, const std::string& bytes,
     files.read = &read_file;
     parser.SetFsCallbacks({&FileServer::Exists, &FileServer::Expand, &FileServer::Read,
                            &FileServer::Write, &files});
-    ImageBudget images{options.max_image_pixels};
-    parser.SetImageLoader(&LoadBoundedImage, &images);
     tinygltf::Model model;
+    ImageBudget images{options.max_image_pixels, 0, &model};
+    parser.SetImageLoader(&LoadBoundedImage, &images);
     std::string err, warn;
     const bool binary = bytes.size() >= 4 && bytes.compare(0, 4, "glTF") == 0;
     bool ok = false;

@@ -64,6 +64,7 @@ struct MiniGltf {
     int mode = 4;  // the primitive's mode (4: TRIANGLES)
     std::string extra_primitives;  // appended to the primitive list, e.g. a LINES one
     std::string extra_top;         // appended to the top-level object
+    std::string extra_views;       // appended to the bufferViews, e.g. ,{"buffer":0,...}
     std::string images;            // e.g. [{"uri":"data:image/png;base64,..."}]
     std::string samplers = R"([{"wrapS":33071,"wrapT":33071}])";  // with images
 
@@ -94,7 +95,7 @@ struct MiniGltf {
           << R"(},{"buffer":0,"byteOffset":)" << pos_bytes << R"(,"byteLength":)"
           << std::max<size_t>(uv_bytes, 1) << R"(},{"buffer":0,"byteOffset":)"
           << pos_bytes + uv_bytes << R"(,"byteLength":)"
-          << std::max<size_t>(indices.size() * 4, 1) << "}],";
+          << std::max<size_t>(indices.size() * 4, 1) << "}" << extra_views << "],";
         j << R"("buffers":[{"byteLength":)" << Bin().size() + 1;
         if (!buffer_uri.empty()) j << R"(,"uri":")" << buffer_uri << '"';
         j << "}]";
@@ -315,6 +316,22 @@ TEST(GltfLoader, ATextureCoordinateBeyondTwoToThe24IsRefused) {
     ExpectError([&] { Load(g.Gltf()); }, ErrorCode::kInvalidArgument,
                 "t.gltf: node 0 'only', mesh 0 'm', primitive 0, triangle 0: TEXCOORD_0 is "
                 "beyond +-2^24 (a texture repeated more than 16,777,216 times)");
+}
+
+// tinygltf hands an image's buffer view to the image decoder as declared; one past its
+// buffer had stb's PNG decoder read beyond the buffer (found by the gltf fuzzer; the
+// input is tests/fuzz/crashes/gltf/image_view_past_its_buffer). It is refused first.
+TEST(GltfLoader, AnImageViewPastItsBufferIsRefusedBeforeItIsDecoded) {
+    MiniGltf g = Square();
+    g.uvs = {0, 0, 1, 0, 1, 1, 0, 1};
+    const size_t held = g.Bin().size() + 1;
+    g.extra_views = R"(,{"buffer":0,"byteOffset":80,"byteLength":100})";
+    g.images = R"([{"bufferView":3,"mimeType":"image/png"}])";
+    g.material = R"({"pbrMetallicRoughness":{"baseColorFactor":[0.5,0.5,0.5,1],)"
+                 R"("baseColorTexture":{"index":0}},"emissiveFactor":[1,1,1]})";
+    ExpectError([&] { Load(g.Gltf()); }, ErrorCode::kInvalidArgument,
+                "t.gltf: image 0: bufferView 3 (bytes 80 to 180) runs past its buffer (" +
+                    std::to_string(held) + " bytes)");
 }
 
 TEST(GltfLoader, NanPositionNamesNodeMeshPrimitiveAndTriangle) {
