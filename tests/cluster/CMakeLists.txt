@@ -13,7 +13,8 @@ if(RADIOSITY_MPI)
   set(CLUSTER_TEST_ENV "MPIEXEC=${MPIEXEC_EXECUTABLE}")
   # Under a sanitizer cluster.identical plays 2 and 3 ranks (an even and an uneven deal
   # of the chunks): its 16 jobs at 1-4 ranks took 18.5 s of the clean-clone ASan suite.
-  set(identical_ranks 1 2 3 4)
+  # In Release 8 ranks too (issue 14 asks for 4 and 8 oversubscribed): 5 s more.
+  set(identical_ranks 1 2 3 4 8)
   if(RADIOSITY_SANITIZE OR RADIOSITY_FUZZ)
     set(identical_ranks 2 3)
   endif()

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # `mpirun -n K radiosity solve` writes the CSV one process writes, byte for byte, for
-# K = 1..4 ranks (3 and 4 oversubscribed on CI's 2 cores) and 1 or 2 threads per rank:
+# K = 1..4 and 8 ranks (3 to 8 oversubscribed on CI's 2 cores) and 1 or 2 threads per rank:
 #   shooting with quasi-random paths (rqmc: blocks carry their randomization), with a
 #     budget that ends inside a block;
 #   gathering with pseudo-random paths, area starts;
@@ -8,12 +8,12 @@
 #     the budget and the policy and the estimator change there, mid-run;
 #   fixed batches of 1,500 paths, so that each batch ends inside a block and the next one
 #     continues it (on whichever rank plays that chunk).
-# Usage: identical_test.sh RADIOSITY_BIN [K...]   (the rank counts, 1 2 3 4 by default)
+# Usage: identical_test.sh RADIOSITY_BIN [K...]   (the rank counts, 1 2 3 4 8 by default)
 set -euo pipefail
 bin=$1
 shift
 ranks=("$@")
-[ ${#ranks[@]} -gt 0 ] || ranks=(1 2 3 4)
+[ ${#ranks[@]} -gt 0 ] || ranks=(1 2 3 4 8)
 here=$(cd "$(dirname "$0")" && pwd)
 source "$here/mpi_common.sh"
 work=$(mktemp -d)
