@@ -282,9 +282,9 @@ TEST(Service, TwoConcurrentSolvesBothMatchOffline) {
 
 // A watcher that stops reading holds at most a snapshot or two in flight; the solve and a
 // fast watcher go on, and when the slow one reads again it gets the newest state, not a
-// backlog. Snapshots here are ~520 KB (10844 patches); the slow client's
-// channel keeps HTTP/2's initial 64 KB flow-control window (no BDP probing), so what the
-// transport buffers between its reads is less than one snapshot.
+// backlog. Snapshots here are ~520 KB (10844 patches); the slow client's channel keeps
+// HTTP/2's initial 64 KB flow-control window (no BDP probing), so what the transport
+// buffers between its reads is less than one snapshot.
 TEST(Service, SlowWatcherDoesNotStallTheSolveOrOtherWatchers) {
     TestServer server;
     RemoteClient client = server.Tcp();
