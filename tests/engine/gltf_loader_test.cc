@@ -136,6 +136,23 @@ MiniGltf Square() {
     return g;
 }
 
+std::string PngUri(const std::string& png) {
+    return R"({"uri":"data:image/png;base64,)" + Base64(png) + "\"}";
+}
+
+// The square with uvs over the unit square and one material: baseColorFactor 0.5 times a
+// texture of width x height RGB texels, embedded as a PNG.
+MiniGltf TexturedSquare(const std::vector<unsigned char>& rgb, int width, int height) {
+    MiniGltf g = Square();
+    g.uvs = {0, 0, 1, 0, 1, 1, 0, 1};
+    RenderOptions size;
+    size.width = width, size.height = height;
+    g.images = "[" + PngUri(PngBytes(rgb, size)) + "]";
+    g.material = R"({"pbrMetallicRoughness":{"baseColorFactor":[0.5,0.5,0.5,1],)"
+                 R"("baseColorTexture":{"index":0}},"emissiveFactor":[1,1,1]})";
+    return g;
+}
+
 const GltfFileReader kNoFiles = [](const std::string&) { return std::nullopt; };
 
 Scene Load(const std::string& bytes, const std::string& name = "t.gltf") {
@@ -242,16 +259,9 @@ TEST(GltfLoader, EmissionIsFactorTimesStrength) {
 }
 
 TEST(GltfLoader, ReflectanceIsTheMeanOfTheTexelsEachTriangleCovers) {
-    MiniGltf g = Square();
-    g.uvs = {0, 0, 1, 0, 1, 1, 0, 1};
     // 2 x 2 texels, sRGB: (0,0) white, (1,0) red, (0,1) blue, (1,1) grey 188.
-    const std::vector<unsigned char> texels = {255, 255, 255, 255, 0,   0,
-                                               0,   0,   255, 188, 188, 188};
-    RenderOptions size;
-    size.width = size.height = 2;
-    g.images = R"([{"uri":"data:image/png;base64,)" + Base64(PngBytes(texels, size)) + "\"}]";
-    g.material = R"({"name":"tex","pbrMetallicRoughness":{"baseColorFactor":[0.5,0.5,0.5,1],)"
-                 R"("baseColorTexture":{"index":0}},"emissiveFactor":[1,1,1]})";
+    const MiniGltf g =
+        TexturedSquare({255, 255, 255, 255, 0, 0, 0, 0, 255, 188, 188, 188}, 2, 2);
     Scene s = Load(g.Gltf());
     ASSERT_EQ(s.num_patches(), 2u);
     const double grey = std::pow((188 / 255.0 + 0.055) / 1.055, 2.4);
@@ -266,14 +276,8 @@ TEST(GltfLoader, ReflectanceIsTheMeanOfTheTexelsEachTriangleCovers) {
 }
 
 TEST(GltfLoader, ATinyTriangleTakesTheTexelUnderItsCentroid) {
-    MiniGltf g = Square();
+    MiniGltf g = TexturedSquare({255, 255, 255, 255, 0, 0, 0, 0, 255, 0, 0, 0}, 2, 2);
     g.uvs = {0.70f, 0.20f, 0.71f, 0.20f, 0.71f, 0.21f, 0.70f, 0.21f};
-    const std::vector<unsigned char> texels = {255, 255, 255, 255, 0, 0, 0, 0, 255, 0, 0, 0};
-    RenderOptions size;
-    size.width = size.height = 2;
-    g.images = R"([{"uri":"data:image/png;base64,)" + Base64(PngBytes(texels, size)) + "\"}]";
-    g.material = R"({"pbrMetallicRoughness":{"baseColorFactor":[0.5,0.5,0.5,1],)"
-                 R"("baseColorTexture":{"index":0}},"emissiveFactor":[1,1,1]})";
     Scene s = Load(g.Gltf());
     // uv (0.7, 0.2) lies in texel (1, 0): red.
     EXPECT_NEAR(s.reflectance(0)[0], 0.5, 1e-6);
@@ -285,15 +289,9 @@ TEST(GltfLoader, ATinyTriangleTakesTheTexelUnderItsCentroid) {
 // alike. The 2048 x 2048 grid this replaced stepped by exactly 4 texels here and read
 // the white column only (R = 0.5 instead of 0.25).
 TEST(GltfLoader, ATriangleRepeatingTheTextureIsAveragedOverAllItsTexels) {
-    MiniGltf g = Square();
+    MiniGltf g = TexturedSquare({255, 255, 255, 0, 0, 0}, 2, 1);
     g.uvs = {0, 0, 4096, 0, 4096, 4096, 0, 4096};
     g.samplers = "[{}]";  // wrapS and wrapT REPEAT
-    const std::vector<unsigned char> texels = {255, 255, 255, 0, 0, 0};
-    RenderOptions size;
-    size.width = 2, size.height = 1;
-    g.images = R"([{"uri":"data:image/png;base64,)" + Base64(PngBytes(texels, size)) + "\"}]";
-    g.material = R"({"pbrMetallicRoughness":{"baseColorFactor":[0.5,0.5,0.5,1],)"
-                 R"("baseColorTexture":{"index":0}},"emissiveFactor":[1,1,1]})";
     Scene s = Load(g.Gltf());
     ASSERT_EQ(s.num_patches(), 2u);
     // The texels' own mean is 0.5 to within 1/4096 (the columns alternate; the diagonal
@@ -305,14 +303,8 @@ TEST(GltfLoader, ATriangleRepeatingTheTextureIsAveragedOverAllItsTexels) {
 }
 
 TEST(GltfLoader, ATextureCoordinateBeyondTwoToThe24IsRefused) {
-    MiniGltf g = Square();
+    MiniGltf g = TexturedSquare(std::vector<unsigned char>(12, 128), 2, 2);
     g.uvs = {0, 0, 1, 0, 1, 33554432.0f, 0, 1};
-    const std::vector<unsigned char> texels(12, 128);
-    RenderOptions size;
-    size.width = size.height = 2;
-    g.images = R"([{"uri":"data:image/png;base64,)" + Base64(PngBytes(texels, size)) + "\"}]";
-    g.material = R"({"pbrMetallicRoughness":{"baseColorFactor":[0.5,0.5,0.5,1],)"
-                 R"("baseColorTexture":{"index":0}},"emissiveFactor":[1,1,1]})";
     ExpectError([&] { Load(g.Gltf()); }, ErrorCode::kInvalidArgument,
                 "t.gltf: node 0 'only', mesh 0 'm', primitive 0, triangle 0: TEXCOORD_0 is "
                 "beyond +-2^24 (a texture repeated more than 16,777,216 times)");
@@ -322,13 +314,10 @@ TEST(GltfLoader, ATextureCoordinateBeyondTwoToThe24IsRefused) {
 // buffer had stb's PNG decoder read beyond the buffer (found by the gltf fuzzer; the
 // input is tests/fuzz/crashes/gltf/image_view_past_its_buffer). It is refused first.
 TEST(GltfLoader, AnImageViewPastItsBufferIsRefusedBeforeItIsDecoded) {
-    MiniGltf g = Square();
-    g.uvs = {0, 0, 1, 0, 1, 1, 0, 1};
+    MiniGltf g = TexturedSquare(std::vector<unsigned char>(12, 128), 2, 2);
     const size_t held = g.Bin().size() + 1;
     g.extra_views = R"(,{"buffer":0,"byteOffset":80,"byteLength":100})";
     g.images = R"([{"bufferView":3,"mimeType":"image/png"}])";
-    g.material = R"({"pbrMetallicRoughness":{"baseColorFactor":[0.5,0.5,0.5,1],)"
-                 R"("baseColorTexture":{"index":0}},"emissiveFactor":[1,1,1]})";
     ExpectError([&] { Load(g.Gltf()); }, ErrorCode::kInvalidArgument,
                 "t.gltf: image 0: bufferView 3 (bytes 80 to 180) runs past its buffer (" +
                     std::to_string(held) + " bytes)");
@@ -478,10 +467,6 @@ std::string PngHeaderOnly(uint32_t width, uint32_t height) {
     png += "IDAT";
     big_endian(0);
     return png;
-}
-
-std::string PngUri(const std::string& png) {
-    return R"({"uri":"data:image/png;base64,)" + Base64(png) + "\"}";
 }
 
 TEST(GltfLoader, AnImageLargerThanTheLimitIsRefusedBeforeItIsDecoded) {
