@@ -26,6 +26,7 @@ if(RADIOSITY_FUZZ)
     message(FATAL_ERROR "RADIOSITY_FUZZ needs clang (libFuzzer): configure with -DCMAKE_CXX_COMPILER=clang++")
   endif()
   if(RADIOSITY_SANITIZE STREQUAL "")
+    # Also what the tests ask (if(RADIOSITY_SANITIZE)) to size themselves to a slow build.
     set(RADIOSITY_SANITIZE "address,undefined")
   endif()
   # Coverage feedback from the libraries the harnesses call, not only from the harnesses.

@@ -15,7 +15,7 @@ if(RADIOSITY_MPI)
   # of the chunks): its 16 jobs at 1-4 ranks took 18.5 s of the clean-clone ASan suite.
   # In Release 8 ranks too (issue 14 asks for 4 and 8 oversubscribed): 5 s more.
   set(identical_ranks 1 2 3 4 8)
-  if(RADIOSITY_SANITIZE OR RADIOSITY_FUZZ)
+  if(RADIOSITY_SANITIZE)
     set(identical_ranks 2 3)
   endif()
   foreach(name identical refusal killed_rank leak_check)

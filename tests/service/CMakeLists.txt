@@ -94,7 +94,7 @@ target_link_libraries(service_bench PRIVATE radiosity_service radiosity_client s
 # comes a few seconds after its first million paths, before the change. Under ASan a path
 # costs about 2.5 times what it does in Release, and the 2e7-path solve, played twice, took
 # 90 s of the clean-clone ASan suite.
-if(RADIOSITY_SANITIZE OR RADIOSITY_FUZZ)
+if(RADIOSITY_SANITIZE)
   set(state_dir_paths 10000000 7000000)
 else()
   set(state_dir_paths 20000000 12000000)
@@ -108,7 +108,7 @@ set_tests_properties(service.state_dir_survives_kill PROPERTIES TIMEOUT 300)
 # restored, the element CSV and PLY a never-stopped solve's.
 # Its solve's budget is sized to the build's speed: a sanitizer build plays paths several
 # times slower, so a quarter of the budget lasts about as long.
-if(RADIOSITY_SANITIZE OR RADIOSITY_FUZZ)
+if(RADIOSITY_SANITIZE)
   set(state_dir_adaptive_paths 5e6)
 else()
   set(state_dir_adaptive_paths 2e7)
