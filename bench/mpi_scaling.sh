@@ -53,9 +53,14 @@ for scene in "0.05|${SMALL_PATHS:-1e7}" "0.005|${LARGE_PATHS:-4e6}"; do
     note=$(grep -o "[0-9]* reductions.*" "$work/two.out")
     mb=$(sed -n 's/.* reductions of the batches. parts, \([0-9.e+-]*\) MB received.*/\1/p' "$work/two.out")
     transfer=$(sed -n 's/.*ms per reduction (\([0-9.e+-]*\) ms of it in the transfer.*/\1/p' "$work/two.out")
+    rate_gbps=$(sed -n 's/.*; median \([0-9.e+-]*\) GB\/s from the other ranks.*/\1/p' "$work/two.out")
     predicted=$(awk -v a="$alpha_ms" -v b="$gbps" -v mb="$mb" 'BEGIN {printf "%.3g", a + mb / 2 / b}')
-    printf "%s patches, run %d: 1 rank x 2 threads %.3g rays/s, 2 ranks x 1 thread %.3g rays/s, ratio %.3f; %s; model: %s ms transfer predicted, %s ms measured\n" \
-      "$patches" "$r" "$one" "$two" "$(echo "$two / $one" | bc -l)" "$note" "$predicted" "$transfer"
+    # A reduction's transfer of S bytes from the other rank takes S / rate; the model says
+    # alpha + S / B, and alpha is microseconds against milliseconds: measured / predicted
+    # is B / rate for the median reduction.
+    median_ratio=$(awk -v b="$gbps" -v r="$rate_gbps" 'BEGIN {printf "%.2f", b / r}')
+    printf "%s patches, run %d: 1 rank x 2 threads %.3g rays/s, 2 ranks x 1 thread %.3g rays/s, ratio %.3f; %s; model: mean transfer %s ms predicted, %s ms measured; median reduction measured / predicted %s\n" \
+      "$patches" "$r" "$one" "$two" "$(echo "$two / $one" | bc -l)" "$note" "$predicted" "$transfer" "$median_ratio"
     echo "$two / $one" | bc -l >>"$work/ratios"
   done
   echo "$patches patches: median ratio (2 ranks x 1 thread) / (1 rank x 2 threads) over $repeats pairs: $(median <"$work/ratios")"

@@ -32,12 +32,13 @@ class MpiGroup : public SolveGroup {
         std::snprintf(line, sizeof line,
                       "%d ranks; %llu reductions of the batches' parts, %.4g MB received "
                       "per rank per reduction, %.3g ms per reduction (%.3g ms of it in "
-                      "the transfer, after a barrier), then %.3g ms merging and at the "
-                      "boundary",
+                      "the transfer, after a barrier; median %.3g GB/s from the other "
+                      "ranks), then %.3g ms merging and at the boundary",
                       size(), static_cast<unsigned long long>(n),
                       n ? double(share_.bytes_received()) / n / 1e6 : 0.0,
                       n ? share_.exchange_seconds() / n * 1e3 : 0.0,
                       n ? share_.transfer_seconds() / n * 1e3 : 0.0,
+                      share_.median_transfer_rate() / 1e9,
                       n > 1 ? share_.boundary_seconds() / (n - 1) * 1e3 : 0.0);
         return line;
     }

@@ -2,6 +2,7 @@
 
 #include <mpi.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdlib>
 #include <cstring>
@@ -179,28 +180,34 @@ bool MpiPathShare::Plays(uint64_t chunk) const {
     return owners_[chunk] == cluster_.rank();
 }
 
-std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks,
-                                              std::vector<ChunkPart> mine) {
+void MpiPathShare::Keep(const ChunkPart& part) {
+    if (kept_ == 0) {
+        send_.clear();
+        kept_paths_ = 0;
+    }
+    PartHeader h{};
+    h.entries = part.entries.size();
+    h.stats = part.stats;
+    h.replicate = part.replicate;
+    h.closes_block = part.closes_block ? 1 : 0;
+    Append(send_, &h, sizeof h);
+    Append(send_, part.entries.data(), part.entries.size() * sizeof(BlockEntry));
+    ++kept_;
+    kept_paths_ += part.stats.paths;
+}
+
+std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
     const auto t0 = Clock::now();
     // This rank's rate in the run, for the next one's deal.
-    uint64_t paths = 0;
-    for (const ChunkPart& p : mine) paths += p.stats.paths;
+    const uint64_t paths = kept_paths_;
     const double seconds =
         started_ ? std::chrono::duration<double>(t0 - run_start_).count() : 0;
     if (chunks > 0) Plays(chunks - 1);  // every chunk's rank, for the unpacking below
     started_ = false;
+    if (kept_ == 0) send_.clear();  // a run in which this rank played nothing
+    kept_ = 0;
     const int size = cluster_.size();
     const size_t ranks = size_t(size);
-    send_.clear();
-    for (const ChunkPart& p : mine) {
-        PartHeader h{};
-        h.entries = p.entries.size();
-        h.stats = p.stats;
-        h.replicate = p.replicate;
-        h.closes_block = p.closes_block ? 1 : 0;
-        Append(send_, &h, sizeof h);
-        Append(send_, p.entries.data(), p.entries.size() * sizeof(BlockEntry));
-    }
     struct Sizes {
         int64_t bytes;
         double rate;  // paths per second, 0 when not measured
@@ -228,13 +235,19 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks,
         total += size_t(counts[size_t(r)]);
     }
     CountOf(total, "a batch's parts");
-    receive_.resize(total);
+    // Never shrunk: a buffer as large as the last batch's is reused without being
+    // zeroed again or its pages faulted in again.
+    if (receive_.size() < total) receive_.resize(total);
     MPI_Barrier(MPI_COMM_WORLD);
     const auto t1 = Clock::now();
     Check(MPI_Allgatherv(send_.data(), count, MPI_BYTE, receive_.data(), counts.data(),
                          offsets.data(), MPI_BYTE, MPI_COMM_WORLD),
           "MPI_Allgatherv");
-    transfer_seconds_ += SecondsSince(t1);
+    const double transfer = SecondsSince(t1);
+    transfer_seconds_ += transfer;
+    if (transfer > 0 && total > send_.size()) {
+        transfer_rates_.push_back(double(total - send_.size()) / transfer);
+    }
 
     // Each rank's parts are its chunks in order: dealt back into chunk order.
     std::vector<size_t> at(ranks);
@@ -257,9 +270,9 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks,
                                                   " is cut short");
         }
         ChunkPart& p = all[k];
-        // Copied, not value-initialised and then overwritten: one pass over the bytes.
+        // Read in place: the entries start at a multiple of 8 bytes of the buffer.
         const auto* first = reinterpret_cast<const BlockEntry*>(receive_.data() + at[r]);
-        p.entries.assign(first, first + h.entries);
+        p.entries = {first, size_t(h.entries)};
         at[r] += h.entries * sizeof(BlockEntry);
         p.stats = h.stats;
         p.replicate = h.replicate;
@@ -270,6 +283,14 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks,
     exchange_end_ = Clock::now();
     seconds_ += std::chrono::duration<double>(exchange_end_ - t0).count();
     return all;
+}
+
+double MpiPathShare::median_transfer_rate() const {
+    if (transfer_rates_.empty()) return 0;
+    std::vector<double> rates = transfer_rates_;
+    const auto middle = rates.begin() + std::ptrdiff_t(rates.size() / 2);
+    std::nth_element(rates.begin(), middle, rates.end());
+    return *middle;
 }
 
 }  // namespace rad::cluster

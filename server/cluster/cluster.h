@@ -9,13 +9,14 @@
 // second each played in the run before (equal shares at first), so that a rank slowed by
 // other work on its cores (rank 0's variance check, a shared machine) gets less and the
 // others wait less for it at the reduction; every rank deals alike from the same
-// gathered rates. Which rank plays a chunk changes no sum. After the run every rank sends its parts
-// (per chunk the sparse block entries and the walk statistics) to every other
-// (MPI_Allgatherv), and every rank merges all of them in chunk order into its own
-// accumulator. So each rank holds the estimate one process would hold, bit for bit, and
-// takes the same decisions at every batch boundary (policy changes, refinement, the
-// target error); the decisions made by the clock (a batch's length, a time budget) are
-// rank 0's, broadcast.
+// gathered rates. Which rank plays a chunk changes no sum. A rank packs each of its parts
+// (per chunk the sparse block entries and the walk statistics) into one buffer as soon
+// as the chunk is played; after the run every rank sends that buffer to every other
+// (MPI_Allgatherv) and merges all the parts, read in place from what it received, in
+// chunk order into its own accumulator. So each rank holds the estimate one process
+// would hold, bit for bit, and takes the same decisions at every batch boundary (policy
+// changes, refinement, the target error); the decisions made by the clock (a batch's
+// length, a time budget) are rank 0's, broadcast.
 #pragma once
 
 #include <chrono>
@@ -78,19 +79,25 @@ class MpiPathShare : public PathShare {
 
     // Deals the run's chunks up to `chunk` (they are asked for in order, from 0).
     bool Plays(uint64_t chunk) const override;
-    std::vector<ChunkPart> Exchange(uint64_t chunks, std::vector<ChunkPart> mine) override;
+    // Packs the part into this rank's send buffer for the run's exchange.
+    void Keep(const ChunkPart& part) override;
+    std::vector<ChunkPart> Exchange(uint64_t chunks) override;
     uint64_t Agree(uint64_t value) override { return cluster_.Broadcast(value); }
 
     // What the exchanges cost so far, for the benchmark: their number, the bytes this
     // rank received (every rank's parts, its own included) and the seconds spent in them
-    // (packing, the collective calls, which include waiting for the slowest rank, and
-    // unpacking).
+    // (the collective calls, which include waiting for the slowest rank, and unpacking;
+    // the parts were packed as they were played, in the walk's time).
     uint64_t exchanges() const { return exchanges_; }
     uint64_t bytes_received() const { return bytes_; }
     double exchange_seconds() const { return seconds_; }
     // Of exchange_seconds(): the time in MPI_Allgatherv alone, after every rank got there
     // (a barrier before it takes the wait for the slowest rank out), i.e. the transfer.
     double transfer_seconds() const { return transfer_seconds_; }
+    // The median over the exchanges of the rate at which this rank received the other
+    // ranks' bytes in the transfer (bytes per second; 0 before any): what the
+    // communication model's bandwidth B predicts.
+    double median_transfer_rate() const;
     // From the end of each exchange to the start of the next run: merging every rank's
     // parts and the rest of the batch boundary, which no rank walks during.
     double boundary_seconds() const { return boundary_seconds_; }
@@ -106,8 +113,10 @@ class MpiPathShare : public PathShare {
     mutable Clock::time_point run_start_;
     mutable bool started_ = false;
     std::vector<char> send_, receive_;
+    uint64_t kept_ = 0, kept_paths_ = 0;  // the run's parts kept so far, and their paths
     uint64_t exchanges_ = 0, bytes_ = 0;
     double seconds_ = 0, transfer_seconds_ = 0;
+    std::vector<double> transfer_rates_;  // per exchange, bytes per second
     mutable double boundary_seconds_ = 0;
     Clock::time_point exchange_end_;
 };

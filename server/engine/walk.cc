@@ -914,12 +914,10 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
     // The paths played are a prefix of the range: after the first chunk that a stop cut
     // short, the chunks that follow it are dropped, whatever they played.
     bool cut = false;
-    // Shared: this process's parts, merged with the others' once all are played.
-    std::vector<ChunkPart> mine;
     auto merge_chunk = [&](std::unique_ptr<ChunkResult> r) {
         if (share) {
-            mine.push_back({std::move(r->entries), r->closes_block, r->replicate, r->stats});
-            r->entries = {};
+            // Merged with the others' parts once all are played.
+            share->Keep({r->entries, r->closes_block, r->replicate, r->stats});
         } else if (!cut) {
             acc->AddBlockPart(r->entries, r->closes_block, r->replicate);
             if (shooting) acc->CountPaths(r->stats.paths, r->replicate);
@@ -964,7 +962,7 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
                 [&](std::unique_ptr<ChunkResult> r) { merge_chunk(std::move(r)); }));
     if (share) {
         // Every process's parts, merged in chunk order as one process would have.
-        for (ChunkPart& p : share->Exchange(chunk, std::move(mine))) {
+        for (const ChunkPart& p : share->Exchange(chunk)) {
             acc->AddBlockPart(p.entries, p.closes_block, p.replicate);
             if (shooting) acc->CountPaths(p.stats.paths, p.replicate);
             stats->Merge(p.stats);

@@ -39,6 +39,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <span>
 #include <stop_token>
 #include <vector>
 
@@ -72,10 +73,11 @@ inline constexpr uint64_t kChunkPaths = kBlockPaths;
 inline constexpr uint64_t kStopPollPaths = 64;
 inline constexpr int kMaxLanes = 4;
 
-// What one chunk of paths adds: its block part (accumulator.h) and its statistics. The
-// unit several processes playing one solve hand each other (PathShare).
+// What one chunk of paths adds: its block part (accumulator.h) and its statistics, as a
+// view of entries held elsewhere. The unit several processes playing one solve hand each
+// other (PathShare).
 struct ChunkPart {
-    std::vector<BlockEntry> entries;
+    std::span<const BlockEntry> entries;
     bool closes_block = false;
     int replicate = -1;
     WalkStats stats;
@@ -92,11 +94,14 @@ class PathShare {
     virtual ~PathShare() = default;
     // Whether this process plays chunk k (0 = the run's first chunk).
     virtual bool Plays(uint64_t chunk) const = 0;
-    // Hands over this process's parts of a run of `chunks` chunks (those Plays() gave,
-    // in chunk order) and returns every chunk's part, in chunk order. Throws rad::Error
-    // when another process is gone or disagrees.
-    virtual std::vector<ChunkPart> Exchange(uint64_t chunks,
-                                            std::vector<ChunkPart> mine) = 0;
+    // This process's part of one of its chunks, handed over as soon as it is played, in
+    // chunk order and from one thread at a time; the share copies what it needs (the
+    // view is reused after the call).
+    virtual void Keep(const ChunkPart& part) = 0;
+    // Ends a run of `chunks` chunks: every chunk's part (this process's from Keep, the
+    // others' from them), in chunk order. The views stay valid until the next run's
+    // first Keep. Throws rad::Error when another process is gone or disagrees.
+    virtual std::vector<ChunkPart> Exchange(uint64_t chunks) = 0;
     // Rank 0's value of something decided by time (a batch's length, whether to stop),
     // the same in every process.
     virtual uint64_t Agree(uint64_t value) = 0;

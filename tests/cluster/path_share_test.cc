@@ -19,11 +19,17 @@
 namespace rad::testing {
 namespace {
 
+// A chunk's part as a rank keeps it: its entries copied, since the walker reuses the view.
+struct KeptPart {
+    std::vector<BlockEntry> entries;
+    ChunkPart part;  // its entries a view of the above
+};
+
 // What the "ranks" (threads) exchange through: every rank's parts of the run, and rank
 // 0's agreed value.
 struct Hub {
     explicit Hub(int ranks) : parts(static_cast<size_t>(ranks)), sync(ranks) {}
-    std::vector<std::vector<ChunkPart>> parts;
+    std::vector<std::vector<KeptPart>> parts;
     uint64_t value = 0;
     std::barrier<> sync;
 };
@@ -34,14 +40,27 @@ class ThreadShare : public PathShare {
   public:
     ThreadShare(Hub& hub, int rank, int ranks) : hub_(hub), rank_(rank), ranks_(ranks) {}
     bool Plays(uint64_t chunk) const override { return chunk % ranks_ == uint64_t(rank_); }
-    std::vector<ChunkPart> Exchange(uint64_t chunks, std::vector<ChunkPart> mine) override {
-        hub_.parts[size_t(rank_)] = std::move(mine);
+    void Keep(const ChunkPart& part) override {
+        KeptPart kept{{part.entries.begin(), part.entries.end()}, part};
+        kept.part.entries = kept.entries;
+        mine_.push_back(std::move(kept));  // the vector's buffer moves with it
+    }
+    std::vector<ChunkPart> Exchange(uint64_t chunks) override {
+        hub_.parts[size_t(rank_)] = std::move(mine_);
+        mine_.clear();
         hub_.sync.arrive_and_wait();
-        std::vector<ChunkPart> all;
+        // Copies of every rank's parts: the next run's Keep may replace them.
+        received_.clear();
         for (uint64_t k = 0; k < chunks; ++k) {
-            all.push_back(hub_.parts[k % ranks_][k / ranks_]);  // a copy: every rank reads
+            const KeptPart& p = hub_.parts[k % ranks_][k / ranks_];
+            received_.push_back({p.entries, p.part});
         }
         hub_.sync.arrive_and_wait();
+        std::vector<ChunkPart> all;
+        for (KeptPart& p : received_) {
+            p.part.entries = p.entries;
+            all.push_back(p.part);
+        }
         return all;
     }
     uint64_t Agree(uint64_t value) override {
@@ -56,6 +75,7 @@ class ThreadShare : public PathShare {
     Hub& hub_;
     int rank_;
     uint64_t ranks_;
+    std::vector<KeptPart> mine_, received_;
 };
 
 SolveOptions Options(Estimator estimator, const std::string& policy, uint64_t paths) {
