@@ -84,28 +84,36 @@ int SolveWith(const SolveArgs& a, const RemoteSolveArgs& r, SolveGroup* group) {
     rad::SceneAnalysis analysis(scene, *caster);
     rad::SolveOptions options = ToSolveOptions(a, &r);
     options.variance_checks = speaks;
-    if (group) {
-        if (!r.checkpoint.empty()) {
-            // Every rank has the same arguments, so every rank refuses alike.
-            group->Refuse(
-                "--checkpoint is not available under MPI yet: run the solve without it, "
-                "or in one process");
-        }
-        group->CheckSameLaunch(rad::FingerprintOf(scene, options));
-    }
+    if (group) group->CheckSameLaunch(rad::FingerprintOf(scene, options));
     // With a checkpoint that exists, the solve goes on from it: the running time too, so
-    // that a time budget counts the time before.
+    // that a time budget counts the time before. Under MPI rank 0's file is every
+    // rank's: each holds the one-process state, so each restores the same one, and rank
+    // 0 alone writes the checkpoints.
     std::unique_ptr<rad::ProgressiveSolve> solve_ptr;
     double before = 0;
     // The fingerprint hashes the whole scene: once, for the restore and every save.
     const rad::Fingerprint fingerprint =
         r.checkpoint.empty() ? rad::Fingerprint{} : rad::FingerprintOf(scene, options);
-    if (!r.checkpoint.empty() && std::filesystem::exists(r.checkpoint)) {
-        rad::RestoredSolve restored =
-            rad::RestoreOfflineCheckpoint(rad::ReadWholeFile(r.checkpoint), r.checkpoint,
-                                          fingerprint, scene, *caster, analysis, options);
-        solve_ptr = std::move(restored.solve);
-        before = restored.running_seconds;
+    std::optional<std::string> checkpoint;
+    if (!r.checkpoint.empty()) {
+        if (group) {
+            checkpoint = group->ReadOnRankZero(r.checkpoint);
+        } else if (std::filesystem::exists(r.checkpoint)) {
+            checkpoint = rad::ReadWholeFile(r.checkpoint);
+        }
+    }
+    if (checkpoint) {
+        std::optional<rad::RestoredSolve> restored;
+        try {
+            restored.emplace(rad::RestoreOfflineCheckpoint(
+                *checkpoint, r.checkpoint, fingerprint, scene, *caster, analysis, options));
+        } catch (const rad::Error& e) {
+            // The same bytes and options on every rank: each refuses alike.
+            if (group) group->Refuse(e.what());
+            throw;
+        }
+        solve_ptr = std::move(restored->solve);
+        before = restored->running_seconds;
     } else {
         solve_ptr =
             std::make_unique<rad::ProgressiveSolve>(scene, *caster, analysis, options);
@@ -123,7 +131,8 @@ int SolveWith(const SolveArgs& a, const RemoteSolveArgs& r, SolveGroup* group) {
     show_notices();
     // The disk's part (fsync) on a thread of its own: the walks wait only for the bytes.
     std::optional<rad::AsyncFileWriter> writer;
-    if (!r.checkpoint.empty()) writer.emplace(/*keep_spare=*/true);
+    const bool saves = !r.checkpoint.empty() && speaks;
+    if (saves) writer.emplace(/*keep_spare=*/true);
     auto save = [&](double running_seconds) {
         writer->Submit(r.checkpoint, rad::OfflineCheckpointBytes(
                                          fingerprint, solve, running_seconds,
@@ -143,7 +152,7 @@ int SolveWith(const SolveArgs& a, const RemoteSolveArgs& r, SolveGroup* group) {
         solve.RunBatch({}, t);
         show_notices();
         t = before + Seconds(t0);
-        if (!r.checkpoint.empty() && t >= last_save + r.checkpoint_interval) {
+        if (saves && t >= last_save + r.checkpoint_interval) {
             save(t);
             last_save = t;
         }
@@ -164,7 +173,7 @@ int SolveWith(const SolveArgs& a, const RemoteSolveArgs& r, SolveGroup* group) {
     if (reported && tty) std::fputc('\n', stderr);
     // The end too: a solve stopped by its time budget resumes from where it stopped, and
     // one that reached its path budget is not played again.
-    if (!r.checkpoint.empty()) {
+    if (saves) {
         save(wall);
         writer->Flush();
     }

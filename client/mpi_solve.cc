@@ -1,12 +1,14 @@
 // `radiosity solve` as one rank of an MPI job (solve_group.h): the group is the job's
 // ranks on radiosity_cluster (server/cluster/cluster.h).
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <new>
 
 #include "client/remote_commands.h"
 #include "client/solve_group.h"
 #include "cluster/cluster.h"
+#include "engine/checkpoint.h"
 #include "engine/error.h"
 
 namespace rad::cli {
@@ -23,6 +25,26 @@ class MpiGroup : public SolveGroup {
     }
     [[noreturn]] void Refuse(const std::string& message) override {
         throw rad::cluster::LaunchRefused(message);
+    }
+    std::optional<std::string> ReadOnRankZero(const std::string& path) override {
+        // Rank 0 reads; the others learn whether it could (0 no file, 1 read, 2 failed),
+        // then get the bytes or the reason.
+        uint64_t state = 0;
+        std::string bytes;
+        if (cluster_.rank() == 0 && std::filesystem::exists(path)) {
+            try {
+                bytes = rad::ReadWholeFile(path);
+                state = 1;
+            } catch (const std::exception& e) {
+                bytes = e.what();
+                state = 2;
+            }
+        }
+        state = cluster_.Broadcast(state);
+        if (state == 0) return std::nullopt;
+        bytes = cluster_.BroadcastBytes(std::move(bytes));
+        if (state == 2) Refuse(bytes + " (read on rank 0)");
+        return bytes;
     }
     bool AgreeStop(bool stop) override { return cluster_.Broadcast(stop ? 1 : 0) != 0; }
     PathShare* share() override { return &share_; }

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -27,6 +28,10 @@ class SolveGroup {
         const std::vector<std::pair<std::string, std::string>>& fingerprint) = 0;
     // Throws, on every rank, what every rank finds wrong alike (the arguments).
     [[noreturn]] virtual void Refuse(const std::string& message) = 0;
+    // Rank 0's copy of a file, on every rank: its bytes, or nullopt when rank 0 has no
+    // such file (a checkpoint not yet written). A file rank 0 cannot read is refused
+    // (Refuse) on every rank.
+    virtual std::optional<std::string> ReadOnRankZero(const std::string& path) = 0;
     // Rank 0's verdict on whether to stop: its clock decides a time budget.
     virtual bool AgreeStop(bool stop) = 0;
     virtual PathShare* share() = 0;

@@ -96,6 +96,18 @@ uint64_t Cluster::Broadcast(uint64_t value) {
     return value;
 }
 
+std::string Cluster::BroadcastBytes(std::string bytes) {
+    const uint64_t length = Broadcast(bytes.size());
+    if (rank_ != 0) bytes.assign(length, '\0');
+    // In pieces: one call carries at most 2^31 - 1 bytes.
+    constexpr uint64_t kPiece = uint64_t(1) << 30;
+    for (uint64_t at = 0; at < length; at += kPiece) {
+        const int n = int(std::min(kPiece, length - at));
+        Check(MPI_Bcast(bytes.data() + at, n, MPI_CHAR, 0, MPI_COMM_WORLD), "MPI_Bcast");
+    }
+    return bytes;
+}
+
 void Cluster::CheckSameLaunch(
     const std::vector<std::pair<std::string, std::string>>& fields) {
     // Rank 0's fields, as name NUL value NUL ..., to every rank.

@@ -55,6 +55,8 @@ class Cluster {
     void CheckSameLaunch(const std::vector<std::pair<std::string, std::string>>& fields);
     // Rank 0's value, on every rank. Collective.
     uint64_t Broadcast(uint64_t value);
+    // Rank 0's bytes, on every rank (others pass anything). Collective.
+    std::string BroadcastBytes(std::string bytes);
     // Ends every rank of the job with `status` (MPI_Abort): for a failure on one rank,
     // which the others, waiting in a collective, would otherwise wait for forever.
     [[noreturn]] void Abort(int status);
