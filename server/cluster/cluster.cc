@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cstdlib>
 #include <cstring>
+#include <deque>
 #include <limits>
 #include <type_traits>
 
@@ -45,6 +46,7 @@ static_assert(std::is_trivially_copyable_v<BlockEntry>);
 static_assert(std::is_trivially_copyable_v<WalkStats>);
 
 struct PartHeader {
+    uint64_t chunk;  // in the run
     uint64_t entries;
     WalkStats stats;
     int32_t replicate;
@@ -164,40 +166,139 @@ void Cluster::CheckSameLaunch(
     throw LaunchRefused(message + " (every rank must get the same scene and options)");
 }
 
-bool MpiPathShare::Plays(uint64_t chunk) const {
-    if (!started_) {
-        started_ = true;
-        run_start_ = Clock::now();
-        if (exchanges_ > 0) {
-            boundary_seconds_ +=
-                std::chrono::duration<double>(run_start_ - exchange_end_).count();
+// The deal's messages: a request for chunks (one number, unused), and rank 0's answer, a
+// run of chunks [begin, end) of the batch, empty when none are left. Point-to-point
+// messages never match the collective calls', so MPI_COMM_WORLD carries both.
+constexpr int kTagAsk = 1, kTagGrant = 2;
+// A run given at once: the chunks left divided by 8 times the ranks, but at least 4 (of
+// those left) and at most 256. Small runs near the end keep the ranks level (a rank
+// holds at most the run it plays and the next); 4 chunks, 2 ms at 1,093 patches, are
+// long enough that the answer to the next request is there before they are played.
+constexpr uint64_t kMinGrant = 4, kMaxGrant = 256;
+
+struct MpiPathShare::Dealing {
+    struct Grant {
+        uint64_t begin = 0, end = 0;
+    };
+    uint64_t chunks = 0;  // the run's
+    std::deque<uint64_t> mine;  // chunks this rank plays and has not kept yet, in order
+    // Rank 0: the next chunk not dealt, and how many ranks were told that none are left.
+    uint64_t next = 0;
+    int told_none = 0;
+    // Another rank: the runs it was given and has not passed, whether none are left, and
+    // its request in flight (at most one: it asks again as soon as it is answered).
+    std::deque<Grant> given;
+    bool none_left = false;
+    bool asking = false;
+    Grant answer;
+    MPI_Request answer_request = MPI_REQUEST_NULL;
+
+    // Rank 0: answers the rank that asked.
+    void Answer(int rank, int ranks) {
+        uint64_t ask = 0;
+        Check(MPI_Recv(&ask, 1, MPI_UINT64_T, rank, kTagAsk, MPI_COMM_WORLD,
+                       MPI_STATUS_IGNORE),
+              "MPI_Recv");
+        const uint64_t left = chunks - next;
+        Grant g{next, next + std::min(left, std::clamp<uint64_t>(left / (8 * uint64_t(ranks)),
+                                                                 kMinGrant, kMaxGrant))};
+        if (left == 0) {
+            g.end = g.begin;
+            ++told_none;
         }
-        owners_.clear();
-        credit_.assign(rates_.size(), 0.0);
+        next = g.end;
+        Check(MPI_Send(&g, 2, MPI_UINT64_T, rank, kTagGrant, MPI_COMM_WORLD), "MPI_Send");
     }
-    double total = 0;
-    for (double r : rates_) total += r;
-    while (owners_.size() <= chunk) {
-        // Every rank gains its rate; the richest (the lowest rank of equals) plays the
-        // chunk and pays the sum. Over n chunks rank r plays n rate_r / total of them,
-        // spread evenly through the run.
-        size_t best = 0;
-        for (size_t r = 0; r < rates_.size(); ++r) {
-            credit_[r] += rates_[r];
-            if (credit_[r] > credit_[best]) best = r;
+    // Rank 0: answers every request that has come in.
+    void AnswerWaiting(int ranks) {
+        for (;;) {
+            int flag = 0;
+            MPI_Status status;
+            Check(MPI_Iprobe(MPI_ANY_SOURCE, kTagAsk, MPI_COMM_WORLD, &flag, &status),
+                  "MPI_Iprobe");
+            if (!flag) return;
+            Answer(status.MPI_SOURCE, ranks);
         }
-        credit_[best] -= total;
-        owners_.push_back(int(best));
     }
-    return owners_[chunk] == cluster_.rank();
+    // Another rank: asks for the next run.
+    void Ask() {
+        Check(MPI_Irecv(&answer, 2, MPI_UINT64_T, 0, kTagGrant, MPI_COMM_WORLD,
+                        &answer_request),
+              "MPI_Irecv");
+        const uint64_t ask = 0;
+        Check(MPI_Send(&ask, 1, MPI_UINT64_T, 0, kTagAsk, MPI_COMM_WORLD), "MPI_Send");
+        asking = true;
+    }
+    // Another rank: waits for the answer to its request, and asks again if given chunks.
+    void Await() {
+        Check(MPI_Wait(&answer_request, MPI_STATUS_IGNORE), "MPI_Wait");
+        asking = false;
+        if (answer.begin == answer.end) {
+            none_left = true;
+            return;
+        }
+        if (answer.end > chunks || (!given.empty() && answer.begin < given.back().end)) {
+            throw Error(ErrorCode::kInternal, "MPI: rank 0 dealt chunks " +
+                                                  std::to_string(answer.begin) + " to " +
+                                                  std::to_string(answer.end) +
+                                                  " out of order");
+        }
+        given.push_back(answer);
+        Ask();
+    }
+};
+
+MpiPathShare::MpiPathShare(Cluster& cluster)
+    : cluster_(cluster), deal_(std::make_unique<Dealing>()) {}
+
+MpiPathShare::~MpiPathShare() = default;
+
+void MpiPathShare::BeginRun(uint64_t chunks) {
+    run_start_ = Clock::now();
+    if (exchanges_ > 0) {
+        boundary_seconds_ += std::chrono::duration<double>(run_start_ - exchange_end_).count();
+    }
+    Dealing& d = *deal_;
+    d.chunks = chunks;
+    d.next = 0;
+    d.told_none = 0;
+    d.given.clear();
+    d.mine.clear();
+    d.none_left = false;
+    if (cluster_.rank() != 0) d.Ask();
+}
+
+bool MpiPathShare::Plays(uint64_t chunk) {
+    Dealing& d = *deal_;
+    if (cluster_.rank() == 0) {
+        d.AnswerWaiting(cluster_.size());
+        // The chunks are asked about in order, and every one before `next` is dealt.
+        if (chunk != d.next) return false;
+        ++d.next;
+        d.mine.push_back(chunk);
+        return true;
+    }
+    for (;;) {
+        while (!d.given.empty() && d.given.front().end <= chunk) d.given.pop_front();
+        if (!d.given.empty()) {
+            if (chunk < d.given.front().begin) return false;
+            d.mine.push_back(chunk);
+            return true;
+        }
+        if (d.none_left) return false;
+        d.Await();
+    }
 }
 
 void MpiPathShare::Keep(const ChunkPart& part) {
-    if (kept_ == 0) {
-        send_.clear();
-        kept_paths_ = 0;
-    }
+    if (kept_ == 0) send_.clear();
     PartHeader h{};
+    // The parts come in the order of the chunks this rank was told to play.
+    if (deal_->mine.empty()) {
+        throw Error(ErrorCode::kInternal, "MPI: a part kept for a chunk not played here");
+    }
+    h.chunk = deal_->mine.front();
+    deal_->mine.pop_front();
     h.entries = part.entries.size();
     h.stats = part.stats;
     h.replicate = part.replicate;
@@ -205,46 +306,48 @@ void MpiPathShare::Keep(const ChunkPart& part) {
     Append(send_, &h, sizeof h);
     Append(send_, part.entries.data(), part.entries.size() * sizeof(BlockEntry));
     ++kept_;
-    kept_paths_ += part.stats.paths;
 }
 
 std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
     const auto t0 = Clock::now();
-    // This rank's rate in the run, for the next one's deal.
-    const uint64_t paths = kept_paths_;
-    const double seconds =
-        started_ ? std::chrono::duration<double>(t0 - run_start_).count() : 0;
-    if (chunks > 0) Plays(chunks - 1);  // every chunk's rank, for the unpacking below
-    started_ = false;
-    if (kept_ == 0) send_.clear();  // a run in which this rank played nothing
-    kept_ = 0;
     const int size = cluster_.size();
     const size_t ranks = size_t(size);
-    struct Sizes {
-        int64_t bytes;
-        double rate;  // paths per second, 0 when not measured
-    };
-    const Sizes own{CountOf(send_.size(), "one rank's parts of a batch"),
-                    paths > 0 && seconds > 0 ? double(paths) / seconds : 0.0};
-    const int count = int(own.bytes);
-    std::vector<Sizes> sizes(ranks);
-    Check(MPI_Allgather(&own, int(sizeof own), MPI_BYTE, sizes.data(), int(sizeof own),
-                        MPI_BYTE, MPI_COMM_WORLD),
+    Dealing& d = *deal_;
+    if (chunks != d.chunks) {
+        throw Error(ErrorCode::kInternal, "MPI: the walker played " + std::to_string(chunks) +
+                                              " chunks of a run of " +
+                                              std::to_string(d.chunks));
+    }
+    // Every request of the run answered: the last one of each rank with "none left".
+    if (cluster_.rank() == 0) {
+        while (d.told_none < size - 1) {
+            MPI_Status status;
+            Check(MPI_Probe(MPI_ANY_SOURCE, kTagAsk, MPI_COMM_WORLD, &status), "MPI_Probe");
+            d.Answer(status.MPI_SOURCE, size);
+        }
+    } else {
+        while (!d.none_left) {
+            if (!d.asking) throw Error(ErrorCode::kInternal, "MPI: a run ended unasked");
+            const size_t given = d.given.size();
+            d.Await();
+            if (d.given.size() != given) {
+                throw Error(ErrorCode::kInternal,
+                            "MPI: rank 0 dealt chunks after the run was played");
+            }
+        }
+    }
+    if (kept_ == 0) send_.clear();  // a run in which this rank played nothing
+    kept_ = 0;
+    const int64_t own = CountOf(send_.size(), "one rank's parts of a batch");
+    std::vector<int64_t> sizes(ranks);
+    Check(MPI_Allgather(&own, 1, MPI_INT64_T, sizes.data(), 1, MPI_INT64_T, MPI_COMM_WORLD),
           "MPI_Allgather");
     std::vector<int> counts(ranks), offsets(ranks);
-    bool measured = true;
-    for (size_t r = 0; r < ranks; ++r) {
-        counts[r] = int(sizes[r].bytes);
-        measured = measured && sizes[r].rate > 0;
-    }
-    // Every rank sees the same rates, so every rank deals the next run alike.
-    if (measured) {
-        for (size_t r = 0; r < ranks; ++r) rates_[r] = sizes[r].rate;
-    }
     size_t total = 0;
-    for (int r = 0; r < size; ++r) {
-        offsets[size_t(r)] = CountOf(total, "a batch's parts");
-        total += size_t(counts[size_t(r)]);
+    for (size_t r = 0; r < ranks; ++r) {
+        counts[r] = int(sizes[r]);
+        offsets[r] = CountOf(total, "a batch's parts");
+        total += size_t(counts[r]);
     }
     CountOf(total, "a batch's parts");
     // Never shrunk: a buffer as large as the last batch's is reused without being
@@ -252,7 +355,7 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
     if (receive_.size() < total) receive_.resize(total);
     MPI_Barrier(MPI_COMM_WORLD);
     const auto t1 = Clock::now();
-    Check(MPI_Allgatherv(send_.data(), count, MPI_BYTE, receive_.data(), counts.data(),
+    Check(MPI_Allgatherv(send_.data(), int(own), MPI_BYTE, receive_.data(), counts.data(),
                          offsets.data(), MPI_BYTE, MPI_COMM_WORLD),
           "MPI_Allgatherv");
     const double transfer = SecondsSince(t1);
@@ -261,34 +364,41 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
         transfer_rates_.push_back(double(total - send_.size()) / transfer);
     }
 
-    // Each rank's parts are its chunks in order: dealt back into chunk order.
-    std::vector<size_t> at(ranks);
-    for (int r = 0; r < size; ++r) at[size_t(r)] = size_t(offsets[size_t(r)]);
+    // Each rank's parts name their chunks: put back into chunk order, every chunk once.
     std::vector<ChunkPart> all(chunks);
-    for (uint64_t k = 0; k < chunks; ++k) {
-        const size_t r = size_t(owners_[k]);
+    std::vector<char> seen(chunks, 0);
+    for (size_t r = 0; r < ranks; ++r) {
         const size_t end = size_t(offsets[r]) + size_t(counts[r]);
-        if (at[r] + sizeof(PartHeader) > end) {
+        for (size_t at = size_t(offsets[r]); at < end;) {
+            if (at + sizeof(PartHeader) > end) {
+                throw Error(ErrorCode::kInternal,
+                            "MPI: rank " + std::to_string(r) + "'s parts are cut short");
+            }
+            PartHeader h;
+            std::memcpy(&h, receive_.data() + at, sizeof h);
+            at += sizeof h;
+            if (h.chunk >= chunks || seen[h.chunk] ||
+                h.entries > (end - at) / sizeof(BlockEntry)) {
+                throw Error(ErrorCode::kInternal, "MPI: rank " + std::to_string(r) +
+                                                      " sent a bad part for chunk " +
+                                                      std::to_string(h.chunk));
+            }
+            seen[h.chunk] = 1;
+            ChunkPart& p = all[h.chunk];
+            // Read in place: the entries start at a multiple of 8 bytes of the buffer.
+            const auto* first = reinterpret_cast<const BlockEntry*>(receive_.data() + at);
+            p.entries = {first, size_t(h.entries)};
+            at += h.entries * sizeof(BlockEntry);
+            p.stats = h.stats;
+            p.replicate = h.replicate;
+            p.closes_block = h.closes_block != 0;
+        }
+    }
+    for (uint64_t k = 0; k < chunks; ++k) {
+        if (!seen[k]) {
             throw Error(ErrorCode::kInternal,
-                        "MPI: rank " + std::to_string(r) + " sent fewer parts than chunk " +
-                            std::to_string(k) + " of the batch needs");
+                        "MPI: no rank sent chunk " + std::to_string(k) + " of the batch");
         }
-        PartHeader h;
-        std::memcpy(&h, receive_.data() + at[r], sizeof h);
-        at[r] += sizeof h;
-        if (h.entries > (end - at[r]) / sizeof(BlockEntry)) {
-            throw Error(ErrorCode::kInternal, "MPI: rank " + std::to_string(r) +
-                                                  "'s part of chunk " + std::to_string(k) +
-                                                  " is cut short");
-        }
-        ChunkPart& p = all[k];
-        // Read in place: the entries start at a multiple of 8 bytes of the buffer.
-        const auto* first = reinterpret_cast<const BlockEntry*>(receive_.data() + at[r]);
-        p.entries = {first, size_t(h.entries)};
-        at[r] += h.entries * sizeof(BlockEntry);
-        p.stats = h.stats;
-        p.replicate = h.replicate;
-        p.closes_block = h.closes_block != 0;
     }
     ++exchanges_;
     bytes_ += total;

@@ -5,22 +5,25 @@
 // implements here with collective calls on MPI_COMM_WORLD. This library is the project's
 // only MPI code; the command line links it when RADIOSITY_MPI is on.
 //
-// The chunks of a run are dealt to the ranks in turn, in proportion to the paths per
-// second each played in the run before (equal shares at first), so that a rank slowed by
-// other work on its cores (rank 0's variance check, a shared machine) gets less and the
-// others wait less for it at the reduction; every rank deals alike from the same
-// gathered rates. Which rank plays a chunk changes no sum. A rank packs each of its parts
-// (per chunk the sparse block entries and the walk statistics) into one buffer as soon
-// as the chunk is played; after the run every rank sends that buffer to every other
-// (MPI_Allgatherv) and merges all the parts, read in place from what it received, in
-// chunk order into its own accumulator. So each rank holds the estimate one process
-// would hold, bit for bit, and takes the same decisions at every batch boundary (policy
-// changes, refinement, the target error); the decisions made by the clock (a batch's
-// length, a time budget) are rank 0's, broadcast.
+// The chunks of a run are dealt as the ranks ask for them: rank 0 keeps the count of
+// chunks not yet dealt, takes the next one for itself whenever one of its threads is
+// free, and answers the others' requests between its chunks with runs of consecutive
+// chunks, shorter as fewer are left (guided self-scheduling), each rank asking for its
+// next run as soon as it is given one. So a rank slowed by other work on its cores
+// (rank 0's variance check, a shared machine) plays fewer chunks and the others hardly
+// wait for it at the reduction; which rank plays a chunk changes no sum. A rank packs
+// each of its parts (per chunk the sparse block entries and the walk statistics) into
+// one buffer as soon as the chunk is played; after the run every rank sends that buffer
+// to every other (MPI_Allgatherv) and merges all the parts, read in place from what it
+// received, in chunk order into its own accumulator. So each rank holds the estimate
+// one process would hold, bit for bit, and takes the same decisions at every batch
+// boundary (policy changes, refinement, the target error); the decisions made by the
+// clock (a batch's length, a time budget) are rank 0's, broadcast.
 #pragma once
 
 #include <chrono>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -73,14 +76,17 @@ class LaunchRefused : public Error {
         : Error(ErrorCode::kInvalidArgument, message) {}
 };
 
-// PathShare over a Cluster: chunks dealt by rate, parts all-gathered.
+// PathShare over a Cluster: chunks dealt on request by rank 0, parts all-gathered.
 class MpiPathShare : public PathShare {
   public:
-    explicit MpiPathShare(Cluster& cluster)
-        : cluster_(cluster), rates_(size_t(cluster.size()), 1.0) {}
+    explicit MpiPathShare(Cluster& cluster);
+    ~MpiPathShare() override;
 
-    // Deals the run's chunks up to `chunk` (they are asked for in order, from 0).
-    bool Plays(uint64_t chunk) const override;
+    void BeginRun(uint64_t chunks) override;
+    // Rank 0 answers the requests that came in, then takes the chunk if no other rank
+    // has it; another rank waits for rank 0's answer when the chunk is past those it
+    // was given.
+    bool Plays(uint64_t chunk) override;
     // Packs the part into this rank's send buffer for the run's exchange.
     void Keep(const ChunkPart& part) override;
     std::vector<ChunkPart> Exchange(uint64_t chunks) override;
@@ -106,20 +112,16 @@ class MpiPathShare : public PathShare {
 
   private:
     using Clock = std::chrono::steady_clock;
+    struct Dealing;  // the run's deal, as this rank sees it (cluster.cc)
     Cluster& cluster_;
-    std::vector<double> rates_;  // per rank: paths per second in its last run (1 at first)
-    // The run being played: each chunk's rank so far, the dealer's credits (smooth
-    // weighted round robin over rates_) and when this rank began playing.
-    mutable std::vector<int> owners_;
-    mutable std::vector<double> credit_;
-    mutable Clock::time_point run_start_;
-    mutable bool started_ = false;
+    std::unique_ptr<Dealing> deal_;
+    Clock::time_point run_start_;
     std::vector<char> send_, receive_;
-    uint64_t kept_ = 0, kept_paths_ = 0;  // the run's parts kept so far, and their paths
+    uint64_t kept_ = 0;  // the run's parts kept so far
     uint64_t exchanges_ = 0, bytes_ = 0;
     double seconds_ = 0, transfer_seconds_ = 0;
     std::vector<double> transfer_rates_;  // per exchange, bytes per second
-    mutable double boundary_seconds_ = 0;
+    double boundary_seconds_ = 0;
     Clock::time_point exchange_end_;
 };
 

@@ -934,7 +934,14 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
         uint64_t begin = 0, end = 0;
     };
     // Every process of a shared run must play the whole range it agreed on.
-    if (share) stop = {};
+    if (share) {
+        stop = {};
+        // The first chunk ends at a block boundary (or the range's end), the rest are
+        // whole blocks but for the last.
+        const uint64_t first_end = std::min(end, (first / kChunkPaths + 1) * kChunkPaths);
+        share->BeginRun(first >= end ? 0
+                                     : 1 + (end - first_end + kChunkPaths - 1) / kChunkPaths);
+    }
     uint64_t chunk = 0;  // the run's chunks handed out or, shared, passed over
     const size_t tokens = size_t(4 * tbb::this_task_arena::max_concurrency());
     tbb::parallel_pipeline(

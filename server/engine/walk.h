@@ -92,8 +92,11 @@ struct ChunkPart {
 class PathShare {
   public:
     virtual ~PathShare() = default;
-    // Whether this process plays chunk k (0 = the run's first chunk).
-    virtual bool Plays(uint64_t chunk) const = 0;
+    // A run of `chunks` chunks begins; Plays is then asked about each, in order.
+    virtual void BeginRun(uint64_t chunks) = 0;
+    // Whether this process plays chunk k (0 = the run's first chunk). Asked from one
+    // thread at a time; it may wait for the others to say.
+    virtual bool Plays(uint64_t chunk) = 0;
     // This process's part of one of its chunks, handed over as soon as it is played, in
     // chunk order and from one thread at a time; the share copies what it needs (the
     // view is reused after the call).

@@ -39,13 +39,15 @@ struct Hub {
 class ThreadShare : public PathShare {
   public:
     ThreadShare(Hub& hub, int rank, int ranks) : hub_(hub), rank_(rank), ranks_(ranks) {}
-    bool Plays(uint64_t chunk) const override { return chunk % ranks_ == uint64_t(rank_); }
+    void BeginRun(uint64_t chunks) override { chunks_ = chunks; }
+    bool Plays(uint64_t chunk) override { return chunk % ranks_ == uint64_t(rank_); }
     void Keep(const ChunkPart& part) override {
         KeptPart kept{{part.entries.begin(), part.entries.end()}, part};
         kept.part.entries = kept.entries;
         mine_.push_back(std::move(kept));  // the vector's buffer moves with it
     }
     std::vector<ChunkPart> Exchange(uint64_t chunks) override {
+        EXPECT_EQ(chunks, chunks_) << "the walker counted its run's chunks otherwise";
         hub_.parts[size_t(rank_)] = std::move(mine_);
         mine_.clear();
         hub_.sync.arrive_and_wait();
@@ -76,6 +78,7 @@ class ThreadShare : public PathShare {
     int rank_;
     uint64_t ranks_;
     std::vector<KeptPart> mine_, received_;
+    uint64_t chunks_ = 0;
 };
 
 SolveOptions Options(Estimator estimator, const std::string& policy, uint64_t paths) {
