@@ -7,11 +7,18 @@
 #
 #   bench/mpi_scaling.sh [BUILD_DIR]
 #
-# Environment: REPEATS (pairs per scene, default 3), SMALL_PATHS (default 1e7),
-# LARGE_PATHS (default 4e6). The 2 ranks are bound one to a core, and Open MPI's waiting
-# ranks spin rather than yield (mpi_yield_when_idle 0: 2 ranks on 2 cores are not
-# oversubscribed): unbound, or yielding as under --oversubscribe, every collective call
-# took about 8 ms here.
+# Environment: REPEATS (pairs per scene, default 3), SMALL_PATHS (default 5e7, about 15 s
+# a run here), LARGE_PATHS (default 2e7, about 13 s). Runs this long weigh a job's
+# one-time costs little: its first batches are short (automatic batches grow 8-fold per
+# batch to 0.2 s), and its exchange buffers grow to a batch's parts there, touching
+# pages for the first time, which on this VM costs about 11 us a page (2.9 ms per MB,
+# against 0.05 ms to write it again). With 1e7 paths (3.5 s) the ratio was 0.80. The 2
+# ranks are bound one to a core, and Open MPI's waiting ranks spin rather than yield
+# (mpi_yield_when_idle 0: 2 ranks on 2 cores are not oversubscribed): unbound, or
+# yielding as under --oversubscribe, every collective call took about 8 ms here. Large
+# messages go through Open MPI's shared-memory buffers, not the single copy of CMA
+# (btl_vader_single_copy_mechanism none; set SINGLE_COPY=cma for Open MPI's default):
+# on this VM an all-gather of 16 MB per rank took 3.6 ms that way against 5.6 ms.
 set -euo pipefail
 build=${1:-build}
 bin="$build/bin/radiosity"
@@ -19,6 +26,7 @@ here=$(cd "$(dirname "$0")/.." && pwd)
 source "$here/tests/cluster/mpi_common.sh"
 repeats=${REPEATS:-3}
 export OMPI_MCA_mpi_yield_when_idle=0 MPI_BIND=core
+export OMPI_MCA_btl_vader_single_copy_mechanism=${SINGLE_COPY:-none}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 
@@ -37,7 +45,7 @@ mpi_run 2 "$build/bin/mpi_allgather_bench" 15 | tee "$work/model"
 alpha_ms=$(sed -n 's/^model: alpha \([0-9.e+-]*\) ms, B \([0-9.e+-]*\) GB.*/\1/p' "$work/model")
 gbps=$(sed -n 's/^model: alpha \([0-9.e+-]*\) ms, B \([0-9.e+-]*\) GB.*/\2/p' "$work/model")
 
-for scene in "0.05|${SMALL_PATHS:-1e7}" "0.005|${LARGE_PATHS:-4e6}"; do
+for scene in "0.05|${SMALL_PATHS:-5e7}" "0.005|${LARGE_PATHS:-2e7}"; do
   edge=${scene%%|*}
   paths=${scene#*|}
   args=(solve builtin:cornell --max-edge "$edge" --paths "$paths" --seed 1)
