@@ -14,13 +14,7 @@ set -uo pipefail
 bin=$1
 here=$(cd "$(dirname "$0")" && pwd)
 source "$here/mpi_common.sh"
-work=$(mktemp -d)
-launcher=
-cleanup() {
-  [ -n "$launcher" ] && kill -9 "$launcher" 2>/dev/null
-  rm -rf "$work"
-}
-trap cleanup EXIT
+mpi_scratch
 fail() {
   echo "FAIL: $*"
   for f in "$work"/*.out; do [ -e "$f" ] && { echo "--- $f"; cat "$f"; }; done
@@ -39,14 +33,7 @@ mpi_run 2 "$bin" "${flags[@]}" --threads 1 --csv "$work/killed.csv" \
 launcher=$!
 rank1=
 for _ in $(seq 300); do
-  if [ -z "$rank1" ]; then
-    for p in $(pgrep -x radiosity); do
-      env=$({ tr '\0' '\n' </proc/"$p"/environ; } 2>/dev/null)
-      if grep -qx "$mark" <<<"$env" && grep -qx "OMPI_COMM_WORLD_RANK=1" <<<"$env"; then
-        rank1=$p
-      fi
-    done
-  fi
+  [ -n "$rank1" ] || rank1=$(mpi_rank_pid "$mark" 1)
   [ -n "$rank1" ] && [ -s "$work/k.ckpt" ] && break
   sleep 0.05
 done

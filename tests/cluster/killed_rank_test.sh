@@ -7,13 +7,7 @@ set -uo pipefail
 bin=$1
 here=$(cd "$(dirname "$0")" && pwd)
 source "$here/mpi_common.sh"
-work=$(mktemp -d)
-launcher=
-cleanup() {
-  [ -n "$launcher" ] && kill -9 "$launcher" 2>/dev/null
-  rm -rf "$work"
-}
-trap cleanup EXIT
+mpi_scratch
 
 # A solve far longer than the test: a budget of 10^10 paths. Its ranks carry a mark in
 # their environment (mpirun passes the environment on), by which rank 1 is found below.
@@ -25,12 +19,7 @@ launcher=$!
 
 rank1=
 for _ in $(seq 100); do
-  for p in $(pgrep -x radiosity); do
-    env=$({ tr '\0' '\n' </proc/"$p"/environ; } 2>/dev/null)
-    if grep -qx "$mark" <<<"$env" && grep -qx "OMPI_COMM_WORLD_RANK=1" <<<"$env"; then
-      rank1=$p
-    fi
-  done
+  rank1=$(mpi_rank_pid "$mark" 1)
   [ -n "$rank1" ] && break
   sleep 0.1
 done

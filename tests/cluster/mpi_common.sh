@@ -28,3 +28,22 @@ mpi_run() {
   shift
   "${MPIEXEC:-mpirun}" -n "$ranks" --oversubscribe --bind-to "${MPI_BIND:-none}" "$@"
 }
+# For a test that starts a job in the background: a scratch directory $work, removed at
+# exit, and the job's launcher, $launcher once started, killed then if it still runs.
+mpi_scratch() {
+  work=$(mktemp -d)
+  launcher=
+  trap '[ -n "$launcher" ] && kill -9 "$launcher" 2>/dev/null; rm -rf "$work"' EXIT
+}
+# The pid of rank R of the job whose ranks carry MARK (NAME=VALUE) in their environment
+# (mpirun passes its environment on to the ranks), or nothing while there is none.
+mpi_rank_pid() {
+  local mark=$1 rank=$2 p env
+  for p in $(pgrep -x radiosity); do
+    env=$({ tr '\0' '\n' </proc/"$p"/environ; } 2>/dev/null)
+    if grep -qx "$mark" <<<"$env" && grep -qx "OMPI_COMM_WORLD_RANK=$rank" <<<"$env"; then
+      echo "$p"
+      return
+    fi
+  done
+}
