@@ -181,7 +181,6 @@ struct MpiPathShare::Dealing {
         uint64_t begin = 0, end = 0;
     };
     uint64_t chunks = 0;  // the run's
-    std::deque<uint64_t> mine;  // chunks this rank plays and has not kept yet, in order
     // Rank 0: the next chunk not dealt, and how many ranks were told that none are left.
     uint64_t next = 0;
     int told_none = 0;
@@ -263,7 +262,6 @@ void MpiPathShare::BeginRun(uint64_t chunks) {
     d.next = 0;
     d.told_none = 0;
     d.given.clear();
-    d.mine.clear();
     d.none_left = false;
     if (cluster_.rank() != 0) d.Ask();
 }
@@ -275,16 +273,11 @@ bool MpiPathShare::Plays(uint64_t chunk) {
         // The chunks are asked about in order, and every one before `next` is dealt.
         if (chunk != d.next) return false;
         ++d.next;
-        d.mine.push_back(chunk);
         return true;
     }
     for (;;) {
         while (!d.given.empty() && d.given.front().end <= chunk) d.given.pop_front();
-        if (!d.given.empty()) {
-            if (chunk < d.given.front().begin) return false;
-            d.mine.push_back(chunk);
-            return true;
-        }
+        if (!d.given.empty()) return chunk >= d.given.front().begin;
         if (d.none_left) return false;
         d.Await();
     }
@@ -293,12 +286,7 @@ bool MpiPathShare::Plays(uint64_t chunk) {
 void MpiPathShare::Keep(const ChunkPart& part) {
     if (kept_ == 0) send_.clear();
     PartHeader h{};
-    // The parts come in the order of the chunks this rank was told to play.
-    if (deal_->mine.empty()) {
-        throw Error(ErrorCode::kInternal, "MPI: a part kept for a chunk not played here");
-    }
-    h.chunk = deal_->mine.front();
-    deal_->mine.pop_front();
+    h.chunk = part.chunk;
     h.entries = part.entries.size();
     h.stats = part.stats;
     h.replicate = part.replicate;

@@ -62,6 +62,7 @@ struct alignas(64) ChunkResult {
     bool closes_block = false;
     bool cut = false;  // a stop ended it early: it played a prefix of its range
     int replicate = -1;  // quasi-random paths: their randomization
+    uint64_t chunk = 0;  // its index in the run
     WalkStats stats;
 };
 
@@ -854,7 +855,7 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
                           elements_,
                           score_slots};
 
-    auto play_chunk = [&](uint64_t c0, uint64_t c1) {
+    auto play_chunk = [&](uint64_t c0, uint64_t c1, uint64_t index) {
         FlushDenormals ftz;
         std::unique_ptr<ChunkResult> result;
         {
@@ -866,6 +867,7 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
         }
         if (!result) result = std::make_unique<ChunkResult>();
         result->entries.clear();
+        result->chunk = index;
         // Only a batch's first chunk can continue a block; the accumulator's open sums
         // are not touched until that chunk is merged, so reading them here is safe.
         const Accumulator* init = c0 % kChunkPaths != 0 ? acc : nullptr;
@@ -917,7 +919,7 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
     auto merge_chunk = [&](std::unique_ptr<ChunkResult> r) {
         if (share) {
             // Merged with the others' parts once all are played.
-            share->Keep({r->entries, r->closes_block, r->replicate, r->stats});
+            share->Keep({r->entries, r->closes_block, r->replicate, r->chunk, r->stats});
         } else if (!cut) {
             acc->AddBlockPart(r->entries, r->closes_block, r->replicate);
             if (shooting) acc->CountPaths(r->stats.paths, r->replicate);
@@ -932,6 +934,7 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
 
     struct Range {
         uint64_t begin = 0, end = 0;
+        uint64_t index = 0;  // the chunk's in the run
     };
     // Every process of a shared run must play the whole range it agreed on.
     if (share) {
@@ -956,14 +959,14 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
                     }
                     // A chunk never crosses a block boundary.
                     uint64_t c1 = std::min(end, (next / kChunkPaths + 1) * kChunkPaths);
-                    Range r{next, c1};
+                    Range r{next, c1, chunk++};
                     next = c1;
-                    if (!share || share->Plays(chunk++)) return r;
+                    if (!share || share->Plays(r.index)) return r;
                 }
             }) &
             tbb::make_filter<Range, std::unique_ptr<ChunkResult>>(
                 tbb::filter_mode::parallel,
-                [&](Range r) { return play_chunk(r.begin, r.end); }) &
+                [&](Range r) { return play_chunk(r.begin, r.end, r.index); }) &
             tbb::make_filter<std::unique_ptr<ChunkResult>, void>(
                 tbb::filter_mode::serial_in_order,
                 [&](std::unique_ptr<ChunkResult> r) { merge_chunk(std::move(r)); }));

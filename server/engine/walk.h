@@ -80,6 +80,7 @@ struct ChunkPart {
     std::span<const BlockEntry> entries;
     bool closes_block = false;
     int replicate = -1;
+    uint64_t chunk = 0;  // its index in the run (0 = the run's first chunk)
     WalkStats stats;
 };
 
@@ -98,8 +99,9 @@ class PathShare {
     // thread at a time; it may wait for the others to say.
     virtual bool Plays(uint64_t chunk) = 0;
     // This process's part of one of its chunks, handed over as soon as it is played, in
-    // chunk order and from one thread at a time; the share copies what it needs (the
-    // view is reused after the call).
+    // chunk order and from one thread at a time, but possibly while another thread asks
+    // Plays about a later chunk; the share copies what it needs (the view is reused
+    // after the call).
     virtual void Keep(const ChunkPart& part) = 0;
     // Ends a run of `chunks` chunks: every chunk's part (this process's from Keep, the
     // others' from them), in chunk order. The views stay valid until the next run's

@@ -42,6 +42,7 @@ class ThreadShare : public PathShare {
     void BeginRun(uint64_t chunks) override { chunks_ = chunks; }
     bool Plays(uint64_t chunk) override { return chunk % ranks_ == uint64_t(rank_); }
     void Keep(const ChunkPart& part) override {
+        EXPECT_EQ(part.chunk % ranks_, uint64_t(rank_)) << "a part of another rank's chunk";
         KeptPart kept{{part.entries.begin(), part.entries.end()}, part};
         kept.part.entries = kept.entries;
         mine_.push_back(std::move(kept));  // the vector's buffer moves with it
