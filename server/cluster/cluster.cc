@@ -185,10 +185,10 @@ struct MpiPathShare::Dealing {
     uint64_t next = 0;
     int told_none = 0;
     // Another rank: the runs it was given and has not passed, whether none are left, and
-    // its request in flight (at most one: it asks again as soon as it is answered).
+    // its request in flight (at most one: it asks again as soon as it is answered; null
+    // when none is).
     std::deque<Grant> given;
     bool none_left = false;
-    bool asking = false;
     Grant answer;
     MPI_Request answer_request = MPI_REQUEST_NULL;
 
@@ -226,12 +226,10 @@ struct MpiPathShare::Dealing {
               "MPI_Irecv");
         const uint64_t ask = 0;
         Check(MPI_Send(&ask, 1, MPI_UINT64_T, 0, kTagAsk, MPI_COMM_WORLD), "MPI_Send");
-        asking = true;
     }
     // Another rank: waits for the answer to its request, and asks again if given chunks.
     void Await() {
         Check(MPI_Wait(&answer_request, MPI_STATUS_IGNORE), "MPI_Wait");
-        asking = false;
         if (answer.begin == answer.end) {
             none_left = true;
             return;
@@ -257,6 +255,7 @@ void MpiPathShare::BeginRun(uint64_t chunks) {
     if (exchanges_ > 0) {
         boundary_seconds_ += std::chrono::duration<double>(run_start_ - exchange_end_).count();
     }
+    send_.clear();  // keeps its capacity: the last run's pages are written again
     Dealing& d = *deal_;
     d.chunks = chunks;
     d.next = 0;
@@ -284,7 +283,6 @@ bool MpiPathShare::Plays(uint64_t chunk) {
 }
 
 void MpiPathShare::Keep(const ChunkPart& part) {
-    if (kept_ == 0) send_.clear();
     PartHeader h{};
     h.chunk = part.chunk;
     h.entries = part.entries.size();
@@ -293,7 +291,6 @@ void MpiPathShare::Keep(const ChunkPart& part) {
     h.closes_block = part.closes_block ? 1 : 0;
     Append(send_, &h, sizeof h);
     Append(send_, part.entries.data(), part.entries.size() * sizeof(BlockEntry));
-    ++kept_;
 }
 
 std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
@@ -315,7 +312,9 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
         }
     } else {
         while (!d.none_left) {
-            if (!d.asking) throw Error(ErrorCode::kInternal, "MPI: a run ended unasked");
+            if (d.answer_request == MPI_REQUEST_NULL) {
+                throw Error(ErrorCode::kInternal, "MPI: a run ended unasked");
+            }
             const size_t given = d.given.size();
             d.Await();
             if (d.given.size() != given) {
@@ -324,8 +323,6 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
             }
         }
     }
-    if (kept_ == 0) send_.clear();  // a run in which this rank played nothing
-    kept_ = 0;
     const int64_t own = CountOf(send_.size(), "one rank's parts of a batch");
     std::vector<int64_t> sizes(ranks);
     Check(MPI_Allgather(&own, 1, MPI_INT64_T, sizes.data(), 1, MPI_INT64_T, MPI_COMM_WORLD),

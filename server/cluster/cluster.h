@@ -117,7 +117,6 @@ class MpiPathShare : public PathShare {
     std::unique_ptr<Dealing> deal_;
     Clock::time_point run_start_;
     std::vector<char> send_, receive_;
-    uint64_t kept_ = 0;  // the run's parts kept so far
     uint64_t exchanges_ = 0, bytes_ = 0;
     double seconds_ = 0, transfer_seconds_ = 0;
     std::vector<double> transfer_rates_;  // per exchange, bytes per second
