@@ -10,3 +10,14 @@ target_link_libraries(radiosity_cluster
 # The communication model's latency and bandwidth on this machine (bench/mpi_scaling.sh).
 add_executable(mpi_allgather_bench ${PROJECT_SOURCE_DIR}/bench/mpi_allgather_bench.cc)
 target_link_libraries(mpi_allgather_bench PRIVATE MPI::MPI_CXX radiosity_warnings)
+
+# The service under mpirun (service_cluster.h): rank 0's link to the other ranks and the
+# loop those ranks run; radiosity-server (server/service) links it and, on a rank other
+# than 0, runs that loop instead of serving.
+add_library(radiosity_service_cluster STATIC service_cluster.cc)
+target_compile_features(radiosity_service_cluster PUBLIC cxx_std_20)
+target_link_libraries(radiosity_service_cluster
+  PUBLIC radiosity_cluster radiosity_service
+  PRIVATE spdlog::spdlog TBB::tbb radiosity_warnings)
+target_link_libraries(radiosity-server PRIVATE radiosity_service_cluster)
+target_compile_definitions(radiosity-server PRIVATE RADIOSITY_WITH_MPI)

@@ -8,6 +8,7 @@
 #include <cstring>
 #include <deque>
 #include <limits>
+#include <thread>
 #include <type_traits>
 
 namespace rad::cluster {
@@ -58,6 +59,12 @@ static_assert(std::is_trivially_copyable_v<PartHeader>);
 static_assert(sizeof(PartHeader) % 8 == 0 && sizeof(BlockEntry) % 8 == 0 &&
               alignof(BlockEntry) <= 8 && alignof(PartHeader) <= 8);
 
+// Rank 0's commands to the others (SendToOthers): their length, then their bytes in
+// pieces of at most 1 GiB (one call carries at most 2^31 - 1 bytes), all under one tag,
+// which MPI delivers in the order sent.
+constexpr int kTagCommand = 3;
+constexpr uint64_t kCommandPiece = uint64_t(1) << 30;
+
 void Append(std::vector<char>& out, const void* p, size_t n) {
     const char* c = static_cast<const char*>(p);
     out.insert(out.end(), c, c + n);
@@ -106,6 +113,48 @@ std::string Cluster::BroadcastBytes(std::string bytes) {
     for (uint64_t at = 0; at < length; at += kPiece) {
         const int n = int(std::min(kPiece, length - at));
         Check(MPI_Bcast(bytes.data() + at, n, MPI_CHAR, 0, MPI_COMM_WORLD), "MPI_Bcast");
+    }
+    return bytes;
+}
+
+void Cluster::SendToOthers(std::string_view bytes) {
+    const uint64_t length = bytes.size();
+    for (int r = 1; r < size_; ++r) {
+        Check(MPI_Send(&length, 1, MPI_UINT64_T, r, kTagCommand, MPI_COMM_WORLD),
+              "MPI_Send");
+        for (uint64_t at = 0; at < length; at += kCommandPiece) {
+            const int n = int(std::min(kCommandPiece, length - at));
+            Check(
+                MPI_Send(bytes.data() + at, n, MPI_CHAR, r, kTagCommand, MPI_COMM_WORLD),
+                "MPI_Send");
+        }
+    }
+}
+
+std::string Cluster::ReceiveFromRankZero() {
+    // Commands come back to back while solves run (one per batch at least): spin for 2
+    // ms, then sleep between polls, longer and longer up to 5 ms.
+    const auto spin_until = Clock::now() + std::chrono::milliseconds(2);
+    auto pause = std::chrono::microseconds(20);
+    for (;;) {
+        int flag = 0;
+        Check(MPI_Iprobe(0, kTagCommand, MPI_COMM_WORLD, &flag, MPI_STATUS_IGNORE),
+              "MPI_Iprobe");
+        if (flag) break;
+        if (Clock::now() < spin_until) continue;
+        std::this_thread::sleep_for(pause);
+        pause = std::min(pause * 2, std::chrono::microseconds(5000));
+    }
+    uint64_t length = 0;
+    Check(MPI_Recv(&length, 1, MPI_UINT64_T, 0, kTagCommand, MPI_COMM_WORLD,
+                   MPI_STATUS_IGNORE),
+          "MPI_Recv");
+    std::string bytes(length, '\0');
+    for (uint64_t at = 0; at < length; at += kCommandPiece) {
+        const int n = int(std::min(kCommandPiece, length - at));
+        Check(MPI_Recv(bytes.data() + at, n, MPI_CHAR, 0, kTagCommand, MPI_COMM_WORLD,
+                       MPI_STATUS_IGNORE),
+              "MPI_Recv");
     }
     return bytes;
 }
@@ -175,6 +224,8 @@ constexpr int kTagAsk = 1, kTagGrant = 2;
 // holds at most the run it plays and the next); 4 chunks, 2 ms at 1,093 patches, are
 // long enough that the answer to the next request is there before they are played.
 constexpr uint64_t kMinGrant = 4, kMaxGrant = 256;
+// The exchanges whose transfer rates median_transfer_rate() is the median of.
+constexpr size_t kRatesKept = 1024;
 
 struct MpiPathShare::Dealing {
     struct Grant {
@@ -346,6 +397,10 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
     const double transfer = SecondsSince(t1);
     transfer_seconds_ += transfer;
     if (transfer > 0 && total > send_.size()) {
+        // The last kRatesKept only: a service's solve may reduce for days.
+        if (transfer_rates_.size() == kRatesKept) {
+            transfer_rates_.erase(transfer_rates_.begin());
+        }
         transfer_rates_.push_back(double(total - send_.size()) / transfer);
     }
 

@@ -25,6 +25,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -60,6 +61,12 @@ class Cluster {
     uint64_t Broadcast(uint64_t value);
     // Rank 0's bytes, on every rank (others pass anything). Collective.
     std::string BroadcastBytes(std::string bytes);
+    // Commands from rank 0 to every other rank, point to point and in order (the
+    // service under mpirun, service_cluster.h): rank 0 sends `bytes` to each other rank;
+    // another rank waits for the next one, polling MPI and sleeping between polls (up to
+    // 5 ms), so that a rank with nothing to do leaves its cores idle rather than spin.
+    void SendToOthers(std::string_view bytes);
+    std::string ReceiveFromRankZero();
     // Ends every rank of the job with `status` (MPI_Abort): for a failure on one rank,
     // which the others, waiting in a collective, would otherwise wait for forever.
     [[noreturn]] void Abort(int status);
@@ -102,9 +109,9 @@ class MpiPathShare : public PathShare {
     // Of exchange_seconds(): the time in MPI_Allgatherv alone, after every rank got there
     // (a barrier before it takes the wait for the slowest rank out), i.e. the transfer.
     double transfer_seconds() const { return transfer_seconds_; }
-    // The median over the exchanges of the rate at which this rank received the other
-    // ranks' bytes in the transfer (bytes per second; 0 before any): what the
-    // communication model's bandwidth B predicts.
+    // The median over the exchanges (the last 1,024) of the rate at which this rank
+    // received the other ranks' bytes in the transfer (bytes per second; 0 before any):
+    // what the communication model's bandwidth B predicts.
     double median_transfer_rate() const;
     // From the end of each exchange to the start of the next run: merging every rank's
     // parts and the rest of the batch boundary, which no rank walks during.
@@ -119,7 +126,8 @@ class MpiPathShare : public PathShare {
     std::vector<char> send_, receive_;
     uint64_t exchanges_ = 0, bytes_ = 0;
     double seconds_ = 0, transfer_seconds_ = 0;
-    std::vector<double> transfer_rates_;  // per exchange, bytes per second
+    // Per exchange, the last 1,024: bytes per second.
+    std::vector<double> transfer_rates_;
     double boundary_seconds_ = 0;
     Clock::time_point exchange_end_;
 };

@@ -656,7 +656,9 @@ VarianceVerdict ReadVerdict(CheckpointReader& in) {
     return v;
 }
 
-void Write(CheckpointWriter& out, const SolveChange& c) {
+}  // namespace
+
+void WriteSolveChange(CheckpointWriter& out, const SolveChange& c) {
     WriteOptional(out, c.policy, [&](const PolicySpec& p) { Write(out, p); });
     out.Bool(c.clamp);
     WriteOptional(out, c.walk, [&](const WalkChange& w) {
@@ -669,7 +671,7 @@ void Write(CheckpointWriter& out, const SolveChange& c) {
     out.U64(c.at_paths);
 }
 
-SolveChange ReadChange(CheckpointReader& in) {
+SolveChange ReadSolveChange(CheckpointReader& in) {
     SolveChange c;
     auto choice = [&](uint8_t count) {
         const uint8_t v = in.U8();
@@ -692,14 +694,12 @@ SolveChange ReadChange(CheckpointReader& in) {
     return c;
 }
 
-}  // namespace
-
 void ProgressiveSolve::Save(CheckpointWriter& out) const {
     solver_->Save(out);
     out.Str(region_text_);
     out.Vector(region_patches_);
     out.U64(pilot_paths_);
-    WriteOptional(out, pending_, [&](const SolveChange& c) { Write(out, c); });
+    WriteOptional(out, pending_, [&](const SolveChange& c) { WriteSolveChange(out, c); });
     out.U64(min_paths_for_target_);
     out.U64(auto_batch_);
     out.U64(fixed_batch_);
@@ -742,7 +742,7 @@ std::unique_ptr<ProgressiveSolve> ProgressiveSolve::Restore(const Scene& scene,
         if (p >= scene.num_patches()) in.Fail("a region patch is not of this scene");
     }
     s->pilot_paths_ = in.U64();
-    s->pending_ = ReadOptional<SolveChange>(in, [&] { return ReadChange(in); });
+    s->pending_ = ReadOptional<SolveChange>(in, [&] { return ReadSolveChange(in); });
     s->min_paths_for_target_ = in.U64();
     s->auto_batch_ = std::clamp<uint64_t>(in.U64(), kChunkPaths, kMaxAutoBatch);
     s->fixed_batch_ = in.U64();

@@ -66,6 +66,12 @@ struct SolveChange {
     uint64_t at_paths = 0;
 };
 
+// A change in the bytes a checkpoint keeps a scheduled one in, for a front end that
+// hands changes on to other processes (the service's MPI ranks); ReadSolveChange throws
+// what CheckpointReader throws for bytes that are not one.
+void WriteSolveChange(CheckpointWriter& out, const SolveChange& change);
+SolveChange ReadSolveChange(CheckpointReader& in);
+
 // What happened at a boundary, in order, for a front end to show or log.
 struct SolveNotice {
     enum class Kind {

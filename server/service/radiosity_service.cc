@@ -78,13 +78,17 @@ int DefaultThreads(int threads) {
 
 }  // namespace
 
-RadiosityServiceImpl::RadiosityServiceImpl(const Limits& limits, std::string auth_token)
+RadiosityServiceImpl::RadiosityServiceImpl(const Limits& limits, std::string auth_token,
+                                           ClusterLink* cluster)
     : limits_(limits),
       auth_token_(std::move(auth_token)),
+      cluster_(cluster),
       scenes_(limits),
-      shares_(DefaultThreads(limits.threads)),
+      shares_(DefaultThreads(limits.threads), /*whole=*/cluster != nullptr),
       context_(limits_, scenes_, jobs_, shutting_down_),
-      uploads_(limits_) {}
+      uploads_(limits_) {
+    scenes_.ReplicateOn(cluster_);
+}
 
 RadiosityServiceImpl::~RadiosityServiceImpl() {
     BeginShutdown();
@@ -296,6 +300,7 @@ grpc::ServerUnaryReactor* RadiosityServiceImpl::StartSolve(
             solve = std::make_shared<Solve>("solve-" + std::to_string(number), scene,
                                             settings, std::move(warnings), &shares_);
             if (state_dir_) solve->KeepIn(state_dir_, request->SerializeAsString());
+            if (cluster_) solve->ReplicateOn(cluster_, request->SerializeAsString());
             {
                 std::lock_guard lock(mu_);
                 solves_.emplace(number, solve);

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "radiosity/v1/radiosity.grpc.pb.h"
+#include "service/cluster_link.h"
 #include "service/jobs.h"
 #include "service/limits.h"
 #include "service/reactors.h"
@@ -27,11 +28,21 @@ namespace rad::service {
 namespace pb = ::radiosity::v1;
 struct ServiceSample;
 
+// The settings of a solve started with `request` on `scene`, as StartSolve made them (an
+// adaptive solve's on the scene's grouped version, which this builds); throws rad::Error
+// for what the scene cannot take. For a solve made again: from a state directory, or as
+// a replica on another rank under mpirun (cluster_link.h). Defined in state_restore.cc.
+SolveSettings SettingsForRequest(const pb::StartSolveRequest& request,
+                                 const LoadedScene& scene, const Limits& limits);
+
 class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService {
   public:
     // `auth_token`: when not empty, every call must carry the metadata
     // "authorization: Bearer <auth_token>", or it fails UNAUTHENTICATED.
-    explicit RadiosityServiceImpl(const Limits& limits, std::string auth_token = {});
+    // `cluster`: under mpirun, the other ranks that play every solve (cluster_link.h),
+    // or null; it outlives the service.
+    explicit RadiosityServiceImpl(const Limits& limits, std::string auth_token = {},
+                                  ClusterLink* cluster = nullptr);
     ~RadiosityServiceImpl() override;
 
     // Keeps scenes and solves in `dir` (state_dir.h): first makes again what it holds
@@ -117,6 +128,7 @@ class RadiosityServiceImpl final : public pb::RadiosityService::CallbackService 
 
     const Limits limits_;
     const std::string auth_token_;
+    ClusterLink* const cluster_;
     SceneStore scenes_;
     ThreadShares shares_;
     std::atomic<bool> shutting_down_{false};

@@ -15,6 +15,7 @@
 #include "engine/error.h"
 #include "engine/gltf_loader.h"
 #include "engine/obj_loader.h"
+#include "service/cluster_link.h"
 #include "service/resource_id.h"
 #include "service/state_dir.h"
 
@@ -180,6 +181,7 @@ std::shared_ptr<const LoadedScene> SceneStore::LoadUpload(UploadedFiles&& upload
 
 std::shared_ptr<const LoadedScene> SceneStore::Keep(
     std::shared_ptr<const LoadedScene> loaded, SceneSource&& source) {
+    if (cluster_) cluster_->SceneAdded(loaded->id, source);
     if (!state_dir_) return loaded;
     try {
         state_dir_->SaveScene(loaded->id, source);
@@ -217,8 +219,14 @@ std::shared_ptr<const LoadedScene> SceneStore::Add(rad::Scene scene, double max_
         std::lock_guard lock(mu_);
         number = next_id_++;
     }
-    auto loaded = std::make_shared<LoadedScene>("scene-" + std::to_string(number),
-                                                std::move(scene), max_edge);
+    // Under mpirun the other ranks keep their copy as long as this one lives: while a
+    // solve holds it after its deletion too (cluster_link.h).
+    std::shared_ptr<LoadedScene> loaded(
+        new LoadedScene("scene-" + std::to_string(number), std::move(scene), max_edge),
+        [cluster = cluster_](LoadedScene* gone) {
+            if (cluster) cluster->SceneFreed(gone->id);
+            delete gone;
+        });
     loaded->caster = rad::MakeEmbreeRayCaster(loaded->scene);
     loaded->analysis = std::make_unique<rad::SceneAnalysis>(
         loaded->scene, *loaded->caster, limits_.max_form_factor_bytes);

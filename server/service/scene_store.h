@@ -88,6 +88,7 @@ struct UploadedFiles {
 // no-op where the C library has no malloc_trim.
 void TrimFreedMemory();
 
+class ClusterLink;
 class StateDir;
 struct SceneSource;
 
@@ -98,6 +99,10 @@ class SceneStore {
     // Keeps every scene's source in `dir` from now on (state_dir.h), and removes it
     // there when the scene is deleted.
     void KeepIn(std::shared_ptr<StateDir> dir) { state_dir_ = std::move(dir); }
+    // Under mpirun (cluster_link.h): every scene added from now on is made on the other
+    // ranks too, from its source, and dropped there when it is freed here (deleted, and
+    // no solve holds it). Before any scene is added.
+    void ReplicateOn(ClusterLink* link) { cluster_ = link; }
     // The next new scene gets a number past `number` (a state directory's scenes).
     void ReserveNumbers(uint64_t number);
     // Makes scene `id` again from a state directory's source, under the same id.
@@ -130,12 +135,14 @@ class SceneStore {
     std::shared_ptr<const LoadedScene> Add(rad::Scene scene, double max_edge,
                                            std::chrono::steady_clock::time_point t0);
 
-    // Saves a new scene's source in the state directory, if any; returns `loaded`.
+    // Saves a new scene's source in the state directory, if any, and hands it to the
+    // other ranks under mpirun; returns `loaded`.
     std::shared_ptr<const LoadedScene> Keep(std::shared_ptr<const LoadedScene> loaded,
                                             SceneSource&& source);
 
     const Limits limits_;
     std::shared_ptr<StateDir> state_dir_;
+    ClusterLink* cluster_ = nullptr;
     mutable std::mutex mu_;
     uint64_t next_id_ = 1;
     uint64_t upload_bytes_ = 0;  // held by uploads in progress

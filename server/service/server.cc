@@ -148,8 +148,8 @@ std::string ReadSecretFile(const std::string& path, const char* flag, bool trim)
 
 RadiosityServer::RadiosityServer(const ServerOptions& options)
     : options_(options),
-      service_(
-          std::make_unique<RadiosityServiceImpl>(options.limits, options.auth_token)) {
+      service_(std::make_unique<RadiosityServiceImpl>(options.limits, options.auth_token,
+                                                      options.cluster)) {
     const size_t colon = options.listen.rfind(':');
     if (colon == std::string::npos || colon == 0 || colon + 1 == options.listen.size()) {
         ThrowInvalid("--listen '" + options.listen + "': expected HOST:PORT");

@@ -26,6 +26,9 @@ struct ServerOptions {
     // --state-dir: keep scenes and solves here across restarts (state_dir.h); empty =
     // none.
     std::string state_dir;
+    // Under mpirun: the other ranks, which play every solve (cluster_link.h); it
+    // outlives the server. Null: this process alone.
+    ClusterLink* cluster = nullptr;
     // Calls must carry "authorization: Bearer TOKEN" when set (health checks need not).
     std::string auth_token;
     // PEM files; both set: the port speaks TLS only.

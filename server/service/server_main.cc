@@ -26,8 +26,12 @@
 #include <CLI/CLI.hpp>
 #include <cstdio>
 #include <iostream>
+#include <memory>
 
 #include "engine/error.h"
+#ifdef RADIOSITY_WITH_MPI
+#include "cluster/service_cluster.h"
+#endif
 #include "service/metrics.h"
 #include "service/metrics_http.h"
 #include "service/server.h"
@@ -150,6 +154,33 @@ int main(int argc, char** argv) {
     sigaddset(&stop_signals, SIGINT);
     sigaddset(&stop_signals, SIGTERM);
     pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+
+#ifdef RADIOSITY_WITH_MPI
+    // Under mpirun (README.md, "The service under mpirun"): rank 0 serves and the other
+    // ranks play its solves with it; they keep SIGINT and SIGTERM blocked and end when
+    // rank 0 does. Declared before the server, so that the link outlives it.
+    std::unique_ptr<rad::cluster::Cluster> cluster;
+    std::unique_ptr<rad::service::ClusterLink> link;
+    if (rad::cluster::LaunchedByMpiLauncher()) {
+        cluster = std::make_unique<rad::cluster::Cluster>();
+        try {
+            // What decides a scene's patches and a solve's policies must be alike.
+            cluster->CheckSameLaunch(
+                {{"--max-patches", std::to_string(limits.max_patches)},
+                 {"--max-form-factor-bytes",
+                  std::to_string(limits.max_form_factor_bytes)}});
+        } catch (const rad::cluster::LaunchRefused& e) {
+            if (cluster->rank() == 0)
+                std::cerr << "radiosity-server: error: " << e.what() << "\n";
+            return 2;
+        }
+        if (cluster->rank() != 0) return rad::cluster::ServeAsReplica(*cluster, limits);
+        link = rad::cluster::MakeServiceLink(*cluster);
+        options.cluster = link.get();
+        spdlog::info("serving on rank 0 of {} MPI ranks ({})", cluster->size(),
+                     cluster->host());
+    }
+#endif
 
     try {
         if (!token_file.empty()) {

@@ -10,6 +10,7 @@
 
 #include "engine/error.h"
 #include "engine/solve_checkpoint.h"
+#include "service/cluster_link.h"
 #include "service/metrics.h"
 #include "service/state_dir.h"
 
@@ -37,7 +38,8 @@ std::string DescribeStopping(const StoppingRule& r) {
 
 }  // namespace
 
-ThreadShares::ThreadShares(int total) : total_(std::max(1, total)) {}
+ThreadShares::ThreadShares(int total, bool whole)
+    : total_(std::max(1, total)), whole_(whole) {}
 
 void ThreadShares::Enter() {
     std::lock_guard lock(mu_);
@@ -51,7 +53,7 @@ void ThreadShares::Leave() {
 
 int ThreadShares::ShareFor(int cap) const {
     std::lock_guard lock(mu_);
-    int share = std::max(1, total_ / std::max(1, running_));
+    int share = whole_ ? total_ : std::max(1, total_ / std::max(1, running_));
     return cap > 0 ? std::min(share, cap) : share;
 }
 
@@ -66,7 +68,7 @@ int ThreadShares::Acquire(int cap, std::stop_token stop) {
         freed_.notify_all();  // the next in the queue may be first now
         return 0;
     }
-    int share = std::max(1, total_ / std::max(1, running_));
+    int share = whole_ ? total_ : std::max(1, total_ / std::max(1, running_));
     if (cap > 0) share = std::min(share, cap);
     share = std::min(share, total_ - in_use_);
     in_use_ += share;
@@ -89,6 +91,18 @@ int ThreadShares::peak_in_use() const {
     return peak_;
 }
 
+rad::SolveOptions CoreOptionsFor(const SolveSettings& settings) {
+    rad::SolveOptions options;
+    options.walk = settings.walk;  // the core takes the start patches from the region
+    options.policy = settings.policy;
+    options.clamp = !settings.no_clamp;
+    options.region = settings.region_text;
+    options.stopping = settings.stopping;
+    options.batch_paths = settings.batch_paths;
+    options.adaptive = settings.adaptive;
+    return options;
+}
+
 Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
              SolveSettings settings, std::vector<std::string> warnings,
              ThreadShares* shares, const SolveRestore* restore)
@@ -97,14 +111,7 @@ Solve::Solve(std::string id, std::shared_ptr<const LoadedScene> scene,
       settings_(settings),
       grouped_(settings_.adaptive.enabled ? scene_->Grouped() : nullptr),
       shares_(shares) {
-    rad::SolveOptions options;
-    options.walk = settings_.walk;  // the core takes the start patches from the region
-    options.policy = settings_.policy;
-    options.clamp = !settings_.no_clamp;
-    options.region = settings_.region_text;
-    options.stopping = settings_.stopping;
-    options.batch_paths = settings_.batch_paths;
-    options.adaptive = settings_.adaptive;
+    rad::SolveOptions options = CoreOptionsFor(settings_);
     // The variance check shares the solve's threads with its walks.
     options.threads = shares_->ShareFor(settings_.threads);
     rad::SceneAnalysis& analysis = grouped_ ? *grouped_->analysis : *scene_->analysis;
@@ -177,6 +184,11 @@ Solve::~Solve() {
 
 void Solve::KeepIn(std::shared_ptr<StateDir> dir, std::string request) {
     state_dir_ = std::move(dir);
+    request_ = std::move(request);
+}
+
+void Solve::ReplicateOn(ClusterLink* link, std::string request) {
+    cluster_link_ = link;
     request_ = std::move(request);
 }
 
@@ -587,6 +599,17 @@ void Solve::UpdateMeshView() {
 
 void Solve::Run() {
     try {
+        if (cluster_link_) {
+            // The replicas start from the core's state as it is now, before any batch.
+            StoppingRule stopping;
+            {
+                std::lock_guard lock(mu_);
+                stopping = stopping_;
+            }
+            cluster_ = cluster_link_->Replicate(id_, scene_->id, request_,
+                                                rad::SolveStateBytes(*core_), stopping);
+            core_->SetShare(cluster_->share());
+        }
         RunLoop();
     } catch (...) {
         std::string message = "internal error";
@@ -604,6 +627,7 @@ void Solve::Run() {
         PublishSnapshot(/*with_patches=*/true);
     }
     Checkpoint(/*force=*/true);  // the final state, with the results' sums
+    cluster_.reset();            // the replicas go
     core_.reset();  // the final snapshot keeps the results; the accumulators can go
     {
         std::lock_guard lock(mu_);
@@ -629,6 +653,7 @@ bool Solve::ApplyRequests(std::unique_lock<std::mutex>& lock) {
             // a policy is O(patches), and ray casting for importance, so without the
             // lock, which gRPC threads take.
             lock.unlock();
+            if (cluster_) cluster_->ScheduleChange(change);
             core_->ScheduleChange(std::move(change), stop.get_token());
             lock.lock();
             HandleNotices();
@@ -636,6 +661,12 @@ bool Solve::ApplyRequests(std::unique_lock<std::mutex>& lock) {
         }
         if (stopping_changed_) {
             stopping_changed_ = false;
+            if (cluster_) {
+                const StoppingRule stopping = stopping_;
+                lock.unlock();  // it may wait for another solve's batch
+                cluster_->SetStopping(stopping);
+                lock.lock();
+            }
             core_->SetStopping(stopping_);
             AddEvent(EventKind::kStoppingChanged,
                      "stopping rule: " + DescribeStopping(stopping_));
@@ -722,11 +753,25 @@ void Solve::RunLoop() {
             arena_threads = threads_;
         }
         const BatchMeter meter(core_->paths_done(), core_->solver().stats());
-        try {
-            arena->execute([&] { core_->RunBatch(stop.get_token(), seconds_before); });
-        } catch (...) {
-            shares_->Release(threads);
-            throw;
+        if (cluster_) {
+            // Played with every rank, whole: a pause or a cancel waits for its end (the
+            // replicas could not stop where this rank does).
+            std::unique_lock held = cluster_->BeginBatch(seconds_before);
+            try {
+                arena->execute([&] { core_->RunBatch({}, seconds_before); });
+            } catch (const std::exception& e) {
+                cluster_link_->Abort("solve " + id_ + " failed in a batch: " + e.what());
+            } catch (...) {
+                cluster_link_->Abort("solve " + id_ + " failed in a batch");
+            }
+        } else {
+            try {
+                arena->execute(
+                    [&] { core_->RunBatch(stop.get_token(), seconds_before); });
+            } catch (...) {
+                shares_->Release(threads);
+                throw;
+            }
         }
         meter.End(core_->paths_done(), core_->solver().stats());
         shares_->Release(threads);

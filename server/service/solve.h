@@ -45,9 +45,12 @@ namespace rad::service {
 // batch and gives it back after; when none is free it queues (first come, first served),
 // so that however many solves run, their walks never use more than `total` threads
 // together, and solves beyond the threads take turns at batch boundaries.
+//
+// `whole`: every batch takes all the threads (under mpirun, where the cluster plays one
+// batch at a time, cluster_link.h); the solves then take turns batch by batch.
 class ThreadShares {
   public:
-    explicit ThreadShares(int total);
+    explicit ThreadShares(int total, bool whole = false);
     int total() const { return total_; }
     void Enter();
     void Leave();
@@ -62,6 +65,7 @@ class ThreadShares {
 
   private:
     const int total_;
+    const bool whole_;
     mutable std::mutex mu_;
     std::condition_variable_any freed_;
     int running_ = 0;
@@ -102,7 +106,13 @@ struct SolveSettings {
     rad::AdaptiveOptions adaptive;   // validated, max_elements resolved
 };
 
+class ClusterLink;
+class ClusterSolve;
 class StateDir;
+
+// The core's options for a solve with these settings (threads for its side computations
+// left 0: all).
+rad::SolveOptions CoreOptionsFor(const SolveSettings& settings);
 
 // A solve as its file in the state directory left it (state_dir.h).
 struct SolveRestore {
@@ -133,6 +143,10 @@ class Solve {
     // Removes its record (DeleteSolve, or forgotten as one of too many finished); no
     // record is written after.
     void Forget();
+    // Under mpirun (cluster_link.h): the solve's batches are played by every rank, from
+    // replicas its worker makes when it starts. `request`: the StartSolveRequest,
+    // serialized. Before Start.
+    void ReplicateOn(ClusterLink* link, std::string request);
 
     const std::string& id() const { return id_; }
     const LoadedScene& scene() const { return *scene_; }
@@ -255,7 +269,10 @@ class Solve {
     // The state directory, if any (KeepIn); checkpoint_mu_ orders a record's write
     // against Forget.
     std::shared_ptr<StateDir> state_dir_;
-    std::string request_;
+    std::string request_;  // for the state directory and the replicas
+    // Under mpirun: the link, and the worker's replicas while it runs.
+    ClusterLink* cluster_link_ = nullptr;
+    std::unique_ptr<ClusterSolve> cluster_;
     std::mutex checkpoint_mu_;
     bool forgotten_ = false;
     std::chrono::steady_clock::time_point last_checkpoint_;

@@ -61,9 +61,7 @@ std::string StateDir::PathOf(const std::string& id) const {
     return dir_ + "/solves/" + id + ".solve";
 }
 
-void StateDir::SaveScene(const std::string& id, const SceneSource& s) {
-    CheckpointWriter out;
-    out.Str(id);
+void WriteSceneSource(CheckpointWriter& out, const SceneSource& s) {
     out.Str(s.builtin);
     out.Str(s.obj_file);
     out.U64(s.files.size());
@@ -72,6 +70,26 @@ void StateDir::SaveScene(const std::string& id, const SceneSource& s) {
         out.Str(bytes);
     }
     out.F64(s.max_edge);
+}
+
+SceneSource ReadSceneSource(CheckpointReader& in) {
+    SceneSource s;
+    s.builtin = in.Str();
+    s.obj_file = in.Str();
+    const uint64_t files = in.U64();
+    if (files > in.left() / 16) in.Fail("it lists " + std::to_string(files) + " files");
+    for (uint64_t k = 0; k < files; ++k) {
+        std::string name = in.Str();
+        s.files[name] = in.Str();
+    }
+    s.max_edge = in.F64();
+    return s;
+}
+
+void StateDir::SaveScene(const std::string& id, const SceneSource& s) {
+    CheckpointWriter out;
+    out.Str(id);
+    WriteSceneSource(out, s);
     writer_.Submit(PathOf(id),
                    SealCheckpoint(CheckpointKind::kServiceScene, out.bytes()));
 }
@@ -115,17 +133,7 @@ std::vector<std::pair<std::string, SceneSource>> StateDir::LoadScenes(uint64_t* 
             CheckpointReader in(OpenCheckpoint(file, CheckpointKind::kServiceScene, path),
                                 path);
             if (in.Str() != id) in.Fail("it holds another scene's id");
-            SceneSource s;
-            s.builtin = in.Str();
-            s.obj_file = in.Str();
-            const uint64_t files = in.U64();
-            if (files > in.left() / 16)
-                in.Fail("it lists " + std::to_string(files) + " files");
-            for (uint64_t k = 0; k < files; ++k) {
-                std::string name = in.Str();
-                s.files[name] = in.Str();
-            }
-            s.max_edge = in.F64();
+            SceneSource s = ReadSceneSource(in);
             in.ExpectEnd();
             out.emplace_back(id, std::move(s));
         } catch (const std::exception& e) {

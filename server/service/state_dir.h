@@ -55,6 +55,12 @@ struct SceneSource {
     double max_edge = 0;
 };
 
+// A source in the bytes a scene's file holds it in (after the scene's id), also what the
+// service's MPI ranks are sent (cluster_link.h); ReadSceneSource throws what
+// CheckpointReader throws for bytes that are not one.
+void WriteSceneSource(CheckpointWriter& out, const SceneSource& source);
+SceneSource ReadSceneSource(CheckpointReader& in);
+
 // What a solve's file holds.
 struct SolveRecord {
     std::string id, scene_id;

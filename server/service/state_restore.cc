@@ -1,6 +1,7 @@
 // The state directory's side of RadiosityServiceImpl (radiosity_service.h, state_dir.h):
 // making the scenes and solves a directory holds again at start, apart from the RPC
-// handlers so that they stay about serving.
+// handlers so that they stay about serving; and a solve's settings from its request,
+// which the other ranks under mpirun make them from too (cluster_link.h).
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -46,6 +47,21 @@ void RadiosityServiceImpl::UseStateDir(std::shared_ptr<StateDir> dir) {
                  scenes, solves, running);
 }
 
+SolveSettings SettingsForRequest(const pb::StartSolveRequest& request,
+                                 const LoadedScene& scene, const Limits& limits) {
+    SolveSettings settings =
+        SettingsFromProto(request.options(), request.stopping(), request.start_paused(),
+                          limits.max_patches);
+    settings.predict = request.predict();
+    settings.max_predict_patches = limits.max_predict_patches;
+    std::shared_ptr<const GroupedScene> grouped;
+    if (settings.adaptive.enabled) grouped = scene.Grouped();
+    const rad::Scene& solved = grouped ? grouped->grouping.scene : scene.scene;
+    SetRegion(request.options().region(), solved, &settings);
+    settings.policy = *PolicyFromProto(request.options().policy(), solved).spec;
+    return settings;
+}
+
 void RadiosityServiceImpl::RestoreSolve(const SolveRecord& r) {
     pb::StartSolveRequest request;
     if (!request.ParseFromString(r.request)) {
@@ -60,16 +76,7 @@ void RadiosityServiceImpl::RestoreSolve(const SolveRecord& r) {
     // As StartSolve made them: an adaptive solve's on the scene's grouped version, which
     // this builds (once per scene, as the first adaptive solve there does); its elements'
     // options, a budget resolved from this server's limit among them, are the saved ones.
-    SolveSettings settings =
-        SettingsFromProto(request.options(), request.stopping(), request.start_paused(),
-                          limits_.max_patches);
-    settings.predict = request.predict();
-    settings.max_predict_patches = limits_.max_predict_patches;
-    std::shared_ptr<const GroupedScene> grouped;
-    if (settings.adaptive.enabled) grouped = scene->Grouped();
-    const rad::Scene& solved = grouped ? grouped->grouping.scene : scene->scene;
-    SetRegion(request.options().region(), solved, &settings);
-    settings.policy = *PolicyFromProto(request.options().policy(), solved).spec;
+    const SolveSettings settings = SettingsForRequest(request, *scene, limits_);
     std::vector<std::string> warnings;
     for (const std::string& w : scene->scene.warnings()) {
         warnings.push_back(scene->scene.name() + ": " + w);
@@ -83,6 +90,7 @@ void RadiosityServiceImpl::RestoreSolve(const SolveRecord& r) {
     auto solve = std::make_shared<Solve>(r.id, scene, settings, std::move(warnings),
                                          &shares_, &restore);
     solve->KeepIn(state_dir_, r.request);
+    if (cluster_) solve->ReplicateOn(cluster_, r.request);
     {
         std::lock_guard lock(mu_);
         solves_.emplace(ResourceNumber("solve-", r.id), solve);

@@ -28,4 +28,11 @@ if(RADIOSITY_MPI)
     set_tests_properties(cluster.${name} PROPERTIES ENVIRONMENT "${CLUSTER_TEST_ENV}"
       LABELS "mpi" TIMEOUT 300)
   endforeach()
+  # The service under mpirun -n 2 against one process, through the Python client (exit
+  # 77, skipped, without it, unless RADIOSITY_REQUIRE_PYTHON=1).
+  add_test(NAME cluster.service
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/service_test.sh $<TARGET_FILE:radiosity-server>
+            ${RADIOSITY_BIN} ${CMAKE_BINARY_DIR}/python)
+  set_tests_properties(cluster.service PROPERTIES ENVIRONMENT "${CLUSTER_TEST_ENV}"
+    LABELS "mpi" TIMEOUT 300 SKIP_RETURN_CODE 77)
 endif()

@@ -28,6 +28,16 @@ mpi_run() {
   shift
   "${MPIEXEC:-mpirun}" -n "$ranks" --oversubscribe --bind-to "${MPI_BIND:-none}" "$@"
 }
+# Starts ARGS as K ranks in the background, stdout to OUT and stderr to ERR, and sets
+# $launcher to the launcher's own pid (`mpi_run ... &` would give a subshell's, and a
+# signal sent there would never reach mpirun, which passes SIGTERM on to the ranks).
+mpi_start() {
+  local ranks=$1 out=$2 err=$3
+  shift 3
+  "${MPIEXEC:-mpirun}" -n "$ranks" --oversubscribe --bind-to "${MPI_BIND:-none}" "$@" \
+    >"$out" 2>"$err" &
+  launcher=$!
+}
 # For a test that starts a job in the background: a scratch directory $work, removed at
 # exit, and the job's launcher, $launcher once started, killed then if it still runs.
 mpi_scratch() {
@@ -36,10 +46,12 @@ mpi_scratch() {
   trap '[ -n "$launcher" ] && kill -9 "$launcher" 2>/dev/null; rm -rf "$work"' EXIT
 }
 # The pid of rank R of the job whose ranks carry MARK (NAME=VALUE) in their environment
-# (mpirun passes its environment on to the ranks), or nothing while there is none.
+# (mpirun passes its environment on to the ranks), or nothing while there is none. The
+# ranks run `radiosity` unless PROGRAM names another.
 mpi_rank_pid() {
-  local mark=$1 rank=$2 p env
-  for p in $(pgrep -x radiosity); do
+  local mark=$1 rank=$2 program=${3:-radiosity} p env
+  # The kernel keeps 15 characters of a program's name.
+  for p in $(pgrep -x "${program:0:15}"); do
     env=$({ tr '\0' '\n' </proc/"$p"/environ; } 2>/dev/null)
     if grep -qx "$mark" <<<"$env" && grep -qx "OMPI_COMM_WORLD_RANK=$rank" <<<"$env"; then
       echo "$p"
