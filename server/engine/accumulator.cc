@@ -60,8 +60,21 @@ void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_
     open_replicate_ = replicate;
     if (replicate >= 0) {
         if (closes_block && open_patches_.empty()) {
-            // A whole block: its sums close at once (what the open sums would hold).
-            for (const BlockEntry& e : entries) {
+            // A whole block: its sums close at once (what the open sums would hold),
+            // fetched ahead as below.
+            constexpr size_t kAhead = 16;
+            for (size_t k = 0; k < entries.size(); ++k) {
+                if (k + kAhead < entries.size()) {
+                    const size_t q = entries[k + kAhead].patch;
+                    const char* r = reinterpret_cast<const char*>(
+                        &replicate_sum_[q * kRqmcReplicates + size_t(replicate)]);
+                    __builtin_prefetch(r, 1);
+                    __builtin_prefetch(r + sizeof(RgbD) - 1, 1);
+                    const char* sq = reinterpret_cast<const char*>(&rqmc_sum_sq_[q]);
+                    __builtin_prefetch(sq, 1);
+                    __builtin_prefetch(sq + sizeof(RgbD) - 1, 1);
+                }
+                const BlockEntry& e = entries[k];
                 if (e.paths != 0) count_[e.patch] += e.paths;
                 CloseInto(e.patch, e.sum, e.sum_sq, replicate);
             }
