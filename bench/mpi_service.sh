@@ -21,7 +21,7 @@ export OMPI_MCA_mpi_yield_when_idle=0 MPI_BIND=core
 export OMPI_MCA_btl_vader_single_copy_mechanism=${SINGLE_COPY:-none}
 work=$(mktemp -d)
 launcher= one=
-trap '[ -n "$launcher" ] && kill -TERM "$launcher"; [ -n "$one" ] && kill -TERM "$one";
+trap 'mpi_stop; [ -n "$one" ] && kill -TERM "$one";
       wait; rm -rf "$work"' EXIT
 
 rate() {

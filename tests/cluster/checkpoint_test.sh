@@ -28,9 +28,8 @@ flags=(solve builtin:cornell --max-edge 0.15 --paths 3e6 --seed 9)
 # 1. Killed rank. The ranks carry a mark in their environment, by which rank 1 is found.
 mark="RADIOSITY_CHECKPOINT_TEST=$$.$RANDOM"
 export "${mark?}"
-mpi_run 2 "$bin" "${flags[@]}" --threads 1 --csv "$work/killed.csv" \
-  --checkpoint "$work/k.ckpt" --checkpoint-interval 0 >"$work/killed.out" 2>&1 &
-launcher=$!
+mpi_start 2 "$work/killed.out" - "$bin" "${flags[@]}" --threads 1 --csv "$work/killed.csv" \
+  --checkpoint "$work/k.ckpt" --checkpoint-interval 0
 rank1=
 for _ in $(seq 300); do
   [ -n "$rank1" ] || rank1=$(mpi_rank_pid "$mark" 1)

@@ -13,9 +13,8 @@ mpi_scratch
 # their environment (mpirun passes the environment on), by which rank 1 is found below.
 mark="RADIOSITY_KILL_TEST=$$.$RANDOM"
 export "${mark?}"
-mpi_run 2 "$bin" solve builtin:cornell --paths 1e10 --threads 1 --csv "$work/k.csv" \
-  >"$work/out" 2>&1 &
-launcher=$!
+mpi_start 2 "$work/out" - "$bin" solve builtin:cornell --paths 1e10 --threads 1 \
+  --csv "$work/k.csv"
 
 rank1=
 for _ in $(seq 100); do

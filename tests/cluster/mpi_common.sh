@@ -28,22 +28,43 @@ mpi_run() {
   shift
   "${MPIEXEC:-mpirun}" -n "$ranks" --oversubscribe --bind-to "${MPI_BIND:-none}" "$@"
 }
-# Starts ARGS as K ranks in the background, stdout to OUT and stderr to ERR, and sets
-# $launcher to the launcher's own pid (`mpi_run ... &` would give a subshell's, and a
-# signal sent there would never reach mpirun, which passes SIGTERM on to the ranks).
+# Starts ARGS as K ranks in the background, stdout to OUT and stderr to ERR (- for OUT
+# too), and sets $launcher to the launcher's own pid (`mpi_run ... &` would give a
+# subshell's, and a signal sent there would never reach mpirun, which passes SIGTERM on
+# to the ranks).
 mpi_start() {
   local ranks=$1 out=$2 err=$3
   shift 3
-  "${MPIEXEC:-mpirun}" -n "$ranks" --oversubscribe --bind-to "${MPI_BIND:-none}" "$@" \
-    >"$out" 2>"$err" &
+  [ "$err" = - ] && err=$out
+  if [ "$err" = "$out" ]; then
+    "${MPIEXEC:-mpirun}" -n "$ranks" --oversubscribe --bind-to "${MPI_BIND:-none}" "$@" \
+      >"$out" 2>&1 &
+  else
+    "${MPIEXEC:-mpirun}" -n "$ranks" --oversubscribe --bind-to "${MPI_BIND:-none}" "$@" \
+      >"$out" 2>"$err" &
+  fi
   launcher=$!
 }
+# Ends the job $launcher started, if it still runs: SIGTERM, which mpirun passes on to
+# the ranks, then SIGKILL to mpirun after 5 s (killed outright, it would leave its ranks
+# running).
+mpi_stop() {
+  [ -n "${launcher:-}" ] || return 0
+  kill -TERM "$launcher" 2>/dev/null || { launcher=; return 0; }
+  for _ in $(seq 50); do
+    kill -0 "$launcher" 2>/dev/null || break
+    sleep 0.1
+  done
+  kill -9 "$launcher" 2>/dev/null
+  launcher=
+}
 # For a test that starts a job in the background: a scratch directory $work, removed at
-# exit, and the job's launcher, $launcher once started, killed then if it still runs.
+# exit, and the job's launcher, $launcher once started (mpi_start), stopped then if it
+# still runs.
 mpi_scratch() {
   work=$(mktemp -d)
   launcher=
-  trap '[ -n "$launcher" ] && kill -9 "$launcher" 2>/dev/null; rm -rf "$work"' EXIT
+  trap 'mpi_stop; rm -rf "$work"' EXIT
 }
 # The pid of rank R of the job whose ranks carry MARK (NAME=VALUE) in their environment
 # (mpirun passes its environment on to the ranks), or nothing while there is none. The

@@ -30,7 +30,7 @@ cleanup() {
       [ -n "$p" ] && kill -9 "$p" 2>/dev/null
     done
   done
-  [ -n "$launcher" ] && kill -9 "$launcher" 2>/dev/null
+  mpi_stop
   [ -n "$one" ] && kill -9 "$one" 2>/dev/null
   rm -rf "$work"
 }
