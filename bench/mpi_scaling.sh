@@ -23,20 +23,10 @@ set -euo pipefail
 build=${1:-build}
 bin="$build/bin/radiosity"
 here=$(cd "$(dirname "$0")/.." && pwd)
-source "$here/tests/cluster/mpi_common.sh"
+source "$here/bench/mpi_bench_common.sh"
 repeats=${REPEATS:-3}
-export OMPI_MCA_mpi_yield_when_idle=0 MPI_BIND=core
-export OMPI_MCA_btl_vader_single_copy_mechanism=${SINGLE_COPY:-none}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-
-# rays/s from the summary's "wall time ... (walks), ..., R rays/s" (R as 6.55M or 912k).
-rate() {
-  sed -n 's/^wall time .* \([0-9.]*\)\([kMG]\)\{0,1\} rays\/s$/\1 \2/p' "$1" |
-    awk '{m = $2 == "k" ? 1e3 : $2 == "M" ? 1e6 : $2 == "G" ? 1e9 : 1; printf "%.0f", $1 * m}'
-}
-
-median() { sort -g | awk '{v[NR] = $1} END {print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2}'; }
 
 # The model's latency and bandwidth, measured first (mpi_allgather_bench), to predict each
 # 2-rank run's transfer time from its bytes: t = alpha + (S / 2) / B for S bytes

@@ -3,8 +3,9 @@
 # the same solve, sent with `radiosity solve --server`, to a radiosity-server of 2 ranks x
 # 1 thread and to one of 1 process x 2 threads, alternating, on the Cornell box at 1,093
 # and 94,224 patches: the rays/s each reports and their ratio, and each pair's CSVs,
-# which must be identical. The ranks are bound one to a core and spin while they wait
-# (as bench/mpi_scaling.sh, which measures the offline command the same way).
+# which must be identical. The ranks run as bench/mpi_scaling.sh's do (bound one to a
+# core, spinning while they wait: bench/mpi_bench_common.sh), which measures the offline
+# command the same way.
 #
 #   bench/mpi_service.sh [BUILD_DIR]
 #
@@ -15,20 +16,12 @@ build=${1:-build}
 cli="$build/bin/radiosity"
 server="$build/bin/radiosity-server"
 here=$(cd "$(dirname "$0")/.." && pwd)
-source "$here/tests/cluster/mpi_common.sh"
+source "$here/bench/mpi_bench_common.sh"
 repeats=${REPEATS:-3}
-export OMPI_MCA_mpi_yield_when_idle=0 MPI_BIND=core
-export OMPI_MCA_btl_vader_single_copy_mechanism=${SINGLE_COPY:-none}
 work=$(mktemp -d)
 launcher= one=
 trap 'mpi_stop; [ -n "$one" ] && kill -TERM "$one";
       wait; rm -rf "$work"' EXIT
-
-rate() {
-  sed -n 's/^wall time .* \([0-9.]*\)\([kMG]\)\{0,1\} rays\/s$/\1 \2/p' "$1" |
-    awk '{m = $2 == "k" ? 1e3 : $2 == "M" ? 1e6 : $2 == "G" ? 1e9 : 1; printf "%.0f", $1 * m}'
-}
-median() { sort -g | awk '{v[NR] = $1} END {print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2}'; }
 address_of() {
   for _ in $(seq 300); do
     grep -q '^listening on ' "$1" 2>/dev/null && { sed -n 's/^listening on //p' "$1"; return; }

@@ -41,11 +41,7 @@ done
 sleep 0.3  # a few batches more
 kill -0 "$launcher" 2>/dev/null || fail "the job ended before rank 1 could be killed"
 kill -9 "$rank1"
-for _ in $(seq 100); do
-  kill -0 "$launcher" 2>/dev/null || break
-  sleep 0.1
-done
-kill -0 "$launcher" 2>/dev/null && fail "the job still runs 10 s after rank 1 was killed"
+mpi_ended_within 10 || fail "the job still runs 10 s after rank 1 was killed"
 wait "$launcher"
 rc=$?
 launcher=

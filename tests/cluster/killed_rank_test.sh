@@ -32,11 +32,7 @@ kill -9 "$rank1"
 killed_at=$(date +%s.%N)
 
 # The job must end by itself within 10 s.
-for _ in $(seq 100); do
-  kill -0 "$launcher" 2>/dev/null || break
-  sleep 0.1
-done
-if kill -0 "$launcher" 2>/dev/null; then
+if ! mpi_ended_within 10; then
   echo "FAIL: the job still runs 10 s after rank 1 was killed (a hang)"
   cat "$work/out"
   exit 1

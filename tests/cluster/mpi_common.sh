@@ -45,17 +45,22 @@ mpi_start() {
   fi
   launcher=$!
 }
+# Waits up to S seconds for the job $launcher started to end; whether it did.
+mpi_ended_within() {
+  local tenths=$(($1 * 10))
+  for _ in $(seq "$tenths"); do
+    kill -0 "$launcher" 2>/dev/null || return 0
+    sleep 0.1
+  done
+  ! kill -0 "$launcher" 2>/dev/null
+}
 # Ends the job $launcher started, if it still runs: SIGTERM, which mpirun passes on to
 # the ranks, then SIGKILL to mpirun after 5 s (killed outright, it would leave its ranks
 # running).
 mpi_stop() {
   [ -n "${launcher:-}" ] || return 0
   kill -TERM "$launcher" 2>/dev/null || { launcher=; return 0; }
-  for _ in $(seq 50); do
-    kill -0 "$launcher" 2>/dev/null || break
-    sleep 0.1
-  done
-  kill -9 "$launcher" 2>/dev/null
+  mpi_ended_within 5 || kill -9 "$launcher" 2>/dev/null
   launcher=
 }
 # For a test that starts a job in the background: a scratch directory $work, removed at

@@ -106,11 +106,7 @@ if [ -z "$rank0" ] || [ -z "$rank1" ]; then
   status=1
 else
   kill -TERM "$rank0"
-  for _ in $(seq 150); do
-    kill -0 "$launcher" 2>/dev/null || break
-    sleep 0.1
-  done
-  if kill -0 "$launcher" 2>/dev/null; then
+  if ! mpi_ended_within 15; then
     echo "FAIL: the 2-rank server still runs 15 s after SIGTERM to rank 0"
     status=1
   else
@@ -148,11 +144,7 @@ for _ in $(seq 100); do
 done
 sleep 2.5
 kill -9 "$(mpi_rank_pid "$mark2" 1 radiosity-server)"
-for _ in $(seq 100); do
-  kill -0 "$launcher" 2>/dev/null || break
-  sleep 0.1
-done
-if kill -0 "$launcher" 2>/dev/null; then
+if ! mpi_ended_within 10; then
   echo "FAIL: the 2-rank server still runs 10 s after rank 1 was killed"
   status=1
 else
