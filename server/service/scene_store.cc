@@ -126,7 +126,7 @@ std::shared_ptr<const LoadedScene> SceneStore::LoadBuiltin(const std::string& sp
     SceneSource source;
     source.builtin = spec;
     source.max_edge = max_edge;
-    return Keep(Add(std::move(*scene), max_edge, t0), std::move(source));
+    return Keep(Add(std::move(*scene), max_edge, t0, source), std::move(source));
 }
 
 std::shared_ptr<const LoadedScene> SceneStore::LoadUpload(UploadedFiles&& upload) {
@@ -167,21 +167,20 @@ std::shared_ptr<const LoadedScene> SceneStore::LoadUpload(UploadedFiles&& upload
     }
     if (!missing.empty()) missing_error();
     // The text goes now, before the ray caster is built, unless the state directory is
-    // to keep it (then it goes once saved).
+    // to keep it (then it goes once saved) or the other ranks under mpirun are to get it.
     SceneSource source;
     source.max_edge = upload.max_edge;
-    if (state_dir_) {
+    if (state_dir_ || cluster_) {
         source.obj_file = upload.obj_file;
         source.files = std::move(upload.files);
     }
     upload.files.clear();
     TrimFreedMemory();
-    return Keep(Add(std::move(*scene), upload.max_edge, t0), std::move(source));
+    return Keep(Add(std::move(*scene), upload.max_edge, t0, source), std::move(source));
 }
 
 std::shared_ptr<const LoadedScene> SceneStore::Keep(
     std::shared_ptr<const LoadedScene> loaded, SceneSource&& source) {
-    if (cluster_) cluster_->SceneAdded(loaded->id, source);
     if (!state_dir_) return loaded;
     try {
         state_dir_->SaveScene(loaded->id, source);
@@ -213,7 +212,8 @@ std::shared_ptr<const LoadedScene> SceneStore::Restore(const std::string& id,
 }
 
 std::shared_ptr<const LoadedScene> SceneStore::Add(rad::Scene scene, double max_edge,
-                                                   Clock::time_point t0) {
+                                                   Clock::time_point t0,
+                                                   const SceneSource& source) {
     uint64_t number;
     {
         std::lock_guard lock(mu_);
@@ -233,6 +233,8 @@ std::shared_ptr<const LoadedScene> SceneStore::Add(rad::Scene scene, double max_
     loaded->base_bytes = loaded->scene.MemoryBytes() + loaded->caster->MemoryBytes();
     loaded->max_form_factor_bytes = limits_.max_form_factor_bytes;
     loaded->load_seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+    // The other ranks are sent it before anyone can name it here.
+    if (cluster_) cluster_->SceneAdded(loaded->id, source);
     {
         std::lock_guard lock(mu_);
         if (scenes_.size() >= limits_.max_scenes) {

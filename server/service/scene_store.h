@@ -132,11 +132,12 @@ class SceneStore {
 
   private:
     void CheckRoom() const;
+    // Under mpirun the other ranks are sent `source` before the scene is listed here.
     std::shared_ptr<const LoadedScene> Add(rad::Scene scene, double max_edge,
-                                           std::chrono::steady_clock::time_point t0);
+                                           std::chrono::steady_clock::time_point t0,
+                                           const SceneSource& source);
 
-    // Saves a new scene's source in the state directory, if any, and hands it to the
-    // other ranks under mpirun; returns `loaded`.
+    // Saves a new scene's source in the state directory, if any; returns `loaded`.
     std::shared_ptr<const LoadedScene> Keep(std::shared_ptr<const LoadedScene> loaded,
                                             SceneSource&& source);
 

@@ -2,7 +2,7 @@
 # radiosity-server under `mpirun -n 2` streams the numbers of one process
 # (README.md, "The service under mpirun"):
 #   - `radiosity solve --server` against the 2-rank server writes the CSV of an offline
-#     solve with the same seed and budget;
+#     solve with the same seed and budget, for a built-in scene and an uploaded OBJ;
 #   - service_compare.py sends the same requests to the 2-rank server and to a one-process
 #     server: a solve that changes policy, pauses, is given a walk change while paused and
 #     resumes streams the same per-patch numbers at every boundary both streamed, with the
@@ -83,8 +83,16 @@ flags=(--max-edge 0.1 --paths 300000 --seed 7)
 "$cli" solve builtin:cornell "${flags[@]}" --threads 2 --csv "$work/offline.csv" >/dev/null 2>&1
 "$cli" solve builtin:cornell "${flags[@]}" --server "$mpi_address" --csv "$work/mpi.csv" \
   >/dev/null 2>"$work/remote.err"
-if [ -s "$work/offline.csv" ] && cmp -s "$work/offline.csv" "$work/mpi.csv"; then
-  echo "solve --server on 2 ranks: the offline CSV, byte for byte ($SECONDS s in)"
+# An uploaded OBJ and its MTL too: the other rank builds it from the files rank 0 got.
+obj="$here/../data/cornell8.obj"
+obj_flags=(--paths 200000 --seed 3)
+"$cli" solve "$obj" "${obj_flags[@]}" --threads 2 --csv "$work/offline_obj.csv" >/dev/null 2>&1
+"$cli" solve "$obj" "${obj_flags[@]}" --server "$mpi_address" --csv "$work/mpi_obj.csv" \
+  >/dev/null 2>>"$work/remote.err"
+if [ -s "$work/offline.csv" ] && cmp -s "$work/offline.csv" "$work/mpi.csv" &&
+   [ -s "$work/offline_obj.csv" ] && cmp -s "$work/offline_obj.csv" "$work/mpi_obj.csv"; then
+  echo "solve --server on 2 ranks, a built-in scene and an uploaded OBJ: the offline CSVs," \
+       "byte for byte ($SECONDS s in)"
 else
   echo "FAIL: solve --server on 2 ranks differs from the offline CSV"
   cat "$work/remote.err"
