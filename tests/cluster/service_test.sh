@@ -2,7 +2,8 @@
 # radiosity-server under `mpirun -n 2` streams the numbers of one process
 # (README.md, "The service under mpirun"):
 #   - `radiosity solve --server` against the 2-rank server writes the CSV of an offline
-#     solve with the same seed and budget, for a built-in scene and an uploaded OBJ;
+#     solve with the same seed and budget: a built-in scene, an uploaded OBJ, adaptive
+#     elements, and gathering with the radiosity-driven policy;
 #   - service_compare.py sends the same requests to the 2-rank server and to a one-process
 #     server: a solve that changes policy, pauses, is given a walk change while paused and
 #     resumes streams the same per-patch numbers at every boundary both streamed, with the
@@ -89,12 +90,28 @@ obj_flags=(--paths 200000 --seed 3)
 "$cli" solve "$obj" "${obj_flags[@]}" --threads 2 --csv "$work/offline_obj.csv" >/dev/null 2>&1
 "$cli" solve "$obj" "${obj_flags[@]}" --server "$mpi_address" --csv "$work/mpi_obj.csv" \
   >/dev/null 2>>"$work/remote.err"
-if [ -s "$work/offline.csv" ] && cmp -s "$work/offline.csv" "$work/mpi.csv" &&
-   [ -s "$work/offline_obj.csv" ] && cmp -s "$work/offline_obj.csv" "$work/mpi_obj.csv"; then
-  echo "solve --server on 2 ranks, a built-in scene and an uploaded OBJ: the offline CSVs," \
-       "byte for byte ($SECONDS s in)"
+# Adaptive elements (refined at fixed path counts, on the scene's grouped version), and
+# gathering with the radiosity-driven policy (a shooting pilot, then a change of policy
+# and estimator).
+more=("adaptive|--adaptive --paths 300000 --seed 2"
+      "radiosity-driven|--estimator gathering --policy radiosity-driven --paths 300000 --seed 4")
+for case in "${more[@]}"; do
+  name=${case%%|*}
+  read -r -a case_flags <<<"${case#*|}"
+  "$cli" solve builtin:cornell "${case_flags[@]}" --threads 2 --csv "$work/offline_$name.csv" \
+    >/dev/null 2>&1
+  "$cli" solve builtin:cornell "${case_flags[@]}" --server "$mpi_address" \
+    --csv "$work/mpi_$name.csv" >/dev/null 2>>"$work/remote.err"
+done
+same=1
+for name in "" _obj _adaptive _radiosity-driven; do
+  [ -s "$work/offline$name.csv" ] && cmp -s "$work/offline$name.csv" "$work/mpi$name.csv" ||
+    { same=0; echo "FAIL: solve --server on 2 ranks differs from the offline CSV (${name:-builtin})"; }
+done
+if [ "$same" = 1 ]; then
+  echo "solve --server on 2 ranks: the offline CSVs, byte for byte, for a built-in scene," \
+       "an uploaded OBJ, adaptive elements and the radiosity-driven policy ($SECONDS s in)"
 else
-  echo "FAIL: solve --server on 2 ranks differs from the offline CSV"
   cat "$work/remote.err"
   status=1
 fi
