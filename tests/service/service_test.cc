@@ -190,8 +190,15 @@ TEST(Service, LateJoinAndReconnectGetTheCurrentStateFirst) {
     pb::StartSolveRequest r = SolveRequest(scene.scene_id(), 9, 0, 8192);
     r.mutable_stopping()->set_max_seconds(1.5);
     pb::SolveStatus st = client.StartSolve(r);
+    // Joins once the solve has played a batch or more: 300 ms in, or later if its first
+    // batch takes longer (under TSan on a slow machine it had not ended 300 ms in, in 3
+    // of 11 runs).
     std::this_thread::sleep_for(std::chrono::milliseconds(300));
-    const uint64_t before = client.GetSolve(st.solve_id()).progress().paths();
+    uint64_t before = client.GetSolve(st.solve_id()).progress().paths();
+    for (int k = 0; k < 500 && before == 0; ++k) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+        before = client.GetSolve(st.solve_id()).progress().paths();
+    }
     ASSERT_GT(before, 0u);
 
     pb::WatchSolveRequest w;
