@@ -59,11 +59,19 @@ static_assert(std::is_trivially_copyable_v<PartHeader>);
 static_assert(sizeof(PartHeader) % 8 == 0 && sizeof(BlockEntry) % 8 == 0 &&
               alignof(BlockEntry) <= 8 && alignof(PartHeader) <= 8);
 
+// Calls `send` with (offset, count) for each piece of `length` bytes: one MPI call
+// carries at most 2^31 - 1 of them, so large buffers go in pieces of 1 GiB.
+template <typename Fn>
+void InPieces(uint64_t length, Fn send) {
+    constexpr uint64_t kPiece = uint64_t(1) << 30;
+    for (uint64_t at = 0; at < length; at += kPiece) {
+        send(at, int(std::min(kPiece, length - at)));
+    }
+}
+
 // Rank 0's commands to the others (SendToOthers): their length, then their bytes in
-// pieces of at most 1 GiB (one call carries at most 2^31 - 1 bytes), all under one tag,
-// which MPI delivers in the order sent.
+// pieces (InPieces), all under one tag, which MPI delivers in the order sent.
 constexpr int kTagCommand = 3;
-constexpr uint64_t kCommandPiece = uint64_t(1) << 30;
 
 void Append(std::vector<char>& out, const void* p, size_t n) {
     const char* c = static_cast<const char*>(p);
@@ -108,12 +116,9 @@ uint64_t Cluster::Broadcast(uint64_t value) {
 std::string Cluster::BroadcastBytes(std::string bytes) {
     const uint64_t length = Broadcast(bytes.size());
     if (rank_ != 0) bytes.assign(length, '\0');
-    // In pieces: one call carries at most 2^31 - 1 bytes.
-    constexpr uint64_t kPiece = uint64_t(1) << 30;
-    for (uint64_t at = 0; at < length; at += kPiece) {
-        const int n = int(std::min(kPiece, length - at));
+    InPieces(length, [&](uint64_t at, int n) {
         Check(MPI_Bcast(bytes.data() + at, n, MPI_CHAR, 0, MPI_COMM_WORLD), "MPI_Bcast");
-    }
+    });
     return bytes;
 }
 
@@ -122,12 +127,11 @@ void Cluster::SendToOthers(std::string_view bytes) {
     for (int r = 1; r < size_; ++r) {
         Check(MPI_Send(&length, 1, MPI_UINT64_T, r, kTagCommand, MPI_COMM_WORLD),
               "MPI_Send");
-        for (uint64_t at = 0; at < length; at += kCommandPiece) {
-            const int n = int(std::min(kCommandPiece, length - at));
+        InPieces(length, [&](uint64_t at, int n) {
             Check(
                 MPI_Send(bytes.data() + at, n, MPI_CHAR, r, kTagCommand, MPI_COMM_WORLD),
                 "MPI_Send");
-        }
+        });
     }
 }
 
@@ -150,12 +154,11 @@ std::string Cluster::ReceiveFromRankZero() {
                    MPI_STATUS_IGNORE),
           "MPI_Recv");
     std::string bytes(length, '\0');
-    for (uint64_t at = 0; at < length; at += kCommandPiece) {
-        const int n = int(std::min(kCommandPiece, length - at));
+    InPieces(length, [&](uint64_t at, int n) {
         Check(MPI_Recv(bytes.data() + at, n, MPI_CHAR, 0, kTagCommand, MPI_COMM_WORLD,
                        MPI_STATUS_IGNORE),
               "MPI_Recv");
-    }
+    });
     return bytes;
 }
 

@@ -51,10 +51,14 @@ void ThreadShares::Leave() {
     --running_;
 }
 
+int ThreadShares::ShareLocked(int cap) const {
+    const int share = whole_ ? total_ : std::max(1, total_ / std::max(1, running_));
+    return cap > 0 ? std::min(share, cap) : share;
+}
+
 int ThreadShares::ShareFor(int cap) const {
     std::lock_guard lock(mu_);
-    int share = whole_ ? total_ : std::max(1, total_ / std::max(1, running_));
-    return cap > 0 ? std::min(share, cap) : share;
+    return ShareLocked(cap);
 }
 
 int ThreadShares::Acquire(int cap, std::stop_token stop) {
@@ -68,9 +72,7 @@ int ThreadShares::Acquire(int cap, std::stop_token stop) {
         freed_.notify_all();  // the next in the queue may be first now
         return 0;
     }
-    int share = whole_ ? total_ : std::max(1, total_ / std::max(1, running_));
-    if (cap > 0) share = std::min(share, cap);
-    share = std::min(share, total_ - in_use_);
+    const int share = std::min(ShareLocked(cap), total_ - in_use_);
     in_use_ += share;
     peak_ = std::max(peak_, in_use_);
     lock.unlock();

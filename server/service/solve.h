@@ -64,6 +64,7 @@ class ThreadShares {
     int peak_in_use() const;
 
   private:
+    int ShareLocked(int cap) const;  // ShareFor, mu_ held
     const int total_;
     const bool whole_;
     mutable std::mutex mu_;
