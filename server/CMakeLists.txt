@@ -38,5 +38,17 @@ target_link_libraries(radiosity_engine
   PRIVATE embree tinyobjloader::tinyobjloader spdlog::spdlog PkgConfig::STB radiosity_warnings
           TinyGLTF::TinyGLTF OpenEXR::OpenEXR)
 
+# The fuzz build's coverage feedback (-fsanitize=fuzzer-no-link, top-level CMakeLists.txt)
+# is for the code that reads input; the walks, the sums and the linear algebra read none, and
+# its counters and comparison hooks in their inner loops made the ASan suite's walk-bound
+# tests about 1.6 times slower (Estimators.ClosedBoxDoesNotLeak 19.3 s against 11.8 s).
+if(RADIOSITY_FUZZ)
+  set_source_files_properties(
+    engine/walk.cc engine/accumulator.cc engine/embree_ray_caster.cc engine/sobol.cc
+    engine/elements.cc engine/displayed_error.cc engine/sparse_form_factors.cc
+    engine/linear_solve.cc engine/variance_prediction.cc
+    PROPERTIES COMPILE_OPTIONS -fno-sanitize=fuzzer-no-link)
+endif()
+
 # The gRPC service over the engine, and the radiosity-server binary.
 add_subdirectory(service)
