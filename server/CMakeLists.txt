@@ -39,9 +39,11 @@ target_link_libraries(radiosity_engine
           TinyGLTF::TinyGLTF OpenEXR::OpenEXR)
 
 # The fuzz build's coverage feedback (-fsanitize=fuzzer-no-link, top-level CMakeLists.txt)
-# is for the code that reads input; the walks, the sums and the linear algebra read none, and
-# its counters and comparison hooks in their inner loops made the ASan suite's walk-bound
-# tests about 1.6 times slower (Estimators.ClosedBoxDoesNotLeak 19.3 s against 11.8 s).
+# is for the code the harnesses feed (tests/fuzz). The walks, the sums and the linear
+# algebra are not of it (the only input they read is a checkpoint's, which no harness makes;
+# checkpoint_test damages those), and its counters and comparison hooks in their inner loops
+# made the ASan suite's walk-bound tests about 1.6 times slower
+# (Estimators.ClosedBoxDoesNotLeak 19.3 s against 11.8 s).
 if(RADIOSITY_FUZZ)
   set_source_files_properties(
     engine/walk.cc engine/accumulator.cc engine/embree_ray_caster.cc engine/sobol.cc
