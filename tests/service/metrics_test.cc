@@ -275,17 +275,6 @@ class MetricsServer {
     MetricsHttpServer http_;
 };
 
-// Polls `done` for up to 60 s (the machine may be busy); whether it came true.
-template <typename Fn>
-bool WaitFor(Fn&& done) {
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
-    while (!done()) {
-        if (std::chrono::steady_clock::now() > deadline) return false;
-        std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    return true;
-}
-
 // A solve that runs until it is cancelled: no budget to speak of, small batches.
 pb::StartSolveRequest EndlessSolve(const std::string& scene_id) {
     return SolveRequest(scene_id, 7, uint64_t(1) << 50, 2000);

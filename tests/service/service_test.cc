@@ -194,11 +194,13 @@ TEST(Service, LateJoinAndReconnectGetTheCurrentStateFirst) {
     // batch takes longer (under TSan on a slow machine it had not ended 300 ms in, in 3
     // of 11 runs).
     std::this_thread::sleep_for(std::chrono::milliseconds(300));
-    uint64_t before = client.GetSolve(st.solve_id()).progress().paths();
-    for (int k = 0; k < 500 && before == 0; ++k) {
-        std::this_thread::sleep_for(std::chrono::milliseconds(10));
-        before = client.GetSolve(st.solve_id()).progress().paths();
-    }
+    uint64_t before = 0;
+    WaitFor(
+        [&] {
+            before = client.GetSolve(st.solve_id()).progress().paths();
+            return before > 0;
+        },
+        std::chrono::seconds(5));
     ASSERT_GT(before, 0u);
 
     pb::WatchSolveRequest w;

@@ -8,12 +8,14 @@
 #include <tbb/task_arena.h>
 
 #include <bit>
+#include <chrono>
 #include <cstdint>
 #include <fstream>
 #include <functional>
 #include <memory>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "client/remote_client.h"
@@ -161,6 +163,18 @@ grpc::StatusCode CodeOf(Fn&& fn, std::string* message = nullptr) {
         return e.code();
     }
     return grpc::StatusCode::OK;
+}
+
+// Polls `done` every 10 ms for up to `limit` (60 s by default: the machine may be busy);
+// whether it came true.
+template <typename Fn>
+bool WaitFor(Fn&& done, std::chrono::milliseconds limit = std::chrono::seconds(60)) {
+    const auto deadline = std::chrono::steady_clock::now() + limit;
+    while (!done()) {
+        if (std::chrono::steady_clock::now() > deadline) return false;
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    return true;
 }
 
 }  // namespace rad::service::testing
