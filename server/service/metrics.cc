@@ -245,6 +245,12 @@ std::string RenderMetrics(const Metrics& m, const ServiceSample& sample) {
         e.Sample(Label("code", kCodeNames[size_t(code)]), m.rejected(code));
     }
 
+    e.Family("radiosity_retried_calls_total", "counter",
+             "Calls that were a client's retry of an earlier attempt "
+             "(grpc-previous-rpc-attempts): the server was unreachable or answered "
+             "UNAVAILABLE.");
+    e.Sample("", m.retried());
+
     e.Family("radiosity_uptime_seconds", "gauge", "Seconds since the process started.");
     e.Sample("", "", FormatValue(m.uptime_seconds()));
     e.Family("process_start_time_seconds", "gauge",

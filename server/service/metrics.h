@@ -5,7 +5,8 @@
 //
 // What moves on the hot path is counted with relaxed atomic adds, no lock: a batch's rays
 // and paths and its duration (one BatchMeter per batch), the bytes of each streamed
-// message, the watch streams open, and every non-OK status the server makes. What a
+// message, the watch streams open, every non-OK status the server makes and every call
+// that is a client's retry. What a
 // scrape can read from the service's own state at that moment is not counted at all: the
 // solves it keeps with their rays and paths, the active ones, the scenes' memory
 // (ServiceSample, filled by RadiosityServiceImpl::SampleMetrics).
@@ -82,6 +83,11 @@ class Metrics {
     // A call ended with this gRPC status code (its number); OK and unknown numbers are
     // not counted.
     void CountRejected(int grpc_code);
+    // A call arrived as a client's retry of an earlier attempt: gRPC's retry policy
+    // marks each such attempt with `grpc-previous-rpc-attempts`. Clients retry after the
+    // server was unreachable or answered UNAVAILABLE, so a rising count tells an
+    // operator of connection trouble that the clients themselves hid.
+    void CountRetried() { retried_.Add(); }
     // Watch streams open (WatchSolve and WatchSolveWithCredit).
     Gauge& watchers() { return watchers_; }
 
@@ -92,6 +98,7 @@ class Metrics {
         return streamed_bytes_[size_t(rpc)].value();
     }
     uint64_t rejected(int grpc_code) const;
+    uint64_t retried() const { return retried_.value(); }
     int64_t watcher_count() const { return watchers_.value(); }
     double uptime_seconds() const;
     double start_unix_seconds() const { return start_unix_seconds_; }
@@ -106,6 +113,7 @@ class Metrics {
     DurationHistogram batch_seconds_;
     std::array<Counter, size_t(StreamRpc::kCount)> streamed_bytes_;
     std::array<Counter, kMaxCode + 1> rejected_;
+    Counter retried_;
     Gauge watchers_;
     const std::chrono::steady_clock::time_point start_;
     const double start_unix_seconds_;

@@ -10,14 +10,15 @@
 #include <chrono>
 #include <condition_variable>
 #include <fstream>
-#include <mutex>
 #include <map>
+#include <mutex>
 #include <sstream>
 #include <string_view>
 #include <thread>
 #include <vector>
 
 #include "engine/error.h"
+#include "service/metrics.h"
 
 namespace rad::service {
 
@@ -100,6 +101,15 @@ class RadiosityServer::OpenCalls
         Tracker(OpenCalls* calls, grpc::ServerContextBase* context)
             : calls_(calls), context_(context) {}
         void Intercept(grpc::experimental::InterceptorBatchMethods* methods) override {
+            if (methods->QueryInterceptionHookPoint(
+                    grpc::experimental::InterceptionHookPoints::
+                        POST_RECV_INITIAL_METADATA)) {
+                // gRPC's retry policy marks every attempt after the first.
+                if (methods->GetRecvInitialMetadata()->count(
+                        "grpc-previous-rpc-attempts") > 0) {
+                    Metrics::Global().CountRetried();
+                }
+            }
             if (methods->QueryInterceptionHookPoint(
                     grpc::experimental::InterceptionHookPoints::POST_RECV_CLOSE)) {
                 calls_->Ended(context_);

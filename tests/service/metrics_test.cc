@@ -5,8 +5,9 @@
 // cumulative with +Inf equal to _count, no series twice, label values escaped), and the
 // figures follow the service: a running solve's rays and paths grow between scrapes and
 // equal its reported totals once it ends, a refused request counts under its code, the
-// watchers gauge follows a watch stream, the scenes' memory is the one their SceneInfo
-// reports. The flag's bad values are metrics_cli_test.sh's.
+// watchers gauge follows a watch stream, a client's retried attempts are counted, the
+// scenes' memory is the one their SceneInfo reports. The flag's bad values are
+// metrics_cli_test.sh's.
 #include "service/metrics.h"
 
 #include <gtest/gtest.h>
@@ -251,6 +252,7 @@ class MetricsServer {
     }
     ~MetricsServer() { http_.Stop(); }  // before the service it reads goes
     RemoteClient Client() { return server_.InProcess(); }
+    const std::string& address() const { return server_.address(); }
 
     // GET /metrics, parsed (the test fails on a parse error).
     Exposition Scrape() {
@@ -404,6 +406,26 @@ TEST(Metrics, RefusedRequestsCountUnderTheirCode) {
     auto res = http.Get("/");
     ASSERT_TRUE(res);
     EXPECT_EQ(res->status, 404);
+}
+
+// A client whose retry policy (gRPC's service config) retries GetSolve on NOT_FOUND, so
+// that every call of it is 3 attempts: the server counts the second and the third as
+// retries, and nothing for a call of another method.
+TEST(Metrics, RetriedCallsAreCounted) {
+    MetricsServer server;
+    grpc::ChannelArguments args;
+    args.SetServiceConfigJSON(R"({"methodConfig": [{
+        "name": [{"service": "radiosity.v1.RadiosityService", "method": "GetSolve"}],
+        "retryPolicy": {"maxAttempts": 3, "initialBackoff": "0.01s", "maxBackoff": "0.01s",
+                        "backoffMultiplier": 1, "retryableStatusCodes": ["NOT_FOUND"]}}]})");
+    RemoteClient client(grpc::CreateCustomChannel(
+        server.address(), grpc::InsecureChannelCredentials(), args));
+    const double before = server.Scrape().Value("radiosity_retried_calls_total");
+    EXPECT_EQ(CodeOf([&] { client.GetScene("scene-999"); }), grpc::StatusCode::NOT_FOUND);
+    EXPECT_EQ(server.Scrape().Value("radiosity_retried_calls_total") - before, 0);
+    EXPECT_EQ(CodeOf([&] { client.GetSolve("solve-999"); }), grpc::StatusCode::NOT_FOUND);
+    EXPECT_EQ(CodeOf([&] { client.GetSolve("solve-998"); }), grpc::StatusCode::NOT_FOUND);
+    EXPECT_EQ(server.Scrape().Value("radiosity_retried_calls_total") - before, 4);
 }
 
 TEST(Metrics, WatchersGaugeFollowsAWatchStream) {

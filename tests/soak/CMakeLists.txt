@@ -5,7 +5,7 @@ add_executable(radiosity-soak radiosity_soak.cc)
 target_compile_definitions(radiosity-soak PRIVATE
   RADIOSITY_SOAK_DATA="${RADIOSITY_TEST_DATA_DIR}")
 target_link_libraries(radiosity-soak PRIVATE radiosity_server_process radiosity_client
-                      radiosity_proto CLI11::CLI11 radiosity_warnings)
+                      radiosity_proto CLI11::CLI11 PkgConfig::HTTPLIB radiosity_warnings)
 add_dependencies(radiosity-soak radiosity-server)
 
 # Under a sanitizer the server's RSS is the runtime's (ASan's quarantine keeps freed memory

@@ -20,6 +20,7 @@
 // waking. It prints a summary and one line "soak-json {...}", and exits 1 when a check
 // fails, 2 for bad flags.
 #include <grpcpp/grpcpp.h>
+#include <httplib.h>
 #include <signal.h>
 
 #include <CLI/CLI.hpp>
@@ -35,6 +36,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <random>
 #include <sstream>
 #include <string>
@@ -226,13 +228,57 @@ void SetDeadline(grpc::ClientContext* context, double seconds = 30) {
                           std::chrono::milliseconds(int64_t(seconds * 1000)));
 }
 
+// The soak's clients retry what only reads, as a long-running client should: a call that
+// fails UNAVAILABLE before the server answered (its connection could not be made, or
+// went) is tried again up to 4 times, after waits drawn from [0, 1], [0, 2], [0, 4] and
+// [0, 5] s (gRPC's retry policy). Together they outlast the 1 s gRPC waits before it
+// connects again, but for 0.5% of draws (under 1.5 s in all), so a lone failed connect
+// on a loaded machine no longer fails the run, while a server that stays unreachable
+// still does. Calls that change state are not retried: a retry of one the server did
+// receive would do it twice. The server counts the retries it sees
+// (radiosity_retried_calls_total), and the summary prints them.
+constexpr const char* kRetryReads = R"({"methodConfig": [{
+  "name": [{"service": "radiosity.v1.RadiosityService", "method": "WatchSolve"},
+           {"service": "radiosity.v1.RadiosityService", "method": "WatchSolveWithCredit"},
+           {"service": "radiosity.v1.RadiosityService", "method": "GetSolve"},
+           {"service": "radiosity.v1.RadiosityService", "method": "ListSolves"},
+           {"service": "radiosity.v1.RadiosityService", "method": "GetScene"},
+           {"service": "radiosity.v1.RadiosityService", "method": "ListScenes"},
+           {"service": "radiosity.v1.RadiosityService", "method": "GetResult"},
+           {"service": "radiosity.v1.RadiosityService", "method": "ExportResult"},
+           {"service": "grpc.health.v1.Health"}],
+  "retryPolicy": {"maxAttempts": 5, "initialBackoff": "1s", "maxBackoff": "5s",
+                  "backoffMultiplier": 2, "retryableStatusCodes": ["UNAVAILABLE"]}}]})";
+
 // A channel with a TCP connection of its own (gRPC otherwise shares one connection
 // between channels to the same address), as separate clients have.
 std::shared_ptr<grpc::Channel> OwnChannel(const std::string& address) {
     grpc::ChannelArguments args;
     args.SetMaxReceiveMessageSize(64 << 20);
     args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
+    args.SetServiceConfigJSON(kRetryReads);
     return grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args);
+}
+
+// The server's count of retried calls, read from its metrics endpoint; nothing when it
+// does not answer or has no such line.
+std::optional<uint64_t> RetriedCalls(const std::string& metrics_address) {
+    const size_t colon = metrics_address.rfind(':');
+    if (colon == std::string::npos) return std::nullopt;
+    try {
+        httplib::Client http(metrics_address.substr(0, colon),
+                             std::stoi(metrics_address.substr(colon + 1)));
+        http.set_connection_timeout(5);
+        http.set_read_timeout(5);
+        auto res = http.Get("/metrics");
+        if (!res || res->status != 200) return std::nullopt;
+        const std::string name = "\nradiosity_retried_calls_total ";
+        const size_t at = res->body.find(name);
+        if (at == std::string::npos) return std::nullopt;
+        return std::stoull(res->body.substr(at + name.size()));
+    } catch (const std::exception&) {  // a port or a count that is not a number
+        return std::nullopt;
+    }
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1615,6 +1661,12 @@ int Main(int argc, char** argv) {
     std::string address = o.server;
     if (address.empty()) {
         std::vector<std::string> args = {"--log-level", "warn"};
+        // Its metrics on a free port, for the count of the calls the clients retried.
+        if (std::find(o.server_args.begin(), o.server_args.end(), "--metrics-listen") ==
+            o.server_args.end()) {
+            args.push_back("--metrics-listen");
+            args.push_back("127.0.0.1:0");
+        }
         // One solve above the load's, so that a bad StartSolve gets its own code: at
         // the limit the server answers some of them RESOURCE_EXHAUSTED first.
         if (std::find(o.server_args.begin(), o.server_args.end(), "--max-solves") ==
@@ -1659,8 +1711,11 @@ int Main(int argc, char** argv) {
     std::string stop_how = soak.server_death;
     double stop_seconds = 0;
     bool stopped_clean = true;
-    if (server && soak.server_death.empty())
+    std::optional<uint64_t> retried;
+    if (server && soak.server_death.empty()) {
+        retried = RetriedCalls(server->metrics_address());
         stopped_clean = server->Stop(10, &stop_how, &stop_seconds);
+    }
 
     // The fast watchers' rate per phase, per watcher.
     int fast_watchers = 0;
@@ -1851,6 +1906,10 @@ int Main(int argc, char** argv) {
             t.stale_max, t.stale_mib_mean(), Mib(t.stale_bytes_max), t.age_max,
             t.to_newest_max);
     }
+    if (retried)
+        std::printf(
+            "calls the clients retried after UNAVAILABLE (the server's count): %llu\n",
+            (unsigned long long)*retried);
     if (server)
         std::printf("server stop: %s after %.2f s\n", stop_how.c_str(), stop_seconds);
     const auto notes = ledger.notes();
@@ -1872,6 +1931,7 @@ int Main(int argc, char** argv) {
       << ",\"solves_failed\":" << soak.solves_failed << ",\"uploads\":" << soak.uploads
       << ",\"bad_requests\":" << soak.bad_requests
       << ",\"unexpected_codes\":" << ledger.unexpected()
+      << ",\"retried_calls\":" << (retried ? std::to_string(*retried) : "null")
       << ",\"streams_checked\":" << soak.checked_ends
       << ",\"lost_final\":" << soak.lost_final
       << ",\"rss_warm_mib\":" << (have_rss ? Number(Mib(size_t(rss_warm))) : "null")

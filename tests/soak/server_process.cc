@@ -7,6 +7,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstring>
 #include <fstream>
@@ -85,10 +86,14 @@ ServerProcess::ServerProcess(const std::string& binary,
     close(log);
     stdout_fd_ = out[0];
 
-    // Read the listening line, with a deadline.
+    // Read the listening line (and, with --metrics-listen, the metrics line after it),
+    // with a deadline.
+    const bool metrics =
+        std::find(args.begin(), args.end(), "--metrics-listen") != args.end();
+    const size_t lines = metrics ? 2 : 1;
     const auto deadline = Clock::now() + std::chrono::duration<double>(start_seconds);
     std::string text;
-    while (text.find('\n') == std::string::npos) {
+    while (size_t(std::count(text.begin(), text.end(), '\n')) < lines) {
         const auto left =
             std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now())
                 .count();
@@ -109,11 +114,17 @@ ServerProcess::ServerProcess(const std::string& binary,
         }
         text.append(buffer, size_t(n));
     }
-    const std::string prefix = "listening on ";
-    const size_t at = text.find(prefix);
-    if (at == std::string::npos)
-        throw std::runtime_error(binary + ": unexpected first line: " + text);
-    address_ = text.substr(at + prefix.size(), text.find('\n', at) - at - prefix.size());
+    // The address after `prefix` at the start of a line of `text`.
+    auto address_after = [&](const std::string& prefix) {
+        const size_t at = text.rfind(prefix, 0) == 0 ? 0 : text.find("\n" + prefix);
+        if (at == std::string::npos)
+            throw std::runtime_error(binary + ": no line '" + prefix +
+                                     "HOST:PORT' in: " + text);
+        const size_t begin = text.find(prefix, at) + prefix.size();
+        return text.substr(begin, text.find('\n', begin) - begin);
+    };
+    address_ = address_after("listening on ");
+    if (metrics) metrics_address_ = address_after("metrics on ");
 }
 
 ServerProcess::~ServerProcess() {

@@ -34,6 +34,9 @@ class ServerProcess {
     ServerProcess& operator=(const ServerProcess&) = delete;
 
     const std::string& address() const { return address_; }
+    // Where its metrics are served, when `args` hold --metrics-listen (its second line,
+    // "metrics on HOST:PORT"); empty otherwise.
+    const std::string& metrics_address() const { return metrics_address_; }
     pid_t pid() const { return pid_; }
 
     // Whether it still runs; once it has exited, `how` says how ("exit status 0",
@@ -47,6 +50,7 @@ class ServerProcess {
     pid_t pid_ = -1;
     int stdout_fd_ = -1;  // kept open, so that the server never writes into a closed pipe
     std::string address_;
+    std::string metrics_address_;
     bool exited_ = false;
     int status_ = 0;
 };
