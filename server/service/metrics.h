@@ -6,10 +6,10 @@
 // What moves on the hot path is counted with relaxed atomic adds, no lock: a batch's rays
 // and paths and its duration (one BatchMeter per batch), the bytes of each streamed
 // message, the watch streams open, every non-OK status the server makes and every call
-// that is a client's retry. What a
-// scrape can read from the service's own state at that moment is not counted at all: the
-// solves it keeps with their rays and paths, the active ones, the scenes' memory
-// (ServiceSample, filled by RadiosityServiceImpl::SampleMetrics).
+// that is a client's retry. What a scrape can read from the service's own state at that
+// moment is not counted at all: the solves it keeps with their rays and paths, the
+// active ones, the scenes' memory (ServiceSample, filled by
+// RadiosityServiceImpl::SampleMetrics).
 //
 // The registry is one per process (Metrics::Global()), as radiosity-server runs one
 // service; tests that start several servers in one process compare differences.

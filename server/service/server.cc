@@ -46,7 +46,8 @@ std::shared_ptr<grpc::ServerCredentials> Credentials(const ServerOptions& o) {
 // with it), so that the stop can cancel the API's calls that do not end by themselves and
 // knows when only idle connections are left. A call leaves the set at POST_RECV_CLOSE,
 // which gRPC runs once the call is over and before the reactor's OnDone, so a context in
-// the set is always alive.
+// the set is always alive. The same interceptor, seeing each call's metadata, counts the
+// calls that are a client's retry (Metrics::CountRetried).
 class RadiosityServer::OpenCalls
     : public grpc::experimental::ServerInterceptorFactoryInterface {
   public:

@@ -1661,19 +1661,19 @@ int Main(int argc, char** argv) {
     std::string address = o.server;
     if (address.empty()) {
         std::vector<std::string> args = {"--log-level", "warn"};
+        // Adds `flag value` unless --server-arg gave the flag.
+        auto unless_given = [&](const char* flag, const std::string& value) {
+            if (std::find(o.server_args.begin(), o.server_args.end(), flag) !=
+                o.server_args.end())
+                return;
+            args.push_back(flag);
+            args.push_back(value);
+        };
         // Its metrics on a free port, for the count of the calls the clients retried.
-        if (std::find(o.server_args.begin(), o.server_args.end(), "--metrics-listen") ==
-            o.server_args.end()) {
-            args.push_back("--metrics-listen");
-            args.push_back("127.0.0.1:0");
-        }
+        unless_given("--metrics-listen", "127.0.0.1:0");
         // One solve above the load's, so that a bad StartSolve gets its own code: at
         // the limit the server answers some of them RESOURCE_EXHAUSTED first.
-        if (std::find(o.server_args.begin(), o.server_args.end(), "--max-solves") ==
-            o.server_args.end()) {
-            args.push_back("--max-solves");
-            args.push_back(std::to_string(o.solves + 1));
-        }
+        unless_given("--max-solves", std::to_string(o.solves + 1));
         args.insert(args.end(), o.server_args.begin(), o.server_args.end());
         try {
             server =
