@@ -1,6 +1,10 @@
 #include "engine/accumulator.h"
 
+#include <tbb/parallel_for.h>
+
 #include <algorithm>
+#include <cstring>
+#include <string>
 
 #include "engine/checkpoint.h"
 #include "engine/error.h"
@@ -36,10 +40,15 @@ void Accumulator::CloseInto(uint32_t patch, const RgbD& sum, const RgbD& sum_sq,
 }
 
 void Accumulator::CloseOpenBlock() {
-    for (uint32_t p : open_patches_) {
+    CloseOpen(open_patches_, open_replicate_);
+    open_replicate_ = -1;
+}
+
+void Accumulator::CloseOpen(std::vector<uint32_t>& open, int replicate) {
+    for (uint32_t p : open) {
         Sums& o = open_[p];
-        if (open_replicate_ >= 0) {
-            CloseInto(p, o.sum, o.sum_sq, open_replicate_);
+        if (replicate >= 0) {
+            CloseInto(p, o.sum, o.sum_sq, replicate);
         } else {
             closed_[p].sum += o.sum;
             closed_[p].sum_sq += o.sum_sq;
@@ -47,44 +56,109 @@ void Accumulator::CloseOpenBlock() {
         o = Sums{};
         open_mark_[p] = 0;
     }
-    open_patches_.clear();
-    open_replicate_ = -1;
+    open.clear();
 }
 
-void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_block,
-                               int replicate) {
+void Accumulator::ReserveReplicates(int replicate) {
     if (replicate >= 0 && replicate_sum_.empty()) {
         replicate_sum_.resize(size() * kRqmcReplicates);
         rqmc_sum_sq_.resize(size());
     }
-    open_replicate_ = replicate;
+}
+
+void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_block,
+                               int replicate) {
+    ReserveReplicates(replicate);
+    AddPartIn(entries, closes_block, replicate, 0, size(), open_patches_);
+    open_replicate_ = closes_block ? -1 : replicate;
+}
+
+void Accumulator::AddBlockParts(std::span<const BlockPart> parts, size_t begin,
+                                size_t end, int tasks) {
+    if (parts.empty()) return;
+    size_t entries = 0;
+    bool closes = false;
+    for (const BlockPart& p : parts) {
+        ReserveReplicates(p.replicate);
+        entries += p.entries.size();
+        closes |= p.closes_block;
+    }
+    // Each index's sums take the parts in order whichever task adds them, so the split
+    // changes no bit; small merges stay on one task.
+    constexpr size_t kEntriesPerTask = 16384;
+    const size_t span = end - begin;
+    const size_t n = std::max<size_t>(
+        1, std::min({size_t(std::max(tasks, 1)), entries / kEntriesPerTask, span}));
+    auto task_of = [&](uint32_t p) { return size_t((uint64_t(p) - begin) * n / span); };
+    std::vector<std::vector<uint32_t>> open(n);
+    std::vector<uint32_t> outside;  // open indices of other owners (ShareOpenBlock's)
+    for (uint32_t p : open_patches_) {
+        if (p >= begin && p < end) {
+            open[task_of(p)].push_back(p);
+        } else {
+            outside.push_back(p);
+        }
+    }
+    auto add = [&](size_t t) {
+        const size_t lo = begin + t * span / n, hi = begin + (t + 1) * span / n;
+        for (const BlockPart& p : parts) {
+            AddPartIn(p.entries, p.closes_block, p.replicate, lo, hi, open[t]);
+        }
+    };
+    if (n == 1) {
+        add(0);
+    } else {
+        tbb::parallel_for(size_t(0), n, add);
+    }
+    // Another owner's open sums were set here only for the chunk that continued their
+    // block; once the block closes they are that owner's alone.
+    if (closes) {
+        for (uint32_t p : outside) {
+            open_[p] = Sums{};
+            open_mark_[p] = 0;
+        }
+        outside.clear();
+    }
+    open_patches_ = std::move(outside);
+    for (const std::vector<uint32_t>& o : open) {
+        open_patches_.insert(open_patches_.end(), o.begin(), o.end());
+    }
+    open_replicate_ = parts.back().closes_block ? -1 : parts.back().replicate;
+}
+
+void Accumulator::AddPartIn(std::span<const BlockEntry> entries, bool closes_block,
+                            int replicate, size_t lo, size_t hi,
+                            std::vector<uint32_t>& open) {
+    auto mine = [lo, hi](uint32_t p) { return p >= lo && p < hi; };
     if (replicate >= 0) {
-        if (closes_block && open_patches_.empty()) {
+        if (closes_block && open.empty()) {
             // A whole block: its sums close at once (what the open sums would hold),
             // fetched ahead as below.
             constexpr size_t kAhead = 16;
             for (size_t k = 0; k < entries.size(); ++k) {
                 if (k + kAhead < entries.size()) {
                     const size_t q = entries[k + kAhead].patch;
-                    const char* r = reinterpret_cast<const char*>(
-                        &replicate_sum_[q * kRqmcReplicates + size_t(replicate)]);
-                    __builtin_prefetch(r, 1);
-                    __builtin_prefetch(r + sizeof(RgbD) - 1, 1);
-                    const char* sq = reinterpret_cast<const char*>(&rqmc_sum_sq_[q]);
-                    __builtin_prefetch(sq, 1);
-                    __builtin_prefetch(sq + sizeof(RgbD) - 1, 1);
+                    if (q < size()) {
+                        const char* r = reinterpret_cast<const char*>(
+                            &replicate_sum_[q * kRqmcReplicates + size_t(replicate)]);
+                        __builtin_prefetch(r, 1);
+                        __builtin_prefetch(r + sizeof(RgbD) - 1, 1);
+                        const char* sq = reinterpret_cast<const char*>(&rqmc_sum_sq_[q]);
+                        __builtin_prefetch(sq, 1);
+                        __builtin_prefetch(sq + sizeof(RgbD) - 1, 1);
+                    }
                 }
                 const BlockEntry& e = entries[k];
+                if (!mine(e.patch)) continue;
                 if (e.paths != 0) count_[e.patch] += e.paths;
                 CloseInto(e.patch, e.sum, e.sum_sq, replicate);
             }
-            open_replicate_ = -1;
             return;
         }
         // A part of a quasi-random block goes into the open sums; at the block's end they
         // close into its randomization's.
-        AddToOpen(entries);
-        if (closes_block) CloseOpenBlock();
+        AddToOpen(entries, lo, hi, open);
+        if (closes_block) CloseOpen(open, replicate);
         return;
     }
     if (closes_block) {
@@ -93,23 +167,26 @@ void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_
         // patches' sums are far from cache, and with several threads they were last
         // written by another core: fetch well ahead so that the misses overlap.
         constexpr size_t kAhead = 16;
-        const bool any_open = !open_patches_.empty();
+        const bool any_open = !open.empty();
         for (size_t k = 0; k < entries.size(); ++k) {
             if (k + kAhead < entries.size()) {
                 const uint32_t q = entries[k + kAhead].patch;
-                const char* c = reinterpret_cast<const char*>(&closed_[q]);
-                __builtin_prefetch(c, 1);
-                __builtin_prefetch(c + sizeof(Sums) - 1, 1);
-                if (any_open) __builtin_prefetch(&open_mark_[q]);
+                if (q < size()) {
+                    const char* c = reinterpret_cast<const char*>(&closed_[q]);
+                    __builtin_prefetch(c, 1);
+                    __builtin_prefetch(c + sizeof(Sums) - 1, 1);
+                    if (any_open) __builtin_prefetch(&open_mark_[q]);
+                }
             }
             const BlockEntry& e = entries[k];
+            if (!mine(e.patch)) continue;
             if (e.paths != 0) count_[e.patch] += e.paths;
             Sums& c = closed_[e.patch];
             c.sum += e.sum;
             c.sum_sq += e.sum_sq;
             if (any_open && open_mark_[e.patch]) open_[e.patch] = Sums{};
         }
-        for (uint32_t p : open_patches_) {
+        for (uint32_t p : open) {
             Sums& o = open_[p];
             if (!o.sum.IsZero() || !o.sum_sq.IsZero()) {
                 closed_[p].sum += o.sum;
@@ -118,19 +195,21 @@ void Accumulator::AddBlockPart(std::span<const BlockEntry> entries, bool closes_
             o = Sums{};
             open_mark_[p] = 0;
         }
-        open_patches_.clear();
+        open.clear();
         return;
     }
-    AddToOpen(entries);
+    AddToOpen(entries, lo, hi, open);
 }
 
-void Accumulator::AddToOpen(std::span<const BlockEntry> entries) {
+void Accumulator::AddToOpen(std::span<const BlockEntry> entries, size_t lo, size_t hi,
+                            std::vector<uint32_t>& open) {
     for (const BlockEntry& e : entries) {
+        if (e.patch < lo || e.patch >= hi) continue;
         if (e.paths != 0) count_[e.patch] += e.paths;
         open_[e.patch] = Sums{e.sum, e.sum_sq};
         if (!open_mark_[e.patch]) {
             open_mark_[e.patch] = 1;
-            open_patches_.push_back(e.patch);
+            open.push_back(e.patch);
         }
     }
 }
@@ -238,6 +317,97 @@ PatchEstimate Accumulator::PooledEstimate(size_t i, const PathMark& since) const
         e.variance[c] = (var_q + var_o) / (n * n);
     }
     return e;
+}
+
+namespace {
+
+template <typename T>
+void PutBytes(std::vector<char>& out, const T& value) {
+    const char* c = reinterpret_cast<const char*>(&value);
+    out.insert(out.end(), c, c + sizeof(T));
+}
+
+template <typename T>
+void TakeBytes(std::span<const char>& in, T& value) {
+    std::memcpy(&value, in.data(), sizeof(T));
+    in = in.subspan(sizeof(T));
+}
+
+}  // namespace
+
+// One index's state: its closed and open sums, whether it is open, its own path count
+// and, with quasi-random sums, those of each randomization and of the squares.
+size_t Accumulator::PackedIndexBytes() const {
+    size_t n = 2 * sizeof(Sums) + sizeof(uint64_t) + 1;
+    if (!replicate_sum_.empty()) n += (kRqmcReplicates + 1) * sizeof(RgbD);
+    return n;
+}
+
+void Accumulator::PackRange(size_t begin, size_t end, std::vector<char>& out) const {
+    out.reserve(out.size() + (end - begin) * PackedIndexBytes());
+    for (size_t i = begin; i < end; ++i) {
+        PutBytes(out, closed_[i]);
+        PutBytes(out, open_[i]);
+        PutBytes(out, count_[i]);
+        out.push_back(open_mark_[i]);
+        if (replicate_sum_.empty()) continue;
+        for (int r = 0; r < kRqmcReplicates; ++r) {
+            PutBytes(out, replicate_sum_[i * kRqmcReplicates + size_t(r)]);
+        }
+        PutBytes(out, rqmc_sum_sq_[i]);
+    }
+}
+
+void Accumulator::UnpackRange(size_t begin, size_t end, std::span<const char> bytes) {
+    if (end < begin || end > size() ||
+        bytes.size() != (end - begin) * PackedIndexBytes()) {
+        throw Error(ErrorCode::kInternal, "accumulator: " + std::to_string(bytes.size()) +
+                                              " bytes do not hold the state of indices " +
+                                              std::to_string(begin) + " to " +
+                                              std::to_string(end));
+    }
+    for (size_t i = begin; i < end; ++i) {
+        TakeBytes(bytes, closed_[i]);
+        TakeBytes(bytes, open_[i]);
+        TakeBytes(bytes, count_[i]);
+        TakeBytes(bytes, open_mark_[i]);
+        if (replicate_sum_.empty()) continue;
+        for (int r = 0; r < kRqmcReplicates; ++r) {
+            TakeBytes(bytes, replicate_sum_[i * kRqmcReplicates + size_t(r)]);
+        }
+        TakeBytes(bytes, rqmc_sum_sq_[i]);
+    }
+}
+
+void Accumulator::RebuildOpenList() {
+    open_patches_.clear();
+    for (size_t i = 0; i < open_mark_.size(); ++i) {
+        if (open_mark_[i]) open_patches_.push_back(uint32_t(i));
+    }
+}
+
+std::vector<BlockEntry> Accumulator::OpenEntries(size_t begin, size_t end) const {
+    std::vector<BlockEntry> out;
+    for (uint32_t p : open_patches_) {
+        if (p < begin || p >= end) continue;
+        out.push_back({p, 0, open_[p].sum, open_[p].sum_sq});
+    }
+    return out;
+}
+
+void Accumulator::SetOpen(std::span<const BlockEntry> entries) {
+    for (const BlockEntry& e : entries) {
+        if (e.patch >= size()) {
+            throw Error(ErrorCode::kInternal, "accumulator: an open sum for index " +
+                                                  std::to_string(e.patch) + " of " +
+                                                  std::to_string(size()));
+        }
+        open_[e.patch] = Sums{e.sum, e.sum_sq};
+        if (!open_mark_[e.patch]) {
+            open_mark_[e.patch] = 1;
+            open_patches_.push_back(e.patch);
+        }
+    }
 }
 
 void Accumulator::Save(CheckpointWriter& out) const {

@@ -61,6 +61,13 @@ struct BlockEntry {
     RgbD sum, sum_sq;
 };
 
+// One part of a block as AddBlockParts takes it (AddBlockPart's arguments).
+struct BlockPart {
+    std::span<const BlockEntry> entries;
+    bool closes_block = false;
+    int replicate = -1;
+};
+
 class Accumulator {
   public:
     explicit Accumulator(size_t num_patches)
@@ -84,6 +91,13 @@ class Accumulator {
     // kRqmcReplicates), or -1 for independent paths; every part of a block has the same.
     void AddBlockPart(std::span<const BlockEntry> entries, bool closes_block,
                       int replicate = -1);
+    // Adds `parts` in order, as AddBlockPart would one after another, to the indices in
+    // [begin, end) (an owner's range, walk.h: entries of other indices are skipped, and
+    // another owner's open sums, set by SetOpen, are dropped when the block closes): the
+    // range is cut into up to `tasks` pieces that TBB tasks add at once, each piece's
+    // indices taking the parts in order, so the sums are those of one task, bit for bit.
+    void AddBlockParts(std::span<const BlockPart> parts, size_t begin, size_t end,
+                       int tasks);
     // Closes the open block where it is: the next part starts a block of its own (the
     // walker's next path index must then be a multiple of kBlockPaths). For a change
     // between quasi-random and independent paths, which must not share a block.
@@ -117,6 +131,22 @@ class Accumulator {
     // Quasi-random paths counted so far.
     uint64_t rqmc_paths() const { return rqmc_paths_; }
 
+    // The owner-partitioned reduction (walk.h, PathShare), where each process merges the
+    // entries of its own range of indices only. PackRange appends the whole state of
+    // indices [begin, end) to `out`; UnpackRange puts such bytes (from another process's
+    // accumulator of the same size and kind) in place of this one's state of the range
+    // and throws rad::Error (kInternal) when they do not fit it. After unpacking ranges,
+    // RebuildOpenList lists the open block's indices again, in index order (the order
+    // does not change a sum: each index closes on its own).
+    void PackRange(size_t begin, size_t end, std::vector<char>& out) const;
+    void UnpackRange(size_t begin, size_t end, std::span<const char> bytes);
+    void RebuildOpenList();
+    // The open block's sums of the indices in [begin, end), and such sums of other
+    // processes' indices set as this one's (without counting their paths again), so that
+    // a chunk continuing the block may be played here.
+    std::vector<BlockEntry> OpenEntries(size_t begin, size_t end) const;
+    void SetOpen(std::span<const BlockEntry> entries);
+
     // Checkpoints (checkpoint.h): every sum and count, the open block's too, so that a
     // restored accumulator goes on summing exactly as this one would. Restore checks the
     // saved size against this one's (throws kInvalidArgument through the reader).
@@ -128,9 +158,20 @@ class Accumulator {
     struct Sums {
         RgbD sum, sum_sq;
     };
-    // A part that leaves its block open: its entries become the open sums.
-    void AddToOpen(std::span<const BlockEntry> entries);
+    // AddBlockPart on the indices in [lo, hi) only, `open` listing the open ones among
+    // them.
+    void AddPartIn(std::span<const BlockEntry> entries, bool closes_block, int replicate,
+                   size_t lo, size_t hi, std::vector<uint32_t>& open);
+    // A part that leaves its block open: its entries in [lo, hi) become the open sums.
+    void AddToOpen(std::span<const BlockEntry> entries, size_t lo, size_t hi,
+                   std::vector<uint32_t>& open);
+    // Closes the open indices `open` into the closed sums or randomization `replicate`'s.
+    void CloseOpen(std::vector<uint32_t>& open, int replicate);
+    // Makes room for the quasi-random sums, once a part of randomization `replicate` >= 0
+    // comes.
+    void ReserveReplicates(int replicate);
     PatchEstimate PooledEstimate(size_t i, const PathMark& since) const;
+    size_t PackedIndexBytes() const;
     void CloseInto(uint32_t patch, const RgbD& sum, const RgbD& sum_sq, int replicate);
 
     std::vector<Sums> closed_;  // closed blocks of independent paths

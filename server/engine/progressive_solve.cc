@@ -1,6 +1,7 @@
 #include "engine/progressive_solve.h"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -144,7 +145,7 @@ ProgressiveSolve::~ProgressiveSolve() {
 }
 
 SurvivalPolicy ProgressiveSolve::MakePolicy(const PolicySpec& spec, bool clamp,
-                                            std::stop_token stop) const {
+                                            std::stop_token stop) {
     PolicyContext context;
     std::vector<RgbD> reflected;
     std::vector<double> importance;
@@ -153,6 +154,7 @@ SurvivalPolicy ProgressiveSolve::MakePolicy(const PolicySpec& spec, bool clamp,
             reflected = ReadReflectedCsv(spec.path, scene_);
             context.reflected = &reflected;
         } else if (solver_) {
+            GatherEstimate();
             reflected = solver_->ReflectedEstimate();
             context.reflected = &reflected;
         }
@@ -353,7 +355,8 @@ uint64_t ProgressiveSolve::RunBatch(std::stop_token stop, double running_seconds
         solver_->Refine();
         next_refinement_ *= 2;
     }
-    latest_error_ = RelativeError();
+    latest_error_ =
+        share_ && share_->partitioned() ? PartitionedRelativeError() : RelativeError();
     if (pilot_paths_ > 0 && solver_->paths_done() >= pilot_paths_) EndPilot(stop);
     if (ChangeDue()) ApplyChange(*std::exchange(pending_, std::nullopt), stop);
     PollVerdicts();
@@ -516,6 +519,10 @@ double ProgressiveSolve::EtaSeconds(double running_seconds) const {
 
 double ProgressiveSolve::RelativeError() const { return RelativeError(measured_); }
 
+void ProgressiveSolve::GatherEstimate() {
+    if (share_ && share_->partitioned()) share_->GatherEstimate(solver_->accumulator());
+}
+
 std::vector<PatchResult> ProgressiveSolve::ElementResults() const {
     const ElementMesh* e = solver_->elements();
     return e ? e->Results(solver_->accumulator()) : std::vector<PatchResult>{};
@@ -527,10 +534,10 @@ double ProgressiveSolve::RelativeError(std::span<const uint32_t> patches) const 
 
 namespace {
 
+// Adds the patches' terms, in their order, to the running sums of A Var and A B^2.
 template <typename ResultOf>
-double ReportedError(const Scene& scene, std::span<const uint32_t> patches,
-                     ResultOf result_of) {
-    double variance = 0, square = 0;
+void AddReportedTerms(const Scene& scene, std::span<const uint32_t> patches,
+                      ResultOf result_of, double& variance, double& square) {
     for (uint32_t i : patches) {
         const PatchResult r = result_of(i);
         const double a = scene.area(i);
@@ -539,10 +546,42 @@ double ReportedError(const Scene& scene, std::span<const uint32_t> patches,
             square += a * r.radiosity[c] * r.radiosity[c];
         }
     }
+}
+
+double ErrorFromSums(double variance, double square) {
     return square > 0 ? std::sqrt(variance / square) : 0;
 }
 
+template <typename ResultOf>
+double ReportedError(const Scene& scene, std::span<const uint32_t> patches,
+                     ResultOf result_of) {
+    double variance = 0, square = 0;
+    AddReportedTerms(scene, patches, result_of, variance, square);
+    return ErrorFromSums(variance, square);
+}
+
 }  // namespace
+
+double ProgressiveSolve::PartitionedRelativeError() const {
+    if (solver_->elements()) {
+        throw Error(
+            ErrorCode::kInternal,
+            "a partitioned reduction cannot report the error of adaptive elements");
+    }
+    const IndexRange own = share_->Owned(solver_->accumulator().size());
+    // measured_ is in index order: this process's patches are one run of it, and the
+    // owners take their turns in that order, so the additions are one process's.
+    const auto first = std::lower_bound(measured_.begin(), measured_.end(), own.begin);
+    const auto last = std::lower_bound(first, measured_.end(), own.end);
+    const std::span<const uint32_t> mine(first, last);
+    std::array<double, 2> sums{0, 0};
+    share_->SumInIndexOrder(sums, [&](std::span<double> running) {
+        AddReportedTerms(
+            scene_, mine, [&](uint32_t i) { return solver_->Result(i); }, running[0],
+            running[1]);
+    });
+    return ErrorFromSums(sums[0], sums[1]);
+}
 
 double RelativeError(const Solver& solver, std::span<const uint32_t> patches) {
     if (solver.elements()) return solver.elements()->RelativeError(solver.accumulator(), patches);

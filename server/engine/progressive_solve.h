@@ -155,6 +155,11 @@ class ProgressiveSolve {
     // Each batch's length is then rank 0's, and a batch is not ended early by `stop` or
     // the time budget: the front end ends the solve at a boundary, as rank 0 decides.
     void SetShare(PathShare* share) { share_ = share; }
+    // With a partitioned share (walk.h), brings every patch's sums from its owner, so
+    // that this process holds the whole estimate (for the outputs or a checkpoint).
+    // Collective: every process of the share calls it at the same boundary. Nothing to
+    // do otherwise.
+    void GatherEstimate();
 
     // Schedules a change (replacing one not yet applied); applies it at once when it is
     // already due. A change that cannot be applied (a policy the estimate cannot give, a
@@ -225,8 +230,11 @@ class ProgressiveSolve {
                      SolveOptions options, RestoreTag);
     // Starts the verdict job of the policy in force for epoch `e`.
     void StartCheck(Epoch& e);
-    SurvivalPolicy MakePolicy(const PolicySpec& spec, bool clamp,
-                              std::stop_token stop) const;
+    // Gathers the estimate first when the policy follows it and the share is
+    // partitioned (so every process of the share calls it together).
+    SurvivalPolicy MakePolicy(const PolicySpec& spec, bool clamp, std::stop_token stop);
+    // RelativeError() over a partitioned share: each owner adds its patches in turn.
+    double PartitionedRelativeError() const;
     // Starts an epoch for the policy in force: its verdict job and warnings.
     void BeginEpoch(bool announce_policy_warnings);
     void EndPilot(std::stop_token stop);

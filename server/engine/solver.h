@@ -58,6 +58,9 @@ class Solver {
     // returns the splits made.
     size_t Refine();
     const Accumulator& accumulator() const { return acc_; }
+    // For a partitioned share's gathers (walk.h, PathShare): its state is set from the
+    // other processes'.
+    Accumulator& accumulator() { return acc_; }
     const WalkStats& stats() const { return stats_; }
     uint64_t paths_done() const { return paths_done_; }
 

@@ -942,8 +942,15 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
         // The first chunk ends at a block boundary (or the range's end), the rest are
         // whole blocks but for the last.
         const uint64_t first_end = std::min(end, (first / kChunkPaths + 1) * kChunkPaths);
-        share->BeginRun(first >= end ? 0
-                                     : 1 + (end - first_end + kChunkPaths - 1) / kChunkPaths);
+        // A run that continues a block: whoever plays its first chunk needs the open
+        // sums, which a partitioned share holds on their owners only. Every process sees
+        // the same `first`, so all take part.
+        if (share->partitioned() && first < end && first % kChunkPaths != 0) {
+            share->ShareOpenBlock(*acc);
+        }
+        share->BeginRun(
+            first >= end ? 0 : 1 + (end - first_end + kChunkPaths - 1) / kChunkPaths,
+            score_slots);
     }
     uint64_t chunk = 0;  // the run's chunks handed out or, shared, passed over
     const size_t tokens = size_t(4 * tbb::this_task_arena::max_concurrency());
@@ -971,9 +978,18 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
                 tbb::filter_mode::serial_in_order,
                 [&](std::unique_ptr<ChunkResult> r) { merge_chunk(std::move(r)); }));
     if (share) {
-        // Every process's parts, merged in chunk order as one process would have.
-        for (const ChunkPart& p : share->Exchange(chunk)) {
-            acc->AddBlockPart(p.entries, p.closes_block, p.replicate);
+        // Every process's parts (of its own indices, partitioned), merged in chunk order
+        // as one process would have, each range of indices by a task of its own.
+        const std::vector<ChunkPart> parts = share->Exchange(chunk);
+        std::vector<BlockPart> blocks;
+        blocks.reserve(parts.size());
+        for (const ChunkPart& p : parts) {
+            blocks.push_back({p.entries, p.closes_block, p.replicate});
+        }
+        const IndexRange own = share->Owned(acc->size());
+        acc->AddBlockParts(blocks, own.begin, own.end,
+                           tbb::this_task_arena::max_concurrency());
+        for (const ChunkPart& p : parts) {
             if (shooting) acc->CountPaths(p.stats.paths, p.replicate);
             stats->Merge(p.stats);
             done += p.stats.paths;

@@ -84,17 +84,33 @@ struct ChunkPart {
     WalkStats stats;
 };
 
+// The indices [begin, end) of an accumulator that one process owns.
+struct IndexRange {
+    size_t begin = 0, end = 0;
+    bool contains(size_t i) const { return i >= begin && i < end; }
+};
+
 // One solve played by several processes (server/cluster does it over MPI; the engine
-// knows nothing of the transport). Every process holds the same accumulator; in a run,
-// each plays only its share of the run's chunks, and the parts of all of them are then
-// merged by every process in chunk order, so that each one's sums are those of one
-// process playing every chunk, bit for bit. A chunk that continues an open block starts
-// from the open sums, which are the same in every process.
+// knows nothing of the transport). In a run each process plays only its share of the
+// run's chunks, and the parts of all of them are then merged in chunk order, so that the
+// sums are those of one process playing every chunk, bit for bit. Two ways:
+//   all-gathered  every process merges every part, and holds the whole estimate one
+//                 process would hold;
+//   partitioned   (owner-partitioned reduction) process r owns a contiguous range of the
+//                 accumulator's indices (Owned) and receives, of each part, only the
+//                 entries of its range, which it merges in chunk order: each index's sums
+//                 are still one process's, bit for bit, but on its owner only. The rest
+//                 of a process's accumulator is stale until GatherEstimate, which
+//                 whatever reads the whole estimate (a policy from it, the outputs, a
+//                 checkpoint) calls first, on every process together.
+// A chunk that continues an open block starts from the open sums: all-gathered, every
+// process has them; partitioned, the walker first calls ShareOpenBlock.
 class PathShare {
   public:
     virtual ~PathShare() = default;
-    // A run of `chunks` chunks begins; Plays is then asked about each, in order.
-    virtual void BeginRun(uint64_t chunks) = 0;
+    // A run of `chunks` chunks begins, for an accumulator of `slots` indices; Plays is
+    // then asked about each chunk, in order.
+    virtual void BeginRun(uint64_t chunks, size_t slots) = 0;
     // Whether this process plays chunk k (0 = the run's first chunk). Asked from one
     // thread at a time; it may wait for the others to say.
     virtual bool Plays(uint64_t chunk) = 0;
@@ -110,6 +126,25 @@ class PathShare {
     // Rank 0's value of something decided by time (a batch's length, whether to stop),
     // the same in every process.
     virtual uint64_t Agree(uint64_t value) = 0;
+
+    // Partitioned only (the defaults are those of an all-gathered share):
+    virtual bool partitioned() const { return false; }
+    // This process's range of an accumulator of `slots` indices.
+    virtual IndexRange Owned(size_t slots) const { return {0, slots}; }
+    // Sums over every index in index order, as one process would add them: the running
+    // sums come from the owner of the indices before this process's, `add_own` adds
+    // this process's indices to them, and they go on to the next owner. Leaves the
+    // totals in `running` on every process. Collective.
+    virtual void SumInIndexOrder(std::span<double> running,
+                                 const std::function<void(std::span<double>)>& add_own) {
+        add_own(running);
+    }
+    // Every index's state from its owner into `acc`: the whole estimate on every
+    // process. Collective.
+    virtual void GatherEstimate(Accumulator& /*acc*/) {}
+    // The open block's sums of every index from its owner into `acc`, so that whichever
+    // process plays the chunk continuing the block starts from them. Collective.
+    virtual void ShareOpenBlock(Accumulator& /*acc*/) {}
 };
 
 class Walker {

@@ -7,7 +7,9 @@
 #include <gtest/gtest.h>
 #include <tbb/task_arena.h>
 
+#include <algorithm>
 #include <barrier>
+#include <bit>
 #include <cstring>
 #include <memory>
 #include <thread>
@@ -25,21 +27,35 @@ struct KeptPart {
     ChunkPart part;  // its entries a view of the above
 };
 
-// What the "ranks" (threads) exchange through: every rank's parts of the run, and rank
-// 0's agreed value.
+// What the "ranks" (threads) exchange through: every rank's parts of the run, rank 0's
+// agreed value and, partitioned, the running sums passed from owner to owner and each
+// owner's packed range or open sums.
 struct Hub {
-    explicit Hub(int ranks) : parts(static_cast<size_t>(ranks)), sync(ranks) {}
+    explicit Hub(int ranks)
+        : parts(static_cast<size_t>(ranks)),
+          packed(static_cast<size_t>(ranks)),
+          open(static_cast<size_t>(ranks)),
+          sync(ranks) {}
     std::vector<std::vector<KeptPart>> parts;
     uint64_t value = 0;
+    std::vector<double> running;
+    std::vector<std::vector<char>> packed;
+    std::vector<std::vector<BlockEntry>> open;
     std::barrier<> sync;
 };
 
 // Chunks dealt as rank k mod K (the MPI share deals by rate; any deal must give the same
 // sums, which is what this test checks with the simplest one).
+// Partitioned, a rank keeps of each part only the entries of its own range, as the MPI
+// share's owners receive them.
 class ThreadShare : public PathShare {
   public:
-    ThreadShare(Hub& hub, int rank, int ranks) : hub_(hub), rank_(rank), ranks_(ranks) {}
-    void BeginRun(uint64_t chunks) override { chunks_ = chunks; }
+    ThreadShare(Hub& hub, int rank, int ranks, bool partitioned)
+        : hub_(hub), rank_(rank), ranks_(ranks), partitioned_(partitioned) {}
+    void BeginRun(uint64_t chunks, size_t slots) override {
+        chunks_ = chunks;
+        slots_ = slots;
+    }
     bool Plays(uint64_t chunk) override { return chunk % ranks_ == uint64_t(rank_); }
     void Keep(const ChunkPart& part) override {
         EXPECT_EQ(part.chunk % ranks_, uint64_t(rank_)) << "a part of another rank's chunk";
@@ -54,9 +70,13 @@ class ThreadShare : public PathShare {
         hub_.sync.arrive_and_wait();
         // Copies of every rank's parts: the next run's Keep may replace them.
         received_.clear();
+        const IndexRange own = Owned(slots_);
         for (uint64_t k = 0; k < chunks; ++k) {
             const KeptPart& p = hub_.parts[k % ranks_][k / ranks_];
-            received_.push_back({p.entries, p.part});
+            received_.push_back({{}, p.part});
+            for (const BlockEntry& e : p.entries) {
+                if (own.contains(e.patch)) received_.back().entries.push_back(e);
+            }
         }
         hub_.sync.arrive_and_wait();
         std::vector<ChunkPart> all;
@@ -74,10 +94,56 @@ class ThreadShare : public PathShare {
         return agreed;
     }
 
+    bool partitioned() const override { return partitioned_; }
+    IndexRange Owned(size_t slots) const override {
+        if (!partitioned_) return {0, slots};
+        return {rank_ * slots / ranks_, (rank_ + 1) * slots / ranks_};
+    }
+    void SumInIndexOrder(std::span<double> running,
+                         const std::function<void(std::span<double>)>& add_own) override {
+        if (!partitioned_) return add_own(running);
+        // The ranks take their turns in rank order, each going on from the last.
+        for (uint64_t turn = 0; turn < ranks_; ++turn) {
+            if (turn == uint64_t(rank_)) {
+                if (turn > 0)
+                    std::copy(hub_.running.begin(), hub_.running.end(), running.begin());
+                add_own(running);
+                hub_.running.assign(running.begin(), running.end());
+            }
+            hub_.sync.arrive_and_wait();
+        }
+        std::copy(hub_.running.begin(), hub_.running.end(), running.begin());
+        hub_.sync.arrive_and_wait();
+    }
+    void GatherEstimate(Accumulator& acc) override {
+        if (!partitioned_) return;
+        const IndexRange own = Owned(acc.size());
+        hub_.packed[size_t(rank_)].clear();
+        acc.PackRange(own.begin, own.end, hub_.packed[size_t(rank_)]);
+        hub_.sync.arrive_and_wait();
+        for (uint64_t r = 0; r < ranks_; ++r) {
+            if (r == uint64_t(rank_)) continue;
+            acc.UnpackRange(r * acc.size() / ranks_, (r + 1) * acc.size() / ranks_,
+                            hub_.packed[r]);
+        }
+        acc.RebuildOpenList();
+        hub_.sync.arrive_and_wait();
+    }
+    void ShareOpenBlock(Accumulator& acc) override {
+        if (!partitioned_) return;
+        const IndexRange own = Owned(acc.size());
+        hub_.open[size_t(rank_)] = acc.OpenEntries(own.begin, own.end);
+        hub_.sync.arrive_and_wait();
+        for (const auto& entries : hub_.open) acc.SetOpen(entries);
+        hub_.sync.arrive_and_wait();
+    }
+
   private:
     Hub& hub_;
-    int rank_;
+    uint64_t rank_;
     uint64_t ranks_;
+    bool partitioned_;
+    size_t slots_ = 0;
     std::vector<KeptPart> mine_, received_;
     uint64_t chunks_ = 0;
 };
@@ -91,27 +157,37 @@ SolveOptions Options(Estimator estimator, const std::string& policy, uint64_t pa
     return o;
 }
 
+// A solve's results and its reported error after each batch.
+struct Played {
+    std::vector<PatchResult> results;
+    std::vector<double> errors;
+};
+
 // Plays `options` alone on 2 threads, with `change` scheduled (if it has a policy).
-std::vector<PatchResult> Alone(const Loaded& l, const SolveOptions& options,
-                               const SolveChange& change) {
+Played Alone(const Loaded& l, const SolveOptions& options, const SolveChange& change) {
     SceneAnalysis analysis(*l.scene, *l.caster);
     ProgressiveSolve solve(*l.scene, *l.caster, analysis, options);
     if (change.policy) solve.ScheduleChange(change);
     tbb::task_arena arena(2);
-    while (solve.StopReason(0).empty()) arena.execute([&] { solve.RunBatch(); });
-    return solve.Results();
+    Played out;
+    while (solve.StopReason(0).empty()) {
+        arena.execute([&] { solve.RunBatch(); });
+        out.errors.push_back(solve.Progress(0).relative_error);
+    }
+    out.results = solve.Results();
+    return out;
 }
 
-// Plays it as `ranks` threads sharing the batches, one walk thread each; every rank's
-// results.
-std::vector<std::vector<PatchResult>> Shared(const Loaded& l, const SolveOptions& options,
-                                             const SolveChange& change, int ranks) {
+// Plays it as `ranks` threads sharing the batches, one walk thread each; what every rank
+// played, its estimate gathered at the end.
+std::vector<Played> Shared(const Loaded& l, const SolveOptions& options,
+                           const SolveChange& change, int ranks, bool partitioned) {
     Hub hub(ranks);
-    std::vector<std::vector<PatchResult>> results(static_cast<size_t>(ranks));
+    std::vector<Played> played(static_cast<size_t>(ranks));
     std::vector<std::thread> threads;
     for (int r = 0; r < ranks; ++r) {
         threads.emplace_back([&, r] {
-            ThreadShare share(hub, r, ranks);
+            ThreadShare share(hub, r, ranks, partitioned);
             SceneAnalysis analysis(*l.scene, *l.caster);
             SolveOptions o = options;
             o.variance_checks = r == 0;
@@ -120,24 +196,41 @@ std::vector<std::vector<PatchResult>> Shared(const Loaded& l, const SolveOptions
             if (change.policy) solve.ScheduleChange(change);
             tbb::task_arena arena(1);
             // Whether to stop is rank 0's (its clock would decide a time budget).
+            Played& out = played[size_t(r)];
             while (share.Agree(solve.StopReason(0).empty() ? 0 : 1) == 0) {
                 arena.execute([&] { solve.RunBatch(); });
+                out.errors.push_back(solve.Progress(0).relative_error);
             }
-            results[size_t(r)] = solve.Results();
+            solve.GatherEstimate();
+            out.results = solve.Results();
         });
     }
     for (std::thread& t : threads) t.join();
-    return results;
+    return played;
 }
 
+// Every rank's results and per-batch errors are one process's, bit for bit, reduced
+// all-gathered and by owner.
 void ExpectSameAsAlone(const Loaded& l, const SolveOptions& options,
                        const SolveChange& change = {}) {
-    const std::vector<PatchResult> alone = Alone(l, options, change);
-    for (int ranks : {2, 3}) {
-        const auto shared = Shared(l, options, change, ranks);
-        for (int r = 0; r < ranks; ++r) {
-            EXPECT_TRUE(SameResultBits(shared[size_t(r)], alone))
-                << "rank " << r << " of " << ranks;
+    const Played alone = Alone(l, options, change);
+    for (bool partitioned : {false, true}) {
+        for (int ranks : {2, 3}) {
+            const auto shared = Shared(l, options, change, ranks, partitioned);
+            for (int r = 0; r < ranks; ++r) {
+                const Played& p = shared[size_t(r)];
+                EXPECT_TRUE(SameResultBits(p.results, alone.results))
+                    << "rank " << r << " of " << ranks
+                    << (partitioned ? ", by owner" : ", all-gathered");
+                ASSERT_EQ(p.errors.size(), alone.errors.size());
+                for (size_t b = 0; b < p.errors.size(); ++b) {
+                    EXPECT_EQ(std::bit_cast<uint64_t>(p.errors[b]),
+                              std::bit_cast<uint64_t>(alone.errors[b]))
+                        << "the error after batch " << b << ": " << p.errors[b]
+                        << " against " << alone.errors[b] << ", rank " << r << " of "
+                        << ranks << (partitioned ? ", by owner" : ", all-gathered");
+                }
+            }
         }
     }
 }
@@ -166,6 +259,14 @@ TEST(PathShare, GatheringWithAPolicyChangeMidRun) {
     change.walk->estimator = Estimator::kShooting;
     change.at_paths = 9500;  // inside a block and inside an automatic batch
     ExpectSameAsAlone(l, o, change);
+}
+
+TEST(PathShare, RadiosityDrivenPolicyFromThePilotsEstimate) {
+    // The pilot's estimate decides the policy: by owner, every rank gathers it first.
+    Loaded l = LoadForTest("builtin:cornell", 0.2);
+    SolveOptions o = Options(Estimator::kShooting, "radiosity-driven", 30000);
+    o.walk.sampler = Sampler::kRandom;
+    ExpectSameAsAlone(l, o);
 }
 
 }  // namespace

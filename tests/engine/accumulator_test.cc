@@ -303,5 +303,99 @@ TEST(Accumulator, RestoreRefusesQuasiRandomCountsWithoutTheirSums) {
     EXPECT_NE(error_of(with(5, 5, 4)).find("do not add up"), std::string::npos);
 }
 
+// Parts of blocks over `patches` indices, each part touching each index at most once (as
+// a walk's part does): an independent block cut in three, a whole quasi-random block, a
+// quasi-random block in two parts and an independent block left open.
+std::vector<std::vector<BlockEntry>> MixedParts(uint32_t patches, size_t per_part,
+                                                std::vector<BlockPart>* parts) {
+    Pcg32 rng(42, 7);
+    const struct {
+        bool closes;
+        int replicate;
+    } shape[] = {{false, -1}, {false, -1}, {true, -1}, {true, 2},
+                 {false, 5},  {true, 5},   {false, -1}};
+    std::vector<std::vector<BlockEntry>> entries;
+    for (const auto& sh : shape) {
+        std::vector<char> used(patches, 0);
+        std::vector<BlockEntry>& e = entries.emplace_back();
+        while (e.size() < per_part) {
+            const uint32_t p = uint32_t(rng.Uniform() * float(patches)) % patches;
+            if (used[p]) continue;
+            used[p] = 1;
+            const double v = rng.Uniform();
+            e.push_back({p, uint32_t(p % 3), RgbD(v, 2 * v, 0.5), RgbD(v * v, 0.25, 1)});
+        }
+        parts->push_back({{}, sh.closes, sh.replicate});
+    }
+    for (size_t k = 0; k < entries.size(); ++k) (*parts)[k].entries = entries[k];
+    return entries;
+}
+
+std::vector<char> Packed(const Accumulator& a, size_t begin, size_t end) {
+    std::vector<char> out;
+    a.PackRange(begin, end, out);
+    return out;
+}
+
+TEST(Accumulator, PartsAddedByRangesInParallelGiveOneTasksSums) {
+    // 40,000 entries a part over 100,000 indices: enough for AddBlockParts to cut the
+    // range among 4 tasks (16,384 entries a task at least).
+    constexpr uint32_t kMany = 100000;
+    std::vector<BlockPart> parts;
+    const auto entries = MixedParts(kMany, 40000, &parts);
+    Accumulator one(kMany), split(kMany), own(kMany);
+    for (const BlockPart& p : parts)
+        one.AddBlockPart(p.entries, p.closes_block, p.replicate);
+    split.AddBlockParts(parts, 0, kMany, 4);
+    EXPECT_TRUE(Packed(one, 0, kMany) == Packed(split, 0, kMany));
+    EXPECT_EQ(one.has_open_block(), split.has_open_block());
+    // An owner's range only: its indices' state is one process's, bit for bit.
+    own.AddBlockParts(parts, 30000, 70000, 4);
+    EXPECT_TRUE(Packed(one, 30000, 70000) == Packed(own, 30000, 70000));
+    EXPECT_EQ(own.OpenEntries(0, kMany).size(), one.OpenEntries(30000, 70000).size());
+    // Closed where they are, the open sums agree again.
+    one.CloseOpenBlock();
+    split.CloseOpenBlock();
+    EXPECT_TRUE(Packed(one, 0, kMany) == Packed(split, 0, kMany));
+    for (uint32_t i : {0u, 12345u, 99999u}) {
+        EXPECT_EQ(std::bit_cast<uint64_t>(one.Estimate(i).variance[1]),
+                  std::bit_cast<uint64_t>(split.Estimate(i).variance[1]));
+    }
+}
+
+TEST(Accumulator, AnotherOwnersOpenSumsLastUntilTheBlockCloses) {
+    // Set for a chunk that continued the block, they are dropped when it closes.
+    Accumulator a(10);
+    const BlockEntry theirs{8, 0, RgbD(1, 1, 1), RgbD(1, 1, 1)};
+    a.SetOpen({&theirs, 1});
+    EXPECT_EQ(a.open_sum(8)[0], 1.0);
+    const BlockEntry mine{2, 0, RgbD(3, 3, 3), RgbD(9, 9, 9)};
+    std::vector<BlockPart> open{{{&mine, 1}, false, -1}};
+    a.AddBlockParts(open, 0, 5, 2);
+    EXPECT_EQ(a.open_sum(8)[0], 1.0) << "the block is still open";
+    std::vector<BlockPart> close{{{}, true, -1}};
+    a.AddBlockParts(close, 0, 5, 2);
+    EXPECT_EQ(a.open_sum(8)[0], 0.0);
+    EXPECT_FALSE(a.has_open_block());
+    EXPECT_EQ(a.sum(2)[0], 3.0);
+    EXPECT_EQ(a.sum(8)[0], 0.0) << "another owner's sums are never closed here";
+}
+
+TEST(Accumulator, RangesPackedAndUnpackedMoveTheWholeState) {
+    constexpr uint32_t kMany = 5000;
+    std::vector<BlockPart> parts;
+    const auto entries = MixedParts(kMany, 2000, &parts);
+    Accumulator full(kMany), halves(kMany);
+    for (const BlockPart& p : parts)
+        full.AddBlockPart(p.entries, p.closes_block, p.replicate);
+    // Each half merged by its owner, then the other half unpacked from the full one.
+    halves.AddBlockParts(parts, 0, 2500, 1);
+    halves.UnpackRange(2500, kMany, Packed(full, 2500, kMany));
+    halves.RebuildOpenList();
+    EXPECT_TRUE(Packed(full, 0, kMany) == Packed(halves, 0, kMany));
+    EXPECT_EQ(full.OpenEntries(0, kMany).size(), halves.OpenEntries(0, kMany).size());
+    EXPECT_THROW(halves.UnpackRange(0, 10, Packed(full, 0, 9)), Error);
+}
+
 }  // namespace
 }  // namespace rad
