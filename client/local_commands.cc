@@ -56,6 +56,14 @@ void ShowNotices(rad::ProgressiveSolve& solve) {
 }
 
 int Solve(const SolveArgs& a, const RemoteSolveArgs& r) {
+    if (r.mpi_reduce == "owner" && (a.adaptive || !a.region.empty())) {
+        ThrowInvalid(std::string("--mpi-reduce owner cannot be used with ") +
+                     (a.adaptive ? "--adaptive" : "--region") +
+                     ": each rank would hold only its own patches' sums, and " +
+                     (a.adaptive ? "the refinement passes read every element's"
+                                 : "the region's error reads the region's") +
+                     "; use --mpi-reduce all (or auto)");
+    }
 #ifdef RADIOSITY_WITH_MPI
     if (LaunchedAsMpiRank()) return MpiSolve(a, r);
 #endif
@@ -84,7 +92,17 @@ int SolveWith(const SolveArgs& a, const RemoteSolveArgs& r, SolveGroup* group) {
     rad::SceneAnalysis analysis(scene, *caster);
     rad::SolveOptions options = ToSolveOptions(a, &r);
     options.variance_checks = speaks;
-    if (group) group->CheckSameLaunch(rad::FingerprintOf(scene, options));
+    // Owner-partitioned reductions scale; all-gathered ones are for what reads every
+    // patch's estimate at every boundary (the refinement passes, a region's error).
+    const bool owner_reduction =
+        r.mpi_reduce == "owner" ||
+        (r.mpi_reduce == "auto" && !a.adaptive && a.region.empty());
+    if (group) {
+        auto fingerprint = rad::FingerprintOf(scene, options);
+        fingerprint.emplace_back("--mpi-reduce", owner_reduction ? "owner" : "all");
+        group->CheckSameLaunch(fingerprint);
+        group->SetOwnerReduction(owner_reduction);
+    }
     // With a checkpoint that exists, the solve goes on from it: the running time too, so
     // that a time budget counts the time before. Under MPI rank 0's file is every
     // rank's: each holds the one-process state, so each restores the same one, and rank
@@ -146,14 +164,20 @@ int SolveWith(const SolveArgs& a, const RemoteSolveArgs& r, SolveGroup* group) {
     // Stopping by the clock is rank 0's call, so that every rank plays the same batches.
     auto should_stop = [&](double t) {
         const bool stop = !solve.StopReason(t).empty();
-        return group ? group->AgreeStop(stop) : stop;
+        return group ? group->RankZeroSays(stop) : stop;
     };
+    // A checkpoint holds the whole estimate: with the reduction by owner every rank
+    // gathers it first, so all must agree (rank 0's clock) on when.
+    const bool gathers = group && owner_reduction && !r.checkpoint.empty();
     for (double t = before; !should_stop(t); t = before + Seconds(t0)) {
         solve.RunBatch({}, t);
         show_notices();
         t = before + Seconds(t0);
-        if (saves && t >= last_save + r.checkpoint_interval) {
-            save(t);
+        bool save_now = saves && t >= last_save + r.checkpoint_interval;
+        if (gathers) save_now = group->RankZeroSays(save_now);
+        if (save_now) {
+            solve.GatherEstimate();
+            if (saves) save(t);
             last_save = t;
         }
         if (!speaks || t < last_report + 1.0) continue;
@@ -171,6 +195,8 @@ int SolveWith(const SolveArgs& a, const RemoteSolveArgs& r, SolveGroup* group) {
     }
     const double wall = before + Seconds(t0);
     if (reported && tty) std::fputc('\n', stderr);
+    solve
+        .GatherEstimate();  // every rank: the outputs and the last checkpoint read it all
     // The end too: a solve stopped by its time budget resumes from where it stopped, and
     // one that reached its path budget is not played again.
     if (saves) {

@@ -46,22 +46,25 @@ class MpiGroup : public SolveGroup {
         if (state == 2) Refuse(bytes + " (read on rank 0)");
         return bytes;
     }
-    bool AgreeStop(bool stop) override { return cluster_.Broadcast(stop ? 1 : 0) != 0; }
+    bool RankZeroSays(bool yes) override { return cluster_.Broadcast(yes ? 1 : 0) != 0; }
+    void SetOwnerReduction(bool owner) override { share_.SetPartitioned(owner); }
     PathShare* share() override { return &share_; }
     std::string Report() const override {
         const uint64_t n = share_.exchanges();
         char line[400];
-        std::snprintf(line, sizeof line,
-                      "%d ranks; %llu reductions of the batches' parts, %.4g MB received "
-                      "per rank per reduction, %.3g ms per reduction (%.3g ms of it in "
-                      "the transfer, after a barrier; median %.3g GB/s from the other "
-                      "ranks), then %.3g ms merging and at the boundary",
-                      size(), static_cast<unsigned long long>(n),
-                      n ? double(share_.bytes_received()) / n / 1e6 : 0.0,
-                      n ? share_.exchange_seconds() / n * 1e3 : 0.0,
-                      n ? share_.transfer_seconds() / n * 1e3 : 0.0,
-                      share_.median_transfer_rate() / 1e9,
-                      n > 1 ? share_.boundary_seconds() / (n - 1) * 1e3 : 0.0);
+        std::snprintf(
+            line, sizeof line,
+            "%d ranks; %llu reductions (%s) of the batches' parts, %.4g MB received "
+            "per rank per reduction, %.3g ms per reduction (%.3g ms of it in "
+            "the transfer, after a barrier; median %.3g GB/s from the other "
+            "ranks), then %.3g ms merging and at the boundary",
+            size(), static_cast<unsigned long long>(n),
+            share_.partitioned() ? "by owner" : "all-gathered",
+            n ? double(share_.bytes_received()) / n / 1e6 : 0.0,
+            n ? share_.exchange_seconds() / n * 1e3 : 0.0,
+            n ? share_.transfer_seconds() / n * 1e3 : 0.0,
+            share_.median_transfer_rate() / 1e9,
+            n > 1 ? share_.boundary_seconds() / (n - 1) * 1e3 : 0.0);
         return line;
     }
 

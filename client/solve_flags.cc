@@ -202,6 +202,13 @@ void AddRemoteSolveOptions(CLI::App* solve, RemoteSolveArgs* r) {
                      "seconds between checkpoints (default 5; 0 = after every batch)")
         ->check(CLI::NonNegativeNumber)
         ->needs("--checkpoint");
+    solve
+        ->add_option("--mpi-reduce", r->mpi_reduce,
+                     "under mpirun, how the ranks reduce each batch: owner (each rank "
+                     "merges its own patches' sums), all (every rank merges every "
+                     "rank's), auto (owner unless --adaptive or --region)")
+        ->check(CLI::IsMember({"auto", "all", "owner"}))
+        ->excludes("--server");
 }
 
 void CheckLocalSolve(const CLI::App* solve) {

@@ -65,6 +65,10 @@ struct RemoteSolveArgs {
     // end; empty = none.
     std::string checkpoint;
     double checkpoint_interval = 5;
+    // Under MPI: how the ranks reduce their batches (README.md, "Running on many
+    // processes (MPI)"): auto, all (every rank merges every part) or owner (each rank
+    // merges its own patches' entries).
+    std::string mpi_reduce = "auto";
     std::string tls_ca;        // --tls-ca: PEM of the CA to trust; empty: plaintext
     std::string token_file;    // --token-file / $RADIOSITY_TOKEN_FILE; empty: no token
 };

@@ -32,8 +32,12 @@ class SolveGroup {
     // such file (a checkpoint not yet written). A file rank 0 cannot read is refused
     // (Refuse) on every rank.
     virtual std::optional<std::string> ReadOnRankZero(const std::string& path) = 0;
-    // Rank 0's verdict on whether to stop: its clock decides a time budget.
-    virtual bool AgreeStop(bool stop) = 0;
+    // Rank 0's verdict, on every rank, on what its clock decides: whether to stop (a
+    // time budget), whether to write a checkpoint now.
+    virtual bool RankZeroSays(bool yes) = 0;
+    // Whether the share reduces by owner (walk.h, PathShare: partitioned) rather than
+    // all-gathered; set before the solve plays its first batch.
+    virtual void SetOwnerReduction(bool owner) = 0;
     virtual PathShare* share() = 0;
     // One line on what the reductions cost, for rank 0 to print after the solve.
     virtual std::string Report() const = 0;

@@ -72,6 +72,8 @@ void InPieces(uint64_t length, Fn send) {
 // Rank 0's commands to the others (SendToOthers): their length, then their bytes in
 // pieces (InPieces), all under one tag, which MPI delivers in the order sent.
 constexpr int kTagCommand = 3;
+// The error's running sums, from owner to owner (SumInIndexOrder).
+constexpr int kTagSum = 4;
 
 void Append(std::vector<char>& out, const void* p, size_t n) {
     const char* c = static_cast<const char*>(p);
@@ -304,12 +306,119 @@ MpiPathShare::MpiPathShare(Cluster& cluster)
 
 MpiPathShare::~MpiPathShare() = default;
 
-void MpiPathShare::BeginRun(uint64_t chunks) {
+IndexRange MpiPathShare::Owned(size_t slots) const {
+    if (!partitioned_) return {0, slots};
+    const uint64_t r = uint64_t(cluster_.rank()), k = uint64_t(cluster_.size());
+    return {size_t(r * slots / k), size_t((r + 1) * slots / k)};
+}
+
+int MpiPathShare::OwnerOf(uint32_t i) const {
+    // The r with floor(r S / K) <= i < floor((r + 1) S / K).
+    const uint64_t k = uint64_t(cluster_.size());
+    return int(((uint64_t(i) + 1) * k - 1) / slots_);
+}
+
+void MpiPathShare::SumInIndexOrder(
+    std::span<double> running, const std::function<void(std::span<double>)>& add_own) {
+    if (!partitioned_) {
+        add_own(running);
+        return;
+    }
+    const int rank = cluster_.rank(), size = cluster_.size();
+    const int n = int(running.size());
+    if (rank > 0) {
+        Check(MPI_Recv(running.data(), n, MPI_DOUBLE, rank - 1, kTagSum, MPI_COMM_WORLD,
+                       MPI_STATUS_IGNORE),
+              "MPI_Recv");
+    }
+    add_own(running);
+    if (rank + 1 < size) {
+        Check(MPI_Send(running.data(), n, MPI_DOUBLE, rank + 1, kTagSum, MPI_COMM_WORLD),
+              "MPI_Send");
+    }
+    Check(MPI_Bcast(running.data(), n, MPI_DOUBLE, size - 1, MPI_COMM_WORLD),
+          "MPI_Bcast");
+}
+
+namespace {
+
+// Every rank's `mine` to every rank: the bytes, and where each rank's start and how many
+// they are. Collective.
+std::vector<char> AllGatherBytes(const std::vector<char>& mine, int ranks,
+                                 std::vector<int>* counts, std::vector<int>* offsets,
+                                 const char* what) {
+    const int64_t own = CountOf(mine.size(), what);
+    std::vector<int64_t> sizes(static_cast<size_t>(ranks));
+    Check(
+        MPI_Allgather(&own, 1, MPI_INT64_T, sizes.data(), 1, MPI_INT64_T, MPI_COMM_WORLD),
+        "MPI_Allgather");
+    counts->assign(size_t(ranks), 0);
+    offsets->assign(size_t(ranks), 0);
+    size_t total = 0;
+    for (size_t r = 0; r < size_t(ranks); ++r) {
+        (*counts)[r] = int(sizes[r]);
+        (*offsets)[r] = CountOf(total, what);
+        total += size_t(sizes[r]);
+    }
+    CountOf(total, what);
+    std::vector<char> all(total);
+    Check(MPI_Allgatherv(mine.data(), int(own), MPI_BYTE, all.data(), counts->data(),
+                         offsets->data(), MPI_BYTE, MPI_COMM_WORLD),
+          "MPI_Allgatherv");
+    return all;
+}
+
+}  // namespace
+
+void MpiPathShare::GatherEstimate(Accumulator& acc) {
+    if (!partitioned_) return;
+    const auto t0 = Clock::now();
+    const int size = cluster_.size();
+    const size_t slots = acc.size();
+    std::vector<char> mine;
+    const IndexRange own = Owned(slots);
+    acc.PackRange(own.begin, own.end, mine);
+    std::vector<int> counts, offsets;
+    const std::vector<char> all =
+        AllGatherBytes(mine, size, &counts, &offsets, "the whole estimate");
+    for (int r = 0; r < size; ++r) {
+        if (r == cluster_.rank()) continue;
+        const uint64_t k = uint64_t(size);
+        acc.UnpackRange(size_t(uint64_t(r) * slots / k),
+                        size_t(uint64_t(r + 1) * slots / k),
+                        {all.data() + offsets[size_t(r)], size_t(counts[size_t(r)])});
+    }
+    acc.RebuildOpenList();
+    gather_bytes_ += all.size();
+    gather_seconds_ += SecondsSince(t0);
+}
+
+void MpiPathShare::ShareOpenBlock(Accumulator& acc) {
+    if (!partitioned_) return;
+    const auto t0 = Clock::now();
+    const IndexRange own = Owned(acc.size());
+    const std::vector<BlockEntry> open = acc.OpenEntries(own.begin, own.end);
+    std::vector<char> mine(open.size() * sizeof(BlockEntry));
+    if (!open.empty()) std::memcpy(mine.data(), open.data(), mine.size());
+    std::vector<int> counts, offsets;
+    const std::vector<char> all =
+        AllGatherBytes(mine, cluster_.size(), &counts, &offsets, "the open block's sums");
+    std::vector<BlockEntry> entries(all.size() / sizeof(BlockEntry));
+    if (!entries.empty()) std::memcpy(entries.data(), all.data(), all.size());
+    acc.SetOpen(entries);
+    gather_bytes_ += all.size();
+    gather_seconds_ += SecondsSince(t0);
+}
+
+void MpiPathShare::BeginRun(uint64_t chunks, size_t slots) {
     run_start_ = Clock::now();
     if (exchanges_ > 0) {
         boundary_seconds_ += std::chrono::duration<double>(run_start_ - exchange_end_).count();
     }
+    slots_ = slots;
     send_.clear();  // keeps its capacity: the last run's pages are written again
+    send_to_.resize(size_t(cluster_.size()));
+    for (std::vector<char>& s : send_to_) s.clear();
     Dealing& d = *deal_;
     d.chunks = chunks;
     d.next = 0;
@@ -343,8 +452,29 @@ void MpiPathShare::Keep(const ChunkPart& part) {
     h.stats = part.stats;
     h.replicate = part.replicate;
     h.closes_block = part.closes_block ? 1 : 0;
-    Append(send_, &h, sizeof h);
-    Append(send_, part.entries.data(), part.entries.size() * sizeof(BlockEntry));
+    if (!partitioned_) {
+        Append(send_, &h, sizeof h);
+        Append(send_, part.entries.data(), part.entries.size() * sizeof(BlockEntry));
+        return;
+    }
+    // Each owner gets the header and, in the part's order, the entries of its indices.
+    const size_t ranks = send_to_.size();
+    per_owner_.assign(ranks, 0);
+    for (const BlockEntry& e : part.entries) {
+        if (e.patch >= slots_) {
+            throw Error(ErrorCode::kInternal, "MPI: a part names index " +
+                                                  std::to_string(e.patch) + " of " +
+                                                  std::to_string(slots_));
+        }
+        ++per_owner_[size_t(OwnerOf(e.patch))];
+    }
+    for (size_t r = 0; r < ranks; ++r) {
+        h.entries = per_owner_[r];
+        Append(send_to_[r], &h, sizeof h);
+    }
+    for (const BlockEntry& e : part.entries) {
+        Append(send_to_[size_t(OwnerOf(e.patch))], &e, sizeof e);
+    }
 }
 
 std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
@@ -377,37 +507,85 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
             }
         }
     }
-    const int64_t own = CountOf(send_.size(), "one rank's parts of a batch");
-    std::vector<int64_t> sizes(ranks);
-    Check(MPI_Allgather(&own, 1, MPI_INT64_T, sizes.data(), 1, MPI_INT64_T, MPI_COMM_WORLD),
-          "MPI_Allgather");
     std::vector<int> counts(ranks), offsets(ranks);
-    size_t total = 0;
-    for (size_t r = 0; r < ranks; ++r) {
-        counts[r] = int(sizes[r]);
-        offsets[r] = CountOf(total, "a batch's parts");
-        total += size_t(counts[r]);
+    size_t total = 0;  // bytes received
+    size_t own = 0;    // of them, this rank's own
+    double transfer = 0;
+    if (!partitioned_) {
+        own = send_.size();
+        const int64_t own_count = CountOf(own, "one rank's parts of a batch");
+        std::vector<int64_t> sizes(ranks);
+        Check(MPI_Allgather(&own_count, 1, MPI_INT64_T, sizes.data(), 1, MPI_INT64_T,
+                            MPI_COMM_WORLD),
+              "MPI_Allgather");
+        for (size_t r = 0; r < ranks; ++r) {
+            counts[r] = int(sizes[r]);
+            offsets[r] = CountOf(total, "a batch's parts");
+            total += size_t(counts[r]);
+        }
+        CountOf(total, "a batch's parts");
+        // Never shrunk: a buffer as large as the last batch's is reused without being
+        // zeroed again or its pages faulted in again.
+        if (receive_.size() < total) receive_.resize(total);
+        MPI_Barrier(MPI_COMM_WORLD);
+        const auto t1 = Clock::now();
+        Check(MPI_Allgatherv(send_.data(), int(own), MPI_BYTE, receive_.data(),
+                             counts.data(), offsets.data(), MPI_BYTE, MPI_COMM_WORLD),
+              "MPI_Allgatherv");
+        transfer = SecondsSince(t1);
+    } else {
+        // Each owner's bytes, in rank order, and how many go to each.
+        std::vector<int> send_counts(ranks), send_offsets(ranks);
+        size_t sent = 0;
+        for (size_t r = 0; r < ranks; ++r) sent += send_to_[r].size();
+        send_.clear();
+        send_.reserve(sent);
+        for (size_t r = 0; r < ranks; ++r) {
+            send_offsets[r] = CountOf(send_.size(), "one rank's parts of a batch");
+            send_counts[r] =
+                CountOf(send_to_[r].size(), "one rank's parts for one owner");
+            send_.insert(send_.end(), send_to_[r].begin(), send_to_[r].end());
+        }
+        CountOf(send_.size(), "one rank's parts of a batch");
+        Check(MPI_Alltoall(send_counts.data(), 1, MPI_INT, counts.data(), 1, MPI_INT,
+                           MPI_COMM_WORLD),
+              "MPI_Alltoall");
+        for (size_t r = 0; r < ranks; ++r) {
+            offsets[r] = CountOf(total, "a batch's parts for one owner");
+            total += size_t(counts[r]);
+        }
+        CountOf(total, "a batch's parts for one owner");
+        own = size_t(counts[size_t(cluster_.rank())]);
+        if (receive_.size() < total) receive_.resize(total);
+        MPI_Barrier(MPI_COMM_WORLD);
+        const auto t1 = Clock::now();
+        Check(MPI_Alltoallv(send_.data(), send_counts.data(), send_offsets.data(),
+                            MPI_BYTE, receive_.data(), counts.data(), offsets.data(),
+                            MPI_BYTE, MPI_COMM_WORLD),
+              "MPI_Alltoallv");
+        transfer = SecondsSince(t1);
     }
-    CountOf(total, "a batch's parts");
-    // Never shrunk: a buffer as large as the last batch's is reused without being
-    // zeroed again or its pages faulted in again.
-    if (receive_.size() < total) receive_.resize(total);
-    MPI_Barrier(MPI_COMM_WORLD);
-    const auto t1 = Clock::now();
-    Check(MPI_Allgatherv(send_.data(), int(own), MPI_BYTE, receive_.data(), counts.data(),
-                         offsets.data(), MPI_BYTE, MPI_COMM_WORLD),
-          "MPI_Allgatherv");
-    const double transfer = SecondsSince(t1);
     transfer_seconds_ += transfer;
-    if (transfer > 0 && total > send_.size()) {
+    if (transfer > 0 && total > own) {
         // The last kRatesKept only: a service's solve may reduce for days.
         if (transfer_rates_.size() == kRatesKept) {
             transfer_rates_.erase(transfer_rates_.begin());
         }
-        transfer_rates_.push_back(double(total - send_.size()) / transfer);
+        transfer_rates_.push_back(double(total - own) / transfer);
     }
+    std::vector<ChunkPart> all = ReadParts(chunks, counts, offsets);
+    ++exchanges_;
+    bytes_ += total;
+    exchange_end_ = Clock::now();
+    seconds_ += std::chrono::duration<double>(exchange_end_ - t0).count();
+    return all;
+}
 
+std::vector<ChunkPart> MpiPathShare::ReadParts(uint64_t chunks,
+                                               const std::vector<int>& counts,
+                                               const std::vector<int>& offsets) const {
     // Each rank's parts name their chunks: put back into chunk order, every chunk once.
+    const size_t ranks = counts.size();
     std::vector<ChunkPart> all(chunks);
     std::vector<char> seen(chunks, 0);
     for (size_t r = 0; r < ranks; ++r) {
@@ -443,10 +621,6 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
                         "MPI: no rank sent chunk " + std::to_string(k) + " of the batch");
         }
     }
-    ++exchanges_;
-    bytes_ += total;
-    exchange_end_ = Clock::now();
-    seconds_ += std::chrono::duration<double>(exchange_end_ - t0).count();
     return all;
 }
 

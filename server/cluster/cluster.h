@@ -12,18 +12,24 @@
 // next run as soon as it is given one. So a rank slowed by other work on its cores
 // (rank 0's variance check, a shared machine) plays fewer chunks and the others hardly
 // wait for it at the reduction; which rank plays a chunk changes no sum. A rank packs
-// each of its parts (per chunk the sparse block entries and the walk statistics) into
-// one buffer as soon as the chunk is played; after the run every rank sends that buffer
-// to every other (MPI_Allgatherv) and merges all the parts, read in place from what it
-// received, in chunk order into its own accumulator. So each rank holds the estimate
-// one process would hold, bit for bit, and takes the same decisions at every batch
-// boundary (policy changes, refinement, the target error); the decisions made by the
-// clock (a batch's length, a time budget) are rank 0's, broadcast.
+// each of its parts (per chunk the sparse block entries and the walk statistics) as
+// soon as the chunk is played. All-gathered, they go into one buffer, which after the
+// run every rank sends to every other (MPI_Allgatherv); every rank merges all the parts,
+// read in place from what it received, in chunk order, and so holds the estimate one
+// process would hold, bit for bit. Partitioned (by owner), each part's entries go into
+// the buffer of the rank that owns their patches, with the part's header in every
+// rank's, and one MPI_Alltoallv delivers them: each rank merges only its own patches'
+// sums, which are one process's, bit for bit (walk.h, PathShare). Either way every rank
+// takes the same decisions at every batch boundary (policy changes, refinement, the
+// target error); the decisions made by the clock (a batch's length, a time budget) are
+// rank 0's, broadcast.
 #pragma once
 
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <memory>
+#include <span>
 #include <string>
 #include <string_view>
 #include <utility>
@@ -83,13 +89,33 @@ class LaunchRefused : public Error {
         : Error(ErrorCode::kInvalidArgument, message) {}
 };
 
-// PathShare over a Cluster: chunks dealt on request by rank 0, parts all-gathered.
+// PathShare over a Cluster: chunks dealt on request by rank 0, parts all-gathered or,
+// partitioned, each rank's entries sent to their owners (README.md, "What scales and
+// what does not"): rank r owns indices [r S / K, (r + 1) S / K) of an accumulator of S,
+// and one MPI_Alltoallv per batch brings it the entries of its indices from every part
+// (every part's header goes to every rank: its statistics and block close are
+// everyone's). The error's sums then pass from owner to owner in index order, and the
+// whole estimate is gathered (MPI_Allgatherv of the owners' ranges) only when asked.
 class MpiPathShare : public PathShare {
   public:
     explicit MpiPathShare(Cluster& cluster);
     ~MpiPathShare() override;
 
-    void BeginRun(uint64_t chunks) override;
+    // Partitioned (by owner) or all-gathered (the default); set between runs, before
+    // the solve's first.
+    void SetPartitioned(bool partitioned) { partitioned_ = partitioned; }
+    bool partitioned() const override { return partitioned_; }
+    IndexRange Owned(size_t slots) const override;
+    void SumInIndexOrder(std::span<double> running,
+                         const std::function<void(std::span<double>)>& add_own) override;
+    void GatherEstimate(Accumulator& acc) override;
+    void ShareOpenBlock(Accumulator& acc) override;
+    // The seconds spent in the two calls above and their bytes received, for the
+    // benchmark.
+    double gather_seconds() const { return gather_seconds_; }
+    uint64_t gather_bytes() const { return gather_bytes_; }
+
+    void BeginRun(uint64_t chunks, size_t slots) override;
     // Rank 0 answers the requests that came in, then takes the chunk if no other rank
     // has it; another rank waits for rank 0's answer when the chunk is past those it
     // was given.
@@ -123,7 +149,20 @@ class MpiPathShare : public PathShare {
     Cluster& cluster_;
     std::unique_ptr<Dealing> deal_;
     Clock::time_point run_start_;
+    // The rank that owns index i of an accumulator of slots_ (Owned's inverse).
+    int OwnerOf(uint32_t i) const;
+    // Puts the parts in `receive_` (rank r's at offsets[r], counts[r] bytes) into chunk
+    // order, checking that each of the run's chunks came once.
+    std::vector<ChunkPart> ReadParts(uint64_t chunks, const std::vector<int>& counts,
+                                     const std::vector<int>& offsets) const;
+    bool partitioned_ = false;
+    size_t slots_ = 0;
     std::vector<char> send_, receive_;
+    // Partitioned: this rank's parts for each rank, as they were kept.
+    std::vector<std::vector<char>> send_to_;
+    std::vector<uint32_t> per_owner_;  // entries of the part being kept, per owner
+    double gather_seconds_ = 0;
+    uint64_t gather_bytes_ = 0;
     uint64_t exchanges_ = 0, bytes_ = 0;
     double seconds_ = 0, transfer_seconds_ = 0;
     // Per exchange, the last 1,024: bytes per second.

@@ -7,7 +7,13 @@
 #   radiosity-driven survival for gathering, where the pilot (shooting) ends at a tenth of
 #     the budget and the policy and the estimator change there, mid-run;
 #   fixed batches of 1,500 paths, so that each batch ends inside a block and the next one
-#     continues it (on whichever rank plays that chunk).
+#     continues it (on whichever rank plays that chunk);
+#   a target error that stops the solve: the ranks' error, summed owner after owner,
+#     must be one process's to the bit for the solve to stop at the same batch;
+#   the same open blocks all-gathered (--mpi-reduce all), and adaptive elements, which
+#     auto reduces all-gathered too.
+# The other cases reduce by owner (auto): each rank merges only its patches' entries, and
+# the outputs come from the gathered estimate. The report line names the reduction used.
 # Usage: identical_test.sh RADIOSITY_BIN [K...]   (the rank counts, 1 2 3 4 8 by default)
 set -euo pipefail
 bin=$1
@@ -24,13 +30,22 @@ cases=(
   "gathering|--max-edge 0.1 --paths 20000 --estimator gathering --starts area --seed 5"
   "policy-change|--max-edge 0.1 --paths 30000 --estimator gathering --policy radiosity-driven --seed 2"
   "open-blocks|--max-edge 0.1 --paths 12345 --batch-paths 1500 --sampler random --seed 9"
+  "target-error|--max-edge 0.1 --paths 1e6 --target-error 0.03 --batch-paths 2000 --seed 4"
+  "all-gathered|--max-edge 0.1 --paths 12345 --batch-paths 1500 --sampler random --seed 9 --mpi-reduce all"
+  "adaptive|--paths 20000 --adaptive --seed 3"
 )
+# The summary's reported error, as printed (to its 4 significant digits).
+reported_error() { grep -o "relative standard error [0-9.e+-]*" "$1" || echo "none"; }
 failed=0
 for c in "${cases[@]}"; do
   name=${c%%|*}
   read -r -a args <<<"${c#*|}"
   "$bin" solve builtin:cornell "${args[@]}" --threads 2 --csv "$work/$name.one.csv" \
     >"$work/$name.one.out" 2>&1
+  case "$name" in
+    all-gathered|adaptive) reduction="all-gathered" ;;
+    *) reduction="by owner" ;;
+  esac
   for k in "${ranks[@]}"; do
     threads=$(( k == 2 ? 2 : 1 ))
     out="$work/$name.$k.csv"
@@ -44,6 +59,13 @@ for c in "${cases[@]}"; do
       failed=1
     elif ! grep -q "MPI: .*$k ranks; [0-9]* reductions\|^$k ranks; [0-9]* reductions" "$work/$name.$k.out"; then
       echo "FAIL $name: $k ranks did not report their reductions"
+      cat "$work/$name.$k.out"
+      failed=1
+    elif [ "$(reported_error "$work/$name.$k.out")" != "$(reported_error "$work/$name.one.out")" ]; then
+      echo "FAIL $name: $k ranks reported the error $(reported_error "$work/$name.$k.out"), one process $(reported_error "$work/$name.one.out")"
+      failed=1
+    elif ! grep -q "reductions ($reduction)" "$work/$name.$k.out"; then
+      echo "FAIL $name: $k ranks did not reduce $reduction"
       cat "$work/$name.$k.out"
       failed=1
     else
