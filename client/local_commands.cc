@@ -195,8 +195,8 @@ int SolveWith(const SolveArgs& a, const RemoteSolveArgs& r, SolveGroup* group) {
     }
     const double wall = before + Seconds(t0);
     if (reported && tty) std::fputc('\n', stderr);
-    solve
-        .GatherEstimate();  // every rank: the outputs and the last checkpoint read it all
+    // Every rank: the outputs and the last checkpoint read the whole estimate.
+    solve.GatherEstimate();
     // The end too: a solve stopped by its time budget resumes from where it stopped, and
     // one that reached its path budget is not played again.
     if (saves) {

@@ -65,7 +65,26 @@ class MpiGroup : public SolveGroup {
             n ? share_.transfer_seconds() / n * 1e3 : 0.0,
             share_.median_transfer_rate() / 1e9,
             n > 1 ? share_.boundary_seconds() / (n - 1) * 1e3 : 0.0);
-        return line;
+        std::string text = line;
+        if (share_.partitioned()) {
+            std::snprintf(line, sizeof line,
+                          "; %.4g MB received in %.3g ms gathering the estimate and the "
+                          "open blocks' sums",
+                          double(share_.gather_bytes()) / 1e6,
+                          share_.gather_seconds() * 1e3);
+            text += line;
+            if (share_.rebalanced()) {
+                std::snprintf(line, sizeof line,
+                              "; the owners' ranges cut anew after 4 reductions in %.3g "
+                              "ms: the largest owner's share of their entries %.3g, "
+                              "was %.3g",
+                              share_.rebalance_seconds() * 1e3,
+                              share_.largest_share_after(),
+                              share_.largest_share_before());
+                text += line;
+            }
+        }
+        return text;
     }
 
   private:

@@ -74,6 +74,8 @@ void InPieces(uint64_t length, Fn send) {
 constexpr int kTagCommand = 3;
 // The error's running sums, from owner to owner (SumInIndexOrder).
 constexpr int kTagSum = 4;
+// The reductions whose entries Rebalance counts before it cuts the owners' ranges anew.
+constexpr uint64_t kBalanceAfter = 4;
 
 void Append(std::vector<char>& out, const void* p, size_t n) {
     const char* c = static_cast<const char*>(p);
@@ -306,16 +308,24 @@ MpiPathShare::MpiPathShare(Cluster& cluster)
 
 MpiPathShare::~MpiPathShare() = default;
 
-IndexRange MpiPathShare::Owned(size_t slots) const {
-    if (!partitioned_) return {0, slots};
-    const uint64_t r = uint64_t(cluster_.rank()), k = uint64_t(cluster_.size());
+IndexRange MpiPathShare::RangeOf(int rank, size_t slots) const {
+    if (bounds_slots_ == slots && !bounds_.empty()) {
+        return {bounds_[size_t(rank)], bounds_[size_t(rank) + 1]};
+    }
+    const uint64_t r = uint64_t(rank), k = uint64_t(cluster_.size());
     return {size_t(r * slots / k), size_t((r + 1) * slots / k)};
 }
 
+IndexRange MpiPathShare::Owned(size_t slots) const {
+    if (!partitioned_) return {0, slots};
+    return RangeOf(cluster_.rank(), slots);
+}
+
 int MpiPathShare::OwnerOf(uint32_t i) const {
-    // The r with floor(r S / K) <= i < floor((r + 1) S / K).
-    const uint64_t k = uint64_t(cluster_.size());
-    return int(((uint64_t(i) + 1) * k - 1) / slots_);
+    // The r with bounds_[r] <= i < bounds_[r + 1] (empty ranges skipped).
+    return int(std::upper_bound(bounds_.begin(), bounds_.end(), size_t(i)) -
+               bounds_.begin()) -
+           1;
 }
 
 void MpiPathShare::SumInIndexOrder(
@@ -383,9 +393,8 @@ void MpiPathShare::GatherEstimate(Accumulator& acc) {
         AllGatherBytes(mine, size, &counts, &offsets, "the whole estimate");
     for (int r = 0; r < size; ++r) {
         if (r == cluster_.rank()) continue;
-        const uint64_t k = uint64_t(size);
-        acc.UnpackRange(size_t(uint64_t(r) * slots / k),
-                        size_t(uint64_t(r + 1) * slots / k),
+        const IndexRange range = RangeOf(r, slots);
+        acc.UnpackRange(range.begin, range.end,
                         {all.data() + offsets[size_t(r)], size_t(counts[size_t(r)])});
     }
     acc.RebuildOpenList();
@@ -410,12 +419,90 @@ void MpiPathShare::ShareOpenBlock(Accumulator& acc) {
     gather_seconds_ += SecondsSince(t0);
 }
 
+namespace {
+
+// The owners' largest share of `load` with the ranges `bounds`.
+double LargestShare(const std::vector<uint64_t>& load,
+                    const std::vector<size_t>& bounds) {
+    uint64_t total = 0, largest = 0;
+    for (size_t r = 0; r + 1 < bounds.size(); ++r) {
+        uint64_t sum = 0;
+        for (size_t i = bounds[r]; i < bounds[r + 1]; ++i) sum += load[i];
+        total += sum;
+        largest = std::max(largest, sum);
+    }
+    return total > 0 ? double(largest) / double(total) : 0;
+}
+
+}  // namespace
+
+void MpiPathShare::Rebalance(Accumulator& acc) {
+    if (!partitioned_ || balanced_ || counted_ < kBalanceAfter ||
+        bounds_slots_ != acc.size()) {
+        return;
+    }
+    const auto t0 = Clock::now();
+    const size_t slots = acc.size();
+    const int size = cluster_.size();
+    // Every owner's counts of the entries it merged, to every rank.
+    const IndexRange own = Owned(slots);
+    std::vector<char> mine((own.end - own.begin) * sizeof(uint64_t));
+    if (!mine.empty()) std::memcpy(mine.data(), load_.data() + own.begin, mine.size());
+    std::vector<int> counts, offsets;
+    const std::vector<char> all =
+        AllGatherBytes(mine, size, &counts, &offsets, "the owners' entry counts");
+    std::vector<uint64_t> load(slots, 0);
+    for (int r = 0; r < size; ++r) {
+        const IndexRange range = RangeOf(r, slots);
+        if (size_t(counts[size_t(r)]) != (range.end - range.begin) * sizeof(uint64_t)) {
+            throw Error(ErrorCode::kInternal, "MPI: rank " + std::to_string(r) +
+                                                  " counted another range's entries");
+        }
+        if (counts[size_t(r)] > 0) {
+            std::memcpy(load.data() + range.begin, all.data() + offsets[size_t(r)],
+                        size_t(counts[size_t(r)]));
+        }
+    }
+    // The whole estimate on every rank, so that any boundaries hold their owners' state.
+    GatherEstimate(acc);
+    uint64_t total = 0;
+    for (uint64_t c : load) total += c;
+    balanced_ = true;
+    share_before_ = LargestShare(load, bounds_);
+    if (total > 0) {
+        // Owner r starts where the entries before it first reach r / K of them.
+        std::vector<size_t> bounds(size_t(size) + 1, slots);
+        bounds[0] = 0;
+        uint64_t before = 0;
+        size_t i = 0;
+        for (int r = 1; r < size; ++r) {
+            const long double target = (long double)total * r / size;
+            while (i < slots && (long double)(before + load[i]) <= target)
+                before += load[i++];
+            bounds[size_t(r)] = i;
+        }
+        bounds_ = std::move(bounds);
+    }
+    share_after_ = LargestShare(load, bounds_);
+    rebalance_seconds_ = SecondsSince(t0);
+}
+
 void MpiPathShare::BeginRun(uint64_t chunks, size_t slots) {
     run_start_ = Clock::now();
     if (exchanges_ > 0) {
         boundary_seconds_ += std::chrono::duration<double>(run_start_ - exchange_end_).count();
     }
     slots_ = slots;
+    if (bounds_slots_ != slots) {
+        // Equal counts of indices until Rebalance knows the loads.
+        const uint64_t k = uint64_t(cluster_.size());
+        bounds_.resize(size_t(k) + 1);
+        for (uint64_t r = 0; r <= k; ++r) bounds_[size_t(r)] = size_t(r * slots / k);
+        bounds_slots_ = slots;
+        load_.assign(partitioned_ ? slots : 0, 0);
+        counted_ = 0;
+        balanced_ = false;
+    }
     send_.clear();  // keeps its capacity: the last run's pages are written again
     send_to_.resize(size_t(cluster_.size()));
     for (std::vector<char>& s : send_to_) s.clear();
@@ -457,23 +544,36 @@ void MpiPathShare::Keep(const ChunkPart& part) {
         Append(send_, part.entries.data(), part.entries.size() * sizeof(BlockEntry));
         return;
     }
-    // Each owner gets the header and, in the part's order, the entries of its indices.
+    // Each owner gets the header and, in the part's order, the entries of its indices:
+    // each entry's owner found once, then every buffer grown once and filled by copies.
     const size_t ranks = send_to_.size();
+    const size_t n = part.entries.size();
     per_owner_.assign(ranks, 0);
-    for (const BlockEntry& e : part.entries) {
-        if (e.patch >= slots_) {
+    owner_of_.resize(n);
+    for (size_t j = 0; j < n; ++j) {
+        const uint32_t patch = part.entries[j].patch;
+        if (patch >= slots_) {
             throw Error(ErrorCode::kInternal, "MPI: a part names index " +
-                                                  std::to_string(e.patch) + " of " +
+                                                  std::to_string(patch) + " of " +
                                                   std::to_string(slots_));
         }
-        ++per_owner_[size_t(OwnerOf(e.patch))];
+        owner_of_[j] = uint32_t(OwnerOf(patch));
+        ++per_owner_[owner_of_[j]];
     }
+    cursor_.resize(ranks);
     for (size_t r = 0; r < ranks; ++r) {
         h.entries = per_owner_[r];
-        Append(send_to_[r], &h, sizeof h);
+        std::vector<char>& to = send_to_[r];
+        const size_t at = to.size();
+        to.resize(at + sizeof h + per_owner_[r] * sizeof(BlockEntry));
+        std::memcpy(to.data() + at, &h, sizeof h);
+        cursor_[r] = at + sizeof h;
     }
-    for (const BlockEntry& e : part.entries) {
-        Append(send_to_[size_t(OwnerOf(e.patch))], &e, sizeof e);
+    for (size_t j = 0; j < n; ++j) {
+        const uint32_t r = owner_of_[j];
+        std::memcpy(send_to_[r].data() + cursor_[r], &part.entries[j],
+                    sizeof(BlockEntry));
+        cursor_[r] += sizeof(BlockEntry);
     }
 }
 
@@ -574,6 +674,13 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
         transfer_rates_.push_back(double(total - own) / transfer);
     }
     std::vector<ChunkPart> all = ReadParts(chunks, counts, offsets);
+    if (partitioned_ && !balanced_ && counted_ < kBalanceAfter) {
+        // The loads Rebalance cuts the owners' ranges by: entries merged per index.
+        for (const ChunkPart& p : all) {
+            for (const BlockEntry& e : p.entries) ++load_[e.patch];
+        }
+        ++counted_;
+    }
     ++exchanges_;
     bytes_ += total;
     exchange_end_ = Clock::now();

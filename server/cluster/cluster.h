@@ -91,11 +91,13 @@ class LaunchRefused : public Error {
 
 // PathShare over a Cluster: chunks dealt on request by rank 0, parts all-gathered or,
 // partitioned, each rank's entries sent to their owners (README.md, "What scales and
-// what does not"): rank r owns indices [r S / K, (r + 1) S / K) of an accumulator of S,
-// and one MPI_Alltoallv per batch brings it the entries of its indices from every part
-// (every part's header goes to every rank: its statistics and block close are
-// everyone's). The error's sums then pass from owner to owner in index order, and the
-// whole estimate is gathered (MPI_Allgatherv of the owners' ranges) only when asked.
+// what does not"): rank r owns a contiguous range of an accumulator's S indices, at first
+// [r S / K, (r + 1) S / K) and, after the first reductions, a range cut so that each
+// owner merges about as many entries (Rebalance); one MPI_Alltoallv per batch brings it
+// the entries of its indices from every part (every part's header goes to every rank: its
+// statistics and block close are everyone's). The error's sums then pass from owner to
+// owner in index order, and the whole estimate is gathered (MPI_Allgatherv of the owners'
+// ranges) only when asked.
 class MpiPathShare : public PathShare {
   public:
     explicit MpiPathShare(Cluster& cluster);
@@ -110,6 +112,15 @@ class MpiPathShare : public PathShare {
                          const std::function<void(std::span<double>)>& add_own) override;
     void GatherEstimate(Accumulator& acc) override;
     void ShareOpenBlock(Accumulator& acc) override;
+    // Once, after the first reductions by owner: the owners' ranges cut anew so that each
+    // merged about as many of those reductions' entries, the state moved with a gather.
+    void Rebalance(Accumulator& acc) override;
+    // Whether it did, and the largest owner's share of those entries with the ranges
+    // before and after (1 / K is an even split), and the seconds it took.
+    bool rebalanced() const { return balanced_; }
+    double largest_share_before() const { return share_before_; }
+    double largest_share_after() const { return share_after_; }
+    double rebalance_seconds() const { return rebalance_seconds_; }
     // The seconds spent in the two calls above and their bytes received, for the
     // benchmark.
     double gather_seconds() const { return gather_seconds_; }
@@ -149,8 +160,10 @@ class MpiPathShare : public PathShare {
     Cluster& cluster_;
     std::unique_ptr<Dealing> deal_;
     Clock::time_point run_start_;
-    // The rank that owns index i of an accumulator of slots_ (Owned's inverse).
+    // The rank that owns index i < slots_ (Owned's inverse).
     int OwnerOf(uint32_t i) const;
+    // Rank r's range of an accumulator of `slots`.
+    IndexRange RangeOf(int rank, size_t slots) const;
     // Puts the parts in `receive_` (rank r's at offsets[r], counts[r] bytes) into chunk
     // order, checking that each of the run's chunks came once.
     std::vector<ChunkPart> ReadParts(uint64_t chunks, const std::vector<int>& counts,
@@ -160,7 +173,19 @@ class MpiPathShare : public PathShare {
     std::vector<char> send_, receive_;
     // Partitioned: this rank's parts for each rank, as they were kept.
     std::vector<std::vector<char>> send_to_;
-    std::vector<uint32_t> per_owner_;  // entries of the part being kept, per owner
+    // Partitioned: where each rank's indices begin (K + 1 bounds, the last S), for an
+    // accumulator of bounds_slots_; the entries merged per index over the first
+    // reductions (this rank's range only), and how many reductions were counted.
+    std::vector<size_t> bounds_;
+    size_t bounds_slots_ = 0;
+    std::vector<uint64_t> load_;
+    uint64_t counted_ = 0;
+    bool balanced_ = false;
+    double share_before_ = 0, share_after_ = 0, rebalance_seconds_ = 0;
+    // Keep's scratch: the part's entries per owner, each entry's owner, and where the
+    // next entry goes in each owner's buffer.
+    std::vector<uint32_t> per_owner_, owner_of_;
+    std::vector<size_t> cursor_;
     double gather_seconds_ = 0;
     uint64_t gather_bytes_ = 0;
     uint64_t exchanges_ = 0, bytes_ = 0;

@@ -945,8 +945,9 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
         // A run that continues a block: whoever plays its first chunk needs the open
         // sums, which a partitioned share holds on their owners only. Every process sees
         // the same `first`, so all take part.
-        if (share->partitioned() && first < end && first % kChunkPaths != 0) {
-            share->ShareOpenBlock(*acc);
+        if (share->partitioned()) {
+            share->Rebalance(*acc);
+            if (first < end && first % kChunkPaths != 0) share->ShareOpenBlock(*acc);
         }
         share->BeginRun(
             first >= end ? 0 : 1 + (end - first_end + kChunkPaths - 1) / kChunkPaths,

@@ -145,6 +145,9 @@ class PathShare {
     // The open block's sums of every index from its owner into `acc`, so that whichever
     // process plays the chunk continuing the block starts from them. Collective.
     virtual void ShareOpenBlock(Accumulator& /*acc*/) {}
+    // Before each run: the share may move its owners' boundaries (Owned), bringing each
+    // owner its new indices' state in `acc`. Collective.
+    virtual void Rebalance(Accumulator& /*acc*/) {}
 };
 
 class Walker {

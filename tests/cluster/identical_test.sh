@@ -12,8 +12,9 @@
 #     must be one process's to the bit for the solve to stop at the same batch;
 #   the same open blocks all-gathered (--mpi-reduce all), and adaptive elements, which
 #     auto reduces all-gathered too.
-# The other cases reduce by owner (auto): each rank merges only its patches' entries, and
-# the outputs come from the gathered estimate. The report line names the reduction used.
+# The other cases reduce by owner (auto): each rank merges only its patches' entries, the
+# owners' ranges are cut by load after the 4th reduction, and the outputs come from the
+# gathered estimate. The report line names the reduction used.
 # Usage: identical_test.sh RADIOSITY_BIN [K...]   (the rank counts, 1 2 3 4 8 by default)
 set -euo pipefail
 bin=$1
@@ -66,6 +67,12 @@ for c in "${cases[@]}"; do
       failed=1
     elif ! grep -q "reductions ($reduction)" "$work/$name.$k.out"; then
       echo "FAIL $name: $k ranks did not reduce $reduction"
+      cat "$work/$name.$k.out"
+      failed=1
+    elif [ "$name" = open-blocks ] && [ "$k" -gt 1 ] &&
+        ! grep -q "ranges cut anew after 4 reductions" "$work/$name.$k.out"; then
+      # Its 9 batches cut the owners' ranges by load after the 4th, mid-solve.
+      echo "FAIL $name: $k ranks did not cut the owners' ranges by load"
       cat "$work/$name.$k.out"
       failed=1
     else
