@@ -3,7 +3,10 @@
 # on many processes (MPI)"): rays/s of 1 rank x 2 threads and of 2 ranks x 1 thread,
 # side by side, alternating, on the Cornell box at 1,093 and 94,224 patches, and what the
 # 2-rank runs' reductions cost (bytes received per rank, milliseconds per reduction and
-# of it in the transfer). Each pair's CSVs are compared too: they must be identical.
+# of it in the transfer), for both reductions (--mpi-reduce owner, the default, and all),
+# each run beside the same one-process run. Each pair's CSVs are compared too: they must
+# be identical. Last, the bytes each rank receives per reduction at 2, 3 and 4 ranks,
+# both ways.
 #
 #   bench/mpi_scaling.sh [BUILD_DIR]
 #
@@ -39,27 +42,50 @@ for scene in "0.05|${SMALL_PATHS:-5e7}" "0.005|${LARGE_PATHS:-2e7}"; do
   edge=${scene%%|*}
   paths=${scene#*|}
   args=(solve builtin:cornell --max-edge "$edge" --paths "$paths" --seed 1)
-  : >"$work/ratios"
-  : >"$work/notes"
+  : >"$work/ratios.owner"
+  : >"$work/ratios.all"
   for r in $(seq "$repeats"); do
     "$bin" "${args[@]}" --threads 2 --csv "$work/one.csv" >"$work/one.out" 2>&1
-    mpi_run 2 "$bin" "${args[@]}" --threads 1 --csv "$work/two.csv" >"$work/two.out" 2>&1
-    cmp -s "$work/one.csv" "$work/two.csv" || { echo "the CSVs differ"; exit 1; }
     one=$(rate "$work/one.out")
-    two=$(rate "$work/two.out")
     patches=$(sed -n 's/^scene .*: \([0-9]*\) patches from.*/\1/p' "$work/one.out")
-    note=$(grep -o "[0-9]* reductions.*" "$work/two.out")
-    mb=$(sed -n 's/.* reductions of the batches. parts, \([0-9.e+-]*\) MB received.*/\1/p' "$work/two.out")
-    transfer=$(sed -n 's/.*ms per reduction (\([0-9.e+-]*\) ms of it in the transfer.*/\1/p' "$work/two.out")
-    rate_gbps=$(sed -n 's/.*; median \([0-9.e+-]*\) GB\/s from the other ranks.*/\1/p' "$work/two.out")
-    predicted=$(awk -v a="$alpha_ms" -v b="$gbps" -v mb="$mb" 'BEGIN {printf "%.3g", a + mb / 2 / b}')
-    # A reduction's transfer of S bytes from the other rank takes S / rate; the model says
-    # alpha + S / B, and alpha is microseconds against milliseconds: measured / predicted
-    # is B / rate for the median reduction.
-    median_ratio=$(awk -v b="$gbps" -v r="$rate_gbps" 'BEGIN {printf "%.2f", b / r}')
-    printf "%s patches, run %d: 1 rank x 2 threads %.3g rays/s, 2 ranks x 1 thread %.3g rays/s, ratio %.3f; %s; model: mean transfer %s ms predicted, %s ms measured; median reduction measured / predicted %s\n" \
-      "$patches" "$r" "$one" "$two" "$(echo "$two / $one" | bc -l)" "$note" "$predicted" "$transfer" "$median_ratio"
-    echo "$two / $one" | bc -l >>"$work/ratios"
+    # The two reductions, by owner (the default) and all-gathered, each beside the same
+    # one-process run.
+    for mode in owner all; do
+      mpi_run 2 "$bin" "${args[@]}" --threads 1 --mpi-reduce "$mode" --csv "$work/two.csv" \
+        >"$work/two.out" 2>&1
+      cmp -s "$work/one.csv" "$work/two.csv" || { echo "the CSVs differ ($mode)"; exit 1; }
+      two=$(rate "$work/two.out")
+      note=$(grep -o "[0-9]* reductions.*" "$work/two.out")
+      mb=$(sed -n 's/.* reductions ([a-z -]*) of the batches. parts, \([0-9.e+-]*\) MB received.*/\1/p' "$work/two.out")
+      transfer=$(sed -n 's/.*ms per reduction (\([0-9.e+-]*\) ms of it in the transfer.*/\1/p' "$work/two.out")
+      rate_gbps=$(sed -n 's/.*; median \([0-9.e+-]*\) GB\/s from the other ranks.*/\1/p' "$work/two.out")
+      predicted=$(awk -v a="$alpha_ms" -v b="$gbps" -v mb="$mb" 'BEGIN {printf "%.3g", a + mb / 2 / b}')
+      # A reduction's transfer of S bytes from the other rank takes S / rate; the model
+      # says alpha + S / B, and alpha is microseconds against milliseconds: measured /
+      # predicted is B / rate for the median reduction.
+      median_ratio=$(awk -v b="$gbps" -v r="$rate_gbps" 'BEGIN {printf "%.2f", b / r}')
+      printf "%s patches, run %d, --mpi-reduce %s: 1 rank x 2 threads %.3g rays/s, 2 ranks x 1 thread %.3g rays/s, ratio %.3f; %s; model: mean transfer %s ms predicted, %s ms measured; median reduction measured / predicted %s\n" \
+        "$patches" "$r" "$mode" "$one" "$two" "$(echo "$two / $one" | bc -l)" "$note" "$predicted" "$transfer" "$median_ratio"
+      echo "$two / $one" | bc -l >>"$work/ratios.$mode"
+    done
   done
-  echo "$patches patches: median ratio (2 ranks x 1 thread) / (1 rank x 2 threads) over $repeats pairs: $(median <"$work/ratios")"
+  for mode in owner all; do
+    echo "$patches patches, --mpi-reduce $mode: median ratio (2 ranks x 1 thread) / (1 rank x 2 threads) over $repeats pairs: $(median <"$work/ratios.$mode")"
+  done
+done
+
+# What each rank receives per reduction as the ranks grow (fixed batches, so the bytes do
+# not depend on the clock; 3 and 4 ranks are oversubscribed here, so only the bytes
+# count): all-gathered, every rank receives every part; by owner, its share of the
+# entries and every part's header, and the largest owner's share of the entries before
+# and after the owners' ranges were cut by load (after the first 4 reductions).
+args=(solve builtin:cornell --max-edge 0.005 --paths 2e6 --batch-paths 2e5 --seed 1 --threads 1)
+for k in 2 3 4; do
+  for mode in all owner; do
+    MPI_BIND=none OMPI_MCA_mpi_yield_when_idle=1 mpi_run "$k" "$bin" "${args[@]}" --mpi-reduce "$mode" \
+      >"$work/k.out" 2>&1
+    mb=$(sed -n 's/.* reductions ([a-z -]*) of the batches. parts, \([0-9.e+-]*\) MB received.*/\1/p' "$work/k.out")
+    share=$(grep -o "the largest owner's share of their entries .*" "$work/k.out" || true)
+    echo "$k ranks, --mpi-reduce $mode, batches of 2e5 paths at 94k patches: $mb MB received by rank 0 per reduction${share:+; $share}"
+  done
 done
