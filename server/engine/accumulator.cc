@@ -419,7 +419,12 @@ void Accumulator::Save(CheckpointWriter& out) const {
     out.Vector(rqmc_sum_sq_);
     out.Pod(replicate_paths_);
     out.U64(rqmc_paths_);
-    out.Vector(open_patches_);
+    // In index order: the list's order changes no sum, and merges split by range or a
+    // gathered estimate list the same indices in another order (the file stays one
+    // process's, byte for byte).
+    std::vector<uint32_t> open = open_patches_;
+    std::sort(open.begin(), open.end());
+    out.Vector(open);
     out.Vector(count_);
     out.U64(paths_);
 }
