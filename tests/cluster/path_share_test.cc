@@ -209,26 +209,34 @@ std::vector<Played> Shared(const Loaded& l, const SolveOptions& options,
     return played;
 }
 
-// Every rank's results and per-batch errors are one process's, bit for bit, reduced
-// all-gathered and by owner.
+// Every rank's results and final reported error are one process's, bit for bit, reduced
+// all-gathered and by owner, and the ranks reported the same error after every batch.
+// Automatic batches are sized by the clock, so the shared solve may cut its paths into
+// other batches than the lone one; the final sums, and so the final error, do not
+// depend on the cut.
 void ExpectSameAsAlone(const Loaded& l, const SolveOptions& options,
                        const SolveChange& change = {}) {
     const Played alone = Alone(l, options, change);
+    ASSERT_FALSE(alone.errors.empty());
     for (bool partitioned : {false, true}) {
         for (int ranks : {2, 3}) {
             const auto shared = Shared(l, options, change, ranks, partitioned);
+            const char* how = partitioned ? ", by owner" : ", all-gathered";
             for (int r = 0; r < ranks; ++r) {
                 const Played& p = shared[size_t(r)];
                 EXPECT_TRUE(SameResultBits(p.results, alone.results))
-                    << "rank " << r << " of " << ranks
-                    << (partitioned ? ", by owner" : ", all-gathered");
-                ASSERT_EQ(p.errors.size(), alone.errors.size());
+                    << "rank " << r << " of " << ranks << how;
+                ASSERT_FALSE(p.errors.empty());
+                EXPECT_EQ(std::bit_cast<uint64_t>(p.errors.back()),
+                          std::bit_cast<uint64_t>(alone.errors.back()))
+                    << "the final error: " << p.errors.back() << " against "
+                    << alone.errors.back() << ", rank " << r << " of " << ranks << how;
+                ASSERT_EQ(p.errors.size(), shared[0].errors.size());
                 for (size_t b = 0; b < p.errors.size(); ++b) {
                     EXPECT_EQ(std::bit_cast<uint64_t>(p.errors[b]),
-                              std::bit_cast<uint64_t>(alone.errors[b]))
-                        << "the error after batch " << b << ": " << p.errors[b]
-                        << " against " << alone.errors[b] << ", rank " << r << " of "
-                        << ranks << (partitioned ? ", by owner" : ", all-gathered");
+                              std::bit_cast<uint64_t>(shared[0].errors[b]))
+                        << "the error after batch " << b << ", rank " << r << " against "
+                        << "rank 0 of " << ranks << how;
                 }
             }
         }
