@@ -41,6 +41,20 @@ int CountOf(size_t bytes, const char* what) {
     return int(bytes);
 }
 
+// Each rank's offset in a buffer of the ranks' `counts` bytes, one after another; returns
+// the total. Throws when an offset or the total is past MPI's int counts.
+size_t SetOffsets(const std::vector<int>& counts, std::vector<int>* offsets,
+                  const char* what) {
+    offsets->assign(counts.size(), 0);
+    size_t total = 0;
+    for (size_t r = 0; r < counts.size(); ++r) {
+        (*offsets)[r] = CountOf(total, what);
+        total += size_t(counts[r]);
+    }
+    CountOf(total, what);
+    return total;
+}
+
 // Parts travel as raw bytes: every rank is the same program on the same architecture
 // (an MPI job of one binary), so the doubles arrive exactly as they left.
 static_assert(std::is_trivially_copyable_v<BlockEntry>);
@@ -362,16 +376,8 @@ std::vector<char> AllGatherBytes(const std::vector<char>& mine, int ranks,
     Check(
         MPI_Allgather(&own, 1, MPI_INT64_T, sizes.data(), 1, MPI_INT64_T, MPI_COMM_WORLD),
         "MPI_Allgather");
-    counts->assign(size_t(ranks), 0);
-    offsets->assign(size_t(ranks), 0);
-    size_t total = 0;
-    for (size_t r = 0; r < size_t(ranks); ++r) {
-        (*counts)[r] = int(sizes[r]);
-        (*offsets)[r] = CountOf(total, what);
-        total += size_t(sizes[r]);
-    }
-    CountOf(total, what);
-    std::vector<char> all(total);
+    counts->assign(sizes.begin(), sizes.end());
+    std::vector<char> all(SetOffsets(*counts, offsets, what));
     Check(MPI_Allgatherv(mine.data(), int(own), MPI_BYTE, all.data(), counts->data(),
                          offsets->data(), MPI_BYTE, MPI_COMM_WORLD),
           "MPI_Allgatherv");
@@ -618,12 +624,8 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
         Check(MPI_Allgather(&own_count, 1, MPI_INT64_T, sizes.data(), 1, MPI_INT64_T,
                             MPI_COMM_WORLD),
               "MPI_Allgather");
-        for (size_t r = 0; r < ranks; ++r) {
-            counts[r] = int(sizes[r]);
-            offsets[r] = CountOf(total, "a batch's parts");
-            total += size_t(counts[r]);
-        }
-        CountOf(total, "a batch's parts");
+        counts.assign(sizes.begin(), sizes.end());
+        total = SetOffsets(counts, &offsets, "a batch's parts");
         // Never shrunk: a buffer as large as the last batch's is reused without being
         // zeroed again or its pages faulted in again.
         if (receive_.size() < total) receive_.resize(total);
@@ -650,11 +652,7 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
         Check(MPI_Alltoall(send_counts.data(), 1, MPI_INT, counts.data(), 1, MPI_INT,
                            MPI_COMM_WORLD),
               "MPI_Alltoall");
-        for (size_t r = 0; r < ranks; ++r) {
-            offsets[r] = CountOf(total, "a batch's parts for one owner");
-            total += size_t(counts[r]);
-        }
-        CountOf(total, "a batch's parts for one owner");
+        total = SetOffsets(counts, &offsets, "a batch's parts for one owner");
         own = size_t(counts[size_t(cluster_.rank())]);
         if (receive_.size() < total) receive_.resize(total);
         MPI_Barrier(MPI_COMM_WORLD);
