@@ -551,16 +551,27 @@ struct VertexKey {
     auto operator<=>(const VertexKey&) const = default;
 };
 
-struct VertexValue {
-    RgbD weighted;  // sum of A B of the leaves around it
-    double area = 0;
-    bool anchored = false;  // set from a larger leaf's edge
-    RgbD anchored_value;
-    RgbD value() const {
-        if (anchored) return anchored_value;
-        return area > 0 ? weighted / area : RgbD();
+// The mean over a leaf's part of its cell of the four bilinear weights, in quadrant
+// order: for a whole cell 1/4 each; for a cell the patch clips, from the moments of the
+// clipped polygon (`cell` in lattice units, counter-clockwise), by Green's theorem.
+std::array<double, 4> MeanBilinearWeights(const std::vector<Point2>& cell, double i0,
+                                          double j0, double side) {
+    double m00 = 0, m10 = 0, m01 = 0, m11 = 0;
+    for (size_t k = 0; k < cell.size(); ++k) {
+        const Point2& a = cell[k];
+        const Point2& b = cell[(k + 1) % cell.size()];
+        const double x0 = (a[0] - i0) / side, y0 = (a[1] - j0) / side;
+        const double x1 = (b[0] - i0) / side, y1 = (b[1] - j0) / side;
+        const double c = x0 * y1 - x1 * y0;
+        m00 += c / 2;
+        m10 += (x0 + x1) * c / 6;
+        m01 += (y0 + y1) * c / 6;
+        m11 += (x0 * y1 + 2 * x0 * y0 + 2 * x1 * y1 + x1 * y0) * c / 24;
     }
-};
+    if (!(m00 > 0)) return {0.25, 0.25, 0.25, 0.25};
+    return {(m00 - m10 - m01 + m11) / m00, (m10 - m11) / m00, (m01 - m11) / m00,
+            m11 / m00};
+}
 
 }  // namespace
 
@@ -598,35 +609,49 @@ std::vector<uint32_t> ElementMesh::EdgePoints(uint32_t e, int axis, bool high) c
     return points;
 }
 
-SmoothField ElementMesh::Smooth(const std::vector<PatchResult>& results) const {
+SmoothField ElementMesh::Smooth(const std::vector<PatchResult>& results,
+                                int sweeps) const {
     SmoothField field;
     field.corners.resize(elements_.size());
-    std::map<VertexKey, VertexValue> vertices;
-    auto corner_key = [&](const Element& el, uint32_t c) {
-        return VertexKey{el.patch, el.i0 + (c & 1) * el.side(),
-                         el.j0 + (c >> 1) * el.side()};
-    };
-    std::vector<uint32_t> leaves = Leaves();
-    for (uint32_t e : leaves) {
-        const Element& el = elements_[e];
-        if (el.discontinuous) continue;
-        for (uint32_t c = 0; c < 4; ++c) {
-            VertexValue& v = vertices[corner_key(el, c)];
-            v.weighted += results[e].radiosity * el.area;
-            v.area += el.area;
-        }
-    }
     // Larger leaves first: a vertex inside a larger leaf's edge takes that edge's linear
     // value, and the edge's own ends are final by then (they can only lie inside still
     // larger leaves' edges).
+    std::vector<uint32_t> leaves = Leaves();
     std::stable_sort(leaves.begin(), leaves.end(), [&](uint32_t a, uint32_t b) {
         return elements_[a].level < elements_[b].level;
     });
+    std::map<VertexKey, uint32_t> index;
+    auto vertex = [&](const VertexKey& k) {
+        return index.try_emplace(k, uint32_t(index.size())).first->second;
+    };
+    struct Smoothed {
+        uint32_t element;
+        std::array<uint32_t, 4> corners;  // vertex numbers, in quadrant order
+        std::array<double, 4> weights;    // MeanBilinearWeights of its cell
+        bool whole;                       // the cell is not clipped
+    };
+    // A vertex inside the edge of a larger leaf from vertex a to vertex b, at w of the
+    // way.
+    struct Anchor {
+        uint32_t vertex, a, b;
+        double w;
+    };
+    std::vector<Smoothed> smoothed;
+    std::vector<Anchor> anchors;
     for (uint32_t e : leaves) {
         const Element& el = elements_[e];
         if (el.discontinuous) continue;
-        std::array<RgbD, 4> ends;
-        for (uint32_t c = 0; c < 4; ++c) ends[c] = vertices[corner_key(el, c)].value();
+        Smoothed l{e, {}, {0.25, 0.25, 0.25, 0.25}, true};
+        for (uint32_t c = 0; c < 4; ++c) {
+            l.corners[c] = vertex(
+                {el.patch, el.i0 + (c & 1) * el.side(), el.j0 + (c >> 1) * el.side()});
+        }
+        const double side = el.side();
+        const std::vector<Point2> cell = ClippedCell(el.patch, el.level, el.i0, el.j0);
+        if (PolygonArea(cell) < side * side * (1 - 1e-9)) {
+            l.weights = MeanBilinearWeights(cell, el.i0, el.j0, side);
+            l.whole = false;
+        }
         for (int axis = 0; axis < 2; ++axis) {
             for (bool high : {false, true}) {
                 // The edge's corners, low end first.
@@ -635,21 +660,129 @@ SmoothField ElementMesh::Smooth(const std::vector<PatchResult>& results) const {
                 const uint32_t start = axis == 0 ? el.i0 : el.j0;
                 const uint32_t fixed = (axis == 0 ? el.j0 : el.i0) + (high ? el.side() : 0);
                 for (uint32_t t : EdgePoints(e, axis, high)) {
-                    const double w = double(t - start) / el.side();
-                    VertexValue& v = vertices[axis == 0 ? VertexKey{el.patch, t, fixed}
-                                                        : VertexKey{el.patch, fixed, t}];
-                    v.anchored = true;
-                    v.anchored_value = ends[a] * (1 - w) + ends[b] * w;
+                    const uint32_t v = vertex(axis == 0 ? VertexKey{el.patch, t, fixed}
+                                                        : VertexKey{el.patch, fixed, t});
+                    anchors.push_back(
+                        {v, l.corners[a], l.corners[b], double(t - start) / side});
                 }
+            }
+        }
+        smoothed.push_back(l);
+    }
+    // Every vertex starts at the area-weighted mean of the leaves around it.
+    const size_t n = index.size();
+    std::vector<RgbD> value(n), sum(n);
+    std::vector<double> weight(n);
+    std::vector<char> anchored(n, 0);
+    for (const Smoothed& l : smoothed) {
+        const double a = elements_[l.element].area;
+        for (uint32_t v : l.corners) {
+            sum[v] += results[l.element].radiosity * a;
+            weight[v] += a;
+        }
+    }
+    for (size_t v = 0; v < n; ++v) {
+        if (weight[v] > 0) value[v] = sum[v] / weight[v];
+    }
+    // Where a vertex may go. Sharpening overshoots at a step (a bright sliver gets a dark
+    // halo), so a vertex inside the patch stays within the estimates of the leaves around
+    // it (it makes no new extremum); one on the patch's border, where the flattening is
+    // worst, may go past them by half the spread of the estimates one ring further, which
+    // lets a ramp run on to the border. Never below 0.
+    std::vector<RgbD> lo(n, RgbD(1e300, 1e300, 1e300)),
+        hi(n, RgbD(-1e300, -1e300, -1e300));
+    std::vector<std::vector<uint32_t>> around(n);  // the smoothed leaves at each vertex
+    std::vector<int> full(n, 0);  // whole cells, discontinuous or not, at each vertex
+    for (uint32_t k = 0; k < smoothed.size(); ++k) {
+        const RgbD& b = results[smoothed[k].element].radiosity;
+        for (uint32_t v : smoothed[k].corners) {
+            around[v].push_back(k);
+            full[v] += smoothed[k].whole;
+            for (int ch = 0; ch < 3; ++ch) {
+                lo[v][ch] = std::min(lo[v][ch], b[ch]);
+                hi[v][ch] = std::max(hi[v][ch], b[ch]);
             }
         }
     }
     for (uint32_t e : leaves) {
         const Element& el = elements_[e];
+        if (!el.discontinuous) continue;
         for (uint32_t c = 0; c < 4; ++c) {
-            field.corners[e][c] = el.discontinuous ? results[e].radiosity
-                                                   : vertices[corner_key(el, c)].value();
+            auto it = index.find(
+                {el.patch, el.i0 + (c & 1) * el.side(), el.j0 + (c >> 1) * el.side()});
+            if (it != index.end()) ++full[it->second];
         }
+    }
+    for (size_t v = 0; v < n; ++v) {
+        if (around[v].empty() || full[v] >= 4) continue;
+        RgbD far_lo = lo[v], far_hi = hi[v];
+        for (uint32_t k : around[v]) {
+            for (uint32_t u : smoothed[k].corners) {
+                for (int ch = 0; ch < 3; ++ch) {
+                    far_lo[ch] = std::min(far_lo[ch], lo[u][ch]);
+                    far_hi[ch] = std::max(far_hi[ch], hi[u][ch]);
+                }
+            }
+        }
+        for (int ch = 0; ch < 3; ++ch) {
+            const double reach = 0.5 * (far_hi[ch] - far_lo[ch]);
+            lo[v][ch] = std::max(0.0, lo[v][ch] - reach);
+            hi[v][ch] += reach;
+        }
+    }
+    auto anchor = [&] {
+        for (const Anchor& x : anchors) {
+            value[x.vertex] = value[x.a] * (1 - x.w) + value[x.b] * x.w;
+            anchored[x.vertex] = 1;
+        }
+    };
+    anchor();
+    // Those means flatten the picture: over a leaf it averages its neighbours too, and at
+    // a patch's border a vertex has only the leaves inside. Each of `sweeps` sweeps moves
+    // the free vertices towards a picture whose mean over each leaf is the leaf's
+    // estimate: leaf e asks its corners for the change r w_c / sum w^2 (r the estimate
+    // minus the picture's mean over e, w its mean bilinear weights; r for a whole cell),
+    // and each vertex takes the mean of what its leaves ask, weighted by A_e w_c (by area
+    // alone for whole cells). The part of r that the leaf's own noise explains is not
+    // followed: r is scaled by r^2 / (r^2 + Var B_e) per channel, so that a noisy fine
+    // mesh is not sharpened into its noise.
+    for (int sweep = 0; sweep < sweeps; ++sweep) {
+        std::fill(sum.begin(), sum.end(), RgbD());
+        std::fill(weight.begin(), weight.end(), 0.0);
+        for (const Smoothed& l : smoothed) {
+            const PatchResult& r = results[l.element];
+            RgbD shown;
+            double norm = 0;
+            for (uint32_t c = 0; c < 4; ++c) {
+                shown += value[l.corners[c]] * l.weights[c];
+                norm += l.weights[c] * l.weights[c];
+            }
+            RgbD residual = r.radiosity - shown;
+            for (int ch = 0; ch < 3; ++ch) {
+                const double d2 = residual[ch] * residual[ch];
+                residual[ch] *= d2 > 0 ? d2 / (d2 + std::max(0.0, r.variance[ch])) : 0.0;
+            }
+            const double a = elements_[l.element].area;
+            for (uint32_t c = 0; c < 4; ++c) {
+                const double share = a * l.weights[c];  // how much of e the corner shapes
+                sum[l.corners[c]] += residual * (share * l.weights[c] / norm);
+                weight[l.corners[c]] += share;
+            }
+        }
+        for (size_t v = 0; v < n; ++v) {
+            if (anchored[v] || weight[v] == 0) continue;
+            value[v] += sum[v] / weight[v];
+            for (int ch = 0; ch < 3; ++ch) {
+                value[v][ch] = std::clamp(value[v][ch], lo[v][ch], hi[v][ch]);
+            }
+        }
+        anchor();
+    }
+    // A discontinuous leaf keeps its own value at its corners.
+    for (uint32_t e : leaves) field.corners[e].fill(results[e].radiosity);
+    for (const Smoothed& l : smoothed) {
+        for (uint32_t c = 0; c < 4; ++c)
+            field.corners[l.element][c] = value[l.corners[c]];
     }
     return field;
 }

@@ -117,10 +117,13 @@ struct ElementHit {
 
 // The smooth picture of a solve on the elements: per leaf, the radiosity at its cell's
 // four corners (in quadrant order: (0,0), (1,0), (0,1), (1,1)), interpolated bilinearly
-// inside the cell. Corners are shared vertices whose value is the area-weighted mean of
-// the leaves around them; a vertex that lies inside a larger leaf's edge takes that
-// edge's linear value, so that the function has no cracks; a discontinuous leaf keeps
-// its own value at its corners.
+// inside the cell. Corners are shared vertices. Each starts at the area-weighted mean of
+// the leaves around it; then kSmoothSweeps sweeps move them so that the picture's mean
+// over each leaf comes closer to the leaf's estimate, as far as the estimate's noise
+// allows (README.md, "Smooth output"). A vertex that lies inside a larger leaf's edge
+// takes that edge's linear value, so that the function has no cracks; a discontinuous
+// leaf keeps its own value at its corners.
+inline constexpr int kSmoothSweeps = 4;
 struct SmoothField {
     std::vector<std::array<RgbD, 4>> corners;  // per element (unused but for leaves)
 };
@@ -189,8 +192,10 @@ class ElementMesh {
     // The 3D point of lattice point (i, j) of `patch`.
     Vec3 LatticePoint(uint32_t patch, double i, double j) const;
 
-    // The smooth picture of `results` (per element, as Results gives).
-    SmoothField Smooth(const std::vector<PatchResult>& results) const;
+    // The smooth picture of `results` (per element, as Results gives), after `sweeps`
+    // sweeps towards the leaves' means (0: the area-weighted means alone).
+    SmoothField Smooth(const std::vector<PatchResult>& results,
+                       int sweeps = kSmoothSweeps) const;
     // Its value at point x of `patch`.
     RgbD Evaluate(const SmoothField& field, uint32_t patch, const Vec3& x) const;
     // The leaf and its bilinear weights' arguments (s, t in [0, 1]) at x.

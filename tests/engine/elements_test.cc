@@ -365,6 +365,107 @@ TEST(Elements, SmoothPictureHasNoCracks) {
     EXPECT_GT(compared, 500u);
 }
 
+// The area centroid of a convex polygon.
+Vec3 Centroid(const std::vector<Vec3>& p) {
+    Vec3 sum;
+    double area = 0;
+    for (size_t k = 1; k + 1 < p.size(); ++k) {
+        const double a = Length(Cross(p[k] - p[0], p[k + 1] - p[0]));
+        sum = sum + (p[0] + p[k] + p[k + 1]) * float(a / 3);
+        area += a;
+    }
+    return sum * float(1 / area);
+}
+
+// Leaves whose estimates are the element averages of a linear function f: the smooth
+// picture should be f itself. The area-weighted means alone miss it along every patch's
+// border, where a vertex sees only the leaves inside; the sweeps must bring the picture's
+// RMS error, at the corners of the leaves' polygons (the patch's own points, clipped
+// cells' included) and their centroids, and its largest error there, down at least
+// 2-fold each (measured: 1.06% to 0.43%, 6.2% to 2.1%). Deterministic.
+TEST(Elements, SmoothPictureOfALinearFunctionComesCloseToIt) {
+    Loaded l = LoadForTest("builtin:cornell");
+    AdaptiveOptions a;
+    a.enabled = true;
+    a.initial_edge = 0.12;  // 0.55 m walls: every patch has clipped cells
+    ElementMesh mesh(*l.scene, a);
+    auto f = [](const Vec3& x) {
+        return RgbD(1 + 0.8 * x.x + 0.5 * x.y + 0.3 * x.z, 2 - 0.4 * x.y,
+                    1.5 + 0.6 * x.z);
+    };
+    std::vector<PatchResult> results(mesh.size());
+    size_t clipped = 0;
+    for (uint32_t e : mesh.Leaves()) {
+        // The average of a linear f over the element is its value at the centroid.
+        const std::vector<Vec3> polygon = mesh.Polygon(e);
+        results[e].radiosity = f(Centroid(polygon));
+        const Element& el = mesh.element(e);
+        const Vec3 o = mesh.LatticePoint(el.patch, el.i0, el.j0);
+        const double cell =
+            Length(mesh.LatticePoint(el.patch, el.i0 + el.side(), el.j0) - o) *
+            Length(mesh.LatticePoint(el.patch, el.i0, el.j0 + el.side()) - o);
+        clipped += el.area < 0.999 * cell;
+    }
+    ASSERT_GT(clipped, 10u);
+    auto errors = [&](int sweeps) {
+        const SmoothField field = mesh.Smooth(results, sweeps);
+        double sum2 = 0, worst = 0;
+        size_t n = 0;
+        for (uint32_t e : mesh.Leaves()) {
+            std::vector<Vec3> points = mesh.Polygon(e);
+            points.push_back(Centroid(points));
+            for (const Vec3& x : points) {
+                const RgbD shown = mesh.Evaluate(field, mesh.element(e).patch, x);
+                const RgbD want = f(x);
+                for (int ch = 0; ch < 3; ++ch) {
+                    const double d = (shown[ch] - want[ch]) / want[ch];
+                    sum2 += d * d;
+                    worst = std::max(worst, std::abs(d));
+                    ++n;
+                }
+            }
+        }
+        return std::pair{std::sqrt(sum2 / n), worst};
+    };
+    const auto [plain_rms, plain_worst] = errors(0);
+    const auto [rms, worst] = errors(kSmoothSweeps);
+    EXPECT_GT(plain_rms, 0.005);  // the flattening is there to remove
+    EXPECT_LT(rms, plain_rms / 2) << plain_rms << " " << plain_worst << " " << worst;
+    EXPECT_LT(worst, plain_worst / 2) << plain_worst << " " << rms;
+}
+
+// Where the leaves' own noise explains the mismatch, the sweeps leave the picture as the
+// area-weighted means make it: a variance far above every squared residual scales the
+// residuals to almost nothing.
+TEST(Elements, SmoothPictureDoesNotFollowNoise) {
+    Loaded l = LoadForTest("builtin:cornell");
+    AdaptiveOptions a;
+    a.enabled = true;
+    a.initial_edge = 0.1;
+    ElementMesh mesh(*l.scene, a);
+    Pcg32 rng(7, 1);
+    std::vector<PatchResult> results(mesh.size());
+    for (uint32_t e : mesh.Leaves()) {
+        results[e].radiosity = RgbD(1 + 0.1 * rng.Uniform(), 1, 1);
+        results[e].variance = RgbD(1e6, 1e6, 1e6);
+    }
+    const SmoothField plain = mesh.Smooth(results, 0), swept = mesh.Smooth(results);
+    for (uint32_t e : mesh.Leaves()) {
+        for (uint32_t c = 0; c < 4; ++c) {
+            ASSERT_NEAR(swept.corners[e][c][0], plain.corners[e][c][0], 1e-6);
+        }
+    }
+    // With no variance the same residuals are followed.
+    for (uint32_t e : mesh.Leaves()) results[e].variance = RgbD();
+    const SmoothField followed = mesh.Smooth(results);
+    double moved = 0;
+    for (uint32_t e : mesh.Leaves()) {
+        moved =
+            std::max(moved, std::abs(followed.corners[e][0][0] - plain.corners[e][0][0]));
+    }
+    EXPECT_GT(moved, 0.01);
+}
+
 // The leaf mesh's PLY reads back: one face per leaf with the leaf's B, every vertex with
 // the smooth value at its position, and shared vertices where the picture is continuous.
 TEST(Elements, PlyRoundTrip) {
