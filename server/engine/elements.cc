@@ -624,6 +624,10 @@ SmoothField ElementMesh::Smooth(const std::vector<PatchResult>& results,
     auto vertex = [&](const VertexKey& k) {
         return index.try_emplace(k, uint32_t(index.size())).first->second;
     };
+    auto corner_key = [&](const Element& el, uint32_t c) {
+        return VertexKey{el.patch, el.i0 + (c & 1) * el.side(),
+                         el.j0 + (c >> 1) * el.side()};
+    };
     struct Smoothed {
         uint32_t element;
         std::array<uint32_t, 4> corners;  // vertex numbers, in quadrant order
@@ -642,10 +646,7 @@ SmoothField ElementMesh::Smooth(const std::vector<PatchResult>& results,
         const Element& el = elements_[e];
         if (el.discontinuous) continue;
         Smoothed l{e, {}, {0.25, 0.25, 0.25, 0.25}, true};
-        for (uint32_t c = 0; c < 4; ++c) {
-            l.corners[c] = vertex(
-                {el.patch, el.i0 + (c & 1) * el.side(), el.j0 + (c >> 1) * el.side()});
-        }
+        for (uint32_t c = 0; c < 4; ++c) l.corners[c] = vertex(corner_key(el, c));
         const double side = el.side();
         const std::vector<Point2> cell = ClippedCell(el.patch, el.level, el.i0, el.j0);
         if (PolygonArea(cell) < side * side * (1 - 1e-9)) {
@@ -708,8 +709,7 @@ SmoothField ElementMesh::Smooth(const std::vector<PatchResult>& results,
         const Element& el = elements_[e];
         if (!el.discontinuous) continue;
         for (uint32_t c = 0; c < 4; ++c) {
-            auto it = index.find(
-                {el.patch, el.i0 + (c & 1) * el.side(), el.j0 + (c >> 1) * el.side()});
+            auto it = index.find(corner_key(el, c));
             if (it != index.end()) ++full[it->second];
         }
     }
