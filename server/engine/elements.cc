@@ -573,6 +573,12 @@ std::array<double, 4> MeanBilinearWeights(const std::vector<Point2>& cell, doubl
             m11 / m00};
 }
 
+// Whether `cell`, a cell of side `side` clipped to its patch (lattice units), is the
+// whole cell, up to rounding.
+bool IsWholeCell(const std::vector<Point2>& cell, double side) {
+    return PolygonArea(cell) >= side * side * (1 - 1e-9);
+}
+
 }  // namespace
 
 uint32_t ElementMesh::Deepest(uint32_t patch, uint32_t i, uint32_t j) const {
@@ -649,7 +655,7 @@ SmoothField ElementMesh::Smooth(const std::vector<PatchResult>& results,
         for (uint32_t c = 0; c < 4; ++c) l.corners[c] = vertex(corner_key(el, c));
         const double side = el.side();
         const std::vector<Point2> cell = ClippedCell(el.patch, el.level, el.i0, el.j0);
-        if (PolygonArea(cell) < side * side * (1 - 1e-9)) {
+        if (!IsWholeCell(cell, side)) {
             l.weights = MeanBilinearWeights(cell, el.i0, el.j0, side);
             l.whole = false;
         }
@@ -814,7 +820,7 @@ std::vector<ElementMesh::MeshFace> ElementMesh::LeafMesh(
         const Element& el = elements_[e];
         const double s = el.side();
         std::vector<Point2> cell = ClippedCell(el.patch, el.level, el.i0, el.j0);
-        if (PolygonArea(cell) >= s * s * (1 - 1e-9)) {
+        if (IsWholeCell(cell, s)) {
             // The whole cell: its outline, counter-clockwise from (i0, j0), with the
             // corners of smaller neighbours on its edges, so that the mesh has no
             // T-junction gaps.
