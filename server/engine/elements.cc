@@ -719,14 +719,17 @@ SmoothField ElementMesh::Smooth(const std::vector<PatchResult>& results,
             if (it != index.end()) ++full[it->second];
         }
     }
+    // The reach is measured on the ranges before any is widened, so that it does not
+    // depend on the order of the vertices.
+    const std::vector<RgbD> near_lo = lo, near_hi = hi;
     for (size_t v = 0; v < n; ++v) {
         if (around[v].empty() || full[v] >= 4) continue;
-        RgbD far_lo = lo[v], far_hi = hi[v];
+        RgbD far_lo = near_lo[v], far_hi = near_hi[v];
         for (uint32_t k : around[v]) {
             for (uint32_t u : smoothed[k].corners) {
                 for (int ch = 0; ch < 3; ++ch) {
-                    far_lo[ch] = std::min(far_lo[ch], lo[u][ch]);
-                    far_hi[ch] = std::max(far_hi[ch], hi[u][ch]);
+                    far_lo[ch] = std::min(far_lo[ch], near_lo[u][ch]);
+                    far_hi[ch] = std::max(far_hi[ch], near_hi[u][ch]);
                 }
             }
         }

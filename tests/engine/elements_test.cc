@@ -466,6 +466,37 @@ TEST(Elements, SmoothPictureDoesNotFollowNoise) {
     EXPECT_GT(moved, 0.01);
 }
 
+// Where the limits let the picture go. A vertex inside a patch stays within its leaves'
+// estimates and one on the border goes past them by at most half the spread one ring
+// further out, so with every estimate in [1, 2] no corner leaves [0.5, 2.5]. Noise with
+// no variance is the hardest case: every residual is followed, and the leaves disagree.
+TEST(Elements, SmoothPictureStaysWithinItsLimits) {
+    Loaded l = LoadForTest("builtin:cornell");
+    AdaptiveOptions a;
+    a.enabled = true;
+    a.initial_edge = 0.05;
+    ElementMesh mesh(*l.scene, a);
+    Pcg32 rng(11, 3);
+    std::vector<PatchResult> results(mesh.size());
+    for (uint32_t e : mesh.Leaves()) {
+        const double b = 1 + (rng.Uniform() < 0.5 ? 0.0 : 1.0);
+        results[e].radiosity = RgbD(b, 3 - b, 1.5);
+    }
+    const SmoothField field = mesh.Smooth(results);
+    double low = 1e300, high = -1e300;
+    for (uint32_t e : mesh.Leaves()) {
+        for (uint32_t c = 0; c < 4; ++c) {
+            for (int ch = 0; ch < 3; ++ch) {
+                low = std::min(low, field.corners[e][c][ch]);
+                high = std::max(high, field.corners[e][c][ch]);
+            }
+        }
+    }
+    EXPECT_GE(low, 0.5);
+    EXPECT_LE(high, 2.5);
+    EXPECT_TRUE(low < 0.99 || high > 2.01) << "the border's reach was not used";
+}
+
 // The leaf mesh's PLY reads back: one face per leaf with the leaf's B, every vertex with
 // the smooth value at its position, and shared vertices where the picture is continuous.
 TEST(Elements, PlyRoundTrip) {
