@@ -176,7 +176,7 @@ int SolveWith(const SolveArgs& a, const RemoteSolveArgs& r, SolveGroup* group) {
         bool save_now = saves && t >= last_save + r.checkpoint_interval;
         if (gathers) save_now = group->RankZeroSays(save_now);
         if (save_now) {
-            solve.GatherEstimate();
+            solve.GatherEstimate(rad::GatherTo::kFirstProcess);
             if (saves) save(t);
             last_save = t;
         }
@@ -195,8 +195,8 @@ int SolveWith(const SolveArgs& a, const RemoteSolveArgs& r, SolveGroup* group) {
     }
     const double wall = before + Seconds(t0);
     if (reported && tty) std::fputc('\n', stderr);
-    // Every rank: the outputs and the last checkpoint read the whole estimate.
-    solve.GatherEstimate();
+    // The outputs and the last checkpoint read the whole estimate, on rank 0 alone.
+    solve.GatherEstimate(rad::GatherTo::kFirstProcess);
     // The end too: a solve stopped by its time budget resumes from where it stopped, and
     // one that reached its path budget is not played again.
     if (saves) {

@@ -73,14 +73,15 @@ class MpiGroup : public SolveGroup {
                           double(share_.gather_bytes()) / 1e6,
                           share_.gather_seconds() * 1e3);
             text += line;
-            if (share_.rebalanced()) {
-                std::snprintf(line, sizeof line,
-                              "; the owners' ranges cut anew after 4 reductions in %.3g "
-                              "ms: the largest owner's share of their entries %.3g, "
-                              "was %.3g",
-                              share_.rebalance_seconds() * 1e3,
-                              share_.largest_share_after(),
-                              share_.largest_share_before());
+            if (const int cuts = share_.cuts(); cuts > 0) {
+                std::snprintf(
+                    line, sizeof line,
+                    "; the owners' ranges cut by load %d time%s (after 4 "
+                    "reductions, and 4 after each change of the walks) in %.3g "
+                    "ms: the largest owner's share of the last counted entries "
+                    "%.3g, was %.3g",
+                    cuts, cuts == 1 ? "" : "s", share_.rebalance_seconds() * 1e3,
+                    share_.largest_share_after(), share_.largest_share_before());
                 text += line;
             }
         }

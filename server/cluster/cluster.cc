@@ -384,9 +384,28 @@ std::vector<char> AllGatherBytes(const std::vector<char>& mine, int ranks,
     return all;
 }
 
+// Every rank's `mine` to rank 0, as AllGatherBytes gives it; nothing (no counts) on
+// the others. Collective.
+std::vector<char> GatherBytesToRankZero(const std::vector<char>& mine, int rank,
+                                        int ranks, std::vector<int>* counts,
+                                        std::vector<int>* offsets, const char* what) {
+    const int64_t own = CountOf(mine.size(), what);
+    std::vector<int64_t> sizes(rank == 0 ? static_cast<size_t>(ranks) : 0);
+    Check(
+        MPI_Gather(&own, 1, MPI_INT64_T, sizes.data(), 1, MPI_INT64_T, 0, MPI_COMM_WORLD),
+        "MPI_Gather");
+    counts->assign(sizes.begin(), sizes.end());
+    std::vector<char> all;
+    if (rank == 0) all.resize(SetOffsets(*counts, offsets, what));
+    Check(MPI_Gatherv(mine.data(), int(own), MPI_BYTE, all.data(), counts->data(),
+                      offsets->data(), MPI_BYTE, 0, MPI_COMM_WORLD),
+          "MPI_Gatherv");
+    return all;
+}
+
 }  // namespace
 
-void MpiPathShare::GatherEstimate(Accumulator& acc) {
+void MpiPathShare::GatherEstimate(Accumulator& acc, GatherTo to) {
     if (!partitioned_) return;
     const auto t0 = Clock::now();
     const int size = cluster_.size();
@@ -395,8 +414,15 @@ void MpiPathShare::GatherEstimate(Accumulator& acc) {
     const IndexRange own = Owned(slots);
     acc.PackRange(own.begin, own.end, mine);
     std::vector<int> counts, offsets;
+    const bool everywhere = to == GatherTo::kEveryProcess;
     const std::vector<char> all =
-        AllGatherBytes(mine, size, &counts, &offsets, "the whole estimate");
+        everywhere ? AllGatherBytes(mine, size, &counts, &offsets, "the whole estimate")
+                   : GatherBytesToRankZero(mine, cluster_.rank(), size, &counts, &offsets,
+                                           "the whole estimate");
+    if (!everywhere && cluster_.rank() != 0) {
+        gather_seconds_ += SecondsSince(t0);
+        return;
+    }
     for (int r = 0; r < size; ++r) {
         if (r == cluster_.rank()) continue;
         const IndexRange range = RangeOf(r, slots);
@@ -470,7 +496,7 @@ void MpiPathShare::Rebalance(Accumulator& acc) {
         }
     }
     // The whole estimate on every rank, so that any boundaries hold their owners' state.
-    GatherEstimate(acc);
+    GatherEstimate(acc, GatherTo::kEveryProcess);
     uint64_t total = 0;
     for (uint64_t c : load) total += c;
     balanced_ = true;
@@ -490,7 +516,17 @@ void MpiPathShare::Rebalance(Accumulator& acc) {
         bounds_ = std::move(bounds);
     }
     share_after_ = LargestShare(load, bounds_);
-    rebalance_seconds_ = SecondsSince(t0);
+    ++cuts_;
+    load_ = {};  // 8 bytes a patch, not needed till the walks change
+    rebalance_seconds_ += SecondsSince(t0);
+}
+
+void MpiPathShare::WalksChanged() {
+    // Before the first run the ranges are not set yet, and BeginRun counts anyway.
+    if (!partitioned_ || bounds_slots_ == 0) return;
+    load_.assign(bounds_slots_, 0);
+    counted_ = 0;
+    balanced_ = false;
 }
 
 void MpiPathShare::BeginRun(uint64_t chunks, size_t slots) {

@@ -96,8 +96,9 @@ class LaunchRefused : public Error {
 // owner merges about as many entries (Rebalance); one MPI_Alltoallv per batch brings it
 // the entries of its indices from every part (every part's header goes to every rank: its
 // statistics and block close are everyone's). The error's sums then pass from owner to
-// owner in index order, and the whole estimate is gathered (MPI_Allgatherv of the owners'
-// ranges) only when asked.
+// owner in index order, and the whole estimate is gathered only when asked: to every
+// rank (MPI_Allgatherv of the owners' ranges) or to rank 0 alone (MPI_Gatherv). The
+// ranges are cut by load again after each change of the walks.
 class MpiPathShare : public PathShare {
   public:
     explicit MpiPathShare(Cluster& cluster);
@@ -110,14 +111,18 @@ class MpiPathShare : public PathShare {
     IndexRange Owned(size_t slots) const override;
     void SumInIndexOrder(std::span<double> running,
                          const std::function<void(std::span<double>)>& add_own) override;
-    void GatherEstimate(Accumulator& acc) override;
+    void GatherEstimate(Accumulator& acc, GatherTo to) override;
     void ShareOpenBlock(Accumulator& acc) override;
-    // Once, after the first reductions by owner: the owners' ranges cut anew so that each
-    // merged about as many of those reductions' entries, the state moved with a gather.
+    // After the first reductions by owner, and again after those that follow each
+    // change of the walks: the owners' ranges cut anew so that each merged about as many
+    // of those reductions' entries, the state moved with a gather.
     void Rebalance(Accumulator& acc) override;
-    // Whether it did, and the largest owner's share of those entries with the ranges
-    // before and after (1 / K is an even split), and the seconds it took.
-    bool rebalanced() const { return balanced_; }
+    // The entries are counted again from the next reduction, the ranges kept till then.
+    void WalksChanged() override;
+    // How many times it did, the largest owner's share of the last counted entries with
+    // the ranges before and after that cut (1 / K is an even split), and the seconds all
+    // the cuts took.
+    int cuts() const { return cuts_; }
     double largest_share_before() const { return share_before_; }
     double largest_share_after() const { return share_after_; }
     double rebalance_seconds() const { return rebalance_seconds_; }
@@ -174,13 +179,14 @@ class MpiPathShare : public PathShare {
     // Partitioned: this rank's parts for each rank, as they were kept.
     std::vector<std::vector<char>> send_to_;
     // Partitioned: where each rank's indices begin (K + 1 bounds, the last S), for an
-    // accumulator of bounds_slots_; the entries merged per index over the first
-    // reductions (this rank's range only), and how many reductions were counted.
+    // accumulator of bounds_slots_; the entries merged per index over the reductions
+    // being counted (this rank's range only; empty when none are), and how many were.
     std::vector<size_t> bounds_;
     size_t bounds_slots_ = 0;
     std::vector<uint64_t> load_;
     uint64_t counted_ = 0;
-    bool balanced_ = false;
+    bool balanced_ = false;  // since the walks last changed
+    int cuts_ = 0;
     double share_before_ = 0, share_after_ = 0, rebalance_seconds_ = 0;
     // Keep's scratch: the part's entries per owner, each entry's owner, and where the
     // next entry goes in each owner's buffer.

@@ -465,6 +465,7 @@ void ProgressiveSolve::ApplyChangeNow(SurvivalPolicy policy, bool kept,
         }
     }
     solver_->SetPolicy(std::move(policy));
+    if (share_) share_->WalksChanged();
     const uint32_t epoch = uint32_t(solver_->policy_epoch());
     if (walk) {
         Notice(SolveNotice::Kind::kWalkChanged, "walk " + WalkText() + " from path " +
@@ -519,8 +520,10 @@ double ProgressiveSolve::EtaSeconds(double running_seconds) const {
 
 double ProgressiveSolve::RelativeError() const { return RelativeError(measured_); }
 
-void ProgressiveSolve::GatherEstimate() {
-    if (share_ && share_->partitioned()) share_->GatherEstimate(solver_->accumulator());
+void ProgressiveSolve::GatherEstimate(GatherTo to) {
+    if (share_ && share_->partitioned()) {
+        share_->GatherEstimate(solver_->accumulator(), to);
+    }
 }
 
 std::vector<PatchResult> ProgressiveSolve::ElementResults() const {

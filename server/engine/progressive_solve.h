@@ -156,10 +156,10 @@ class ProgressiveSolve {
     // the time budget: the front end ends the solve at a boundary, as rank 0 decides.
     void SetShare(PathShare* share) { share_ = share; }
     // With a partitioned share (walk.h), brings every patch's sums from its owner, so
-    // that this process holds the whole estimate (for the outputs or a checkpoint).
-    // Collective: every process of the share calls it at the same boundary. Nothing to
-    // do otherwise.
-    void GatherEstimate();
+    // that this process holds the whole estimate: every process, or the first alone
+    // (for the outputs or a checkpoint it alone writes). Collective: every process of
+    // the share calls it at the same boundary. Nothing to do otherwise.
+    void GatherEstimate(GatherTo to = GatherTo::kEveryProcess);
 
     // Schedules a change (replacing one not yet applied); applies it at once when it is
     // already due. A change that cannot be applied (a policy the estimate cannot give, a

@@ -102,9 +102,16 @@ struct IndexRange {
 //                 are still one process's, bit for bit, but on its owner only. The rest
 //                 of a process's accumulator is stale until GatherEstimate, which
 //                 whatever reads the whole estimate (a policy from it, the outputs, a
-//                 checkpoint) calls first, on every process together.
+//                 checkpoint) calls first, on every process together: to every
+//                 process for what every process needs (a policy), to the first alone
+//                 for what it alone writes (the outputs, a checkpoint).
 // A chunk that continues an open block starts from the open sums: all-gathered, every
 // process has them; partitioned, the walker first calls ShareOpenBlock.
+enum class GatherTo {
+    kEveryProcess,
+    kFirstProcess,  // the process that writes the outputs (MPI rank 0)
+};
+
 class PathShare {
   public:
     virtual ~PathShare() = default;
@@ -140,14 +147,18 @@ class PathShare {
         add_own(running);
     }
     // Every index's state from its owner into `acc`: the whole estimate on every
-    // process. Collective.
-    virtual void GatherEstimate(Accumulator& /*acc*/) {}
+    // process, or on the first alone (the others' stay as they were). Collective.
+    virtual void GatherEstimate(Accumulator& /*acc*/, GatherTo /*to*/) {}
     // The open block's sums of every index from its owner into `acc`, so that whichever
     // process plays the chunk continuing the block starts from them. Collective.
     virtual void ShareOpenBlock(Accumulator& /*acc*/) {}
     // Before each run: the share may move its owners' boundaries (Owned), bringing each
     // owner its new indices' state in `acc`. Collective.
     virtual void Rebalance(Accumulator& /*acc*/) {}
+    // The walks changed at this boundary (a policy, a walk, a region), on every process
+    // alike: where their entries fall may change, so a share that cut its owners'
+    // ranges by load may cut them again.
+    virtual void WalksChanged() {}
 };
 
 class Walker {

@@ -8,13 +8,15 @@
 #     the budget and the policy and the estimator change there, mid-run;
 #   fixed batches of 1,500 paths, so that each batch ends inside a block and the next one
 #     continues it (on whichever rank plays that chunk);
+#   the same with fixed batches of 600 paths, so that the owners' ranges are cut by load
+#     after the pilot's 4th batch and again 4 batches after the walks change;
 #   a target error that stops the solve: the ranks' error, summed owner after owner,
 #     must be one process's to the bit for the solve to stop at the same batch;
 #   the same open blocks all-gathered (--mpi-reduce all), and adaptive elements, which
 #     auto reduces all-gathered too.
 # The other cases reduce by owner (auto): each rank merges only its patches' entries, the
 # owners' ranges are cut by load after the 4th reduction, and the outputs come from the
-# gathered estimate. The report line names the reduction used.
+# estimate gathered to rank 0. The report line names the reduction used.
 # Usage: identical_test.sh RADIOSITY_BIN [K...]   (the rank counts, 1 2 3 4 8 by default)
 set -euo pipefail
 bin=$1
@@ -30,6 +32,7 @@ cases=(
   "shooting-rqmc|--max-edge 0.1 --paths 30001 --sampler rqmc --seed 11"
   "gathering|--max-edge 0.1 --paths 20000 --estimator gathering --starts area --seed 5"
   "policy-change|--max-edge 0.1 --paths 30000 --estimator gathering --policy radiosity-driven --seed 2"
+  "recut|--max-edge 0.1 --paths 30000 --estimator gathering --policy radiosity-driven --batch-paths 600 --seed 2"
   "open-blocks|--max-edge 0.1 --paths 12345 --batch-paths 1500 --sampler random --seed 9"
   "target-error|--max-edge 0.1 --paths 1e6 --target-error 0.03 --batch-paths 2000 --seed 4"
   "all-gathered|--max-edge 0.1 --paths 12345 --batch-paths 1500 --sampler random --seed 9 --mpi-reduce all"
@@ -70,9 +73,14 @@ for c in "${cases[@]}"; do
       cat "$work/$name.$k.out"
       failed=1
     elif [ "$name" = open-blocks ] && [ "$k" -gt 1 ] &&
-        ! grep -q "ranges cut anew after 4 reductions" "$work/$name.$k.out"; then
+        ! grep -q "ranges cut by load 1 time (" "$work/$name.$k.out"; then
       # Its 9 batches cut the owners' ranges by load after the 4th, mid-solve.
-      echo "FAIL $name: $k ranks did not cut the owners' ranges by load"
+      echo "FAIL $name: $k ranks did not cut the owners' ranges by load once"
+      cat "$work/$name.$k.out"
+      failed=1
+    elif [ "$name" = recut ] && [ "$k" -gt 1 ] &&
+        ! grep -q "ranges cut by load 2 times (" "$work/$name.$k.out"; then
+      echo "FAIL $name: $k ranks did not cut the owners' ranges again after the walks changed"
       cat "$work/$name.$k.out"
       failed=1
     else

@@ -115,18 +115,20 @@ class ThreadShare : public PathShare {
         std::copy(hub_.running.begin(), hub_.running.end(), running.begin());
         hub_.sync.arrive_and_wait();
     }
-    void GatherEstimate(Accumulator& acc) override {
+    void GatherEstimate(Accumulator& acc, GatherTo to) override {
         if (!partitioned_) return;
         const IndexRange own = Owned(acc.size());
         hub_.packed[size_t(rank_)].clear();
         acc.PackRange(own.begin, own.end, hub_.packed[size_t(rank_)]);
         hub_.sync.arrive_and_wait();
-        for (uint64_t r = 0; r < ranks_; ++r) {
-            if (r == uint64_t(rank_)) continue;
-            acc.UnpackRange(r * acc.size() / ranks_, (r + 1) * acc.size() / ranks_,
-                            hub_.packed[r]);
+        if (to == GatherTo::kEveryProcess || rank_ == 0) {
+            for (uint64_t r = 0; r < ranks_; ++r) {
+                if (r == uint64_t(rank_)) continue;
+                acc.UnpackRange(r * acc.size() / ranks_, (r + 1) * acc.size() / ranks_,
+                                hub_.packed[r]);
+            }
+            acc.RebuildOpenList();
         }
-        acc.RebuildOpenList();
         hub_.sync.arrive_and_wait();
     }
     void ShareOpenBlock(Accumulator& acc) override {
@@ -179,7 +181,7 @@ Played Alone(const Loaded& l, const SolveOptions& options, const SolveChange& ch
 }
 
 // Plays it as `ranks` threads sharing the batches, one walk thread each; what every rank
-// played, its estimate gathered at the end.
+// played, the estimate gathered at the end to rank 0 alone, as for the outputs.
 std::vector<Played> Shared(const Loaded& l, const SolveOptions& options,
                            const SolveChange& change, int ranks, bool partitioned) {
     Hub hub(ranks);
@@ -201,7 +203,7 @@ std::vector<Played> Shared(const Loaded& l, const SolveOptions& options,
                 arena.execute([&] { solve.RunBatch(); });
                 out.errors.push_back(solve.Progress(0).relative_error);
             }
-            solve.GatherEstimate();
+            solve.GatherEstimate(GatherTo::kFirstProcess);
             out.results = solve.Results();
         });
     }
@@ -209,8 +211,10 @@ std::vector<Played> Shared(const Loaded& l, const SolveOptions& options,
     return played;
 }
 
-// Every rank's results and final reported error are one process's, bit for bit, reduced
-// all-gathered and by owner, and the ranks reported the same error after every batch.
+// Rank 0's results (every rank's, all-gathered) and every rank's final reported error are
+// one process's, bit for bit, reduced all-gathered and by owner, and the ranks reported
+// the same error after every batch. By owner, the other ranks hold their own patches'
+// sums alone.
 // Automatic batches are sized by the clock, so the shared solve may cut its paths into
 // other batches than the lone one; the final sums, and so the final error, do not
 // depend on the cut.
@@ -224,7 +228,8 @@ void ExpectSameAsAlone(const Loaded& l, const SolveOptions& options,
             const char* how = partitioned ? ", by owner" : ", all-gathered";
             for (int r = 0; r < ranks; ++r) {
                 const Played& p = shared[size_t(r)];
-                EXPECT_TRUE(SameResultBits(p.results, alone.results))
+                EXPECT_EQ(SameResultBits(p.results, alone.results),
+                          r == 0 || !partitioned)
                     << "rank " << r << " of " << ranks << how;
                 ASSERT_FALSE(p.errors.empty());
                 EXPECT_EQ(std::bit_cast<uint64_t>(p.errors.back()),
