@@ -377,6 +377,14 @@ Vec3 Centroid(const std::vector<Vec3>& p) {
     return sum * float(1 / area);
 }
 
+// The top cells of every patch at `edge`, as a solve's mesh starts, without the solve.
+ElementMesh TopCells(const Loaded& l, double edge) {
+    AdaptiveOptions a;
+    a.enabled = true;
+    a.initial_edge = edge;
+    return ElementMesh(*l.scene, a);
+}
+
 // Leaves whose estimates are the element averages of a linear function f: the smooth
 // picture should be f itself. The area-weighted means alone miss it along every patch's
 // border, where a vertex sees only the leaves inside; the sweeps must bring the picture's
@@ -385,10 +393,8 @@ Vec3 Centroid(const std::vector<Vec3>& p) {
 // 2-fold each (measured: 1.06% to 0.43%, 6.2% to 2.1%). Deterministic.
 TEST(Elements, SmoothPictureOfALinearFunctionComesCloseToIt) {
     Loaded l = LoadForTest("builtin:cornell");
-    AdaptiveOptions a;
-    a.enabled = true;
-    a.initial_edge = 0.12;  // 0.55 m walls: every patch has clipped cells
-    ElementMesh mesh(*l.scene, a);
+    // 0.55 m walls: every patch has clipped cells.
+    const ElementMesh mesh = TopCells(l, 0.12);
     auto f = [](const Vec3& x) {
         return RgbD(1 + 0.8 * x.x + 0.5 * x.y + 0.3 * x.z, 2 - 0.4 * x.y,
                     1.5 + 0.6 * x.z);
@@ -439,10 +445,7 @@ TEST(Elements, SmoothPictureOfALinearFunctionComesCloseToIt) {
 // residuals to almost nothing.
 TEST(Elements, SmoothPictureDoesNotFollowNoise) {
     Loaded l = LoadForTest("builtin:cornell");
-    AdaptiveOptions a;
-    a.enabled = true;
-    a.initial_edge = 0.1;
-    ElementMesh mesh(*l.scene, a);
+    const ElementMesh mesh = TopCells(l, 0.1);
     Pcg32 rng(7, 1);
     std::vector<PatchResult> results(mesh.size());
     for (uint32_t e : mesh.Leaves()) {
@@ -472,10 +475,7 @@ TEST(Elements, SmoothPictureDoesNotFollowNoise) {
 // no variance is the hardest case: every residual is followed, and the leaves disagree.
 TEST(Elements, SmoothPictureStaysWithinItsLimits) {
     Loaded l = LoadForTest("builtin:cornell");
-    AdaptiveOptions a;
-    a.enabled = true;
-    a.initial_edge = 0.05;
-    ElementMesh mesh(*l.scene, a);
+    const ElementMesh mesh = TopCells(l, 0.05);
     Pcg32 rng(11, 3);
     std::vector<PatchResult> results(mesh.size());
     for (uint32_t e : mesh.Leaves()) {
