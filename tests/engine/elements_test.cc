@@ -385,6 +385,16 @@ ElementMesh TopCells(const Loaded& l, double edge) {
     return ElementMesh(*l.scene, a);
 }
 
+// A result for every leaf of `mesh`, each `make(rng)` in leaf order (the other slots stay
+// zero).
+template <typename Make>
+std::vector<PatchResult> LeafResults(const ElementMesh& mesh, uint64_t seed, Make make) {
+    Pcg32 rng(seed, 1);
+    std::vector<PatchResult> results(mesh.size());
+    for (uint32_t e : mesh.Leaves()) results[e] = make(rng);
+    return results;
+}
+
 // Leaves whose estimates are the element averages of a linear function f: the smooth
 // picture should be f itself. The area-weighted means alone miss it along every patch's
 // border, where a vertex sees only the leaves inside; the sweeps must bring the picture's
@@ -446,12 +456,12 @@ TEST(Elements, SmoothPictureOfALinearFunctionComesCloseToIt) {
 TEST(Elements, SmoothPictureDoesNotFollowNoise) {
     Loaded l = LoadForTest("builtin:cornell");
     const ElementMesh mesh = TopCells(l, 0.1);
-    Pcg32 rng(7, 1);
-    std::vector<PatchResult> results(mesh.size());
-    for (uint32_t e : mesh.Leaves()) {
-        results[e].radiosity = RgbD(1 + 0.1 * rng.Uniform(), 1, 1);
-        results[e].variance = RgbD(1e6, 1e6, 1e6);
-    }
+    std::vector<PatchResult> results = LeafResults(mesh, 7, [](Pcg32& rng) {
+        PatchResult r;
+        r.radiosity = RgbD(1 + 0.1 * rng.Uniform(), 1, 1);
+        r.variance = RgbD(1e6, 1e6, 1e6);
+        return r;
+    });
     const SmoothField plain = mesh.Smooth(results, 0), swept = mesh.Smooth(results);
     for (uint32_t e : mesh.Leaves()) {
         for (uint32_t c = 0; c < 4; ++c) {
@@ -476,12 +486,12 @@ TEST(Elements, SmoothPictureDoesNotFollowNoise) {
 TEST(Elements, SmoothPictureStaysWithinItsLimits) {
     Loaded l = LoadForTest("builtin:cornell");
     const ElementMesh mesh = TopCells(l, 0.05);
-    Pcg32 rng(11, 3);
-    std::vector<PatchResult> results(mesh.size());
-    for (uint32_t e : mesh.Leaves()) {
+    const std::vector<PatchResult> results = LeafResults(mesh, 11, [](Pcg32& rng) {
+        PatchResult r;
         const double b = 1 + (rng.Uniform() < 0.5 ? 0.0 : 1.0);
-        results[e].radiosity = RgbD(b, 3 - b, 1.5);
-    }
+        r.radiosity = RgbD(b, 3 - b, 1.5);
+        return r;
+    });
     const SmoothField field = mesh.Smooth(results);
     double low = 1e300, high = -1e300;
     for (uint32_t e : mesh.Leaves()) {
