@@ -419,18 +419,16 @@ void MpiPathShare::GatherEstimate(Accumulator& acc, GatherTo to) {
         everywhere ? AllGatherBytes(mine, size, &counts, &offsets, "the whole estimate")
                    : GatherBytesToRankZero(mine, cluster_.rank(), size, &counts, &offsets,
                                            "the whole estimate");
-    if (!everywhere && cluster_.rank() != 0) {
-        gather_seconds_ += SecondsSince(t0);
-        return;
+    if (everywhere || cluster_.rank() == 0) {
+        for (int r = 0; r < size; ++r) {
+            if (r == cluster_.rank()) continue;
+            const IndexRange range = RangeOf(r, slots);
+            acc.UnpackRange(range.begin, range.end,
+                            {all.data() + offsets[size_t(r)], size_t(counts[size_t(r)])});
+        }
+        acc.RebuildOpenList();
     }
-    for (int r = 0; r < size; ++r) {
-        if (r == cluster_.rank()) continue;
-        const IndexRange range = RangeOf(r, slots);
-        acc.UnpackRange(range.begin, range.end,
-                        {all.data() + offsets[size_t(r)], size_t(counts[size_t(r)])});
-    }
-    acc.RebuildOpenList();
-    gather_bytes_ += all.size();
+    gather_bytes_ += all.size();  // nothing on a rank that is not gathered to
     gather_seconds_ += SecondsSince(t0);
 }
 
