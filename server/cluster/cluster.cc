@@ -8,6 +8,7 @@
 #include <cstring>
 #include <deque>
 #include <limits>
+#include <mutex>
 #include <thread>
 #include <type_traits>
 
@@ -271,6 +272,10 @@ struct MpiPathShare::Dealing {
     bool none_left = false;
     Grant answer;
     MPI_Request answer_request = MPI_REQUEST_NULL;
+    // Rank 0: held for its calls of the deal during a run, made both from the walker's
+    // input (Plays) and from the threads playing chunks (Poll): MPI_THREAD_SERIALIZED
+    // allows one call at a time.
+    std::mutex mpi;
 
     // Every rank: a run of `n` chunks begins.
     void Begin(uint64_t n, int rank, int ranks) {
@@ -368,7 +373,15 @@ IndexRange MpiPathShare::Owned(size_t slots) const {
 }
 
 int MpiPathShare::OwnerOf(uint32_t i) const {
-    // The r with bounds_[r] <= i < bounds_[r + 1] (empty ranges skipped).
+    // The r with bounds_[r] <= i < bounds_[r + 1] (empty ranges skipped): for a few
+    // ranks, the count of inner bounds at or below i, without the branches of a search,
+    // which an entry's random index mispredicts half the time.
+    const size_t ranks = bounds_.size() - 1;
+    if (ranks <= 8) {
+        int r = 0;
+        for (size_t k = 1; k < ranks; ++k) r += size_t(i) >= bounds_[k];
+        return r;
+    }
     return int(std::upper_bound(bounds_.begin(), bounds_.end(), size_t(i)) -
                bounds_.begin()) -
            1;
@@ -577,13 +590,25 @@ void MpiPathShare::BeginRun(uint64_t chunks, size_t slots) {
     }
     send_.clear();  // keeps its capacity: the last run's pages are written again
     send_to_.resize(size_t(cluster_.size()));
-    for (std::vector<char>& s : send_to_) s.clear();
+    for (Bytes& s : send_to_) s.clear();
     deal_->Begin(chunks, cluster_.rank(), cluster_.size());
+}
+
+void MpiPathShare::Poll() {
+    // Rank 0 answers between its chunks too, but a chunk takes milliseconds (3.5 ms on
+    // one thread at 94,224 patches), and at a run's end the others are given runs of 2
+    // chunks: answered only there, they waited 0.3-3 ms for most of those, 2-20 ms a
+    // batch in all, against 0.3 ms polled here.
+    if (cluster_.rank() != 0) return;
+    Dealing& d = *deal_;
+    std::unique_lock lock(d.mpi, std::try_to_lock);
+    if (lock.owns_lock()) d.AnswerWaiting(cluster_.size());
 }
 
 bool MpiPathShare::Plays(uint64_t chunk) {
     Dealing& d = *deal_;
     if (cluster_.rank() == 0) {
+        std::lock_guard lock(d.mpi);
         d.AnswerWaiting(cluster_.size());
         return d.Takes(chunk);
     }
@@ -607,36 +632,35 @@ void MpiPathShare::Keep(const ChunkPart& part) {
         Append(send_, part.entries.data(), part.entries.size() * sizeof(BlockEntry));
         return;
     }
-    // Each owner gets the header and, in the part's order, the entries of its indices:
-    // each entry's owner found once, then every buffer grown once and filled by copies.
+    // Each owner gets the header and, in the part's order, the entries of its indices,
+    // in one pass over them: every owner's buffer first grows by room for all of them,
+    // left unwritten, and is cut back to what it got. (Two passes, one to count each
+    // owner's entries and one to copy them into zeroed room, took 47 ns an entry at
+    // 94,224 patches; this one 23.)
     const size_t ranks = send_to_.size();
     const size_t n = part.entries.size();
-    per_owner_.assign(ranks, 0);
-    owner_of_.resize(n);
-    for (size_t j = 0; j < n; ++j) {
-        const uint32_t patch = part.entries[j].patch;
-        if (patch >= slots_) {
-            throw Error(ErrorCode::kInternal, "MPI: a part names index " +
-                                                  std::to_string(patch) + " of " +
-                                                  std::to_string(slots_));
-        }
-        owner_of_[j] = uint32_t(OwnerOf(patch));
-        ++per_owner_[owner_of_[j]];
-    }
+    header_at_.resize(ranks);
     cursor_.resize(ranks);
     for (size_t r = 0; r < ranks; ++r) {
-        h.entries = per_owner_[r];
-        std::vector<char>& to = send_to_[r];
-        const size_t at = to.size();
-        to.resize(at + sizeof h + per_owner_[r] * sizeof(BlockEntry));
-        std::memcpy(to.data() + at, &h, sizeof h);
-        cursor_[r] = at + sizeof h;
+        Bytes& to = send_to_[r];
+        header_at_[r] = to.size();
+        cursor_[r] = header_at_[r] + sizeof h;
+        to.resize(cursor_[r] + n * sizeof(BlockEntry));
     }
-    for (size_t j = 0; j < n; ++j) {
-        const uint32_t r = owner_of_[j];
-        std::memcpy(send_to_[r].data() + cursor_[r], &part.entries[j],
-                    sizeof(BlockEntry));
-        cursor_[r] += sizeof(BlockEntry);
+    for (const BlockEntry& e : part.entries) {
+        if (e.patch >= slots_) {
+            throw Error(ErrorCode::kInternal, "MPI: a part names index " +
+                                                  std::to_string(e.patch) + " of " +
+                                                  std::to_string(slots_));
+        }
+        const size_t r = size_t(OwnerOf(e.patch));
+        std::memcpy(send_to_[r].data() + cursor_[r], &e, sizeof e);
+        cursor_[r] += sizeof e;
+    }
+    for (size_t r = 0; r < ranks; ++r) {
+        h.entries = (cursor_[r] - header_at_[r] - sizeof h) / sizeof(BlockEntry);
+        std::memcpy(send_to_[r].data() + header_at_[r], &h, sizeof h);
+        send_to_[r].resize(cursor_[r]);
     }
 }
 

@@ -7,22 +7,22 @@
 //
 // The chunks of a run are dealt as the ranks ask for them: rank 0 keeps the count of
 // chunks not yet dealt, takes the next one for itself whenever one of its threads is
-// free, and answers the others' requests between its chunks with runs of consecutive
-// chunks, shorter as fewer are left (guided self-scheduling), each rank asking for its
-// next run as soon as it is given one. So a rank slowed by other work on its cores
-// (rank 0's variance check, a shared machine) plays fewer chunks and the others hardly
-// wait for it at the reduction; which rank plays a chunk changes no sum. A rank packs
-// each of its parts (per chunk the sparse block entries and the walk statistics) as
-// soon as the chunk is played. All-gathered, they go into one buffer, which after the
-// run every rank sends to every other (MPI_Allgatherv); every rank merges all the parts,
-// read in place from what it received, in chunk order, and so holds the estimate one
-// process would hold, bit for bit. Partitioned (by owner), each part's entries go into
-// the buffer of the rank that owns their patches, with the part's header in every
-// rank's, and one MPI_Alltoallv delivers them: each rank merges only its own patches'
-// sums, which are one process's, bit for bit (walk.h, PathShare). Either way every rank
-// takes the same decisions at every batch boundary (policy changes, refinement, the
-// target error); the decisions made by the clock (a batch's length, a time budget) are
-// rank 0's, broadcast.
+// free, and answers the others' requests (between its chunks, and every 64 paths of those
+// it plays: PathShare::Poll) with runs of consecutive chunks, shorter as fewer are left
+// (guided self-scheduling), each rank asking for its next run as soon as it is given one.
+// So a rank slowed by other work on its cores (rank 0's variance check, a shared machine)
+// plays fewer chunks and the others hardly wait for it at the reduction; which rank plays
+// a chunk changes no sum. A rank packs each of its parts (per chunk the sparse block
+// entries and the walk statistics) as soon as the chunk is played. All-gathered, they go
+// into one buffer, which after the run every rank sends to every other (MPI_Allgatherv);
+// every rank merges all the parts, read in place from what it received, in chunk order,
+// and so holds the estimate one process would hold, bit for bit. Partitioned (by owner),
+// each part's entries go into the buffer of the rank that owns their patches, with the
+// part's header in every rank's, and each rank sends every other its buffer
+// (point-to-point): each rank merges only its own patches' sums, which are one process's,
+// bit for bit (walk.h, PathShare). Either way every rank takes the same decisions at
+// every batch boundary (policy changes, refinement, the target error); the decisions made
+// by the clock (a batch's length, a time budget) are rank 0's, broadcast.
 #pragma once
 
 #include <chrono>
@@ -138,6 +138,8 @@ class MpiPathShare : public PathShare {
     bool Plays(uint64_t chunk) override;
     // Packs the part into this rank's send buffer for the run's exchange.
     void Keep(const ChunkPart& part) override;
+    // Rank 0 answers the requests that have come in, unless another thread is at it.
+    void Poll() override;
     std::vector<ChunkPart> Exchange(uint64_t chunks) override;
     uint64_t Agree(uint64_t value) override { return cluster_.Broadcast(value); }
 
@@ -178,9 +180,23 @@ class MpiPathShare : public PathShare {
     // All-gathered: this rank's parts, as they were kept, and every rank's, as received.
     // Partitioned: receive_ holds the other ranks' parts of this rank's indices.
     std::vector<char> send_, receive_;
+    // A buffer of bytes that grows without zeroing what it adds: Keep writes every byte
+    // it adds, and would otherwise write each twice.
+    template <typename T>
+    struct Unzeroed : std::allocator<T> {
+        template <typename U>
+        struct rebind {
+            using other = Unzeroed<U>;
+        };
+        template <typename U>
+        void construct(U* p) noexcept {
+            ::new (static_cast<void*>(p)) U;
+        }
+    };
+    using Bytes = std::vector<char, Unzeroed<char>>;
     // Partitioned: this rank's parts for each rank, as they were kept (its own are read
     // where they are, the others sent from here).
-    std::vector<std::vector<char>> send_to_;
+    std::vector<Bytes> send_to_;
     // Partitioned: where each rank's indices begin (K + 1 bounds, the last S), for an
     // accumulator of bounds_slots_; the entries merged per index over the reductions
     // being counted (this rank's range only; empty when none are), and how many were.
@@ -191,10 +207,9 @@ class MpiPathShare : public PathShare {
     bool balanced_ = false;  // since the walks last changed
     int cuts_ = 0;
     double share_before_ = 0, share_after_ = 0, rebalance_seconds_ = 0;
-    // Keep's scratch: the part's entries per owner, each entry's owner, and where the
-    // next entry goes in each owner's buffer.
-    std::vector<uint32_t> per_owner_, owner_of_;
-    std::vector<size_t> cursor_;
+    // Keep's scratch: where the part's header and its next entry go in each owner's
+    // buffer.
+    std::vector<size_t> header_at_, cursor_;
     double gather_seconds_ = 0;
     uint64_t gather_bytes_ = 0;
     uint64_t exchanges_ = 0, bytes_ = 0;

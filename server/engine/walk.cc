@@ -391,6 +391,7 @@ struct WalkContext {
     // Adaptive elements (shooting): hits score to the leaf and quadrant they land in.
     const ElementMesh* elements;
     size_t score_slots;  // patches, or the elements' slots
+    PathShare* share;    // a run shared with other processes: polled between paths
 };
 
 
@@ -502,9 +503,12 @@ class ChunkPlayer {
     bool StartNext(Lane& lane, int k) {
         while (next_ < end_) {
             const uint64_t played = next_ - c0_;
-            if (played != 0 && played % kStopPollPaths == 0 && stop_.stop_requested()) {
-                end_ = next_;  // the chunk is the paths started so far
-                return false;
+            if (played != 0 && played % kStopPollPaths == 0) {
+                if (stop_.stop_requested()) {
+                    end_ = next_;  // the chunk is the paths started so far
+                    return false;
+                }
+                if (ctx_.share) ctx_.share->Poll();
             }
             const uint64_t path = next_++;
             if constexpr (kQmc) {
@@ -853,7 +857,8 @@ uint64_t Walker::Run(uint64_t first, uint64_t count, Accumulator* acc, WalkStats
                           scene_.ray_offset(),
                           Sobol(),
                           elements_,
-                          score_slots};
+                          score_slots,
+                          share};
 
     auto play_chunk = [&](uint64_t c0, uint64_t c1, uint64_t index) {
         FlushDenormals ftz;

@@ -67,9 +67,10 @@ struct WalkStats {
 };
 
 inline constexpr uint64_t kChunkPaths = kBlockPaths;
-// A chunk polls the stop token after every kStopPollPaths of its paths (the pipeline
-// polls it before handing the chunk out), so a stop that comes while a chunk is played
-// ends the batch inside that chunk's block.
+// A chunk polls the stop token, and a shared run's PathShare, after every
+// kStopPollPaths of its paths (the pipeline polls the token before handing the chunk
+// out), so a stop that comes while a chunk is played ends the batch inside that chunk's
+// block.
 inline constexpr uint64_t kStopPollPaths = 64;
 inline constexpr int kMaxLanes = 4;
 
@@ -126,6 +127,10 @@ class PathShare {
     // Plays about a later chunk; the share copies what it needs (the view is reused
     // after the call).
     virtual void Keep(const ChunkPart& part) = 0;
+    // Called by each thread that plays a chunk after every kStopPollPaths of its paths,
+    // from several threads at once and while another asks Plays: a chance to answer the
+    // other processes between chunks' ends.
+    virtual void Poll() {}
     // Ends a run of `chunks` chunks: every chunk's part (this process's from Keep, the
     // others' from them), in chunk order. The views stay valid until the next run
     // begins. Throws rad::Error when another process is gone or disagrees.
