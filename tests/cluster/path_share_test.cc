@@ -8,6 +8,7 @@
 #include <tbb/task_arena.h>
 
 #include <algorithm>
+#include <atomic>
 #include <barrier>
 #include <bit>
 #include <cstring>
@@ -42,6 +43,7 @@ struct Hub {
     std::vector<std::vector<char>> packed;
     std::vector<std::vector<BlockEntry>> open;
     std::barrier<> sync;
+    std::atomic<uint64_t> polls{0};  // PathShare::Poll's calls, every rank's
 };
 
 // Chunks dealt as rank k mod K (the MPI share deals by rate; any deal must give the same
@@ -57,6 +59,7 @@ class ThreadShare : public PathShare {
         slots_ = slots;
     }
     bool Plays(uint64_t chunk) override { return chunk % ranks_ == uint64_t(rank_); }
+    void Poll() override { ++hub_.polls; }
     void Keep(const ChunkPart& part) override {
         EXPECT_EQ(part.chunk % ranks_, uint64_t(rank_)) << "a part of another rank's chunk";
         KeptPart kept{{part.entries.begin(), part.entries.end()}, part};
@@ -182,8 +185,10 @@ Played Alone(const Loaded& l, const SolveOptions& options, const SolveChange& ch
 
 // Plays it as `ranks` threads sharing the batches, one walk thread each; what every rank
 // played, the estimate gathered at the end to rank 0 alone, as for the outputs.
+// `polls`, if given, gets the count of PathShare::Poll's calls.
 std::vector<Played> Shared(const Loaded& l, const SolveOptions& options,
-                           const SolveChange& change, int ranks, bool partitioned) {
+                           const SolveChange& change, int ranks, bool partitioned,
+                           uint64_t* polls = nullptr) {
     Hub hub(ranks);
     std::vector<Played> played(static_cast<size_t>(ranks));
     std::vector<std::thread> threads;
@@ -208,6 +213,7 @@ std::vector<Played> Shared(const Loaded& l, const SolveOptions& options,
         });
     }
     for (std::thread& t : threads) t.join();
+    if (polls) *polls = hub.polls;
     return played;
 }
 
@@ -280,6 +286,21 @@ TEST(PathShare, RadiosityDrivenPolicyFromThePilotsEstimate) {
     SolveOptions o = Options(Estimator::kShooting, "radiosity-driven", 30000);
     o.walk.sampler = Sampler::kRandom;
     ExpectSameAsAlone(l, o);
+}
+
+TEST(PathShare, IsPolledEvery64PathsOfEachChunkPlayed) {
+    // Rank 0 answers the others' requests there as well as between its chunks. One
+    // batch of 2,500 paths: chunks of 1,024, 1,024 and 452 paths, polled after 64, 128,
+    // ... paths of each but not at its end (15, 15 and 7 times), whichever rank plays it
+    // and with several paths in flight per thread.
+    Loaded l = LoadForTest("builtin:cornell", 0.2);
+    SolveOptions o = Options(Estimator::kShooting, "reflectance", 2500);
+    o.batch_paths = 2500;
+    for (int ranks : {1, 2}) {
+        uint64_t polls = 0;
+        Shared(l, o, {}, ranks, /*partitioned=*/true, &polls);
+        EXPECT_EQ(polls, 15u + 15u + 7u) << ranks << " ranks";
+    }
 }
 
 }  // namespace
