@@ -373,18 +373,16 @@ IndexRange MpiPathShare::Owned(size_t slots) const {
 }
 
 int MpiPathShare::OwnerOf(uint32_t i) const {
-    // The r with bounds_[r] <= i < bounds_[r + 1] (empty ranges skipped): for a few
-    // ranks, the count of inner bounds at or below i, without the branches of a search,
-    // which an entry's random index mispredicts half the time.
-    const size_t ranks = bounds_.size() - 1;
-    if (ranks <= 8) {
-        int r = 0;
-        for (size_t k = 1; k < ranks; ++k) r += size_t(i) >= bounds_[k];
-        return r;
+    // The last r with bounds_[r] <= i (so empty ranges are skipped), by a halving search
+    // whose steps are conditional moves, not branches: an entry's index is random, and a
+    // branch on it is mispredicted half the time.
+    const size_t* b = bounds_.data();
+    for (size_t n = bounds_.size(); n > 1;) {
+        const size_t half = n / 2;
+        b = b[half] <= size_t(i) ? b + half : b;
+        n -= half;
     }
-    return int(std::upper_bound(bounds_.begin(), bounds_.end(), size_t(i)) -
-               bounds_.begin()) -
-           1;
+    return int(b - bounds_.data());
 }
 
 void MpiPathShare::SumInIndexOrder(
