@@ -11,7 +11,10 @@
 #   bench/mpi_scaling.sh [BUILD_DIR]
 #
 # Environment: REPEATS (pairs per scene, default 3), SMALL_PATHS (default 5e7, about 15 s
-# a run here), LARGE_PATHS (default 2e7, about 13 s). Runs this long weigh a job's
+# a run here), LARGE_PATHS (default 2e7, about 13 s), SCENES (\"small large\", or one of
+# them), MODES (\"owner all\", or one), BYTES (1: the bytes at 2, 3 and 4 ranks; 0 skips
+# them). In every other pair the 2-rank runs come first, so that a machine slowing or
+# speeding up through the script favours neither side of the ratios. Runs this long weigh a job's
 # one-time costs little: its first batches are short (automatic batches grow 8-fold per
 # batch to 0.2 s), and its exchange buffers grow to a batch's parts there, touching
 # pages for the first time, which on this VM costs about 11 us a page (2.9 ms per MB,
@@ -40,22 +43,34 @@ model() { # EXCHANGE FIELD: alpha (ms) or B (GB/s) of the exchange's fit
   sed -n "s/^model ($1): alpha \([0-9.e+-]*\) ms, B \([0-9.e+-]*\) GB.*/\\$2/p" "$work/model"
 }
 
-for scene in "0.05|${SMALL_PATHS:-5e7}" "0.005|${LARGE_PATHS:-2e7}"; do
-  edge=${scene%%|*}
-  paths=${scene#*|}
+modes=(${MODES:-owner all})
+for scene in ${SCENES:-small large}; do
+  case $scene in
+    small) edge=0.05 paths=${SMALL_PATHS:-5e7} ;;
+    large) edge=0.005 paths=${LARGE_PATHS:-2e7} ;;
+    *) echo "SCENES: small or large, not $scene" >&2; exit 2 ;;
+  esac
   args=(solve builtin:cornell --max-edge "$edge" --paths "$paths" --seed 1)
   : >"$work/ratios.owner"
   : >"$work/ratios.all"
+  : >"$work/shares"
   for r in $(seq "$repeats"); do
-    "$bin" "${args[@]}" --threads 2 --csv "$work/one.csv" >"$work/one.out" 2>&1
-    one=$(rate "$work/one.out")
-    patches=$(sed -n 's/^scene .*: \([0-9]*\) patches from.*/\1/p' "$work/one.out")
+    one_run() {
+      "$bin" "${args[@]}" --threads 2 --csv "$work/one.csv" >"$work/one.out" 2>&1
+      one=$(rate "$work/one.out")
+      patches=$(sed -n 's/^scene .*: \([0-9]*\) patches from.*/\1/p' "$work/one.out")
+    }
     # The two reductions, by owner (the default) and all-gathered, each beside the same
-    # one-process run.
-    for mode in owner all; do
-      mpi_run 2 "$bin" "${args[@]}" --threads 1 --mpi-reduce "$mode" --csv "$work/two.csv" \
-        >"$work/two.out" 2>&1
-      cmp -s "$work/one.csv" "$work/two.csv" || { echo "the CSVs differ ($mode)"; exit 1; }
+    # one-process run, played before them in odd pairs and after them in even ones.
+    ((r % 2 == 1)) && one_run
+    for mode in "${modes[@]}"; do
+      mpi_run 2 "$bin" "${args[@]}" --threads 1 --mpi-reduce "$mode" --csv "$work/two.$mode.csv" \
+        >"$work/two.$mode.out" 2>&1
+    done
+    ((r % 2 == 0)) && one_run
+    for mode in "${modes[@]}"; do
+      cp "$work/two.$mode.out" "$work/two.out"
+      cmp -s "$work/one.csv" "$work/two.$mode.csv" || { echo "the CSVs differ ($mode)"; exit 1; }
       two=$(rate "$work/two.out")
       exchange=$([ "$mode" = owner ] && echo point-to-point || echo allgatherv)
       alpha_ms=$(model "$exchange" 1)
@@ -72,12 +87,17 @@ for scene in "0.05|${SMALL_PATHS:-5e7}" "0.005|${LARGE_PATHS:-2e7}"; do
       printf "%s patches, run %d, --mpi-reduce %s: 1 rank x 2 threads %.3g rays/s, 2 ranks x 1 thread %.3g rays/s, ratio %.3f; %s; model: mean transfer %s ms predicted, %s ms measured; median reduction measured / predicted %s\n" \
         "$patches" "$r" "$mode" "$one" "$two" "$(echo "$two / $one" | bc -l)" "$note" "$predicted" "$transfer" "$median_ratio"
       echo "$two / $one" | bc -l >>"$work/ratios.$mode"
+      # What being one of two cost each rank beyond one process's work, from its timers
+      # (the report's "packing, waits and exchange" per rank), and the largest of the two.
+      sed -n 's/.*packing, waits and exchange \([0-9.e+-]*\)% of its.*packing, waits and exchange \([0-9.e+-]*\)% of its.*/\1 \2/p' \
+        "$work/two.out" | awk -v m="$mode" '{print m, ($1 > $2 ? $1 : $2)}' >>"$work/shares"
     done
   done
-  for mode in owner all; do
-    echo "$patches patches, --mpi-reduce $mode: median ratio (2 ranks x 1 thread) / (1 rank x 2 threads) over $repeats pairs: $(median <"$work/ratios.$mode")"
+  for mode in "${modes[@]}"; do
+    echo "$patches patches, --mpi-reduce $mode: median ratio (2 ranks x 1 thread) / (1 rank x 2 threads) over $repeats pairs: $(median <"$work/ratios.$mode" | xargs printf %.3f); the busier rank's packing, waits and exchange, median: $(awk -v m="$mode" '$1 == m {print $2}' "$work/shares" | median)% of its solve"
   done
 done
+[ "${BYTES:-1}" = 1 ] || exit 0
 
 # What each rank receives per reduction as the ranks grow (fixed batches, so the bytes do
 # not depend on the clock; 3 and 4 ranks are oversubscribed here, so only the bytes
@@ -90,7 +110,7 @@ for k in 2 3 4; do
     MPI_BIND=none OMPI_MCA_mpi_yield_when_idle=1 mpi_run "$k" "$bin" "${args[@]}" --mpi-reduce "$mode" \
       >"$work/k.out" 2>&1
     mb=$(sed -n 's/.* reductions ([a-z -]*) of the batches. parts, \([0-9.e+-]*\) MB received.*/\1/p' "$work/k.out")
-    share=$(grep -o "the largest owner's share of their entries .*" "$work/k.out" || true)
+    share=$(grep -o "the largest owner's share of the last counted entries [0-9.e+-]*, was [0-9.e+-]*" "$work/k.out" || true)
     echo "$k ranks, --mpi-reduce $mode, batches of 2e5 paths at 94k patches: $mb MB received by rank 0 per reduction${share:+; $share}"
   done
 done

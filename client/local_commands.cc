@@ -203,6 +203,7 @@ int SolveWith(const SolveArgs& a, const RemoteSolveArgs& r, SolveGroup* group) {
         save(wall);
         writer->Flush();
     }
+    if (group) group->GatherReport();
     if (!speaks) return 0;
     // The summary states the verdict on the policies played, so it waits for it.
     solve.WaitForVerdicts();

@@ -85,12 +85,29 @@ class MpiGroup : public SolveGroup {
                 text += line;
             }
         }
+        // Per rank, what being one of several cost it: work one process does not do.
+        for (size_t r = 0; r < times_.size(); ++r) {
+            const auto& t = times_[r];
+            std::snprintf(
+                line, sizeof line,
+                "; rank %zu per reduction: %.3g ms packing its parts, %.3g ms waiting "
+                "for rank 0's answers, %.3g ms of the exchange waiting for the run's "
+                "end; packing, waits and exchange %.3g%% of its %.3g s",
+                r, n ? t.packing / n * 1e3 : 0.0, n ? t.answer_waits / n * 1e3 : 0.0,
+                n ? t.end_waits / n * 1e3 : 0.0,
+                t.solve > 0 ? (t.packing + t.answer_waits + t.exchange) / t.solve * 100
+                            : 0.0,
+                t.solve);
+            text += line;
+        }
         return text;
     }
+    void GatherReport() override { times_ = share_.GatherTimes(); }
 
   private:
     rad::cluster::Cluster& cluster_;
     rad::cluster::MpiPathShare share_;
+    std::vector<rad::cluster::MpiPathShare::RankTimes> times_;  // rank 0's: every rank's
 };
 
 }  // namespace

@@ -39,6 +39,8 @@ class SolveGroup {
     // all-gathered; set before the solve plays its first batch.
     virtual void SetOwnerReduction(bool owner) = 0;
     virtual PathShare* share() = 0;
+    // Every rank's timers to rank 0, for Report. Collective, after the solve.
+    virtual void GatherReport() = 0;
     // One line on what the reductions cost, for rank 0 to print after the solve.
     virtual std::string Report() const = 0;
 };

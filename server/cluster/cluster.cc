@@ -572,6 +572,7 @@ void MpiPathShare::WalksChanged() {
 
 void MpiPathShare::BeginRun(uint64_t chunks, size_t slots) {
     run_start_ = Clock::now();
+    if (exchanges_ == 0) first_run_start_ = run_start_;
     if (exchanges_ > 0) {
         boundary_seconds_ += std::chrono::duration<double>(run_start_ - exchange_end_).count();
     }
@@ -614,11 +615,19 @@ bool MpiPathShare::Plays(uint64_t chunk) {
         while (!d.given.empty() && d.given.front().end <= chunk) d.given.pop_front();
         if (!d.given.empty()) return chunk >= d.given.front().begin;
         if (d.none_left) return false;
+        const auto t0 = Clock::now();
         d.Await();
+        answer_wait_seconds_ += SecondsSince(t0);
     }
 }
 
 void MpiPathShare::Keep(const ChunkPart& part) {
+    const auto t0 = Clock::now();
+    struct Timed {
+        double& seconds;
+        Clock::time_point t0;
+        ~Timed() { seconds += SecondsSince(t0); }
+    } timed{keep_seconds_, t0};
     PartHeader h{};
     h.chunk = part.chunk;
     h.entries = part.entries.size();
@@ -692,6 +701,7 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
             }
         }
     }
+    end_wait_seconds_ += SecondsSince(t0);
     std::vector<int> counts(ranks), offsets(ranks);
     size_t total = 0;  // bytes received
     size_t own = 0;    // of them, this rank's own
@@ -828,6 +838,35 @@ std::vector<ChunkPart> MpiPathShare::ReadParts(
         }
     }
     return all;
+}
+
+MpiPathShare::RankTimes MpiPathShare::times() const {
+    RankTimes t;
+    t.packing = keep_seconds_;
+    t.answer_waits = answer_wait_seconds_;
+    t.end_waits = end_wait_seconds_;
+    t.exchange = seconds_;
+    if (exchanges_ > 0) {
+        t.solve = std::chrono::duration<double>(exchange_end_ - first_run_start_).count();
+    }
+    return t;
+}
+
+std::vector<MpiPathShare::RankTimes> MpiPathShare::GatherTimes() {
+    constexpr int kFields = 5;
+    const RankTimes mine = times();
+    const double send[kFields] = {mine.packing, mine.answer_waits, mine.end_waits,
+                                  mine.exchange, mine.solve};
+    const bool root = cluster_.rank() == 0;
+    std::vector<double> all(root ? size_t(kFields) * size_t(cluster_.size()) : 0);
+    Check(MPI_Gather(send, kFields, MPI_DOUBLE, all.data(), kFields, MPI_DOUBLE, 0,
+                     MPI_COMM_WORLD),
+          "MPI_Gather");
+    std::vector<RankTimes> times;
+    for (size_t at = 0; at < all.size(); at += kFields) {
+        times.push_back({all[at], all[at + 1], all[at + 2], all[at + 3], all[at + 4]});
+    }
+    return times;
 }
 
 double MpiPathShare::median_transfer_rate() const {

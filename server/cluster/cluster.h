@@ -161,6 +161,18 @@ class MpiPathShare : public PathShare {
     // parts and the rest of the batch boundary, which no rank walks during.
     double boundary_seconds() const { return boundary_seconds_; }
 
+    // What being one of several cost this rank, in seconds over the solve (work one
+    // process does not do): packing its parts as its chunks end (Keep), waiting for rank
+    // 0's answers while it plays (0 on rank 0), the exchanges (exchange_seconds()) and of
+    // them the waits for the runs' last chunks to be played by all; and the seconds from
+    // the first run's start to the last exchange's end, of which those are shares.
+    struct RankTimes {
+        double packing = 0, answer_waits = 0, end_waits = 0, exchange = 0, solve = 0;
+    };
+    RankTimes times() const;
+    // Every rank's times(), on rank 0 (empty on the others). Collective.
+    std::vector<RankTimes> GatherTimes();
+
   private:
     using Clock = std::chrono::steady_clock;
     struct Dealing;  // the run's deal, as this rank sees it (cluster.cc)
@@ -218,6 +230,8 @@ class MpiPathShare : public PathShare {
     std::vector<double> transfer_rates_;
     double boundary_seconds_ = 0;
     Clock::time_point exchange_end_;
+    double keep_seconds_ = 0, answer_wait_seconds_ = 0, end_wait_seconds_ = 0;
+    Clock::time_point first_run_start_;
 };
 
 }  // namespace rad::cluster

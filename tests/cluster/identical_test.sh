@@ -16,7 +16,8 @@
 #     auto reduces all-gathered too.
 # The other cases reduce by owner (auto): each rank merges only its patches' entries, the
 # owners' ranges are cut by load after the 4th reduction, and the outputs come from the
-# estimate gathered to rank 0. The report line names the reduction used.
+# estimate gathered to rank 0. The report line names the reduction used and, on K > 1
+# ranks, the last rank's own costs (gathered to rank 0).
 # Usage: identical_test.sh RADIOSITY_BIN [K...]   (the rank counts, 1 2 3 4 8 by default)
 set -euo pipefail
 bin=$1
@@ -67,6 +68,11 @@ for c in "${cases[@]}"; do
       failed=1
     elif [ "$(reported_error "$work/$name.$k.out")" != "$(reported_error "$work/$name.one.out")" ]; then
       echo "FAIL $name: $k ranks reported the error $(reported_error "$work/$name.$k.out"), one process $(reported_error "$work/$name.one.out")"
+      failed=1
+    elif [ "$k" -gt 1 ] && ! grep -q "; rank $((k - 1)) per reduction: [0-9.e+-]* ms packing its parts, [0-9.e+-]* ms waiting" "$work/$name.$k.out"; then
+      # Every rank's own costs, gathered to rank 0 for the report.
+      echo "FAIL $name: $k ranks did not report the last rank's packing and waits"
+      cat "$work/$name.$k.out"
       failed=1
     elif ! grep -q "reductions ($reduction)" "$work/$name.$k.out"; then
       echo "FAIL $name: $k ranks did not reduce $reduction"
