@@ -78,10 +78,11 @@ class MpiGroup : public SolveGroup {
                     line, sizeof line,
                     "; the owners' ranges cut by load %d time%s (after 4 "
                     "reductions, and 4 after each change of the walks) in %.3g "
-                    "ms: the largest owner's share of the last counted entries "
-                    "%.3g, was %.3g",
+                    "ms, %.4g MB of the estimate moved to rank 0: the largest "
+                    "owner's share of the last counted entries %.3g, was %.3g",
                     cuts, cuts == 1 ? "" : "s", share_.rebalance_seconds() * 1e3,
-                    share_.largest_share_after(), share_.largest_share_before());
+                    double(share_.moved_bytes()) / 1e6, share_.largest_share_after(),
+                    share_.largest_share_before());
                 text += line;
             }
         }

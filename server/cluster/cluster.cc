@@ -1,6 +1,7 @@
 #include "cluster/cluster.h"
 
 #include <mpi.h>
+#include <sys/mman.h>
 
 #include <algorithm>
 #include <chrono>
@@ -91,15 +92,30 @@ constexpr int kTagCommand = 3;
 constexpr int kTagSum = 4;
 // A batch's parts, from each rank to each owner (partitioned), once the deal is over.
 constexpr int kTagParts = 5;
+// Rebalance: a range of the estimate moving to its new owner.
+constexpr int kTagMove = 6;
 // The reductions whose entries Rebalance counts before it cuts the owners' ranges anew.
 constexpr uint64_t kBalanceAfter = 4;
 
-void Append(std::vector<char>& out, const void* p, size_t n) {
+void Append(Bytes& out, const void* p, size_t n) {
     const char* c = static_cast<const char*>(p);
     out.insert(out.end(), c, c + n);
 }
 
 }  // namespace
+
+void* AllocateLarge(size_t bytes) {
+    const size_t rounded = (bytes + kLargeBytes - 1) / kLargeBytes * kLargeBytes;
+    void* p = std::aligned_alloc(kLargeBytes, rounded);
+    if (p == nullptr) throw std::bad_alloc();
+#ifdef MADV_HUGEPAGE
+    // Advice only: without transparent huge pages the buffer is one of 4 KiB pages.
+    madvise(p, rounded, MADV_HUGEPAGE);
+#endif
+    return p;
+}
+
+void FreeLarge(void* p) { std::free(p); }
 
 bool LaunchedByMpiLauncher() {
     // Open MPI's mpirun, PMIx launchers (Open MPI 4/5, Slurm's srun --mpi=pmix), and
@@ -411,16 +427,15 @@ namespace {
 
 // Every rank's `mine` to every rank: the bytes, and where each rank's start and how many
 // they are. Collective.
-std::vector<char> AllGatherBytes(const std::vector<char>& mine, int ranks,
-                                 std::vector<int>* counts, std::vector<int>* offsets,
-                                 const char* what) {
+Bytes AllGatherBytes(const std::vector<char>& mine, int ranks, std::vector<int>* counts,
+                     std::vector<int>* offsets, const char* what) {
     const int64_t own = CountOf(mine.size(), what);
     std::vector<int64_t> sizes(static_cast<size_t>(ranks));
     Check(
         MPI_Allgather(&own, 1, MPI_INT64_T, sizes.data(), 1, MPI_INT64_T, MPI_COMM_WORLD),
         "MPI_Allgather");
     counts->assign(sizes.begin(), sizes.end());
-    std::vector<char> all(SetOffsets(*counts, offsets, what));
+    Bytes all(SetOffsets(*counts, offsets, what));
     Check(MPI_Allgatherv(mine.data(), int(own), MPI_BYTE, all.data(), counts->data(),
                          offsets->data(), MPI_BYTE, MPI_COMM_WORLD),
           "MPI_Allgatherv");
@@ -429,16 +444,16 @@ std::vector<char> AllGatherBytes(const std::vector<char>& mine, int ranks,
 
 // Every rank's `mine` to rank 0, as AllGatherBytes gives it; nothing (no counts) on
 // the others. Collective.
-std::vector<char> GatherBytesToRankZero(const std::vector<char>& mine, int rank,
-                                        int ranks, std::vector<int>* counts,
-                                        std::vector<int>* offsets, const char* what) {
+Bytes GatherBytesToRankZero(const std::vector<char>& mine, int rank, int ranks,
+                            std::vector<int>* counts, std::vector<int>* offsets,
+                            const char* what) {
     const int64_t own = CountOf(mine.size(), what);
     std::vector<int64_t> sizes(rank == 0 ? static_cast<size_t>(ranks) : 0);
     Check(
         MPI_Gather(&own, 1, MPI_INT64_T, sizes.data(), 1, MPI_INT64_T, 0, MPI_COMM_WORLD),
         "MPI_Gather");
     counts->assign(sizes.begin(), sizes.end());
-    std::vector<char> all;
+    Bytes all;
     if (rank == 0) all.resize(SetOffsets(*counts, offsets, what));
     Check(MPI_Gatherv(mine.data(), int(own), MPI_BYTE, all.data(), counts->data(),
                       offsets->data(), MPI_BYTE, 0, MPI_COMM_WORLD),
@@ -458,7 +473,7 @@ void MpiPathShare::GatherEstimate(Accumulator& acc, GatherTo to) {
     acc.PackRange(own.begin, own.end, mine);
     std::vector<int> counts, offsets;
     const bool everywhere = to == GatherTo::kEveryProcess;
-    const std::vector<char> all =
+    const Bytes all =
         everywhere ? AllGatherBytes(mine, size, &counts, &offsets, "the whole estimate")
                    : GatherBytesToRankZero(mine, cluster_.rank(), size, &counts, &offsets,
                                            "the whole estimate");
@@ -483,7 +498,7 @@ void MpiPathShare::ShareOpenBlock(Accumulator& acc) {
     std::vector<char> mine(open.size() * sizeof(BlockEntry));
     if (!open.empty()) std::memcpy(mine.data(), open.data(), mine.size());
     std::vector<int> counts, offsets;
-    const std::vector<char> all =
+    const Bytes all =
         AllGatherBytes(mine, cluster_.size(), &counts, &offsets, "the open block's sums");
     std::vector<BlockEntry> entries(all.size() / sizeof(BlockEntry));
     if (!entries.empty()) std::memcpy(entries.data(), all.data(), all.size());
@@ -522,7 +537,7 @@ void MpiPathShare::Rebalance(Accumulator& acc) {
     std::vector<char> mine((own.end - own.begin) * sizeof(uint64_t));
     if (!mine.empty()) std::memcpy(mine.data(), load_.data() + own.begin, mine.size());
     std::vector<int> counts, offsets;
-    const std::vector<char> all =
+    const Bytes all =
         AllGatherBytes(mine, size, &counts, &offsets, "the owners' entry counts");
     std::vector<uint64_t> load(slots, 0);
     for (int r = 0; r < size; ++r) {
@@ -536,8 +551,7 @@ void MpiPathShare::Rebalance(Accumulator& acc) {
                         size_t(counts[size_t(r)]));
         }
     }
-    // The whole estimate on every rank, so that any boundaries hold their owners' state.
-    GatherEstimate(acc, GatherTo::kEveryProcess);
+    const std::vector<size_t> before_cut = bounds_;
     uint64_t total = 0;
     for (uint64_t c : load) total += c;
     balanced_ = true;
@@ -557,9 +571,62 @@ void MpiPathShare::Rebalance(Accumulator& acc) {
         bounds_ = std::move(bounds);
     }
     share_after_ = LargestShare(load, bounds_);
+    MoveRanges(acc, before_cut);
     ++cuts_;
     load_ = {};  // 8 bytes a patch, not needed till the walks change
     rebalance_seconds_ += SecondsSince(t0);
+}
+
+void MpiPathShare::MoveRanges(Accumulator& acc, const std::vector<size_t>& before) {
+    // Each index whose owner changed goes from its old owner to its new one, point to
+    // point: with 2 ranks and a cut from an even split to one by load, about a fifth of
+    // the indices. (Gathering the whole estimate to every rank instead took 160 ms of a
+    // 15 s solve at 94,224 patches, 30 MB a rank, most of it in touching new pages.)
+    // The old owner keeps its copy of what it gave, as every rank kept a copy of every
+    // index after that gather: what it holds of others' indices is never read, but for
+    // their open sums, which are those of the cut until the block closes and drops
+    // them (Accumulator::AddBlockParts); a chunk continuing the block reads the owners'
+    // (ShareOpenBlock).
+    const size_t ranks = size_t(cluster_.size()), self = size_t(cluster_.rank());
+    const size_t per_index = acc.PackedIndexBytes();
+    auto overlap = [&](const std::vector<size_t>& a, size_t ra,
+                       const std::vector<size_t>& b, size_t rb) -> IndexRange {
+        const size_t lo = std::max(a[ra], b[rb]), hi = std::min(a[ra + 1], b[rb + 1]);
+        return {lo, std::max(lo, hi)};
+    };
+    std::vector<std::vector<char>> out(ranks);
+    std::vector<Bytes> in(ranks);
+    std::vector<MPI_Request> requests;
+    for (size_t r = 0; r < ranks; ++r) {
+        if (r == self) continue;
+        const IndexRange get = overlap(before, r, bounds_, self);
+        if (get.end > get.begin) {
+            in[r].resize((get.end - get.begin) * per_index);
+            requests.emplace_back();
+            Check(
+                MPI_Irecv(in[r].data(), CountOf(in[r].size(), "a range of the estimate"),
+                          MPI_BYTE, int(r), kTagMove, MPI_COMM_WORLD, &requests.back()),
+                "MPI_Irecv");
+        }
+        const IndexRange give = overlap(before, self, bounds_, r);
+        if (give.end > give.begin) {
+            acc.PackRange(give.begin, give.end, out[r]);
+            requests.emplace_back();
+            Check(MPI_Isend(out[r].data(),
+                            CountOf(out[r].size(), "a range of the estimate"), MPI_BYTE,
+                            int(r), kTagMove, MPI_COMM_WORLD, &requests.back()),
+                  "MPI_Isend");
+        }
+    }
+    Check(MPI_Waitall(int(requests.size()), requests.data(), MPI_STATUSES_IGNORE),
+          "MPI_Waitall");
+    for (size_t r = 0; r < ranks; ++r) {
+        if (r == self) continue;
+        const IndexRange get = overlap(before, r, bounds_, self);
+        if (get.end > get.begin) acc.UnpackRange(get.begin, get.end, in[r]);
+        moved_bytes_ += in[r].size();
+    }
+    acc.RebuildOpenList();
 }
 
 void MpiPathShare::WalksChanged() {

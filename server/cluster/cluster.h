@@ -89,6 +89,45 @@ class LaunchRefused : public Error {
         : Error(ErrorCode::kInvalidArgument, message) {}
 };
 
+// The memory of a buffer of 2 MiB or more, 2 MiB-aligned and advised to be backed by
+// 2 MiB pages (MADV_HUGEPAGE, where the kernel has transparent huge pages for those that
+// ask), and its release. A 4 KiB page touched for the first time cost about 11 us on the
+// VM this was measured on (64 MiB: 210 ms), a 2 MiB one about 0.13 ms (64 MiB: 4 ms);
+// the exchange buffers below grow to a batch's parts and the gathers' to the whole
+// estimate.
+void* AllocateLarge(size_t bytes);
+void FreeLarge(void* p);
+inline constexpr size_t kLargeBytes = size_t(2) << 20;
+
+// An allocator for those buffers: large ones as above, and growing without zeroing what
+// it adds (each use writes every byte it adds, and would otherwise write each twice).
+template <typename T>
+struct BufferAllocator {
+    using value_type = T;
+    BufferAllocator() = default;
+    template <typename U>
+    BufferAllocator(const BufferAllocator<U>&) {}
+    T* allocate(size_t n) {
+        if (n * sizeof(T) < kLargeBytes) return std::allocator<T>().allocate(n);
+        return static_cast<T*>(AllocateLarge(n * sizeof(T)));
+    }
+    void deallocate(T* p, size_t n) {
+        if (n * sizeof(T) < kLargeBytes) {
+            std::allocator<T>().deallocate(p, n);
+        } else {
+            FreeLarge(p);
+        }
+    }
+    template <typename U>
+    void construct(U* p) noexcept {
+        ::new (static_cast<void*>(p)) U;
+    }
+    friend bool operator==(const BufferAllocator&, const BufferAllocator&) {
+        return true;
+    }
+};
+using Bytes = std::vector<char, BufferAllocator<char>>;
+
 // PathShare over a Cluster: chunks dealt on request by rank 0, parts all-gathered or,
 // partitioned, each rank's entries sent to their owners (README.md, "What scales and
 // what does not"): rank r owns a contiguous range of an accumulator's S indices, at first
@@ -120,9 +159,10 @@ class MpiPathShare : public PathShare {
     // The entries are counted again from the next reduction, the ranges kept till then.
     void WalksChanged() override;
     // How many times it did, the largest owner's share of the last counted entries with
-    // the ranges before and after that cut (1 / K is an even split), and the seconds all
-    // the cuts took.
+    // the ranges before and after that cut (1 / K is an even split), the seconds all
+    // the cuts took and the bytes of the estimate they brought this rank.
     int cuts() const { return cuts_; }
+    uint64_t moved_bytes() const { return moved_bytes_; }
     double largest_share_before() const { return share_before_; }
     double largest_share_after() const { return share_after_; }
     double rebalance_seconds() const { return rebalance_seconds_; }
@@ -183,6 +223,9 @@ class MpiPathShare : public PathShare {
     int OwnerOf(uint32_t i) const;
     // Rank r's range of an accumulator of `slots`.
     IndexRange RangeOf(int rank, size_t slots) const;
+    // After a cut: each rank's state of the indices it owns now and did not own by
+    // `before` (bounds_' old value) brought to it from their old owners.
+    void MoveRanges(Accumulator& acc, const std::vector<size_t>& before);
     // Puts the parts of every rank (rank r's the bytes from[r]) into chunk order,
     // checking that each of the run's chunks came once.
     static std::vector<ChunkPart> ReadParts(uint64_t chunks,
@@ -191,21 +234,7 @@ class MpiPathShare : public PathShare {
     size_t slots_ = 0;
     // All-gathered: this rank's parts, as they were kept, and every rank's, as received.
     // Partitioned: receive_ holds the other ranks' parts of this rank's indices.
-    std::vector<char> send_, receive_;
-    // A buffer of bytes that grows without zeroing what it adds: Keep writes every byte
-    // it adds, and would otherwise write each twice.
-    template <typename T>
-    struct Unzeroed : std::allocator<T> {
-        template <typename U>
-        struct rebind {
-            using other = Unzeroed<U>;
-        };
-        template <typename U>
-        void construct(U* p) noexcept {
-            ::new (static_cast<void*>(p)) U;
-        }
-    };
-    using Bytes = std::vector<char, Unzeroed<char>>;
+    Bytes send_, receive_;
     // Partitioned: this rank's parts for each rank, as they were kept (its own are read
     // where they are, the others sent from here).
     std::vector<Bytes> send_to_;
@@ -219,6 +248,7 @@ class MpiPathShare : public PathShare {
     bool balanced_ = false;  // since the walks last changed
     int cuts_ = 0;
     double share_before_ = 0, share_after_ = 0, rebalance_seconds_ = 0;
+    uint64_t moved_bytes_ = 0;
     // Keep's scratch: where the part's header and its next entry go in each owner's
     // buffer.
     std::vector<size_t> header_at_, cursor_;

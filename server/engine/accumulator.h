@@ -140,6 +140,8 @@ class Accumulator {
     // does not change a sum: each index closes on its own).
     void PackRange(size_t begin, size_t end, std::vector<char>& out) const;
     void UnpackRange(size_t begin, size_t end, std::span<const char> bytes);
+    // The bytes PackRange writes per index.
+    size_t PackedIndexBytes() const;
     void RebuildOpenList();
     // The open block's sums of the indices in [begin, end), and such sums of other
     // processes' indices set as this one's (without counting their paths again), so that
@@ -171,7 +173,6 @@ class Accumulator {
     // comes.
     void ReserveReplicates(int replicate);
     PatchEstimate PooledEstimate(size_t i, const PathMark& since) const;
-    size_t PackedIndexBytes() const;
     void CloseInto(uint32_t patch, const RgbD& sum, const RgbD& sum_sq, int replicate);
 
     std::vector<Sums> closed_;  // closed blocks of independent paths

@@ -9,6 +9,10 @@ target_link_libraries(path_share_test PRIVATE radiosity_engine GTest::gtest_main
 gtest_discover_tests(path_share_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
 if(RADIOSITY_MPI)
+  # The exchange buffers' allocator; no MPI call, so no launcher.
+  add_executable(buffer_test buffer_test.cc)
+  target_link_libraries(buffer_test PRIVATE radiosity_cluster GTest::gtest_main radiosity_warnings)
+  gtest_discover_tests(buffer_test DISCOVERY_TIMEOUT 60)
   set(RADIOSITY_BIN $<TARGET_FILE:radiosity>)
   set(CLUSTER_TEST_ENV "MPIEXEC=${MPIEXEC_EXECUTABLE}")
   # Under a sanitizer cluster.identical plays 2 and 3 ranks (an even and an uneven deal
