@@ -99,16 +99,62 @@ void Accumulator::AddBlockParts(std::span<const BlockPart> parts, size_t begin,
             outside.push_back(p);
         }
     }
-    auto add = [&](size_t t) {
-        const size_t lo = begin + t * span / n, hi = begin + (t + 1) * span / n;
-        for (const BlockPart& p : parts) {
-            AddPartIn(p.entries, p.closes_block, p.replicate, lo, hi, open[t]);
-        }
-    };
     if (n == 1) {
-        add(0);
+        for (const BlockPart& p : parts) {
+            AddPartIn(p.entries, p.closes_block, p.replicate, begin, end, open[0]);
+        }
     } else {
-        tbb::parallel_for(size_t(0), n, add);
+        // Each task's entries are split out of the parts first, by n scanners of runs of
+        // consecutive parts, so that no task reads past the others' entries. For an
+        // owner's 15,625 patches of 10^6 from 64 ranks (merge_bench, thread-seconds an
+        // entry), 16 tasks that each read every part took 98 ns, one task alone 6.9,
+        // and 16 tasks split first 24.
+        std::vector<size_t> run(n + 1,
+                                parts.size());  // scanner s: parts [run[s], run[s + 1])
+        run[0] = 0;
+        size_t seen = 0, k = 0;
+        for (size_t s = 1; s < n; ++s) {
+            while (k < parts.size() && seen < entries * s / n)
+                seen += parts[k++].entries.size();
+            run[s] = k;
+        }
+        split_.resize(std::max(split_.size(), n * n));
+        tbb::parallel_for(size_t(0), n, [&](size_t s) {
+            Split* mine = split_.data() + s * n;
+            size_t count = 0;
+            for (size_t q = run[s]; q < run[s + 1]; ++q) count += parts[q].entries.size();
+            for (size_t u = 0; u < n; ++u) {
+                mine[u].entries.clear();
+                mine[u].entries.reserve(count / n + count / (4 * n) + 16);
+                mine[u].ends.clear();
+            }
+            for (size_t q = run[s]; q < run[s + 1]; ++q) {
+                for (const BlockEntry& e : parts[q].entries) {
+                    if (e.patch < begin || e.patch >= end) continue;
+                    mine[task_of(e.patch)].entries.push_back(e);
+                }
+                for (size_t u = 0; u < n; ++u)
+                    mine[u].ends.push_back(mine[u].entries.size());
+            }
+        });
+        tbb::parallel_for(size_t(0), n, [&](size_t u) {
+            const size_t lo = begin + u * span / n, hi = begin + (u + 1) * span / n;
+            for (size_t s = 0; s < n; ++s) {
+                const Split& from = split_[s * n + u];
+                size_t at = 0;
+                for (size_t q = run[s]; q < run[s + 1]; ++q) {
+                    const size_t to = from.ends[q - run[s]];
+                    const BlockPart& p = parts[q];
+                    // A part with none of u's entries changes nothing of u's but by
+                    // closing u's open sums.
+                    if (to > at || (p.closes_block && !open[u].empty())) {
+                        AddPartIn({from.entries.data() + at, to - at}, p.closes_block,
+                                  p.replicate, lo, hi, open[u]);
+                    }
+                    at = to;
+                }
+            }
+        });
     }
     // Another owner's open sums were set here only for the chunk that continued their
     // block; once the block closes they are that owner's alone.

@@ -186,6 +186,14 @@ class Accumulator {
     uint64_t rqmc_paths_ = 0;
     std::vector<char> open_mark_;
     std::vector<uint32_t> open_patches_;
+    // AddBlockParts' scratch with several tasks, kept for its capacity: per scanner s
+    // (a run of consecutive parts) and task u, split_[s * n + u] holds the run's entries
+    // of u's indices in the parts' order, and after each part of the run where they end.
+    struct Split {
+        std::vector<BlockEntry> entries;
+        std::vector<size_t> ends;
+    };
+    std::vector<Split> split_;
     std::vector<uint64_t> count_;
     uint64_t paths_ = 0;
 };

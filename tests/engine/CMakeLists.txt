@@ -64,4 +64,11 @@ target_link_libraries(checkpoint_bench PRIVATE radiosity_engine radiosity_warnin
 add_test(NAME engine.checkpoint_bench_quick COMMAND checkpoint_bench --quick)
 set_tests_properties(engine.checkpoint_bench_quick PROPERTIES
   PASS_REGULAR_EXPRESSION "checkpoint_bench: interval 0.01 s, 1 repetitions each")
+# The owners' merging cost for the communication model (a benchmark; README.md, "What
+# scales and what does not"). The test only runs it small.
+add_executable(merge_bench merge_bench.cc)
+target_link_libraries(merge_bench PRIVATE radiosity_engine radiosity_warnings)
+add_test(NAME engine.merge_bench_quick COMMAND merge_bench --quick)
+set_tests_properties(engine.merge_bench_quick PROPERTIES
+  PASS_REGULAR_EXPRESSION "merge_bench: 1 rank x 1 thread, 94,224 patches: all of them, .* ns an entry")
 radiosity_test(parser_regression_test)

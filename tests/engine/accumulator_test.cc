@@ -363,6 +363,41 @@ TEST(Accumulator, PartsAddedByRangesInParallelGiveOneTasksSums) {
     }
 }
 
+TEST(Accumulator, ManySmallPartsAddedBy16TasksGiveOneTasksSums) {
+    // 15,000 parts of 20 entries over 100,000 indices, as an owner gets them from many
+    // ranks: 16 tasks, and most parts hold none of a given task's indices, so the parts
+    // that only close a task's open sums must still reach it. Blocks of 3 parts, the
+    // shapes in turn: independent, quasi-random (randomizations in turn), and one left
+    // open at the end.
+    constexpr uint32_t kMany = 100000;
+    constexpr size_t kParts = 15000, kPerPart = 20;
+    Pcg32 rng(9, 3);
+    std::vector<std::vector<BlockEntry>> entries(kParts);
+    std::vector<BlockPart> parts(kParts);
+    for (size_t k = 0; k < kParts; ++k) {
+        std::vector<BlockEntry>& e = entries[k];
+        while (e.size() < kPerPart) {
+            const uint32_t p = uint32_t(rng.Uniform() * float(kMany)) % kMany;
+            bool seen = false;
+            for (const BlockEntry& x : e) seen |= x.patch == p;
+            if (seen) continue;
+            const double v = rng.Uniform();
+            e.push_back({p, uint32_t(p % 2), RgbD(v, 0.5, 3 * v), RgbD(v * v, 1, 0.25)});
+        }
+        const size_t block = k / 3;
+        const int replicate = block % 2 == 0 ? -1 : int(block / 2 % kRqmcReplicates);
+        parts[k] = {e, k % 3 == 2 && k + 1 < kParts, replicate};
+    }
+    Accumulator one(kMany), split(kMany), own(kMany);
+    for (const BlockPart& p : parts)
+        one.AddBlockPart(p.entries, p.closes_block, p.replicate);
+    split.AddBlockParts(parts, 0, kMany, 16);
+    EXPECT_TRUE(Packed(one, 0, kMany) == Packed(split, 0, kMany));
+    EXPECT_EQ(one.has_open_block(), split.has_open_block());
+    own.AddBlockParts(parts, 20000, 90000, 16);
+    EXPECT_TRUE(Packed(one, 20000, 90000) == Packed(own, 20000, 90000));
+}
+
 TEST(Accumulator, AnotherOwnersOpenSumsLastUntilTheBlockCloses) {
     // Set for a chunk that continued the block, they are dropped when it closes.
     Accumulator a(10);
