@@ -70,5 +70,5 @@ add_executable(merge_bench merge_bench.cc)
 target_link_libraries(merge_bench PRIVATE radiosity_engine radiosity_warnings)
 add_test(NAME engine.merge_bench_quick COMMAND merge_bench --quick)
 set_tests_properties(engine.merge_bench_quick PROPERTIES
-  PASS_REGULAR_EXPRESSION "merge_bench: 1 rank x 1 thread, 94,224 patches: all of them, .* ns an entry")
+  PASS_REGULAR_EXPRESSION "merge_bench: one process, 94,224 patches: all of them, .* part by part: .* ns an entry")
 radiosity_test(parser_regression_test)

@@ -1,7 +1,7 @@
 // File: tests/engine/merge_bench.cc
 // The communication model's merging cost m (README.md, "What scales and what does not"):
 // the thread-seconds per entry that an owner spends adding a batch's parts to its range
-// of patches (Accumulator::AddBlockParts), the tasks' reading past each other's entries
+// of patches (Accumulator::AddBlockParts), splitting the entries among its tasks
 // included. Each case is one batch's parts for one owner: P parts (a block's entries for
 // the owner's range, one part per block, each closing its block, randomizations in turn
 // as quasi-random blocks are) of E entries each, at patches drawn uniformly from the
@@ -10,7 +10,8 @@
 // cost a rank's threads together; on T threads each takes 1/T of it. The cases:
 //   64 ranks of 16 threads at 10^6 patches: each owner 10^6 / 64 patches, a block's
 //     2,000 entries split 64 ways (and the same on 1 task: the adding alone);
-//   one rank of 16 threads at 10^6 patches: every block's entries, all patches;
+//   one process at 10^6 patches, which adds each chunk's part as it ends (AddBlockPart),
+//     on its pipeline's serial stage, while its other threads walk: the baseline;
 //   2 ranks of 1 thread at 94,224 patches (the machine's own MPI runs), and one process.
 // Not a test: the figures depend on the machine.
 //
@@ -22,6 +23,7 @@
 #include <cstdio>
 #include <cstring>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "engine/accumulator.h"
@@ -33,7 +35,7 @@ struct Case {
     size_t patches;   // the accumulator's
     size_t range;     // the owner's, from index 0
     size_t per_part;  // entries
-    int tasks;
+    int tasks;        // 0: part by part (AddBlockPart), as one process merges each chunk
 };
 
 // Thread-seconds per entry of adding `parts` parts of c.per_part entries, the median of
@@ -59,7 +61,15 @@ double NsPerEntry(const Case& c, size_t parts, int repeats) {
     std::vector<double> times;
     for (int r = 0; r < repeats + 1; ++r) {
         const auto t0 = std::chrono::steady_clock::now();
-        one.execute([&] { acc.AddBlockParts(blocks, 0, c.range, c.tasks); });
+        one.execute([&] {
+            if (c.tasks > 0) {
+                acc.AddBlockParts(blocks, 0, c.range, c.tasks);
+            } else {
+                for (const rad::BlockPart& b : blocks) {
+                    acc.AddBlockPart(b.entries, b.closes_block, b.replicate);
+                }
+            }
+        });
         const double s =
             std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
         if (r > 0) times.push_back(s);  // the first touches the sums' pages
@@ -76,9 +86,9 @@ int main(int argc, char** argv) {
         {"64 ranks x 16 threads, 10^6 patches: an owner's 15,625", 1000000, 15625, 31,
          16},
         {"64 ranks x 16 threads, 10^6 patches: an owner's 15,625", 1000000, 15625, 31, 1},
-        {"1 rank x 16 threads, 10^6 patches: all of them", 1000000, 1000000, 2000, 16},
+        {"one process, 10^6 patches: all of them", 1000000, 1000000, 2000, 0},
         {"2 ranks x 1 thread, 94,224 patches: an owner's 47,112", 94224, 47112, 900, 1},
-        {"1 rank x 1 thread, 94,224 patches: all of them", 94224, 94224, 1800, 1},
+        {"one process, 94,224 patches: all of them", 94224, 94224, 1800, 0},
     };
     // About 2.4 million entries a batch (a 0.2 s batch of 64 x 16 threads brings an owner
     // 2.2 million), 1,000 times fewer with --quick.
@@ -86,10 +96,12 @@ int main(int argc, char** argv) {
     const int repeats = quick ? 1 : 5;
     for (const Case& c : cases) {
         const size_t parts = std::max<size_t>(1, entries / c.per_part);
-        std::printf(
-            "merge_bench: %s, %zu parts of %zu entries, %d task%s: %.3g ns an entry\n",
-            c.name, parts, c.per_part, c.tasks, c.tasks == 1 ? "" : "s",
-            NsPerEntry(c, parts, repeats));
+        std::printf("merge_bench: %s, %zu parts of %zu entries, %s: %.3g ns an entry\n",
+                    c.name, parts, c.per_part,
+                    c.tasks == 0   ? "part by part"
+                    : c.tasks == 1 ? "1 task"
+                                   : (std::to_string(c.tasks) + " tasks").c_str(),
+                    NsPerEntry(c, parts, repeats));
     }
     return 0;
 }
