@@ -337,6 +337,20 @@ std::vector<char> Packed(const Accumulator& a, size_t begin, size_t end) {
     return out;
 }
 
+// Adds `parts` part by part to `one`, and by AddBlockParts on `tasks` tasks to `split`
+// (every index) and to `own` (an owner's range [lo, hi) only): each holds one's state of
+// its indices, bit for bit.
+void ExpectOneTasksSums(std::span<const BlockPart> parts, int tasks, size_t lo, size_t hi,
+                        Accumulator& one, Accumulator& split, Accumulator& own) {
+    for (const BlockPart& p : parts)
+        one.AddBlockPart(p.entries, p.closes_block, p.replicate);
+    split.AddBlockParts(parts, 0, one.size(), tasks);
+    EXPECT_TRUE(Packed(one, 0, one.size()) == Packed(split, 0, one.size()));
+    EXPECT_EQ(one.has_open_block(), split.has_open_block());
+    own.AddBlockParts(parts, lo, hi, tasks);
+    EXPECT_TRUE(Packed(one, lo, hi) == Packed(own, lo, hi));
+}
+
 TEST(Accumulator, PartsAddedByRangesInParallelGiveOneTasksSums) {
     // 40,000 entries a part over 100,000 indices: enough for AddBlockParts to cut the
     // range among 4 tasks (16,384 entries a task at least).
@@ -344,14 +358,7 @@ TEST(Accumulator, PartsAddedByRangesInParallelGiveOneTasksSums) {
     std::vector<BlockPart> parts;
     const auto entries = MixedParts(kMany, 40000, &parts);
     Accumulator one(kMany), split(kMany), own(kMany);
-    for (const BlockPart& p : parts)
-        one.AddBlockPart(p.entries, p.closes_block, p.replicate);
-    split.AddBlockParts(parts, 0, kMany, 4);
-    EXPECT_TRUE(Packed(one, 0, kMany) == Packed(split, 0, kMany));
-    EXPECT_EQ(one.has_open_block(), split.has_open_block());
-    // An owner's range only: its indices' state is one process's, bit for bit.
-    own.AddBlockParts(parts, 30000, 70000, 4);
-    EXPECT_TRUE(Packed(one, 30000, 70000) == Packed(own, 30000, 70000));
+    ExpectOneTasksSums(parts, 4, 30000, 70000, one, split, own);
     EXPECT_EQ(own.OpenEntries(0, kMany).size(), one.OpenEntries(30000, 70000).size());
     // Closed where they are, the open sums agree again.
     one.CloseOpenBlock();
@@ -389,13 +396,7 @@ TEST(Accumulator, ManySmallPartsAddedBy16TasksGiveOneTasksSums) {
         parts[k] = {e, k % 3 == 2 && k + 1 < kParts, replicate};
     }
     Accumulator one(kMany), split(kMany), own(kMany);
-    for (const BlockPart& p : parts)
-        one.AddBlockPart(p.entries, p.closes_block, p.replicate);
-    split.AddBlockParts(parts, 0, kMany, 16);
-    EXPECT_TRUE(Packed(one, 0, kMany) == Packed(split, 0, kMany));
-    EXPECT_EQ(one.has_open_block(), split.has_open_block());
-    own.AddBlockParts(parts, 20000, 90000, 16);
-    EXPECT_TRUE(Packed(one, 20000, 90000) == Packed(own, 20000, 90000));
+    ExpectOneTasksSums(parts, 16, 20000, 90000, one, split, own);
 }
 
 TEST(Accumulator, AnotherOwnersOpenSumsLastUntilTheBlockCloses) {
