@@ -579,9 +579,9 @@ void MpiPathShare::Rebalance(Accumulator& acc) {
 
 void MpiPathShare::MoveRanges(Accumulator& acc, const std::vector<size_t>& before) {
     // Each index whose owner changed goes from its old owner to its new one, point to
-    // point: with 2 ranks and a cut from an even split to one by load, about a fifth of
-    // the indices. (Gathering the whole estimate to every rank instead took 160 ms of a
-    // 15 s solve at 94,224 patches, 30 MB a rank, most of it in touching new pages.)
+    // point: at 94,224 patches on 2 ranks, 3.6 MB of the estimate's 30. (Gathering the
+    // whole estimate to every rank instead took 160 ms of a 15 s solve there, most of it
+    // in touching new pages.)
     // The old owner keeps its copy of what it gave, as every rank kept a copy of every
     // index after that gather: what it holds of others' indices is never read, but for
     // their open sums, which are those of the cut until the block closes and drops
@@ -596,10 +596,11 @@ void MpiPathShare::MoveRanges(Accumulator& acc, const std::vector<size_t>& befor
     };
     std::vector<std::vector<char>> out(ranks);
     std::vector<Bytes> in(ranks);
+    std::vector<IndexRange> gets(ranks);  // what comes from each rank
     std::vector<MPI_Request> requests;
     for (size_t r = 0; r < ranks; ++r) {
         if (r == self) continue;
-        const IndexRange get = overlap(before, r, bounds_, self);
+        const IndexRange get = gets[r] = overlap(before, r, bounds_, self);
         if (get.end > get.begin) {
             in[r].resize((get.end - get.begin) * per_index);
             requests.emplace_back();
@@ -621,9 +622,8 @@ void MpiPathShare::MoveRanges(Accumulator& acc, const std::vector<size_t>& befor
     Check(MPI_Waitall(int(requests.size()), requests.data(), MPI_STATUSES_IGNORE),
           "MPI_Waitall");
     for (size_t r = 0; r < ranks; ++r) {
-        if (r == self) continue;
-        const IndexRange get = overlap(before, r, bounds_, self);
-        if (get.end > get.begin) acc.UnpackRange(get.begin, get.end, in[r]);
+        if (gets[r].end > gets[r].begin)
+            acc.UnpackRange(gets[r].begin, gets[r].end, in[r]);
         moved_bytes_ += in[r].size();
     }
     acc.RebuildOpenList();

@@ -109,8 +109,9 @@ void Accumulator::AddBlockParts(std::span<const BlockPart> parts, size_t begin,
         // owner's 15,625 patches of 10^6 from 64 ranks (merge_bench, thread-seconds an
         // entry), 16 tasks that each read every part took 98 ns, one task alone 6.9,
         // and 16 tasks split first 24.
-        std::vector<size_t> run(n + 1,
-                                parts.size());  // scanner s: parts [run[s], run[s + 1])
+        // Scanner s reads parts [run[s], run[s + 1]), about as many entries as each
+        // other.
+        std::vector<size_t> run(n + 1, parts.size());
         run[0] = 0;
         size_t seen = 0, k = 0;
         for (size_t s = 1; s < n; ++s) {
