@@ -107,9 +107,10 @@ set_tests_properties(service.state_dir_survives_kill PROPERTIES TIMEOUT 300)
 # The same for adaptive solves: the grouped scene made again, the mesh and its sums
 # restored, the element CSV and PLY a never-stopped solve's.
 # Its solve's budget is sized to the build's speed: a sanitizer build plays paths several
-# times slower, so a quarter of the budget lasts about as long.
+# times slower, so half the budget lasts about as long. (A quarter, 5e6, ended before the
+# kill in a clean-clone ASan run on an AMD EPYC VM.)
 if(RADIOSITY_SANITIZE)
-  set(state_dir_adaptive_paths 5e6)
+  set(state_dir_adaptive_paths 1e7)
 else()
   set(state_dir_adaptive_paths 2e7)
 endif()
