@@ -11,20 +11,21 @@
 #   bench/mpi_scaling.sh [BUILD_DIR]
 #
 # Environment: REPEATS (pairs per scene, default 3), SMALL_PATHS (default 5e7, about 15 s
-# a run here), LARGE_PATHS (default 2e7, about 13 s), SCENES (\"small large\", or one of
-# them), MODES (\"owner all\", or one), BYTES (1: the bytes at 2, 3 and 4 ranks; 0 skips
+# a run here), LARGE_PATHS (default 2e7, about 13 s), SCENES ("small large", or one of
+# them), MODES ("owner all", or one), BYTES (1: the bytes at 2, 3 and 4 ranks; 0 skips
 # them). In every other pair the 2-rank runs come first, so that a machine slowing or
-# speeding up through the script favours neither side of the ratios. Runs this long weigh a job's
-# one-time costs little: its first batches are short (automatic batches grow 8-fold per
-# batch to 0.2 s), and its exchange buffers grow to a batch's parts there, touching
-# pages for the first time, which on this VM costs about 11 us a page (2.9 ms per MB,
-# against 0.05 ms to write it again). With 1e7 paths (3.5 s) the ratio was 0.80. The 2
+# speeding up through the script favours neither side of the ratios. Runs this long weigh
+# a job's one-time costs little: its first batches are short (automatic batches grow
+# 8-fold per batch to 0.2 s), and its exchange buffers grow to a batch's parts there,
+# touching pages for the first time, which on this VM cost about 11 us a 4 KiB page (2.9 ms
+# per MB, against 0.05 ms to write it again; the buffers now ask for 2 MiB pages,
+# cluster.h). With 1e7 paths (3.5 s) the ratio was 0.80. The 2
 # ranks are bound one to a core, and Open MPI's waiting ranks spin rather than yield
-# (mpi_yield_when_idle 0: 2 ranks on 2 cores are not oversubscribed): unbound, or
-# yielding as under --oversubscribe, every collective call took about 8 ms here. Large
-# messages go through Open MPI's shared-memory buffers, not the single copy of CMA
-# (btl_vader_single_copy_mechanism none; set SINGLE_COPY=cma for Open MPI's default):
-# on this VM an all-gather of 16 MB per rank took 3.6 ms that way against 5.6 ms.
+# (mpi_yield_when_idle 0: 2 ranks on 2 cores are not oversubscribed): unbound, or yielding
+# as under --oversubscribe, every collective call took about 8 ms here. Large messages go
+# through Open MPI's shared-memory buffers, not the single copy of CMA
+# (btl_vader_single_copy_mechanism none; set SINGLE_COPY=cma for Open MPI's default): on
+# this VM an all-gather of 16 MB per rank took 3.6 ms that way against 5.6 ms.
 set -euo pipefail
 build=${1:-build}
 bin="$build/bin/radiosity"
@@ -44,6 +45,12 @@ model() { # EXCHANGE FIELD: alpha (ms) or B (GB/s) of the exchange's fit
 }
 
 modes=(${MODES:-owner all})
+# The one-process run of the scene in args: its rays/s and patch count.
+one_run() {
+  "$bin" "${args[@]}" --threads 2 --csv "$work/one.csv" >"$work/one.out" 2>&1
+  one=$(rate "$work/one.out")
+  patches=$(sed -n 's/^scene .*: \([0-9]*\) patches from.*/\1/p' "$work/one.out")
+}
 for scene in ${SCENES:-small large}; do
   case $scene in
     small) edge=0.05 paths=${SMALL_PATHS:-5e7} ;;
@@ -55,11 +62,6 @@ for scene in ${SCENES:-small large}; do
   : >"$work/ratios.all"
   : >"$work/shares"
   for r in $(seq "$repeats"); do
-    one_run() {
-      "$bin" "${args[@]}" --threads 2 --csv "$work/one.csv" >"$work/one.out" 2>&1
-      one=$(rate "$work/one.out")
-      patches=$(sed -n 's/^scene .*: \([0-9]*\) patches from.*/\1/p' "$work/one.out")
-    }
     # The two reductions, by owner (the default) and all-gathered, each beside the same
     # one-process run, played before them in odd pairs and after them in even ones.
     ((r % 2 == 1)) && one_run
