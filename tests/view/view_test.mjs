@@ -108,7 +108,32 @@ page.on('console', (m) => { if (m.type() === 'error') console.error(`page: ${m.t
 await page.setViewport({ width: 640, height: 480 });
 log(`browser started, loading ${url}`);
 await page.goto(url, { waitUntil: 'load' });
-await page.waitForFunction(() => window.radiosityView.state === 'paused', { timeout: 60000 });
+
+// Waits for `condition` on the page; on a timeout fails naming what was awaited, what the
+// page shows and what the server says.
+async function waitPage(what, condition, timeout, ...args) {
+  try {
+    await page.waitForFunction(condition, { timeout, polling: 100 }, ...args);
+  } catch (e) {
+    const shown = await page.evaluate(() => ({
+      view: { ...window.radiosityView },
+      title: document.getElementById('title').textContent,
+      button: document.getElementById('pause').textContent,
+      controlError: document.getElementById('control-error').textContent,
+      error: document.getElementById('error').textContent,
+    }));
+    let status;
+    try {
+      status = radiosity('status', id, '--server', addr).trim();
+    } catch (f) {
+      status = String(f);
+    }
+    fail(`${what}: not seen in ${timeout / 1000} s; the page: ${JSON.stringify(shown)}; ` +
+         `\`radiosity status\`: ${status}`);
+  }
+}
+
+await waitPage('the solve created paused', () => window.radiosityView.state === 'paused', 60000);
 
 // The canvas's pixels (RGBA), read back from WebGL (preserveDrawingBuffer) after a frame.
 async function pixels() {
@@ -155,7 +180,8 @@ async function pausedLeaves(name) {
   radiosity('result', id, '--server', addr, '--csv', file);
   const rows = fs.readFileSync(file, 'utf8').trim().split('\n').length - 1;
   try {
-    await page.waitForFunction((n) => window.radiosityView.leaves === n, { timeout: 30000 }, rows);
+    await page.waitForFunction((n) => window.radiosityView.leaves === n,
+                               { timeout: 30000, polling: 100 }, rows);
   } catch (e) {
     const s = await page.evaluate(() => ({ ...window.radiosityView }));
     fail(`${name}: the page draws ${s.leaves} leaves, the paused solve has ${rows}`);
@@ -174,21 +200,21 @@ async function pausedLeaves(name) {
 // The pause button reads "resume" while paused: pressing it starts the solve, and pressing
 // it again as soon as the first colours show pauses it early on, for the early picture.
 await page.click('#pause');
-await page.waitForFunction(() => window.radiosityView.snapshot >= 0 &&
-                           window.radiosityView.state === 'running', { timeout: 60000 });
+await waitPage('the first running snapshot', () => window.radiosityView.snapshot >= 0 &&
+               window.radiosityView.state === 'running', 60000);
 await page.click('#pause');
-await page.waitForFunction(() => window.radiosityView.state === 'paused', { timeout: 60000 });
+await waitPage('the early pause', () => window.radiosityView.state === 'paused', 60000);
 if (!/: paused/.test(radiosity('status', id, '--server', addr))) fail('pause did not pause it');
 const earlyLeaves = adaptive ? await pausedLeaves('early') : 0;
 const early = await shot('early');
 await page.click('#pause');
-await page.waitForFunction(() => window.radiosityView.state === 'running', { timeout: 60000 });
-await page.waitForFunction((p) => window.radiosityView.paths >= Math.max(10 * p, 3e6),
-                           { timeout: 90000, polling: 200 }, early.paths);
+await waitPage('the resumed solve', () => window.radiosityView.state === 'running', 60000);
+await waitPage('the late picture\'s paths',
+               (p) => window.radiosityView.paths >= Math.max(10 * p, 3e6), 90000, early.paths);
 if (adaptive) {
   // Paused for the late picture too, so that the server's count is that of the picture.
   await page.click('#pause');
-  await page.waitForFunction(() => window.radiosityView.state === 'paused', { timeout: 60000 });
+  await waitPage('the late pause', () => window.radiosityView.state === 'paused', 60000);
   const lateLeaves = await pausedLeaves('late');
   if (lateLeaves <= earlyLeaves) {
     fail(`the mesh did not grow: ${earlyLeaves} leaves early, ${lateLeaves} late`);
@@ -213,7 +239,7 @@ if (!adaptive) {
 const before = serverEpoch();
 await page.$eval('#policy', (e) => { e.value = 'constant:0.5'; });
 await page.click('#apply-policy');
-await page.waitForFunction((b) => window.radiosityView.policyEpoch > b, { timeout: 60000 }, before);
+await waitPage('the new policy epoch', (b) => window.radiosityView.policyEpoch > b, 60000, before);
 const after = serverEpoch();
 console.log(`policy epoch on the server: ${before} before, ${after} after the control`);
 if (after <= before) fail('the policy control did not change the epoch on the server');
@@ -224,13 +250,14 @@ if (error) fail(`the page shows an error: ${error}`);
 // A bad policy is refused with the server's message on the page, and the view goes on.
 await page.$eval('#policy', (e) => { e.value = 'constant:7'; });
 await page.click('#apply-policy');
-await page.waitForFunction(() => document.getElementById('control-error').textContent !== '',
-                           { timeout: 60000 });
+await waitPage('the bad policy\'s refusal',
+               () => document.getElementById('control-error').textContent !== '', 60000);
 const refusal = await page.$eval('#control-error', (e) => e.textContent);
 log(`a bad policy: ${refusal}`);
 if (!/constant/.test(refusal)) fail(`the refusal does not name the policy: ${refusal}`);
 const shown = await page.evaluate(() => window.radiosityView.snapshot);
-await page.waitForFunction((n) => window.radiosityView.snapshot > n, { timeout: 60000 }, shown);
+await waitPage('a snapshot after the refusal', (n) => window.radiosityView.snapshot > n, 60000,
+               shown);
 // A control without the page's header (another site's form, say) is refused.
 const forged = await fetch(`${url}pause`, { method: 'POST', body: '' });
 if (forged.status !== 403) fail(`a POST without the page's header got ${forged.status}`);

@@ -97,7 +97,14 @@ function recolour(rgb) {
   colors.needsUpdate = true;
 }
 
+// The newest snapshot shown. Polls and controls fetch /state on connections of their
+// own, so an answer can arrive after a newer one: it is dropped, or the page (and its
+// pause button) would go back to a state the solve has left.
+let newestSnapshot = -1;
+
 function showState(s) {
+  if (s.snapshot !== null && s.snapshot < newestSnapshot) return;
+  if (s.snapshot !== null) newestSnapshot = s.snapshot;
   if (s.snapshot === null) {
     $('title').textContent = 'waiting for the first snapshot…';
   } else {
