@@ -10,10 +10,18 @@
 // the K - 1 others. Rank 0 prints one line per exchange and size, and the fitted alpha
 // and B of each.
 //
+// A solve's reduction comes after a batch of walks, which leave the caches and the TLB
+// full of the scene (its BVH, its estimate): before each timed exchange every rank here
+// reads and writes words at random over 256 MiB (Disturb). On clean caches the exchange
+// is faster than any solve's: on the AMD EPYC VM of 2026-12-17, 8 MB per rank by owner
+// took 0.96 ms clean and 1.26-1.33 ms disturbed, and a solve's reductions of 6.5-6.9 MB
+// took 1.2-1.8 ms, while the same messages sent again at once took 1.0-1.3 ms.
+//
 //   mpirun -n 2 build/bin/mpi_exchange_bench [REPEATS]
 #include <mpi.h>
 
 #include <algorithm>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <functional>
@@ -21,10 +29,31 @@
 
 namespace {
 
-// The median over `repeats` calls of the slowest rank's time of one call of `exchange`.
+// Reads and writes 250,000 words at random over 256 MiB (about 25 ms), so that what the
+// exchange touches next is out of the caches and the TLB as after a batch of walks.
+// Returns what it read, for the caller to keep so that no read is dropped.
+uint64_t Disturb() {
+    static std::vector<uint64_t> words(size_t(32) << 20);
+    static uint64_t x = 0x9e3779b97f4a7c15ull;  // xorshift64's state
+    uint64_t read = 0;
+    for (int i = 0; i < 250000; ++i) {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        uint64_t& w = words[x % words.size()];
+        read += w;
+        w = x;
+    }
+    return read;
+}
+
+// The median over `repeats` calls of the slowest rank's time of one call of `exchange`,
+// each after Disturb().
 double MedianTime(int repeats, const std::function<void()>& exchange) {
+    static volatile uint64_t kept = 0;
     std::vector<double> times;
     for (int k = 0; k < repeats; ++k) {
+        kept = kept + Disturb();
         MPI_Barrier(MPI_COMM_WORLD);
         const double t0 = MPI_Wtime();
         exchange();
@@ -46,7 +75,8 @@ int main(int argc, char** argv) {
     MPI_Comm_size(MPI_COMM_WORLD, &size);
     const size_t ranks = size_t(size);
     const int repeats = argc > 1 ? std::max(3, std::atoi(argv[1])) : 15;
-    const std::vector<int> sizes = {8, 1 << 12, 1 << 16, 1 << 20, 1 << 22, 1 << 24};
+    const std::vector<int> sizes = {8,       1 << 12, 1 << 16, 1 << 20,
+                                    1 << 21, 1 << 22, 1 << 23, 1 << 24};
     struct Fit {
         const char* name;
         double alpha = 0, bandwidth = 0;

@@ -35,14 +35,16 @@ repeats=${REPEATS:-3}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 
-# The model's latency and bandwidth, measured first for each of the two exchanges
-# (mpi_exchange_bench: MPI_Allgatherv for --mpi-reduce all, point-to-point messages for
-# owner), to predict each 2-rank run's transfer time from its bytes: t = alpha + (S / 2) /
-# B for S bytes received per rank, about half of them the other rank's.
-mpi_run 2 "$build/bin/mpi_exchange_bench" 15 | tee "$work/model"
+# The model's latency and bandwidth for each of the two exchanges (mpi_exchange_bench:
+# MPI_Allgatherv for --mpi-reduce all, point-to-point messages for owner), measured just
+# before each 2-rank run, to predict that run's transfer time from its bytes: t = alpha +
+# (S / 2) / B for S bytes received per rank, about half of them the other rank's. Measured
+# once at the start instead, B was up to a third off the runs' own rates minutes later:
+# this VM's memory bandwidth wanders as much (6.5 to 7.7 GB/s at 16 MB per rank).
 model() { # EXCHANGE FIELD: alpha (ms) or B (GB/s) of the exchange's fit
-  sed -n "s/^model ($1): alpha \([0-9.e+-]*\) ms, B \([0-9.e+-]*\) GB.*/\\$2/p" "$work/model"
+  sed -n "s/^model ($1): alpha \([0-9.e+-]*\) ms, B \([0-9.e+-]*\) GB.*/\\$2/p" "$work/model.$mode"
 }
+mpi_run 2 "$build/bin/mpi_exchange_bench" 15
 
 modes=(${MODES:-owner all})
 # The one-process run of the scene in args: its rays/s and patch count.
@@ -61,11 +63,14 @@ for scene in ${SCENES:-small large}; do
   : >"$work/ratios.owner"
   : >"$work/ratios.all"
   : >"$work/shares"
+  : >"$work/model_ratios.owner"
+  : >"$work/model_ratios.all"
   for r in $(seq "$repeats"); do
     # The two reductions, by owner (the default) and all-gathered, each beside the same
     # one-process run, played before them in odd pairs and after them in even ones.
     ((r % 2 == 1)) && one_run
     for mode in "${modes[@]}"; do
+      mpi_run 2 "$build/bin/mpi_exchange_bench" 15 >"$work/model.$mode"
       mpi_run 2 "$bin" "${args[@]}" --threads 1 --mpi-reduce "$mode" --csv "$work/two.$mode.csv" \
         >"$work/two.$mode.out" 2>&1
     done
@@ -86,8 +91,9 @@ for scene in ${SCENES:-small large}; do
       # says alpha + S / B, and alpha is microseconds against milliseconds: measured /
       # predicted is B / rate for the median reduction.
       median_ratio=$(awk -v b="$gbps" -v r="$rate_gbps" 'BEGIN {printf "%.2f", b / r}')
-      printf "%s patches, run %d, --mpi-reduce %s: 1 rank x 2 threads %.3g rays/s, 2 ranks x 1 thread %.3g rays/s, ratio %.3f; %s; model: mean transfer %s ms predicted, %s ms measured; median reduction measured / predicted %s\n" \
-        "$patches" "$r" "$mode" "$one" "$two" "$(echo "$two / $one" | bc -l)" "$note" "$predicted" "$transfer" "$median_ratio"
+      printf "%s patches, run %d, --mpi-reduce %s: 1 rank x 2 threads %.3g rays/s, 2 ranks x 1 thread %.3g rays/s, ratio %.3f; %s; model (alpha %s ms, B %s GB/s just before): mean transfer %s ms predicted, %s ms measured; median reduction measured / predicted %s\n" \
+        "$patches" "$r" "$mode" "$one" "$two" "$(echo "$two / $one" | bc -l)" "$note" "$alpha_ms" "$gbps" "$predicted" "$transfer" "$median_ratio"
+      echo "$median_ratio" >>"$work/model_ratios.$mode"
       echo "$two / $one" | bc -l >>"$work/ratios.$mode"
       # What being one of two cost each rank beyond one process's work, from its timers
       # (the report's "packing, waits and exchange" per rank), and the largest of the two.
@@ -96,7 +102,7 @@ for scene in ${SCENES:-small large}; do
     done
   done
   for mode in "${modes[@]}"; do
-    echo "$patches patches, --mpi-reduce $mode: median ratio (2 ranks x 1 thread) / (1 rank x 2 threads) over $repeats pairs: $(median <"$work/ratios.$mode" | xargs printf %.3f); the busier rank's packing, waits and exchange, median: $(awk -v m="$mode" '$1 == m {print $2}' "$work/shares" | median)% of its solve"
+    echo "$patches patches, --mpi-reduce $mode: median ratio (2 ranks x 1 thread) / (1 rank x 2 threads) over $repeats pairs: $(median <"$work/ratios.$mode" | xargs printf %.3f); the busier rank's packing, waits and exchange, median: $(awk -v m="$mode" '$1 == m {print $2}' "$work/shares" | median)% of its solve; transfer measured / predicted $(sort -g "$work/model_ratios.$mode" | awk 'NR == 1 {lo = $1} {hi = $1; if ($1 >= 0.75 && $1 <= 1.25) ++n} END {printf "%s-%s, %d of %d within 25%%", lo, hi, n, NR}')"
   done
 done
 [ "${BYTES:-1}" = 1 ] || exit 0
