@@ -75,6 +75,16 @@ static_assert(std::is_trivially_copyable_v<PartHeader>);
 static_assert(sizeof(PartHeader) % 8 == 0 && sizeof(BlockEntry) % 8 == 0 &&
               alignof(BlockEntry) <= 8 && alignof(PartHeader) <= 8);
 
+PartHeader HeaderOf(const ChunkPart& part) {
+    PartHeader h{};
+    h.chunk = part.chunk;
+    h.entries = part.entries.size();
+    h.stats = part.stats;
+    h.replicate = part.replicate;
+    h.closes_block = part.closes_block ? 1 : 0;
+    return h;
+}
+
 // Calls `send` with (offset, count) for each piece of `length` bytes: one MPI call
 // carries at most 2^31 - 1 of them, so large buffers go in pieces of 1 GiB.
 template <typename Fn>
@@ -388,17 +398,16 @@ IndexRange MpiPathShare::Owned(size_t slots) const {
     return RangeOf(cluster_.rank(), slots);
 }
 
-int MpiPathShare::OwnerOf(uint32_t i) const {
-    // The last r with bounds_[r] <= i (so empty ranges are skipped), by a halving search
-    // whose steps are conditional moves, not branches: an entry's index is random, and a
-    // branch on it is mispredicted half the time.
-    const size_t* b = bounds_.data();
-    for (size_t n = bounds_.size(); n > 1;) {
+int OwnerOfIndex(std::span<const size_t> bounds, uint32_t i) {
+    // A halving search whose steps are conditional moves, not branches: an entry's index
+    // is random, and a branch on it is mispredicted half the time.
+    const size_t* b = bounds.data();
+    for (size_t n = bounds.size(); n > 1;) {
         const size_t half = n / 2;
         b = b[half] <= size_t(i) ? b + half : b;
         n -= half;
     }
-    return int(b - bounds_.data());
+    return int(b - bounds.data());
 }
 
 void MpiPathShare::SumInIndexOrder(
@@ -695,46 +704,45 @@ void MpiPathShare::Keep(const ChunkPart& part) {
         Clock::time_point t0;
         ~Timed() { seconds += SecondsSince(t0); }
     } timed{keep_seconds_, t0};
-    PartHeader h{};
-    h.chunk = part.chunk;
-    h.entries = part.entries.size();
-    h.stats = part.stats;
-    h.replicate = part.replicate;
-    h.closes_block = part.closes_block ? 1 : 0;
     if (!partitioned_) {
+        const PartHeader h = HeaderOf(part);
         Append(send_, &h, sizeof h);
         Append(send_, part.entries.data(), part.entries.size() * sizeof(BlockEntry));
         return;
     }
-    // Each owner gets the header and, in the part's order, the entries of its indices,
-    // in one pass over them: every owner's buffer first grows by room for all of them,
-    // left unwritten, and is cut back to what it got. (Two passes, one to count each
-    // owner's entries and one to copy them into zeroed room, took 47 ns an entry at
+    packer_.Pack(part, bounds_, slots_, send_to_);
+}
+
+void OwnerPacker::Pack(const ChunkPart& part, std::span<const size_t> bounds,
+                       size_t slots, std::vector<Bytes>& to) {
+    PartHeader h = HeaderOf(part);
+    // In one pass over the entries: every owner's buffer first grows by room for all of
+    // them, left unwritten, and is cut back to what it got. (Two passes, one to count
+    // each owner's entries and one to copy them into zeroed room, took 47 ns an entry at
     // 94,224 patches; this one 23.)
-    const size_t ranks = send_to_.size();
+    const size_t ranks = bounds.size() - 1;
     const size_t n = part.entries.size();
     header_at_.resize(ranks);
     cursor_.resize(ranks);
     for (size_t r = 0; r < ranks; ++r) {
-        Bytes& to = send_to_[r];
-        header_at_[r] = to.size();
+        header_at_[r] = to[r].size();
         cursor_[r] = header_at_[r] + sizeof h;
-        to.resize(cursor_[r] + n * sizeof(BlockEntry));
+        to[r].resize(cursor_[r] + n * sizeof(BlockEntry));
     }
     for (const BlockEntry& e : part.entries) {
-        if (e.patch >= slots_) {
+        if (e.patch >= slots) {
             throw Error(ErrorCode::kInternal, "MPI: a part names index " +
                                                   std::to_string(e.patch) + " of " +
-                                                  std::to_string(slots_));
+                                                  std::to_string(slots));
         }
-        const size_t r = size_t(OwnerOf(e.patch));
-        std::memcpy(send_to_[r].data() + cursor_[r], &e, sizeof e);
+        const size_t r = size_t(OwnerOfIndex(bounds, e.patch));
+        std::memcpy(to[r].data() + cursor_[r], &e, sizeof e);
         cursor_[r] += sizeof e;
     }
     for (size_t r = 0; r < ranks; ++r) {
         h.entries = (cursor_[r] - header_at_[r] - sizeof h) / sizeof(BlockEntry);
-        std::memcpy(send_to_[r].data() + header_at_[r], &h, sizeof h);
-        send_to_[r].resize(cursor_[r]);
+        std::memcpy(to[r].data() + header_at_[r], &h, sizeof h);
+        to[r].resize(cursor_[r]);
     }
 }
 

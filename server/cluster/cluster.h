@@ -128,6 +128,26 @@ struct BufferAllocator {
 };
 using Bytes = std::vector<char, BufferAllocator<char>>;
 
+// The owner of index i when owner r holds the indices [bounds[r], bounds[r + 1]) (K + 1
+// bounds, the first 0, the last past i): the last r with bounds[r] <= i, so that empty
+// ranges are skipped.
+int OwnerOfIndex(std::span<const size_t> bounds, uint32_t i);
+
+// A part packed for its owners (MpiPathShare::Keep, by owner): the part's header, then
+// the entries of owner r's indices in the part's order, appended to to[r] for every
+// owner r of `bounds`, and the indices checked to be below `slots`. Its scratch is kept
+// between parts. No MPI in it, so that its cost at many owners is measured in one process
+// (pack_bench).
+class OwnerPacker {
+  public:
+    void Pack(const ChunkPart& part, std::span<const size_t> bounds, size_t slots,
+              std::vector<Bytes>& to);
+
+  private:
+    // Where the part's header and its next entry go in each owner's buffer.
+    std::vector<size_t> header_at_, cursor_;
+};
+
 // PathShare over a Cluster: chunks dealt on request by rank 0, parts all-gathered or,
 // partitioned, each rank's entries sent to their owners (README.md, "What scales and
 // what does not"): rank r owns a contiguous range of an accumulator's S indices, at first
@@ -220,7 +240,7 @@ class MpiPathShare : public PathShare {
     std::unique_ptr<Dealing> deal_;
     Clock::time_point run_start_;
     // The rank that owns index i < slots_ (Owned's inverse).
-    int OwnerOf(uint32_t i) const;
+    int OwnerOf(uint32_t i) const { return OwnerOfIndex(bounds_, i); }
     // Rank r's range of an accumulator of `slots`.
     IndexRange RangeOf(int rank, size_t slots) const;
     // After a cut: each rank's state of the indices it owns now and did not own by
@@ -249,9 +269,7 @@ class MpiPathShare : public PathShare {
     int cuts_ = 0;
     double share_before_ = 0, share_after_ = 0, rebalance_seconds_ = 0;
     uint64_t moved_bytes_ = 0;
-    // Keep's scratch: where the part's header and its next entry go in each owner's
-    // buffer.
-    std::vector<size_t> header_at_, cursor_;
+    OwnerPacker packer_;  // Keep's, by owner
     double gather_seconds_ = 0;
     uint64_t gather_bytes_ = 0;
     uint64_t exchanges_ = 0, bytes_ = 0;

@@ -13,6 +13,13 @@ if(RADIOSITY_MPI)
   add_executable(buffer_test buffer_test.cc)
   target_link_libraries(buffer_test PRIVATE radiosity_cluster GTest::gtest_main radiosity_warnings)
   gtest_discover_tests(buffer_test DISCOVERY_TIMEOUT 60)
+  # The packing cost of the communication model at 64 owners (README.md), in one process;
+  # the quick run checks every owner's buffer against the parts.
+  add_executable(pack_bench pack_bench.cc)
+  target_link_libraries(pack_bench PRIVATE radiosity_cluster radiosity_warnings)
+  add_test(NAME cluster.pack_bench_quick COMMAND pack_bench --quick)
+  set_tests_properties(cluster.pack_bench_quick PROPERTIES
+    PASS_REGULAR_EXPRESSION "pack_bench: 2 ranks, 94,224 patches, .* for 2 owners: .* ns an entry")
   set(RADIOSITY_BIN $<TARGET_FILE:radiosity>)
   set(CLUSTER_TEST_ENV "MPIEXEC=${MPIEXEC_EXECUTABLE}")
   # Under a sanitizer cluster.identical plays 2 and 3 ranks (an even and an uneven deal
