@@ -16,6 +16,7 @@ if(RADIOSITY_MPI)
   # The packing cost of the communication model at 64 owners (README.md), in one process;
   # the quick run checks every owner's buffer against the parts.
   add_executable(pack_bench pack_bench.cc)
+  target_include_directories(pack_bench PRIVATE ${PROJECT_SOURCE_DIR}/tests/engine)
   target_link_libraries(pack_bench PRIVATE radiosity_cluster radiosity_warnings)
   add_test(NAME cluster.pack_bench_quick COMMAND pack_bench --quick)
   set_tests_properties(cluster.pack_bench_quick PROPERTIES

@@ -11,19 +11,18 @@
 //     6 halving steps (the model's case, not measurable on this machine's 2 cores);
 //   2 ranks at 94,224 patches: parts of 1,800 entries, 2 owners (the machine's own MPI
 //     runs, where the solve's report times the packing too).
-// Every batch's buffers are checked against the parts: each owner got a header per part
-// and exactly the entries of its range, in the parts' order. Not a test of speed: the
-// figures depend on the machine.
+// The last batch's buffers are checked against the parts: each owner got a header per
+// part and exactly the entries of its range, in the parts' order. Not a test of speed:
+// the figures depend on the machine.
 //
 //   pack_bench [--quick]
 #include <algorithm>
-#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
-#include <random>
 #include <vector>
 
+#include "bench_util.h"
 #include "cluster/cluster.h"
 
 namespace {
@@ -71,14 +70,8 @@ void Check(const std::vector<rad::ChunkPart>& parts, const std::vector<size_t>& 
 // Thread-nanoseconds per entry of packing `parts` parts of c.per_part entries, the
 // median of `repeats` batches (after one that touches the buffers' pages first).
 double NsPerEntry(const Case& c, size_t parts, int repeats) {
-    std::mt19937_64 rng(1);
-    std::uniform_int_distribution<uint32_t> patch(0, uint32_t(c.patches - 1));
-    std::uniform_real_distribution<double> score(0.0, 1.0);
-    std::vector<rad::BlockEntry> entries(parts * c.per_part);
-    for (rad::BlockEntry& e : entries) {
-        const double s = score(rng);
-        e = {patch(rng), 0, rad::RgbD{s, s, s}, rad::RgbD{s * s, s * s, s * s}};
-    }
+    const std::vector<rad::BlockEntry> entries =
+        rad::testing::RandomEntries(parts * c.per_part, c.patches);
     std::vector<rad::ChunkPart> chunk_parts(parts);
     for (size_t p = 0; p < parts; ++p) {
         chunk_parts[p].entries = {entries.data() + p * c.per_part, c.per_part};
@@ -92,18 +85,12 @@ double NsPerEntry(const Case& c, size_t parts, int repeats) {
     // A header's size: what an empty part packs to.
     packer.Pack({}, bounds, c.patches, to);
     const size_t header = to[0].size();
-    std::vector<double> times;
-    for (int k = 0; k < repeats + 1; ++k) {
+    const double ns = rad::testing::MedianNsPerEntry(repeats, entries.size(), [&] {
         for (rad::cluster::Bytes& b : to) b.clear();
-        const auto t0 = std::chrono::steady_clock::now();
         for (const rad::ChunkPart& p : chunk_parts) packer.Pack(p, bounds, c.patches, to);
-        const double s =
-            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-        if (k > 0) times.push_back(s);  // the first touches the buffers' pages
-        Check(chunk_parts, bounds, to, header);
-    }
-    std::sort(times.begin(), times.end());
-    return times[times.size() / 2] / double(entries.size()) * 1e9;
+    });
+    Check(chunk_parts, bounds, to, header);
+    return ns;
 }
 
 }  // namespace

@@ -19,13 +19,12 @@
 #include <tbb/task_arena.h>
 
 #include <algorithm>
-#include <chrono>
 #include <cstdio>
 #include <cstring>
-#include <random>
 #include <string>
 #include <vector>
 
+#include "bench_util.h"
 #include "engine/accumulator.h"
 
 namespace {
@@ -42,14 +41,8 @@ struct Case {
 // `repeats` batches, each added again to the same accumulator (after one that touches
 // its pages first).
 double NsPerEntry(const Case& c, size_t parts, int repeats) {
-    std::mt19937_64 rng(1);
-    std::uniform_int_distribution<uint32_t> patch(0, uint32_t(c.range - 1));
-    std::uniform_real_distribution<double> score(0.0, 1.0);
-    std::vector<rad::BlockEntry> entries(parts * c.per_part);
-    for (rad::BlockEntry& e : entries) {
-        const double s = score(rng);
-        e = {patch(rng), 0, rad::RgbD{s, s, s}, rad::RgbD{s * s, s * s, s * s}};
-    }
+    const std::vector<rad::BlockEntry> entries =
+        rad::testing::RandomEntries(parts * c.per_part, c.range);
     std::vector<rad::BlockPart> blocks(parts);
     for (size_t p = 0; p < parts; ++p) {
         blocks[p] = {{entries.data() + p * c.per_part, c.per_part},
@@ -58,9 +51,7 @@ double NsPerEntry(const Case& c, size_t parts, int repeats) {
     }
     rad::Accumulator acc(c.patches);
     tbb::task_arena one(1);
-    std::vector<double> times;
-    for (int r = 0; r < repeats + 1; ++r) {
-        const auto t0 = std::chrono::steady_clock::now();
+    return rad::testing::MedianNsPerEntry(repeats, entries.size(), [&] {
         one.execute([&] {
             if (c.tasks > 0) {
                 acc.AddBlockParts(blocks, 0, c.range, c.tasks);
@@ -70,12 +61,7 @@ double NsPerEntry(const Case& c, size_t parts, int repeats) {
                 }
             }
         });
-        const double s =
-            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-        if (r > 0) times.push_back(s);  // the first touches the sums' pages
-    }
-    std::sort(times.begin(), times.end());
-    return times[times.size() / 2] / double(entries.size()) * 1e9;
+    });
 }
 
 }  // namespace
