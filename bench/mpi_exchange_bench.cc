@@ -10,12 +10,13 @@
 // the K - 1 others. Rank 0 prints one line per exchange and size, and the fitted alpha
 // and B of each.
 //
-// A solve's reduction comes after a batch of walks, which leave the caches and the TLB
-// full of the scene (its BVH, its estimate): before each timed exchange every rank here
-// reads and writes words at random over 256 MiB (Disturb). On clean caches the exchange
-// is faster than any solve's: on the AMD EPYC VM of 2026-12-17, 8 MB per rank by owner
-// took 0.96 ms clean and 1.26-1.33 ms disturbed, and a solve's reductions of 6.5-6.9 MB
-// took 1.2-1.8 ms, while the same messages sent again at once took 1.0-1.3 ms.
+// A solve's reduction finds its buffers cold, after a batch of walks and packing, where
+// back-to-back repeats find theirs warm: before each timed exchange every rank here reads
+// and writes words at random over 256 MiB (Disturb). On the AMD EPYC VM of 2026-12-17,
+// 8 MB per rank by owner then took 1.26-1.33 ms instead of 0.96, as a solve's reductions
+// of 6.5-6.9 MB took 1.2-1.8 ms (the same messages sent again at once 1.0-1.3). Later
+// that day the disturbed exchange took 0.91-0.99 ms again while the solves' stayed slow;
+// README.md, "Running on many processes (MPI)", says what was ruled out.
 //
 //   mpirun -n 2 build/bin/mpi_exchange_bench [REPEATS]
 #include <mpi.h>

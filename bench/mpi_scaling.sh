@@ -40,7 +40,8 @@ trap 'rm -rf "$work"' EXIT
 # before each 2-rank run, to predict that run's transfer time from its bytes: t = alpha +
 # (S / 2) / B for S bytes received per rank, about half of them the other rank's. Measured
 # once at the start instead, B was up to a third off the runs' own rates minutes later:
-# this VM's memory bandwidth wanders as much (6.5 to 7.7 GB/s at 16 MB per rank).
+# this VM's memory bandwidth wanders as much (5.8 to 7.7 GB/s at 16 MB per rank). It is
+# also run once first, so that the log shows every size's time.
 model() { # EXCHANGE FIELD: alpha (ms) or B (GB/s) of the exchange's fit
   sed -n "s/^model ($1): alpha \([0-9.e+-]*\) ms, B \([0-9.e+-]*\) GB.*/\\$2/p" "$work/model.$mode"
 }
