@@ -13,7 +13,7 @@
 // A solve's reduction finds its buffers cold, after a batch of walks and packing, where
 // back-to-back repeats find theirs warm: before each timed exchange every rank here reads
 // and writes words at random over 256 MiB (Disturb). On the AMD EPYC VM of 2026-12-17,
-// 8 MB per rank by owner then took 1.26-1.33 ms instead of 0.96, as a solve's reductions
+// 8 MB per rank by owner then took 1.26-1.37 ms instead of 0.96, as a solve's reductions
 // of 6.5-6.9 MB took 1.2-1.8 ms (the same messages sent again at once 1.0-1.3). Later
 // that day the disturbed exchange took 0.91-0.99 ms again while the solves' stayed slow;
 // README.md, "Running on many processes (MPI)", says what was ruled out.
