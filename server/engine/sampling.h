@@ -30,16 +30,16 @@ inline const Triangle& PickTriangle(const Scene& scene, const Patch& patch, floa
 }
 // The same pick for a quasi-random u, whose digits are too precious to spend on the
 // choice alone: `rescaled` gets u's position within the chosen triangle's slice of [0,
-// 1), to place the point on it. The choice compares u in double, as the rescaling does,
-// so that the position is always in [0, 1).
+// 1), to place the point on it. The choice compares u in double; the rescaling, by the
+// slice's stored bounds (no division in the walk's chain of dependent work), is clamped
+// into [0, 1), as float rounding could take it just outside.
 [[gnu::always_inline]] inline const Triangle& PickTriangleReusing(const Triangle* first,
                                                                   double u,
                                                                   float* rescaled) {
     const Triangle* t = first;
     t += int(u >= double(t->cdf)) & int(t->cdf < 1.0f);  // no branch, as PickTriangle
     while (u >= double(t->cdf) && t->cdf < 1.0f) ++t;
-    const float lo = t == first ? 0.0f : (t - 1)->cdf;
-    *rescaled = std::clamp((float(u) - lo) / (t->cdf - lo), 0.0f, 0.99999994f);
+    *rescaled = std::clamp((float(u) - t->cdf_below) * t->inv_width, 0.0f, 0.99999994f);
     return *t;
 }
 
@@ -111,7 +111,8 @@ inline Vec3 UniformPointOnTriangle(const Triangle& t, float u1, float u2) {
         r2 = x * x + y * y;
     } while (r2 >= 1);
     float z = std::sqrt(1 - r2);
-    return t.tangent * x + Cross(t.normal, t.tangent) * y + t.normal * z;
+    const Vec3 tangent = t.tangent();
+    return tangent * x + Cross(t.normal, tangent) * y + t.normal * z;
 }
 
 // The same density from two numbers without rejection (Shirley and Chiu's concentric map
@@ -137,7 +138,8 @@ inline Vec3 UniformPointOnTriangle(const Triangle& t, float u1, float u2) {
         y = r * (wide ? s : c);
     }
     float z = std::sqrt(std::max(0.0f, 1 - x * x - y * y));
-    return t.tangent * x + Cross(t.normal, t.tangent) * y + t.normal * z;
+    const Vec3 tangent = t.tangent();
+    return tangent * x + Cross(t.normal, tangent) * y + t.normal * z;
 }
 
 }  // namespace rad

@@ -274,7 +274,7 @@ class SceneBuilder::PatchMaker {
             t.e1 = fv[i] - fv[0];
             t.e2 = fv[i + 1] - fv[0];
             t.normal = ToF({cr.x / (2 * ta), cr.y / (2 * ta), cr.z / (2 * ta)});
-            t.tangent = Normalize(t.e1);
+            t.e1_inverse = 1 / Length(t.e1);
             s_.triangle_patch_.push_back(uint32_t(s_.patches_.size()));
             s_.triangle_vertices_.push_back({patch->first_vertex,
                                              patch->first_vertex + uint32_t(i),
@@ -284,12 +284,9 @@ class SceneBuilder::PatchMaker {
             area += ta;
         }
         patch->triangle_count = uint32_t(s_.triangles_.size() - patch->first_triangle);
-        double acc = 0;
-        for (uint32_t k = 0; k < patch->triangle_count; ++k) {
-            acc += tri_area[k];
-            s_.triangles_[patch->first_triangle + k].cdf =
-                k + 1 == patch->triangle_count ? 1.0f : float(acc / area);
-        }
+        SetAreaFractions(std::span(s_.triangles_.data() + patch->first_triangle,
+                                   patch->triangle_count),
+                         tri_area, area);
         return area;
     }
 

@@ -398,7 +398,7 @@ struct WalkContext {
 // One path in flight: the ray it cast last and what that ray hit.
 struct Lane {
     Pcg32 rng{0, 0};
-    std::array<uint32_t, kSobolDims> point;  // quasi-random: the path's shifted point
+    std::array<uint32_t, kSobolDims> point;  // quasi-random, several lanes: its point
     int dim = 0;                             // its next unused dimension
     uint64_t path = 0;                       // quasi-random: the path's index, and
     bool rng_ready = false;                  // whether `rng` is seeded for it yet
@@ -527,7 +527,7 @@ class ChunkPlayer {
                     const auto& row = ctx_.sobol.rows[__builtin_ctz(++index_)];
                     for (int d = 0; d < kSobolDims; ++d) point_[d] ^= row[d];
                 }
-                lane.point = point_;
+                if constexpr (kLanes > 1) lane.point = point_;
                 lane.dim = 0;
             }
             if constexpr (kShooting) {
@@ -597,7 +597,7 @@ class ChunkPlayer {
         if constexpr (kQmc) {
             if (lane.dim < kSobolDims) {
                 const int d = lane.dim++;
-                return double(lane.point[d]) * 0x1p-32;
+                return double(Point(lane)[d]) * 0x1p-32;
             }
         }
         return Rng(lane).Uniform();
@@ -607,10 +607,20 @@ class ChunkPlayer {
         if constexpr (kQmc) {
             if (lane.dim < kSobolDims) {
                 const int d = lane.dim++;
-                return float(lane.point[d] >> 8) * 0x1p-24f;
+                return float(Point(lane)[d] >> 8) * 0x1p-24f;
             }
         }
         return Rng(lane).Uniform();
+    }
+    // The quasi-random point of the lane's path. With one lane that is the player's own,
+    // which the lane need not copy.
+    [[gnu::always_inline]] const std::array<uint32_t, kSobolDims>& Point(
+        const Lane& lane) {
+        if constexpr (kLanes == 1) {
+            return point_;
+        } else {
+            return lane.point;
+        }
     }
     // The lane's pseudo-random stream, seeded on first use for a quasi-random path.
     [[gnu::always_inline]] Pcg32& Rng(Lane& lane) {

@@ -98,5 +98,48 @@ TEST(PickTriangle, FollowsTheAreaSums) {
     EXPECT_EQ(&PickTriangle(one, 0.0f), &one[0]);
 }
 
+// The quasi-random pick chooses by the same area sums and hands on u's position within
+// the chosen triangle's slice, always in [0, 1), from the bounds SetAreaFractions stores.
+TEST(PickTriangleReusing, RescalesUWithinTheChosenSlice) {
+    Triangle t[3];
+    const double areas[] = {1, 2, 1};
+    SetAreaFractions(t, areas, 4);
+    EXPECT_EQ(t[0].cdf, 0.25f);
+    EXPECT_EQ(t[1].cdf, 0.75f);
+    EXPECT_EQ(t[2].cdf, 1.0f);
+    struct Case {
+        double u;
+        int triangle;
+        float rescaled;
+    };
+    for (const Case& c : {Case{0.0, 0, 0.0f}, Case{0.125, 0, 0.5f}, Case{0.25, 1, 0.0f},
+                          Case{0.5, 1, 0.5f}, Case{0.875, 2, 0.5f}}) {
+        float a = -1;
+        EXPECT_EQ(&PickTriangleReusing(t, c.u, &a), &t[c.triangle]) << "u = " << c.u;
+        EXPECT_EQ(a, c.rescaled) << "u = " << c.u;
+    }
+    // The largest u a 32-bit number makes stays below 1 once rescaled.
+    float a = -1;
+    EXPECT_EQ(&PickTriangleReusing(t, 0xffffffffp-32, &a), &t[2]);
+    EXPECT_LT(a, 1.0f);
+    EXPECT_GT(a, 0.999f);
+    // Over many u, each triangle's positions fill [0, 1) evenly: their mean is 1/2.
+    Pcg32 rng(7, 1);
+    double sum[3] = {}, count[3] = {};
+    for (int i = 0; i < 100000; ++i) {
+        const double u = rng.Uniform();
+        const int k = int(&PickTriangleReusing(t, u, &a) - t);
+        ASSERT_GE(a, 0.0f);
+        ASSERT_LT(a, 1.0f);
+        sum[k] += a;
+        ++count[k];
+    }
+    for (int k = 0; k < 3; ++k) {
+        // Each mean has a standard deviation below sqrt(1/12 / 25,000) = 0.0018; 0.01 is
+        // over 5 of them (false-failure odds below 1e-7 per triangle).
+        EXPECT_NEAR(sum[k] / count[k], 0.5, 0.01) << "triangle " << k;
+    }
+}
+
 }  // namespace
 }  // namespace rad
