@@ -65,6 +65,35 @@ TEST(Scene, LoadsPolygonsAsPatchesWithMaterials) {
     EXPECT_EQ(s.patch(1).face, 1u);
 }
 
+// Each triangle keeps its share of the patch's area as a slice [cdf_below, cdf) of [0,
+// 1), with the slice's inverse width, and the unit tangent along e1 that directions use.
+TEST(Scene, TrianglesKeepTheirAreaSlicesAndTangent) {
+    // A pentagon (a fan of three unequal triangles) and the quad and triangle of kQuad.
+    Scene s = LoadText(kQuad +
+                           "v 0 2 0\nv 2 2 0\nv 3 2 1\nv 1 2 3\nv -1 2 1\n"
+                           "usemtl white\nf 8 12 11 10 9\n",
+                       kMtl);
+    ASSERT_EQ(s.num_patches(), 3u);
+    ASSERT_EQ(s.patch(2).triangle_count, 3u);
+    for (size_t i = 0; i < s.num_patches(); ++i) {
+        const Patch& p = s.patch(i);
+        float below = 0;
+        for (uint32_t k = 0; k < p.triangle_count; ++k) {
+            const Triangle& t = s.triangles()[p.first_triangle + k];
+            const float share = 0.5f * Length(Cross(t.e1, t.e2)) / s.area(i);
+            EXPECT_EQ(t.cdf_below, below) << "patch " << i << ", triangle " << k;
+            EXPECT_NEAR(t.cdf - t.cdf_below, share, 1e-6);
+            EXPECT_NEAR(t.inv_width * (t.cdf - t.cdf_below), 1.0f, 1e-6);
+            const Vec3 tangent = t.tangent();
+            EXPECT_NEAR(Length(tangent), 1.0f, 1e-6);
+            EXPECT_NEAR(Dot(tangent, t.normal), 0.0f, 1e-6);
+            EXPECT_NEAR(Dot(tangent, t.e1), Length(t.e1), 1e-6);  // along e1
+            below = t.cdf;
+        }
+        EXPECT_EQ(below, 1.0f) << "patch " << i;  // the last slice ends at exactly 1
+    }
+}
+
 TEST(Scene, SubdivisionRespectsMaxEdgeAndRemembersFaces) {
     Scene s = LoadText(kQuad, kMtl, 0.3);
     // Quad 1x1 -> 4x4 sub-quads; triangle with legs 1 (hypotenuse 1.414) -> 5^2
