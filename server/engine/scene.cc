@@ -274,7 +274,7 @@ class SceneBuilder::PatchMaker {
             t.e1 = fv[i] - fv[0];
             t.e2 = fv[i + 1] - fv[0];
             t.normal = ToF({cr.x / (2 * ta), cr.y / (2 * ta), cr.z / (2 * ta)});
-            t.e1_inverse = 1 / Length(t.e1);
+            t.inv_e1_length = 1 / Length(t.e1);
             s_.triangle_patch_.push_back(uint32_t(s_.patches_.size()));
             s_.triangle_vertices_.push_back({patch->first_vertex,
                                              patch->first_vertex + uint32_t(i),

@@ -34,18 +34,18 @@ struct Material {
 // the walk reads it at every bounce. Which patch it belongs to and its vertex indices are
 // kept apart (Scene::triangle_patch, Scene::triangle_vertices).
 struct alignas(64) Triangle {
-    Vec3 p0, e1, e2;       // point = p0 + u e1 + v e2, u, v >= 0, u + v <= 1
-    Vec3 normal;           // unit normal of the front side
-    float e1_inverse = 1;  // 1 / |e1|, which makes the tangent
-    float cdf_below = 0;   // the patch's cumulative area fraction before this triangle
-    float inv_width = 1;   // 1 / (cdf - cdf_below), or 0 for an empty slice
-    float cdf = 1;         // cumulative area fraction within the patch, ends at 1
+    Vec3 p0, e1, e2;          // point = p0 + u e1 + v e2, u, v >= 0, u + v <= 1
+    Vec3 normal;              // unit normal of the front side
+    float inv_e1_length = 1;  // 1 / |e1|, which makes the tangent
+    float cdf_below = 0;      // the patch's cumulative area fraction before this one
+    float inv_width = 1;      // 1 / (cdf - cdf_below), or 0 for an empty slice
+    float cdf = 1;            // cumulative area fraction within the patch, ends at 1
 
     // The unit tangent e1 / |e1|, in the plane; bitangent = normal x tangent. Computed
     // where a direction needs it (a multiplication: a division would compete with the
     // walk's square roots), so that the line has room for the slice's bounds, with
     // which a quasi-random pick rescales its number without a division.
-    Vec3 tangent() const { return e1 * e1_inverse; }
+    Vec3 tangent() const { return e1 * inv_e1_length; }
 };
 static_assert(sizeof(Triangle) == 64);
 
