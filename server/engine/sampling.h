@@ -99,6 +99,14 @@ inline Vec3 UniformPointOnTriangle(const Triangle& t, float u1, float u2) {
     return t.p0 + t.e1 * (s - b) + t.e2 * b;
 }
 
+// The direction (x, y, z) in the frame of triangle t (x along its tangent, y along
+// normal x tangent, z along its normal), in the scene's frame.
+[[gnu::always_inline]] inline Vec3 FromTriangleFrame(const Triangle& t, float x, float y,
+                                                     float z) {
+    const Vec3 tangent = t.tangent();
+    return tangent * x + Cross(t.normal, tangent) * y + t.normal * z;
+}
+
 // A direction about the triangle's normal with density cos(theta)/pi: a uniform point of
 // the unit disk, by rejection from its square (no trigonometry; 4/pi tries on average),
 // lifted onto the hemisphere (Malley's method). Always inlined: it is in the walk's
@@ -110,9 +118,7 @@ inline Vec3 UniformPointOnTriangle(const Triangle& t, float u1, float u2) {
         y = 2 * rng.Uniform() - 1;
         r2 = x * x + y * y;
     } while (r2 >= 1);
-    float z = std::sqrt(1 - r2);
-    const Vec3 tangent = t.tangent();
-    return tangent * x + Cross(t.normal, tangent) * y + t.normal * z;
+    return FromTriangleFrame(t, x, y, std::sqrt(1 - r2));
 }
 
 // The same density from two numbers without rejection (Shirley and Chiu's concentric map
@@ -137,9 +143,7 @@ inline Vec3 UniformPointOnTriangle(const Triangle& t, float u1, float u2) {
         x = r * (wide ? c : s);
         y = r * (wide ? s : c);
     }
-    float z = std::sqrt(std::max(0.0f, 1 - x * x - y * y));
-    const Vec3 tangent = t.tangent();
-    return tangent * x + Cross(t.normal, tangent) * y + t.normal * z;
+    return FromTriangleFrame(t, x, y, std::sqrt(std::max(0.0f, 1 - x * x - y * y)));
 }
 
 }  // namespace rad
