@@ -199,9 +199,17 @@ async function pausedLeaves(name) {
 
 // The pause button reads "resume" while paused: pressing it starts the solve, and pressing
 // it again as soon as the first colours show pauses it early on, for the early picture.
+// The button must stay where it is while the text around it changes: a click lands where
+// the button was when it was aimed, a few milliseconds before it is sent.
+const pauseTop = async () => (await (await page.$('#pause')).boundingBox()).y;
+const pausedTop = await pauseTop();
 await page.click('#pause');
 await waitPage('the first running snapshot', () => window.radiosityView.snapshot >= 0 &&
                window.radiosityView.state === 'running', 60000);
+const runningTop = await pauseTop();
+if (runningTop !== pausedTop) {
+  fail(`the pause button moved from y = ${pausedTop} to ${runningTop} px as the solve started`);
+}
 await page.click('#pause');
 await waitPage('the early pause', () => window.radiosityView.state === 'paused', 60000);
 if (!/: paused/.test(radiosity('status', id, '--server', addr))) fail('pause did not pause it');
