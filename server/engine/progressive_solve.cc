@@ -318,6 +318,19 @@ uint64_t ProgressiveSolve::NextBatchPaths() const {
     if (pilot_paths_ > done) n = std::min(n, pilot_paths_ - done);
     if (pending_ && pending_->at_paths > done) n = std::min(n, pending_->at_paths - done);
     if (next_refinement_ > done) n = std::min(n, next_refinement_ - done);
+    const double target = options_.stopping.target_relative_error;
+    if (target > 0 && done >= min_paths_for_target_ && std::isfinite(latest_error_) &&
+        latest_error_ > target) {
+        // The error falls as 1/sqrt(paths): the target is reached at about
+        // done * (error / target)^2 paths, and a batch running past them overshoots it,
+        // the stop waiting for the batch's end. Cut a little later, in whole chunks.
+        const double ratio = latest_error_ / target;
+        const double rest = double(done) * (ratio * ratio * kTargetPathsMargin - 1);
+        if (rest < double(n)) {
+            const uint64_t chunks = uint64_t(rest) / kChunkPaths + 1;
+            n = std::min(n, chunks * kChunkPaths);
+        }
+    }
     return n;
 }
 

@@ -109,6 +109,9 @@ uint64_t NextAutoBatch(uint64_t last, uint64_t played, double seconds,
 // Shooting paths before a target error may end a solve: an error estimated from a handful
 // of paths is itself too noisy to trust.
 inline constexpr uint64_t kMinShootingPathsForTarget = 512;
+// With a target error, a batch ends near where 1/sqrt(paths) puts it: at the paths
+// predicted times this (2% more paths, about 1% less error).
+inline constexpr double kTargetPathsMargin = 1.02;
 
 // The patches the solve's error is measured on by default: those that do not emit (an
 // emitter's B is mostly its exactly known E, and a small bright light would otherwise
@@ -146,7 +149,8 @@ class ProgressiveSolve {
     static void ValidatePolicy(const Scene& scene, const PolicySpec& spec, bool clamp);
 
     // The size of the next batch: options.batch_paths or the automatic size, cut at the
-    // path budget, the pilot's end and a scheduled change.
+    // path budget, the pilot's end, a scheduled change and a refinement pass, and at
+    // about the paths that reach the target error (kTargetPathsMargin).
     uint64_t NextBatchPaths() const;
     // Plays the next batch (NextBatchPaths paths), ending it early when `stop` is
     // requested or the time budget runs out (`running_seconds` is the running time before

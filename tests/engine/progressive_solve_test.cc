@@ -275,6 +275,43 @@ TEST(ProgressiveSolve, StoppingRulesAndTheEta) {
                  Error);
 }
 
+// A batch that would run well past the target error is cut where 1/sqrt(paths) puts it.
+// Fixed batches of B paths, the target set so that the first batch's error is sqrt(1.5)
+// times it: the target is about 1.53 B paths away, so the solve ends before 2 B, where an
+// uncut second batch would have ended it at about 0.87 times the target. Pseudo-random
+// paths, whose error estimate has millions of degrees of freedom and moves with the paths
+// as predicted. Deterministic: fixed batches and a seed.
+TEST(ProgressiveSolve, ATargetErrorCutsTheBatchThatWouldOvershootIt) {
+    Loaded l = LoadForTest(kBox);
+    SceneAnalysis analysis(*l.scene, *l.caster);
+    constexpr uint64_t kBatch = uint64_t(1) << 18;
+    SolveOptions o = Options(Estimator::kShooting, "reflectance", 0);
+    o.walk.sampler = Sampler::kRandom;
+    o.batch_paths = kBatch;
+    double first_error;
+    {
+        SolveOptions one = o;
+        one.stopping.max_paths = kBatch;
+        ProgressiveSolve solve(*l.scene, *l.caster, analysis, one);
+        RunToEnd(solve);
+        first_error = solve.RelativeError();
+    }
+    o.stopping.target_relative_error = first_error / std::sqrt(1.5);
+    ProgressiveSolve solve(*l.scene, *l.caster, analysis, o);
+    EXPECT_EQ(solve.NextBatchPaths(), kBatch);  // no error yet: nothing to cut at
+    tbb::task_arena(2).execute([&] { solve.RunBatch(); });
+    EXPECT_DOUBLE_EQ(solve.RelativeError(), first_error);
+    const uint64_t cut = solve.NextBatchPaths();
+    EXPECT_GT(cut, kBatch / 2);
+    EXPECT_LT(cut, kBatch * 6 / 10);
+    EXPECT_EQ(cut % kChunkPaths, 0u);
+    const std::string reason = RunToEnd(solve);
+    EXPECT_EQ(reason.rfind("target relative error reached", 0), 0u) << reason;
+    EXPECT_LT(solve.paths_done(), 2 * kBatch);
+    EXPECT_LE(solve.RelativeError(), o.stopping.target_relative_error);
+    EXPECT_GT(solve.RelativeError(), 0.95 * o.stopping.target_relative_error);
+}
+
 // alpha = 0.2 < R^2 = 0.25 unclamped on the furnace: the bounds fail, so the verdict is
 // pending (and the variance flagged) until the radii come in: rho = 1.25, INFINITE.
 TEST(ProgressiveSolve, VerdictsComeInBesideTheWalksAndSpoilThePool) {
