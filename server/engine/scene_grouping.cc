@@ -5,7 +5,9 @@
 #include <cmath>
 #include <map>
 #include <numeric>
+#include <optional>
 #include <string>
+#include <utility>
 
 namespace rad {
 
@@ -63,6 +65,282 @@ double Area(const std::vector<P2>& p) {
     }
     return 0.5 * a;
 }
+
+// A corner of a polygon in the group's plane, with the quantized 3-D position that
+// names it, so that the corners members share are found exactly.
+using Key = std::array<int64_t, 3>;
+struct Corner {
+    P2 p;
+    Key key;
+};
+using Loop = std::vector<Corner>;
+
+// The union of a group's members (convex polygons, counter-clockwise in the plane) as
+// loops of its boundary: the members' directed edges that no member runs the other way,
+// chained. The outer loop comes out counter-clockwise, holes clockwise. Nothing when
+// they do not chain into clean loops: two members running one edge the same way (an
+// overlap), the boundary touching itself at a corner, or an edge that a neighbour splits
+// at a T-junction, which leaves the two sides' edges unmatched.
+std::optional<std::vector<Loop>> BoundaryLoops(const std::vector<Loop>& faces) {
+    std::map<std::pair<Key, Key>, int> count;
+    for (const Loop& f : faces) {
+        for (size_t k = 0; k < f.size(); ++k) {
+            if (++count[{f[k].key, f[(k + 1) % f.size()].key}] > 1) return std::nullopt;
+        }
+    }
+    std::map<Key, std::pair<Corner, Key>> from;  // a boundary edge by its first corner
+    for (const Loop& f : faces) {
+        for (size_t k = 0; k < f.size(); ++k) {
+            const Corner& a = f[k];
+            const Key& b = f[(k + 1) % f.size()].key;
+            if (count.count({b, a.key})) continue;  // between two members
+            if (!from.emplace(a.key, std::pair{a, b}).second) return std::nullopt;
+        }
+    }
+    std::vector<Loop> loops;
+    while (!from.empty()) {
+        Loop loop;
+        Key at = from.begin()->first;
+        for (;;) {
+            const auto it = from.find(at);
+            if (it == from.end()) {
+                if (at != loop.front().key) return std::nullopt;
+                break;
+            }
+            loop.push_back(it->second.first);
+            at = it->second.second;
+            from.erase(it);
+        }
+        loops.push_back(std::move(loop));
+    }
+    return loops;
+}
+
+double Distance(const P2& a, const P2& b) { return std::hypot(b[0] - a[0], b[1] - a[1]); }
+
+// `loop` without its corners within `tolerance` of the straight line through their
+// neighbours: the boundary of an over-tessellated face passes through every split point
+// of its sides, each off the side by its coordinates' rounding.
+Loop WithoutStraightCorners(Loop loop, double tolerance) {
+    for (bool removed = true; removed && loop.size() > 3;) {
+        removed = false;
+        for (size_t k = 0; k < loop.size() && loop.size() > 3; ++k) {
+            const P2& a = loop[(k + loop.size() - 1) % loop.size()].p;
+            const P2& b = loop[k].p;
+            const P2& c = loop[(k + 1) % loop.size()].p;
+            const double along =
+                (b[0] - a[0]) * (c[0] - b[0]) + (b[1] - a[1]) * (c[1] - b[1]);
+            if (std::abs(Cross(a, b, c)) <= tolerance * Distance(a, c) && along > 0) {
+                loop.erase(loop.begin() + ptrdiff_t(k));
+                removed = true;
+            }
+        }
+    }
+    return loop;
+}
+
+// Whether p lies in the triangle abc (counter-clockwise), its sides included.
+bool InTriangle(const P2& p, const P2& a, const P2& b, const P2& c) {
+    return Cross(a, b, p) >= 0 && Cross(b, c, p) >= 0 && Cross(c, a, p) >= 0;
+}
+
+// One loop out of the outer loop and its holes: each hole, rightmost first, is joined to
+// a corner of the loop that its rightmost corner sees, by a cut walked both ways (after
+// Eberly, "Triangulation by ear clipping"). Nothing when no corner is found.
+std::optional<Loop> JoinHoles(Loop outer, std::vector<Loop> holes) {
+    auto rightmost = [](const Loop& l) {
+        size_t m = 0;
+        for (size_t k = 1; k < l.size(); ++k) {
+            if (l[k].p > l[m].p) m = k;
+        }
+        return m;
+    };
+    std::sort(holes.begin(), holes.end(), [&](const Loop& a, const Loop& b) {
+        return a[rightmost(a)].p > b[rightmost(b)].p;
+    });
+    for (const Loop& hole : holes) {
+        const size_t m = rightmost(hole);
+        const P2 mp = hole[m].p;
+        // The nearest point of the loop to the right of mp, on the horizontal through it.
+        double best = std::numeric_limits<double>::infinity();
+        size_t edge = outer.size();
+        for (size_t k = 0; k < outer.size(); ++k) {
+            const P2& a = outer[k].p;
+            const P2& b = outer[(k + 1) % outer.size()].p;
+            if (std::min(a[1], b[1]) > mp[1] || std::max(a[1], b[1]) < mp[1]) continue;
+            const double x = a[1] == b[1]
+                                 ? std::min(a[0], b[0])
+                                 : a[0] + (mp[1] - a[1]) * (b[0] - a[0]) / (b[1] - a[1]);
+            if (x >= mp[0] && x < best) best = x, edge = k;
+        }
+        if (edge == outer.size()) return std::nullopt;
+        const size_t k1 = (edge + 1) % outer.size();
+        size_t to = outer[edge].p[0] >= outer[k1].p[0] ? edge : k1;
+        const P2 hit = {best, mp[1]};
+        if (outer[edge].p == hit) to = edge;
+        if (outer[k1].p == hit) to = k1;
+        if (outer[to].p != hit) {
+            // A reflex corner inside the triangle of mp, the hit and that end could hide
+            // it: take the one at the smallest angle from the horizontal, then the
+            // nearest.
+            const P2 pt = outer[to].p;
+            const bool up = Cross(mp, hit, pt) >= 0;
+            double best_slope = std::numeric_limits<double>::infinity(), best_d = 0;
+            for (size_t k = 0; k < outer.size(); ++k) {
+                const P2& r = outer[k].p;
+                if (k == to || r == pt) continue;
+                const P2& prev = outer[(k + outer.size() - 1) % outer.size()].p;
+                const P2& next = outer[(k + 1) % outer.size()].p;
+                if (Cross(prev, r, next) >= 0) continue;  // not reflex
+                const bool inside =
+                    up ? InTriangle(r, mp, hit, pt) : InTriangle(r, mp, pt, hit);
+                if (!inside) continue;
+                const double dx = r[0] - mp[0], dy = std::abs(r[1] - mp[1]);
+                if (dx <= 0) continue;
+                const double slope = dy / dx, d = dx * dx + dy * dy;
+                if (slope < best_slope || (slope == best_slope && d < best_d)) {
+                    best_slope = slope, best_d = d, to = k;
+                }
+            }
+        }
+        Loop joined(outer.begin(), outer.begin() + ptrdiff_t(to) + 1);
+        for (size_t k = 0; k <= hole.size(); ++k) {
+            joined.push_back(hole[(m + k) % hole.size()]);
+        }
+        joined.insert(joined.end(), outer.begin() + ptrdiff_t(to), outer.end());
+        outer = std::move(joined);
+    }
+    return outer;
+}
+
+// Triangles of a simple counter-clockwise loop (whose cuts may walk corners twice), by
+// clipping ears whose tip is more than `tolerance` off the line of its neighbours;
+// nothing when no such ear is left.
+std::optional<std::vector<std::vector<P2>>> ClipEars(const Loop& loop, double tolerance) {
+    std::vector<P2> p;
+    for (const Corner& c : loop) p.push_back(c.p);
+    std::vector<size_t> left(p.size());
+    std::iota(left.begin(), left.end(), size_t(0));
+    std::vector<std::vector<P2>> triangles;
+    while (left.size() > 3) {
+        bool clipped = false;
+        for (size_t k = 0; k < left.size() && !clipped; ++k) {
+            const P2& a = p[left[(k + left.size() - 1) % left.size()]];
+            const P2& b = p[left[k]];
+            const P2& c = p[left[(k + 1) % left.size()]];
+            // Reflex or straight: not an ear.
+            if (Cross(a, b, c) <= tolerance * Distance(a, c)) continue;
+            bool empty = true;
+            for (size_t i : left) {
+                const P2& q = p[i];
+                if (q == a || q == b || q == c) continue;
+                if (InTriangle(q, a, b, c)) {
+                    empty = false;
+                    break;
+                }
+            }
+            if (!empty) continue;
+            triangles.push_back({a, b, c});
+            left.erase(left.begin() + ptrdiff_t(k));
+            clipped = true;
+        }
+        if (!clipped) return std::nullopt;
+    }
+    const P2 &a = p[left[0]], &b = p[left[1]], &c = p[left[2]];
+    if (Cross(a, b, c) <= tolerance * Distance(a, c)) return std::nullopt;
+    triangles.push_back({a, b, c});
+    return triangles;
+}
+
+// Convex pieces covering the union of `faces` exactly, few of them: the union's boundary
+// (its straight corners dropped) cut into triangles, then neighbouring pieces merged
+// while their union stays convex (Hertel and Mehlhorn's rule, which ends within 4 times
+// the fewest pieces possible). Unlike growing pieces from the faces, it does not depend
+// on how finely or how the faces cut the surface. Nothing when the boundary is not clean
+// loops (BoundaryLoops), or is too long for this cubic work (`max_corners`), or the
+// pieces' area misses the faces' (`area`, within 1e-6), or a piece is a sliver within
+// `tolerance` (a length: the coordinates' rounding) of a line.
+std::optional<std::vector<std::vector<P2>>> ConvexCover(const std::vector<Loop>& faces,
+                                                        double area, size_t max_corners,
+                                                        double tolerance) {
+    std::optional<std::vector<Loop>> loops = BoundaryLoops(faces);
+    if (!loops) return std::nullopt;
+    std::optional<Loop> outer;
+    std::vector<Loop> holes;
+    size_t corners = 0;
+    double loops_area = 0;
+    for (Loop& l : *loops) {
+        l = WithoutStraightCorners(std::move(l), tolerance);
+        corners += l.size();
+        std::vector<P2> points;
+        for (const Corner& c : l) points.push_back(c.p);
+        const double a = Area(points);
+        loops_area += a;
+        // A slit, as T-junctions leave.
+        if (std::abs(a) <= 1e-6 * area) return std::nullopt;
+        if (a > 0) {
+            // Two outer loops: parts touching at a corner.
+            if (outer) return std::nullopt;
+            outer = std::move(l);
+        } else {
+            holes.push_back(std::move(l));
+        }
+    }
+    if (!outer || corners > max_corners || std::abs(loops_area - area) > 1e-6 * area) {
+        return std::nullopt;
+    }
+    std::optional<Loop> joined = JoinHoles(std::move(*outer), std::move(holes));
+    if (!joined) return std::nullopt;
+    std::optional<std::vector<std::vector<P2>>> pieces = ClipEars(*joined, tolerance);
+    if (!pieces) return std::nullopt;
+    std::vector<double> areas;
+    double sum = 0;
+    for (const std::vector<P2>& t : *pieces) sum += areas.emplace_back(Area(t));
+    if (std::abs(sum - area) > 1e-6 * area) return std::nullopt;
+    auto neighbours = [](const std::vector<P2>& a, const std::vector<P2>& b) {
+        int shared = 0;
+        for (const P2& p : a) shared += std::find(b.begin(), b.end(), p) != b.end();
+        return shared >= 2;
+    };
+    for (bool merged = true; merged;) {
+        merged = false;
+        for (size_t i = 0; i < pieces->size(); ++i) {
+            for (size_t j = i + 1; j < pieces->size(); ++j) {
+                std::vector<P2>& a = (*pieces)[i];
+                const std::vector<P2>& b = (*pieces)[j];
+                if (!neighbours(a, b)) continue;
+                std::vector<P2> both = a;
+                both.insert(both.end(), b.begin(), b.end());
+                both = ConvexHull(std::move(both));
+                const double ab = areas[i] + areas[j];
+                if (std::abs(Area(both) - ab) > 1e-6 * ab) continue;
+                a = std::move(both);
+                areas[i] = ab;
+                pieces->erase(pieces->begin() + ptrdiff_t(j));
+                areas.erase(areas.begin() + ptrdiff_t(j));
+                merged = true;
+                --j;
+            }
+        }
+    }
+    for (const std::vector<P2>& h : *pieces) {
+        // A convex polygon's width: over its sides, the farthest corner from the side.
+        double width = std::numeric_limits<double>::infinity();
+        for (size_t k = 0; k < h.size(); ++k) {
+            const P2& a = h[k];
+            const P2& b = h[(k + 1) % h.size()];
+            double far = 0;
+            for (const P2& q : h) far = std::max(far, Cross(a, b, q) / Distance(a, b));
+            width = std::min(width, far);
+        }
+        if (!(width > 10 * tolerance)) return std::nullopt;
+    }
+    return pieces;
+}
+
+// The longest boundary (in corners, after its straight ones) that a group is cut afresh
+// along: the cut costs the cube of it.
+constexpr size_t kMaxCoverCorners = 256;
 
 }  // namespace
 
@@ -132,7 +410,8 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
         struct Piece {
             std::vector<P2> hull;
             double area = 0;
-            std::vector<uint32_t> members;
+            std::vector<uint32_t> members;  // sorted
+            bool cut = false;               // cut from the union, not grown from members
         };
         std::vector<Piece> pieces(members.size());
         Dsu owner(members.size());
@@ -200,27 +479,85 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
                 }
             }
         }
-        for (uint32_t seed = 0; seed < pieces.size(); ++seed) {
-            const Piece& pc = pieces[seed];
-            if (pc.members.empty()) continue;
-            const std::vector<P2>& hull = pc.hull;
-            std::vector<uint32_t> piece = pc.members;
-            std::sort(piece.begin(), piece.end());
+        std::erase_if(pieces, [](const Piece& pc) { return pc.members.empty(); });
+        for (Piece& pc : pieces) std::sort(pc.members.begin(), pc.members.end());
+        if (pieces.size() > 1) {
+            // Grown from the members, the pieces can stall where the members' own cuts
+            // leave no single neighbour to add (the over-tessellated ceiling around the
+            // light: 457 pieces of 2,048 triangles). The union cut afresh may need fewer;
+            // each member then goes to the piece that holds its centre.
+            std::vector<Loop> faces(members.size());
+            double area = 0;
+            for (uint32_t m = 0; m < members.size(); ++m) {
+                const Patch& patch = scene.patch(members[m]);
+                for (uint32_t k = 0; k < patch.vertex_count; ++k) {
+                    const Vec3& x = vertices[patch.first_vertex + k];
+                    faces[m].push_back({{Dot(x - o, u), Dot(x - o, v)}, key(x)});
+                }
+                area += patch.area;
+            }
+            std::optional<std::vector<std::vector<P2>>> cover =
+                ConvexCover(faces, area, kMaxCoverCorners, quantum);
+            if (cover && cover->size() < pieces.size()) {
+                std::vector<Piece> cut(cover->size());
+                for (size_t c = 0; c < cut.size(); ++c) {
+                    cut[c].hull = std::move((*cover)[c]);
+                    cut[c].cut = true;
+                }
+                for (uint32_t m = 0; m < members.size(); ++m) {
+                    // The mean of the member's corners, inside it as it is convex.
+                    P2 centre = {0, 0};
+                    for (const Corner& k : faces[m]) {
+                        centre[0] += k.p[0] / double(faces[m].size());
+                        centre[1] += k.p[1] / double(faces[m].size());
+                    }
+                    // The piece the centroid is deepest in (on a shared side, either).
+                    size_t best = 0;
+                    double depth = -std::numeric_limits<double>::infinity();
+                    for (size_t c = 0; c < cut.size(); ++c) {
+                        const std::vector<P2>& h = cut[c].hull;
+                        double d = std::numeric_limits<double>::infinity();
+                        for (size_t k = 0; k < h.size(); ++k) {
+                            const P2& a = h[k];
+                            const P2& b = h[(k + 1) % h.size()];
+                            d = std::min(d, Cross(a, b, centre) / Distance(a, b));
+                        }
+                        if (d > depth) depth = d, best = c;
+                    }
+                    cut[best].members.push_back(m);
+                }
+                // In the order of their first member, as the grown pieces are; a piece
+                // holding no member's centroid last.
+                std::stable_sort(cut.begin(), cut.end(),
+                                 [&](const Piece& a, const Piece& b) {
+                                     const uint32_t none = uint32_t(members.size());
+                                     return (a.members.empty() ? none : a.members[0]) <
+                                            (b.members.empty() ? none : b.members[0]);
+                                 });
+                pieces = std::move(cut);
+            }
+        }
+        for (const Piece& pc : pieces) {
             std::vector<Vec3> polygon;
-            if (piece.size() > 1) {
-                for (const P2& h : hull) polygon.push_back(o + u * float(h[0]) + v * float(h[1]));
-            } else {
-                const Patch& patch = scene.patch(members[piece[0]]);
+            if (pc.members.size() == 1 && !pc.cut) {  // a member left on its own
+                const Patch& patch = scene.patch(members[pc.members[0]]);
                 polygon.assign(vertices.begin() + patch.first_vertex,
                                vertices.begin() + patch.first_vertex + patch.vertex_count);
+            } else {
+                for (const P2& h : pc.hull)
+                    polygon.push_back(o + u * float(h[0]) + v * float(h[1]));
             }
+            const std::string from =
+                pc.members.empty()
+                    ? ""
+                    : " from patch " + std::to_string(members[pc.members[0]]);
             builder.AddFace(polygon, first.material,
-                            scene.name() + ": group of " + std::to_string(piece.size()) +
-                                " faces from patch " + std::to_string(members[piece[0]]));
-            for (uint32_t m : piece) patch_group[members[m]] = next;
-            merged += piece.size() - 1;
+                            scene.name() + ": group of " +
+                                std::to_string(pc.members.size()) + " faces" + from);
+            for (uint32_t m : pc.members) patch_group[members[m]] = next;
             ++next;
         }
+        merged += members.size() - pieces.size();
     }
     Scene grouped = std::move(builder).Build(BuildOptions{});
     return Grouping{std::move(grouped), std::move(patch_group), merged};

@@ -1,9 +1,10 @@
 // File: scene_grouping.h
 // Over-tessellated input solved at the resolution its lighting needs: neighbouring
 // coplanar faces of one material are merged into convex polygons, each one face (the
-// whole group when its union is convex, else convex pieces grown face by face). An adaptive solve runs on the grouped scene, so that both its rays (a few
-// large triangles instead of thousands) and its elements (refined only where the light
-// varies) ignore how finely the input was modelled.
+// whole group when its union is convex, else a few convex pieces). An adaptive solve
+// runs on the grouped scene, so that both its rays (a few large triangles instead of
+// thousands) and its elements (refined only where the light varies) ignore how finely
+// the input was modelled.
 #pragma once
 
 #include <cstdint>
@@ -20,9 +21,14 @@ struct Grouping {
 };
 
 // Groups the patches of `scene` (each taken as a face; build it without subdivision).
-// Patches are neighbours when they share a vertex position; a group is split into convex
-// pieces, each grown from its first patch not yet taken by adding neighbours while the
-// union stays convex (its hull's area equal to the pieces' within 1e-6).
+// Patches are neighbours when they share a vertex position. A group whose union is not
+// convex is split into convex pieces two ways, and the one with fewer pieces is kept:
+// pieces grown from the patches (each neighbour added while the union stays convex, its
+// hull's area equal to the pieces' within 1e-6), and the union's boundary cut afresh
+// (triangles merged while convex). A patch then belongs to the cut piece that holds the
+// mean of its corners, which `patch_group` says. Only a boundary of clean loops is cut
+// afresh: one that a T-junction, an overlap or a corner touching itself spoils keeps the
+// grown pieces.
 Grouping GroupCoplanarPatches(const Scene& scene);
 
 }  // namespace rad

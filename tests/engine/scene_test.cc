@@ -191,9 +191,9 @@ TEST(Scene, CornellSplitIsTheSameBoxAsTriangles) {
 
 // Grouping the over-tessellated box gives back its faces: one patch of the face's area
 // for each planar face whose coplanar neighbours of its material make a convex union,
-// and the two planes of the slightly warped red wall's fan. (The ceiling is four quads
-// around the light: their union has a hole, so GroupCoplanarPatches keeps that group as
-// its patches; no count is asserted for it.)
+// and the two planes of the slightly warped red wall's fan. The ceiling is four quads
+// around the light, a union with a hole: it is cut afresh into four convex pieces (grown
+// from its 2,048 triangles, pieces stalled at 457).
 TEST(Scene, CornellSplitGroupsBackIntoItsFaces) {
     const Scene plain = MakeBuiltinScene("builtin:cornell", {});
     const int k = 16;
@@ -220,6 +220,95 @@ TEST(Scene, CornellSplitGroupsBackIntoItsFaces) {
         }
         EXPECT_NEAR(face_area, plain.area(f), 1e-5 * plain.area(f)) << "face " << f;
     }
+    std::map<uint32_t, int> ceiling;
+    for (size_t t = 1 * 2 * k * k; t < 5 * 2 * k * k; ++t) ++ceiling[g.patch_group[t]];
+    EXPECT_EQ(ceiling.size(), 4u);
+    double ceiling_area = 0, pieces_area = 0;
+    for (size_t f = 1; f <= 4; ++f) ceiling_area += plain.area(f);
+    for (const auto& [group, n] : ceiling) {
+        EXPECT_EQ(g.scene.patch(group).material, plain.patch(1).material);
+        pieces_area += g.scene.area(group);
+    }
+    EXPECT_NEAR(pieces_area, ceiling_area, 1e-5 * ceiling_area);
+    EXPECT_EQ(g.scene.num_patches(),
+              plain.num_patches() + 1);  // the red wall's two planes
+}
+
+// A floor of n x n squares, each two triangles, with the middle 2 x 2 squares left out:
+// one group whose union has a hole. Cut afresh, it is four convex pieces of the floor's
+// area less the hole's, and every triangle goes to the piece its centroid lies in.
+TEST(Grouping, AFloorWithAHoleIsCutIntoFewConvexPieces) {
+    SceneBuilder b("floor with a hole");
+    const uint32_t floor = b.AddMaterial({"floor", Rgb(0.5f), Rgb(0.0f)}, "test");
+    const int n = 8;
+    for (int i = 0; i < n; ++i) {
+        for (int j = 0; j < n; ++j) {
+            if ((i == 3 || i == 4) && (j == 3 || j == 4)) continue;
+            const float x0 = float(i) / n, x1 = float(i + 1) / n;
+            const float z0 = float(j) / n, z1 = float(j + 1) / n;
+            b.AddFace(std::vector<Vec3>{{x0, 0, z0}, {x0, 0, z1}, {x1, 0, z1}}, floor,
+                      "t");
+            b.AddFace(std::vector<Vec3>{{x0, 0, z0}, {x1, 0, z1}, {x1, 0, z0}}, floor,
+                      "t");
+        }
+    }
+    // The light, last, above the hole: a group of its own.
+    const uint32_t light = b.AddMaterial({"light", Rgb(0.0f), Rgb(1.0f)}, "test");
+    b.AddFace(
+        std::vector<Vec3>{
+            {0.4f, 1, 0.4f}, {0.6f, 1, 0.4f}, {0.6f, 1, 0.6f}, {0.4f, 1, 0.6f}},
+        light, "light");
+    const Scene scene = std::move(b).Build({});
+    const Grouping g = GroupCoplanarPatches(scene);
+    const size_t pieces = g.scene.num_patches() - 1;
+    // A square ring is no fewer than 4 convex pieces; grown from the triangles it was 5.
+    EXPECT_EQ(pieces, 4u);
+    double area = 0;
+    for (size_t p = 0; p < pieces; ++p) area += g.scene.area(p);
+    EXPECT_NEAR(area, 1.0 - 4.0 / (n * n), 1e-6);
+    EXPECT_EQ(g.merged_faces, scene.num_patches() - g.scene.num_patches());
+    EXPECT_EQ(g.patch_group.back(), pieces);
+    // Each triangle's centroid lies in (or on the side of) the piece it was given.
+    for (size_t t = 0; t + 1 < scene.num_patches(); ++t) {
+        const Patch& piece = g.scene.patch(g.patch_group[t]);
+        const Vec3 c = scene.patch(t).centroid;
+        for (uint32_t k = 0; k < piece.vertex_count; ++k) {
+            const Vec3& a = g.scene.vertices()[piece.first_vertex + k];
+            const Vec3& e =
+                g.scene.vertices()[piece.first_vertex + (k + 1) % piece.vertex_count];
+            // Inside: on the normal's side of every edge, within rounding.
+            EXPECT_GE(Dot(Cross(e - a, c - a), piece.normal), -1e-6) << "triangle " << t;
+        }
+    }
+}
+
+// T-junctions (a large square beside two small ones whose shared side it spans) leave
+// the boundary's edges unmatched, so the union is not cut afresh: the pieces grown from
+// the faces stand, and still cover them.
+TEST(Grouping, TJunctionsKeepThePiecesGrownFromTheFaces) {
+    SceneBuilder b("t-junction");
+    const uint32_t floor = b.AddMaterial({"floor", Rgb(0.5f), Rgb(0.0f)}, "test");
+    // An L: the big square [0,2]^2, and [2,3] x [0,1], [2,3] x [1,2] beside it, and
+    // [0,1] x [2,3] above it.
+    b.AddFace(std::vector<Vec3>{{0, 0, 0}, {0, 0, 2}, {2, 0, 2}, {2, 0, 0}}, floor,
+              "big");
+    b.AddFace(std::vector<Vec3>{{2, 0, 0}, {2, 0, 1}, {3, 0, 1}, {3, 0, 0}}, floor, "a");
+    b.AddFace(std::vector<Vec3>{{2, 0, 1}, {2, 0, 2}, {3, 0, 2}, {3, 0, 1}}, floor, "b");
+    b.AddFace(std::vector<Vec3>{{0, 0, 2}, {0, 0, 3}, {1, 0, 3}, {1, 0, 2}}, floor, "c");
+    const uint32_t light = b.AddMaterial({"light", Rgb(0.0f), Rgb(1.0f)}, "test");
+    b.AddFace(std::vector<Vec3>{{1, 1, 1}, {2, 1, 1}, {2, 1, 2}, {1, 1, 2}}, light,
+              "light");
+    const Scene scene = std::move(b).Build({});
+    const Grouping g = GroupCoplanarPatches(scene);
+    double area = 0;
+    for (size_t p = 0; p + 1 < g.scene.num_patches(); ++p) area += g.scene.area(p);
+    EXPECT_NEAR(area, 7.0, 1e-5);
+    // Grown: the big square takes the two beside it (a 3 x 2 rectangle); the one above
+    // stays on its own. Then the light.
+    EXPECT_EQ(g.scene.num_patches(), 3u);
+    EXPECT_EQ(g.patch_group[1], g.patch_group[0]);
+    EXPECT_EQ(g.patch_group[2], g.patch_group[0]);
+    EXPECT_NE(g.patch_group[3], g.patch_group[0]);
 }
 
 TEST(Scene, BuiltinBoxParameters) {
