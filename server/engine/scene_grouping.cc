@@ -341,6 +341,11 @@ std::optional<std::vector<std::vector<P2>>> ConvexCover(const std::vector<Loop>&
 // The longest boundary (in corners, after its straight ones) that a group is cut afresh
 // along: the cut costs the cube of it.
 constexpr size_t kMaxCoverCorners = 256;
+// Neighbours whose normals differ by at most this (1 - cos of the angle: 0.8 degrees) may
+// group, if the group then lies within kGroupWarp of its size off its plane (the
+// builder's own tolerance for one warped face is 1e-2).
+constexpr double kGroupNormals = 1e-4;
+constexpr double kGroupWarp = 5e-3;
 
 }  // namespace
 
@@ -352,28 +357,87 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
         return std::array<int64_t, 3>{std::llround(v.x / quantum), std::llround(v.y / quantum),
                                       std::llround(v.z / quantum)};
     };
-    auto compatible = [&](uint32_t a, uint32_t b) {
-        const Patch& pa = scene.patch(a);
-        const Patch& pb = scene.patch(b);
-        if (pa.material != pb.material) return false;
-        if (Dot(pa.normal, pb.normal) < 1 - 1e-6) return false;
-        return std::abs(Dot(pa.normal, pb.centroid - pa.centroid)) <= 1e-6 * scene.diagonal();
-    };
-    // Patches that share a vertex position and can be grouped.
-    Dsu dsu(n);
-    std::map<std::array<int64_t, 3>, std::vector<uint32_t>> at;
-    for (uint32_t p = 0; p < n; ++p) {
-        const Patch& patch = scene.patch(p);
-        for (uint32_t k = 0; k < patch.vertex_count; ++k) {
-            auto& list = at[key(vertices[patch.first_vertex + k])];
-            for (uint32_t q : list) {
-                if (dsu.Find(q) != dsu.Find(p) && compatible(q, p)) dsu.Join(q, p);
+    // Neighbours (patches sharing a vertex position) of one material whose normals are
+    // within `cos_tolerance` (1 - cos of the angle) and whose centroids are within
+    // `offset` of each other's planes join a group, in the order of their first patch.
+    auto join = [&](const std::vector<uint32_t>& patches, double cos_tolerance,
+                    double offset) {
+        Dsu dsu(patches.size());
+        std::map<Key, std::vector<uint32_t>> at;
+        for (uint32_t i = 0; i < patches.size(); ++i) {
+            const Patch& pi = scene.patch(patches[i]);
+            for (uint32_t k = 0; k < pi.vertex_count; ++k) {
+                auto& list = at[key(vertices[pi.first_vertex + k])];
+                for (uint32_t j : list) {
+                    const Patch& pj = scene.patch(patches[j]);
+                    if (dsu.Find(j) == dsu.Find(i) || pj.material != pi.material ||
+                        Dot(pj.normal, pi.normal) < 1 - cos_tolerance ||
+                        std::abs(Dot(pj.normal, pi.centroid - pj.centroid)) > offset ||
+                        std::abs(Dot(pi.normal, pj.centroid - pi.centroid)) > offset) {
+                        continue;
+                    }
+                    dsu.Join(j, i);
+                }
+                if (list.empty() || list.back() != i) list.push_back(i);
             }
-            if (list.empty() || list.back() != p) list.push_back(p);
+        }
+        std::map<uint32_t, std::vector<uint32_t>> by_root;
+        for (uint32_t i = 0; i < patches.size(); ++i) {
+            by_root[dsu.Find(i)].push_back(patches[i]);
+        }
+        std::vector<std::vector<uint32_t>> groups;
+        for (auto& [root, members] : by_root) groups.push_back(std::move(members));
+        return groups;
+    };
+    // The plane of a group: its members' area-weighted normal through their area-weighted
+    // centroid; and how far the farthest of their corners lies off it, against the size
+    // of the group (the diagonal of its bounding box).
+    struct Plane {
+        Vec3 normal, point;
+        double warp = 0;
+    };
+    auto plane_of = [&](const std::vector<uint32_t>& members) {
+        Vec3 normal(0, 0, 0), point(0, 0, 0);
+        double area = 0;
+        for (uint32_t p : members) {
+            const Patch& patch = scene.patch(p);
+            normal = normal + patch.normal * patch.area;
+            point = point + patch.centroid * patch.area;
+            area += patch.area;
+        }
+        Plane plane{Normalize(normal), point / float(area)};
+        Vec3 lo = vertices[scene.patch(members[0]).first_vertex], hi = lo;
+        double off = 0;
+        for (uint32_t p : members) {
+            const Patch& patch = scene.patch(p);
+            for (uint32_t k = 0; k < patch.vertex_count; ++k) {
+                const Vec3& x = vertices[patch.first_vertex + k];
+                lo = Min(lo, x), hi = Max(hi, x);
+                off = std::max(off, double(std::abs(Dot(plane.normal, x - plane.point))));
+            }
+        }
+        plane.warp = off / std::max(double(Length(hi - lo)), 1e-30);
+        return plane;
+    };
+    std::vector<uint32_t> every(n);
+    std::iota(every.begin(), every.end(), 0u);
+    // Faces that are one plane within rounding, or within kGroupNormals of it as input
+    // modelled flat but a little warped is (the Cornell box's red wall, a slightly warped
+    // quad, split into the two triangles of its fan), as long as the group stays within
+    // kGroupWarp of its plane. One that does not (a finely tessellated curve, whose
+    // neighbours are all nearly coplanar) is grouped again by exact planes.
+    std::vector<std::vector<uint32_t>> groups;
+    for (std::vector<uint32_t>& loose :
+         join(every, kGroupNormals, kGroupWarp * scene.diagonal())) {
+        if (loose.size() == 1 || plane_of(loose).warp <= kGroupWarp) {
+            groups.push_back(std::move(loose));
+        } else {
+            for (auto& g : join(loose, 1e-6, 1e-6 * scene.diagonal())) {
+                groups.push_back(std::move(g));
+            }
         }
     }
-    std::map<uint32_t, std::vector<uint32_t>> groups;  // by smallest member, in order
-    for (uint32_t p = 0; p < n; ++p) groups[dsu.Find(p)].push_back(p);
+    std::sort(groups.begin(), groups.end());  // in the order of their first patch
 
     SceneBuilder builder(scene.name());
     for (const Material& m : scene.materials()) builder.AddMaterial(m, scene.name());
@@ -383,17 +447,24 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
     uint32_t next = 0;
     // Groups in the order of their first patch, so that the grouped scene keeps the
     // input's order.
-    for (const auto& [root, members] : groups) {
-        // The group's plane, for the hulls.
-        const Patch& first = scene.patch(root);
+    for (const std::vector<uint32_t>& members : groups) {
+        // The group's plane, for the hulls: corners are projected onto it, and a piece's
+        // corners, which are the members', are then written as they were in the input.
+        const Patch& first = scene.patch(members[0]);
+        const Plane plane =
+            members.size() > 1 ? plane_of(members) : Plane{first.normal, first.centroid};
         const Vec3 o = vertices[first.first_vertex];
-        const Vec3 u = Normalize(vertices[first.first_vertex + 1] - o);
-        const Vec3 v = Normalize(Cross(first.normal, u));
+        const Vec3 e = vertices[first.first_vertex + 1] - o;
+        const Vec3 u = Normalize(e - plane.normal * Dot(e, plane.normal));
+        const Vec3 v = Normalize(Cross(plane.normal, u));
+        std::map<P2, Vec3> corner_at;  // the input position of each projected corner
         auto points_of = [&](uint32_t p, std::vector<P2>* out) {
             const Patch& patch = scene.patch(p);
             for (uint32_t k = 0; k < patch.vertex_count; ++k) {
-                const Vec3 d = vertices[patch.first_vertex + k] - o;
+                const Vec3& x = vertices[patch.first_vertex + k];
+                const Vec3 d = x - o;
                 out->push_back({Dot(d, u), Dot(d, v)});
+                corner_at.emplace(out->back(), x);
             }
         };
         // Members by the vertex positions they touch, to find neighbours.
@@ -414,11 +485,12 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
             bool cut = false;               // cut from the union, not grown from members
         };
         std::vector<Piece> pieces(members.size());
+        std::vector<double> member_area(members.size());  // in the plane, as the hulls'
         Dsu owner(members.size());
         for (uint32_t m = 0; m < members.size(); ++m) {
             points_of(members[m], &pieces[m].hull);
             pieces[m].hull = ConvexHull(std::move(pieces[m].hull));
-            pieces[m].area = scene.patch(members[m]).area;
+            pieces[m].area = member_area[m] = Area(pieces[m].hull);
             pieces[m].members = {m};
         }
         auto try_merge = [&](uint32_t i, uint32_t j) {
@@ -494,7 +566,7 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
                     const Vec3& x = vertices[patch.first_vertex + k];
                     faces[m].push_back({{Dot(x - o, u), Dot(x - o, v)}, key(x)});
                 }
-                area += patch.area;
+                area += member_area[m];
             }
             std::optional<std::vector<std::vector<P2>>> cover =
                 ConvexCover(faces, area, kMaxCoverCorners, quantum);
@@ -544,8 +616,12 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
                 polygon.assign(vertices.begin() + patch.first_vertex,
                                vertices.begin() + patch.first_vertex + patch.vertex_count);
             } else {
-                for (const P2& h : pc.hull)
-                    polygon.push_back(o + u * float(h[0]) + v * float(h[1]));
+                for (const P2& h : pc.hull) {
+                    const auto it = corner_at.find(h);
+                    polygon.push_back(it != corner_at.end()
+                                          ? it->second
+                                          : o + u * float(h[0]) + v * float(h[1]));
+                }
             }
             const std::string from =
                 pc.members.empty()

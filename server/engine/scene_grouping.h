@@ -21,7 +21,11 @@ struct Grouping {
 };
 
 // Groups the patches of `scene` (each taken as a face; build it without subdivision).
-// Patches are neighbours when they share a vertex position. A group whose union is not
+// Patches are neighbours when they share a vertex position; neighbours of one material
+// whose planes are within 0.8 degrees join a group, as long as the group's corners stay
+// within 1/200 of its size off its plane (else it is grouped again by exact planes, so
+// that a tessellated curve is not flattened). A group's pieces keep the input's corners,
+// so a slightly warped face split up comes back as it was. A group whose union is not
 // convex is split into convex pieces two ways, and the one with fewer pieces is kept:
 // pieces grown from the patches (each neighbour added while the union stays convex, its
 // hull's area equal to the pieces' within 1e-6), and the union's boundary cut afresh

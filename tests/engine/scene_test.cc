@@ -190,48 +190,91 @@ TEST(Scene, CornellSplitIsTheSameBoxAsTriangles) {
 }
 
 // Grouping the over-tessellated box gives back its faces: one patch of the face's area
-// for each planar face whose coplanar neighbours of its material make a convex union,
-// and the two planes of the slightly warped red wall's fan. The ceiling is four quads
-// around the light, a union with a hole: it is cut afresh into four convex pieces (grown
-// from its 2,048 triangles, pieces stalled at 457).
+// and with the face's corners for each face, the slightly warped red wall too (its fan's
+// two triangles are 0.3 degrees apart). The ceiling is four quads around the light, a
+// union with a hole: it is cut afresh into four convex pieces (grown from its 2,048
+// triangles, pieces stalled at 457).
 TEST(Scene, CornellSplitGroupsBackIntoItsFaces) {
     const Scene plain = MakeBuiltinScene("builtin:cornell", {});
     const int k = 16;
     const Scene split =
         MakeBuiltinScene("builtin:cornell:split=" + std::to_string(k), {});
     const Grouping g = GroupCoplanarPatches(split);
+    EXPECT_EQ(g.scene.num_patches(), plain.num_patches());
     double area = 0;
     for (size_t p = 0; p < g.scene.num_patches(); ++p) area += g.scene.area(p);
     EXPECT_NEAR(area, plain.total_area(), 1e-6 * plain.total_area());
-    const std::string red = "red";
-    for (size_t f = 0; f < plain.num_patches(); ++f) {
-        if (f >= 1 && f <= 4) continue;  // the ceiling
+    auto corners = [](const Scene& s, uint32_t p) {
+        std::vector<std::array<float, 3>> c;
+        for (uint32_t k = 0; k < s.patch(p).vertex_count; ++k) {
+            const Vec3& x = s.vertices()[s.patch(p).first_vertex + k];
+            c.push_back({x.x, x.y, x.z});
+        }
+        std::sort(c.begin(), c.end());
+        return c;
+    };
+    for (uint32_t f = 0; f < plain.num_patches(); ++f) {
         std::map<uint32_t, int> groups;
         for (size_t t = f * 2 * k * k; t < (f + 1) * 2 * k * k; ++t) {
             ++groups[g.patch_group[t]];
         }
-        const bool warped = plain.materials()[plain.patch(f).material].name == red;
-        ASSERT_EQ(groups.size(), warped ? 2u : 1u) << "face " << f;
-        double face_area = 0;
-        for (const auto& [group, n] : groups) {
-            EXPECT_EQ(n, k * k * (warped ? 1 : 2)) << "face " << f;
-            EXPECT_EQ(g.scene.patch(group).material, plain.patch(f).material);
-            face_area += g.scene.area(group);
-        }
-        EXPECT_NEAR(face_area, plain.area(f), 1e-5 * plain.area(f)) << "face " << f;
+        ASSERT_EQ(groups.size(), 1u) << "face " << f;
+        const uint32_t group = groups.begin()->first;
+        EXPECT_EQ(groups.begin()->second, 2 * k * k) << "face " << f;
+        EXPECT_EQ(g.scene.patch(group).material, plain.patch(f).material);
+        EXPECT_NEAR(g.scene.area(group), plain.area(f), 1e-5 * plain.area(f))
+            << "face " << f;
+        // The corners exactly, not as projected onto a plane: the red wall stays warped
+        // as it was, and shares its edges with its neighbours bit for bit.
+        EXPECT_EQ(corners(g.scene, group), corners(plain, f)) << "face " << f;
     }
-    std::map<uint32_t, int> ceiling;
-    for (size_t t = 1 * 2 * k * k; t < 5 * 2 * k * k; ++t) ++ceiling[g.patch_group[t]];
-    EXPECT_EQ(ceiling.size(), 4u);
-    double ceiling_area = 0, pieces_area = 0;
-    for (size_t f = 1; f <= 4; ++f) ceiling_area += plain.area(f);
-    for (const auto& [group, n] : ceiling) {
-        EXPECT_EQ(g.scene.patch(group).material, plain.patch(1).material);
-        pieces_area += g.scene.area(group);
+}
+
+// A tessellated curve is not flattened: 20 strips of a cylinder 0.5 degrees apart are
+// each nearly coplanar with their neighbours, but all of them together lie 1/79 of their
+// size off their plane (more than kGroupWarp, 1/200), so they are grouped by exact
+// planes, each on its own.
+TEST(Grouping, ACurveOfNearlyCoplanarStripsIsNotFlattened) {
+    SceneBuilder b("cylinder");
+    const uint32_t wall = b.AddMaterial({"wall", Rgb(0.5f), Rgb(0.0f)}, "test");
+    const double step = 0.5 * 3.14159265358979 / 180;
+    const float r = 10;
+    for (int i = 0; i < 20; ++i) {
+        const float x0 = r * float(std::cos(i * step)),
+                    z0 = r * float(std::sin(i * step));
+        const float x1 = r * float(std::cos((i + 1) * step));
+        const float z1 = r * float(std::sin((i + 1) * step));
+        b.AddFace(std::vector<Vec3>{{x0, 0, z0}, {x0, 1, z0}, {x1, 1, z1}, {x1, 0, z1}},
+                  wall, "strip");
     }
-    EXPECT_NEAR(pieces_area, ceiling_area, 1e-5 * ceiling_area);
-    EXPECT_EQ(g.scene.num_patches(),
-              plain.num_patches() + 1);  // the red wall's two planes
+    const uint32_t light = b.AddMaterial({"light", Rgb(0.0f), Rgb(1.0f)}, "test");
+    b.AddFace(
+        std::vector<Vec3>{
+            {0, 0.4f, 0.4f}, {0, 0.6f, 0.4f}, {0, 0.6f, 0.6f}, {0, 0.4f, 0.6f}},
+        light, "light");
+    const Scene scene = std::move(b).Build({});
+    const Grouping g = GroupCoplanarPatches(scene);
+    EXPECT_EQ(g.scene.num_patches(), scene.num_patches());
+    EXPECT_EQ(g.merged_faces, 0u);
+    // Two strips alone are within the warp allowed: they lie 1/5,300 of their size off
+    // their plane, and become one patch.
+    SceneBuilder two("two strips");
+    const uint32_t w2 = two.AddMaterial({"wall", Rgb(0.5f), Rgb(0.0f)}, "test");
+    const uint32_t l2 = two.AddMaterial({"light", Rgb(0.0f), Rgb(1.0f)}, "test");
+    for (int i = 0; i < 2; ++i) {
+        const float x0 = r * float(std::cos(i * step)),
+                    z0 = r * float(std::sin(i * step));
+        const float x1 = r * float(std::cos((i + 1) * step));
+        const float z1 = r * float(std::sin((i + 1) * step));
+        two.AddFace(std::vector<Vec3>{{x0, 0, z0}, {x0, 1, z0}, {x1, 1, z1}, {x1, 0, z1}},
+                    w2, "strip");
+    }
+    two.AddFace(
+        std::vector<Vec3>{
+            {0, 0.4f, 0.4f}, {0, 0.6f, 0.4f}, {0, 0.6f, 0.6f}, {0, 0.4f, 0.6f}},
+        l2, "light");
+    const Grouping g2 = GroupCoplanarPatches(std::move(two).Build({}));
+    EXPECT_EQ(g2.scene.num_patches(), 2u);
 }
 
 // A floor of n x n squares, each two triangles, with the middle 2 x 2 squares left out:
