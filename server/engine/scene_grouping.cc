@@ -616,7 +616,16 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
                 polygon.assign(vertices.begin() + patch.first_vertex,
                                vertices.begin() + patch.first_vertex + patch.vertex_count);
             } else {
-                for (const P2& h : pc.hull) {
+                // From the first member's first corner when the piece has it, so that a
+                // face split up comes back with its corners in the order it had.
+                std::vector<P2> hull = pc.hull;
+                if (!pc.members.empty()) {
+                    std::vector<P2> own;
+                    points_of(members[pc.members[0]], &own);
+                    const auto at = std::find(hull.begin(), hull.end(), own[0]);
+                    if (at != hull.end()) std::rotate(hull.begin(), at, hull.end());
+                }
+                for (const P2& h : hull) {
                     const auto it = corner_at.find(h);
                     polygon.push_back(it != corner_at.end()
                                           ? it->second

@@ -210,7 +210,6 @@ TEST(Scene, CornellSplitGroupsBackIntoItsFaces) {
             const Vec3& x = s.vertices()[s.patch(p).first_vertex + k];
             c.push_back({x.x, x.y, x.z});
         }
-        std::sort(c.begin(), c.end());
         return c;
     };
     for (uint32_t f = 0; f < plain.num_patches(); ++f) {
@@ -224,8 +223,9 @@ TEST(Scene, CornellSplitGroupsBackIntoItsFaces) {
         EXPECT_EQ(g.scene.patch(group).material, plain.patch(f).material);
         EXPECT_NEAR(g.scene.area(group), plain.area(f), 1e-5 * plain.area(f))
             << "face " << f;
-        // The corners exactly, not as projected onto a plane: the red wall stays warped
-        // as it was, and shares its edges with its neighbours bit for bit.
+        // The corners exactly, not as projected onto a plane (the red wall stays warped
+        // as it was, and shares its edges with its neighbours bit for bit), and in the
+        // face's order: the grouped box is the unsplit box.
         EXPECT_EQ(corners(g.scene, group), corners(plain, f)) << "face " << f;
     }
 }
