@@ -235,46 +235,33 @@ TEST(Scene, CornellSplitGroupsBackIntoItsFaces) {
 // size off their plane (more than kGroupWarp, 1/200), so they are grouped by exact
 // planes, each on its own.
 TEST(Grouping, ACurveOfNearlyCoplanarStripsIsNotFlattened) {
-    SceneBuilder b("cylinder");
-    const uint32_t wall = b.AddMaterial({"wall", Rgb(0.5f), Rgb(0.0f)}, "test");
-    const double step = 0.5 * 3.14159265358979 / 180;
-    const float r = 10;
-    for (int i = 0; i < 20; ++i) {
-        const float x0 = r * float(std::cos(i * step)),
-                    z0 = r * float(std::sin(i * step));
-        const float x1 = r * float(std::cos((i + 1) * step));
-        const float z1 = r * float(std::sin((i + 1) * step));
-        b.AddFace(std::vector<Vec3>{{x0, 0, z0}, {x0, 1, z0}, {x1, 1, z1}, {x1, 0, z1}},
-                  wall, "strip");
-    }
-    const uint32_t light = b.AddMaterial({"light", Rgb(0.0f), Rgb(1.0f)}, "test");
-    b.AddFace(
-        std::vector<Vec3>{
-            {0, 0.4f, 0.4f}, {0, 0.6f, 0.4f}, {0, 0.6f, 0.6f}, {0, 0.4f, 0.6f}},
-        light, "light");
-    const Scene scene = std::move(b).Build({});
+    // `count` unit-high strips of a cylinder of radius 10 about the y axis, and a light.
+    auto strips = [](int count) {
+        SceneBuilder b("cylinder");
+        const uint32_t wall = b.AddMaterial({"wall", Rgb(0.5f), Rgb(0.0f)}, "test");
+        const double step = 0.5 * 3.14159265358979 / 180;
+        const double r = 10;
+        for (int i = 0; i < count; ++i) {
+            const Vec3 a(float(r * std::cos(i * step)), 0, float(r * std::sin(i * step)));
+            const Vec3 c(float(r * std::cos((i + 1) * step)), 0,
+                         float(r * std::sin((i + 1) * step)));
+            const Vec3 up(0, 1, 0);
+            b.AddFace(std::vector<Vec3>{a, a + up, c + up, c}, wall, "strip");
+        }
+        const uint32_t light = b.AddMaterial({"light", Rgb(0.0f), Rgb(1.0f)}, "test");
+        b.AddFace(
+            std::vector<Vec3>{
+                {0, 0.4f, 0.4f}, {0, 0.6f, 0.4f}, {0, 0.6f, 0.6f}, {0, 0.4f, 0.6f}},
+            light, "light");
+        return std::move(b).Build({});
+    };
+    const Scene scene = strips(20);
     const Grouping g = GroupCoplanarPatches(scene);
     EXPECT_EQ(g.scene.num_patches(), scene.num_patches());
     EXPECT_EQ(g.merged_faces, 0u);
     // Two strips alone are within the warp allowed: they lie 1/5,300 of their size off
     // their plane, and become one patch.
-    SceneBuilder two("two strips");
-    const uint32_t w2 = two.AddMaterial({"wall", Rgb(0.5f), Rgb(0.0f)}, "test");
-    const uint32_t l2 = two.AddMaterial({"light", Rgb(0.0f), Rgb(1.0f)}, "test");
-    for (int i = 0; i < 2; ++i) {
-        const float x0 = r * float(std::cos(i * step)),
-                    z0 = r * float(std::sin(i * step));
-        const float x1 = r * float(std::cos((i + 1) * step));
-        const float z1 = r * float(std::sin((i + 1) * step));
-        two.AddFace(std::vector<Vec3>{{x0, 0, z0}, {x0, 1, z0}, {x1, 1, z1}, {x1, 0, z1}},
-                    w2, "strip");
-    }
-    two.AddFace(
-        std::vector<Vec3>{
-            {0, 0.4f, 0.4f}, {0, 0.6f, 0.4f}, {0, 0.6f, 0.6f}, {0, 0.4f, 0.6f}},
-        l2, "light");
-    const Grouping g2 = GroupCoplanarPatches(std::move(two).Build({}));
-    EXPECT_EQ(g2.scene.num_patches(), 2u);
+    EXPECT_EQ(GroupCoplanarPatches(strips(2)).scene.num_patches(), 2u);
 }
 
 // A floor of n x n squares, each two triangles, with the middle 2 x 2 squares left out:
