@@ -318,20 +318,24 @@ uint64_t ProgressiveSolve::NextBatchPaths() const {
     if (pilot_paths_ > done) n = std::min(n, pilot_paths_ - done);
     if (pending_ && pending_->at_paths > done) n = std::min(n, pending_->at_paths - done);
     if (next_refinement_ > done) n = std::min(n, next_refinement_ - done);
-    const double target = options_.stopping.target_relative_error;
-    if (target > 0 && done >= min_paths_for_target_ && std::isfinite(latest_error_) &&
-        latest_error_ > target) {
-        // The error falls as 1/sqrt(paths): the target is reached at about
-        // done * (error / target)^2 paths, and a batch running past them overshoots it,
-        // the stop waiting for the batch's end. Cut a little later, in whole chunks.
-        const double ratio = latest_error_ / target;
-        const double rest = double(done) * (ratio * ratio * kTargetPathsMargin - 1);
-        if (rest < double(n)) {
+    if (done >= min_paths_for_target_ &&
+        latest_error_ > options_.stopping.target_relative_error) {
+        // A batch running past the paths that reach the target overshoots it, the stop
+        // waiting for the batch's end. Cut a little later, in whole chunks.
+        const double rest = PathsForTarget() * kTargetPathsMargin - double(done);
+        if (rest > 0 && rest < double(n)) {
             const uint64_t chunks = uint64_t(rest) / kChunkPaths + 1;
             n = std::min(n, chunks * kChunkPaths);
         }
     }
     return n;
+}
+
+double ProgressiveSolve::PathsForTarget() const {
+    const double target = options_.stopping.target_relative_error;
+    if (!(target > 0 && latest_error_ > 0 && std::isfinite(latest_error_))) return 0;
+    const double ratio = latest_error_ / target;
+    return double(std::max(solver_->paths_done(), min_paths_for_target_)) * ratio * ratio;
 }
 
 uint64_t NextAutoBatch(uint64_t last, uint64_t played, double seconds,
@@ -534,11 +538,7 @@ double ProgressiveSolve::EtaSeconds(double running_seconds) const {
     if (rate > 0 && r.max_paths > 0) {
         eta = std::min(eta, double(r.max_paths > paths ? r.max_paths - paths : 0) / rate);
     }
-    if (rate > 0 && r.target_relative_error > 0 && latest_error_ > 0) {
-        // The error falls as 1/sqrt(paths).
-        const double ratio = latest_error_ / r.target_relative_error;
-        const double needed =
-            double(std::max(paths, min_paths_for_target_)) * ratio * ratio;
+    if (const double needed = PathsForTarget(); rate > 0 && needed > 0) {
         eta = std::min(eta, std::max(0.0, needed - double(paths)) / rate);
     }
     return std::isfinite(eta) ? eta : -1;

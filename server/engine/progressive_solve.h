@@ -261,6 +261,10 @@ class ProgressiveSolve {
     // partitioned share each owner reads its own patches at once (into own_results_,
     // kept for the next batch) and adds them in turn.
     double BatchError();
+    // The paths at which the reported error is predicted to reach the target error (it
+    // falls as 1/sqrt(paths)), counted from at least min_paths_for_target_; 0 without a
+    // target or a finite error.
+    double PathsForTarget() const;
     // Starts an epoch for the policy in force: its verdict job and warnings.
     void BeginEpoch(bool announce_policy_warnings);
     void EndPilot(std::stop_token stop);
