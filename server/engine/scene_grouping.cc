@@ -354,8 +354,8 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
     const auto& vertices = scene.vertices();
     const double quantum = 1e-6 * scene.diagonal();
     auto key = [&](const Vec3& v) {
-        return std::array<int64_t, 3>{std::llround(v.x / quantum), std::llround(v.y / quantum),
-                                      std::llround(v.z / quantum)};
+        return Key{std::llround(v.x / quantum), std::llround(v.y / quantum),
+                   std::llround(v.z / quantum)};
     };
     // Neighbours (patches sharing a vertex position) of one material whose normals are
     // within `cos_tolerance` (1 - cos of the angle) and whose centroids are within
@@ -468,7 +468,7 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
             }
         };
         // Members by the vertex positions they touch, to find neighbours.
-        std::map<std::array<int64_t, 3>, std::vector<uint32_t>> touching;
+        std::map<Key, std::vector<uint32_t>> touching;
         for (uint32_t m = 0; m < members.size(); ++m) {
             const Patch& patch = scene.patch(members[m]);
             for (uint32_t k = 0; k < patch.vertex_count; ++k) {
