@@ -457,13 +457,13 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
         const Vec3 e = vertices[first.first_vertex + 1] - o;
         const Vec3 u = Normalize(e - plane.normal * Dot(e, plane.normal));
         const Vec3 v = Normalize(Cross(plane.normal, u));
+        auto project = [&](const Vec3& x) { return P2{Dot(x - o, u), Dot(x - o, v)}; };
         std::map<P2, Vec3> corner_at;  // the input position of each projected corner
         auto points_of = [&](uint32_t p, std::vector<P2>* out) {
             const Patch& patch = scene.patch(p);
             for (uint32_t k = 0; k < patch.vertex_count; ++k) {
                 const Vec3& x = vertices[patch.first_vertex + k];
-                const Vec3 d = x - o;
-                out->push_back({Dot(d, u), Dot(d, v)});
+                out->push_back(project(x));
                 corner_at.emplace(out->back(), x);
             }
         };
@@ -564,7 +564,7 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
                 const Patch& patch = scene.patch(members[m]);
                 for (uint32_t k = 0; k < patch.vertex_count; ++k) {
                     const Vec3& x = vertices[patch.first_vertex + k];
-                    faces[m].push_back({{Dot(x - o, u), Dot(x - o, v)}, key(x)});
+                    faces[m].push_back({project(x), key(x)});
                 }
                 area += member_area[m];
             }
@@ -583,7 +583,7 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
                         centre[0] += k.p[0] / double(faces[m].size());
                         centre[1] += k.p[1] / double(faces[m].size());
                     }
-                    // The piece the centroid is deepest in (on a shared side, either).
+                    // The piece the centre is deepest in (on a shared side, either).
                     size_t best = 0;
                     double depth = -std::numeric_limits<double>::infinity();
                     for (size_t c = 0; c < cut.size(); ++c) {
@@ -599,7 +599,7 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
                     cut[best].members.push_back(m);
                 }
                 // In the order of their first member, as the grown pieces are; a piece
-                // holding no member's centroid last.
+                // holding no member's centre last.
                 std::stable_sort(cut.begin(), cut.end(),
                                  [&](const Piece& a, const Piece& b) {
                                      const uint32_t none = uint32_t(members.size());
@@ -620,9 +620,9 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
                 // face split up comes back with its corners in the order it had.
                 std::vector<P2> hull = pc.hull;
                 if (!pc.members.empty()) {
-                    std::vector<P2> own;
-                    points_of(members[pc.members[0]], &own);
-                    const auto at = std::find(hull.begin(), hull.end(), own[0]);
+                    const P2 start = project(
+                        vertices[scene.patch(members[pc.members[0]]).first_vertex]);
+                    const auto at = std::find(hull.begin(), hull.end(), start);
                     if (at != hull.end()) std::rotate(hull.begin(), at, hull.end());
                 }
                 for (const P2& h : hull) {
