@@ -139,6 +139,14 @@ Loop WithoutStraightCorners(Loop loop, double tolerance) {
     return loop;
 }
 
+// `loop` started at its least corner (by position).
+void RotateToLeast(Loop* loop) {
+    const auto least =
+        std::min_element(loop->begin(), loop->end(),
+                         [](const Corner& a, const Corner& b) { return a.key < b.key; });
+    std::rotate(loop->begin(), least, loop->end());
+}
+
 // Whether p lies in the triangle abc (counter-clockwise), its sides included.
 bool InTriangle(const P2& p, const P2& a, const P2& b, const P2& c) {
     return Cross(a, b, p) >= 0 && Cross(b, c, p) >= 0 && Cross(c, a, p) >= 0;
@@ -260,9 +268,9 @@ std::optional<std::vector<std::vector<P2>>> ClipEars(const Loop& loop, double to
 // loops (BoundaryLoops), or is too long for this cubic work (`max_corners`), or the
 // pieces' area misses the faces' (`area`, within 1e-6), or a piece is a sliver within
 // `tolerance` (a length: the coordinates' rounding) of a line.
-std::optional<std::vector<std::vector<P2>>> ConvexCover(const std::vector<Loop>& faces,
-                                                        double area, size_t max_corners,
-                                                        double tolerance) {
+std::optional<std::vector<std::vector<P2>>> ConvexCover(
+    const std::vector<Loop>& faces, double area, size_t max_corners, double tolerance,
+    const std::vector<Loop>& cut_out = {}) {
     std::optional<std::vector<Loop>> loops = BoundaryLoops(faces);
     if (!loops) return std::nullopt;
     std::optional<Loop> outer;
@@ -271,6 +279,9 @@ std::optional<std::vector<std::vector<P2>>> ConvexCover(const std::vector<Loop>&
     double loops_area = 0;
     for (Loop& l : *loops) {
         l = WithoutStraightCorners(std::move(l), tolerance);
+        // Cut along contact outlines, each loop from its least corner: how the group was
+        // tessellated then changes neither where the cut starts nor the pieces.
+        if (!cut_out.empty()) RotateToLeast(&l);
         corners += l.size();
         std::vector<P2> points;
         for (const Corner& c : l) points.push_back(c.p);
@@ -286,9 +297,21 @@ std::optional<std::vector<std::vector<P2>>> ConvexCover(const std::vector<Loop>&
             holes.push_back(std::move(l));
         }
     }
-    if (!outer || corners > max_corners || std::abs(loops_area - area) > 1e-6 * area) {
-        return std::nullopt;
+    if (!outer || std::abs(loops_area - area) > 1e-6 * area) return std::nullopt;
+    // Holes cut out of the union (contact outlines, which lie inside it, clockwise).
+    double covered = area;
+    for (const Loop& c : cut_out) {
+        Loop l = WithoutStraightCorners(c, tolerance);
+        RotateToLeast(&l);
+        corners += l.size();
+        std::vector<P2> points;
+        for (const Corner& k : l) points.push_back(k.p);
+        const double a = Area(points);
+        if (!(a < -1e-6 * area)) return std::nullopt;
+        covered += a;
+        holes.push_back(std::move(l));
     }
+    if (corners > max_corners || !(covered > 1e-6 * area)) return std::nullopt;
     std::optional<Loop> joined = JoinHoles(std::move(*outer), std::move(holes));
     if (!joined) return std::nullopt;
     std::optional<std::vector<std::vector<P2>>> pieces = ClipEars(*joined, tolerance);
@@ -296,7 +319,7 @@ std::optional<std::vector<std::vector<P2>>> ConvexCover(const std::vector<Loop>&
     std::vector<double> areas;
     double sum = 0;
     for (const std::vector<P2>& t : *pieces) sum += areas.emplace_back(Area(t));
-    if (std::abs(sum - area) > 1e-6 * area) return std::nullopt;
+    if (std::abs(sum - covered) > 1e-6 * area) return std::nullopt;
     auto neighbours = [](const std::vector<P2>& a, const std::vector<P2>& b) {
         int shared = 0;
         for (const P2& p : a) shared += std::find(b.begin(), b.end(), p) != b.end();
@@ -338,6 +361,115 @@ std::optional<std::vector<std::vector<P2>>> ConvexCover(const std::vector<Loop>&
     return pieces;
 }
 
+// The distance from p to the segment ab.
+double SegmentDistance(const P2& p, const P2& a, const P2& b) {
+    const double dx = b[0] - a[0], dy = b[1] - a[1], l2 = dx * dx + dy * dy;
+    const double t =
+        l2 > 0 ? std::clamp(((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / l2, 0.0, 1.0) : 0;
+    return Distance(p, {a[0] + t * dx, a[1] + t * dy});
+}
+
+// Whether p lies inside the loops (an outer one and its holes: crossings of a ray from p
+// to the right, counted over all of them) and farther than `margin` from all their sides.
+bool StrictlyInside(const P2& p, const std::vector<Loop>& loops, double margin) {
+    bool inside = false;
+    for (const Loop& l : loops) {
+        for (size_t k = 0; k < l.size(); ++k) {
+            const P2& a = l[k].p;
+            const P2& b = l[(k + 1) % l.size()].p;
+            if (SegmentDistance(p, a, b) <= margin) return false;
+            if ((a[1] > p[1]) != (b[1] > p[1]) &&
+                p[0] < a[0] + (p[1] - a[1]) * (b[0] - a[0]) / (b[1] - a[1])) {
+                inside = !inside;
+            }
+        }
+    }
+    return inside;
+}
+
+// Whether segments ab and cd come within `margin` of each other.
+bool SegmentsMeet(const P2& a, const P2& b, const P2& c, const P2& d, double margin) {
+    const double d1 = Cross(a, b, c), d2 = Cross(a, b, d), d3 = Cross(c, d, a),
+                 d4 = Cross(c, d, b);
+    if (((d1 > 0 && d2 < 0) || (d1 < 0 && d2 > 0)) &&
+        ((d3 > 0 && d4 < 0) || (d3 < 0 && d4 > 0))) {
+        return true;
+    }
+    return SegmentDistance(c, a, b) <= margin || SegmentDistance(d, a, b) <= margin ||
+           SegmentDistance(a, c, d) <= margin || SegmentDistance(b, c, d) <= margin;
+}
+
+// An edge of another face that lies in a group's plane, in that face's direction.
+struct ContactEdge {
+    Corner a, b;
+};
+
+// The closed loops of `edges`, counter-clockwise: chained by corner, as the faces around
+// a solid standing on a group run its outline. Open chains (the foot of a single wall,
+// the walls meeting a floor along its border) and loops of no area (a thin wall's two
+// sides) are left out; nothing at all when the edges branch (two leave one corner).
+std::vector<Loop> ClosedLoops(const std::vector<ContactEdge>& edges, double area) {
+    std::map<Key, std::pair<Corner, Key>> from;
+    for (const ContactEdge& e : edges) {
+        if (e.a.key == e.b.key) continue;
+        if (!from.emplace(e.a.key, std::pair{e.a, e.b.key}).second) return {};
+    }
+    std::vector<Loop> loops;
+    while (!from.empty()) {
+        Loop loop;
+        Key at = from.begin()->first;
+        bool closed = false;
+        for (;;) {
+            const auto it = from.find(at);
+            if (it == from.end()) {
+                closed = !loop.empty() && at == loop.front().key;
+                break;
+            }
+            loop.push_back(it->second.first);
+            at = it->second.second;
+            from.erase(it);
+        }
+        if (!closed || loop.size() < 3) continue;
+        std::vector<P2> points;
+        for (const Corner& c : loop) points.push_back(c.p);
+        const double a = Area(points);
+        if (std::abs(a) <= 1e-6 * area) continue;
+        if (a < 0) std::reverse(loop.begin(), loop.end());
+        loops.push_back(std::move(loop));
+    }
+    return loops;
+}
+
+// The contact outlines among `loops` (ClosedLoops): those strictly inside the group's
+// union (`boundary`, its loops; every corner farther than `margin` from them). Nothing
+// when two of them meet or nest: the group is then cut as if nothing stood on it.
+std::vector<Loop> ContactOutlines(std::vector<Loop> loops,
+                                  const std::vector<Loop>& boundary, double margin) {
+    std::erase_if(loops, [&](const Loop& loop) {
+        for (const Corner& c : loop) {
+            if (!StrictlyInside(c.p, boundary, margin)) return true;
+        }
+        return false;
+    });
+    for (size_t i = 0; i < loops.size(); ++i) {
+        for (size_t j = i + 1; j < loops.size(); ++j) {
+            const Loop &li = loops[i], &lj = loops[j];
+            if (StrictlyInside(li[0].p, {lj}, 0) || StrictlyInside(lj[0].p, {li}, 0)) {
+                return {};
+            }
+            for (size_t k = 0; k < li.size(); ++k) {
+                for (size_t m = 0; m < lj.size(); ++m) {
+                    if (SegmentsMeet(li[k].p, li[(k + 1) % li.size()].p, lj[m].p,
+                                     lj[(m + 1) % lj.size()].p, margin)) {
+                        return {};
+                    }
+                }
+            }
+        }
+    }
+    return loops;
+}
+
 // The longest boundary (in corners, after its straight ones) that a group is cut afresh
 // along: the cut costs the cube of it.
 constexpr size_t kMaxCoverCorners = 256;
@@ -346,6 +478,10 @@ constexpr size_t kMaxCoverCorners = 256;
 // builder's own tolerance for one warped face is 1e-2).
 constexpr double kGroupNormals = 1e-4;
 constexpr double kGroupWarp = 5e-3;
+// Another face's edge within this of a group's plane (a fraction of the scene's diagonal)
+// lies in it, and a contact outline's corners keep at least this far from the group's
+// border and from each other outline.
+constexpr double kContactTolerance = 1e-4;
 
 }  // namespace
 
@@ -439,6 +575,43 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
     }
     std::sort(groups.begin(), groups.end());  // in the order of their first patch
 
+    // Contact outlines (ClosedLoops, ContactOutlines) come from other faces' edges that
+    // lie in a group's plane. They are found from a grid of the patches' corners, in
+    // cells of about 1/R of the scene's size; a group looks only at the cells its
+    // bounding box covers.
+    std::vector<uint32_t> group_of(n, 0);
+    for (uint32_t g = 0; g < groups.size(); ++g) {
+        for (uint32_t p : groups[g]) group_of[p] = g;
+    }
+    const double contact_tolerance = kContactTolerance * scene.diagonal();
+    const double contact_margin = contact_tolerance;
+    const int grid = std::clamp(int(std::cbrt(double(vertices.size()) / 4)), 1, 64);
+    const Vec3 grid_lo = scene.bounds_min();
+    const Vec3 grid_size = scene.bounds_max() - grid_lo;
+    auto cell_of = [&](const Vec3& x) {
+        std::array<int, 3> c{};
+        for (int a = 0; a < 3; ++a) {
+            const double extent = a == 0   ? grid_size.x
+                                  : a == 1 ? grid_size.y
+                                           : grid_size.z;
+            const double at = a == 0   ? x.x - grid_lo.x
+                              : a == 1 ? x.y - grid_lo.y
+                                       : x.z - grid_lo.z;
+            c[size_t(a)] =
+                extent > 0 ? std::clamp(int(at / extent * grid), 0, grid - 1) : 0;
+        }
+        return c;
+    };
+    std::vector<std::vector<uint32_t>> cell_patches(size_t(grid) * grid * grid);
+    for (uint32_t p = 0; p < n; ++p) {
+        const Patch& patch = scene.patch(p);
+        for (uint32_t k = 0; k < patch.vertex_count; ++k) {
+            const auto c = cell_of(vertices[patch.first_vertex + k]);
+            auto& list = cell_patches[(size_t(c[0]) * grid + c[1]) * grid + c[2]];
+            if (list.empty() || list.back() != p) list.push_back(p);
+        }
+    }
+
     SceneBuilder builder(scene.name());
     for (const Material& m : scene.materials()) builder.AddMaterial(m, scene.name());
     if (scene.camera()) builder.SetCamera(*scene.camera());
@@ -459,6 +632,11 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
         const Vec3 v = Normalize(Cross(plane.normal, u));
         auto project = [&](const Vec3& x) { return P2{Dot(x - o, u), Dot(x - o, v)}; };
         std::map<P2, Vec3> corner_at;  // the input position of each projected corner
+        auto corner_of = [&](const P2& h) {
+            const auto it = corner_at.find(h);
+            return it != corner_at.end() ? it->second
+                                         : o + u * float(h[0]) + v * float(h[1]);
+        };
         auto points_of = [&](uint32_t p, std::vector<P2>* out) {
             const Patch& patch = scene.patch(p);
             for (uint32_t k = 0; k < patch.vertex_count; ++k) {
@@ -466,6 +644,56 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
                 out->push_back(project(x));
                 corner_at.emplace(out->back(), x);
             }
+        };
+        // The edges of other faces (not of this group, not parallel to it, in front of
+        // it) whose both corners lie within contact_tolerance of its plane.
+        auto contact_edges = [&](uint32_t g) {
+            Vec3 lo = vertices[first.first_vertex], hi = lo;
+            for (uint32_t p : members) {
+                const Patch& patch = scene.patch(p);
+                for (uint32_t k = 0; k < patch.vertex_count; ++k) {
+                    lo = Min(lo, vertices[patch.first_vertex + k]);
+                    hi = Max(hi, vertices[patch.first_vertex + k]);
+                }
+            }
+            const float t = float(contact_tolerance);
+            const Vec3 pad{t, t, t};
+            const auto c0 = cell_of(lo - pad), c1 = cell_of(hi + pad);
+            auto in_plane = [&](const Vec3& x) {
+                return std::abs(Dot(plane.normal, x - plane.point)) <= contact_tolerance;
+            };
+            std::vector<uint32_t> near;
+            for (int i = c0[0]; i <= c1[0]; ++i) {
+                for (int j = c0[1]; j <= c1[1]; ++j) {
+                    for (int k = c0[2]; k <= c1[2]; ++k) {
+                        const auto& list =
+                            cell_patches[(size_t(i) * grid + j) * grid + k];
+                        near.insert(near.end(), list.begin(), list.end());
+                    }
+                }
+            }
+            std::sort(near.begin(), near.end());
+            near.erase(std::unique(near.begin(), near.end()), near.end());
+            std::vector<ContactEdge> edges;
+            for (uint32_t p : near) {
+                const Patch& patch = scene.patch(p);
+                if (group_of[p] == g ||
+                    std::abs(Dot(patch.normal, plane.normal)) > 0.999f ||
+                    Dot(plane.normal, patch.centroid - plane.point) <=
+                        contact_tolerance) {
+                    continue;
+                }
+                for (uint32_t k = 0; k < patch.vertex_count; ++k) {
+                    const Vec3& a = vertices[patch.first_vertex + k];
+                    const Vec3& b =
+                        vertices[patch.first_vertex + (k + 1) % patch.vertex_count];
+                    if (!in_plane(a) || !in_plane(b)) continue;
+                    edges.push_back({{project(a), key(a)}, {project(b), key(b)}});
+                    corner_at.emplace(edges.back().a.p, a);
+                    corner_at.emplace(edges.back().b.p, b);
+                }
+            }
+            return edges;
         };
         // Members by the vertex positions they touch, to find neighbours.
         std::map<Key, std::vector<uint32_t>> touching;
@@ -483,6 +711,7 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
             double area = 0;
             std::vector<uint32_t> members;  // sorted
             bool cut = false;               // cut from the union, not grown from members
+            bool canonical = false;         // starts at its least corner (contact cuts)
         };
         std::vector<Piece> pieces(members.size());
         std::vector<double> member_area(members.size());  // in the plane, as the hulls'
@@ -553,51 +782,63 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
         }
         std::erase_if(pieces, [](const Piece& pc) { return pc.members.empty(); });
         for (Piece& pc : pieces) std::sort(pc.members.begin(), pc.members.end());
-        if (pieces.size() > 1) {
-            // Grown from the members, the pieces can stall where the members' own cuts
-            // leave no single neighbour to add (the over-tessellated ceiling around the
-            // light: 457 pieces of 2,048 triangles). The union cut afresh may need fewer;
-            // each member then goes to the piece that holds its centre.
-            std::vector<Loop> faces(members.size());
-            double area = 0;
-            for (uint32_t m = 0; m < members.size(); ++m) {
-                const Patch& patch = scene.patch(members[m]);
-                for (uint32_t k = 0; k < patch.vertex_count; ++k) {
-                    const Vec3& x = vertices[patch.first_vertex + k];
-                    faces[m].push_back({project(x), key(x)});
-                }
-                area += member_area[m];
+        std::vector<Loop> faces(members.size());
+        double area = 0;
+        for (uint32_t m = 0; m < members.size(); ++m) {
+            const Patch& patch = scene.patch(members[m]);
+            for (uint32_t k = 0; k < patch.vertex_count; ++k) {
+                const Vec3& x = vertices[patch.first_vertex + k];
+                faces[m].push_back({project(x), key(x)});
             }
-            std::optional<std::vector<std::vector<P2>>> cover =
-                ConvexCover(faces, area, kMaxCoverCorners, quantum);
-            if (cover && cover->size() < pieces.size()) {
-                std::vector<Piece> cut(cover->size());
+            area += member_area[m];
+        }
+        // Pieces cut from the union (and from `inner`, pieces of no member), each member
+        // going to the piece that holds its centre.
+        // With `canonical`, the pieces go in the order of their corners' positions and
+        // each starts at its least corner, so that the pieces do not depend on how the
+        // group was tessellated (the members' centres do).
+        auto take_cut = [&](std::vector<std::vector<P2>> cover,
+                            std::vector<std::vector<P2>> inner, bool canonical) {
+            std::vector<Piece> cut(cover.size() + inner.size());
+            for (size_t c = 0; c < cut.size(); ++c) {
+                cut[c].hull =
+                    std::move(c < cover.size() ? cover[c] : inner[c - cover.size()]);
+                cut[c].cut = true;
+                cut[c].canonical = canonical;
+            }
+            for (uint32_t m = 0; m < members.size(); ++m) {
+                // The mean of the member's corners, inside it as it is convex.
+                P2 centre = {0, 0};
+                for (const Corner& k : faces[m]) {
+                    centre[0] += k.p[0] / double(faces[m].size());
+                    centre[1] += k.p[1] / double(faces[m].size());
+                }
+                // The piece the centre is deepest in (on a shared side, either).
+                size_t best = 0;
+                double depth = -std::numeric_limits<double>::infinity();
                 for (size_t c = 0; c < cut.size(); ++c) {
-                    cut[c].hull = std::move((*cover)[c]);
-                    cut[c].cut = true;
-                }
-                for (uint32_t m = 0; m < members.size(); ++m) {
-                    // The mean of the member's corners, inside it as it is convex.
-                    P2 centre = {0, 0};
-                    for (const Corner& k : faces[m]) {
-                        centre[0] += k.p[0] / double(faces[m].size());
-                        centre[1] += k.p[1] / double(faces[m].size());
+                    const std::vector<P2>& h = cut[c].hull;
+                    double d = std::numeric_limits<double>::infinity();
+                    for (size_t k = 0; k < h.size(); ++k) {
+                        const P2& a = h[k];
+                        const P2& b = h[(k + 1) % h.size()];
+                        d = std::min(d, Cross(a, b, centre) / Distance(a, b));
                     }
-                    // The piece the centre is deepest in (on a shared side, either).
-                    size_t best = 0;
-                    double depth = -std::numeric_limits<double>::infinity();
-                    for (size_t c = 0; c < cut.size(); ++c) {
-                        const std::vector<P2>& h = cut[c].hull;
-                        double d = std::numeric_limits<double>::infinity();
-                        for (size_t k = 0; k < h.size(); ++k) {
-                            const P2& a = h[k];
-                            const P2& b = h[(k + 1) % h.size()];
-                            d = std::min(d, Cross(a, b, centre) / Distance(a, b));
-                        }
-                        if (d > depth) depth = d, best = c;
-                    }
-                    cut[best].members.push_back(m);
+                    if (d > depth) depth = d, best = c;
                 }
+                cut[best].members.push_back(m);
+            }
+            if (canonical) {
+                auto keys = [&](const Piece& pc) {
+                    std::vector<Key> k;
+                    for (const P2& h : pc.hull) k.push_back(key(corner_of(h)));
+                    std::sort(k.begin(), k.end());
+                    return k;
+                };
+                std::stable_sort(
+                    cut.begin(), cut.end(),
+                    [&](const Piece& a, const Piece& b) { return keys(a) < keys(b); });
+            } else {
                 // In the order of their first member, as the grown pieces are; a piece
                 // holding no member's centre last.
                 std::stable_sort(cut.begin(), cut.end(),
@@ -606,7 +847,43 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
                                      return (a.members.empty() ? none : a.members[0]) <
                                             (b.members.empty() ? none : b.members[0]);
                                  });
-                pieces = std::move(cut);
+            }
+            pieces = std::move(cut);
+        };
+        if (pieces.size() > 1) {
+            // Grown from the members, the pieces can stall where the members' own cuts
+            // leave no single neighbour to add (the over-tessellated ceiling around the
+            // light: 457 pieces of 2,048 triangles). The union cut afresh may need fewer.
+            std::optional<std::vector<std::vector<P2>>> cover =
+                ConvexCover(faces, area, kMaxCoverCorners, quantum);
+            if (cover && cover->size() < pieces.size())
+                take_cut(std::move(*cover), {}, false);
+        }
+        // Where a solid stands on the group (ClosedLoops, ContactOutlines), its outline
+        // is cut out of the union, and what it covers is a piece of its own.
+        std::vector<Loop> closed = ClosedLoops(contact_edges(group_of[members[0]]), area);
+        std::optional<std::vector<Loop>> boundary;
+        if (!closed.empty()) boundary = BoundaryLoops(faces);
+        if (boundary) {
+            const std::vector<Loop> contacts =
+                ContactOutlines(std::move(closed), *boundary, contact_margin);
+            std::vector<Loop> holes;
+            std::vector<std::vector<P2>> inner;
+            bool ok = !contacts.empty();
+            for (const Loop& c : contacts) {
+                holes.emplace_back(c.rbegin(), c.rend());
+                std::vector<P2> points;
+                for (const Corner& k : c) points.push_back(k.p);
+                auto covered = ConvexCover({c}, Area(points), kMaxCoverCorners, quantum);
+                if (!covered) {
+                    ok = false;
+                    break;
+                }
+                inner.insert(inner.end(), covered->begin(), covered->end());
+            }
+            if (ok) {
+                auto cover = ConvexCover(faces, area, kMaxCoverCorners, quantum, holes);
+                if (cover) take_cut(std::move(*cover), std::move(inner), true);
             }
         }
         for (const Piece& pc : pieces) {
@@ -619,18 +896,19 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
                 // From the first member's first corner when the piece has it, so that a
                 // face split up comes back with its corners in the order it had.
                 std::vector<P2> hull = pc.hull;
-                if (!pc.members.empty()) {
+                if (pc.canonical) {
+                    const auto least = std::min_element(
+                        hull.begin(), hull.end(), [&](const P2& a, const P2& b) {
+                            return key(corner_of(a)) < key(corner_of(b));
+                        });
+                    std::rotate(hull.begin(), least, hull.end());
+                } else if (!pc.members.empty()) {
                     const P2 start = project(
                         vertices[scene.patch(members[pc.members[0]]).first_vertex]);
                     const auto at = std::find(hull.begin(), hull.end(), start);
                     if (at != hull.end()) std::rotate(hull.begin(), at, hull.end());
                 }
-                for (const P2& h : hull) {
-                    const auto it = corner_at.find(h);
-                    polygon.push_back(it != corner_at.end()
-                                          ? it->second
-                                          : o + u * float(h[0]) + v * float(h[1]));
-                }
+                for (const P2& h : hull) polygon.push_back(corner_of(h));
             }
             const std::string from =
                 pc.members.empty()
@@ -642,7 +920,7 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
             for (uint32_t m : pc.members) patch_group[members[m]] = next;
             ++next;
         }
-        merged += members.size() - pieces.size();
+        merged += members.size() - std::min(members.size(), pieces.size());
     }
     Scene grouped = std::move(builder).Build(BuildOptions{});
     return Grouping{std::move(grouped), std::move(patch_group), merged};

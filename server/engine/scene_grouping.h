@@ -32,7 +32,11 @@ struct Grouping {
 // (triangles merged while convex). A patch then belongs to the cut piece that holds the
 // mean of its corners, which `patch_group` says. Only a boundary of clean loops is cut
 // afresh: one that a T-junction, an overlap or a corner touching itself spoils keeps the
-// grown pieces.
+// grown pieces. Where a solid stands on a group, its feet (a closed loop of other faces'
+// edges in the group's plane, those faces in front of it, strictly inside it) are cut out
+// of the union first, and what they enclose is a piece of its own: the light reaches the
+// group up to the feet and not inside, so the pieces' edges follow that jump (README.md,
+// "Where a solid stands on a surface").
 Grouping GroupCoplanarPatches(const Scene& scene);
 
 }  // namespace rad

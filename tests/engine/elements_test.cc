@@ -5,15 +5,17 @@
 // Statistical tolerances: |z| <= 4.5 per leaf and channel (two-sided odds 6.8e-6 each;
 // with at most 3,000 leaf-channels per test the false-failure odds are below 2%, and the
 // fixed seeds make every run the same); pooled checks state their own.
+#include "engine/elements.h"
+
 #include <gtest/gtest.h>
 #include <tbb/task_arena.h>
 
 #include <cmath>
 #include <numbers>
 
+#include "engine/builtin_scenes.h"
 #include "engine/element_output.h"
 #include "engine/error.h"
-#include "engine/elements.h"
 #include "engine/progressive_solve.h"
 #include "engine/rng.h"
 #include "engine/sampling.h"
@@ -562,6 +564,75 @@ TEST(Output, PatchPlyRoundTrip) {
     EXPECT_THROW(ReadPly("ply\nformat binary_little_endian 1.0\nelement vertex 3\n"
                          "property float x\nend_header\n"),
                  Error);
+}
+
+// The Cornell box grouped: its floor is cut along the blocks' feet (scene_grouping.h),
+// and an adaptive solve finds what the cut says. No ray reaches a footprint, so its
+// leaves stay at B = 0 exactly, and every other piece of the floor is lit; the leaves
+// beside a foot then need no splits down to the smallest size to show the jump.
+TEST(Grouping, TheCornellBoxsFootprintsGetNoLight) {
+    Loaded l;
+    l.scene = std::make_unique<Scene>(
+        GroupCoplanarPatches(MakeBuiltinScene("builtin:cornell", {})).scene);
+    l.caster = MakeEmbreeRayCaster(*l.scene);
+    const Scene& s = *l.scene;
+    // The blocks' tops: the faces facing up above the floor.
+    const uint32_t floor_material = s.patch(0).material;
+    std::vector<uint32_t> tops;
+    for (uint32_t p = 0; p < s.num_patches(); ++p) {
+        if (s.patch(p).normal.y > 0.99f && s.patch(p).centroid.y > 0.01f) {
+            tops.push_back(p);
+        }
+    }
+    ASSERT_EQ(tops.size(), 2u);
+    // Whether x, seen from above, lies inside patch p (convex, counter-clockwise).
+    auto under = [&](uint32_t p, const Vec3& x) {
+        const Patch& top = s.patch(p);
+        for (uint32_t k = 0; k < top.vertex_count; ++k) {
+            const Vec3& a = s.vertices()[top.first_vertex + k];
+            const Vec3& b = s.vertices()[top.first_vertex + (k + 1) % top.vertex_count];
+            if ((b.x - a.x) * (x.z - a.z) - (b.z - a.z) * (x.x - a.x) > 1e-6f)
+                return false;
+        }
+        return true;
+    };
+    AdaptiveOptions a;
+    a.enabled = true;
+    a.first_pass_paths = 8 * kBlockPaths;
+    Solver solver(s, *l.caster, ContinuousShooting(3),
+                  MakeSurvivalPolicy(s, PolicySpec::Parse("reflectance"), true), a);
+    PlayAdaptive(&solver, 64 * kBlockPaths, a.first_pass_paths);
+    const ElementMesh& mesh = *solver.elements();
+    const std::vector<PatchResult> r = mesh.Results(solver.accumulator());
+    int footprint_leaves = 0, lit_pieces = 0;
+    std::vector<double> floor_power(s.num_patches(), 0);
+    for (uint32_t e : mesh.Leaves()) {
+        const uint32_t p = mesh.element(e).patch;
+        if (s.patch(p).material != floor_material || s.patch(p).normal.y < 0.99f ||
+            s.patch(p).centroid.y > 1e-3f) {
+            continue;
+        }
+        const bool covered =
+            under(tops[0], s.patch(p).centroid) || under(tops[1], s.patch(p).centroid);
+        if (covered) {
+            ++footprint_leaves;
+            EXPECT_EQ(r[e].radiosity.Sum(), 0.0) << "leaf " << e << " under a block";
+        }
+        floor_power[p] += r[e].radiosity.Sum() * mesh.element(e).area;
+    }
+    for (uint32_t p = 0; p < s.num_patches(); ++p) {
+        if (s.patch(p).material != floor_material || s.patch(p).centroid.y > 1e-3f ||
+            s.patch(p).normal.y < 0.99f) {
+            continue;
+        }
+        if (under(tops[0], s.patch(p).centroid) || under(tops[1], s.patch(p).centroid)) {
+            continue;
+        }
+        ++lit_pieces;
+        EXPECT_GT(floor_power[p], 0) << "floor piece " << p;
+    }
+    EXPECT_GT(footprint_leaves, 0);
+    EXPECT_GE(lit_pieces, 4);
 }
 
 // Over-tessellated input: a face pre-split into many coplanar triangles is grouped back

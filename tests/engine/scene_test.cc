@@ -189,18 +189,24 @@ TEST(Scene, CornellSplitIsTheSameBoxAsTriangles) {
     EXPECT_EQ(edges.size() - paired, size_t(k) * (4 + 8));
 }
 
-// Grouping the over-tessellated box gives back its faces: one patch of the face's area
-// and with the face's corners for each face, the slightly warped red wall too (its fan's
-// two triangles are 0.3 degrees apart). The ceiling is four quads around the light, a
-// union with a hole: it is cut afresh into four convex pieces (grown from its 2,048
-// triangles, pieces stalled at 457).
+// Grouping the over-tessellated box gives back the unsplit box's grouping: the same
+// patches, with the same corners in the same order (the slightly warped red wall too: its
+// fan's two triangles are 0.3 degrees apart). That is each face as it was, but for the
+// floor, which both cut along the blocks' feet
+// (AFloorIsCutAlongTheFeetOfABoxStandingOnIt). The ceiling is four quads around the
+// light, a union with a hole: it is cut afresh into four convex pieces (grown from its
+// 2,048 triangles, pieces stalled at 457).
 TEST(Scene, CornellSplitGroupsBackIntoItsFaces) {
     const Scene plain = MakeBuiltinScene("builtin:cornell", {});
+    const Grouping grouped_plain = GroupCoplanarPatches(plain);
+    const Scene& expected = grouped_plain.scene;
     const int k = 16;
     const Scene split =
         MakeBuiltinScene("builtin:cornell:split=" + std::to_string(k), {});
     const Grouping g = GroupCoplanarPatches(split);
-    EXPECT_EQ(g.scene.num_patches(), plain.num_patches());
+    // The floor, 1 face, is 7 pieces around the feet and the 2 footprints.
+    EXPECT_EQ(expected.num_patches(), plain.num_patches() + 8);
+    ASSERT_EQ(g.scene.num_patches(), expected.num_patches());
     double area = 0;
     for (size_t p = 0; p < g.scene.num_patches(); ++p) area += g.scene.area(p);
     EXPECT_NEAR(area, plain.total_area(), 1e-6 * plain.total_area());
@@ -212,7 +218,11 @@ TEST(Scene, CornellSplitGroupsBackIntoItsFaces) {
         }
         return c;
     };
-    for (uint32_t f = 0; f < plain.num_patches(); ++f) {
+    for (uint32_t p = 0; p < expected.num_patches(); ++p) {
+        EXPECT_EQ(corners(g.scene, p), corners(expected, p)) << "patch " << p;
+        EXPECT_EQ(g.scene.patch(p).material, expected.patch(p).material);
+    }
+    for (uint32_t f = 1; f < plain.num_patches(); ++f) {
         std::map<uint32_t, int> groups;
         for (size_t t = f * 2 * k * k; t < (f + 1) * 2 * k * k; ++t) {
             ++groups[g.patch_group[t]];
@@ -220,12 +230,12 @@ TEST(Scene, CornellSplitGroupsBackIntoItsFaces) {
         ASSERT_EQ(groups.size(), 1u) << "face " << f;
         const uint32_t group = groups.begin()->first;
         EXPECT_EQ(groups.begin()->second, 2 * k * k) << "face " << f;
-        EXPECT_EQ(g.scene.patch(group).material, plain.patch(f).material);
+        EXPECT_EQ(grouped_plain.patch_group[f], group) << "face " << f;
         EXPECT_NEAR(g.scene.area(group), plain.area(f), 1e-5 * plain.area(f))
             << "face " << f;
         // The corners exactly, not as projected onto a plane (the red wall stays warped
         // as it was, and shares its edges with its neighbours bit for bit), and in the
-        // face's order: the grouped box is the unsplit box.
+        // face's order.
         EXPECT_EQ(corners(g.scene, group), corners(plain, f)) << "face " << f;
     }
 }
@@ -339,6 +349,109 @@ TEST(Grouping, TJunctionsKeepThePiecesGrownFromTheFaces) {
     EXPECT_EQ(g.patch_group[1], g.patch_group[0]);
     EXPECT_EQ(g.patch_group[2], g.patch_group[0]);
     EXPECT_NE(g.patch_group[3], g.patch_group[0]);
+}
+
+// A unit floor of n x n squares (two triangles each) with a box standing on it: its
+// four sides, their feet on the floor, and its top, no bottom. `at` is the box's
+// corner nearest the origin, `side` its width; a light above.
+Scene FloorWithABox(int n, Vec3 at, float side) {
+    SceneBuilder b("floor with a box");
+    const uint32_t floor = b.AddMaterial({"floor", Rgb(0.5f), Rgb(0.0f)}, "test");
+    const uint32_t box = b.AddMaterial({"box", Rgb(0.6f), Rgb(0.0f)}, "test");
+    for (int i = 0; i < n; ++i) {
+        for (int j = 0; j < n; ++j) {
+            const float x0 = float(i) / n, x1 = float(i + 1) / n;
+            const float z0 = float(j) / n, z1 = float(j + 1) / n;
+            b.AddFace(std::vector<Vec3>{{x0, 0, z0}, {x0, 0, z1}, {x1, 0, z1}}, floor,
+                      "t");
+            b.AddFace(std::vector<Vec3>{{x0, 0, z0}, {x1, 0, z1}, {x1, 0, z0}}, floor,
+                      "t");
+        }
+    }
+    const float h = 0.3f;
+    const Vec3 c[4] = {at, at + Vec3(side, 0, 0), at + Vec3(side, 0, side),
+                       at + Vec3(0, 0, side)};
+    const Vec3 up(0, h, 0);
+    // Sides counter-clockwise from outside: the foot first, left to right.
+    for (int k = 0; k < 4; ++k) {
+        const Vec3 &a = c[k], &e = c[(k + 1) % 4];
+        b.AddFace(std::vector<Vec3>{a, e, e + up, a + up}, box, "side");
+    }
+    b.AddFace(std::vector<Vec3>{c[0] + up, c[1] + up, c[2] + up, c[3] + up}, box, "top");
+    const uint32_t light = b.AddMaterial({"light", Rgb(0.0f), Rgb(1.0f)}, "test");
+    b.AddFace(
+        std::vector<Vec3>{
+            {0.4f, 1, 0.4f}, {0.6f, 1, 0.4f}, {0.6f, 1, 0.6f}, {0.4f, 1, 0.6f}},
+        light, "light");
+    return std::move(b).Build({});
+}
+
+// Where a box stands on a floor, the light cannot reach the floor inside its feet and
+// reaches it right up to them: the floor is cut along the feet, so that no patch (and no
+// element) straddles the jump. The floor becomes convex pieces around the footprint and
+// the footprint, a piece of its own, whose corners are the feet's.
+TEST(Grouping, AFloorIsCutAlongTheFeetOfABoxStandingOnIt) {
+    const float side = 0.25f;
+    const Vec3 at(0.3f, 0, 0.35f);
+    const Scene scene = FloorWithABox(8, at, side);
+    const Grouping g = GroupCoplanarPatches(scene);
+    // Floor pieces, then the box's five faces and the light.
+    const size_t floor_pieces = g.scene.num_patches() - 6;
+    EXPECT_GE(floor_pieces, 5u);  // a square ring is 4 convex pieces, and the footprint
+    EXPECT_LE(floor_pieces, 9u);  // within Hertel and Mehlhorn's bound
+    double area = 0;
+    int footprints = 0;
+    for (uint32_t p = 0; p < floor_pieces; ++p) {
+        area += g.scene.area(p);
+        const Vec3 centre = g.scene.patch(p).centroid;
+        const bool under = centre.x > at.x && centre.x < at.x + side && centre.z > at.z &&
+                           centre.z < at.z + side;
+        if (under) {
+            ++footprints;
+            EXPECT_NEAR(g.scene.area(p), side * side, 1e-6);
+        }
+        // No piece straddles the feet: every corner of a piece inside the footprint lies
+        // in it, and no piece outside has a corner inside it.
+        for (uint32_t k = 0; k < g.scene.patch(p).vertex_count; ++k) {
+            const Vec3& x = g.scene.vertices()[g.scene.patch(p).first_vertex + k];
+            const bool in = x.x > at.x + 1e-6f && x.x < at.x + side - 1e-6f &&
+                            x.z > at.z + 1e-6f && x.z < at.z + side - 1e-6f;
+            EXPECT_FALSE(in) << "piece " << p << " has a corner inside the footprint";
+        }
+        EXPECT_EQ(g.scene.patch(p).material, 0u);
+    }
+    EXPECT_EQ(footprints, 1);
+    EXPECT_NEAR(area, 1.0, 1e-5);
+    // The same cut with the floor as one face.
+    const Grouping one = GroupCoplanarPatches(FloorWithABox(1, at, side));
+    EXPECT_EQ(one.scene.num_patches(), g.scene.num_patches());
+}
+
+// Only a closed outline strictly inside a face cuts it: a box whose side stands on the
+// floor's border, or a single wall standing on it (an open foot), leaves the floor one
+// patch.
+TEST(Grouping, OnlyAClosedOutlineInsideTheFloorCutsIt) {
+    // The floor's two triangles one patch, the box's five faces and the light.
+    const Scene at_border = FloorWithABox(1, Vec3(0, 0, 0.3f), 0.25f);
+    EXPECT_EQ(GroupCoplanarPatches(at_border).scene.num_patches(), 7u);
+    EXPECT_EQ(GroupCoplanarPatches(FloorWithABox(1, Vec3(0.3f, 0, 0.3f), 0.25f))
+                  .scene.num_patches(),
+              7u - 1 + 5)
+        << "the same box off the border: four pieces around it, and the footprint";
+    SceneBuilder b("floor with a wall");
+    const uint32_t floor = b.AddMaterial({"floor", Rgb(0.5f), Rgb(0.0f)}, "test");
+    b.AddFace(std::vector<Vec3>{{0, 0, 0}, {0, 0, 1}, {1, 0, 1}, {1, 0, 0}}, floor, "f");
+    b.AddFace(
+        std::vector<Vec3>{
+            {0.2f, 0, 0.5f}, {0.8f, 0, 0.5f}, {0.8f, 0.3f, 0.5f}, {0.2f, 0.3f, 0.5f}},
+        floor, "wall");
+    const uint32_t light = b.AddMaterial({"light", Rgb(0.0f), Rgb(1.0f)}, "test");
+    b.AddFace(
+        std::vector<Vec3>{
+            {0.4f, 1, 0.4f}, {0.6f, 1, 0.4f}, {0.6f, 1, 0.6f}, {0.4f, 1, 0.6f}},
+        light, "light");
+    const Scene wall = std::move(b).Build({});
+    EXPECT_EQ(GroupCoplanarPatches(wall).scene.num_patches(), wall.num_patches());
 }
 
 TEST(Scene, BuiltinBoxParameters) {
