@@ -584,21 +584,16 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
         for (uint32_t p : groups[g]) group_of[p] = g;
     }
     const double contact_tolerance = kContactTolerance * scene.diagonal();
-    const double contact_margin = contact_tolerance;
     const int grid = std::clamp(int(std::cbrt(double(vertices.size()) / 4)), 1, 64);
     const Vec3 grid_lo = scene.bounds_min();
     const Vec3 grid_size = scene.bounds_max() - grid_lo;
     auto cell_of = [&](const Vec3& x) {
+        const Vec3 at = x - grid_lo;
         std::array<int, 3> c{};
         for (int a = 0; a < 3; ++a) {
-            const double extent = a == 0   ? grid_size.x
-                                  : a == 1 ? grid_size.y
-                                           : grid_size.z;
-            const double at = a == 0   ? x.x - grid_lo.x
-                              : a == 1 ? x.y - grid_lo.y
-                                       : x.z - grid_lo.z;
-            c[size_t(a)] =
-                extent > 0 ? std::clamp(int(at / extent * grid), 0, grid - 1) : 0;
+            c[size_t(a)] = grid_size[a] > 0
+                               ? std::clamp(int(at[a] / grid_size[a] * grid), 0, grid - 1)
+                               : 0;
         }
         return c;
     };
@@ -647,7 +642,8 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
         };
         // The edges of other faces (not of this group, not parallel to it, in front of
         // it) whose both corners lie within contact_tolerance of its plane.
-        auto contact_edges = [&](uint32_t g) {
+        auto contact_edges = [&] {
+            const uint32_t g = group_of[members[0]];
             Vec3 lo = vertices[first.first_vertex], hi = lo;
             for (uint32_t p : members) {
                 const Patch& patch = scene.patch(p);
@@ -861,12 +857,12 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
         }
         // Where a solid stands on the group (ClosedLoops, ContactOutlines), its outline
         // is cut out of the union, and what it covers is a piece of its own.
-        std::vector<Loop> closed = ClosedLoops(contact_edges(group_of[members[0]]), area);
+        std::vector<Loop> closed = ClosedLoops(contact_edges(), area);
         std::optional<std::vector<Loop>> boundary;
         if (!closed.empty()) boundary = BoundaryLoops(faces);
         if (boundary) {
             const std::vector<Loop> contacts =
-                ContactOutlines(std::move(closed), *boundary, contact_margin);
+                ContactOutlines(std::move(closed), *boundary, contact_tolerance);
             std::vector<Loop> holes;
             std::vector<std::vector<P2>> inner;
             bool ok = !contacts.empty();

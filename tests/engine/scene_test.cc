@@ -274,6 +274,32 @@ TEST(Grouping, ACurveOfNearlyCoplanarStripsIsNotFlattened) {
     EXPECT_EQ(GroupCoplanarPatches(strips(2)).scene.num_patches(), 2u);
 }
 
+// A unit floor at y = 0 of n x n squares, two triangles each, but for the squares
+// `skip` names.
+template <typename Skip>
+void AddTriangulatedFloor(SceneBuilder* b, uint32_t material, int n, Skip skip) {
+    for (int i = 0; i < n; ++i) {
+        for (int j = 0; j < n; ++j) {
+            if (skip(i, j)) continue;
+            const float x0 = float(i) / n, x1 = float(i + 1) / n;
+            const float z0 = float(j) / n, z1 = float(j + 1) / n;
+            b->AddFace(std::vector<Vec3>{{x0, 0, z0}, {x0, 0, z1}, {x1, 0, z1}}, material,
+                       "t");
+            b->AddFace(std::vector<Vec3>{{x0, 0, z0}, {x1, 0, z1}, {x1, 0, z0}}, material,
+                       "t");
+        }
+    }
+}
+
+// A square light facing down at y = 1 over the floor's middle, last: a group of its own.
+void AddLightAbove(SceneBuilder* b) {
+    const uint32_t light = b->AddMaterial({"light", Rgb(0.0f), Rgb(1.0f)}, "test");
+    b->AddFace(
+        std::vector<Vec3>{
+            {0.4f, 1, 0.4f}, {0.6f, 1, 0.4f}, {0.6f, 1, 0.6f}, {0.4f, 1, 0.6f}},
+        light, "light");
+}
+
 // A floor of n x n squares, each two triangles, with the middle 2 x 2 squares left out:
 // one group whose union has a hole. Cut afresh, it is four convex pieces of the floor's
 // area less the hole's, and every triangle goes to the piece its centroid lies in.
@@ -281,23 +307,10 @@ TEST(Grouping, AFloorWithAHoleIsCutIntoFewConvexPieces) {
     SceneBuilder b("floor with a hole");
     const uint32_t floor = b.AddMaterial({"floor", Rgb(0.5f), Rgb(0.0f)}, "test");
     const int n = 8;
-    for (int i = 0; i < n; ++i) {
-        for (int j = 0; j < n; ++j) {
-            if ((i == 3 || i == 4) && (j == 3 || j == 4)) continue;
-            const float x0 = float(i) / n, x1 = float(i + 1) / n;
-            const float z0 = float(j) / n, z1 = float(j + 1) / n;
-            b.AddFace(std::vector<Vec3>{{x0, 0, z0}, {x0, 0, z1}, {x1, 0, z1}}, floor,
-                      "t");
-            b.AddFace(std::vector<Vec3>{{x0, 0, z0}, {x1, 0, z1}, {x1, 0, z0}}, floor,
-                      "t");
-        }
-    }
-    // The light, last, above the hole: a group of its own.
-    const uint32_t light = b.AddMaterial({"light", Rgb(0.0f), Rgb(1.0f)}, "test");
-    b.AddFace(
-        std::vector<Vec3>{
-            {0.4f, 1, 0.4f}, {0.6f, 1, 0.4f}, {0.6f, 1, 0.6f}, {0.4f, 1, 0.6f}},
-        light, "light");
+    AddTriangulatedFloor(&b, floor, n, [](int i, int j) {
+        return (i == 3 || i == 4) && (j == 3 || j == 4);
+    });
+    AddLightAbove(&b);  // above the hole
     const Scene scene = std::move(b).Build({});
     const Grouping g = GroupCoplanarPatches(scene);
     const size_t pieces = g.scene.num_patches() - 1;
@@ -351,23 +364,14 @@ TEST(Grouping, TJunctionsKeepThePiecesGrownFromTheFaces) {
     EXPECT_NE(g.patch_group[3], g.patch_group[0]);
 }
 
-// A unit floor of n x n squares (two triangles each) with a box standing on it: its
+// A unit floor of n x n squares (AddTriangulatedFloor) with a box standing on it: its
 // four sides, their feet on the floor, and its top, no bottom. `at` is the box's
 // corner nearest the origin, `side` its width; a light above.
 Scene FloorWithABox(int n, Vec3 at, float side) {
     SceneBuilder b("floor with a box");
     const uint32_t floor = b.AddMaterial({"floor", Rgb(0.5f), Rgb(0.0f)}, "test");
     const uint32_t box = b.AddMaterial({"box", Rgb(0.6f), Rgb(0.0f)}, "test");
-    for (int i = 0; i < n; ++i) {
-        for (int j = 0; j < n; ++j) {
-            const float x0 = float(i) / n, x1 = float(i + 1) / n;
-            const float z0 = float(j) / n, z1 = float(j + 1) / n;
-            b.AddFace(std::vector<Vec3>{{x0, 0, z0}, {x0, 0, z1}, {x1, 0, z1}}, floor,
-                      "t");
-            b.AddFace(std::vector<Vec3>{{x0, 0, z0}, {x1, 0, z1}, {x1, 0, z0}}, floor,
-                      "t");
-        }
-    }
+    AddTriangulatedFloor(&b, floor, n, [](int, int) { return false; });
     const float h = 0.3f;
     const Vec3 c[4] = {at, at + Vec3(side, 0, 0), at + Vec3(side, 0, side),
                        at + Vec3(0, 0, side)};
@@ -378,11 +382,7 @@ Scene FloorWithABox(int n, Vec3 at, float side) {
         b.AddFace(std::vector<Vec3>{a, e, e + up, a + up}, box, "side");
     }
     b.AddFace(std::vector<Vec3>{c[0] + up, c[1] + up, c[2] + up, c[3] + up}, box, "top");
-    const uint32_t light = b.AddMaterial({"light", Rgb(0.0f), Rgb(1.0f)}, "test");
-    b.AddFace(
-        std::vector<Vec3>{
-            {0.4f, 1, 0.4f}, {0.6f, 1, 0.4f}, {0.6f, 1, 0.6f}, {0.4f, 1, 0.6f}},
-        light, "light");
+    AddLightAbove(&b);
     return std::move(b).Build({});
 }
 
@@ -445,11 +445,7 @@ TEST(Grouping, OnlyAClosedOutlineInsideTheFloorCutsIt) {
         std::vector<Vec3>{
             {0.2f, 0, 0.5f}, {0.8f, 0, 0.5f}, {0.8f, 0.3f, 0.5f}, {0.2f, 0.3f, 0.5f}},
         floor, "wall");
-    const uint32_t light = b.AddMaterial({"light", Rgb(0.0f), Rgb(1.0f)}, "test");
-    b.AddFace(
-        std::vector<Vec3>{
-            {0.4f, 1, 0.4f}, {0.6f, 1, 0.4f}, {0.6f, 1, 0.6f}, {0.4f, 1, 0.6f}},
-        light, "light");
+    AddLightAbove(&b);
     const Scene wall = std::move(b).Build({});
     EXPECT_EQ(GroupCoplanarPatches(wall).scene.num_patches(), wall.num_patches());
 }
