@@ -788,11 +788,11 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
             }
             area += member_area[m];
         }
-        // Pieces cut from the union (and from `inner`, pieces of no member), each member
-        // going to the piece that holds its centre.
-        // With `canonical`, the pieces go in the order of their corners' positions and
-        // each starts at its least corner, so that the pieces do not depend on how the
-        // group was tessellated (the members' centres do).
+        // Takes pieces cut from the union (and `inner`, pieces of no member), each member
+        // going to the piece that holds its centre. With `canonical`, the pieces go in
+        // the order of their corners' positions and each starts at its least corner, so
+        // that they do not depend on how the group was tessellated (only which piece a
+        // member goes to does).
         auto take_cut = [&](std::vector<std::vector<P2>> cover,
                             std::vector<std::vector<P2>> inner, bool canonical) {
             std::vector<Piece> cut(cover.size() + inner.size());
