@@ -846,17 +846,10 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
             }
             pieces = std::move(cut);
         };
-        if (pieces.size() > 1) {
-            // Grown from the members, the pieces can stall where the members' own cuts
-            // leave no single neighbour to add (the over-tessellated ceiling around the
-            // light: 457 pieces of 2,048 triangles). The union cut afresh may need fewer.
-            std::optional<std::vector<std::vector<P2>>> cover =
-                ConvexCover(faces, area, kMaxCoverCorners, quantum);
-            if (cover && cover->size() < pieces.size())
-                take_cut(std::move(*cover), {}, false);
-        }
         // Where a solid stands on the group (ClosedLoops, ContactOutlines), its outline
-        // is cut out of the union, and what it covers is a piece of its own.
+        // is cut out of the union, and what it covers is a piece of its own. Then the
+        // union is not cut again without it.
+        bool contact_cut = false;
         std::vector<Loop> closed = ClosedLoops(contact_edges(), area);
         std::optional<std::vector<Loop>> boundary;
         if (!closed.empty()) boundary = BoundaryLoops(faces);
@@ -879,8 +872,20 @@ Grouping GroupCoplanarPatches(const Scene& scene) {
             }
             if (ok) {
                 auto cover = ConvexCover(faces, area, kMaxCoverCorners, quantum, holes);
-                if (cover) take_cut(std::move(*cover), std::move(inner), true);
+                if (cover) {
+                    take_cut(std::move(*cover), std::move(inner), true);
+                    contact_cut = true;
+                }
             }
+        }
+        if (!contact_cut && pieces.size() > 1) {
+            // Grown from the members, the pieces can stall where the members' own cuts
+            // leave no single neighbour to add (the over-tessellated ceiling around the
+            // light: 457 pieces of 2,048 triangles). The union cut afresh may need fewer.
+            std::optional<std::vector<std::vector<P2>>> cover =
+                ConvexCover(faces, area, kMaxCoverCorners, quantum);
+            if (cover && cover->size() < pieces.size())
+                take_cut(std::move(*cover), {}, false);
         }
         for (const Piece& pc : pieces) {
             std::vector<Vec3> polygon;
