@@ -38,6 +38,18 @@ double LogLogAt(const std::vector<CurvePoint>& points, double x) {
     return points.back().y > 0 ? points.back().y : nan;
 }
 
+namespace {
+
+// Where the curve crosses `level` between a (above it) and b (at or below it), log-log;
+// b's x where that is undefined.
+double CrossingAt(const CurvePoint& a, const CurvePoint& b, double level) {
+    if (!(a.x > 0) || !(b.y > 0) || b.y >= a.y) return b.x;
+    const double w = std::log(a.y / level) / std::log(a.y / b.y);
+    return std::exp(std::log(a.x) + w * std::log(b.x / a.x));
+}
+
+}  // namespace
+
 std::optional<double> ReachesAt(const std::vector<CurvePoint>& points, double level) {
     if (points.empty() || points.back().y > level) return std::nullopt;
     size_t above = points.size();
@@ -45,11 +57,17 @@ std::optional<double> ReachesAt(const std::vector<CurvePoint>& points, double le
         if (points[k].y > level) above = k;
     }
     if (above == points.size()) return points.front().x;
-    const CurvePoint& a = points[above];
-    const CurvePoint& b = points[above + 1];
-    if (!(a.x > 0) || !(b.y > 0) || b.y >= a.y) return b.x;
-    const double w = std::log(a.y / level) / std::log(a.y / b.y);
-    return std::exp(std::log(a.x) + w * std::log(b.x / a.x));
+    return CrossingAt(points[above], points[above + 1], level);
+}
+
+std::optional<double> FirstReachesAt(const std::vector<CurvePoint>& points,
+                                     double level) {
+    for (size_t k = 0; k < points.size(); ++k) {
+        if (!(points[k].y <= level)) continue;
+        if (k == 0) return points[0].x;
+        return CrossingAt(points[k - 1], points[k], level);
+    }
+    return std::nullopt;
 }
 
 namespace {
@@ -168,6 +186,9 @@ struct Run {
     std::string series;    // "adaptive", "uniform" or "classic"
     double parameter = 0;  // the element budget, or the edge in metres
     std::vector<RunSample> samples;
+    // Loading and grouping its input, its ray caster and its scene analysis, for the runs
+    // that timed them (the over-tessellated box's pairs); 0 for the others.
+    double prep_seconds = 0;
     std::string Label() const {
         if (series == "adaptive") return "adaptive, budget " + Fmt("%.0f", parameter);
         if (series == "uniform") return "uniform elements, edge " + Fmt("%g", parameter);
@@ -185,17 +206,29 @@ struct Run {
 };
 
 // A scene as the solves see it, with the reference's points located on it.
+// `prep_seconds`: from `started` (by default the constructor's start) until its ray
+// caster and analysis are made, before the points are located (measuring, not solving).
 struct Solvable {
     Scene scene;
     std::unique_ptr<RayCaster> caster;
     std::unique_ptr<SceneAnalysis> analysis;
     std::vector<uint32_t> located;
-    Solvable(Scene s, const FineReference& ref) : scene(std::move(s)) {
+    double prep_seconds = 0;
+    Solvable(Scene s, const FineReference& ref, Clock::time_point started = Clock::now())
+        : scene(std::move(s)) {
         caster = MakeEmbreeRayCaster(scene);
         analysis = std::make_unique<SceneAnalysis>(scene, *caster);
+        prep_seconds = Seconds(started);
         located = LocateSamples(ref.samples, ref.scene, scene, *caster);
     }
 };
+
+// `spec` loaded and grouped as `solve --adaptive` does, timed from the start (loading).
+std::unique_ptr<Solvable> LoadGrouped(const std::string& spec, const FineReference& ref) {
+    const auto t0 = Clock::now();
+    Grouping grouping = GroupCoplanarPatches(LoadScene(spec, {}));
+    return std::make_unique<Solvable>(std::move(grouping.scene), ref, t0);
+}
 
 // Plays one solve for `seconds` of running time in batches growing 1.3-fold from
 // z.first_batch paths, measuring the displayed function after each.
@@ -272,6 +305,10 @@ struct SceneRuns {
     size_t input_patches = 0, grouped_patches = 0;
     std::vector<Run> runs;
     double common_paths = 0;  // the smallest final path count of its element runs
+    // The over-tessellated box's third target: per budget, a run on the unsplit box
+    // (`scene.surfaces`) and then the split box's own adaptive run, each from its input
+    // loaded and grouped afresh and timed.
+    std::vector<std::pair<Run, Run>> pairs;
 };
 
 void WriteFiles(const ElementChartsArgs& a, const SceneRuns& sr) {
@@ -450,34 +487,45 @@ void Targets(const SceneRuns& sr, std::ostream& md) {
        << ", at the end " << both(paths.end, paths_w.end) << ".\n";
 }
 
-// The third target: the over-tessellated scene's adaptive runs against the unsplit
-// scene's of the same budget: the time to reach the error the unsplit run ends at, over
-// the unsplit run's time.
-void SplitTarget(const SceneRuns& split, const SceneRuns& coarse, std::ostream& md) {
-    md << "\n| adaptive budget | unsplit: error, seconds, paths | split: seconds to that "
-          "error | time ratio (target ≤ 1.2) | path ratio |\n| ---: | ---: | ---: | ---: "
-          "| "
-          "---: |\n";
-    for (const Run& s : split.runs) {
-        if (s.series != "adaptive") continue;
-        for (const Run& c : coarse.runs) {
-            if (c.series != "adaptive" || c.parameter != s.parameter) continue;
-            const RunSample& end = c.samples.back();
-            const std::optional<double> t = ReachesAt(s.Curve(false), end.error);
-            const std::optional<double> tw =
-                ReachesAt(s.Curve(false, true), end.pointwise);
-            const std::optional<double> p = ReachesAt(s.Curve(true), end.error);
-            const std::optional<double> pw =
-                ReachesAt(s.Curve(true, true), end.pointwise);
-            md << "| " << Fmt("%.0f", s.parameter) << " | " << Fmt("%.3g", end.error)
-               << ", " << Fmt("%.2f s", end.seconds) << ", "
-               << Fmt("%.3g", double(end.paths)) << " | "
-               << (t ? Fmt("%.2f s", *t) : "not reached") << " | "
-               << Ratio(t ? *t / end.seconds : NAN) << " ("
-               << Ratio(tw ? *tw / end.seconds : NAN) << ") | "
-               << Ratio(p ? *p / double(end.paths) : NAN) << " ("
-               << Ratio(pw ? *pw / double(end.paths) : NAN) << ") |\n";
+// The third target, from the pairs: the split box's time to first reach the error the
+// unsplit run ends at, loading and grouping included, over the unsplit run's time with
+// its own loading and grouping. Each pair is played back to back, so that the machine's
+// speed, which drifts over the minutes of the chart, is the same for both.
+void SplitTarget(const SceneRuns& split, std::ostream& md) {
+    md << "\n| adaptive budget | unsplit: error, seconds (loading and grouping), paths | "
+          "split: seconds to that error (loading and grouping) | "
+          "time ratio (target ≤ 1.2) | walks' time ratio | path ratio | "
+          "same error at each batch |\n"
+          "| ---: | ---: | ---: | ---: | ---: | ---: | --- |\n";
+    for (const auto& [c, s] : split.pairs) {
+        const RunSample& end = c.samples.back();
+        const double coarse_total = c.prep_seconds + end.seconds;
+        const std::optional<double> t = FirstReachesAt(s.Curve(false), end.error);
+        const std::optional<double> tw =
+            FirstReachesAt(s.Curve(false, true), end.pointwise);
+        const std::optional<double> p = FirstReachesAt(s.Curve(true), end.error);
+        // The split box is grouped back into the unsplit one's patches, corners in the
+        // same order, so each batch both played should end at the same error, digit for
+        // digit (a run's last batch, cut by its clock, may have fewer paths).
+        const size_t common = std::min(c.samples.size(), s.samples.size());
+        bool same = common > 0;
+        for (size_t k = 0; same && k < common; ++k) {
+            const RunSample &a = c.samples[k], &b = s.samples[k];
+            same = a.paths == b.paths
+                       ? a.error == b.error
+                       : k + 1 == c.samples.size() || k + 1 == s.samples.size();
         }
+        md << "| " << Fmt("%.0f", c.parameter) << " | " << Fmt("%.3g", end.error) << ", "
+           << Fmt("%.2f s", coarse_total) << " (" << Fmt("%.3f s", c.prep_seconds)
+           << "), " << Fmt("%.3g", double(end.paths)) << " | "
+           << (t ? Fmt("%.2f s", s.prep_seconds + *t) + " (" +
+                       Fmt("%.3f s", s.prep_seconds) + ")"
+                 : "not reached")
+           << " | " << Ratio(t ? (s.prep_seconds + *t) / coarse_total : NAN) << " ("
+           << Ratio(tw ? (s.prep_seconds + *tw) / coarse_total : NAN) << ") | "
+           << Ratio(t ? *t / end.seconds : NAN) << " | "
+           << Ratio(p ? *p / double(end.paths) : NAN) << " | " << (same ? "yes" : "no")
+           << " |\n";
     }
 }
 
@@ -543,6 +591,7 @@ void ChartsElements(const ElementChartsArgs& a, std::ostream& md, std::ostream& 
         sr.grouped_patches = grouping.scene.num_patches();
         const Solvable grouped(std::move(grouping.scene), *ref);
         const double seconds = run_seconds * cs.seconds_factor;
+        const bool split = cs.spec.find("split=") != std::string::npos;
         for (size_t budget : z.budgets) {
             const SolveOptions o = ElementOptions(z.initial_edge, budget, true);
             AdaptiveOptions unbounded = o.adaptive;  // the top cells, whatever the budget
@@ -554,8 +603,21 @@ void ChartsElements(const ElementChartsArgs& a, std::ostream& md, std::ostream& 
                     << "are already " << start << " elements\n";
                 continue;
             }
-            sr.runs.push_back(
-                Play(grouped, *ref, o, seconds, z, "adaptive", double(budget)));
+            if (!split) {
+                sr.runs.push_back(
+                    Play(grouped, *ref, o, seconds, z, "adaptive", double(budget)));
+                continue;
+            }
+            // The over-tessellated box: first the unsplit box for the run's time, then
+            // the split box for twice as long, each loaded and grouped afresh.
+            const std::unique_ptr<Solvable> coarse = LoadGrouped(cs.surfaces, *ref);
+            Run c = Play(*coarse, *ref, o, run_seconds, z, "adaptive", double(budget));
+            c.prep_seconds = coarse->prep_seconds;
+            const std::unique_ptr<Solvable> fine = LoadGrouped(cs.spec, *ref);
+            Run r = Play(*fine, *ref, o, seconds, z, "adaptive", double(budget));
+            r.prep_seconds = fine->prep_seconds;
+            sr.runs.push_back(r);
+            sr.pairs.emplace_back(std::move(c), std::move(r));
         }
         for (double h : z.edges) {
             sr.runs.push_back(Play(grouped, *ref, ElementOptions(h, 10'000'000, false),
@@ -589,14 +651,12 @@ void ChartsElements(const ElementChartsArgs& a, std::ostream& md, std::ostream& 
         all.push_back(std::move(sr));
     }
     for (const SceneRuns& s : all) {
-        if (s.scene.spec.find("split=") == std::string::npos) continue;
-        for (const SceneRuns& c : all) {
-            if (c.scene.spec == s.scene.surfaces) {
-                md << "\nOver-tessellated input: " << s.scene.spec << " against "
-                   << c.scene.spec << ", adaptive runs of the same budget:\n";
-                SplitTarget(s, c, md);
-            }
-        }
+        if (s.pairs.empty()) continue;
+        md << "\nOver-tessellated input: " << s.scene.spec << " against "
+           << s.scene.surfaces
+           << ", adaptive runs of the same budget played back to back, each input loaded "
+              "and grouped afresh (its seconds in parentheses, counted in its time):\n";
+        SplitTarget(s, md);
     }
 }
 

@@ -28,6 +28,13 @@ double LogLogAt(const std::vector<CurvePoint>& points, double x);
 // when its last point is above.
 std::optional<double> ReachesAt(const std::vector<CurvePoint>& points, double level);
 
+// The first x at which the curve is at or below `level`: interpolated (log-log) between
+// the point before and the first point at or below it; its first x when that is the first
+// point; nullopt when no point is that low. For two runs that should give the same error
+// per path (the over-tessellated box's and the unsplit box's), where a plateau's last
+// digits may rise again after the level is met.
+std::optional<double> FirstReachesAt(const std::vector<CurvePoint>& points, double level);
+
 struct ElementChartsArgs {
     std::string out = "docs/charts";
     double seconds = 6;  // per run; the over-tessellated scene's runs get twice as long

@@ -30,7 +30,10 @@ foreach(row "\\| adaptive, budget [0-9]+ \\| [0-9]+ \\| [0-9]+ \\|"
             "\\| uniform elements, edge 0\\.1 \\| [0-9]+ \\|"
             "\\| classic --max-edge 0\\.1 \\| 300 \\|"
             "ratio to 4× \\(target ≤ 1\\)"
-            "time ratio \\(target ≤ 1\\.2\\)")
+            "time ratio \\(target ≤ 1\\.2\\)"
+            # The over-tessellated box's pair: grouped back into the unsplit box, it
+            # ends each batch at the unsplit run's error, digit for digit.
+            "\\| 150 \\| [0-9.]+, [0-9.]+ s \\([0-9.]+ s\\), [0-9.e+]+ \\| [^|]+ \\| [^|]+ \\| [^|]+ \\| [^|]+ \\| yes \\|")
   if(NOT md MATCHES "${row}")
     message(FATAL_ERROR "no row matching ${row} in adaptive.md: ${md}")
   endif()

@@ -60,5 +60,19 @@ TEST(ReachesAt, CountsOnlyTheLastCrossing) {
     EXPECT_FALSE(ReachesAt({{1, 0.1}, {2, 0.6}}, 0.5).has_value());
 }
 
+TEST(FirstReachesAt, TakesTheFirstCrossingEvenIfTheCurveRisesAgain) {
+    // Below 0.5 first between x = 1 and 2, above again at 3.
+    const std::vector<CurvePoint> curve = {
+        {1, 1}, {2, 0.4}, {3, 0.8}, {4, 0.2}, {5, 0.1}};
+    ASSERT_TRUE(FirstReachesAt(curve, 0.5).has_value());
+    // log-log between (1, 1) and (2, 0.4).
+    EXPECT_NEAR(*FirstReachesAt(curve, 0.5),
+                std::exp(std::log(2.0) / std::log(2.5) * std::log(2.0)), 1e-12);
+    EXPECT_EQ(*FirstReachesAt(curve, 0.4), 2);  // met at a point: that point's x
+    EXPECT_EQ(*FirstReachesAt(curve, 2.0), 1);  // below from the start
+    EXPECT_FALSE(FirstReachesAt(curve, 0.05).has_value());
+    EXPECT_FALSE(FirstReachesAt({}, 1).has_value());
+}
+
 }  // namespace
 }  // namespace rad::cli
