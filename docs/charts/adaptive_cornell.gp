@@ -7,7 +7,7 @@ set multiplot layout 1,2 title 'builtin:cornell: error of the displayed function
 set xlabel 'elements (leaves; patches of a classic solve)'
 set ylabel 'relative L2 error of the displayed B'
 set key top right
-set title 'at 2.27e+07 paths'
+set title 'at 1.81e+07 paths'
 plot 'docs/charts/adaptive_cornell_count.dat' index 0 using 1:2 with linespoints lw 2 pt 7 title 'adaptive', '' index 1 using 1:2 with linespoints lw 2 pt 5 title 'uniform elements (smooth)', '' index 2 using 1:2 with linespoints lw 1 dt 2 pt 4 title 'classic --max-edge (flat)'
 set xlabel 'wall time of the solve (s, 2 threads)'
 set title 'against time'

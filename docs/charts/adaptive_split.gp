@@ -7,7 +7,7 @@ set multiplot layout 1,2 title 'builtin:cornell:split=16: error of the displayed
 set xlabel 'elements (leaves; patches of a classic solve)'
 set ylabel 'relative L2 error of the displayed B'
 set key top right
-set title 'at 3.77e+07 paths'
+set title 'at 4.87e+07 paths'
 plot 'docs/charts/adaptive_split_count.dat' index 0 using 1:2 with linespoints lw 2 pt 7 title 'adaptive', '' index 1 using 1:2 with linespoints lw 2 pt 5 title 'uniform elements (smooth)'
 set xlabel 'wall time of the solve (s, 2 threads)'
 set title 'against time'
