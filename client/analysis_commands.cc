@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "client/chart_util.h"
+#include "client/console.h"
 #include "client/convergence.h"
 #include "client/element_charts.h"
 #include "client/local_commands.h"
@@ -40,10 +41,6 @@ namespace rad::cli {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-double Seconds(Clock::time_point t0) {
-    return std::chrono::duration<double>(Clock::now() - t0).count();
-}
-
 struct Loaded {
     Scene scene;
     std::unique_ptr<RayCaster> caster;

@@ -3,6 +3,7 @@
 // warning a line on stderr, and a scene loaded with its loader's warnings shown.
 #pragma once
 
+#include <chrono>
 #include <string>
 
 #include "engine/scene.h"
@@ -10,6 +11,10 @@
 namespace rad::cli {
 
 std::string Human(double v);  // 1234567 -> "1.23M"
+// Seconds on the steady clock since t0.
+inline double Seconds(std::chrono::steady_clock::time_point t0) {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
 // "radiosity: warning: MESSAGE" on stderr.
 void Warn(const std::string& message);
 // Loads SPEC (an .obj file or builtin:NAME), subdivided to `max_edge` (0 = as is), and

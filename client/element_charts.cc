@@ -10,6 +10,7 @@
 #include <memory>
 
 #include "client/chart_util.h"
+#include "client/console.h"
 #include "engine/displayed_error.h"
 #include "engine/elements.h"
 #include "engine/error.h"
@@ -73,10 +74,6 @@ std::optional<double> FirstReachesAt(const std::vector<CurvePoint>& points,
 namespace {
 
 using Clock = std::chrono::steady_clock;
-double Seconds(Clock::time_point t0) {
-    return std::chrono::duration<double>(Clock::now() - t0).count();
-}
-
 // How large the measurement is.
 struct Sizes {
     double reference_edge;        // the reference's uniform mesh (scene units)

@@ -11,6 +11,7 @@
 #include <memory>
 #include <optional>
 
+#include "client/console.h"
 #include "client/solve_group.h"
 #include "client/summary.h"
 #include "engine/bench.h"
@@ -33,10 +34,6 @@ namespace rad::cli {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-
-double Seconds(Clock::time_point t0) {
-    return std::chrono::duration<double>(Clock::now() - t0).count();
-}
 
 }  // namespace
 
