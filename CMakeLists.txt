@@ -61,6 +61,15 @@ if(RADIOSITY_USE_LLD)
   endif()
 endif()
 
+# The service's library and the command's compile as unity sources (CMake's UNITY_BUILD,
+# up to 8 files each, two per library): each of their files parsed gRPC's, protobuf's and
+# CLI11's headers, most of its compile time. The two libraries took 57 s to build instead
+# of 127 s (95 s of CPU against 236 s) in a Release build on this 2-core machine. A
+# precompiled header per library was slower: each file spent about 6 s loading its 335 MB.
+# The engine stays file by file, so that its hot loops are compiled as they were measured.
+# RADIOSITY_UNITY_BUILD=OFF compiles the two file by file too.
+option(RADIOSITY_UNITY_BUILD "Compile the service and command libraries as unity sources" ON)
+
 find_package(TBB CONFIG REQUIRED)
 find_package(embree 3 CONFIG REQUIRED)
 find_package(spdlog CONFIG REQUIRED)

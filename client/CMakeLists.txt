@@ -22,6 +22,12 @@ add_library(radiosity_cli STATIC
 target_link_libraries(radiosity_cli
   PUBLIC radiosity_client radiosity_engine CLI11::CLI11
   PRIVATE radiosity_warnings PkgConfig::HTTPLIB)
+if(RADIOSITY_UNITY_BUILD)
+  set_target_properties(radiosity_cli PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 8)
+  # A .cc file included into a unity source counts as a header for gcc, which then warns
+  # that a class it defines (AnalysisCommands) has fields of its own anonymous types.
+  target_compile_options(radiosity_cli PRIVATE $<$<CXX_COMPILER_ID:GNU>:-Wno-subobject-linkage>)
+endif()
 
 # With RADIOSITY_MPI, `radiosity solve` under mpirun is one rank of a solve spread over
 # the job (mpi_solve.cc on radiosity_cluster).

@@ -23,6 +23,9 @@ target_compile_features(radiosity_service PUBLIC cxx_std_20)
 target_link_libraries(radiosity_service
   PUBLIC radiosity_engine radiosity_proto gRPC::grpc++
   PRIVATE gRPC::grpc++_reflection spdlog::spdlog radiosity_warnings)
+if(RADIOSITY_UNITY_BUILD)
+  set_target_properties(radiosity_service PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 8)
+endif()
 
 # The metrics endpoint (--metrics-listen) over Debian's cpp-httplib, apart from the service
 # so that only this library sees HTTP. Debian ships it as a library built with TLS, zlib and
