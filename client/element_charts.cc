@@ -303,9 +303,9 @@ struct SceneRuns {
     std::vector<Run> runs;
     double common_paths = 0;  // the smallest final path count of its element runs
     // The over-tessellated box's third target: per budget, a run on the unsplit box
-    // (`scene.surfaces`) and then the split box's own adaptive run, each from its input
-    // loaded and grouped afresh and timed.
-    std::vector<std::pair<Run, Run>> pairs;
+    // (`scene.surfaces`) and then the split box's own adaptive run (its index in `runs`),
+    // each from its input loaded and grouped afresh and timed.
+    std::vector<std::pair<Run, size_t>> pairs;
 };
 
 void WriteFiles(const ElementChartsArgs& a, const SceneRuns& sr) {
@@ -494,7 +494,8 @@ void SplitTarget(const SceneRuns& split, std::ostream& md) {
           "time ratio (target ≤ 1.2) | walks' time ratio | path ratio | "
           "same error at each batch |\n"
           "| ---: | ---: | ---: | ---: | ---: | ---: | --- |\n";
-    for (const auto& [c, s] : split.pairs) {
+    for (const auto& [c, index] : split.pairs) {
+        const Run& s = split.runs[index];
         const RunSample& end = c.samples.back();
         const double coarse_total = c.prep_seconds + end.seconds;
         const std::optional<double> t = FirstReachesAt(s.Curve(false), end.error);
@@ -611,10 +612,10 @@ void ChartsElements(const ElementChartsArgs& a, std::ostream& md, std::ostream& 
             Run c = Play(*coarse, *ref, o, run_seconds, z, "adaptive", double(budget));
             c.prep_seconds = coarse->prep_seconds;
             const std::unique_ptr<Solvable> fine = LoadGrouped(cs.spec, *ref);
-            Run r = Play(*fine, *ref, o, seconds, z, "adaptive", double(budget));
-            r.prep_seconds = fine->prep_seconds;
-            sr.runs.push_back(r);
-            sr.pairs.emplace_back(std::move(c), std::move(r));
+            sr.runs.push_back(
+                Play(*fine, *ref, o, seconds, z, "adaptive", double(budget)));
+            sr.runs.back().prep_seconds = fine->prep_seconds;
+            sr.pairs.emplace_back(std::move(c), sr.runs.size() - 1);
         }
         for (double h : z.edges) {
             sr.runs.push_back(Play(grouped, *ref, ElementOptions(h, 10'000'000, false),
