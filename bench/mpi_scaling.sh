@@ -41,7 +41,10 @@ trap 'rm -rf "$work"' EXIT
 # (S / 2) / B for S bytes received per rank, about half of them the other rank's. Measured
 # once at the start instead, B was up to a third off the runs' own rates minutes later:
 # this VM's memory bandwidth wanders as much (5.8 to 7.7 GB/s at 16 MB per rank). It is
-# also run once first, so that the log shows every size's time.
+# also run once first, so that the log shows every size's time. The 2-rank runs also
+# probe the link themselves (--mpi-probe: a plain exchange of 8 bytes or 8 MiB after every
+# 4th reduction, from buffers the walks leave cold), and the same model with the probes'
+# alpha and B is checked against every one of their reductions.
 model() { # EXCHANGE FIELD: alpha (ms) or B (GB/s) of the exchange's fit
   sed -n "s/^model ($1): alpha \([0-9.e+-]*\) ms, B \([0-9.e+-]*\) GB.*/\\$2/p" "$work/model.$mode"
 }
@@ -66,14 +69,16 @@ for scene in ${SCENES:-small large}; do
   : >"$work/shares"
   : >"$work/model_ratios.owner"
   : >"$work/model_ratios.all"
+  : >"$work/probe_ratios.owner"
+  : >"$work/probe_ratios.all"
   for r in $(seq "$repeats"); do
     # The two reductions, by owner (the default) and all-gathered, each beside the same
     # one-process run, played before them in odd pairs and after them in even ones.
     ((r % 2 == 1)) && one_run
     for mode in "${modes[@]}"; do
       mpi_run 2 "$build/bin/mpi_exchange_bench" 15 >"$work/model.$mode"
-      mpi_run 2 "$bin" "${args[@]}" --threads 1 --mpi-reduce "$mode" --csv "$work/two.$mode.csv" \
-        >"$work/two.$mode.out" 2>&1
+      mpi_run 2 "$bin" "${args[@]}" --threads 1 --mpi-reduce "$mode" --mpi-probe \
+        --csv "$work/two.$mode.csv" >"$work/two.$mode.out" 2>&1
     done
     ((r % 2 == 0)) && one_run
     for mode in "${modes[@]}"; do
@@ -92,9 +97,13 @@ for scene in ${SCENES:-small large}; do
       # says alpha + S / B, and alpha is microseconds against milliseconds: measured /
       # predicted is B / rate for the median reduction.
       median_ratio=$(awk -v b="$gbps" -v r="$rate_gbps" 'BEGIN {printf "%.2f", b / r}')
-      printf "%s patches, run %d, --mpi-reduce %s: 1 rank x 2 threads %.3g rays/s, 2 ranks x 1 thread %.3g rays/s, ratio %.3f; %s; model (alpha %s ms, B %s GB/s just before): mean transfer %s ms predicted, %s ms measured; median reduction measured / predicted %s\n" \
-        "$patches" "$r" "$mode" "$one" "$two" "$(echo "$two / $one" | bc -l)" "$note" "$alpha_ms" "$gbps" "$predicted" "$transfer" "$median_ratio"
+      # The same model with alpha and B from the solve's own probes (--mpi-probe): the
+      # median over its reductions of measured / (alpha + S / B), as the report gives it.
+      probe_ratio=$(sed -n 's/.*transfers measured \/ predicted by alpha + S \/ B: median \([0-9.e+-]*\),.*/\1/p' "$work/two.out")
+      printf "%s patches, run %d, --mpi-reduce %s: 1 rank x 2 threads %.3g rays/s, 2 ranks x 1 thread %.3g rays/s, ratio %.3f; %s; model (alpha %s ms, B %s GB/s just before): mean transfer %s ms predicted, %s ms measured; median reduction measured / predicted %s (by the micro-benchmark), %s (by the solve's probes)\n" \
+        "$patches" "$r" "$mode" "$one" "$two" "$(echo "$two / $one" | bc -l)" "$note" "$alpha_ms" "$gbps" "$predicted" "$transfer" "$median_ratio" "${probe_ratio:-none}"
       echo "$median_ratio" >>"$work/model_ratios.$mode"
+      [ -z "$probe_ratio" ] || echo "$probe_ratio" >>"$work/probe_ratios.$mode"
       echo "$two / $one" | bc -l >>"$work/ratios.$mode"
       # What being one of two cost each rank beyond one process's work, from its timers
       # (the report's "packing, waits and exchange" per rank), and the largest of the two.
@@ -102,8 +111,10 @@ for scene in ${SCENES:-small large}; do
         "$work/two.out" | awk -v m="$mode" '{print m, ($1 > $2 ? $1 : $2)}' >>"$work/shares"
     done
   done
+  # The range of the ratios in FILE and how many are within 25%.
+  spread() { sort -g "$1" | awk 'NR == 1 {lo = $1} {hi = $1; if ($1 >= 0.75 && $1 <= 1.25) ++n} END {printf "%s-%s, %d of %d within 25%%", lo, hi, n, NR}'; }
   for mode in "${modes[@]}"; do
-    echo "$patches patches, --mpi-reduce $mode: median ratio (2 ranks x 1 thread) / (1 rank x 2 threads) over $repeats pairs: $(median <"$work/ratios.$mode" | xargs printf %.3f); the busier rank's packing, waits and exchange, median: $(awk -v m="$mode" '$1 == m {print $2}' "$work/shares" | median)% of its solve; transfer measured / predicted $(sort -g "$work/model_ratios.$mode" | awk 'NR == 1 {lo = $1} {hi = $1; if ($1 >= 0.75 && $1 <= 1.25) ++n} END {printf "%s-%s, %d of %d within 25%%", lo, hi, n, NR}')"
+    echo "$patches patches, --mpi-reduce $mode: median ratio (2 ranks x 1 thread) / (1 rank x 2 threads) over $repeats pairs: $(median <"$work/ratios.$mode" | xargs printf %.3f); the busier rank's packing, waits and exchange, median: $(awk -v m="$mode" '$1 == m {print $2}' "$work/shares" | median)% of its solve; transfer measured / predicted $(spread "$work/model_ratios.$mode") by the micro-benchmark, $(spread "$work/probe_ratios.$mode") by the solves' probes"
   done
 done
 [ "${BYTES:-1}" = 1 ] || exit 0

@@ -97,8 +97,11 @@ int SolveWith(const SolveArgs& a, const RemoteSolveArgs& r, SolveGroup* group) {
     if (group) {
         auto fingerprint = rad::FingerprintOf(scene, options);
         fingerprint.emplace_back("--mpi-reduce", owner_reduction ? "owner" : "all");
+        // The probes are collective: every rank plays them or none does.
+        fingerprint.emplace_back("--mpi-probe", r.mpi_probe ? "given" : "not given");
         group->CheckSameLaunch(fingerprint);
         group->SetOwnerReduction(owner_reduction);
+        group->SetProbing(r.mpi_probe);
     }
     // With a checkpoint that exists, the solve goes on from it: the running time too, so
     // that a time budget counts the time before. Under MPI rank 0's file is every

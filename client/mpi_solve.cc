@@ -48,6 +48,7 @@ class MpiGroup : public SolveGroup {
     }
     bool RankZeroSays(bool yes) override { return cluster_.Broadcast(yes ? 1 : 0) != 0; }
     void SetOwnerReduction(bool owner) override { share_.SetPartitioned(owner); }
+    void SetProbing(bool on) override { share_.SetProbing(on); }
     PathShare* share() override { return &share_; }
     std::string Report() const override {
         const uint64_t n = share_.exchanges();
@@ -85,6 +86,30 @@ class MpiGroup : public SolveGroup {
                     share_.largest_share_before());
                 text += line;
             }
+        }
+        if (share_.probing()) {
+            // Rank 0's probes against rank 0's transfers.
+            const auto p = share_.link_probe();
+            std::snprintf(
+                line, sizeof line,
+                "; probes of the link (%d of %zu bytes from each other rank, %d "
+                "of %zu MiB from all, %.3g ms in all)",
+                p.small, share_.kProbeSmallBytes, p.large, share_.kProbeLargeBytes >> 20,
+                p.seconds * 1e3);
+            text += line;
+            if (p.bandwidth > 0) {
+                std::snprintf(line, sizeof line,
+                              ": alpha %.3g ms, B %.3g GB/s; transfers measured / "
+                              "predicted by alpha + S / B: median %.3g, %zu of %zu "
+                              "within 25%%",
+                              p.alpha * 1e3, p.bandwidth / 1e9, p.median_ratio, p.within,
+                              p.compared);
+            } else {
+                std::snprintf(line, sizeof line,
+                              ": no fit, which needs a large probe: %llu reductions",
+                              static_cast<unsigned long long>(2 * share_.kProbeEvery));
+            }
+            text += line;
         }
         // Per rank, what being one of several cost it: work one process does not do.
         for (size_t r = 0; r < times_.size(); ++r) {

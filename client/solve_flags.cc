@@ -209,6 +209,12 @@ void AddRemoteSolveOptions(CLI::App* solve, RemoteSolveArgs* r) {
                      "rank's), auto (owner unless --adaptive or --region)")
         ->check(CLI::IsMember({"auto", "all", "owner"}))
         ->excludes("--server");
+    solve
+        ->add_flag("--mpi-probe", r->mpi_probe,
+                   "under mpirun, time a plain exchange of 8 bytes or 8 MiB per rank "
+                   "after every 4th reduction and report the communication model's "
+                   "latency and bandwidth as the solve's processes see them")
+        ->excludes("--server");
 }
 
 void CheckLocalSolve(const CLI::App* solve) {

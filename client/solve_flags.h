@@ -69,6 +69,9 @@ struct RemoteSolveArgs {
     // processes (MPI)"): auto, all (every rank merges every part) or owner (each rank
     // merges its own patches' entries).
     std::string mpi_reduce = "auto";
+    // Under MPI: whether the ranks time plain exchanges between the batches for the
+    // communication model (README.md, "The model measured inside the solve").
+    bool mpi_probe = false;
     std::string tls_ca;        // --tls-ca: PEM of the CA to trust; empty: plaintext
     std::string token_file;    // --token-file / $RADIOSITY_TOKEN_FILE; empty: no token
 };

@@ -38,6 +38,8 @@ class SolveGroup {
     // Whether the share reduces by owner (walk.h, PathShare: partitioned) rather than
     // all-gathered; set before the solve plays its first batch.
     virtual void SetOwnerReduction(bool owner) = 0;
+    // Whether the share times the link between batches (--mpi-probe); set with the above.
+    virtual void SetProbing(bool on) = 0;
     virtual PathShare* share() = 0;
     // Every rank's timers to rank 0, for Report. Collective, after the solve.
     virtual void GatherReport() = 0;

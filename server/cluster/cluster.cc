@@ -104,6 +104,8 @@ constexpr int kTagSum = 4;
 constexpr int kTagParts = 5;
 // Rebalance: a range of the estimate moving to its new owner.
 constexpr int kTagMove = 6;
+// The link probes' messages (MpiPathShare::ProbeLink).
+constexpr int kTagProbe = 7;
 // The reductions whose entries Rebalance counts before it cuts the owners' ranges anew.
 constexpr uint64_t kBalanceAfter = 4;
 
@@ -276,8 +278,27 @@ constexpr int kTagAsk = 1, kTagGrant = 2;
 // length for all and at most 256, is known to every rank without a message, so that no
 // rank waits for rank 0 to begin.
 constexpr uint64_t kMinGrant = 2, kMaxGrant = 256;
-// The exchanges whose transfer rates median_transfer_rate() is the median of.
-constexpr size_t kRatesKept = 1024;
+// The exchanges whose transfers median_transfer_rate() and link_probe() read, and the
+// probes of each size link_probe() reads: the last kKept only, as a service's solve may
+// reduce for days.
+constexpr size_t kKept = 1024;
+template <typename T>
+void KeepLast(std::vector<T>& kept, T value) {
+    if (kept.size() == kKept) kept.erase(kept.begin());
+    kept.push_back(value);
+}
+// A large probe's message to (by owner) or from (all-gathered) each other rank:
+// kProbeLargeBytes from all of them together, as a reduction's entries are split among
+// the owners, in whole words.
+size_t LargeProbeMessage(size_t ranks) {
+    return MpiPathShare::kProbeLargeBytes / (ranks - 1) / 8 * 8;
+}
+// The upper median (the middle one of an odd count).
+double Median(std::vector<double> values) {
+    const auto middle = values.begin() + std::ptrdiff_t(values.size() / 2);
+    std::nth_element(values.begin(), middle, values.end());
+    return *middle;
+}
 
 struct MpiPathShare::Dealing {
     struct Grant {
@@ -844,13 +865,8 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
         transfer = SecondsSince(t1);
     }
     transfer_seconds_ += transfer;
-    if (transfer > 0 && total > own) {
-        // The last kRatesKept only: a service's solve may reduce for days.
-        if (transfer_rates_.size() == kRatesKept) {
-            transfer_rates_.erase(transfer_rates_.begin());
-        }
-        transfer_rates_.push_back(double(total - own) / transfer);
-    }
+    if (transfer > 0 && total > own)
+        KeepLast(transfers_, {double(total - own), transfer});
     // Where each rank's parts are: this rank's own, partitioned, where Keep put them.
     std::vector<std::span<const char>> from(ranks);
     for (size_t r = 0; r < ranks; ++r) {
@@ -867,9 +883,82 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
     }
     ++exchanges_;
     bytes_ += total;
+    seconds_ += SecondsSince(t0);
+    if (probing_ && exchanges_ % kProbeEvery == 0) ProbeLink();
     exchange_end_ = Clock::now();
-    seconds_ += std::chrono::duration<double>(exchange_end_ - t0).count();
     return all;
+}
+
+void MpiPathShare::SetProbing(bool on) {
+    probing_ = on && cluster_.size() > 1;
+    if (probing_ && probe_send_.empty()) {
+        // Written once, every page with it, before the solve; each probe then finds them
+        // as cold as the walks in between leave them.
+        const size_t ranks = size_t(cluster_.size());
+        probe_send_.assign(LargeProbeMessage(ranks), char(cluster_.rank()));
+        probe_receive_.assign(LargeProbeMessage(ranks) * ranks, 0);
+    }
+}
+
+void MpiPathShare::ProbeLink() {
+    const auto t0 = Clock::now();
+    const int size = cluster_.size();
+    const size_t ranks = size_t(size);
+    // Small and large in turn, the small first.
+    const bool large = exchanges_ % (2 * kProbeEvery) == 0;
+    const size_t bytes = large ? LargeProbeMessage(ranks) : kProbeSmallBytes;
+    const int count = int(bytes);
+    MPI_Barrier(MPI_COMM_WORLD);
+    const auto t1 = Clock::now();
+    if (!partitioned_) {
+        std::vector<int> counts(ranks, count), offsets(ranks);
+        for (size_t r = 0; r < ranks; ++r) offsets[r] = int(r * bytes);
+        Check(MPI_Allgatherv(probe_send_.data(), count, MPI_BYTE, probe_receive_.data(),
+                             counts.data(), offsets.data(), MPI_BYTE, MPI_COMM_WORLD),
+              "MPI_Allgatherv");
+    } else {
+        std::vector<MPI_Request> requests;
+        requests.reserve(2 * ranks);
+        for (int r = 0; r < size; ++r) {
+            if (r == cluster_.rank()) continue;
+            requests.emplace_back();
+            Check(MPI_Irecv(probe_receive_.data() + size_t(r) * bytes, count, MPI_BYTE, r,
+                            kTagProbe, MPI_COMM_WORLD, &requests.back()),
+                  "MPI_Irecv");
+        }
+        for (int r = 0; r < size; ++r) {
+            if (r == cluster_.rank()) continue;
+            requests.emplace_back();
+            Check(MPI_Isend(probe_send_.data(), count, MPI_BYTE, r, kTagProbe,
+                            MPI_COMM_WORLD, &requests.back()),
+                  "MPI_Isend");
+        }
+        Check(MPI_Waitall(int(requests.size()), requests.data(), MPI_STATUSES_IGNORE),
+              "MPI_Waitall");
+    }
+    KeepLast(large ? probe_large_ : probe_small_, SecondsSince(t1));
+    probe_seconds_ += SecondsSince(t0);
+}
+
+MpiPathShare::LinkProbe MpiPathShare::link_probe() const {
+    LinkProbe p;
+    p.small = int(probe_small_.size());
+    p.large = int(probe_large_.size());
+    p.seconds = probe_seconds_;
+    if (probe_large_.empty()) return p;
+    const size_t ranks = size_t(cluster_.size());
+    p.alpha = Median(probe_small_);
+    const double large = Median(probe_large_);
+    if (large <= p.alpha) return p;
+    p.bandwidth = double(LargeProbeMessage(ranks) * (ranks - 1)) / (large - p.alpha);
+    std::vector<double> ratios;
+    for (const Transfer& t : transfers_) {
+        ratios.push_back(t.seconds / (p.alpha + t.bytes / p.bandwidth));
+        if (ratios.back() >= 0.75 && ratios.back() <= 1.25) ++p.within;
+    }
+    p.compared = ratios.size();
+    if (!ratios.empty()) p.median_ratio = Median(std::move(ratios));
+    return p;
 }
 
 std::vector<ChunkPart> MpiPathShare::ReadParts(
@@ -945,11 +1034,10 @@ std::vector<MpiPathShare::RankTimes> MpiPathShare::GatherTimes() {
 }
 
 double MpiPathShare::median_transfer_rate() const {
-    if (transfer_rates_.empty()) return 0;
-    std::vector<double> rates = transfer_rates_;
-    const auto middle = rates.begin() + std::ptrdiff_t(rates.size() / 2);
-    std::nth_element(rates.begin(), middle, rates.end());
-    return *middle;
+    if (transfers_.empty()) return 0;
+    std::vector<double> rates;
+    for (const Transfer& t : transfers_) rates.push_back(t.bytes / t.seconds);
+    return Median(std::move(rates));
 }
 
 }  // namespace rad::cluster

@@ -217,6 +217,34 @@ class MpiPathShare : public PathShare {
     // received the other ranks' bytes in the transfer (bytes per second; 0 before any):
     // what the communication model's bandwidth B predicts.
     double median_transfer_rate() const;
+    // The communication model's two inputs measured inside the solve's own processes
+    // (README.md, "The model measured inside the solve"); off by default, and on one
+    // rank. After every kProbeEvery-th exchange the ranks time one plain exchange in the
+    // same pattern (all-gathered: MPI_Allgatherv; by owner: a message to and from each
+    // other rank), small and large in turn: each rank receives kProbeSmallBytes from
+    // each other rank, or kProbeLargeBytes from all of them together. The buffers are
+    // their own, written once, which the walks in between leave as far out of the caches
+    // as a reduction finds its own. Collective: every rank sets the same, before the
+    // first run.
+    static constexpr uint64_t kProbeEvery = 4;
+    static constexpr size_t kProbeSmallBytes = 8, kProbeLargeBytes = size_t(8) << 20;
+    void SetProbing(bool on);
+    bool probing() const { return probing_; }
+    struct LinkProbe {
+        int small = 0, large = 0;  // probes timed of each size (the last 1,024 each)
+        double alpha = 0;          // seconds: the small probes' median
+        // Bytes per second received from the other ranks: kProbeLargeBytes (to the
+        // word) over the large probes' median less alpha.
+        double bandwidth = 0;
+        double seconds = 0;  // all the probes took, their barriers included
+        // Every exchange's transfer (the last 1,024) of S bytes from the other ranks
+        // against the model's alpha + S / bandwidth: the median of measured / predicted
+        // and how many of them are within 25%.
+        double median_ratio = 0;
+        size_t within = 0, compared = 0;
+    };
+    // On this rank, from its own probes and transfers; all zero before a large probe.
+    LinkProbe link_probe() const;
     // From the end of each exchange to the start of the next run: merging every rank's
     // parts and the rest of the batch boundary, which no rank walks during.
     double boundary_seconds() const { return boundary_seconds_; }
@@ -274,8 +302,19 @@ class MpiPathShare : public PathShare {
     uint64_t gather_bytes_ = 0;
     uint64_t exchanges_ = 0, bytes_ = 0;
     double seconds_ = 0, transfer_seconds_ = 0;
-    // Per exchange, the last 1,024: bytes per second.
-    std::vector<double> transfer_rates_;
+    // Per exchange, the last 1,024: the bytes received from the other ranks and the
+    // transfer's seconds.
+    struct Transfer {
+        double bytes = 0, seconds = 0;
+    };
+    std::vector<Transfer> transfers_;
+    // The link probes (SetProbing): their buffers, the last 1,024 times of each size, and
+    // the seconds all of them took.
+    void ProbeLink();
+    bool probing_ = false;
+    Bytes probe_send_, probe_receive_;
+    std::vector<double> probe_small_, probe_large_;
+    double probe_seconds_ = 0;
     double boundary_seconds_ = 0;
     Clock::time_point exchange_end_;
     double keep_seconds_ = 0, answer_wait_seconds_ = 0, end_wait_seconds_ = 0;

@@ -14,6 +14,9 @@
 #     must be one process's to the bit for the solve to stop at the same batch;
 #   the same open blocks all-gathered (--mpi-reduce all), and adaptive elements, which
 #     auto reduces all-gathered too.
+# Both open-block cases probe the link too (--mpi-probe): its messages between the
+# batches must change no byte, and on K > 1 ranks their 9 reductions make one small and
+# one large probe, which the report counts.
 # The other cases reduce by owner (auto): each rank merges only its patches' entries, the
 # owners' ranges are cut by load after the 4th reduction, and the outputs come from the
 # estimate gathered to rank 0. The report line names the reduction used and, on K > 1
@@ -34,9 +37,9 @@ cases=(
   "gathering|--max-edge 0.1 --paths 20000 --estimator gathering --starts area --seed 5"
   "policy-change|--max-edge 0.1 --paths 30000 --estimator gathering --policy radiosity-driven --seed 2"
   "recut|--max-edge 0.1 --paths 30000 --estimator gathering --policy radiosity-driven --batch-paths 600 --seed 2"
-  "open-blocks|--max-edge 0.1 --paths 12345 --batch-paths 1500 --sampler random --seed 9"
+  "open-blocks|--max-edge 0.1 --paths 12345 --batch-paths 1500 --sampler random --seed 9 --mpi-probe"
   "target-error|--max-edge 0.1 --paths 1e6 --target-error 0.03 --batch-paths 2000 --seed 4"
-  "all-gathered|--max-edge 0.1 --paths 12345 --batch-paths 1500 --sampler random --seed 9 --mpi-reduce all"
+  "all-gathered|--max-edge 0.1 --paths 12345 --batch-paths 1500 --sampler random --seed 9 --mpi-reduce all --mpi-probe"
   "adaptive|--paths 20000 --adaptive --seed 3"
 )
 # The summary's reported error, as printed (to its 4 significant digits).
@@ -72,6 +75,13 @@ for c in "${cases[@]}"; do
     elif [ "$k" -gt 1 ] && ! grep -q "; rank $((k - 1)) per reduction: [0-9.e+-]* ms packing its parts, [0-9.e+-]* ms waiting" "$work/$name.$k.out"; then
       # Every rank's own costs, gathered to rank 0 for the report.
       echo "FAIL $name: $k ranks did not report the last rank's packing and waits"
+      cat "$work/$name.$k.out"
+      failed=1
+    elif [ "$k" -gt 1 ] && [[ " ${args[*]} " == *" --mpi-probe "* ]] &&
+        ! grep -q "; probes of the link (1 of 8 bytes from each other rank, 1 of 8 MiB from all, [0-9.e+-]* ms in all): \(alpha [0-9.e+-]* ms, B [0-9.e+-]* GB/s; transfers measured / predicted by alpha + S / B: median [0-9.e+-]*, [0-9]* of [0-9]* within 25%\|no fit\)" "$work/$name.$k.out"; then
+      # The fit may be missing only where the large probe's median was not above the small
+      # one's, which an oversubscribed rank's wait can make so.
+      echo "FAIL $name: $k ranks did not report one small and one large probe"
       cat "$work/$name.$k.out"
       failed=1
     elif ! grep -q "reductions ($reduction)" "$work/$name.$k.out"; then

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Bad launches are refused with exit status 2 and a message naming what differs: ranks
-# given another seed, another scene (rank 1 subdivided differently) or another path
-# budget (mpirun's MPMD form, one command per rank). No CSV is written. (Checkpoints that
-# do not fit are refused in checkpoint_test.sh.)
+# given another seed, another scene (rank 1 subdivided differently), another path budget,
+# or one rank alone probing the link (mpirun's MPMD form, one command per rank). No CSV
+# is written. (Checkpoints that do not fit are refused in checkpoint_test.sh.)
 # Usage: refusal_test.sh RADIOSITY_BIN
 set -uo pipefail
 bin=$1
@@ -44,4 +44,7 @@ expect scene "refused: scene is [0-9a-f]* (300 patches) on rank 2 (.*), [0-9a-f]
   -n 1 "$bin" "${solve[@]}" --paths 5000 --max-edge 0.1
 expect budget "refused: path budget is 6000 on rank 1 (.*), 5000 on rank 0" -- \
   -n 1 "$bin" "${solve[@]}" --paths 5000 : -n 1 "$bin" "${solve[@]}" --paths 6000
+# The link's probes are collective: a rank that would play them alone would wait forever.
+expect probe "refused: --mpi-probe is given on rank 1 (.*), not given on rank 0" -- \
+  -n 1 "$bin" "${solve[@]}" --paths 5000 : -n 1 "$bin" "${solve[@]}" --paths 5000 --mpi-probe
 exit $failed
