@@ -211,9 +211,10 @@ void AddRemoteSolveOptions(CLI::App* solve, RemoteSolveArgs* r) {
         ->excludes("--server");
     solve
         ->add_flag("--mpi-probe", r->mpi_probe,
-                   "under mpirun, time a plain exchange of 8 bytes or 8 MiB per rank "
-                   "after every 4th reduction and report the communication model's "
-                   "latency and bandwidth as the solve's processes see them")
+                   "under mpirun, time a plain exchange of 8 bytes from each other rank "
+                   "or 8 MiB from all after every 4th reduction, and report the "
+                   "communication model's latency and bandwidth as the solve's "
+                   "processes see them")
         ->excludes("--server");
 }
 

@@ -865,8 +865,9 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
         transfer = SecondsSince(t1);
     }
     transfer_seconds_ += transfer;
-    if (transfer > 0 && total > own)
+    if (transfer > 0 && total > own) {
         KeepLast(transfers_, {double(total - own), transfer});
+    }
     // Where each rank's parts are: this rank's own, partitioned, where Keep put them.
     std::vector<std::span<const char>> from(ranks);
     for (size_t r = 0; r < ranks; ++r) {
