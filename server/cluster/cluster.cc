@@ -287,6 +287,33 @@ void KeepLast(std::vector<T>& kept, T value) {
     if (kept.size() == kKept) kept.erase(kept.begin());
     kept.push_back(value);
 }
+// The messages of one all-to-all, point to point and all at once (the reduction by
+// owner's transfer and its probe): counts[r] bytes from rank r into receive + offsets[r],
+// and to[r] to rank r; empty ones are not posted (a rank's own are empty).
+void SendAndReceiveAll(std::span<const std::span<const char>> to, char* receive,
+                       std::span<const int> counts, std::span<const int> offsets,
+                       int tag) {
+    std::vector<MPI_Request> requests;
+    requests.reserve(counts.size() + to.size());
+    for (size_t r = 0; r < counts.size(); ++r) {
+        if (counts[r] > 0) {
+            requests.emplace_back();
+            Check(MPI_Irecv(receive + offsets[r], counts[r], MPI_BYTE, int(r), tag,
+                            MPI_COMM_WORLD, &requests.back()),
+                  "MPI_Irecv");
+        }
+    }
+    for (size_t r = 0; r < to.size(); ++r) {
+        if (!to[r].empty()) {
+            requests.emplace_back();
+            Check(MPI_Isend(to[r].data(), CountOf(to[r].size(), "one message"), MPI_BYTE,
+                            int(r), tag, MPI_COMM_WORLD, &requests.back()),
+                  "MPI_Isend");
+        }
+    }
+    Check(MPI_Waitall(int(requests.size()), requests.data(), MPI_STATUSES_IGNORE),
+          "MPI_Waitall");
+}
 // A large probe's message to (by owner) or from (all-gathered) each other rank:
 // kProbeLargeBytes from all of them together, as a reduction's entries are split among
 // the owners, in whole words.
@@ -840,28 +867,12 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
         own = send_to_[self].size();
         total = received + own;
         if (receive_.size() < received) receive_.resize(received);
+        std::vector<std::span<const char>> to(ranks);
+        for (size_t r = 0; r < ranks; ++r)
+            to[r] = {send_to_[r].data(), size_t(send_counts[r])};
         MPI_Barrier(MPI_COMM_WORLD);
         const auto t1 = Clock::now();
-        std::vector<MPI_Request> requests;
-        requests.reserve(2 * ranks);
-        for (size_t r = 0; r < ranks; ++r) {
-            if (counts[r] > 0) {
-                requests.emplace_back();
-                Check(MPI_Irecv(receive_.data() + offsets[r], counts[r], MPI_BYTE, int(r),
-                                kTagParts, MPI_COMM_WORLD, &requests.back()),
-                      "MPI_Irecv");
-            }
-        }
-        for (size_t r = 0; r < ranks; ++r) {
-            if (send_counts[r] > 0) {
-                requests.emplace_back();
-                Check(MPI_Isend(send_to_[r].data(), send_counts[r], MPI_BYTE, int(r),
-                                kTagParts, MPI_COMM_WORLD, &requests.back()),
-                      "MPI_Isend");
-            }
-        }
-        Check(MPI_Waitall(int(requests.size()), requests.data(), MPI_STATUSES_IGNORE),
-              "MPI_Waitall");
+        SendAndReceiveAll(to, receive_.data(), counts, offsets, kTagParts);
         transfer = SecondsSince(t1);
     }
     transfer_seconds_ += transfer;
@@ -903,39 +914,27 @@ void MpiPathShare::SetProbing(bool on) {
 
 void MpiPathShare::ProbeLink() {
     const auto t0 = Clock::now();
-    const int size = cluster_.size();
-    const size_t ranks = size_t(size);
+    const size_t ranks = size_t(cluster_.size()), self = size_t(cluster_.rank());
     // Small and large in turn, the small first.
     const bool large = exchanges_ % (2 * kProbeEvery) == 0;
     const size_t bytes = large ? LargeProbeMessage(ranks) : kProbeSmallBytes;
     const int count = int(bytes);
+    std::vector<int> counts(ranks, count), offsets(ranks);
+    for (size_t r = 0; r < ranks; ++r) offsets[r] = int(r * bytes);
+    // By owner, a message to and from each other rank; a rank's own is neither.
+    std::vector<std::span<const char>> to(ranks, {probe_send_.data(), bytes});
+    if (partitioned_) {
+        to[self] = {};
+        counts[self] = 0;
+    }
     MPI_Barrier(MPI_COMM_WORLD);
     const auto t1 = Clock::now();
     if (!partitioned_) {
-        std::vector<int> counts(ranks, count), offsets(ranks);
-        for (size_t r = 0; r < ranks; ++r) offsets[r] = int(r * bytes);
         Check(MPI_Allgatherv(probe_send_.data(), count, MPI_BYTE, probe_receive_.data(),
                              counts.data(), offsets.data(), MPI_BYTE, MPI_COMM_WORLD),
               "MPI_Allgatherv");
     } else {
-        std::vector<MPI_Request> requests;
-        requests.reserve(2 * ranks);
-        for (int r = 0; r < size; ++r) {
-            if (r == cluster_.rank()) continue;
-            requests.emplace_back();
-            Check(MPI_Irecv(probe_receive_.data() + size_t(r) * bytes, count, MPI_BYTE, r,
-                            kTagProbe, MPI_COMM_WORLD, &requests.back()),
-                  "MPI_Irecv");
-        }
-        for (int r = 0; r < size; ++r) {
-            if (r == cluster_.rank()) continue;
-            requests.emplace_back();
-            Check(MPI_Isend(probe_send_.data(), count, MPI_BYTE, r, kTagProbe,
-                            MPI_COMM_WORLD, &requests.back()),
-                  "MPI_Isend");
-        }
-        Check(MPI_Waitall(int(requests.size()), requests.data(), MPI_STATUSES_IGNORE),
-              "MPI_Waitall");
+        SendAndReceiveAll(to, probe_receive_.data(), counts, offsets, kTagProbe);
     }
     KeepLast(large ? probe_large_ : probe_small_, SecondsSince(t1));
     probe_seconds_ += SecondsSince(t0);
