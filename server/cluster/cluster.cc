@@ -868,8 +868,9 @@ std::vector<ChunkPart> MpiPathShare::Exchange(uint64_t chunks) {
         total = received + own;
         if (receive_.size() < received) receive_.resize(received);
         std::vector<std::span<const char>> to(ranks);
-        for (size_t r = 0; r < ranks; ++r)
+        for (size_t r = 0; r < ranks; ++r) {
             to[r] = {send_to_[r].data(), size_t(send_counts[r])};
+        }
         MPI_Barrier(MPI_COMM_WORLD);
         const auto t1 = Clock::now();
         SendAndReceiveAll(to, receive_.data(), counts, offsets, kTagParts);
@@ -922,8 +923,9 @@ void MpiPathShare::ProbeLink() {
     std::vector<int> counts(ranks, count), offsets(ranks);
     for (size_t r = 0; r < ranks; ++r) offsets[r] = int(r * bytes);
     // By owner, a message to and from each other rank; a rank's own is neither.
-    std::vector<std::span<const char>> to(ranks, {probe_send_.data(), bytes});
+    std::vector<std::span<const char>> to;
     if (partitioned_) {
+        to.assign(ranks, {probe_send_.data(), bytes});
         to[self] = {};
         counts[self] = 0;
     }
